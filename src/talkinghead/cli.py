@@ -1,0 +1,164 @@
+"""The ``talkinghead`` command: parses arguments, calls the library, prints. Nothing else.
+
+Exit codes: 0 success, 2 bad input (the message names the input and what to do), 1 a bug.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from talkinghead import __version__
+from talkinghead.errors import InputError
+
+log = logging.getLogger("talkinghead")
+
+
+# -- helpers -------------------------------------------------------------------------------------
+
+
+def _read_text_arg(text: str | None, text_file: str | None, what: str = "text") -> str:
+    """The text given inline, from a file, or from stdin (``-``)."""
+    if text_file is not None:
+        p = Path(text_file)
+        if not p.is_file():
+            raise InputError(f"{p}: no such text file; check the path")
+        try:
+            return p.read_text(encoding="utf-8")
+        except UnicodeDecodeError as exc:
+            raise InputError(f"{p}: is not UTF-8 text ({exc}); save it as UTF-8") from exc
+    if text == "-":
+        return sys.stdin.read()
+    if text is None:
+        raise InputError(f"no {what} given; pass it as an argument or with --text-file")
+    return text
+
+
+def _positive(kind: type) -> Callable[[str], float]:
+    def parse(value: str):
+        try:
+            v = kind(value)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{value!r} is not a number") from None
+        if v <= 0:
+            raise argparse.ArgumentTypeError(f"{value!r} must be greater than 0")
+        return v
+
+    return parse
+
+
+def _format_timing(timing, fmt: str, fps: float | None) -> str:
+    if fmt == "json":
+        return json.dumps(timing.to_dict(fps), indent=1) + "\n"
+    if fmt == "textgrid":
+        return timing.to_textgrid()
+    return timing.to_tsv()
+
+
+# -- commands ------------------------------------------------------------------------------------
+
+
+def cmd_tts(args: argparse.Namespace) -> int:
+    from talkinghead.files import check_output_path, write_text_atomic
+    from talkinghead.speech.audio import write_wav
+    from talkinghead.speech.tts import speak
+
+    source = _read_text_arg(args.text, args.text_file)
+    check_output_path(args.output)
+    if args.timing:
+        check_output_path(args.timing)
+    speech = speak(source, voice=args.voice)
+    write_wav(speech.audio, args.output)
+    if args.timing:
+        write_text_atomic(args.timing, json.dumps(speech.timing.to_dict(args.fps), indent=1) + "\n")
+    print(
+        f"{args.output}: {speech.audio.duration:.2f} s, {len(speech.timing.words)} words, "
+        f"{len(speech.timing.phone_labels(spoken_only=True))} phones ({speech.engine})",
+        file=sys.stderr,
+    )
+    return 0
+
+
+def cmd_align(args: argparse.Namespace) -> int:
+    from talkinghead.files import check_output_path, write_text_atomic
+    from talkinghead.speech.align import align_file
+
+    transcript = None if args.no_transcript else _read_text_arg(args.text, args.text_file, "transcript")
+    if transcript is not None:
+        from talkinghead.markup import strip_tags
+
+        transcript = strip_tags(transcript)
+    if args.output:
+        check_output_path(args.output)
+    timing = align_file(args.media, transcript)
+    out = _format_timing(timing, args.format, args.fps)
+    if args.output:
+        write_text_atomic(args.output, out)
+        print(
+            f"{args.output}: {len(timing.words)} words, {len(timing.phone_labels(spoken_only=True))} phones",
+            file=sys.stderr,
+        )
+    else:
+        sys.stdout.write(out)
+    return 0
+
+
+# -- parser --------------------------------------------------------------------------------------
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="talkinghead",
+        description="A photo-realistic, expressive talking head driven by text or speech.",
+    )
+    parser.add_argument("--version", action="version", version=f"talkinghead {__version__}")
+    parser.add_argument("-v", "--verbose", action="store_true", help="log what happens")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("tts", help="speak text (with tags) to a WAV file, with its phone timing")
+    p.add_argument("text", nargs="?", help="text with optional tags, or - for standard input")
+    p.add_argument("--text-file", help="read the text from this UTF-8 file")
+    p.add_argument("-o", "--output", required=True, help="WAV file to write")
+    p.add_argument("--voice", default="joe", choices=["joe", "espeak"], help="TTS engine (default: joe)")
+    p.add_argument("--timing", help="also write words and phones with their times as JSON")
+    p.add_argument("--fps", type=_positive(float), help="with --timing: add the phone of every video frame")
+    p.set_defaults(func=cmd_tts)
+
+    p = sub.add_parser("align", help="time the words and phones of recorded speech (forced alignment)")
+    p.add_argument("media", help="audio or video file (any container PyAV reads)")
+    g = p.add_mutually_exclusive_group(required=True)
+    g.add_argument("--text", help="the transcript")
+    g.add_argument("--text-file", help="read the transcript from this UTF-8 file")
+    g.add_argument("--no-transcript", action="store_true", help="recognise phones without a transcript")
+    p.add_argument("--format", default="json", choices=["json", "textgrid", "tsv"], help="output format")
+    p.add_argument("-o", "--output", help="file to write (default: standard output)")
+    p.add_argument(
+        "--fps", type=_positive(float), help="JSON: add the phone of every video frame at this rate"
+    )
+    p.set_defaults(func=cmd_align)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(
+        level=logging.INFO if args.verbose else logging.WARNING,
+        format="%(levelname)s %(name)s: %(message)s",
+    )
+    try:
+        return args.func(args)
+    except InputError as exc:
+        print(f"talkinghead {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"talkinghead {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

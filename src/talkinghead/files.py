@@ -1,0 +1,48 @@
+"""Writing outputs safely: a file appears complete or not at all.
+
+Every output goes to a temporary file beside its destination and is renamed into place only once
+it is complete, so an error or an interrupt never leaves a half-written file behind.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+
+from talkinghead.errors import InputError
+
+
+def check_output_path(path: str | os.PathLike) -> Path:
+    """Refuse an output path whose folder is missing or read-only, before any work is done."""
+    p = Path(path)
+    if p.is_dir():
+        raise InputError(f"{p}: is a folder; give a file name for the output")
+    parent = p.parent
+    if not parent.is_dir():
+        raise InputError(f"{p}: the folder {parent} does not exist; create it first")
+    if not os.access(parent, os.W_OK):
+        raise InputError(f"{p}: the folder {parent} is not writable; choose another output path")
+    return p
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
+    """A temporary path to write to; renamed to ``path`` when the block ends without error."""
+    p = check_output_path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".part" + p.suffix, dir=p.parent)
+    os.close(fd)
+    tmp_path = Path(tmp)
+    try:
+        yield tmp_path
+        os.replace(tmp_path, p)
+    finally:
+        tmp_path.unlink(missing_ok=True)
+
+
+def write_text_atomic(path: str | os.PathLike, text: str) -> None:
+    """Write ``text`` (UTF-8) to ``path`` atomically."""
+    with atomic_path(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")

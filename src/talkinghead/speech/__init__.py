@@ -1,0 +1,1 @@
+"""Speech front end: phone set, text normalisation, TTS, forced alignment."""

@@ -1,0 +1,118 @@
+"""Pronunciations: the CMU dictionary that ships with pocketsphinx, G2P for the rest.
+
+Words missing from the dictionary get a pronunciation from espeak-ng's rules (the copy bundled
+with piper), converted IPA → ARPAbet. Tokens that no reader could pronounce ("zxqvv") are refused
+with an :class:`~talkinghead.errors.InputError` rather than spelled out letter by letter.
+"""
+
+from __future__ import annotations
+
+import functools
+import re
+import threading
+import unicodedata
+from dataclasses import dataclass
+from pathlib import Path
+
+from talkinghead.errors import InputError
+from talkinghead.speech.phones import ipa_to_arpabet
+
+_VOWEL_LETTERS = re.compile(r"[aeiouy]")
+_LETTERS = re.compile(r"[a-z']+")
+_ESPEAK_LOCK = threading.Lock()
+
+
+def cmudict_path() -> Path:
+    """The CMU pronouncing dictionary bundled with pocketsphinx."""
+    from pocketsphinx import get_model_path
+
+    return Path(get_model_path()) / "en-us" / "cmudict-en-us.dict"
+
+
+@dataclass(frozen=True)
+class Pronunciation:
+    word: str
+    phones: tuple[str, ...]  # ARPAbet, no stress
+    source: str  # "cmudict" or "g2p"
+
+
+class Lexicon:
+    """Word → ARPAbet pronunciations. Read-only after construction; safe to share between threads."""
+
+    def __init__(self, entries: dict[str, list[tuple[str, ...]]]):
+        self._entries = entries
+
+    @staticmethod
+    @functools.lru_cache(maxsize=1)
+    def default() -> Lexicon:
+        """The bundled CMU dictionary, loaded once per process."""
+        entries: dict[str, list[tuple[str, ...]]] = {}
+        with open(cmudict_path(), encoding="utf-8") as fh:
+            for line in fh:
+                parts = line.split()
+                if len(parts) < 2:
+                    continue
+                word = parts[0]
+                if word.endswith(")") and "(" in word:
+                    word = word[: word.index("(")]
+                entries.setdefault(word, []).append(tuple(parts[1:]))
+        return Lexicon(entries)
+
+    def __contains__(self, word: str) -> bool:
+        return word in self._entries
+
+    def variants(self, word: str) -> list[tuple[str, ...]]:
+        """All dictionary pronunciations of ``word`` (empty if it is not in the dictionary)."""
+        return list(self._entries.get(word, []))
+
+    def pronounce(self, word: str) -> Pronunciation:
+        """The first dictionary pronunciation, else one from G2P; raises for unpronounceable tokens."""
+        if word in self._entries:
+            return Pronunciation(word, self._entries[word][0], "cmudict")
+        plain = strip_accents(word)
+        if plain in self._entries:
+            return Pronunciation(word, self._entries[plain][0], "cmudict")
+        check_pronounceable(word)
+        return Pronunciation(word, tuple(g2p(plain)), "g2p")
+
+
+def strip_accents(word: str) -> str:
+    """``café`` → ``cafe``: the dictionary is ASCII."""
+    return "".join(c for c in unicodedata.normalize("NFD", word) if not unicodedata.combining(c))
+
+
+def check_pronounceable(word: str) -> None:
+    """Refuse tokens that are not words: no vowel letter, or not Latin letters at all."""
+    plain = strip_accents(word).lower()
+    if not _LETTERS.fullmatch(plain):
+        raise InputError(
+            f"cannot pronounce {word!r}: only English words can be spoken; spell it out or remove it"
+        )
+    if len(plain) > 1 and not _VOWEL_LETTERS.search(plain):
+        raise InputError(
+            f"cannot pronounce {word!r}: it has no vowel and is not a dictionary word; "
+            "write it as it is spoken (e.g. spell out letters: 'zed ex')"
+        )
+
+
+@functools.lru_cache(maxsize=1)
+def _espeak():
+    from piper.phonemize_espeak import EspeakPhonemizer
+
+    return EspeakPhonemizer()
+
+
+def g2p_ipa(text: str) -> str:
+    """espeak-ng's IPA (en-us) for ``text``."""
+    with _ESPEAK_LOCK:
+        sentences = _espeak().phonemize("en-us", text)
+    return unicodedata.normalize("NFC", "".join("".join(s) for s in sentences))
+
+
+@functools.lru_cache(maxsize=4096)
+def g2p(word: str) -> list[str]:
+    """ARPAbet pronunciation of one word by espeak-ng's letter-to-sound rules."""
+    phones = ipa_to_arpabet(g2p_ipa(word))
+    if not phones:
+        raise InputError(f"cannot pronounce {word!r}: the G2P found no sounds in it")
+    return phones

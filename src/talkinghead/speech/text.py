@@ -1,0 +1,84 @@
+"""Text normalisation for speech: what a reader would say, as lower-case dictionary words.
+
+Numbers become words ("2" → "two", "1999" → "nineteen ninety-nine" as a year, "3.5" → "three point
+five", "21st" → "twenty-first"), symbols their names ("&" → "and", "%" → "percent"), hyphenated
+compounds split, and punctuation goes. The aligner and the TTS engines see the same words.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+from num2words import num2words
+
+_SYMBOLS = {"&": " and ", "%": " percent ", "+": " plus ", "@": " at ", "=": " equals ", "#": " number "}
+_CURRENCY = {"$": "dollars", "€": "euros", "£": "pounds"}
+_ORDINAL = re.compile(r"^(\d+)(st|nd|rd|th)$", re.IGNORECASE)
+_YEAR = re.compile(r"^(1[1-9]|20)\d\d$")
+_NUMBER = re.compile(r"^\d+(?:[.,]\d+)*$")
+_TOKEN = re.compile(r"[$€£]?\d+(?:[.,]\d+)*(?:st|nd|rd|th|s)?|[A-Za-zÀ-ÖØ-öø-ÿ]+(?:['’][A-Za-z]+)*|\S")
+_WORDLIKE = re.compile(r"[a-z]+(?:'[a-z]+)*")
+
+
+@dataclass(frozen=True)
+class NormalizedWord:
+    """A spoken word and the written token it came from (one token may give several words)."""
+
+    word: str
+    token: str
+
+
+def number_words(token: str) -> list[str]:
+    """Spoken words of a numeric token ("1,000" → one thousand; "1999" → nineteen ninety-nine)."""
+    m = _ORDINAL.match(token)
+    if m:
+        return _split(num2words(int(m.group(1)), to="ordinal"))
+    plural = token.endswith("s") and token[:-1].isdigit()
+    core = token[:-1] if plural else token
+    if _YEAR.match(core) and not core.endswith("00"):
+        words = _split(num2words(int(core), to="year"))
+    elif "," in core and re.fullmatch(r"\d{1,3}(,\d{3})+", core):
+        words = _split(num2words(int(core.replace(",", ""))))
+    elif "." in core or "," in core:
+        whole, _, frac = core.replace(",", ".").partition(".")
+        words = _split(num2words(int(whole))) + ["point"] + [_split(num2words(int(d)))[0] for d in frac if d]
+    else:
+        words = _split(num2words(int(core)))
+    if plural and words:
+        last = words[-1]
+        words[-1] = last[:-1] + "ies" if last.endswith("y") else last + "s"
+    return words
+
+
+def _split(spoken: str) -> list[str]:
+    return [w for w in re.split(r"[\s\-,]+", spoken.lower()) if w]
+
+
+def normalize(text: str) -> list[NormalizedWord]:
+    """The words a speaker says for ``text``, in order, lower case, without punctuation."""
+    for sym, name in _SYMBOLS.items():
+        text = text.replace(sym, name)
+    text = text.replace("’", "'").replace("‘", "'")
+    text = re.sub(r"(?<=[A-Za-z])-(?=[A-Za-z0-9])|(?<=\d)-(?=[A-Za-z])", " ", text)
+    out: list[NormalizedWord] = []
+    for token in _TOKEN.findall(text):
+        if token[0] in _CURRENCY:
+            whole, _, cents = token[1:].partition(".")
+            words = number_words(whole) if _NUMBER.match(whole) else []
+            words.append(_CURRENCY[token[0]])
+            if cents.isdigit() and int(cents) > 0:
+                words += ["and", *number_words(cents), "cents"]
+            out += [NormalizedWord(w, token) for w in words]
+        elif token[0].isdigit():
+            out += [NormalizedWord(w, token) for w in number_words(token)]
+        else:
+            word = token.lower().strip("'")
+            if _WORDLIKE.fullmatch(word) or (word and word[0].isalpha()):
+                out.append(NormalizedWord(word, token))
+    return out
+
+
+def normalize_words(text: str) -> list[str]:
+    """Just the spoken words of :func:`normalize`."""
+    return [w.word for w in normalize(text)]
