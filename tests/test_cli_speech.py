@@ -134,3 +134,42 @@ def test_align_unwritable_output(grid_dev, tmp_path):
 def test_usage_errors_are_exit_2():
     code, err = run("align", "x.wav")
     assert code == 2 and "--text" in err
+
+
+def test_tts_writes_wav_and_timing(tmp_path):
+    wav, timing = tmp_path / "hi.wav", tmp_path / "hi.json"
+    text = 'Hello there. <break time="300ms"/> <prosody expression="smile">Nice to meet you.</prosody>'
+    assert main(["tts", text, "-o", str(wav), "--timing", str(timing), "--fps", "25"]) == 0
+    with wave.open(str(wav)) as w:
+        duration = w.getnframes() / w.getframerate()
+    data = json.loads(timing.read_text())
+    assert abs(data["duration"] - duration) < 0.01
+    assert [w["word"] for w in data["words"]] == ["hello", "there", "nice", "to", "meet", "you"]
+    assert len(data["frames"]) == int(np.ceil(duration * 25 - 1e-9))
+
+
+@pytest.mark.parametrize(
+    ("text", "needle"),
+    [
+        ("", "empty"),
+        ('<break time="1s"/>', "empty"),
+        ("Say zxqvv now", "zxqvv"),
+        ('Hello <prosody expression="grin">you</prosody>', "column"),
+        ("Hello <unknown>you</unknown>", "unknown tag"),
+        ('Hello <prosody motion="nod">you', "line 1"),
+    ],
+)
+def test_tts_bad_text_exit_2_without_output(tmp_path, text, needle):
+    wav, timing = tmp_path / "x.wav", tmp_path / "x.json"
+    code, err = run("tts", text, "-o", str(wav), "--timing", str(timing))
+    assert code == 2, err
+    assert needle in err
+    assert not wav.exists() and not timing.exists()
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_tts_unwritable_output_and_bad_voice(tmp_path):
+    code, err = run("tts", "hello", "-o", str(tmp_path / "missing" / "x.wav"))
+    assert code == 2 and "does not exist" in err
+    code, err = run("tts", "hello", "-o", str(tmp_path / "x.wav"), "--voice", "nobody")
+    assert code == 2 and "invalid choice" in err

@@ -18,3 +18,8 @@ def test_numbers_become_words():
 def test_symbols_and_hyphens():
     assert normalize_words("salt & pepper") == ["salt", "and", "pepper"]
     assert normalize_words("x-ray 50%") == ["x", "ray", "fifty", "percent"]
+
+
+def test_abbreviations_are_said_in_full():
+    assert normalize_words("Dr. Smith met Mr. Jones") == ["doctor", "smith", "met", "mister", "jones"]
+    assert normalize_words("I said no. Room No. 5") == ["i", "said", "no", "room", "number", "five"]

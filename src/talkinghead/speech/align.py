@@ -14,13 +14,14 @@ from __future__ import annotations
 import os
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from talkinghead.errors import InputError
 from talkinghead.speech.audio import ALIGN_RATE, Audio, load_audio, resample
+from talkinghead.speech.edges import EdgeSettings, refine_edges
 from talkinghead.speech.lexicon import Lexicon
 from talkinghead.speech.phones import arpabet_to_sapi
 from talkinghead.speech.text import normalize_words
@@ -41,10 +42,16 @@ _SKIP = {"<s>", "</s>", "(NULL)", "<sil>", "[NOISE]", "++NOISE++"}
 
 @dataclass(frozen=True)
 class AlignSettings:
-    """Deadline of one decode pass: ``base + factor × audio duration`` seconds of wall time."""
+    """How the aligner works.
+
+    A decode pass has a deadline of ``time_limit_base + time_limit_factor × duration`` seconds of
+    wall time. ``edges`` refines word edges next to silence (:mod:`talkinghead.speech.edges`);
+    ``None`` keeps pocketsphinx' raw boundaries.
+    """
 
     time_limit_base: float = 10.0
     time_limit_factor: float = 2.0
+    edges: EdgeSettings | None = field(default_factory=EdgeSettings)
 
     def deadline(self, duration: float) -> float:
         return self.time_limit_base + self.time_limit_factor * duration
@@ -152,7 +159,10 @@ class Aligner:
             word_segs.append(Segment(label, start, end))
             for ph in entry:
                 phone_segs.append(Segment(arpabet_to_sapi(ph.name), *_seconds(ph.start, ph.duration)))
-        return Timing(audio16.duration, tuple(word_segs), _cover(phone_segs, audio16.duration))
+        timing = Timing(audio16.duration, tuple(word_segs), _cover(phone_segs, audio16.duration))
+        if self.settings.edges is not None:
+            timing = refine_edges(timing, audio16, self.settings.edges)
+        return timing
 
     def recognize(self, audio: Audio, name: str = "audio") -> Timing:
         """Phone sequence and timing of speech without a transcript (no words)."""

@@ -19,7 +19,20 @@ from talkinghead.speech.phones import ipa_to_arpabet
 
 _VOWEL_LETTERS = re.compile(r"[aeiouy]")
 _LETTERS = re.compile(r"[a-z']+")
-_ESPEAK_LOCK = threading.Lock()
+
+
+def _espeak_lock() -> threading.Lock:
+    """The lock piper holds around the espeak-ng C library, which is one global state per process.
+
+    Our G2P calls the same library, so it must take the same lock (piper 1.8 keeps it in
+    ``piper.voice``); a private lock would let a synthesis and a G2P lookup interleave.
+    """
+    import piper.voice
+
+    return getattr(piper.voice, "_ESPEAK_PHONEMIZER_LOCK", _FALLBACK_LOCK)
+
+
+_FALLBACK_LOCK = threading.Lock()
 
 
 def cmudict_path() -> Path:
@@ -104,7 +117,7 @@ def _espeak():
 
 def g2p_ipa(text: str) -> str:
     """espeak-ng's IPA (en-us) for ``text``."""
-    with _ESPEAK_LOCK:
+    with _espeak_lock():
         sentences = _espeak().phonemize("en-us", text)
     return unicodedata.normalize("NFC", "".join("".join(s) for s in sentences))
 

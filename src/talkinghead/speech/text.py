@@ -14,6 +14,16 @@ from num2words import num2words
 
 _SYMBOLS = {"&": " and ", "%": " percent ", "+": " plus ", "@": " at ", "=": " equals ", "#": " number "}
 _CURRENCY = {"$": "dollars", "€": "euros", "£": "pounds"}
+_ABBREVIATIONS = {
+    "dr": "doctor", "mr": "mister", "mrs": "missus", "ms": "miz", "prof": "professor", "st": "saint",
+    "jr": "junior", "sr": "senior", "vs": "versus", "etc": "et cetera", "approx": "approximately",
+    "no": "number", "e.g": "for example", "i.e": "that is",
+}  # fmt: skip
+"""Abbreviations written with a full stop ("Dr.") and what a reader says for them."""
+_ABBREVIATION = re.compile(
+    r"\b(" + "|".join(re.escape(a) for a in sorted(_ABBREVIATIONS, key=len, reverse=True)) + r")\.(?=\s|$)",
+    re.IGNORECASE,
+)
 _ORDINAL = re.compile(r"^(\d+)(st|nd|rd|th)$", re.IGNORECASE)
 _YEAR = re.compile(r"^(1[1-9]|20)\d\d$")
 _NUMBER = re.compile(r"^\d+(?:[.,]\d+)*$")
@@ -55,11 +65,19 @@ def _split(spoken: str) -> list[str]:
     return [w for w in re.split(r"[\s\-,]+", spoken.lower()) if w]
 
 
+def _expand_abbreviation(m: re.Match[str]) -> str:
+    word = m.group(1)
+    if word.lower() == "no" and not re.match(r"\s*\d", m.string[m.end() :]):
+        return m.group(0)  # "no." ends a sentence unless a number follows
+    return _ABBREVIATIONS[word.lower()]
+
+
 def normalize(text: str) -> list[NormalizedWord]:
     """The words a speaker says for ``text``, in order, lower case, without punctuation."""
     for sym, name in _SYMBOLS.items():
         text = text.replace(sym, name)
     text = text.replace("’", "'").replace("‘", "'")
+    text = _ABBREVIATION.sub(_expand_abbreviation, text)
     text = re.sub(r"(?<=[A-Za-z])-(?=[A-Za-z0-9])|(?<=\d)-(?=[A-Za-z])", " ", text)
     out: list[NormalizedWord] = []
     for token in _TOKEN.findall(text):

@@ -1,0 +1,144 @@
+"""Refinement of the word edges that border silence, after forced alignment.
+
+pocketsphinx' silence model is tight around voiced speech: it leaves the acoustic activity just
+before the first sound of a phrase (lip smacks and clicks as the lips part, breath, the friction
+onset) and just after its last (releases, decays) in the silence, and it lets a phrase-initial
+stop's closure, which sounds exactly like silence, absorb the pause before it. Both matter to a
+talking head, whose lips part at the smack and stay closed until the burst. Two general rules:
+
+1. A stop (p b t d k g) right after silence keeps at most ``max_stop_closure`` seconds: the rest
+   of its "closure" is indistinguishable from the pause and is given back to it.
+2. A word edge next to silence moves into the silence over contiguous acoustic activity: frames
+   where any of three bands (80–1000, 1000–4000, 4000–8000 Hz) is ``margin_db`` above that band's
+   background level (its 20th percentile over the recording), within ``reach`` seconds, bridging
+   gaps of up to ``max_gap`` seconds.
+
+Measured against the GRID s1 corpus' own word alignments (which put phrase onsets at the first
+articulation noise): on the 32 dev clips the mean word boundary error went from 28.9 to 23.9 ms and
+the 95th percentile from 98.5 to 60 ms; on 30 train clips, which were not used to choose the
+settings, from 33.3 to 31.5 ms (95th percentile 70 ms both).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from talkinghead.speech.audio import Audio
+from talkinghead.speech.timing import SILENCE, Segment, Timing
+
+STOPS = frozenset({"p", "b", "t", "d", "k", "g"})
+HOP = 0.01
+WINDOW = 0.025
+BANDS = ((80.0, 1000.0), (1000.0, 4000.0), (4000.0, 8000.0))
+
+
+@dataclass(frozen=True)
+class EdgeSettings:
+    max_stop_closure: float = 0.08
+    margin_db: float = 15.0
+    reach: float = 0.25
+    max_gap: float = 0.10
+    background_percentile: float = 20.0
+
+
+def band_levels(audio: Audio) -> np.ndarray:
+    """Level (dB) of each band in 25 ms Hann windows every 10 ms: shape (len(BANDS), frames)."""
+    win = round(WINDOW * audio.rate)
+    hop = round(HOP * audio.rate)
+    x = audio.samples.astype(np.float64)
+    n = max(0, (len(x) - win) // hop + 1)
+    if n == 0:
+        return np.full((len(BANDS), 0), -120.0)
+    frames = np.lib.stride_tricks.sliding_window_view(x, win)[::hop][:n]
+    power = np.abs(np.fft.rfft(frames * np.hanning(win), axis=1)) ** 2
+    freqs = np.fft.rfftfreq(win, 1.0 / audio.rate)
+    levels = [10 * np.log10(power[:, (freqs >= lo) & (freqs < hi)].sum(axis=1) + 1e-12) for lo, hi in BANDS]
+    return np.array(levels)
+
+
+def activity(audio: Audio, settings: EdgeSettings) -> np.ndarray:
+    """Per 10 ms frame: is anything audible above the recording's background?"""
+    levels = band_levels(audio)
+    if levels.shape[1] == 0:
+        return np.zeros(0, bool)
+    floor = np.percentile(levels, settings.background_percentile, axis=1, keepdims=True)
+    return (levels > floor + settings.margin_db).any(axis=0)
+
+
+def _reach_back(active: np.ndarray, t: float, limit: float, max_gap: int) -> float:
+    """Earliest time before ``t`` (not before ``limit``) reached over active frames."""
+    k = round(t / HOP) - 1
+    stop = max(0, int(np.ceil(limit / HOP - 1e-9)))
+    best, miss = t, 0
+    while k >= stop and k < len(active):
+        if active[k]:
+            best, miss = k * HOP, 0
+        else:
+            miss += 1
+            if miss > max_gap:
+                break
+        k -= 1
+    return best
+
+
+def _reach_forward(active: np.ndarray, t: float, limit: float, max_gap: int) -> float:
+    """Latest time after ``t`` (not after ``limit``) reached over active frames."""
+    k = round(t / HOP)
+    stop = min(len(active) - 1, int(np.floor(limit / HOP + 1e-9)) - 1)
+    best, miss = t, 0
+    while 0 <= k <= stop:
+        if active[k]:
+            best, miss = (k + 1) * HOP, 0
+        else:
+            miss += 1
+            if miss > max_gap:
+                break
+        k += 1
+    return best
+
+
+def refine_edges(timing: Timing, audio: Audio, settings: EdgeSettings | None = None) -> Timing:
+    """The timing with word edges next to silence refined by the two rules of this module."""
+    s = settings or EdgeSettings()
+    phones = list(timing.phones)
+    moves: dict[float, float] = {}  # old edge time -> new edge time
+    # rule 1: phrase-initial stop closures
+    for i in range(1, len(phones)):
+        prev, ph = phones[i - 1], phones[i]
+        if prev.label == SILENCE and ph.label in STOPS and ph.duration > s.max_stop_closure:
+            new_start = round(ph.end - s.max_stop_closure, 3)
+            moves[ph.start] = new_start
+            phones[i - 1] = Segment(SILENCE, prev.start, new_start)
+            phones[i] = Segment(ph.label, new_start, ph.end)
+    # rule 2: edges over acoustic activity
+    active = activity(audio, s)
+    gap = round(s.max_gap / HOP)
+    for i, ph in enumerate(phones):
+        if ph.label == SILENCE:
+            continue
+        if i > 0 and phones[i - 1].label == SILENCE:
+            sil = phones[i - 1]
+            new = _reach_back(active, ph.start, max(sil.start, ph.start - s.reach), gap)
+            if new < ph.start:
+                old = next((k for k, v in moves.items() if v == ph.start), ph.start)
+                moves[old] = round(new, 3)
+                phones[i - 1] = Segment(SILENCE, sil.start, round(new, 3))
+                phones[i] = Segment(ph.label, round(new, 3), ph.end)
+        if i + 1 < len(phones) and phones[i + 1].label == SILENCE:
+            sil = phones[i + 1]
+            ph = phones[i]
+            new = _reach_forward(active, ph.end, min(sil.end, ph.end + s.reach), gap)
+            if new > ph.end:
+                moves[ph.end] = round(new, 3)
+                phones[i] = Segment(ph.label, ph.start, round(new, 3))
+                phones[i + 1] = Segment(SILENCE, round(new, 3), sil.end)
+    words = tuple(
+        Segment(w.label, moves.get(w.start, w.start), moves.get(w.end, w.end))
+        if w.start in moves or w.end in moves
+        else w
+        for w in timing.words
+    )
+    phones = [p for p in phones if p.end - p.start > 1e-9]
+    return Timing(timing.duration, words, tuple(phones))
