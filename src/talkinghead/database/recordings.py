@@ -1,0 +1,158 @@
+"""What ``talkinghead build`` reads: recordings as folders or ``.jsonl`` manifests (DESIGN.md).
+
+A folder holds videos, each with an optional sidecar transcript (``NAME.txt`` plain text,
+``NAME.align`` GRID word timings, ``NAME.TextGrid`` Praat) and optional sidecar audio
+(``NAME.wav``, preferred over the video's own track). A manifest has one JSON object per line:
+``{"video": "a/01.mp4", "audio": null, "text": "…", "expression": "neutral", "kind": "speech"}``
+with paths relative to the manifest. Without any transcript the build recognises phones.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+from talkinghead.errors import InputError
+
+VIDEO_SUFFIXES = (".mp4", ".mpg", ".mpeg", ".avi", ".mov", ".mkv", ".webm", ".m4v")
+EXPRESSIONS = ("neutral", "smile", "smile_after")
+KINDS = ("speech", "conversation")
+MANIFEST_FIELDS = frozenset({"video", "audio", "text", "expression", "kind", "id"})
+
+
+@dataclass(frozen=True)
+class Recording:
+    """One utterance to analyse: a video, where its audio comes from, and what is said."""
+
+    id: str
+    video: Path
+    audio: Path | None  # None: the video's own audio track
+    text: str | None  # None: no transcript, phones are recognised
+    expression: str = "neutral"
+    kind: str = "speech"
+
+    def key(self) -> str:
+        """A stable identity of the inputs (paths, sizes, times, text) for resumable caching."""
+        h = hashlib.sha1()
+        for p in (self.video, self.audio):
+            if p is not None:
+                st = p.stat()
+                h.update(f"{p.resolve()}|{st.st_size}|{st.st_mtime_ns}".encode())
+        h.update(f"|{self.text}|{self.expression}|{self.kind}".encode())
+        return h.hexdigest()[:16]
+
+
+def read_grid_align(path: Path) -> str:
+    """The spoken words of a GRID ``.align`` file (``start end word`` lines; sil/sp dropped)."""
+    words = []
+    for n, line in enumerate(path.read_text(encoding="utf-8", errors="replace").splitlines(), 1):
+        parts = line.split()
+        if not parts:
+            continue
+        if len(parts) != 3:
+            raise InputError(f"{path}:{n}: expected 'start end word', got {line!r}")
+        if parts[2] not in ("sil", "sp"):
+            words.append(parts[2])
+    return " ".join(words)
+
+
+def read_textgrid_words(path: Path) -> str:
+    """The non-empty interval labels of a TextGrid's ``words`` tier (else its first tier)."""
+    text = path.read_text(encoding="utf-8", errors="replace")
+    tiers = re.split(r'name\s*=\s*"', text)[1:]
+    if not tiers:
+        raise InputError(f"{path}: no tiers found; is it a Praat TextGrid?")
+    chosen = next((t for t in tiers if t.lower().startswith("words")), tiers[0])
+    labels = re.findall(r'text\s*=\s*"((?:[^"]|"")*)"', chosen)
+    return " ".join(
+        lbl.replace('""', '"').strip() for lbl in labels if lbl.strip() and lbl.strip() not in ("sil", "sp")
+    )
+
+
+def _sidecar_text(video: Path) -> str | None:
+    for suffix, reader in ((".txt", None), (".align", read_grid_align), (".TextGrid", read_textgrid_words)):
+        side = video.with_suffix(suffix)
+        if side.is_file():
+            return side.read_text(encoding="utf-8").strip() if reader is None else reader(side)
+    return None
+
+
+def _from_folder(folder: Path) -> list[Recording]:
+    videos = sorted(p for p in folder.iterdir() if p.suffix.lower() in VIDEO_SUFFIXES and p.is_file())
+    out = []
+    for v in videos:
+        wav = v.with_suffix(".wav")
+        out.append(Recording(id=v.stem, video=v, audio=wav if wav.is_file() else None, text=_sidecar_text(v)))
+    return out
+
+
+def _from_manifest(path: Path) -> list[Recording]:
+    out = []
+    for n, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
+        if not line.strip():
+            continue
+        where = f"{path}:{n}"
+        try:
+            row = json.loads(line)
+        except json.JSONDecodeError as exc:
+            raise InputError(f"{where}: not valid JSON ({exc.msg}); one JSON object per line") from None
+        if not isinstance(row, dict) or "video" not in row:
+            raise InputError(f'{where}: each line needs at least {{"video": "path"}}')
+        unknown = set(row) - MANIFEST_FIELDS
+        if unknown:
+            raise InputError(f"{where}: unknown fields {sorted(unknown)}; known: {sorted(MANIFEST_FIELDS)}")
+        expression = row.get("expression") or "neutral"
+        kind = row.get("kind") or "speech"
+        if expression not in EXPRESSIONS:
+            raise InputError(f"{where}: expression {expression!r} is not one of {', '.join(EXPRESSIONS)}")
+        if kind not in KINDS:
+            raise InputError(f"{where}: kind {kind!r} is not one of {', '.join(KINDS)}")
+        video = (path.parent / row["video"]).resolve()
+        audio = (path.parent / row["audio"]).resolve() if row.get("audio") else None
+        text = row.get("text")
+        if text is None:
+            text = _sidecar_text(video) if video.exists() else None
+        out.append(
+            Recording(
+                id=str(row.get("id") or video.stem),
+                video=video,
+                audio=audio,
+                text=text,
+                expression=expression,
+                kind=kind,
+            )
+        )
+    return out
+
+
+def discover(inputs: list[str | Path]) -> list[Recording]:
+    """All recordings named by ``inputs`` (folders, manifests or single videos), ids made unique."""
+    found: list[Recording] = []
+    for item in inputs:
+        p = Path(item)
+        if not p.exists():
+            raise InputError(f"{p}: no such folder or manifest; check the path")
+        if p.is_dir():
+            recs = _from_folder(p)
+            if not recs:
+                raise InputError(f"{p}: no videos found ({', '.join(VIDEO_SUFFIXES)})")
+        elif p.suffix == ".jsonl":
+            recs = _from_manifest(p)
+        elif p.suffix.lower() in VIDEO_SUFFIXES:
+            wav = p.with_suffix(".wav")
+            recs = [Recording(p.stem, p, wav if wav.is_file() else None, _sidecar_text(p))]
+        else:
+            raise InputError(f"{p}: give a folder of videos, a .jsonl manifest or a video file")
+        found += recs
+    seen: dict[str, int] = {}
+    unique = []
+    for r in found:
+        n = seen.get(r.id, 0)
+        seen[r.id] = n + 1
+        unique.append(
+            r if n == 0 else Recording(f"{r.id}~{n}", r.video, r.audio, r.text, r.expression, r.kind)
+        )
+    return unique
