@@ -55,7 +55,9 @@ def main() -> None:
         }
         print(f"{clip.name}: {len(spoken)} phones", file=sys.stderr)
     ok = all("error" not in r and r["phones"] > 0 for r in results.values())
-    aligned = all(results[k].get("words") == results[k].get("expected_words") for k in TRANSCRIPTS if k in results)
+    aligned = all(
+        results[k].get("words") == results[k].get("expected_words") for k in TRANSCRIPTS if k in results
+    )
     print(
         json.dumps(
             {

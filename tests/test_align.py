@@ -95,3 +95,13 @@ def test_unpronounceable_token_is_refused(grid_dev):
     audio = load_audio(grid_dev / "bbaz4n.mpg")
     with pytest.raises(InputError, match="zxqvv"):
         align_audio(audio, "bin blue at zxqvv four now")
+
+
+def test_alignment_does_not_depend_on_what_was_aligned_before(grid_dev):
+    a = load_audio(grid_dev / "bbaz4n.mpg")
+    b = load_audio(grid_dev / "bbiz2p.mpg")
+    text_b = " ".join(w for w, _, _ in grid_words(grid_dev / "bbiz2p.align"))
+    fresh = Aligner().align(b, text_b)
+    used = Aligner()
+    used.align(a, "bin blue at z four now")
+    assert used.align(b, text_b) == fresh

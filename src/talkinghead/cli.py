@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -107,6 +108,66 @@ def cmd_align(args: argparse.Namespace) -> int:
     return 0
 
 
+def _mouth_size(value: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in value.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{value!r} is not WxH, e.g. 128x96") from None
+    if w < 16 or h < 16 or w > 1024 or h > 1024:
+        raise argparse.ArgumentTypeError(f"{value!r}: width and height must be within 16..1024")
+    return w, h
+
+
+def cmd_build(args: argparse.Namespace) -> int:
+    from talkinghead.database.build import BuildSettings, build_speaker
+
+    settings = BuildSettings(mouth_size=args.mouth_size)
+    report = build_speaker(
+        args.recordings,
+        args.output,
+        settings=settings,
+        workers=args.workers,
+        resume=args.resume,
+        progress=True,
+    )
+    print(
+        f"{report.path}: {report.utterances} utterances, {report.frames} frames in {report.seconds:.0f} s "
+        f"({report.frames_per_second:.1f} frames/s; {report.reused} utterances reused)",
+        file=sys.stderr,
+    )
+    for w in report.warnings:
+        print(f"  warning: {w}", file=sys.stderr)
+    if report.skipped:
+        print(f"skipped {len(report.skipped)} recordings:", file=sys.stderr)
+        for s in report.skipped:
+            print(f"  {s.utterance} ({s.source}): {s.reason}", file=sys.stderr)
+    return 0
+
+
+def cmd_info(args: argparse.Namespace) -> int:
+    from talkinghead.database.store import info, open_speaker
+
+    data = info(open_speaker(args.speaker))
+    if args.json:
+        print(json.dumps(data, indent=1, default=str))
+        return 0
+    print(f"{data['path']}  (format {data['format_version']})")
+    print(
+        f"  {data['utterances']} utterances, {data['frames']} frames ({data['valid_frames']} with a face), {data['fps']:g} fps"
+    )
+    print(
+        f"  mouth images {data['mouth_size'][0]}x{data['mouth_size'][1]}; expressions {data['expressions']}"
+    )
+    ev = data.get("pca_explained_variance") or []
+    if ev:
+        print(f"  PCA: {len(ev)} components, first 12 explain {100 * sum(ev[:12]):.1f} %")
+    print("  frames per phone: " + ", ".join(f"{p} {n}" for p, n in data["phones"].items()))
+    print("  frames per viseme: " + ", ".join(f"{v}: {n}" for v, n in data["visemes"].items()))
+    if data["missing_phones"]:
+        print(f"  missing phones: {' '.join(data['missing_phones'])}")
+    return 0
+
+
 # -- parser --------------------------------------------------------------------------------------
 
 
@@ -140,6 +201,23 @@ def build_parser() -> argparse.ArgumentParser:
         "--fps", type=_positive(float), help="JSON: add the phone of every video frame at this rate"
     )
     p.set_defaults(func=cmd_align)
+
+    p = sub.add_parser("build", help="analyse recordings into a speaker database")
+    p.add_argument(
+        "recordings", nargs="+", help="folders of videos (with sidecar transcripts) or .jsonl manifests"
+    )
+    p.add_argument("-o", "--output", required=True, help="speaker database folder to write")
+    p.add_argument(
+        "--workers", type=int, default=max(1, min(os.cpu_count() or 1, 4)), help="worker processes"
+    )
+    p.add_argument("--resume", action="store_true", help="reuse what an interrupted build finished")
+    p.add_argument("--mouth-size", type=_mouth_size, default=(128, 96), help="normalized mouth image WxH")
+    p.set_defaults(func=cmd_build)
+
+    p = sub.add_parser("info", help="describe a speaker database")
+    p.add_argument("speaker", help="speaker database folder")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=cmd_info)
     return parser
 
 

@@ -562,6 +562,9 @@ class SpeakerWriter:
         self.analysis = dict(analysis or {})
         self.weights = {"visual": dataclasses.asdict(VisualWeights()), **dict(weights or {})}
         self._tmp = Path(tempfile.mkdtemp(prefix=f".{self.target.name}.building-", dir=parent))
+        umask = os.umask(0)
+        os.umask(umask)
+        self._tmp.chmod(0o777 & ~umask)  # mkdtemp makes it private; the database is an ordinary folder
         self._state = "open"
         w, h = self.mouth_size
         self._codec = ZstdCodec(level=compression_level)
@@ -619,9 +622,15 @@ class SpeakerWriter:
         w, h = self.mouth_size
         return self._alpha_shared if self._alpha_shared is not None else np.full((h, w), 255, np.uint8)
 
-    def add_utterance(self, result: UtteranceResult) -> slice:
-        """Append one analysed utterance: its images, alpha and per-frame columns. Returns its rows."""
+    def add_utterance(self, result: UtteranceResult, expressions: np.ndarray | None = None) -> slice:
+        """Append one analysed utterance: its images, alpha and per-frame columns. Returns its rows.
+
+        ``expressions`` optionally labels each frame (a ``smile_after`` take is neutral while it
+        speaks and smiling after); by default every frame has the utterance's expression.
+        """
         self._check_open()
+        if expressions is not None and len(expressions) != len(result):
+            raise ValueError(f"expressions has {len(expressions)} rows, the utterance {len(result)}")
         if any(u["utterance"] == result.utterance for u in self._utts):
             raise InputError(
                 f"utterance id {result.utterance!r} ({result.source}) is used twice; ids must be unique"
@@ -671,6 +680,9 @@ class SpeakerWriter:
                     "word": result.word,
                     "valid": result.valid,
                     "pose": result.pose,
+                    "expression": np.full(n, result.expression)
+                    if expressions is None
+                    else np.asarray(expressions).astype(str),
                 },
             }
         )
@@ -773,7 +785,7 @@ class SpeakerWriter:
         self._group.attrs.update({"talkinghead": "mouths", "alpha": alpha_mode, "mouth_size": [w, h]})
 
         utt_col = np.concatenate([np.full(u["rows"][1] - u["rows"][0], u["utterance"]) for u in self._utts])
-        expr = np.concatenate([np.full(u["rows"][1] - u["rows"][0], u["expression"]) for u in self._utts])
+        expr = np.concatenate([u["columns"]["expression"] for u in self._utts])
         kind = np.concatenate([np.full(u["rows"][1] - u["rows"][0], u["kind"]) for u in self._utts])
         pose = self._column("pose")
         phone = self._column("phone")

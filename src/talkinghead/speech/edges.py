@@ -14,9 +14,9 @@ talking head, whose lips part at the smack and stay closed until the burst. Two 
    gaps of up to ``max_gap`` seconds.
 
 Measured against the GRID s1 corpus' own word alignments (which put phrase onsets at the first
-articulation noise): on the 32 dev clips the mean word boundary error went from 28.9 to 23.9 ms and
-the 95th percentile from 98.5 to 60 ms; on 30 train clips, which were not used to choose the
-settings, from 33.3 to 31.5 ms (95th percentile 70 ms both).
+articulation noise), with the aligner's CMN priming: on the 32 dev clips the mean word boundary
+error is 24.7 ms and the 95th percentile 60 ms with these rules (without them, before priming
+existed, 28.9 / 98.5 ms); on 30 train clips, not used to choose the settings, 29.9 / 70 ms.
 """
 
 from __future__ import annotations

@@ -1,0 +1,623 @@
+"""The analysis pipeline: recordings → speaker database (thesis sec. 2.2.1, 2.3.1, 3.1, 4.1).
+
+Stages (DESIGN.md "Data flow"); the per-utterance ones run in a process pool, and every stage's
+result is cached in a work folder beside the output, so an interrupted build resumes
+(``resume=True``) without analysing a finished utterance again:
+
+1. **track** (per utterance): decode the video, MediaPipe face landmarks per frame, and the timing
+   of the speech (forced alignment of the transcript, or phone recognition without one).
+2. **mask** (once): the speaker's 3D mask from the landmarks of all utterances.
+3. **normalize** (per utterance): head pose per frame (PnP/Procrustes against the mask, smoothed),
+   the normalized mouth image with its alpha, and MediaPipe's lips mapped into the view.
+4. **aam** (once): ~40 diverse training mouths chosen automatically, the iterative refinement of
+   sec. 2.3.1.
+5. **fit** (per utterance): the AAM fitted to every mouth image → sub-pixel lip landmarks.
+6. **store** (once): PCA, geometry, teeth/tongue, the phone distance matrix M (Eq. 2.2), written
+   atomically (:class:`~talkinghead.database.store.SpeakerWriter`).
+
+A recording that cannot be used is skipped with its reason, and the build goes on; the report
+lists every skip. The work folder is removed once the database is committed.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import logging
+import multiprocessing
+import os
+import shutil
+import time
+from collections import Counter
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import Future, ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from talkinghead import __version__
+from talkinghead.database import store
+from talkinghead.database.recordings import Recording, discover
+from talkinghead.errors import InputError
+from talkinghead.speech.timing import SILENCE, Segment, Timing
+
+log = logging.getLogger(__name__)
+
+WORK_SUFFIX = ".work"
+
+
+# -- values ---------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class BuildSettings:
+    """Analysis settings; they are part of every cache key, so changing one redoes what it touches."""
+
+    mouth_size: tuple[int, int] = (128, 96)
+    mouth_width: float = 60.0  # view pixels between the corners of a closed neutral mouth
+    pca_components: int = 32
+    aam_training: int = 40
+    aam_max_iter: int = 10
+    aam_candidates: int = 4000  # frames sampled (evenly) to choose the AAM training set from
+
+    def as_dict(self) -> dict[str, Any]:
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
+
+
+@dataclass(frozen=True)
+class Skip:
+    """A recording left out of the database, and why."""
+
+    utterance: str
+    source: str
+    reason: str
+
+
+@dataclass(frozen=True)
+class BuildReport:
+    path: Path
+    utterances: int
+    frames: int
+    skipped: tuple[Skip, ...]
+    warnings: tuple[str, ...]
+    seconds: float
+    stage_seconds: dict[str, float] = field(default_factory=dict)
+    reused: int = 0  # utterances whose per-utterance analysis came from the cache
+
+    @property
+    def frames_per_second(self) -> float:
+        return self.frames / self.seconds if self.seconds > 0 else 0.0
+
+
+@dataclass(frozen=True, eq=False)
+class Track:
+    """Stage 1 result of one recording."""
+
+    utterance: str
+    fps: float
+    size: tuple[int, int]  # (width, height)
+    points: np.ndarray  # (N, 478, 3) float32
+    valid: np.ndarray  # (N,) bool
+    faces: np.ndarray  # (N,) int8
+    timing: dict  # Timing.to_dict()
+    has_speech: bool
+
+
+# -- helpers --------------------------------------------------------------------------------------
+
+
+def _digest(*parts: Any) -> str:
+    return hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def frame_labels(timing: Timing, n: int, fps: float) -> tuple[np.ndarray, np.ndarray]:
+    """Phone and word at the centre of each of ``n`` video frames (silence / "" past the timing)."""
+    centres = (np.arange(n) + 0.5) / fps
+    phones = np.full(n, SILENCE, dtype=object)
+    words = np.full(n, "", dtype=object)
+    for seg_list, out in ((timing.phones, phones), (timing.words, words)):
+        if not seg_list:
+            continue
+        starts = np.array([s.start for s in seg_list])
+        ends = np.array([s.end for s in seg_list])
+        k = np.searchsorted(starts, centres, side="right") - 1
+        ok = (k >= 0) & (centres < ends[np.clip(k, 0, None)])
+        labels = np.array([s.label for s in seg_list], dtype=object)
+        out[ok] = labels[k[ok]]
+    return phones.astype(str), words.astype(str)
+
+
+def frame_expressions(expression: str, timing: Timing, n: int, fps: float) -> np.ndarray:
+    """Per-frame expression label: ``smile_after`` takes are neutral while speaking, smiling after."""
+    if expression != "smile_after":
+        return np.full(n, expression)
+    end = timing.words[-1].end if timing.words else 0.0
+    t = (np.arange(n) + 0.5) / fps
+    return np.where(t >= end, "smile", "neutral")
+
+
+# -- stage 1: track -------------------------------------------------------------------------------
+
+
+def track_recording(rec: Recording) -> Track:
+    """Landmarks of every frame and the timing of the speech of one recording (runs in a worker)."""
+    from talkinghead.speech.align import align_audio, recognize_phones
+    from talkinghead.speech.audio import load_audio
+    from talkinghead.vision.landmarks import LandmarkDetector
+    from talkinghead.vision.video import probe, read_frames
+
+    info = probe(rec.video)
+    with LandmarkDetector() as detector:
+        track = detector.track(read_frames(rec.video))
+    n = len(track)
+    if n == 0:
+        raise InputError(f"{rec.video}: no video frames could be decoded")
+    if not track.valid.any():
+        raise InputError(f"{rec.video}: no face found in any of its {n} frames")
+    duration = n / info.fps
+    has_audio = rec.audio is not None or info.has_audio
+    if not has_audio:
+        timing = Timing(duration, (), (Segment(SILENCE, 0.0, duration),))
+    else:
+        audio = load_audio(rec.audio or rec.video)
+        name = Path(rec.audio or rec.video).name
+        timing = recognize_phones(audio, name) if rec.text is None else align_audio(audio, rec.text, name)
+    return Track(
+        utterance=rec.id,
+        fps=float(info.fps),
+        size=(info.width, info.height),
+        points=track.points.astype(np.float32),
+        valid=track.valid,
+        faces=track.faces,
+        timing=timing.to_dict(),
+        has_speech=has_audio,
+    )
+
+
+def _save_track(path: Path, t: Track) -> None:
+    from talkinghead.files import atomic_path
+
+    meta = {
+        "utterance": t.utterance,
+        "fps": t.fps,
+        "size": list(t.size),
+        "timing": t.timing,
+        "has_speech": t.has_speech,
+    }
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        np.savez_compressed(f, meta=np.array(json.dumps(meta)), points=t.points, valid=t.valid, faces=t.faces)
+
+
+def _load_track(path: Path) -> Track | None:
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            meta = json.loads(str(z["meta"]))
+            return Track(
+                utterance=meta["utterance"],
+                fps=meta["fps"],
+                size=tuple(meta["size"]),
+                points=z["points"],
+                valid=z["valid"],
+                faces=z["faces"],
+                timing=meta["timing"],
+                has_speech=meta["has_speech"],
+            )
+    except (OSError, ValueError, KeyError, EOFError):
+        return None  # damaged cache: analyse again
+
+
+# -- stage 3: normalize ---------------------------------------------------------------------------
+
+
+def normalize_recording(
+    rec: Recording, t: Track, mask: Any, settings: BuildSettings
+) -> store.UtteranceResult:
+    """Pose per frame, normalized mouth images and MediaPipe's lips in the view (runs in a worker)."""
+    from talkinghead.vision.aam import lips_from_mediapipe
+    from talkinghead.vision.landmarks import LIPS_INNER, LIPS_OUTER, FaceTrack
+    from talkinghead.vision.normalize import Normalizer, ViewSpec
+    from talkinghead.vision.pose import estimate_poses
+    from talkinghead.vision.video import read_frames
+
+    w, h = settings.mouth_size
+    normalizer = Normalizer(mask, ViewSpec(width=w, height=h, mouth_width=settings.mouth_width))
+    track = FaceTrack(points=t.points, valid=t.valid, faces=t.faces)
+    poses = estimate_poses(track, mask, t.size)
+    n = len(track)
+    mouths = np.zeros((n, h, w, 3), np.uint8)
+    alpha = np.zeros((n, h, w), np.uint8)
+    lips = np.full((n, 20, 2), np.nan, np.float32)
+    valid = poses.valid & t.valid
+    for i, frame in enumerate(read_frames(rec.video)):
+        if i >= n:
+            break
+        if not valid[i]:
+            continue
+        pose = poses[i]
+        rgb, a = normalizer.normalize(frame, pose)
+        mouths[i] = rgb
+        alpha[i] = np.clip(a * 255.0 + 0.5, 0, 255).astype(np.uint8)
+        outer = normalizer.to_view(t.points[i, LIPS_OUTER], pose)
+        inner = normalizer.to_view(t.points[i, LIPS_INNER], pose)
+        lips[i] = lips_from_mediapipe(outer, inner)
+    timing = Timing.from_dict(t.timing)
+    phones, words = frame_labels(timing, n, t.fps)
+    return store.UtteranceResult(
+        utterance=rec.id,
+        source=str(rec.video),
+        expression=rec.expression,
+        kind=rec.kind if t.has_speech else "conversation",
+        fps=t.fps,
+        time=np.arange(n) / t.fps,
+        phone=phones,
+        word=words,
+        valid=valid,
+        pose=poses.vector,
+        landmarks=lips,
+        mouths=mouths,
+        alpha=alpha,
+        timing=t.timing,
+    )
+
+
+# -- stage 5: fit ---------------------------------------------------------------------------------
+
+
+def fit_recording(path: Path, aam_path: Path) -> np.ndarray:
+    """AAM lip landmarks (N, 20, 2) of every valid frame of a cached utterance (runs in a worker)."""
+    from talkinghead.vision.aam import AAM, fit_many
+
+    result = store.read_utterance(path)
+    model = AAM.load(aam_path)
+    out = np.full((len(result), 20, 2), np.nan, np.float32)
+    ok = result.valid & np.isfinite(result.landmarks).all(axis=(1, 2))
+    if ok.any():
+        fit = fit_many(model, result.mouths[ok], result.landmarks[ok])
+        out[ok] = fit.landmarks
+    return out
+
+
+# -- the pool -------------------------------------------------------------------------------------
+
+
+def _pool(workers: int) -> ProcessPoolExecutor | None:
+    """A process pool of ``workers`` (None for in-process work when ``workers`` <= 1)."""
+    if workers <= 1:
+        return None
+    # spawn: MediaPipe and onnxruntime hold threads that do not survive fork
+    return ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
+
+
+def _run(
+    pool: ProcessPoolExecutor | None, fn: Callable[..., Any], jobs: list[tuple[Any, ...]]
+) -> Iterator[tuple[int, Any]]:
+    """(job index, result or exception) as jobs finish; in-process when there is no pool."""
+    if pool is None:
+        for i, args in enumerate(jobs):
+            try:
+                yield i, fn(*args)
+            except (InputError, OSError, ValueError) as exc:
+                yield i, exc
+        return
+    futures: dict[Future, int] = {pool.submit(fn, *args): i for i, args in enumerate(jobs)}
+    from concurrent.futures import as_completed
+
+    for fut in as_completed(futures):
+        try:
+            yield futures[fut], fut.result()
+        except (InputError, OSError, ValueError) as exc:
+            yield futures[fut], exc
+
+
+class _Progress:
+    """A tqdm bar over utterances with a frame count, or nothing when disabled."""
+
+    def __init__(self, enabled: bool, total: int, desc: str):
+        self.bar = None
+        if enabled:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, desc=desc, unit="utt", dynamic_ncols=True, leave=True)
+        self.frames = 0
+
+    def update(self, frames: int) -> None:
+        self.frames += frames
+        if self.bar is not None:
+            self.bar.set_postfix(frames=self.frames)
+            self.bar.update(1)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+# -- the build ------------------------------------------------------------------------------------
+
+
+def build_speaker(
+    inputs: Iterable[str | os.PathLike],
+    out: str | os.PathLike,
+    *,
+    settings: BuildSettings | None = None,
+    workers: int = 2,
+    resume: bool = False,
+    progress: bool = True,
+) -> BuildReport:
+    """Analyse ``inputs`` (folders, manifests, videos) into the speaker database ``out``."""
+    settings = settings or BuildSettings()
+    t_start = time.perf_counter()
+    out = Path(out).absolute()
+    recordings = discover(list(inputs))
+    if not out.parent.is_dir():
+        raise InputError(f"{out}: the folder {out.parent} does not exist; create it first")
+    if out.exists() and (
+        not out.is_dir() or (any(out.iterdir()) and not (out / store.SPEAKER_JSON).is_file())
+    ):
+        raise InputError(f"{out}: exists and is not a speaker database; choose another output folder")
+    work = out.parent / f".{out.name}{WORK_SUFFIX}"
+    if work.exists() and not resume:
+        shutil.rmtree(work)
+    for sub in ("tracks", "utterances", "lips"):
+        (work / sub).mkdir(parents=True, exist_ok=True)
+    sdict = settings.as_dict()
+    skipped: list[Skip] = []
+    warnings: list[str] = []
+    stage_seconds: dict[str, float] = {}
+    by_id = {r.id: r for r in recordings}
+    reused = 0
+
+    with _pool(workers) or contextlib.nullcontext() as pool:
+        # stage 1: track
+        t0 = time.perf_counter()
+        tracks: dict[str, Track] = {}
+        todo: list[Recording] = []
+        for r in recordings:
+            cached = _load_track(work / "tracks" / f"{r.key()}.npz") if resume else None
+            if cached is not None:
+                tracks[r.id] = cached
+            else:
+                todo.append(r)
+        reused = len(tracks)
+        bar = _Progress(progress, len(recordings), "track")
+        for t in tracks.values():
+            bar.update(len(t.valid))
+        for i, res in _run(pool, track_recording, [(r,) for r in todo]):
+            r = todo[i]
+            if isinstance(res, Exception):
+                skipped.append(Skip(r.id, str(r.video), str(res)))
+                bar.update(0)
+                continue
+            _save_track(work / "tracks" / f"{r.key()}.npz", res)
+            tracks[r.id] = res
+            bar.update(len(res.valid))
+        bar.close()
+        stage_seconds["track"] = time.perf_counter() - t0
+
+        # one frame rate: the most common one among recordings with speech
+        if not tracks:
+            raise InputError(
+                f"no usable recordings in {', '.join(map(str, inputs))}: " + _skips_text(skipped)
+            )
+        rates = Counter(round(t.fps, 3) for t in tracks.values() if t.has_speech) or Counter(
+            round(t.fps, 3) for t in tracks.values()
+        )
+        fps = rates.most_common(1)[0][0]
+        for uid in sorted(tracks):
+            t = tracks[uid]
+            if abs(t.fps - fps) > 1e-3:
+                skipped.append(
+                    Skip(
+                        uid,
+                        str(by_id[uid].video),
+                        f"recorded at {t.fps:g} fps, the database is {fps:g} fps (mixed frame rates); convert it",
+                    )
+                )
+                del tracks[uid]
+            elif (t.faces > 1).any():
+                warnings.append(
+                    f"{uid}: two faces in {int((t.faces > 1).sum())} frames; the tracked face is used"
+                )
+            if uid in tracks and not t.valid.all():
+                warnings.append(
+                    f"{uid}: no face in {int((~t.valid).sum())} of {len(t.valid)} frames (marked invalid)"
+                )
+
+        # stage 2: mask
+        t0 = time.perf_counter()
+        from talkinghead.vision.landmarks import FaceTrack
+        from talkinghead.vision.pose import build_mask
+
+        order = sorted(tracks)
+        mask = build_mask(
+            [FaceTrack(points=tracks[u].points, valid=tracks[u].valid, faces=tracks[u].faces) for u in order]
+        )
+        mask_digest = _digest(np.asarray(mask.points).round(3).tolist())
+        stage_seconds["mask"] = time.perf_counter() - t0
+
+        # stage 3: normalize
+        t0 = time.perf_counter()
+        norm_settings = {**sdict, "mask": mask_digest}
+        utt_paths: dict[str, Path] = {}
+        todo3 = []
+        for uid in order:
+            r = by_id[uid]
+            p = store.cache_path(work / "utterances", r.video, {**norm_settings, "key": r.key()})
+            if resume and p.is_file():
+                utt_paths[uid] = p
+            else:
+                todo3.append(uid)
+        bar = _Progress(progress, len(order), "normalize")
+        for uid in utt_paths:
+            bar.update(len(tracks[uid].valid))
+        jobs = [(by_id[u], tracks[u], mask, settings) for u in todo3]
+        for i, res in _run(pool, normalize_recording, jobs):
+            uid = todo3[i]
+            if isinstance(res, Exception):
+                skipped.append(Skip(uid, str(by_id[uid].video), str(res)))
+            else:
+                utt_paths[uid] = store.save_utterance(
+                    work / "utterances", res, {**norm_settings, "key": by_id[uid].key()}
+                )
+            bar.update(len(tracks[uid].valid))
+        bar.close()
+        order = [u for u in order if u in utt_paths]
+        stage_seconds["normalize"] = time.perf_counter() - t0
+
+        # stage 4: AAM training set and refinement
+        t0 = time.perf_counter()
+        aam_path, refinement_info = _train_aam(order, utt_paths, settings, work, mask_digest)
+        stage_seconds["aam"] = time.perf_counter() - t0
+
+        # stage 5: fit every mouth
+        t0 = time.perf_counter()
+        aam_digest = _digest(mask_digest, sdict, Path(aam_path).stat().st_size)
+        lips: dict[str, np.ndarray] = {}
+        todo5 = []
+        for uid in order:
+            p = work / "lips" / f"{utt_paths[uid].stem}-{aam_digest}.npy"
+            if resume and p.is_file():
+                lips[uid] = np.load(p)
+            else:
+                todo5.append(uid)
+        bar = _Progress(progress, len(order), "fit")
+        for uid in lips:
+            bar.update(len(lips[uid]))
+        for i, res in _run(pool, fit_recording, [(utt_paths[u], aam_path) for u in todo5]):
+            uid = todo5[i]
+            if isinstance(res, Exception):
+                skipped.append(Skip(uid, str(by_id[uid].video), f"AAM fit failed: {res}"))
+            else:
+                np.save(work / "lips" / f"{utt_paths[uid].stem}-{aam_digest}.npy", res)
+                lips[uid] = res
+            bar.update(len(res) if not isinstance(res, Exception) else 0)
+        bar.close()
+        order = [u for u in order if u in lips]
+        stage_seconds["fit"] = time.perf_counter() - t0
+
+    # stage 6: store
+    t0 = time.perf_counter()
+    frames = _write(out, order, utt_paths, lips, mask, aam_path, settings, fps, refinement_info, progress)
+    stage_seconds["store"] = time.perf_counter() - t0
+    shutil.rmtree(work, ignore_errors=True)
+    return BuildReport(
+        path=out,
+        utterances=len(order),
+        frames=frames,
+        skipped=tuple(skipped),
+        warnings=tuple(warnings),
+        seconds=time.perf_counter() - t_start,
+        stage_seconds={k: round(v, 2) for k, v in stage_seconds.items()},
+        reused=reused,
+    )
+
+
+def _skips_text(skipped: list[Skip]) -> str:
+    return "; ".join(f"{s.utterance}: {s.reason}" for s in skipped[:5]) or "nothing found"
+
+
+def _train_aam(
+    order: list[str], utt_paths: dict[str, Path], settings: BuildSettings, work: Path, mask_digest: str
+) -> tuple[Path, dict[str, Any]]:
+    """Choose the training mouths from an even sample of all valid frames and refine the AAM."""
+    from talkinghead.vision.aam import refine, select_training_images, selection_features
+
+    aam_path = work / f"aam-{_digest(mask_digest, settings.as_dict(), order)}.npz"
+    info_path = aam_path.with_suffix(".json")
+    if aam_path.is_file() and info_path.is_file():
+        return aam_path, json.loads(info_path.read_text())
+    counts = []
+    for uid in order:
+        with np.load(utt_paths[uid], allow_pickle=False) as z:
+            v = z["valid"] & np.isfinite(z["landmarks"]).all(axis=(1, 2))
+            counts.append(np.flatnonzero(v))
+    total = sum(len(c) for c in counts)
+    if total < 3:
+        raise InputError("too few frames with a face to train the lip model (AAM); check the recordings")
+    step = max(1, total // settings.aam_candidates)
+    images, shapes = [], []
+    k = 0
+    for uid, idx in zip(order, counts, strict=True):
+        take = [i for j, i in enumerate(idx) if (k + j) % step == 0]
+        k += len(idx)
+        if take:
+            with np.load(utt_paths[uid], allow_pickle=False) as z:
+                images.append(z["mouths"][take])
+                shapes.append(z["landmarks"][take])
+    images_a = np.concatenate(images)
+    shapes_a = np.concatenate(shapes)
+    chosen = select_training_images(selection_features(images_a, shapes_a), k=settings.aam_training)
+    ref = refine(images_a[chosen], shapes_a[chosen], max_iter=settings.aam_max_iter)
+    ref.model.save(aam_path)
+    info = {
+        "training_images": len(chosen),
+        "iterations": len(ref.corrections),
+        "converged": bool(ref.converged),
+        "corrections": np.asarray(ref.corrections).round(4).tolist(),
+    }
+    info_path.write_text(json.dumps(info))
+    return aam_path, info
+
+
+def lip_layout():
+    """The AAM's 20-point scheme (vision.aam) as chains for the feature functions: outer contour
+    0 (left corner) → 1–5 (lower) → 6 (right corner) → 7–11 (upper); inner 12 → 13–15 → 16 → 17–19."""
+    from talkinghead.vision.features import LipLayout
+
+    return LipLayout(
+        outer_upper=np.array([0, 11, 10, 9, 8, 7, 6]),
+        outer_lower=np.array([0, 1, 2, 3, 4, 5, 6]),
+        inner_upper=np.array([12, 19, 18, 17, 16]),
+        inner_lower=np.array([12, 13, 14, 15, 16]),
+        corners=np.array([0, 6]),
+    )
+
+
+def _write(
+    out: Path,
+    order: list[str],
+    utt_paths: dict[str, Path],
+    lips: dict[str, np.ndarray],
+    mask: Any,
+    aam_path: Path,
+    settings: BuildSettings,
+    fps: float,
+    refinement_info: dict[str, Any],
+    progress: bool,
+) -> int:
+    """Stage 6: features over the whole database, written atomically."""
+    from dataclasses import replace
+
+    from talkinghead.vision.features import fit_mouth_pca, lip_geometry, teeth_tongue
+
+    analysis = {"talkinghead_version": __version__, "settings": settings.as_dict(), "aam": refinement_info}
+    layout = lip_layout()
+    with store.SpeakerWriter(out, fps=fps, mouth_size=settings.mouth_size, analysis=analysis) as writer:
+        bar = _Progress(progress, len(order), "store")
+        all_lips = []
+        for uid in order:
+            res = store.read_utterance(utt_paths[uid])
+            expr = frame_expressions(res.expression, res.timing_value(), len(res), res.fps)
+            lm = lips[uid]
+            valid = res.valid & np.isfinite(lm).all(axis=(1, 2))
+            lm = np.nan_to_num(lm)
+            writer.add_utterance(replace(res, valid=valid, landmarks=lm), expressions=expr)
+            all_lips.append(lm)
+            bar.update(len(res))
+        bar.close()
+        landmarks = np.concatenate(all_lips)
+        pca = fit_mouth_pca(writer.images, writer.alpha, n_components=settings.pca_components)
+        coeffs = pca.transform(writer.images, writer.alpha)
+        geometry = lip_geometry(landmarks, layout)
+        visibility = teeth_tongue(
+            writer.images, landmarks, layout, alphas=writer.alpha, inner_height=geometry.inner_height
+        )
+        writer.set_pca(pca)
+        writer.set_features(pca=coeffs, geometry=geometry, visibility=visibility, landmarks=landmarks)
+        with np.load(aam_path, allow_pickle=False) as z:
+            writer.add_model("aam", {k: z[k] for k in z.files})
+        writer.add_model("mask3d", {"points": np.asarray(mask.points), "rigid": np.asarray(mask.rigid)})
+        writer.commit()
+        return len(landmarks)

@@ -1,0 +1,161 @@
+"""The analysis pipeline end to end on small slices of real recordings (GRID s1, VidTIMIT, HDTF)."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from media import read_audio, read_video_frames, write_video
+from talkinghead.database.build import BuildSettings, build_speaker
+from talkinghead.database.store import open_speaker
+
+GRID_CLIPS = ["bbaf2n", "bbaf5a", "bbal8p"]
+SMALL = BuildSettings(aam_training=20, aam_max_iter=4, pca_components=16)
+
+
+def grid_folder(tmp_path: Path, grid_train: Path, names=GRID_CLIPS) -> Path:
+    d = tmp_path / "rec"
+    d.mkdir(exist_ok=True)
+    for n in names:
+        for suffix in (".mpg", ".align"):
+            (d / f"{n}{suffix}").symlink_to(grid_train / f"{n}{suffix}")
+    return d
+
+
+@pytest.fixture
+def grid_train():
+    from conftest import data_path
+
+    return data_path("grid_s1", "train")
+
+
+def test_build_grid_slice_and_info(tmp_path, grid_train):
+    rec = grid_folder(tmp_path, grid_train)
+    report = build_speaker([rec], tmp_path / "spk", settings=SMALL, workers=1, progress=False)
+    assert report.utterances == 3 and not report.skipped
+    spk = open_speaker(tmp_path / "spk")
+    f = spk.frames
+    assert len(f) == report.frames == 225
+    assert f.valid.all()
+    images, _ = spk.mouths(slice(0, 5))
+    assert images.shape == (5, 96, 128, 3)
+    # closures: every frame labelled b/p/m in the middle of its segment is (nearly) closed
+    mid = [
+        i
+        for i in range(1, len(f) - 1)
+        if f.phone[i] in ("b", "p", "m") and f.phone[i - 1] == f.phone[i + 1] == f.phone[i]
+    ]
+    assert mid and np.mean(f.inner_height[mid] < 1.5) >= 0.8
+    # open vowels are open
+    opened = [i for i in range(len(f)) if f.phone[i] in ("aa", "ae", "ay", "aw")]
+    assert opened and np.median(f.inner_height[opened]) > 3
+    out = subprocess.run(
+        [sys.executable, "-m", "talkinghead.cli", "info", str(tmp_path / "spk"), "--json"],
+        capture_output=True, text=True, check=True,
+    )  # fmt: skip
+    data = json.loads(out.stdout)
+    assert data["frames"] == 225 and data["utterances"] == 3 and data["fps"] == 25
+    assert data["mouth_size"] == [128, 96]
+    assert sum(data["phones"].values()) == 225
+    assert "pca_explained_variance" in data
+
+
+def test_bad_recordings_are_skipped_with_reasons(tmp_path, grid_train, hdtf):
+    rec = grid_folder(tmp_path, grid_train, names=GRID_CLIPS[:2])
+    src = grid_train / "bbaf2n.mpg"
+    frames = list(read_video_frames(src, limit=50))
+    audio = read_audio(src)
+    # no face: the frames blanked
+    write_video(rec / "noface.mp4", [np.full_like(f, 128) for f in frames], audio=audio)
+    (rec / "noface.txt").write_text("bin blue at f two now")
+    # a transcript that does not match the audio
+    write_video(rec / "mismatch.mp4", frames, audio=audio)
+    (rec / "mismatch.txt").write_text(" ".join(["extraordinary"] * 30))
+    # corrupt media
+    (rec / "corrupt.mp4").write_bytes(b"\x00\x00\x00\x18ftypmp42" + os.urandom(4000))
+    # two faces side by side
+    write_video(rec / "twofaces.mp4", [np.hstack([f, f]) for f in frames], audio=audio)
+    (rec / "twofaces.txt").write_text("bin blue at f two now")
+    # another frame rate (HDTF is 30 fps)
+    (rec / "Obama_clip1.mp4").symlink_to(hdtf / "Obama_clip1.mp4")
+    (rec / "Obama_clip1.wav").symlink_to(hdtf / "Obama_clip1.wav")
+    report = build_speaker([rec], tmp_path / "spk", settings=SMALL, workers=2, progress=False)
+    reasons = {s.utterance: s.reason for s in report.skipped}
+    assert set(reasons) == {"noface", "mismatch", "corrupt", "Obama_clip1"}, reasons
+    assert "no face" in reasons["noface"]
+    assert "does not match" in reasons["mismatch"] or "too short" in reasons["mismatch"]
+    assert "corrupt.mp4" in reasons["corrupt"]
+    assert "frame rate" in reasons["Obama_clip1"]
+    assert any("twofaces" in w and "two faces" in w for w in report.warnings)
+    assert report.utterances == 3  # two GRID clips and the two-face clip
+    assert open_speaker(tmp_path / "spk").frames.valid.sum() > 0
+
+
+def _tables_equal(a: Path, b: Path) -> None:
+    fa, fb = open_speaker(a), open_speaker(b)
+    assert fa.table.equals(fb.table)
+    ia, _ = fa.mouths(slice(None))
+    ib, _ = fb.mouths(slice(None))
+    assert np.array_equal(ia, ib)
+
+
+def test_killed_build_resumes_to_the_same_database(tmp_path, grid_train):
+    rec = grid_folder(tmp_path, grid_train)
+    one_go = tmp_path / "one"
+    build_speaker([rec], one_go, settings=SMALL, workers=1, progress=False)
+    target = tmp_path / "two"
+    code = (
+        "import sys; from talkinghead.database.build import build_speaker, BuildSettings;"
+        f"build_speaker([{str(rec)!r}], {str(target)!r}, settings=BuildSettings(aam_training=20, aam_max_iter=4,"
+        " pca_components=16), workers=1, progress=False)"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", code])
+    work = tmp_path / ".two.work"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and len(list((work / "tracks").glob("*.npz"))) < 2:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    finished = {p.name: p.stat().st_mtime_ns for p in (work / "tracks").glob("*.npz")}
+    assert len(finished) >= 2 and not target.exists()
+    report = build_speaker([rec], target, settings=SMALL, workers=1, resume=True, progress=False)
+    assert report.reused >= len(finished)
+    _tables_equal(one_go, target)
+    assert not work.exists()
+
+
+def test_resume_after_a_finished_stage_redoes_nothing(tmp_path, grid_train, monkeypatch):
+    """With the track stage finished, a resumed build never runs the tracker again."""
+    rec = grid_folder(tmp_path, grid_train, names=GRID_CLIPS[:2])
+    import talkinghead.database.build as build
+
+    calls = []
+    real = build.track_recording
+
+    def counting(r):
+        calls.append(r.id)
+        return real(r)
+
+    monkeypatch.setattr(build, "track_recording", counting)
+
+    def boom(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(build, "_train_aam", boom)
+    with pytest.raises(KeyboardInterrupt):
+        build_speaker([rec], tmp_path / "spk", settings=SMALL, workers=1, progress=False)
+    assert sorted(calls) == sorted(GRID_CLIPS[:2])
+    monkeypatch.undo()
+    monkeypatch.setattr(build, "track_recording", counting)
+    build_speaker([rec], tmp_path / "spk", settings=SMALL, workers=1, resume=True, progress=False)
+    assert len(calls) == 2
+    shutil.rmtree(tmp_path / "spk")
