@@ -6,7 +6,7 @@ poses are estimated, and frame landmarks are mapped into normalized-view coordin
 view position, so their spread is the error:
 
 * ``rigid_std_px``: per-clip spread (std, view pixels) of the nose base (the rigid point of the lower
-  face) and of the other rigid lower-face points (nostrils, lower nose tip), per axis and radial
+  face) and of the other rigid lower-face points (the alar bases of the nostrils), per axis and radial
   (``r`` = sqrt(std_x² + std_y²)), the RMS over clips; ``pooled`` = the spread over all clips at once.
 * ``mouth_corners_closed``: the same for the mouth corners in frames with closed lips (inner-lip gap
   < 1 % of the eye-corner distance), and their distance in the view (the view's scale:
@@ -50,12 +50,8 @@ from talkinghead.vision.normalize import Normalizer, ViewSpec
 from talkinghead.vision.pose import Poses, build_mask, closed_mouth, estimate_poses
 from talkinghead.vision.video import probe, read_frames
 
-RIGID_LOWER = {
-    "nose_base": NOSE_BASE,
-    "nostril_left": int(NOSTRILS[0]),
-    "nostril_right": int(NOSTRILS[1]),
-    "nose_tip_low": 4,
-}
+RIGID_LOWER = {"nose_base": NOSE_BASE, "nostril_left": int(NOSTRILS[0]), "nostril_right": int(NOSTRILS[1])}
+"""Rigid points of the lower face: the base of the columella and the alar bases."""
 
 
 def view_points(nz: Normalizer, track: FaceTrack, poses: Poses, idx: np.ndarray) -> np.ndarray:

@@ -283,12 +283,25 @@ def fit_recording(path: Path, aam_path: Path) -> np.ndarray:
 # -- the pool -------------------------------------------------------------------------------------
 
 
+def _worker_init() -> None:
+    """One thread per worker for BLAS and OpenCV: the pool already uses every core, and nested
+    threads only contend (the AAM fit runs 2.5× slower with multi-threaded BLAS on 2 busy cores)."""
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(1)
+    import cv2
+
+    cv2.setNumThreads(1)
+
+
 def _pool(workers: int) -> ProcessPoolExecutor | None:
     """A process pool of ``workers`` (None for in-process work when ``workers`` <= 1)."""
     if workers <= 1:
         return None
     # spawn: MediaPipe and onnxruntime hold threads that do not survive fork
-    return ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
+    return ProcessPoolExecutor(
+        max_workers=workers, mp_context=multiprocessing.get_context("spawn"), initializer=_worker_init
+    )
 
 
 def _run(

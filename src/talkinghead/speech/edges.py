@@ -104,7 +104,9 @@ def refine_edges(timing: Timing, audio: Audio, settings: EdgeSettings | None = N
     s = settings or EdgeSettings()
     phones = list(timing.phones)
     moves: dict[float, float] = {}  # old edge time -> new edge time
-    # rule 1: phrase-initial stop closures
+    # rule 1: phrase-initial stop closures (also at the very start, where the pause is implicit)
+    if phones and phones[0].label in STOPS:
+        phones.insert(0, Segment(SILENCE, phones[0].start, phones[0].start))
     for i in range(1, len(phones)):
         prev, ph = phones[i - 1], phones[i]
         if prev.label == SILENCE and ph.label in STOPS and ph.duration > s.max_stop_closure:

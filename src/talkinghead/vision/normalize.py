@@ -101,7 +101,8 @@ def _fill_holes(depth: np.ndarray) -> np.ndarray:
 class _Precomputed:
     surface: np.ndarray  # (h·w, 3) float32 mask points behind the view pixels
     normals: np.ndarray  # (h·w, 3) float32 outward unit normals (towards the camera when frontal)
-    depth: np.ndarray  # (h, w) float32 z of the surface
+    depth: np.ndarray  # (h + 2m, w + 2m) float32 z of the surface, view pixel (u, v) at (v + m, u + m)
+    margin: int  # m
     base_alpha: np.ndarray  # (h, w) float32 lower-face region with a soft edge
     support: np.ndarray  # (M, 3) float32 surface points where base_alpha > 0 (for frame ROIs)
     scale: float  # view pixels per mask unit
@@ -132,10 +133,14 @@ class Normalizer:
         # pixel centres at integer coordinates (cv2.remap's convention)
         origin = np.array([(w - 1) / 2.0 - scale * mouth_x, (h - 1) / 2.0 - scale * span_y])
         mesh = pts[:468]
-        uv = mesh[:, :2] * scale + origin
-        raw = _rasterize_depth(uv, mesh[:, 2], mesh_triangles(), w, h)
-        covered = binary_fill_holes(np.isfinite(raw))  # the mesh has no triangles across the lips
-        depth = _fill_holes(raw)
+        # the depth map extends beyond the view by `margin` on every side, so that rays of frame
+        # points outside the view (the nose, landmarks passed to to_view) still meet the surface
+        margin = max(w, h) // 2
+        uv = mesh[:, :2] * scale + origin + margin
+        raw = _rasterize_depth(uv, mesh[:, 2], mesh_triangles(), w + 2 * margin, h + 2 * margin)
+        covered = binary_fill_holes(np.isfinite(raw))[margin : margin + h, margin : margin + w]
+        depth_ext = _fill_holes(raw)  # the mesh has no triangles across the lips: filled
+        depth = depth_ext[margin : margin + h, margin : margin + w]
         gx, gy = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
         surface = np.stack([(gx - origin[0]) / scale, (gy - origin[1]) / scale, depth], axis=-1)
         dzdy, dzdx = np.gradient(depth * scale)  # z per view pixel → slope per mask unit
@@ -158,7 +163,8 @@ class Normalizer:
         return _Precomputed(
             surface=np.ascontiguousarray(flat, np.float32),
             normals=np.ascontiguousarray(normals.reshape(-1, 3), np.float32),
-            depth=depth.astype(np.float32),
+            depth=depth_ext.astype(np.float32),
+            margin=margin,
             base_alpha=base_alpha,
             support=np.ascontiguousarray(flat[base_alpha.ravel() > 0], np.float32),
             scale=float(scale),
@@ -206,7 +212,7 @@ class Normalizer:
     def _depth_at(self, uv: np.ndarray) -> np.ndarray:
         """Bilinear depth (mask z) at view pixels ``uv`` (…, 2)."""
         shape = uv.shape[:-1]
-        flat = np.ascontiguousarray(uv.reshape(-1, 2), np.float32)
+        flat = np.ascontiguousarray(uv.reshape(-1, 2) + self._pre.margin, np.float32)
         n = len(flat)
         cols = 4096  # cv2.remap maps must stay below 32767 in each dimension
         rows = -(-n // cols)
