@@ -114,6 +114,21 @@ def grid_mouth_database(
     return np.concatenate(images), np.concatenate(lips), np.concatenate(clip_of)
 
 
+def speaker_mouth_database(speaker: Path, limit: int = 6000, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The normalized mouths of a built speaker database with MediaPipe's lips in the view (the build
+    keeps them as ``models/lips_mediapipe``): the real material of the study. At most ``limit``
+    valid frames, drawn evenly."""
+    from talkinghead.database.store import open_speaker
+
+    spk = open_speaker(speaker)
+    init = spk.model("lips_mediapipe")["landmarks"]
+    rows = np.flatnonzero(spk.frames.valid & np.isfinite(init).all(axis=(1, 2)))
+    rows = rows[:: max(1, len(rows) // limit)]
+    images, _ = spk.mouths(rows)
+    codes = np.unique(spk.frames.utterance[rows], return_inverse=True)[1]
+    return np.asarray(images), init[rows].astype(float), codes
+
+
 def _stats(res: aam.Refinement) -> dict[str, object]:
     return {
         "iterations": len(res.corrections),
@@ -187,6 +202,7 @@ def main() -> None:
     ap.add_argument(
         "--data", type=Path, default=Path(__file__).resolve().parents[2] / "shared/data/grid_s1/train"
     )
+    ap.add_argument("--speaker", type=Path, default=None, help="use this built speaker database instead")
     ap.add_argument("--clips", type=int, default=40, help="videos in the stand-in database")
     ap.add_argument("--every", type=int, default=1, help="keep every n-th frame")
     ap.add_argument("--seed", type=int, default=0, help="clip choice and test-image draw")
@@ -195,7 +211,10 @@ def main() -> None:
     args = ap.parse_args()
 
     t0 = time.perf_counter()
-    images, landmarks, clip_of = grid_mouth_database(args.data, args.clips, args.every, args.seed)
+    if args.speaker is not None:
+        images, landmarks, clip_of = speaker_mouth_database(args.speaker, seed=args.seed)
+    else:
+        images, landmarks, clip_of = grid_mouth_database(args.data, args.clips, args.every, args.seed)
     t_load = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -212,7 +231,7 @@ def main() -> None:
     m = res.refinement.model
     report = {
         "figure": "thesis sec. 2.3.1: AAM accuracy study (Fig. 2.10, 1.15 / 0.44 / 0.17 px in the thesis)",
-        "data": str(args.data),
+        "data": str(args.speaker or args.data),
         "database": {
             "images": len(images),
             "clips": int(clip_of.max() + 1),

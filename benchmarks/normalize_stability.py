@@ -15,9 +15,12 @@ view position, so their spread is the error:
   nose (nostrils, nose base) in a taller view of the same scale, i.e. visible jitter of the
   normalization. Unlike the landmark spreads it does not reward poses that follow the landmarks'
   own noise.
-* ``by_yaw``: per |yaw| range, the RMS distance of the nose base (all frames) and of the mouth
-  corners (closed lips) from their frontal median, and the image jitter (what matters on head-turn
-  clips such as VidTIMIT ``head*.mp4``; pooled over clips, so it includes any clip-to-clip offset).
+* ``by_yaw``, ``by_pitch``: per |yaw| (|pitch|) range, the RMS distance of the nose base (all
+  frames) and of the mouth corners (closed lips) from their frontal median, and the image jitter
+  (what matters on head-turn clips such as VidTIMIT ``head*.mp4``; pooled over clips, so it includes
+  any clip-to-clip offset). A landmark hidden at that pose (the nose base behind the nose tip when
+  the head bows, the far mouth corner behind the cheek beyond ~45° of yaw) maps to what the view
+  shows at its pixel, so these ranges mix occlusion with normalization error.
 * ``ms_per_frame``: decode, landmarks, pose (whole track incl. smoothing, per frame), normalize.
 
     .venv/bin/python benchmarks/normalize_stability.py [--data DIR] [--clips N] [--glob PATTERN]
@@ -167,6 +170,7 @@ def main() -> None:
     patch = nose_patch(diag)
     jitter: list[np.ndarray] = []
     pair_yaw: list[np.ndarray] = []
+    pair_pitch_list: list[np.ndarray] = []
     for f, ps in zip(files, poses, strict=True):
         images, kept = [], []
         for i, frame in enumerate(read_frames(f)):
@@ -185,6 +189,8 @@ def main() -> None:
         yaw = np.abs(ps.rotation[k, 1])
         jitter.append(np.array(patch_jitter(images, patch))[consecutive])
         pair_yaw.append(np.rad2deg(np.maximum(yaw[1:], yaw[:-1]))[consecutive])
+        pitch = np.abs(ps.rotation[k, 0])
+        pair_pitch_list.append(np.rad2deg(np.maximum(pitch[1:], pitch[:-1]))[consecutive])
     jit = np.concatenate(jitter) if jitter else np.zeros(0)
     jit_yaw = np.concatenate(pair_yaw) if pair_yaw else np.zeros(0)
 
@@ -201,7 +207,7 @@ def main() -> None:
     valid_all = np.concatenate([ps.valid for ps in poses])
     rot = np.rad2deg(np.concatenate([ps.rotation for ps in poses]))
     nose_all = np.concatenate([v[:, 0] for v in rigid_view])
-    frontal = valid_all & (np.abs(rot[:, 1]) < 10)
+    frontal = valid_all & (np.abs(rot[:, 1]) < 10) & (np.abs(rot[:, 0]) < 10)
     nose_ref = np.nanmedian(nose_all[frontal], axis=0) if frontal.any() else np.nanmedian(nose_all, axis=0)
     closed_yaw = np.concatenate(
         [
@@ -209,23 +215,36 @@ def main() -> None:
             for tr, ps in zip(tracks, poses, strict=True)
         ]
     )
+    closed_pitch = np.concatenate(
+        [
+            np.rad2deg(ps.rotation[closed_mouth(tr.points) & ps.valid, 0])
+            for tr, ps in zip(tracks, poses, strict=True)
+        ]
+    )
     corners_all = np.concatenate(corners_view) if corners_view else np.zeros((0, 2, 2))
-    closed_frontal = np.abs(closed_yaw) < 10
+    closed_frontal = (np.abs(closed_yaw) < 10) & (np.abs(closed_pitch) < 10)
     corners_ref = np.nanmedian(corners_all[closed_frontal] if closed_frontal.any() else corners_all, axis=0)
-    by_yaw = {}
-    for lo, hi in ((0, 15), (15, 30), (30, 90)):
-        sel = valid_all & (np.abs(rot[:, 1]) >= lo) & (np.abs(rot[:, 1]) < hi)
-        jsel = (jit_yaw >= lo) & (jit_yaw < hi) & np.isfinite(jit)
-        csel = (np.abs(closed_yaw) >= lo) & (np.abs(closed_yaw) < hi)
-        by_yaw[f"{lo}-{hi}"] = {
-            "frames": int(sel.sum()),
-            "nose_base_rms_px": _rms(nose_all[sel] - nose_ref) if sel.any() else None,
-            "image_jitter_px": _rms(jit[jsel]) if jsel.any() else None,
-            "closed_frames": int(csel.sum()),
-            "mouth_corner_rms_px": _rms((corners_all[csel] - corners_ref).reshape(-1, 2))
-            if csel.any()
-            else None,
-        }
+    pair_pitch = np.concatenate(pair_pitch_list) if pair_pitch_list else np.zeros(0)
+
+    def breakdown(angle: np.ndarray, pair_angle: np.ndarray, closed_angle: np.ndarray) -> dict:
+        out = {}
+        for lo, hi in ((0, 15), (15, 30), (30, 90)):
+            sel = valid_all & (np.abs(angle) >= lo) & (np.abs(angle) < hi)
+            jsel = (pair_angle >= lo) & (pair_angle < hi) & np.isfinite(jit)
+            csel = (np.abs(closed_angle) >= lo) & (np.abs(closed_angle) < hi)
+            out[f"{lo}-{hi}"] = {
+                "frames": int(sel.sum()),
+                "nose_base_rms_px": _rms(nose_all[sel] - nose_ref) if sel.any() else None,
+                "image_jitter_px": _rms(jit[jsel]) if jsel.any() else None,
+                "closed_frames": int(csel.sum()),
+                "mouth_corner_rms_px": _rms((corners_all[csel] - corners_ref).reshape(-1, 2))
+                if csel.any()
+                else None,
+            }
+        return out
+
+    by_yaw = breakdown(rot[:, 1], jit_yaw, closed_yaw)
+    by_pitch = breakdown(rot[:, 0], pair_pitch, closed_pitch)
 
     result = {
         "data": str(data),
@@ -249,6 +268,7 @@ def main() -> None:
         },
         "image_jitter_px": _rms(jit[np.isfinite(jit)]) if np.isfinite(jit).any() else None,
         "by_yaw": by_yaw,
+        "by_pitch": by_pitch,
         "pose_range_deg": {
             axis: [round(float(np.nanmin(rot[:, k])), 1), round(float(np.nanmax(rot[:, k])), 1)]
             for k, axis in enumerate(("rx", "ry", "rz"))

@@ -159,3 +159,37 @@ def test_resume_after_a_finished_stage_redoes_nothing(tmp_path, grid_train, monk
     build_speaker([rec], tmp_path / "spk", settings=SMALL, workers=1, resume=True, progress=False)
     assert len(calls) == 2
     shutil.rmtree(tmp_path / "spk")
+
+
+def _cli(*args: str) -> tuple[int, str]:
+    proc = subprocess.run(
+        [sys.executable, "-m", "talkinghead.cli", *args], capture_output=True, text=True, timeout=300
+    )
+    return proc.returncode, proc.stderr
+
+
+def test_build_and_info_refuse_bad_arguments(tmp_path):
+    code, err = _cli("build", str(tmp_path / "nothing"), "-o", str(tmp_path / "spk"))
+    assert code == 2 and "no such folder" in err
+    (tmp_path / "empty").mkdir()
+    code, err = _cli("build", str(tmp_path / "empty"), "-o", str(tmp_path / "spk"))
+    assert code == 2 and "no videos" in err
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "notes.txt").write_text("mine")
+    (tmp_path / "v").mkdir()
+    (tmp_path / "v" / "a.mp4").write_bytes(b"x")
+    code, err = _cli("build", str(tmp_path / "v"), "-o", str(other))
+    assert code == 2 and "not a speaker database" in err
+    assert (other / "notes.txt").read_text() == "mine"
+    code, err = _cli("build", str(tmp_path / "v"), "-o", str(tmp_path / "spk"), "--mouth-size", "12x9")
+    assert code == 2 and "mouth-size" in err
+    code, err = _cli("info", str(tmp_path / "missing"))
+    assert code == 2 and "talkinghead build" in err
+
+
+def test_manifest_with_unknown_field_is_refused(tmp_path):
+    m = tmp_path / "plan.jsonl"
+    m.write_text('{"video": "a.mp4", "mood": "happy"}\n')
+    code, err = _cli("build", str(m), "-o", str(tmp_path / "spk"))
+    assert code == 2 and "unknown fields" in err and "plan.jsonl:1" in err

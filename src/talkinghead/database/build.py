@@ -609,9 +609,10 @@ def _write(
     layout = lip_layout()
     with store.SpeakerWriter(out, fps=fps, mouth_size=settings.mouth_size, analysis=analysis) as writer:
         bar = _Progress(progress, len(order), "store")
-        all_lips = []
+        all_lips, init_lips = [], []
         for uid in order:
             res = store.read_utterance(utt_paths[uid])
+            init_lips.append(res.landmarks)
             expr = frame_expressions(res.expression, res.timing_value(), len(res), res.fps)
             lm = lips[uid]
             valid = res.valid & np.isfinite(lm).all(axis=(1, 2))
@@ -631,6 +632,8 @@ def _write(
         writer.set_features(pca=coeffs, geometry=geometry, visibility=visibility, landmarks=landmarks)
         with np.load(aam_path, allow_pickle=False) as z:
             writer.add_model("aam", {k: z[k] for k in z.files})
+        # MediaPipe's lips in the view: the "manual" landmarks of the AAM study (sec. 2.3.1)
+        writer.add_model("lips_mediapipe", {"landmarks": np.concatenate(init_lips).astype(np.float32)})
         writer.add_model("mask3d", {"points": np.asarray(mask.points), "rigid": np.asarray(mask.rigid)})
         writer.commit()
         return len(landmarks)

@@ -207,7 +207,7 @@ class LandmarkDetector:
                 min_detection_confidence=self._conf[0],
                 min_tracking_confidence=self._conf[1],
             )
-        self._quiet = 3  # native log lines come at creation and on the first frames with a face
+        self._quiet = 10  # native log lines come at creation and (asynchronously) on the first faces
 
     def close(self) -> None:
         """Free the native graph (idempotent; a later :meth:`detect` creates a new one)."""

@@ -103,6 +103,7 @@ class _Precomputed:
     normals: np.ndarray  # (h·w, 3) float32 outward unit normals (towards the camera when frontal)
     depth: np.ndarray  # (h + 2m, w + 2m) float32 z of the surface, view pixel (u, v) at (v + m, u + m)
     margin: int  # m
+    coverage: np.ndarray  # (h + 2m, w + 2m) float32 1 on the face mesh (mouth opening included), else 0
     base_alpha: np.ndarray  # (h, w) float32 lower-face region with a soft edge
     support: np.ndarray  # (M, 3) float32 surface points where base_alpha > 0 (for frame ROIs)
     scale: float  # view pixels per mask unit
@@ -138,7 +139,8 @@ class Normalizer:
         margin = max(w, h) // 2
         uv = mesh[:, :2] * scale + origin + margin
         raw = _rasterize_depth(uv, mesh[:, 2], mesh_triangles(), w + 2 * margin, h + 2 * margin)
-        covered = binary_fill_holes(np.isfinite(raw))[margin : margin + h, margin : margin + w]
+        coverage = binary_fill_holes(np.isfinite(raw))
+        covered = coverage[margin : margin + h, margin : margin + w]
         depth_ext = _fill_holes(raw)  # the mesh has no triangles across the lips: filled
         depth = depth_ext[margin : margin + h, margin : margin + w]
         gx, gy = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
@@ -165,6 +167,7 @@ class Normalizer:
             normals=np.ascontiguousarray(normals.reshape(-1, 3), np.float32),
             depth=depth_ext.astype(np.float32),
             margin=margin,
+            coverage=coverage.astype(np.float32),
             base_alpha=base_alpha,
             support=np.ascontiguousarray(flat[base_alpha.ravel() > 0], np.float32),
             scale=float(scale),
@@ -209,8 +212,8 @@ class Normalizer:
         p = np.concatenate([(uv - self._pre.origin) / self._pre.scale, z[:, None]], axis=1)
         return self._frame_xy(p.astype(np.float32), pose).astype(np.float64)
 
-    def _depth_at(self, uv: np.ndarray) -> np.ndarray:
-        """Bilinear depth (mask z) at view pixels ``uv`` (…, 2)."""
+    def _sample(self, image: np.ndarray, uv: np.ndarray) -> np.ndarray:
+        """Bilinear samples of an extended-grid map (depth or coverage) at view pixels ``uv`` (…, 2)."""
         shape = uv.shape[:-1]
         flat = np.ascontiguousarray(uv.reshape(-1, 2) + self._pre.margin, np.float32)
         n = len(flat)
@@ -219,10 +222,12 @@ class Normalizer:
         m = np.zeros((rows * cols, 2), np.float32)
         m[:n] = flat
         m = m.reshape(rows, cols, 2)
-        z = cv2.remap(
-            self._pre.depth, m[..., 0], m[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
-        )
+        z = cv2.remap(image, m[..., 0], m[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         return z.reshape(-1)[:n].reshape(shape).astype(np.float64)
+
+    def _depth_at(self, uv: np.ndarray) -> np.ndarray:
+        """Mask depth z of the surface at view pixels ``uv`` (…, 2)."""
+        return self._sample(self._pre.depth, uv)
 
     def _rays(self, xy: np.ndarray, pose: Pose) -> tuple[np.ndarray, np.ndarray]:
         """The pixel rays of frame points ``xy`` (M, 2) in mask coordinates, parametrized by mask
@@ -245,22 +250,34 @@ class Normalizer:
             slope = np.broadcast_to(-(minv @ r[:2, 2]), base.shape)
         return base, slope
 
-    def _invert(self, xy: np.ndarray, pose: Pose, steps: int = 24, refine: int = 3) -> np.ndarray:
+    def _invert(
+        self, xy: np.ndarray, pose: Pose, *, on_face: bool = False, steps: int = 24, refine: int = 3
+    ) -> np.ndarray:
         """(M, 2) frame pixels → (M, 2) view pixels: where each pixel's ray first meets the posed
         mask surface (the visible point). The ray is marched front to back in ``steps`` depth
         samples over the mask's depth range; the first crossing is refined by regula falsi.
-        (A plain fixed-point iteration diverges on the nose's flanks beyond ~30° of yaw.)"""
+        (A plain fixed-point iteration diverges on the nose's flanks beyond ~30° of yaw.)
+
+        ``on_face``: only crossings on the face mesh count; a ray that passes the face without
+        meeting it (a landmark MediaPipe places on or beyond the silhouette, e.g. the far mouth
+        corner of a head turned ~50°) returns the face point it passes closest to, not the
+        extrapolated surface beside the face."""
         pre = self._pre
         base, slope = self._rays(xy, pose)
         base_uv = base * pre.scale + pre.origin
         slope_uv = slope * pre.scale
         lo, hi = float(pre.depth.min()) - 1.0, float(pre.depth.max()) + 1.0
         zs = np.linspace(lo, hi, steps)
-        f = zs[:, None] - self._depth_at(base_uv[None] + zs[:, None, None] * slope_uv[None])  # (S, M)
+        samples = base_uv[None] + zs[:, None, None] * slope_uv[None]  # (S, M, 2)
+        f = zs[:, None] - self._depth_at(samples)  # (S, M): > 0 behind the surface
         behind = f > 0  # the last sample is behind the surface everywhere
-        k = np.argmax(behind, axis=0)
-        k = np.maximum(k, 1)
         cols = np.arange(len(base))
+        if on_face:
+            face = self._sample(pre.coverage, samples) > 0.5
+            behind &= face
+            missed = ~behind.any(axis=0)
+            closest = np.argmax(np.where(face & (f <= 0), f, -np.inf), axis=0)  # grazes the face
+        k = np.maximum(np.argmax(behind, axis=0), 1)
         za, zb = zs[k - 1], zs[k]
         fa, fb = f[k - 1, cols], f[k, cols]
         z = zb
@@ -271,16 +288,20 @@ class Normalizer:
             front = fz < 0
             za, fa = np.where(front, z, za), np.where(front, fz, fa)
             zb, fb = np.where(front, zb, z), np.where(front, fb, fz)
+        if on_face:
+            z = np.where(missed, zs[closest], z)
         return base_uv + z[:, None] * slope_uv
 
     def to_view(self, points: np.ndarray, pose: Pose) -> np.ndarray:
         """(K, 2) or (K, 3) frame landmarks → (K, 2) view pixels where the normalized image shows
         them (only x, y are used: the pixel ray is intersected with the mask surface, so a point
-        lands exactly where :meth:`normalize` puts that pixel)."""
+        lands exactly where :meth:`normalize` puts that pixel). A point hidden at this pose lands
+        where the view shows its pixel (e.g. on the nose tip for the nose base of a bowed head);
+        one beyond the face's silhouette on the face point nearest to its ray."""
         p = np.asarray(points, np.float64)
         if p.ndim != 2 or p.shape[1] not in (2, 3):
             raise InputError(f"points: expected a (K, 2) or (K, 3) array of frame pixels, got {p.shape}")
-        return self._invert(p[:, :2], pose)
+        return self._invert(p[:, :2], pose, on_face=True)
 
     # --- images ---------------------------------------------------------------------------------
 
