@@ -24,12 +24,12 @@ from talkinghead.vision.landmarks import (
     RIGID,
     FaceTrack,
     LandmarkDetector,
+    closed_mouth,
 )
 from talkinghead.vision.normalize import Normalizer, ViewSpec
 from talkinghead.vision.pose import (
     Poses,
     build_mask,
-    closed_mouth,
     estimate_poses,
     euler_to_matrix,
     matrix_to_euler,

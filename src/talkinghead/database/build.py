@@ -634,6 +634,14 @@ def _write(
             writer.add_model("aam", {k: z[k] for k in z.files})
         # MediaPipe's lips in the view: the "manual" landmarks of the AAM study (sec. 2.3.1)
         writer.add_model("lips_mediapipe", {"landmarks": np.concatenate(init_lips).astype(np.float32)})
-        writer.add_model("mask3d", {"points": np.asarray(mask.points), "rigid": np.asarray(mask.rigid)})
+        writer.add_model(
+            "mask3d",
+            {
+                "points": np.asarray(mask.points),
+                "rigid": np.asarray(mask.rigid),
+                "frames": np.asarray(mask.frames),
+                "mouth_width": np.asarray(mask.mouth_width),
+            },
+        )
         writer.commit()
         return len(landmarks)

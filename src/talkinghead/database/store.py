@@ -85,7 +85,7 @@ MODELS = "models"
 BACKGROUND_POSES = "backgrounds/poses.parquet"
 PATTERNS = "patterns.parquet"
 POSE_COLUMNS = ("rx", "ry", "rz", "tx", "ty", "tz")
-"""Head pose per frame: rotation vector (rad) and translation, as ``vision.pose`` estimates them."""
+"""Head pose per frame: Euler angles rx, ry, rz (rad; rx > 0 bows, ry > 0 turns the nose to the image's left, rz > 0 tilts clockwise) and translation, as ``vision.pose`` estimates them."""
 PHONE_SET = "SAPI 5.1 American English (43 phones, 22 visemes, Table 2.1)"
 
 _F32 = pa.float32()

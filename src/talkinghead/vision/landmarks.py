@@ -85,6 +85,21 @@ base then wanders 2.4 px (temples) or 3.0 px (and outline) in the normalized vie
 1.7 px; frame-to-frame jitter and GRID's frontal figures hardly change."""
 
 
+CLOSED_GAP = 0.01
+"""Inner-lip gap (13–14) below this fraction of the outer eye-corner distance counts as closed lips
+(MediaPipe's gap is ≈ 0.003 at a bilabial closure and ≥ 0.045 at open vowels on GRID s1)."""
+
+
+def closed_mouth(points: np.ndarray) -> np.ndarray:
+    """(N, 478, ≥2) landmarks → (N,) bool: the lips are closed (inner gap < :data:`CLOSED_GAP`
+    of the eye-corner distance; scale and pose free)."""
+    p = np.asarray(points, np.float64)
+    gap = np.linalg.norm(p[:, UPPER_LIP_INNER] - p[:, LOWER_LIP_INNER], axis=-1)
+    eyes = np.linalg.norm(p[:, EYE_OUTER[0]] - p[:, EYE_OUTER[1]], axis=-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return gap < CLOSED_GAP * eyes
+
+
 @lru_cache(maxsize=1)
 def mesh_triangles() -> np.ndarray:
     """(T, 3) vertex indices of the face mesh's triangles, recovered from MediaPipe's tesselation

@@ -8,13 +8,22 @@ many near-frontal frames after Procrustes alignment on points that do not move w
 depth then refined from the 2D landmarks of all frames (structure from motion: MediaPipe's own
 depth guess is off by several pixels, which matters once the head turns).
 
-Pose estimation (:func:`estimate_poses`) was measured three ways (``benchmarks/normalize_stability.py``
-on 20 GRID s1 clips and on the VidTIMIT fadg0 head turns; the spread of the nose base in the
-normalized view): a 3D Procrustes fit of MediaPipe's 3D points; ``cv2.solvePnP`` on the 2D points
-with a full-perspective camera; and the default, a weak-perspective 2D reprojection fit (scaled
-orthographic PnP, Gauss–Newton) started from the Procrustes fit. The last is the most stable: it
-uses only the image positions, which MediaPipe measures, not its depth guess, and its camera model
-matches the landmarks'.
+Pose estimation (:func:`estimate_poses`) was measured three ways with
+``benchmarks/normalize_stability.py`` (20 GRID s1 training clips; the VidTIMIT fadg0 head turns),
+all with the same mask and smoothing: nose-base spread in the view / image jitter of the nose /
+closed-mouth corner spread (left, right), px of the 128×96 view:
+
+    method       GRID: nose / jitter / corners L R     VidTIMIT: jitter
+    weak-pnp     0.36 / 0.25 / 1.50 1.18               0.57
+    procrustes   0.37 / 0.25 / 1.47 1.12               0.62
+    pnp          0.39 / 0.25 / 1.57 1.30               0.53
+
+``"weak-pnp"`` (the default) is a weak-perspective 2D reprojection fit (scaled orthographic PnP,
+Gauss–Newton) started from the 3D Procrustes fit of MediaPipe's points: it uses the image
+positions MediaPipe measures rather than its depth guess, matches the landmarks' camera model and
+the mask's (whose depth is refined under the same model), and is vectorised over frames.
+``"pnp"`` (``cv2.solvePnP``, full perspective) is a little steadier on strong head turns but worse
+on GRID's frontal mouths, and depends on the assumed focal length.
 
 Coordinates and conventions
 ---------------------------
@@ -29,8 +38,12 @@ Coordinates and conventions
   i.e. the whole face is scaled by the depth of its centre (the face is shallow next to its
   distance from the camera). MediaPipe's landmarks are themselves a weak-perspective shape.
   Full perspective (``x = f Q_xy / Q_z + c``) is used by the ``"pnp"`` estimator only.
-* Euler angles: ``R = Rz(rz) · Ry(ry) · Rx(rx)``, right-handed about the camera axes: ``rx`` nod
-  (pitch), ``ry`` turn (yaw), ``rz`` tilt (roll), radians; 0 = the mask's frontal orientation.
+* Euler angles: ``R = Rz(rz) · Ry(ry) · Rx(rx)``, right-handed about the camera axes, radians,
+  0 = the mask's frontal orientation: ``rx`` nod (pitch; > 0 the head bows, chin down), ``ry`` turn
+  (yaw; > 0 the nose turns to the image's left), ``rz`` tilt (roll; > 0 clockwise in the image).
+* Known limit: a weak-perspective model cannot follow the perspective foreshortening of a close
+  camera when the head nods strongly: on VidTIMIT at 25–30° of bow the rigid points fit to < 1 px
+  but the mouth and chin are seen 7–9 px higher than the rigid mask predicts.
 """
 
 from __future__ import annotations
@@ -41,7 +54,7 @@ from typing import Literal
 import numpy as np
 
 from talkinghead.errors import InputError
-from talkinghead.vision.landmarks import N_LANDMARKS, RIGID, FaceTrack
+from talkinghead.vision.landmarks import N_LANDMARKS, RIGID, FaceTrack, closed_mouth
 
 MIRROR_PAIRS = np.array(
     [
@@ -308,21 +321,6 @@ def build_mask(
     )
 
 
-CLOSED_GAP = 0.01
-"""Inner-lip gap (13–14) below this fraction of the outer eye-corner distance counts as closed lips
-(MediaPipe's gap is ≈ 0.003 at a bilabial closure and ≥ 0.045 at open vowels on GRID s1)."""
-
-
-def closed_mouth(points: np.ndarray) -> np.ndarray:
-    """(N, 478, ≥2) landmarks → (N,) bool: the lips are closed (inner gap < :data:`CLOSED_GAP`
-    of the eye-corner distance; scale and pose free)."""
-    p = np.asarray(points, np.float64)
-    gap = np.linalg.norm(p[:, 13] - p[:, 14], axis=-1)
-    eyes = np.linalg.norm(p[:, 33] - p[:, 263], axis=-1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return gap < CLOSED_GAP * eyes
-
-
 def _closed_mouth_width(aligned: np.ndarray) -> float:
     """Median frontal (x, y) mouth-corner distance of the closed-mouth frames of ``aligned``
     (all frames when none is closed)."""
@@ -472,6 +470,15 @@ GATE = 3.0
 from the prediction is taken as real motion and the process noise is raised to follow it."""
 
 
+def _noise_levels(x: np.ndarray, smoothness: float) -> tuple[np.ndarray, np.ndarray]:
+    """Measurement variance r (robust spread of the second difference: 6 σ² for white noise) and
+    process variance q = r / smoothness, per column."""
+    d2 = x[2:] - 2 * x[1:-1] + x[:-2]
+    mad = np.median(np.abs(d2 - np.median(d2, axis=0)), axis=0) * 1.4826
+    r = np.maximum(mad**2 / 6.0, 1e-12)
+    return r, r / smoothness
+
+
 def rts_smooth(x: np.ndarray, smoothness: float, gate: float | None = GATE) -> np.ndarray:
     """Zero-lag smoothing of (N, D) signals: a constant-velocity Kalman filter and its
     Rauch–Tung–Striebel backward pass, independently per column.
@@ -479,15 +486,19 @@ def rts_smooth(x: np.ndarray, smoothness: float, gate: float | None = GATE) -> n
     The measurement noise of each column is estimated from the data (robust spread of the
     second difference); ``smoothness`` = measurement variance / process (acceleration) variance,
     so larger is smoother; 0 returns ``x``. Being a forward–backward smoother it does not lag.
+    Measurements beyond ``gate`` standard deviations of the prediction raise the process noise for
+    that step (a manoeuvre: the head really moved), so fast turns are followed, not flattened.
+
+    Measured (image jitter of the nose in the normalized view, ``benchmarks/normalize_stability.py``):
+    smoothness 2 halves the jitter on GRID s1 (0.47 → 0.25 px) and VidTIMIT's head turns (1.04 →
+    0.57 px). On the HDTF clips it raises it (0.71 → 1.06 px): they were converted from 25 to 30 fps
+    by repeating every sixth frame, so the head really stops and jumps; use ``smoothness=0`` there.
     """
     x = np.asarray(x, np.float64)
     n, dim = x.shape
     if smoothness <= 0 or n < 3:
         return x.copy()
-    d2 = x[2:] - 2 * x[1:-1] + x[:-2]
-    mad = np.median(np.abs(d2 - np.median(d2, axis=0)), axis=0) * 1.4826
-    r = np.maximum((mad**2) / 6.0, 1e-12)  # var of a 2nd difference of white noise = 6 σ²
-    q = r / smoothness
+    r, q = _noise_levels(x, smoothness)
     f = np.array([[1.0, 1.0], [0.0, 1.0]])
     qm = np.array([[1 / 3, 1 / 2], [1 / 2, 1.0]])[None] * q[:, None, None]  # (D, 2, 2)
     xs = np.zeros((n, dim, 2))
