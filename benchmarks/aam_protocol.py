@@ -114,7 +114,7 @@ def grid_mouth_database(
     return np.concatenate(images), np.concatenate(lips), np.concatenate(clip_of)
 
 
-def speaker_mouth_database(speaker: Path, limit: int = 6000, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def speaker_mouth_database(speaker: Path, limit: int = 6000) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The normalized mouths of a built speaker database with MediaPipe's lips in the view (the build
     keeps them as ``models/lips_mediapipe``): the real material of the study. At most ``limit``
     valid frames, drawn evenly."""
@@ -212,7 +212,7 @@ def main() -> None:
 
     t0 = time.perf_counter()
     if args.speaker is not None:
-        images, landmarks, clip_of = speaker_mouth_database(args.speaker, seed=args.seed)
+        images, landmarks, clip_of = speaker_mouth_database(args.speaker)
     else:
         images, landmarks, clip_of = grid_mouth_database(args.data, args.clips, args.every, args.seed)
     t_load = time.perf_counter() - t0
