@@ -1,0 +1,431 @@
+"""Mouth unit selection (thesis sec. 2.2.2, Fig. 2.7; expressions sec. 3.3).
+
+For every output frame (one SAPI phone each, the phone track at the video frame rate) the candidates
+are the valid database frames of the phone's viseme (Table 2.1) — of the requested expression when
+one is given. They are ranked by the target cost (Eq. 2.1) and the ``K`` best kept; a Viterbi search
+(:func:`talkinghead.synthesis.viterbi.viterbi`) then minimises the path cost (Eq. 2.6–2.7) with the
+concatenation cost (Eq. 2.3) of the visual cost (Eq. 2.4) and the skip cost (Eq. 2.5).
+
+Between a frame and the next recorded frame of the same utterance the concatenation cost is 0
+(``g_s = 0`` by Eq. 2.5, and ``f`` is taken as 0 too: the transition is the recording itself, "there
+are no concatenation costs in the mouth image segment", sec. 2.3.2); elsewhere ``f`` is Eq. 2.4.
+
+:class:`SelectionIndex` holds everything per speaker that selection needs (context phones, feature
+matrix, candidate rows per viseme), built once with :meth:`SelectionIndex.from_speaker` or from plain
+arrays with :meth:`SelectionIndex.from_arrays`; :func:`select_mouths` and :func:`select_for_timing`
+then select per utterance.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from talkinghead.database.store import Speaker
+from talkinghead.errors import InputError
+from talkinghead.speech.phones import PHONE_INDEX, PHONE_VISEME, SAPI_PHONES, VISEME_PHONES
+from talkinghead.speech.timing import Timing
+from talkinghead.synthesis.costs import (
+    Weights,
+    context_indices,
+    pair_target_costs,
+    skip_costs,
+    target_costs,
+    visual_costs,
+)
+from talkinghead.synthesis.viterbi import viterbi
+from talkinghead.vision.features import visual_features
+
+log = logging.getLogger(__name__)
+
+_PHONE_VISEME_ARR = np.array([PHONE_VISEME[p] for p in SAPI_PHONES], dtype=np.int8)
+
+
+@dataclass(frozen=True, eq=False)
+class SelectionIndex:
+    """Per-speaker precomputation of the unit selection (one row per database frame, ``N`` rows).
+
+    ``phone`` ``(N,)`` rows of ``M``; ``utterance`` ``(N,)`` integer codes (names in
+    ``utterance_names``); ``frame`` ``(N,)`` frame numbers in the recordings; ``valid`` ``(N,)``;
+    ``expression`` ``(N,)`` codes into ``expression_names``; ``context`` ``(N, 2n+1)`` context phone
+    indices (Eq. 2.1, ``sil`` beyond the utterance ends); ``features`` ``(N, D)`` visual feature
+    vectors ``U`` with weights ``kd`` ``(D,)`` (Eq. 2.4); ``matrix`` ``M`` (43×43, Eq. 2.2);
+    ``candidates[v]`` the valid rows of viseme ``v`` (1–22; missing when the database has none);
+    ``weights`` the speaker's default :class:`Weights`.
+    """
+
+    fps: float
+    n: int
+    phone: np.ndarray
+    utterance: np.ndarray
+    utterance_names: tuple[str, ...]
+    frame: np.ndarray
+    valid: np.ndarray
+    expression: np.ndarray
+    expression_names: tuple[str, ...]
+    context: np.ndarray
+    features: np.ndarray
+    kd: np.ndarray
+    matrix: np.ndarray
+    candidates: dict[int, np.ndarray]
+    weights: Weights
+
+    def __len__(self) -> int:
+        return len(self.phone)
+
+    @staticmethod
+    def from_arrays(
+        phones: Sequence[str] | np.ndarray,
+        utterance: Sequence[str] | np.ndarray,
+        frame: Sequence[int] | np.ndarray,
+        features: np.ndarray,
+        kd: np.ndarray,
+        matrix: np.ndarray,
+        fps: float,
+        *,
+        valid: np.ndarray | None = None,
+        expression: Sequence[str] | np.ndarray | None = None,
+        weights: Weights | None = None,
+    ) -> SelectionIndex:
+        """An index from per-frame arrays (rows of one utterance contiguous, in frame order).
+
+        ``phones`` SAPI labels (or ``M`` row indices), ``features`` ``(N, D)``, ``kd`` ``(D,)``,
+        ``matrix`` the 43×43 ``M`` in ``SAPI_PHONES`` order. ``expression`` defaults to ``"neutral"``.
+        """
+        w = weights or Weights()
+        ph = _phone_indices(phones, "database phones")
+        count = len(ph)
+        utt_labels = np.asarray(utterance).astype(str)
+        fr = np.asarray(frame, dtype=np.int32)
+        feats = np.ascontiguousarray(features, dtype=np.float32)
+        kd_arr = np.asarray(kd, dtype=np.float32)
+        m = np.asarray(matrix, dtype=np.float64)
+        ok = np.ones(count, dtype=bool) if valid is None else np.asarray(valid, dtype=bool)
+        expr = np.full(count, "neutral") if expression is None else np.asarray(expression).astype(str)
+        if not (len(utt_labels) == len(fr) == len(feats) == len(ok) == len(expr) == count):
+            raise InputError(
+                f"SelectionIndex: per-frame arrays differ in length: phones {count}, utterance "
+                f"{len(utt_labels)}, frame {len(fr)}, features {len(feats)}, valid {len(ok)}, "
+                f"expression {len(expr)}"
+            )
+        if feats.ndim != 2 or kd_arr.shape != (feats.shape[1],):
+            raise InputError(f"SelectionIndex: features {feats.shape} and weights kd {kd_arr.shape} disagree")
+        if m.shape != (len(SAPI_PHONES), len(SAPI_PHONES)):
+            raise InputError(
+                f"SelectionIndex: M must be {len(SAPI_PHONES)}×{len(SAPI_PHONES)}, got {m.shape}"
+            )
+        if not np.all(np.isfinite(feats)):
+            raise InputError("SelectionIndex: the feature matrix holds NaN or infinite values")
+        names, codes = np.unique(utt_labels, return_inverse=True)
+        enames, ecodes = np.unique(expr, return_inverse=True)
+        n = w.context_length(fps)
+        visemes = _PHONE_VISEME_ARR[ph]
+        cands = {int(v): np.flatnonzero(ok & (visemes == v)) for v in range(1, len(VISEME_PHONES) + 1)}
+        return SelectionIndex(
+            fps=float(fps),
+            n=n,
+            phone=ph,
+            utterance=codes.astype(np.int32),
+            utterance_names=tuple(str(x) for x in names),
+            frame=fr,
+            valid=ok,
+            expression=ecodes.astype(np.int16),
+            expression_names=tuple(str(x) for x in enames),
+            context=context_indices(ph, codes, n),
+            features=feats,
+            kd=kd_arr,
+            matrix=m,
+            candidates={v: r for v, r in cands.items() if r.size},
+            weights=w,
+        )
+
+    @staticmethod
+    def from_speaker(speaker: Speaker, weights: Weights | None = None) -> SelectionIndex:
+        """The index of an opened speaker database; ``weights`` default to its ``speaker.json``'s."""
+        w = weights or Weights.from_meta(speaker.meta)
+        f = speaker.frames
+        vf = visual_features(f.pca, speaker.pca().eigenvalues, f.geometry, f.visibility, w.visual)
+        return SelectionIndex.from_arrays(
+            f.phone,
+            f.utterance,
+            f.frame,
+            vf.matrix,
+            vf.weights,
+            speaker.phone_distance().matrix,
+            speaker.fps,
+            valid=f.valid,
+            expression=f.expression,
+            weights=w,
+        )
+
+    def with_context(self, n: int) -> SelectionIndex:
+        """The same index with context length ``n`` (recomputes the ``(N, 2n+1)`` contexts)."""
+        if n == self.n:
+            return self
+        return dataclasses.replace(self, n=n, context=context_indices(self.phone, self.utterance, n))
+
+
+@dataclass(frozen=True, eq=False)
+class Selection:
+    """The selected mouth sequence of ``T`` output frames.
+
+    ``rows`` ``(T,)`` database rows; ``target_cost`` ``(T,)`` their TC (Eq. 2.1); per junction
+    ``(T−1,)``: ``visual`` ``f`` (Eq. 2.4, 0 inside a recorded segment), ``skip`` ``g_s`` (Eq. 2.5),
+    ``concatenation`` ``CC`` (Eq. 2.3). ``c1 c2 c3`` and ``cost`` as Eq. 2.7. ``segments`` ``(L, 2)``
+    ``[start, stop)`` output frames of each run of consecutive recorded frames. ``fallbacks``: the
+    ``(wanted, used)`` visemes substituted because the database had no candidate.
+    """
+
+    rows: np.ndarray
+    target_cost: np.ndarray
+    visual: np.ndarray
+    skip: np.ndarray
+    concatenation: np.ndarray
+    c1: float
+    c2: float
+    c3: float
+    cost: float
+    segments: np.ndarray
+    weights: Weights
+    fallbacks: tuple[tuple[int, int], ...] = ()
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+    @property
+    def segment_lengths(self) -> np.ndarray:
+        return self.segments[:, 1] - self.segments[:, 0]
+
+    @property
+    def mean_segment_length(self) -> float:
+        """``SL_avg = (1/L) Σ_l SL_l`` (Eq. 2.13)."""
+        return float(np.mean(self.segment_lengths))
+
+
+def select_mouths(
+    speaker_or_index: Speaker | SelectionIndex,
+    phone_track: Sequence[str],
+    weights: Weights | None = None,
+    expression: Sequence[str] | None = None,
+) -> Selection:
+    """Select one database mouth per output frame for ``phone_track`` (one SAPI phone per frame).
+
+    ``weights`` default to the index's (the speaker's ``speaker.json``); ``expression`` (one label per
+    frame, e.g. ``"smile"``) restricts the candidates to frames of that expression where the database
+    has them. A viseme without candidates falls back (with a logged warning) to the viseme closest by
+    ``M``. Building a :class:`SelectionIndex` once and passing it is much faster than a ``Speaker``.
+    """
+    index = (
+        SelectionIndex.from_speaker(speaker_or_index, weights)
+        if isinstance(speaker_or_index, Speaker)
+        else speaker_or_index
+    )
+    if not isinstance(index, SelectionIndex):
+        raise InputError(f"select_mouths needs a Speaker or a SelectionIndex, got {type(index).__name__}")
+    w = weights or index.weights
+    if not isinstance(w, Weights):
+        raise InputError(f"weights must be a Weights, got {type(w).__name__}")
+    if not index.candidates:
+        raise InputError("the speaker database has no valid frames to select mouths from; rebuild it")
+    track = _phone_indices(phone_track, "phone track")
+    t_count = len(track)
+    if t_count == 0:
+        raise InputError("the phone track is empty: give at least one phone per output frame")
+    expr_codes = _expression_codes(index, expression, t_count)
+    index = index.with_context(w.context_length(index.fps))
+    tctx = context_indices(track, np.zeros(t_count, np.int8), index.n)
+    v = w.context_weights(index.n)
+
+    # candidate lists: group output frames by (viseme, expression), score each group at once (Eq. 2.1)
+    visemes = _PHONE_VISEME_ARR[track]
+    keys = visemes.astype(np.int64) * 1000 + expr_codes
+    cand_rows: list[np.ndarray] = [np.empty(0, np.int64)] * t_count
+    cand_cost: list[np.ndarray] = [np.empty(0)] * t_count
+    fallbacks: list[tuple[int, int]] = []
+    used_viseme = visemes.astype(np.int8).copy()
+    k_best = w.candidates
+    for key in np.unique(keys):
+        at = np.flatnonzero(keys == key)
+        vis = int(key // 1000)
+        pool, used = _pool(index, vis, int(key % 1000), track[at])
+        if used != vis:
+            fallbacks.append((vis, used))
+            used_viseme[at] = used
+        tc = target_costs(tctx[at], index.context[pool], index.matrix, v)
+        if pool.size > k_best:
+            part = np.argpartition(tc, k_best - 1, axis=1)[:, :k_best]
+            part_cost = np.take_along_axis(tc, part, axis=1)
+        else:
+            part = np.broadcast_to(np.arange(pool.size), tc.shape)
+            part_cost = tc
+        order = np.argsort(part_cost, axis=1, kind="stable")
+        best = np.take_along_axis(part, order, axis=1)
+        best_cost = np.take_along_axis(part_cost, order, axis=1)
+        for j, i in enumerate(at):
+            cand_rows[i] = pool[best[j]]
+            cand_cost[i] = best_cost[j]
+
+    if w.successors:
+        _add_successors(index, cand_rows, cand_cost, tctx, used_viseme, expr_codes, v, w.successors)
+
+    feats = [index.features[r] for r in cand_rows]
+    utts = [index.utterance[r] for r in cand_rows]
+    frames = [index.frame[r] for r in cand_rows]
+    table = w.skip_table()
+    kd = index.kd
+
+    def step(t: int) -> tuple[np.ndarray, np.ndarray]:
+        g = skip_costs(utts[t], frames[t], utts[t + 1], frames[t + 1], table)  # Eq. 2.5
+        f = visual_costs(feats[t], feats[t + 1], kd)  # Eq. 2.4
+        f[g == 0.0] = 0.0  # the next recorded frame: no concatenation (sec. 2.3.2)
+        return f, g
+
+    result = viterbi(cand_cost, step, w.terms)
+    rows = np.array([cand_rows[t][result.path[t]] for t in range(t_count)], dtype=np.int64)
+    return Selection(
+        rows=rows,
+        target_cost=result.target,
+        visual=result.c2_steps,
+        skip=result.c3_steps,
+        concatenation=w.wccf * result.c2_steps + w.wccg * result.c3_steps,  # Eq. 2.3
+        c1=result.c1,
+        c2=result.c2,
+        c3=result.c3,
+        cost=result.cost,
+        segments=_segments(result.c3_steps == 0.0),
+        weights=w,
+        fallbacks=tuple(sorted(set(fallbacks))),
+    )
+
+
+def select_for_timing(
+    index: SelectionIndex | Speaker,
+    timing: Timing,
+    fps: float | None = None,
+    weights: Weights | None = None,
+    expression: Sequence[str] | None = None,
+) -> Selection:
+    """:func:`select_mouths` for the phone track of ``timing`` at ``fps`` (default: the database's)."""
+    rate = fps if fps is not None else index.fps
+    if not isinstance(timing, Timing):
+        raise InputError(f"select_for_timing needs a Timing, got {type(timing).__name__}")
+    if not rate or rate <= 0:
+        raise InputError(f"fps={rate!r}: give a positive frame rate")
+    return select_mouths(index, timing.phones_at_frames(rate), weights, expression)
+
+
+# --------------------------------------------------------------------------------------------------
+
+
+def _phone_indices(phones: Any, what: str) -> np.ndarray:
+    arr = np.asarray(phones)
+    if arr.ndim != 1:
+        raise InputError(f"{what} must be a flat sequence of phones, got shape {arr.shape}")
+    if arr.size and np.issubdtype(arr.dtype, np.integer):
+        if arr.min() < 0 or arr.max() >= len(SAPI_PHONES):
+            raise InputError(f"{what}: phone indices must be in [0, {len(SAPI_PHONES)})")
+        return arr.astype(np.int16)
+    labels = arr.astype(str)
+    uniq, inv = np.unique(labels, return_inverse=True)
+    unknown = [str(u) for u in uniq if u not in PHONE_INDEX]
+    if unknown:
+        raise InputError(f"{what}: unknown phones {unknown}; the SAPI phone set is: {' '.join(SAPI_PHONES)}")
+    return np.array([PHONE_INDEX[u] for u in uniq], dtype=np.int16)[inv].reshape(-1)
+
+
+def _expression_codes(index: SelectionIndex, expression: Sequence[str] | None, count: int) -> np.ndarray:
+    """Per output frame the expression code, ``999`` for "any"."""
+    if expression is None:
+        return np.full(count, 999, dtype=np.int64)
+    labels = np.asarray(expression).astype(str)
+    if labels.shape != (count,):
+        raise InputError(f"expression has {labels.size} labels for {count} frames; give one per frame")
+    lookup = {e: i for i, e in enumerate(index.expression_names)}
+    codes = np.empty(count, dtype=np.int64)
+    for label in np.unique(labels):
+        code = lookup.get(str(label))
+        if code is None:
+            log.warning(
+                "the speaker database has no %r frames (it has: %s); using any expression",
+                str(label),
+                ", ".join(index.expression_names),
+            )
+            code = 999
+        codes[labels == label] = code
+    return codes
+
+
+def _pool(index: SelectionIndex, vis: int, expr: int, targets: np.ndarray) -> tuple[np.ndarray, int]:
+    """Candidate rows of viseme ``vis`` (and expression code ``expr``, 999 = any) and the viseme used."""
+    used = vis
+    if vis not in index.candidates:
+        present = np.array(sorted(index.candidates))
+        # distance of each present viseme: closest of its phones by M, averaged over the targets
+        per_phone = index.matrix[np.unique(targets)].mean(axis=0)
+        score = [min(per_phone[PHONE_INDEX[p]] for p in VISEME_PHONES[int(u)]) for u in present]
+        used = int(present[int(np.argmin(score))])
+        log.warning(
+            "the speaker database has no frames of viseme %d (%s); using the closest viseme by M, %d (%s)",
+            vis,
+            " ".join(VISEME_PHONES[vis]),
+            used,
+            " ".join(VISEME_PHONES[used]),
+        )
+    pool = index.candidates[used]
+    if expr != 999:
+        sub = pool[index.expression[pool] == expr]
+        if sub.size:
+            return sub, used
+        log.warning(
+            "the speaker database has no %r frames of viseme %d; using other expressions",
+            index.expression_names[expr],
+            used,
+        )
+    return pool, used
+
+
+def _add_successors(
+    index: SelectionIndex,
+    cand_rows: list[np.ndarray],
+    cand_cost: list[np.ndarray],
+    tctx: np.ndarray,
+    visemes: np.ndarray,
+    expr_codes: np.ndarray,
+    v: np.ndarray,
+    limit: int,
+) -> None:
+    """Extend each frame's candidates (in place) by the next recorded frames of the previous frame's
+    candidates that are valid, of the frame's viseme (and expression), and not yet listed; at most
+    ``limit`` per frame, lowest target cost (Eq. 2.1) first."""
+    count = len(index)
+    vis_of = _PHONE_VISEME_ARR[index.phone]
+    for t in range(1, len(cand_rows)):
+        succ = cand_rows[t - 1] + 1
+        succ = succ[succ < count]
+        keep = (index.utterance[succ] == index.utterance[succ - 1]) & index.valid[succ]
+        keep &= vis_of[succ] == visemes[t]
+        if expr_codes[t] != 999:
+            keep &= index.expression[succ] == expr_codes[t]
+        succ = succ[keep]
+        succ = np.setdiff1d(succ, cand_rows[t], assume_unique=False)
+        if not succ.size:
+            continue
+        tc = pair_target_costs(tctx[t], index.context[succ], index.matrix, v)
+        if succ.size > limit:
+            best = np.argsort(tc, kind="stable")[:limit]
+            succ, tc = succ[best], tc[best]
+        cand_rows[t] = np.concatenate([cand_rows[t], succ])
+        cand_cost[t] = np.concatenate([cand_cost[t], tc])
+
+
+def _segments(consecutive: np.ndarray) -> np.ndarray:
+    """``[start, stop)`` of the runs of output frames joined by natural transitions."""
+    cuts = np.flatnonzero(~consecutive) + 1
+    starts = np.r_[0, cuts]
+    stops = np.r_[cuts, len(consecutive) + 1]
+    return np.column_stack([starts, stops]).astype(np.int64)

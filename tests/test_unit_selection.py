@@ -1,0 +1,258 @@
+"""Unit selection (sec. 2.2.2, Eq. 2.1–2.7): costs, Viterbi, candidate lists, weights."""
+
+from __future__ import annotations
+
+import itertools
+import logging
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from talkinghead.errors import InputError
+from talkinghead.speech.phones import PHONE_INDEX, SAPI_PHONES
+from talkinghead.speech.timing import Segment, Timing
+from talkinghead.synthesis.costs import (
+    SIL_INDEX,
+    Weights,
+    context_indices,
+    skip_costs,
+    target_costs,
+    visual_costs,
+)
+from talkinghead.synthesis.mouth import SelectionIndex, select_for_timing, select_mouths
+from talkinghead.synthesis.viterbi import viterbi
+from talkinghead.vision.features import visual_cost
+
+DEV_DB = Path("/tmp/talkinghead-bench/grid_dev")
+
+
+def phone_matrix(seed: int = 0) -> np.ndarray:
+    """A symmetric 43×43 ``M`` with a zero diagonal (distances of random points on a line)."""
+    x = np.random.default_rng(seed).uniform(0.1, 1.0, len(SAPI_PHONES))
+    return np.abs(x[:, None] - x[None, :])
+
+
+def make_index(
+    utterances: dict[str, list[str]], *, seed: int = 0, weights: Weights | None = None, **kw
+) -> SelectionIndex:
+    """An index of fake utterances (phone per frame); features are random but smooth in time."""
+    rng = np.random.default_rng(seed)
+    phones, utt, frame, feats = [], [], [], []
+    for name, track in utterances.items():
+        walk = np.cumsum(rng.normal(0, 0.1, (len(track), 4)), axis=0)
+        phones += track
+        utt += [name] * len(track)
+        frame += list(range(len(track)))
+        feats.append(walk)
+    return SelectionIndex.from_arrays(
+        phones,
+        utt,
+        frame,
+        np.concatenate(feats),
+        np.ones(4),
+        phone_matrix(seed),
+        25.0,
+        weights=weights,
+        **kw,
+    )
+
+
+def test_context_indices_pad_with_silence_across_utterances() -> None:
+    ph = np.array([PHONE_INDEX[p] for p in ["m", "aa", "p", "iy", "t"]])
+    ctx = context_indices(ph, np.array(["a", "a", "a", "b", "b"]), 2)
+    assert ctx.shape == (5, 5)
+    assert ctx[0].tolist() == [SIL_INDEX, SIL_INDEX, ph[0], ph[1], ph[2]]
+    assert ctx[2].tolist() == [ph[0], ph[1], ph[2], SIL_INDEX, SIL_INDEX]  # "b" is not its context
+    assert ctx[3].tolist() == [SIL_INDEX, SIL_INDEX, ph[3], ph[4], SIL_INDEX]
+
+
+def test_context_length_scales_with_fps_and_weights_decay() -> None:
+    w = Weights()
+    assert w.context_length(25) == 5 and w.context_length(50) == 10
+    assert Weights(context=3).context_length(50) == 3
+    v = w.context_weights(5)
+    assert v.shape == (11,) and v[5] == 1.0 and np.isclose(v[0], np.exp(-1.5))  # e^(β1 |t|)
+
+
+def test_target_cost_is_weighted_mean_of_m() -> None:
+    m = phone_matrix()
+    tq = np.array([[1, 2, 3]])
+    cc = np.array([[1, 2, 3], [1, 5, 3], [4, 2, 6]])
+    v = np.array([0.5, 1.0, 0.5])
+    tc = target_costs(tq, cc, m, v)
+    assert tc[0, 0] == 0.0
+    expect = (0.5 * m[1, 4] + m[2, 2] + 0.5 * m[3, 6]) / 2.0
+    assert np.isclose(tc[0, 2], expect)
+
+
+def test_skip_cost_eq_2_5() -> None:
+    w = Weights()
+    table = w.skip_table()
+    wi = np.exp(0.6 * np.arange(1, 6))
+    g = skip_costs(
+        np.array([0]),
+        np.array([10]),
+        np.array([0, 0, 0, 0, 0, 0, 1]),
+        np.array([11, 10, 12, 13, 14, 30, 11]),
+        table,
+    )
+    assert np.allclose(g[0], [0.0, wi[0], wi[1], wi[2], wi[3], wi[4], wi[4]])
+
+
+def test_visual_costs_match_eq_2_4() -> None:
+    rng = np.random.default_rng(1)
+    a, b, kd = rng.normal(size=(3, 5)), rng.normal(size=(4, 5)), rng.uniform(size=5)
+    f = visual_costs(a, b, kd)
+    assert f.shape == (3, 4)
+    assert np.isclose(f[2, 1], visual_cost(a[2], b[1], kd))
+
+
+def test_viterbi_equals_brute_force() -> None:
+    rng = np.random.default_rng(7)
+    sizes = [3, 2, 4, 3, 2]
+    target = [rng.uniform(size=k) for k in sizes]
+    c2 = [rng.uniform(size=(a, b)) for a, b in itertools.pairwise(sizes)]
+    c3 = [rng.uniform(size=(a, b)) for a, b in itertools.pairwise(sizes)]
+    factors = (1.0, 0.7, 0.3)
+
+    def cost(path: tuple[int, ...]) -> float:
+        tc = sum(target[t][p] for t, p in enumerate(path))
+        tr = sum(
+            factors[1] * c2[t][path[t], path[t + 1]] + factors[2] * c3[t][path[t], path[t + 1]]
+            for t in range(len(path) - 1)
+        )
+        return factors[0] * tc + tr
+
+    best = min(itertools.product(*(range(k) for k in sizes)), key=cost)
+    res = viterbi(target, lambda t: (c2[t], c3[t]), factors)
+    assert tuple(res.path.tolist()) == best
+    assert np.isclose(res.cost, cost(best))
+    assert np.isclose(factors[0] * res.c1 + factors[1] * res.c2 + factors[2] * res.c3, res.cost)  # Eq. 2.7
+    # precomputed blocks give the same answer
+    sq = [rng.uniform(size=3) for _ in range(4)]
+    blocks2, blocks3 = rng.uniform(size=(3, 3, 3)), rng.uniform(size=(3, 3, 3))
+    a = viterbi(sq, (blocks2, blocks3))
+    b = viterbi(sq, lambda t: (blocks2[t], blocks3[t]))
+    assert a.path.tolist() == b.path.tolist() and np.isclose(a.cost, b.cost)
+
+
+def test_exact_phone_context_wins_over_mismatched_context() -> None:
+    # "aa" occurs in both utterances; only in "good" with the target's context m _ p
+    index = make_index(
+        {
+            "bad": ["sil", "k", "k", "aa", "aa", "s", "s", "sil"],
+            "good": ["sil", "m", "m", "aa", "aa", "p", "p", "sil"],
+        }
+    )
+    track = ["sil", "m", "m", "aa", "aa", "p", "p", "sil"]
+    sel = select_mouths(index, track, Weights(wcc=0.0))  # target cost only
+    good = index.utterance_names.index("good")
+    assert np.all(index.utterance[sel.rows[3:5]] == good)
+    assert sel.target_cost[3:5].max() == 0.0
+
+
+def test_consecutive_frames_are_preferred() -> None:
+    track = ["sil", "m", "aa", "aa", "p", "iy", "iy", "sil"]
+    index = make_index({"a": track, "b": track, "c": track[::-1]})
+    sel = select_mouths(index, track)
+    assert len(sel.segments) == 1 and sel.mean_segment_length == len(track)
+    assert np.all(np.diff(sel.rows) == 1) and sel.c3 == 0.0
+    assert sel.concatenation.tolist() == [0.0] * (len(track) - 1)
+
+
+def random_database(seed: int) -> tuple[SelectionIndex, list[str]]:
+    rng = np.random.default_rng(seed)
+    pool = ["sil", "m", "aa", "iy", "s", "t", "ow", "f", "l", "k"]
+    utts = {f"u{i}": list(rng.choice(pool, 30)) for i in range(6)}
+    return make_index(utts, seed=seed), list(rng.choice(pool, 40))
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_weights_change_the_trade_off(seed: int) -> None:
+    index, track = random_database(seed)
+    c3 = [select_mouths(index, track, Weights(wccg=g, candidates=15)).c3 for g in (0.0, 0.05, 0.3, 2.0)]
+    assert all(b <= a + 1e-9 for a, b in itertools.pairwise(c3))  # more skip weight, fewer skips
+    assert c3[-1] < c3[0]
+    c1 = [select_mouths(index, track, Weights(wtc=t, candidates=15)).c1 for t in (0.1, 1.0, 10.0)]
+    assert all(b <= a + 1e-9 for a, b in itertools.pairwise(c1))  # more target weight, better sync
+    sl = [select_mouths(index, track, Weights(wccg=g, candidates=15)).mean_segment_length for g in (0, 2)]
+    assert sl[1] >= sl[0]
+
+
+def test_missing_viseme_falls_back_with_a_warning(caplog: pytest.LogCaptureFixture) -> None:
+    index = make_index({"a": ["sil", "aa", "iy", "s", "sil"]})  # no p/b/m (viseme 22)
+    with caplog.at_level(logging.WARNING, logger="talkinghead.synthesis.mouth"):
+        sel = select_mouths(index, ["sil", "m", "aa", "sil"])
+    assert "viseme 22" in caplog.text
+    assert len(sel.fallbacks) == 1 and sel.fallbacks[0][0] == 22
+    assert len(sel) == 4
+
+
+def test_expression_restricts_candidates() -> None:
+    track = ["sil", "m", "aa", "p", "sil"]
+    index = make_index({"n": track, "s": track}, expression=["neutral"] * 5 + ["smile"] * 5)
+    sel = select_mouths(index, track, expression=["smile"] * 5)
+    assert np.all(index.expression[sel.rows] == index.expression_names.index("smile"))
+
+
+def test_select_for_timing_and_invalid_frames() -> None:
+    track = ["sil", "m", "aa", "p", "sil"]
+    valid = np.array([True, True, False, True, True, True, True, True, True, True])
+    index = make_index({"a": track, "b": track}, valid=valid)
+    timing = Timing(
+        0.2,
+        phones=(
+            Segment("sil", 0, 0.04),
+            Segment("m", 0.04, 0.08),
+            Segment("aa", 0.08, 0.12),
+            Segment("p", 0.12, 0.16),
+            Segment("sil", 0.16, 0.2),
+        ),
+    )
+    sel = select_for_timing(index, timing)
+    assert len(sel) == 5 and index.valid[sel.rows].all()
+
+
+def test_bad_input_raises_input_error() -> None:
+    for bad in (
+        {"wtc": -1.0},
+        {"wcc": float("nan")},
+        {"beta1": 0.5},
+        {"beta3": 0.0},
+        {"candidates": 0},
+        {"context": -1},
+        {"skip_p": 2.5},
+        {"wtc": 0.0, "wcc": 0.0},
+    ):
+        with pytest.raises(InputError):
+            Weights(**bad)
+    with pytest.raises(InputError):
+        Weights.from_dict({"bogus": 1})
+    with pytest.raises(InputError):
+        Weights.from_meta({"weights": {"unit_selection": {"wccg": "high"}}})
+    assert Weights.from_meta(
+        {"weights": {"visual": {"pca": 2.0}, "unit_selection": {"wccg": 0.2}}}
+    ) == Weights(wccg=0.2, visual=Weights().visual.__class__(pca=2.0))
+    index = make_index({"a": ["sil", "aa", "sil"]})
+    with pytest.raises(InputError):
+        select_mouths(index, ["sil", "xx"])
+    with pytest.raises(InputError):
+        select_mouths(index, [])
+    with pytest.raises(InputError):
+        select_mouths(index, ["sil"], expression=["smile", "smile"])
+
+
+def test_real_dev_database_selects_its_own_frames() -> None:
+    if not (DEV_DB / "speaker.json").is_file():
+        pytest.skip(f"needs the GRID dev database at {DEV_DB} (benchmarks/build_grid.py builds it)")
+    from talkinghead.database.store import open_speaker
+
+    speaker = open_speaker(DEV_DB)
+    index = SelectionIndex.from_speaker(speaker)
+    utt = speaker.utterances[3]
+    track = speaker.timing(utt).phones_at_frames(speaker.fps)
+    sel = select_mouths(index, track)
+    own = np.mean(speaker.frames.utterance[sel.rows] == utt)
+    assert own >= 0.8, f"only {own:.0%} of the frames come from the utterance itself"
+    assert sel.mean_segment_length > 5
