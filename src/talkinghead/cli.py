@@ -168,6 +168,97 @@ def cmd_info(args: argparse.Namespace) -> int:
     return 0
 
 
+def _timeline(plan, speaker) -> dict:
+    """Per output frame: the selected database frame and its costs; segments and junctions."""
+    sel = plan.selection
+    f = speaker.frames
+    frames = []
+    for i, row in enumerate(sel.rows.tolist()):
+        frames.append(
+            {
+                "frame": i,
+                "time": round(i / plan.fps, 4),
+                "phone": plan.phones[i],
+                "expression": plan.expression[i],
+                "row": row,
+                "utterance": str(f.utterance[row]),
+                "source_frame": int(f.frame[row]),
+                "target_cost": round(float(sel.target_cost[i]), 5),
+            }
+        )
+    junctions = [
+        {
+            "after_frame": int(i),
+            "visual": round(float(sel.visual[i]), 5),
+            "skip": round(float(sel.skip[i]), 5),
+            "concatenation": round(float(sel.concatenation[i]), 5),
+        }
+        for i in range(len(sel.rows) - 1)
+        if sel.skip[i] > 0 or sel.visual[i] > 0
+    ]
+    return {
+        "fps": plan.fps,
+        "frames": frames,
+        "segments": [[int(a), int(b)] for a, b in sel.segments.tolist()],
+        "junctions": junctions,
+        "costs": {"c1": float(sel.c1), "c2": float(sel.c2), "c3": float(sel.c3), "total": float(sel.cost)},
+        "mean_segment_length": float(sel.mean_segment_length),
+    }
+
+
+def cmd_say(args: argparse.Namespace) -> int:
+    from talkinghead.database.store import open_speaker
+    from talkinghead.export.cues import cues_json, cues_tsv, mouth_cues
+    from talkinghead.export.video import write_video
+    from talkinghead.files import check_output_path, write_text_atomic
+    from talkinghead.synthesis.pipeline import Synthesizer
+
+    if args.speaker is None:
+        raise InputError(
+            "no speaker database given: build one from recordings with "
+            "'talkinghead build RECORDINGS -o speakers/NAME' and pass --speaker speakers/NAME "
+            "(the built-in default speaker is not there yet)"
+        )
+    check_output_path(args.output)
+    for extra in (args.timeline, args.cues):
+        if extra:
+            check_output_path(extra)
+    if args.cues and not args.cues.endswith((".json", ".tsv")):
+        raise InputError(f"{args.cues}: --cues takes a .json or .tsv file name")
+    speaker = open_speaker(args.speaker)
+    synth = Synthesizer(speaker)
+    if args.audio:
+        from talkinghead.speech.audio import load_audio
+
+        if args.text is not None or args.text_file:
+            raise InputError("give either TEXT (spoken by the TTS) or --audio with --transcript, not both")
+        plan = synth.plan_audio(load_audio(args.audio, rate=None), args.transcript, args.fps)
+    else:
+        if args.transcript:
+            raise InputError("--transcript goes with --audio")
+        plan = synth.plan_text(_read_text_arg(args.text, args.text_file), voice=args.voice, fps=args.fps)
+    from tqdm import tqdm
+
+    frames = tqdm(synth.frames(plan), total=plan.frame_count, desc="render", unit="frame", leave=False)
+    count = write_video(args.output, frames, plan.fps, plan.audio)
+    if args.timeline:
+        write_text_atomic(args.timeline, json.dumps(_timeline(plan, speaker), indent=1) + "\n")
+    if args.cues:
+        cues = mouth_cues(plan.timing)
+        text = (
+            cues_json(cues, plan.timing.duration, str(args.audio or ""))
+            if args.cues.endswith(".json")
+            else cues_tsv(cues)
+        )
+        write_text_atomic(args.cues, text)
+    print(
+        f"{args.output}: {count} frames at {plan.fps:g} fps, {plan.audio.duration:.2f} s of speech, "
+        f"mean segment {plan.selection.mean_segment_length:.1f} frames",
+        file=sys.stderr,
+    )
+    return 0
+
+
 # -- parser --------------------------------------------------------------------------------------
 
 
@@ -213,6 +304,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true", help="reuse what an interrupted build finished")
     p.add_argument("--mouth-size", type=_mouth_size, default=(128, 96), help="normalized mouth image WxH")
     p.set_defaults(func=cmd_build)
+
+    p = sub.add_parser("say", help="make the talking head say a text (or lip-sync recorded speech)")
+    p.add_argument("text", nargs="?", help="text with optional tags, or - for standard input")
+    p.add_argument("--text-file", help="read the text from this UTF-8 file")
+    p.add_argument("-o", "--output", default="talkinghead.mp4", help="MP4 to write (default talkinghead.mp4)")
+    p.add_argument("--speaker", help="speaker database folder (from talkinghead build)")
+    p.add_argument("--audio", help="drive the head with this recorded speech instead of the TTS")
+    p.add_argument("--transcript", help="with --audio: what is said (else phones are recognised)")
+    p.add_argument("--voice", default="joe", choices=["joe", "espeak"], help="TTS engine (default: joe)")
+    p.add_argument("--fps", type=_positive(float), help="output frame rate (default: the speaker's)")
+    p.add_argument(
+        "--timeline", help="write the selected database frame, costs and junctions per frame (JSON)"
+    )
+    p.add_argument("--cues", help="write mouth cues in Rhubarb Lip Sync's format (.json or .tsv)")
+    p.set_defaults(func=cmd_say)
 
     p = sub.add_parser("info", help="describe a speaker database")
     p.add_argument("speaker", help="speaker database folder")

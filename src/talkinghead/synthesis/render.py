@@ -1,0 +1,477 @@
+"""Pose-correct compositing of normalized mouth images onto background frames (thesis 2.2.1, Fig. 2.4).
+
+Each selected mouth image is a frontal, normalized view of the lower face. To show it, it is
+projected back onto a recorded *background* frame at that frame's head pose (the inverse of
+:meth:`~talkinghead.vision.normalize.Normalizer.normalize`) and alpha-blended through the soft edge
+of the mask. The thesis' Turing-test viewers spotted lighting changes on the cheeks and the neck,
+where a mouth recorded under one head pose is pasted onto a face lit for another: here the mouth
+image is first corrected by a smooth, low-frequency per-channel gain field, estimated in a ring
+inside the alpha edge between the mouth image and the background frame's *own* normalized lower
+face (:func:`colour_gain`), so the pasted skin meets the surrounding skin without a seam.
+
+Per background frame, everything that does not depend on the mouth is computed once and cached
+(:class:`_FrameCache`: the frame's region of interest, the fixed-point inverse maps view → frame,
+the visibility of the mask at that pose, the normalized background view and its ring weights).
+The hot path of :meth:`Renderer.render_frame` is then a gain estimate on a 4× reduced grid, two
+``cv2.remap`` of a 128 × 96 image into the region of interest, and one ``cv2.blendLinear``.
+:meth:`Renderer.render` reads the mouths and fills the caches of the next batch in a worker thread.
+:meth:`Renderer.frame_alpha` and :meth:`Renderer.region` expose the pasted opacity and region (for
+seam measurements); :func:`cross_dissolve` is the plain blend of two mouth images.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from talkinghead.database.store import Speaker
+from talkinghead.errors import InputError
+from talkinghead.vision.normalize import Normalizer, ViewSpec
+from talkinghead.vision.pose import FaceMask, Pose, euler_to_matrix, focal_length
+
+RING_WIDTH = 6.0
+"""View pixels inside the feathered edge that take part in the colour match (with the edge itself)."""
+GAIN_LIMITS = (0.5, 2.0)
+"""The colour gain never darkens or brightens a mouth image by more than this."""
+BATCH = 32
+"""Mouth images read from the database at a time by :meth:`Renderer.render`."""
+INVERSE_STRIDE = 4
+"""Pixel spacing of the rays cast per background frame for the inverse maps (interpolated between)."""
+
+
+# --------------------------------------------------------------------------------------------------
+# background sequences
+
+
+@dataclass(frozen=True, eq=False)
+class Background:
+    """A recorded background sequence: ``frames`` (F, H, W, 3) uint8 RGB decoded once from the
+    source video, ``poses`` (F, 6) ``rx ry rz tx ty tz`` and ``valid`` (F,) per frame (NaN poses where
+    no face was found), and the pinhole camera the poses were estimated with."""
+
+    utterance: str
+    frames: np.ndarray
+    poses: np.ndarray
+    valid: np.ndarray
+    focal: float
+    center: np.ndarray
+    perspective: bool = False
+
+    def __post_init__(self) -> None:
+        f = self.frames
+        if f.ndim != 4 or f.shape[3] != 3 or f.dtype != np.uint8 or len(f) == 0:
+            raise InputError(
+                f"background {self.utterance!r}: expected (F, H, W, 3) uint8 frames, got {f.shape} {f.dtype}"
+            )
+        if self.poses.shape != (len(f), 6) or self.valid.shape != (len(f),):
+            raise InputError(
+                f"background {self.utterance!r}: expected poses ({len(f)}, 6) and valid ({len(f)},), "
+                f"got {self.poses.shape} and {self.valid.shape}"
+            )
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    @property
+    def size(self) -> tuple[int, int]:
+        """``(width, height)`` of the frames."""
+        return int(self.frames.shape[2]), int(self.frames.shape[1])
+
+    def pose(self, i: int) -> Pose | None:
+        """The head pose of frame ``i``, ``None`` where no face was found."""
+        if not self.valid[i]:
+            return None
+        return Pose(
+            matrix=euler_to_matrix(self.poses[i, :3]),
+            translation=np.asarray(self.poses[i, 3:], np.float64),
+            focal=self.focal,
+            center=self.center,
+            perspective=self.perspective,
+        )
+
+
+def background_frame_index(i: int, count: int) -> int:
+    """The background frame shown at output frame ``i`` of a sequence of ``count`` frames: forward,
+    then backward, then forward again (ping-pong, the end frames are not repeated)."""
+    if count <= 0:
+        raise InputError(f"background: expected at least one frame, got {count}")
+    if i < 0:
+        raise InputError(f"output frame index: expected >= 0, got {i}")
+    if count == 1:
+        return 0
+    k = i % (2 * count - 2)
+    return k if k < count else 2 * count - 2 - k
+
+
+def _background_rows(speaker: Speaker) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Per utterance: frame indices (sorted), poses (F, 6) and valid flags of ``backgrounds/``."""
+    t = speaker.backgrounds()
+    utt = np.asarray(t.column("utterance").to_numpy(zero_copy_only=False)).astype(str)
+    frame = np.asarray(t.column("frame").to_numpy(), np.int64)
+    valid = np.asarray(t.column("valid").to_numpy(zero_copy_only=False), bool)
+    poses = np.stack(
+        [np.asarray(t.column(c).to_numpy(), np.float64) for c in ("rx", "ry", "rz", "tx", "ty", "tz")], 1
+    )
+    out = {}
+    for u in np.unique(utt):
+        sel = np.flatnonzero(utt == u)
+        sel = sel[np.argsort(frame[sel], kind="stable")]
+        ok = valid[sel] & np.isfinite(poses[sel]).all(axis=1)
+        out[str(u)] = (poses[sel], ok)
+    return out
+
+
+def load_background(speaker: Speaker, utterance: str | None = None) -> Background:
+    """The background sequence of ``utterance`` (decoded from its source video), or by default the
+    longest valid one: the utterance with a face in every frame and the most frames (else the one
+    with the most frames with a face)."""
+    from talkinghead.vision.video import read_frames
+
+    rows = _background_rows(speaker)
+    if not rows:
+        raise InputError(f"{speaker.path}: the speaker database has no background sequences; rebuild it")
+    if utterance is None:
+        utterance = max(rows, key=lambda u: (bool(rows[u][1].all()), int(rows[u][1].sum()), len(rows[u][1])))
+    if utterance not in rows:
+        raise InputError(
+            f"{speaker.path}: no background sequence {utterance!r}; see `talkinghead info {speaker.path}`"
+        )
+    entries = speaker.meta.get("backgrounds", []) + speaker.meta.get("sources", [])
+    video = next(
+        (e.get("video") or e.get("source") for e in entries if e.get("utterance") == utterance), None
+    )
+    if video is None:
+        raise InputError(
+            f"{speaker.path}: speaker.json names no video for utterance {utterance!r}; rebuild it"
+        )
+    poses, valid = rows[utterance]
+    n = len(poses)
+    frames: np.ndarray | None = None
+    count = 0
+    for frame in read_frames(video):
+        if count >= n:
+            break
+        if frames is None:
+            frames = np.empty((n, *frame.shape), np.uint8)
+        frames[count] = frame
+        count += 1
+    if frames is None or count == 0:
+        raise InputError(f"{video}: holds no frames; the background of {utterance!r} is unusable")
+    h, w = frames.shape[1:3]
+    return Background(
+        utterance=utterance,
+        frames=frames[:count],
+        poses=poses[:count],
+        valid=valid[:count],
+        focal=focal_length((w, h)),
+        center=np.array([w / 2.0, h / 2.0]),
+    )
+
+
+# --------------------------------------------------------------------------------------------------
+# pure image functions
+
+
+def cross_dissolve(a: np.ndarray, b: np.ndarray, t: float) -> np.ndarray:
+    """``(1 − t)·a + t·b`` of two images of the same shape and dtype (uint8 mouth images or float
+    alphas), rounded for integer images: the plain blend of two mouth images, for comparison with
+    morphing."""
+    if a.shape != b.shape or a.dtype != b.dtype:
+        raise InputError(f"cross_dissolve: images differ: {a.shape} {a.dtype} and {b.shape} {b.dtype}")
+    if not 0.0 <= t <= 1.0:
+        raise InputError(f"cross_dissolve: t must be in [0, 1], got {t}")
+    return cv2.addWeighted(a, 1.0 - t, b, t, 0.0)
+
+
+def ring_weights(base_alpha: np.ndarray, width: float = RING_WIDTH) -> np.ndarray:
+    """(h, w) float32 weights of the band where the colour match is measured: the soft edge of the
+    lower-face region ``base_alpha`` and ``width`` pixels inside it, fading out inwards."""
+    region = (base_alpha > 0).astype(np.uint8)
+    dist = cv2.distanceTransform(region, cv2.DIST_L2, 5)
+    edge = float(dist[base_alpha >= 1.0].min()) if (base_alpha >= 1.0).any() else 0.0
+    t = np.clip((dist - edge) / max(width, 1e-6), 0.0, 1.0)
+    return (region * (1.0 - t * t * (3.0 - 2.0 * t))).astype(np.float32)
+
+
+def colour_gain(
+    mouth: np.ndarray,
+    weight: np.ndarray,
+    reference: np.ndarray,
+    *,
+    factor: int = 4,
+    sigma: float = 2.0,
+    limits: tuple[float, float] = GAIN_LIMITS,
+) -> np.ndarray:
+    """(h, w, 3) float32 smooth per-channel gain that makes ``mouth`` (h, w, 3) match ``reference``
+    (h, w, 3, the background's own normalized lower face) where ``weight`` (h, w) is high.
+
+    The weighted local means of both images are compared on a grid ``factor``× coarser, blurred by
+    a Gaussian of ``sigma`` coarse pixels; far from the weights (the mouth's interior) the gain
+    tends to the global ratio of the weighted means. Lighting is multiplicative, so a dark mouth
+    interior stays dark. Without any weight the gain is 1."""
+    h, w = weight.shape
+    wt = weight[..., None]
+    lw, lh = max(w // factor, 1), max(h // factor, 1)
+    # INTER_AREA averages whole blocks: the coarse grids keep the weighted sums (up to factor²)
+    lo_w = cv2.resize(weight, (lw, lh), interpolation=cv2.INTER_AREA)
+    total = float(lo_w.sum())
+    if total <= 1e-6:
+        return np.ones((h, w, 3), np.float32)
+    lo_m = cv2.resize(np.multiply(wt, mouth, dtype=np.float32), (lw, lh), interpolation=cv2.INTER_AREA)
+    lo_r = cv2.resize(np.multiply(wt, reference, dtype=np.float32), (lw, lh), interpolation=cv2.INTER_AREA)
+    gm = lo_m.reshape(-1, 3).sum(axis=0) / total  # global weighted means
+    gr = lo_r.reshape(-1, 3).sum(axis=0) / total
+    sw = cv2.GaussianBlur(lo_w, (0, 0), sigma)
+    sm = cv2.GaussianBlur(lo_m, (0, 0), sigma)
+    sr = cv2.GaussianBlur(lo_r, (0, 0), sigma)
+    tau = np.float32(0.1 * max(float(sw.max()), 1e-6))
+    gain = (sr + tau * gr) / np.maximum(sm + tau * gm, np.float32(1e-3))
+    np.clip(gain, limits[0], limits[1], out=gain)
+    return cv2.resize(gain, (w, h), interpolation=cv2.INTER_LINEAR)
+
+
+# --------------------------------------------------------------------------------------------------
+# the renderer
+
+
+@dataclass(frozen=True, eq=False)
+class _FrameCache:
+    """What one background frame contributes to every mouth pasted onto it."""
+
+    roi: tuple[int, int, int, int]  # y0, y1, x0, x1 (exclusive ends) of the pasted region
+    map1: np.ndarray  # fixed-point inverse maps frame ROI → view (cv2.convertMaps, CV_16SC2)
+    map2: np.ndarray
+    facing: np.ndarray  # (h, w) float32 visibility of the mask at this pose
+    view: np.ndarray  # (h, w, 3) float32 the frame's own normalized lower face
+    weight: np.ndarray  # (h, w) float32 ring weights × the frame's own view alpha
+
+
+def _inverse_maps(
+    norm: Normalizer, pose: Pose, x0: int, y0: int, x1: int, y1: int, stride: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Fixed-point maps (``cv2.convertMaps``, CV_16SC2) of the frame pixels [x0, x1] × [y0, y1] to
+    the view pixels they show at ``pose``: the pixel rays of every ``stride``-th pixel are
+    intersected with the posed mask surface (as :meth:`Normalizer.paste` does), the rest
+    interpolated bilinearly (the mapping is smooth over the lower face)."""
+    xs = np.arange(x0, x1 + stride, stride, dtype=np.float64)
+    ys = np.arange(y0, y1 + stride, stride, dtype=np.float64)
+    gx, gy = np.meshgrid(xs, ys)
+    uv = norm._invert(np.stack([gx.ravel(), gy.ravel()], axis=1), pose)
+    coarse = uv.reshape(len(ys), len(xs), 2).astype(np.float32)
+    fx = np.arange(x1 - x0 + 1, dtype=np.float32) / np.float32(stride)
+    fy = np.arange(y1 - y0 + 1, dtype=np.float32) / np.float32(stride)
+    dense = cv2.remap(coarse, *np.meshgrid(fx, fy), cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    return cv2.convertMaps(dense[..., 0], dense[..., 1], cv2.CV_16SC2)
+
+
+def _normalizer(speaker: Speaker) -> Normalizer:
+    """The speaker's :class:`Normalizer`, as the build made it (3D mask and view from the database).
+    Databases built before ``mask3d`` stored ``mouth_width`` fall back to the mean mesh's frontal
+    mouth-corner distance."""
+    arrays = speaker.model("mask3d")
+    points = np.asarray(arrays["points"], np.float32)
+    if points.shape != (478, 3) or "rigid" not in arrays:
+        raise InputError(f"{speaker.path}: the mask3d model is damaged; rebuild the speaker database")
+    if "mouth_width" in arrays:
+        corners = float(arrays["mouth_width"])
+    else:
+        corners = float(np.linalg.norm(points[291, :2] - points[61, :2]))
+    mask = FaceMask(
+        points=points,
+        rigid=np.asarray(arrays["rigid"], np.int64),
+        frames=int(arrays.get("frames", 0)),
+        mouth_width=corners,
+    )
+    w, h = speaker.mouth_size
+    settings = speaker.meta.get("analysis", {}).get("settings", {})
+    mouth_width = float(settings.get("mouth_width", speaker.meta.get("mouth_width", 60.0)))
+    return Normalizer(mask, ViewSpec(width=w, height=h, mouth_width=mouth_width))
+
+
+class Renderer:
+    """Renders mouth images of one speaker database onto its background sequences.
+
+    Rebuilds the speaker's 3D mask and :class:`Normalizer` from the database; ``background`` is the
+    default :class:`Background` (by default the longest valid one, decoded on first use).
+    ``match_colour`` turns the seam-free colour correction on (default) or off.
+    Not thread-safe (per-background-frame caches and work buffers are reused).
+    """
+
+    def __init__(self, speaker: Speaker, background: Background | None = None, *, match_colour: bool = True):
+        self.speaker = speaker
+        self.normalizer = _normalizer(speaker)
+        h, w = self.normalizer.base_alpha.shape
+        self.match_colour = match_colour
+        self._background = background
+        self._ring = ring_weights(self.normalizer.base_alpha)
+        self._support = self.normalizer.base_alpha > 0
+        self._caches: dict[Background, list[_FrameCache | None]] = {}  # by identity
+        self._alpha = np.empty((h, w), np.float32)
+        self._mouth = np.empty((h, w, 3), np.float32)
+
+    @property
+    def background(self) -> Background:
+        """The default background sequence (decoded on first use)."""
+        if self._background is None:
+            self._background = load_background(self.speaker)
+        return self._background
+
+    def _cache(self, bg: Background, j: int) -> _FrameCache | None:
+        """The cached per-frame data of background frame ``j`` (computed on first use)."""
+        slots = self._caches.setdefault(bg, [None] * len(bg))
+        c = slots[j]
+        if c is not None or not bg.valid[j]:
+            return c
+        pose = bg.pose(j)
+        assert pose is not None
+        norm = self.normalizer
+        frame = bg.frames[j]
+        hf, wf = frame.shape[:2]
+        # one projection of the view's surface gives the frame's normalized view and the region
+        mx, my = norm.maps(pose)
+        facing = norm._facing(pose, norm._pre.normals).reshape(mx.shape).astype(np.float32)
+        view = cv2.remap(frame, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        inside = (mx >= 0) & (mx <= wf - 1) & (my >= 0) & (my <= hf - 1)
+        a_view = norm.base_alpha * facing * inside  # as Normalizer.normalize
+        sx, sy = mx[self._support], my[self._support]
+        x0, y0 = int(np.floor(sx.min())) - 1, int(np.floor(sy.min())) - 1
+        x1, y1 = int(np.ceil(sx.max())) + 1, int(np.ceil(sy.max())) + 1
+        x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, wf - 1), min(y1, hf - 1)
+        if x1 < x0 or y1 < y0:
+            return None
+        map1, map2 = _inverse_maps(norm, pose, x0, y0, x1, y1, INVERSE_STRIDE)
+        c = _FrameCache(
+            roi=(y0, y1 + 1, x0, x1 + 1),
+            map1=map1,
+            map2=map2,
+            facing=facing,
+            view=view.astype(np.float32),
+            weight=(self._ring * a_view).astype(np.float32),
+        )
+        slots[j] = c
+        return c
+
+    def region(self, out_index: int, background: Background | None = None) -> tuple[slice, slice] | None:
+        """Rows and columns of the output frame ``out_index`` that pasting may change (the lower
+        face's bounding box at that background frame's pose), ``None`` when nothing is pasted."""
+        bg = self.background if background is None else background
+        c = self._cache(bg, background_frame_index(out_index, len(bg)))
+        if c is None:
+            return None
+        y0, y1, x0, x1 = c.roi
+        return slice(y0, y1), slice(x0, x1)
+
+    def _view_alpha(self, mouth_alpha: np.ndarray) -> np.ndarray:
+        """``mouth_alpha`` as float32 in [0, 1], in the reused work buffer."""
+        alpha = self._alpha
+        if mouth_alpha.dtype == np.uint8:
+            np.multiply(mouth_alpha, np.float32(1.0 / 255.0), out=alpha, dtype=np.float32)
+        elif np.issubdtype(mouth_alpha.dtype, np.floating):
+            np.copyto(alpha, mouth_alpha, casting="same_kind")
+        else:
+            raise InputError(f"mouth alpha: expected uint8 (0–255) or float (0–1), got {mouth_alpha.dtype}")
+        return alpha
+
+    def frame_alpha(
+        self, out_index: int, mouth_alpha: np.ndarray, background: Background | None = None
+    ) -> np.ndarray:
+        """(H, W) float32 opacity with which a mouth of alpha ``mouth_alpha`` covers output frame
+        ``out_index`` (0 outside the pasted region; for seam measurements)."""
+        bg = self.background if background is None else background
+        j = background_frame_index(out_index, len(bg))
+        full = np.zeros(bg.frames.shape[1:3], np.float32)
+        c = self._cache(bg, j)
+        if c is None:
+            return full
+        alpha = self._view_alpha(mouth_alpha) * c.facing
+        y0, y1, x0, x1 = c.roi
+        full[y0:y1, x0:x1] = cv2.remap(
+            alpha, c.map1, c.map2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0
+        )
+        return full
+
+    def render_frame(
+        self,
+        out_index: int,
+        mouth_rgb: np.ndarray,
+        mouth_alpha: np.ndarray,
+        *,
+        background: Background | None = None,
+        out: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """Output frame ``out_index``: the normalized mouth image ``mouth_rgb`` (h, w, 3) uint8 with
+        alpha ``mouth_alpha`` (h, w; uint8 0–255 or float 0–1) pasted onto background frame
+        :func:`background_frame_index` ``(out_index)`` at that frame's pose, colour-matched to it.
+        A background frame without a face is returned unchanged. ``out``: an (H, W, 3) uint8
+        buffer to write the frame into (returned), else a new array."""
+        bg = self.background if background is None else background
+        h, w = self.normalizer.base_alpha.shape
+        if mouth_rgb.shape != (h, w, 3) or mouth_rgb.dtype != np.uint8 or mouth_alpha.shape != (h, w):
+            raise InputError(
+                f"mouth image: expected rgb ({h}, {w}, 3) uint8 and alpha ({h}, {w}), "
+                f"got {mouth_rgb.shape} {mouth_rgb.dtype} and {mouth_alpha.shape}"
+            )
+        j = background_frame_index(out_index, len(bg))
+        frame = bg.frames[j]
+        if out is None:
+            out = frame.copy()
+        elif out.shape != frame.shape or out.dtype != np.uint8:
+            raise InputError(f"out: expected a {frame.shape} uint8 buffer, got {out.shape} {out.dtype}")
+        else:
+            np.copyto(out, frame)
+        c = self._cache(bg, j)
+        if c is None:
+            return out
+        alpha = self._view_alpha(mouth_alpha)
+        if self.match_colour:
+            gain = colour_gain(mouth_rgb, c.weight * alpha, c.view)
+            np.multiply(mouth_rgb, gain, out=self._mouth, dtype=np.float32)
+            np.clip(self._mouth, 0.0, 255.0, out=self._mouth)
+            src_view = np.rint(self._mouth).astype(np.uint8)
+        else:
+            src_view = mouth_rgb
+        np.multiply(alpha, c.facing, out=alpha)
+        y0, y1, x0, x1 = c.roi
+        a = cv2.remap(alpha, c.map1, c.map2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        src = cv2.remap(src_view, c.map1, c.map2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        roi = out[y0:y1, x0:x1]
+        roi[...] = cv2.blendLinear(src, roi, a, 1.0 - a)
+        return out
+
+    def render(
+        self, selected_rows: Sequence[int] | np.ndarray, background: Background | None = None
+    ) -> Iterator[np.ndarray]:
+        """Output frames (H, W, 3) uint8, one per database row of ``selected_rows`` (the unit
+        selection's result): each row's mouth image on the next background frame (ping-pong).
+        Mouths are read from the database :data:`BATCH` at a time, the next batch in a
+        background thread while the current one renders; each frame is a new array."""
+        rows = np.asarray(selected_rows, np.int64).reshape(-1)
+        n = len(self.speaker)
+        if len(rows) and (rows.min() < 0 or rows.max() >= n):
+            raise InputError(
+                f"selected rows: expected database rows in [0, {n}), got {rows.min()}…{rows.max()}"
+            )
+        bg = self.background if background is None else background
+
+        def prepare(start: int) -> tuple[np.ndarray, np.ndarray]:
+            """The mouths of one batch, and the caches of the background frames it lands on."""
+            batch = rows[start : start + BATCH]
+            for i in range(start, start + len(batch)):
+                self._cache(bg, background_frame_index(i, len(bg)))
+            return self.speaker.mouths(batch)
+
+        # a worker prepares the next batch while this one renders (cache slots are filled
+        # idempotently, so a frame the main thread reaches first is merely computed twice)
+        with ThreadPoolExecutor(max_workers=1) as pool:
+            pending = pool.submit(prepare, 0) if len(rows) else None
+            for start in range(0, len(rows), BATCH):
+                assert pending is not None
+                images, alphas = pending.result()
+                nxt = start + BATCH
+                pending = pool.submit(prepare, nxt) if nxt < len(rows) else None
+                for k in range(len(images)):
+                    yield self.render_frame(start + k, images[k], alphas[k], background=bg)
