@@ -259,6 +259,44 @@ def cmd_say(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from pathlib import Path as _Path
+
+    from talkinghead.database.store import open_speaker
+    from talkinghead.evaluate.compare import METHODS, evaluate
+
+    speaker = open_speaker(args.speaker)
+    report = evaluate(
+        speaker,
+        args.recordings,
+        plots=_Path(args.plots) if args.plots else None,
+        progress=lambda name: print(f"evaluating {name}", file=sys.stderr),
+    )
+    if args.json:
+        print(json.dumps(report, indent=1))
+        return 0
+    keys = (
+        "closure_match_rate",
+        "closure_offset_mean",
+        "r_tp",
+        "f_tp",
+        "r_h",
+        "r_pca",
+        "silence_open_rate_synth",
+    )
+    print(f"{report['recordings']} recordings against {report['speaker']}")
+    print(f"{'method':16s}" + "".join(f"{k:>26s}" for k in keys))
+    for m in METHODS:
+        row = report["summary"][m]
+        print(
+            f"{m:16s}"
+            + "".join(f"{row.get(k) if row.get(k) is None else round(row[k], 3):>26}" for k in keys)
+        )
+    for s in report["skipped"]:
+        print(f"skipped: {s}", file=sys.stderr)
+    return 0
+
+
 # -- parser --------------------------------------------------------------------------------------
 
 
@@ -319,6 +357,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--cues", help="write mouth cues in Rhubarb Lip Sync's format (.json or .tsv)")
     p.set_defaults(func=cmd_say)
+
+    p = sub.add_parser("evaluate", help="objective lip-sync scores against real recordings (sec. 5.1)")
+    p.add_argument("--speaker", required=True, help="speaker database folder")
+    p.add_argument("recordings", nargs="+", help="recordings left out of the database (folders or manifests)")
+    p.add_argument("--json", action="store_true", help="print the whole report as JSON")
+    p.add_argument("--plots", help="write trajectory plots (Fig. 2.18, 5.2) into this folder")
+    p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("info", help="describe a speaker database")
     p.add_argument("speaker", help="speaker database folder")

@@ -645,3 +645,74 @@ def _write(
         )
         writer.commit()
         return len(landmarks)
+
+
+# -- analysing a recording with an existing speaker's models -------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class Analysed:
+    """A recording analysed with a speaker database's own mask, AAM and PCA (not added to it):
+    the real trajectories that synthesis is compared with (thesis sec. 5.1)."""
+
+    utterance: str
+    fps: float
+    timing: Timing
+    phone: np.ndarray  # (N,) per frame
+    valid: np.ndarray  # (N,)
+    mouth_width: np.ndarray
+    outer_height: np.ndarray
+    inner_height: np.ndarray
+    pca: np.ndarray  # (N, C) in the speaker's PCA space
+    landmarks: np.ndarray  # (N, 20, 2)
+
+
+def speaker_mask(speaker: store.Speaker) -> Any:
+    """The 3D mask a database was built with."""
+    from talkinghead.vision.pose import FaceMask
+
+    m = speaker.model("mask3d")
+    if "mouth_width" not in m:
+        raise InputError(f"{speaker.path}: the database is from an older build (no mask width); rebuild it")
+    return FaceMask(
+        points=m["points"], rigid=m["rigid"], frames=int(m["frames"]), mouth_width=float(m["mouth_width"])
+    )
+
+
+def analyse_recording(rec: Recording, speaker: store.Speaker) -> Analysed:
+    """Run ``rec`` through the same analysis as the build, with ``speaker``'s mask, AAM and PCA."""
+    from talkinghead.vision.aam import AAM, fit_many
+    from talkinghead.vision.features import lip_geometry
+
+    t = track_recording(rec)
+    if abs(t.fps - speaker.fps) > 1e-3:
+        raise InputError(
+            f"{rec.video}: recorded at {t.fps:g} fps, the speaker database is {speaker.fps:g} fps"
+        )
+    w, h = speaker.mouth_size
+    settings = BuildSettings(
+        mouth_size=(w, h),
+        mouth_width=float(speaker.meta.get("analysis", {}).get("settings", {}).get("mouth_width", 60.0)),
+    )
+    res = normalize_recording(rec, t, speaker_mask(speaker), settings)
+    model = AAM.load(speaker.path / store.MODELS / "aam.npz")
+    lips = np.full(res.landmarks.shape, np.nan, np.float32)
+    ok = res.valid & np.isfinite(res.landmarks).all(axis=(1, 2))
+    if ok.any():
+        lips[ok] = fit_many(model, res.mouths[ok], res.landmarks[ok]).landmarks
+    valid = ok & np.isfinite(lips).all(axis=(1, 2))
+    lm = np.nan_to_num(lips)
+    geometry = lip_geometry(lm, lip_layout())
+    pca = speaker.pca().transform(res.mouths, res.alpha)
+    return Analysed(
+        utterance=rec.id,
+        fps=t.fps,
+        timing=Timing.from_dict(t.timing),
+        phone=res.phone,
+        valid=valid,
+        mouth_width=np.asarray(geometry.mouth_width),
+        outer_height=np.asarray(geometry.outer_height),
+        inner_height=np.asarray(geometry.inner_height),
+        pca=np.asarray(pca),
+        landmarks=lm,
+    )

@@ -829,15 +829,19 @@ def synthesize_script(script: Script, engine: TTSEngine) -> Speech:
 
 
 def speak(source: str, voice: str = DEFAULT_VOICE) -> Speech:
-    """Speak tagged text (see :mod:`talkinghead.markup`) with ``voice``.
+    """Speak tagged text (see :mod:`talkinghead.markup`) with ``voice``."""
+    from talkinghead.markup import parse
+
+    return speak_script(parse(source), voice)
+
+
+def speak_script(script: Script, voice: str = DEFAULT_VOICE) -> Speech:
+    """Speak a parsed script with ``voice``.
 
     Every word is checked first (unknown voice, empty text, more than :data:`MAX_WORDS` words or
     an unpronounceable word raise :class:`InputError`), so nothing is synthesised in vain.
     """
-    from talkinghead.markup import parse
-
     engine = get_engine(voice)
-    script = parse(source)
     words = [w for text, _ in script.speech_chunks() for w in normalize_words(text)]
     if not words:
         raise InputError("the text has no words to speak; give some text")
@@ -872,6 +876,7 @@ __all__ = [
     "space_shares",
     "spans_to_timing",
     "speak",
+    "speak_script",
     "split_sentences",
     "spoken_text",
     "synthesize_script",

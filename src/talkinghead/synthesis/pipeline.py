@@ -64,11 +64,11 @@ class Synthesizer:
 
     def plan_text(self, source: str, voice: str = "joe", fps: float | None = None) -> Plan:
         """Speak ``source`` (text with tags) with the TTS and select its mouths."""
-        from talkinghead.speech.tts import get_engine, synthesize_script
+        from talkinghead.speech.tts import speak_script
 
         script = parse(source)
         _log_inert_tags(script)
-        speech = synthesize_script(script, get_engine(voice))
+        speech = speak_script(script, voice)
         expression_words = word_expressions(script, speech.timing)
         return self._plan(speech.audio, speech.timing, fps, expression_words)
 

@@ -1,0 +1,158 @@
+"""Objective evaluation against real recordings (thesis sec. 5.1, Fig. 2.18, 5.2).
+
+For every recording left out of the speaker database: analyse its real video with the database's
+own models (:func:`~talkinghead.database.build.analyse_recording`: the same landmarks, pose,
+normalization, AAM and PCA as the build), drive the unit selection with its *real* audio and
+alignment, and compare the selected mouths' trajectories with the real ones
+(:mod:`talkinghead.evaluate.objective`). Two baselines run on the same input: the target cost alone
+(no concatenation cost), and one fixed mouth image per viseme with cross-fades.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections.abc import Callable, Sequence
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from talkinghead.database.build import Analysed, analyse_recording, frame_labels
+from talkinghead.database.recordings import Recording, discover
+from talkinghead.database.store import Speaker
+from talkinghead.errors import InputError
+from talkinghead.evaluate.objective import Trajectories
+from talkinghead.speech.phones import PHONE_VISEME
+from talkinghead.synthesis.costs import Weights
+from talkinghead.synthesis.mouth import SelectionIndex, select_mouths
+
+log = logging.getLogger(__name__)
+
+METHODS = ("unit_selection", "target_only", "viseme_images")
+CROSSFADE_FRAMES = 2
+"""Frames over which the viseme-image baseline cross-fades from one image to the next."""
+
+
+def real_trajectory(a: Analysed) -> Trajectories:
+    return Trajectories(a.inner_height, a.outer_height, a.pca, a.valid)
+
+
+def rows_trajectory(speaker: Speaker, rows: np.ndarray) -> Trajectories:
+    """The database features of the selected rows."""
+    f = speaker.frames
+    return Trajectories(f.inner_height[rows], f.outer_height[rows], f.pca[rows])
+
+
+def viseme_images(speaker: Speaker) -> dict[int, int]:
+    """For each viseme, the database row closest (in PCA space) to the mean of its valid frames."""
+    f = speaker.frames
+    out: dict[int, int] = {}
+    for v in np.unique(f.viseme[f.valid]):
+        rows = np.flatnonzero(f.valid & (f.viseme == v))
+        mean = f.pca[rows].mean(axis=0)
+        out[int(v)] = int(rows[np.argmin(np.linalg.norm(f.pca[rows] - mean, axis=1))])
+    return out
+
+
+def viseme_trajectory(speaker: Speaker, phones: Sequence[str], images: dict[int, int]) -> Trajectories:
+    """Baseline: one fixed image per viseme, cross-faded linearly over :data:`CROSSFADE_FRAMES`
+    frames at each change (the parameters of a cross-fade are the blend of the two images')."""
+    f = speaker.frames
+    fallback = images.get(1, next(iter(images.values())))
+    rows = np.array([images.get(PHONE_VISEME[p], fallback) for p in phones])
+    feats = np.column_stack([f.inner_height[rows], f.outer_height[rows], f.pca[rows]])
+    out = feats.copy()
+    for i in range(1, len(rows)):
+        if rows[i] != rows[i - 1]:
+            for k in range(CROSSFADE_FRAMES):
+                j = i + k
+                if j >= len(rows) or rows[j] != rows[i]:
+                    break
+                t = (k + 1) / (CROSSFADE_FRAMES + 1)
+                out[j] = (1 - t) * feats[i - 1] + t * feats[j]
+    return Trajectories(out[:, 0], out[:, 1], out[:, 2:])
+
+
+def check_left_out(speaker: Speaker, recordings: Sequence[Recording]) -> None:
+    """Refuse recordings that are part of the database: comparing with them would leak."""
+    sources = {os.path.realpath(s.get("source", "")) for s in speaker.meta.get("sources", [])}
+    inside = [r.id for r in recordings if os.path.realpath(r.video) in sources]
+    if inside:
+        raise InputError(
+            f"{', '.join(inside[:5])}{' …' if len(inside) > 5 else ''}: part of the speaker database "
+            f"{speaker.path}; evaluate with recordings left out of it"
+        )
+
+
+def evaluate(
+    speaker: Speaker,
+    inputs: Sequence[str | os.PathLike],
+    *,
+    weights: Weights | None = None,
+    plots: Path | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> dict[str, Any]:
+    """The sec. 5.1 comparison for every recording in ``inputs``; a JSON-ready report."""
+    from talkinghead.evaluate import objective
+
+    recordings = discover(list(inputs))
+    check_left_out(speaker, recordings)
+    index = SelectionIndex.from_speaker(speaker, weights)
+    w = weights or index.weights
+    target_only = replace(w, wcc=0.0)
+    images = viseme_images(speaker)
+    mouth_width = float(speaker.meta.get("analysis", {}).get("settings", {}).get("mouth_width", 60.0))
+    per_method: dict[str, list[Any]] = {m: [] for m in METHODS}
+    utterances: list[dict[str, Any]] = []
+    skipped: list[str] = []
+    for rec in recordings:
+        if progress:
+            progress(rec.id)
+        try:
+            real = analyse_recording(rec, speaker)
+        except InputError as exc:
+            skipped.append(f"{rec.id}: {exc}")
+            continue
+        n = len(real.valid)
+        phones, _ = frame_labels(real.timing, n, real.fps)
+        synth = {
+            "unit_selection": rows_trajectory(speaker, select_mouths(index, list(phones), w).rows),
+            "target_only": rows_trajectory(speaker, select_mouths(index, list(phones), target_only).rows),
+            "viseme_images": viseme_trajectory(speaker, phones, images),
+        }
+        row: dict[str, Any] = {"utterance": rec.id, "frames": n}
+        real_t = real_trajectory(real)
+        for m, traj in synth.items():
+            scores = objective.score_utterance(traj, real_t, phones, mouth_width, real.fps)
+            per_method[m].append(scores)
+            row[m] = _finite(scores.to_dict())
+        utterances.append(row)
+        if plots is not None:
+            from talkinghead.evaluate.plots import plot_trajectories
+
+            plots.mkdir(parents=True, exist_ok=True)
+            plot_trajectories(
+                plots / f"{rec.id}.png",
+                synth["unit_selection"],
+                real_t,
+                phones=phones,
+                mouth_width=mouth_width,
+                fps=real.fps,
+                title=rec.id,
+            )
+    if not utterances:
+        raise InputError("no recording could be evaluated: " + "; ".join(skipped[:5]))
+    return {
+        "speaker": str(speaker.path),
+        "recordings": len(utterances),
+        "skipped": skipped,
+        "summary": {m: _finite(objective.aggregate(per_method[m])) for m in METHODS},
+        "utterances": utterances,
+    }
+
+
+def _finite(d: dict[str, Any]) -> dict[str, Any]:
+    """NaN (undefined rates) as None, so the report is valid JSON."""
+    return {k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in d.items()}

@@ -1,0 +1,173 @@
+"""Trajectory plots of a synthesized against a real sequence (thesis Fig. 2.18 and Fig. 5.2).
+
+One PNG with up to three panels over the frame axis: (a) outer lip height with the turning points
+marked, (b) inner lip height with the closures shaded and the closure threshold drawn, (c) the first
+PCA coefficient (when both sequences have one). Real is blue, synthesized red (as in Fig. 5.2). Phone
+boundaries are dashed lines and the phone labels run along the time axis. This is the only module of
+:mod:`talkinghead.evaluate` that writes files; it uses matplotlib's Agg canvas directly, so it never
+touches the global backend.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.transforms import blended_transform_factory
+
+from talkinghead.errors import InputError
+from talkinghead.evaluate.objective import (
+    CLOSURE_THRESHOLD,
+    TP_HYSTERESIS,
+    Closures,
+    Trajectories,
+    cross_correlation,
+    find_closures,
+    find_turning_points,
+    pca_correlation,
+)
+from talkinghead.files import atomic_path
+from talkinghead.speech.timing import SILENCE
+
+REAL_COLOUR = "tab:blue"
+SYNTH_COLOUR = "tab:red"
+
+
+def _phone_runs(phones: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Start frame, end frame (exclusive) and label of every run of equal phone labels."""
+    new = np.concatenate(([True], phones[1:] != phones[:-1]))
+    starts = np.flatnonzero(new)
+    ends = np.concatenate((starts[1:], [phones.size]))
+    return starts, ends, phones[starts]
+
+
+def _mark_phones(axes: Sequence[Axes], phones: np.ndarray, silence: str) -> None:
+    starts, ends, labels = _phone_runs(phones)
+    for ax in axes:
+        for s in starts[1:]:
+            ax.axvline(s - 0.5, color="0.6", linestyle="--", linewidth=0.6, zorder=0)
+    bottom = axes[-1]
+    trans = blended_transform_factory(bottom.transData, bottom.transAxes)
+    for s, e, lab in zip(starts, ends, labels, strict=True):
+        bottom.text(
+            (s + e - 1) / 2.0,
+            -0.13,
+            str(lab),
+            transform=trans,
+            ha="center",
+            va="top",
+            fontsize=6 if e - s >= 3 else 5,
+            color="0.5" if lab == silence else "0.1",
+            clip_on=False,
+        )
+
+
+def _shade_closures(ax: Axes, closures: Closures, colour: str, label: str) -> None:
+    for i, (s, e) in enumerate(zip(closures.start, closures.end, strict=True)):
+        ax.axvspan(s - 0.5, e + 0.5, color=colour, alpha=0.15, linewidth=0, label=label if i == 0 else None)
+
+
+def plot_trajectories(
+    path: str | os.PathLike,
+    synth: Trajectories,
+    real: Trajectories,
+    *,
+    phones: Sequence[str] | np.ndarray | None = None,
+    mouth_width: float | None = None,
+    fps: float = 25.0,
+    title: str | None = None,
+    closure_threshold: float = CLOSURE_THRESHOLD,
+    tp_hysteresis: float = TP_HYSTERESIS,
+    tp_feature: Literal["outer", "inner"] = "outer",
+    silence: str = SILENCE,
+    dpi: int = 110,
+) -> Path:
+    """Plot real vs synthesized trajectories like Fig. 5.2 and write them to the PNG ``path``.
+
+    ``mouth_width`` (pixels) scales the closure threshold and the turning-point hysteresis as in
+    :func:`talkinghead.evaluate.objective.score_utterance`; without it no closures or turning points
+    are marked. Returns the written path.
+    """
+    if not isinstance(synth, Trajectories) or not isinstance(real, Trajectories):
+        raise InputError("synth and real must be Trajectories")
+    n = synth.n_frames
+    if real.n_frames != n:
+        raise InputError(f"the synthesized sequence has {n} frames but the real one {real.n_frames}")
+    labels = None
+    if phones is not None:
+        labels = np.asarray(phones, dtype=object)
+        if labels.shape != (n,):
+            raise InputError(f"phones must hold one label per frame ({n}), got shape {labels.shape}")
+    if fps <= 0:
+        raise InputError(f"fps must be positive, got {fps!r}")
+    valid = synth.mask & real.mask
+    frames = np.arange(n)
+    has_pca = synth.pca is not None and real.pca is not None
+    n_panels = 3 if has_pca else 2
+
+    fig = Figure(figsize=(max(9.0, 1.5 + n / 20.0), 2.6 * n_panels), dpi=dpi)
+    FigureCanvasAgg(fig)
+    axes = list(fig.subplots(n_panels, 1, sharex=True, squeeze=False)[:, 0])
+
+    def masked(x: np.ndarray) -> np.ndarray:
+        return np.where(valid, x, np.nan)
+
+    panels: list[tuple[Axes, str, np.ndarray, np.ndarray]] = [
+        (axes[0], "(a) outer lip height [px]", real.outer_height, synth.outer_height),
+        (axes[1], "(b) inner lip height [px]", real.inner_height, synth.inner_height),
+    ]
+    if has_pca:
+        assert synth.pca is not None and real.pca is not None
+        panels.append((axes[2], "(c) 1st PCA coefficient", real.pca[:, 0], synth.pca[:, 0]))
+    for ax, name, y_real, y_synth in panels:
+        ax.plot(frames, masked(y_real), color=REAL_COLOUR, linewidth=1.2, label="real")
+        ax.plot(frames, masked(y_synth), color=SYNTH_COLOUR, linewidth=1.2, label="synthesized")
+        ax.set_ylabel(name, fontsize=8)
+        ax.tick_params(labelsize=7)
+        ax.grid(alpha=0.25)
+
+    r_h = cross_correlation(synth.outer_height, real.outer_height, valid)
+    axes[0].set_title(f"r_h = {r_h:.2f}", fontsize=8, loc="right")
+    if has_pca:
+        assert synth.pca is not None and real.pca is not None
+        r_pca = pca_correlation(synth.pca, real.pca, valid, components=1)
+        axes[2].set_title(f"r_pca = {r_pca:.2f}", fontsize=8, loc="right")
+
+    if mouth_width is not None:
+        if mouth_width <= 0:
+            raise InputError(f"mouth_width must be positive, got {mouth_width!r}")
+        tp_ax = axes[0] if tp_feature == "outer" else axes[1]
+        for t, colour, marker, who in ((real, REAL_COLOUR, "o", "real"), (synth, SYNTH_COLOUR, "x", "synth")):
+            x = t.outer_height if tp_feature == "outer" else t.inner_height
+            tp = find_turning_points(x, mouth_width, hysteresis=tp_hysteresis, valid=valid)
+            tp_ax.scatter(
+                tp.index,
+                tp.value,
+                marker=marker,
+                color=colour,
+                s=22,
+                zorder=3,
+                label=f"turning points ({who})",
+            )
+            cl = find_closures(t.inner_height, mouth_width, threshold=closure_threshold, valid=valid)
+            _shade_closures(axes[1], cl, colour, f"closures ({who})")
+        axes[1].axhline(closure_threshold * mouth_width, color="0.3", linewidth=0.7, linestyle=":")
+    for ax in axes:
+        ax.legend(fontsize=6, loc="upper left", bbox_to_anchor=(1.005, 1.0), borderaxespad=0.0)
+    if labels is not None:
+        _mark_phones(axes, labels, silence)
+    axes[-1].set_xlabel(f"frame ({fps:g} fps)", fontsize=8, labelpad=16 if labels is not None else 4)
+    axes[-1].set_xlim(-0.5, n - 0.5)
+    if title:
+        fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    out = Path(path)
+    with atomic_path(out) as tmp:
+        fig.savefig(tmp, format="png", dpi=dpi)
+    return out

@@ -1,0 +1,114 @@
+"""`talkinghead say` end to end on a tiny real speaker database, and its refusals."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import av
+import pytest
+
+from talkinghead.database.build import BuildSettings, build_speaker
+
+
+@pytest.fixture(scope="module")
+def speaker(tmp_path_factory) -> Path:
+    from conftest import data_path
+
+    train = data_path("grid_s1", "train")
+    root = tmp_path_factory.mktemp("say")
+    rec = root / "rec"
+    rec.mkdir()
+    for n in ("bbaf2n", "bbaf5a", "bbal8p", "bbas3a"):
+        for suffix in (".mpg", ".align"):
+            (rec / f"{n}{suffix}").symlink_to(train / f"{n}{suffix}")
+    out = root / "spk"
+    build_speaker(
+        [rec],
+        out,
+        settings=BuildSettings(aam_training=20, aam_max_iter=4, pca_components=16),
+        workers=1,
+        progress=False,
+    )
+    return out
+
+
+def run(*args: str) -> tuple[int, str]:
+    proc = subprocess.run(
+        [sys.executable, "-m", "talkinghead.cli", *args], capture_output=True, text=True, timeout=300
+    )
+    return proc.returncode, proc.stderr
+
+
+def streams(path: Path) -> dict[str, float]:
+    with av.open(str(path)) as c:
+        out = {s.type: float(s.duration * s.time_base) for s in c.streams}
+        out["frames"] = sum(1 for _ in c.decode(video=0))
+    return out
+
+
+def test_say_text_writes_video_with_audio_timeline_and_cues(speaker, tmp_path):
+    out, tl, cues = tmp_path / "hi.mp4", tmp_path / "hi.json", tmp_path / "hi.tsv"
+    code, err = run("say", "Bin blue at f two now. <break time='300ms'/> Place red by b.", "--speaker", str(speaker),
+                    "-o", str(out), "--timeline", str(tl), "--cues", str(cues))  # fmt: skip
+    assert code == 0, err
+    s = streams(out)
+    assert abs(s["video"] - s["audio"]) <= 1 / 25 + 0.03  # audio and video in sync within a frame
+    timeline = json.loads(tl.read_text())
+    assert len(timeline["frames"]) == s["frames"]
+    assert timeline["segments"][0][0] == 0 and timeline["segments"][-1][1] == s["frames"]
+    assert {f["phone"] for f in timeline["frames"]} >= {"b", "sil"}
+    lines = cues.read_text().splitlines()
+    assert lines[0].split("\t")[1] == "X" and all(line.split("\t")[1] in "ABCDEFGHX" for line in lines)
+
+
+def test_say_with_recorded_speech(speaker, tmp_path):
+    from conftest import data_path
+
+    clip = data_path("grid_s1", "dev", "bbaz4n.mpg")
+    out, cues = tmp_path / "rec.mp4", tmp_path / "rec.json"
+    code, err = run("say", "--audio", str(clip), "--transcript", "bin blue at z four now", "--speaker", str(speaker),
+                    "-o", str(out), "--cues", str(cues))  # fmt: skip
+    assert code == 0, err
+    s = streams(out)
+    assert s["frames"] == 75
+    data = json.loads(cues.read_text())
+    assert data["mouthCues"][0]["value"] == "X" and data["metadata"]["duration"] > 2.9
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["hello"], "no speaker database"),
+        (["", "--speaker", "SPK"], "empty"),
+        (["<prosody motion='wobble'>hi</prosody>", "--speaker", "SPK"], "column"),
+        (["say zxqvv", "--speaker", "SPK"], "zxqvv"),
+        (["hello", "--speaker", "MISSING"], "talkinghead build"),
+        (["hello", "--speaker", "SPK", "--cues", "OUT.txt"], ".json or .tsv"),
+    ],
+)
+def test_say_refuses_bad_input_without_output(speaker, tmp_path, args, needle):
+    out = tmp_path / "x.mp4"
+    args = [
+        a.replace("SPK", str(speaker))
+        .replace("MISSING", str(tmp_path / "none"))
+        .replace("OUT", str(tmp_path / "c"))
+        for a in args
+    ]
+    code, err = run("say", *args, "-o", str(out))
+    assert code == 2, err
+    assert needle in err
+    assert not out.exists() and not [p for p in tmp_path.iterdir() if p.name.startswith(".x.mp4")]
+
+
+def test_say_refuses_damaged_database_and_unwritable_output(speaker, tmp_path):
+    broken = tmp_path / "broken"
+    shutil.copytree(speaker, broken)
+    (broken / "frames.parquet").unlink()
+    code, err = run("say", "hello", "--speaker", str(broken), "-o", str(tmp_path / "x.mp4"))
+    assert code == 2 and "frames.parquet" in err
+    code, err = run("say", "hello", "--speaker", str(speaker), "-o", str(tmp_path / "no" / "x.mp4"))
+    assert code == 2 and "does not exist" in err
