@@ -3,7 +3,7 @@
 Runs the CLI in a child process (as a user would) and reports wall time / audio duration, the
 child's peak resident memory, and the frames written. Prints one JSON object.
 
-    .venv/bin/python benchmarks/say.py --speaker /tmp/talkinghead-bench/grid_train2
+    .venv/bin/python benchmarks/say.py --speaker /tmp/talkinghead-bench/grid_train
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ TEXT = (
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--speaker", default="/tmp/talkinghead-bench/grid_train2")
+    ap.add_argument("--speaker", default="/tmp/talkinghead-bench/grid_train")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as d:
         out = Path(d) / "say.mp4"
