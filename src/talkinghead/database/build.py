@@ -307,22 +307,36 @@ def _pool(workers: int) -> ProcessPoolExecutor | None:
 def _run(
     pool: ProcessPoolExecutor | None, fn: Callable[..., Any], jobs: list[tuple[Any, ...]]
 ) -> Iterator[tuple[int, Any]]:
-    """(job index, result or exception) as jobs finish; in-process when there is no pool."""
+    """(job index, result or the reason it failed) as jobs finish; in-process without a pool.
+
+    A failure of one recording must not end the build: :class:`InputError` (bad input) comes back
+    as it is; anything else (a decoder or OpenCV error on a strange file) comes back as an
+    InputError naming the error, with its traceback logged for a bug report.
+    """
+
+    def reason(exc: BaseException) -> InputError:
+        if isinstance(exc, InputError):
+            return exc
+        log.warning("analysis failed", exc_info=exc)
+        return InputError(f"analysis failed ({type(exc).__name__}: {exc})")
+
     if pool is None:
         for i, args in enumerate(jobs):
             try:
                 yield i, fn(*args)
-            except (InputError, OSError, ValueError) as exc:
-                yield i, exc
+            except Exception as exc:  # one recording's failure is reported, the build goes on
+                yield i, reason(exc)
         return
     futures: dict[Future, int] = {pool.submit(fn, *args): i for i, args in enumerate(jobs)}
-    from concurrent.futures import as_completed
+    from concurrent.futures import BrokenExecutor, as_completed
 
     for fut in as_completed(futures):
         try:
             yield futures[fut], fut.result()
-        except (InputError, OSError, ValueError) as exc:
-            yield futures[fut], exc
+        except BrokenExecutor:
+            raise  # a worker died (killed, out of memory): nothing more can be analysed
+        except Exception as exc:  # one recording's failure is reported, the build goes on
+            yield futures[fut], reason(exc)
 
 
 class _Progress:
