@@ -602,6 +602,33 @@ def lip_layout():
     )
 
 
+PCA_BOX_MARGIN = 6
+"""View pixels around the lips' bounding box that the mouth PCA sees (cheek and chin stay out)."""
+
+
+def lip_box(
+    landmarks: np.ndarray, size: tuple[int, int], margin: int = PCA_BOX_MARGIN, even: int = 2
+) -> tuple[int, int, int, int]:
+    """Bounding box ``(x0, y0, x1, y1)`` of all lip landmarks ``(N, 20, 2)`` plus ``margin``,
+    inside the ``size = (w, h)`` image, sides divisible by ``even`` (the PCA's downsampling)."""
+    w, h = size
+    if len(landmarks) == 0:
+        return 0, 0, w, h
+    pts = landmarks.reshape(-1, 2)
+    x0, y0 = np.floor(np.percentile(pts, 0.5, axis=0)).astype(int) - margin
+    x1, y1 = np.ceil(np.percentile(pts, 99.5, axis=0)).astype(int) + margin
+    x0, y0 = max(0, int(x0)), max(0, int(y0))
+    x1, y1 = min(w, int(x1)), min(h, int(y1))
+    x1 -= (x1 - x0) % even
+    y1 -= (y1 - y0) % even
+    return x0, y0, x1, y1
+
+
+def _lips_found(order: list[str], lips: dict[str, np.ndarray]) -> np.ndarray:
+    """Rows whose AAM lips were found (finite before NaNs were zeroed), in database order."""
+    return np.concatenate([np.isfinite(lips[u]).all(axis=(1, 2)) for u in order])
+
+
 def _write(
     out: Path,
     order: list[str],
@@ -636,7 +663,8 @@ def _write(
             bar.update(len(res))
         bar.close()
         landmarks = np.concatenate(all_lips)
-        pca = fit_mouth_pca(writer.images, writer.alpha, n_components=settings.pca_components)
+        box = lip_box(landmarks[_lips_found(order, lips)], settings.mouth_size)
+        pca = fit_mouth_pca(writer.images, writer.alpha, n_components=settings.pca_components, box=box)
         coeffs = pca.transform(writer.images, writer.alpha)
         geometry = lip_geometry(landmarks, layout)
         visibility = teeth_tongue(

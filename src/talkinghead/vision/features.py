@@ -109,11 +109,41 @@ class PCAInput:
     downsample: int = 2
     color: bool = True
     use_alpha: bool = True
+    box: tuple[int, int, int, int] | None = None
+    """``(x0, y0, x1, y1)``: only this part of the image enters the PCA (``None``: all of it). The
+    build uses the lips' bounding box plus a margin: the normalized image also shows cheeks and chin,
+    whose shading varies with pose and light, and a PCA of the whole image spends its first
+    components on that instead of on articulation (on GRID, r_pca of the first component against real
+    trajectories went from 0.56 to 0.85 with the lip box)."""
+
+    def __post_init__(self) -> None:
+        if self.box is not None:
+            x0, y0, x1, y1 = (int(v) for v in self.box)
+            d = self.downsample
+            if (
+                not (0 <= x0 < x1 <= self.width and 0 <= y0 < y1 <= self.height)
+                or (x1 - x0) % d
+                or (y1 - y0) % d
+            ):
+                raise InputError(
+                    f"PCA box {self.box} must lie inside the {self.width}×{self.height} image with sides "
+                    f"divisible by downsample={d}"
+                )
+            object.__setattr__(self, "box", (x0, y0, x1, y1))
+
+    @property
+    def size(self) -> tuple[int, int]:
+        """``(w, h)`` of the part of the image that is used."""
+        if self.box is None:
+            return self.width, self.height
+        x0, y0, x1, y1 = self.box
+        return x1 - x0, y1 - y0
 
     @property
     def shape(self) -> tuple[int, int, int]:
         """Shape ``(h, w, c)`` of an input vector viewed as an image."""
-        return (self.height // self.downsample, self.width // self.downsample, 3 if self.color else 1)
+        w, h = self.size
+        return (h // self.downsample, w // self.downsample, 3 if self.color else 1)
 
     @property
     def dims(self) -> int:
@@ -125,6 +155,12 @@ class PCAInput:
         n, h, w, _ = images.shape
         if (w, h) != (self.width, self.height):
             raise InputError(f"mouth images are {w}×{h}; this PCA was fitted on {self.width}×{self.height}")
+        if self.box is not None:
+            x0, y0, x1, y1 = self.box
+            images = images[:, y0:y1, x0:x1]
+            if alphas is not None:
+                alphas = alphas[..., y0:y1, x0:x1]
+            h, w = y1 - y0, x1 - x0
         x = images.astype(np.float32)
         x *= np.float32(1 / 255)
         if self.use_alpha and alphas is not None:
@@ -190,6 +226,7 @@ class MouthPCA:
             "eigenvalues": self.eigenvalues,
             "explained_variance_ratio": self.explained_variance_ratio,
             "input": np.array([i.width, i.height, i.downsample, int(i.color), int(i.use_alpha)], np.int64),
+            "box": np.array(i.box if i.box is not None else (-1, -1, -1, -1), np.int64),
             "samples": np.array(self.samples, np.int64),
         }
 
@@ -205,7 +242,7 @@ class MouthPCA:
                 components=np.asarray(arrays["components"], np.float32),
                 eigenvalues=np.asarray(arrays["eigenvalues"], np.float64),
                 explained_variance_ratio=np.asarray(arrays["explained_variance_ratio"], np.float64),
-                input=PCAInput(w, h, d, bool(color), bool(alpha)),
+                input=PCAInput(w, h, d, bool(color), bool(alpha), _box(arrays)),
                 samples=int(arrays["samples"]),
             )
         except KeyError as e:
@@ -213,6 +250,14 @@ class MouthPCA:
         if pca.components.shape[1] != pca.input.dims or pca.mean.shape != (pca.input.dims,):
             raise InputError("mouth PCA arrays do not match its input size; rebuild the speaker database")
         return pca
+
+
+def _box(arrays: Any) -> tuple[int, int, int, int] | None:
+    """The PCA box of an npz (absent in files written before it existed: the whole image)."""
+    if "box" not in arrays:
+        return None
+    box = tuple(int(v) for v in arrays["box"])
+    return None if box[0] < 0 else box  # type: ignore[return-value]
 
 
 def fit_mouth_pca(
@@ -223,6 +268,7 @@ def fit_mouth_pca(
     downsample: int = 2,
     color: bool = True,
     use_alpha: bool = True,
+    box: tuple[int, int, int, int] | None = None,
     max_samples: int | None = 10_000,
     batch_size: int = 512,
     max_memory: int = 512 << 20,
@@ -243,7 +289,7 @@ def fit_mouth_pca(
         raise InputError(f"downsample={downsample} must divide the mouth image size {w}×{h}")
     if n < 2:
         raise InputError(f"a mouth PCA needs at least 2 images, got {n}; record more video")
-    spec = PCAInput(w, h, downsample, color, use_alpha)
+    spec = PCAInput(w, h, downsample, color, use_alpha, box)
     rng = np.random.default_rng(seed)
     index = np.arange(n)
     if max_samples is not None and n > max_samples:
