@@ -121,11 +121,14 @@ def test_killed_build_resumes_to_the_same_database(tmp_path, grid_train):
     proc = subprocess.Popen([sys.executable, "-c", code])
     work = tmp_path / ".two.work"
     deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and len(list((work / "tracks").glob("*.npz"))) < 2:
+    def finished_tracks() -> list[Path]:  # a killed writer may leave its hidden temp file
+        return [p for p in (work / "tracks").glob("*.npz") if not p.name.startswith(".")]
+
+    while time.monotonic() < deadline and len(finished_tracks()) < 2:
         time.sleep(0.05)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
-    finished = {p.name: p.stat().st_mtime_ns for p in (work / "tracks").glob("*.npz")}
+    finished = {p.name: p.stat().st_mtime_ns for p in finished_tracks()}
     assert len(finished) >= 2 and not target.exists()
     report = build_speaker([rec], target, settings=SMALL, workers=1, resume=True, progress=False)
     assert report.reused >= len(finished)
