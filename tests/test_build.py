@@ -121,6 +121,7 @@ def test_killed_build_resumes_to_the_same_database(tmp_path, grid_train):
     proc = subprocess.Popen([sys.executable, "-c", code])
     work = tmp_path / ".two.work"
     deadline = time.monotonic() + 120
+
     def finished_tracks() -> list[Path]:  # a killed writer may leave its hidden temp file
         return [p for p in (work / "tracks").glob("*.npz") if not p.name.startswith(".")]
 
@@ -196,3 +197,18 @@ def test_manifest_with_unknown_field_is_refused(tmp_path):
     m.write_text('{"video": "a.mp4", "mood": "happy"}\n')
     code, err = _cli("build", str(m), "-o", str(tmp_path / "spk"))
     assert code == 2 and "unknown fields" in err and "plan.jsonl:1" in err
+
+
+def test_manifest_build_with_a_missing_video(tmp_path, grid_train):
+    m = tmp_path / "plan.jsonl"
+    rows = [
+        {"video": str(grid_train / "bbaf2n.mpg"), "text": "bin blue at f two now", "expression": "neutral"},
+        {"video": str(grid_train / "bbaf5a.mpg"), "text": "bin blue at f five again", "expression": "smile"},
+        {"video": str(tmp_path / "gone.mp4"), "text": "hello"},
+    ]
+    m.write_text("\n".join(json.dumps(r) for r in rows) + "\n")
+    report = build_speaker([m], tmp_path / "spk", settings=SMALL, workers=1, progress=False)
+    assert report.utterances == 2
+    assert [s.utterance for s in report.skipped] == ["gone"] and "no such file" in report.skipped[0].reason
+    f = open_speaker(tmp_path / "spk").frames
+    assert set(np.unique(f.expression)) == {"neutral", "smile"}

@@ -177,6 +177,11 @@ def track_recording(rec: Recording) -> Track:
     )
 
 
+def _track_path(work: Path, rec: Recording) -> Path:
+    """Cache file of a recording's stage-1 result: keyed by its inputs and the code's version."""
+    return work / "tracks" / f"{_digest(rec.key(), __version__)}.npz"
+
+
 def _save_track(path: Path, t: Track) -> None:
     from talkinghead.files import atomic_path
 
@@ -393,6 +398,13 @@ def build_speaker(
     skipped: list[Skip] = []
     warnings: list[str] = []
     stage_seconds: dict[str, float] = {}
+    missing = [
+        r for r in recordings if not r.video.is_file() or (r.audio is not None and not r.audio.is_file())
+    ]
+    for r in missing:
+        gone = r.video if not r.video.is_file() else r.audio
+        skipped.append(Skip(r.id, str(r.video), f"{gone}: no such file"))
+    recordings = [r for r in recordings if r not in missing]
     by_id = {r.id: r for r in recordings}
     reused = 0
 
@@ -402,7 +414,7 @@ def build_speaker(
         tracks: dict[str, Track] = {}
         todo: list[Recording] = []
         for r in recordings:
-            cached = _load_track(work / "tracks" / f"{r.key()}.npz") if resume else None
+            cached = _load_track(_track_path(work, r)) if resume else None
             if cached is not None:
                 tracks[r.id] = cached
             else:
@@ -417,7 +429,7 @@ def build_speaker(
                 skipped.append(Skip(r.id, str(r.video), str(res)))
                 bar.update(0)
                 continue
-            _save_track(work / "tracks" / f"{r.key()}.npz", res)
+            _save_track(_track_path(work, r), res)
             tracks[r.id] = res
             bar.update(len(res.valid))
         bar.close()
