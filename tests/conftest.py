@@ -31,3 +31,24 @@ def vidtimit() -> Path:
 @pytest.fixture
 def hdtf() -> Path:
     return data_path("hdtf")
+
+
+def grid_clip_folder(root: Path, names: list[str], split: str = "train") -> Path:
+    """A folder of symlinks to GRID clips and their .align transcripts (skips without the data)."""
+    src = data_path("grid_s1", split)
+    rec = root / "rec"
+    rec.mkdir(exist_ok=True)
+    for n in names:
+        for suffix in (".mpg", ".align"):
+            (rec / f"{n}{suffix}").symlink_to(src / f"{n}{suffix}")
+    return rec
+
+
+def build_tiny_speaker(root: Path, names: list[str]) -> Path:
+    """A small real speaker database from a few GRID train clips (light AAM and PCA settings)."""
+    from talkinghead.database.build import BuildSettings, build_speaker
+
+    settings = BuildSettings(aam_training=20, aam_max_iter=4, pca_components=16)
+    out = root / "spk"
+    build_speaker([grid_clip_folder(root, names)], out, settings=settings, workers=1, progress=False)
+    return out

@@ -23,12 +23,9 @@ SMALL = BuildSettings(aam_training=20, aam_max_iter=4, pca_components=16)
 
 
 def grid_folder(tmp_path: Path, grid_train: Path, names=GRID_CLIPS) -> Path:
-    d = tmp_path / "rec"
-    d.mkdir(exist_ok=True)
-    for n in names:
-        for suffix in (".mpg", ".align"):
-            (d / f"{n}{suffix}").symlink_to(grid_train / f"{n}{suffix}")
-    return d
+    from conftest import grid_clip_folder
+
+    return grid_clip_folder(tmp_path, list(names))
 
 
 @pytest.fixture

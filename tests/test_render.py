@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from talkinghead.database.build import BuildSettings, build_speaker
 from talkinghead.database.store import Speaker, open_speaker
 from talkinghead.errors import InputError
 from talkinghead.synthesis.render import (
@@ -20,22 +19,13 @@ from talkinghead.vision.landmarks import EYE_INNER, EYE_OUTER, FOREHEAD, MOUTH_C
 from talkinghead.vision.pose import project
 
 CLIPS = ["bbaf2n", "bbaf5a"]
-SMALL = BuildSettings(aam_training=20, aam_max_iter=4, pca_components=16)
 
 
 @pytest.fixture(scope="module")
 def speaker(tmp_path_factory) -> Speaker:
-    from conftest import data_path
+    from conftest import build_tiny_speaker
 
-    train = data_path("grid_s1", "train")
-    root = tmp_path_factory.mktemp("render")
-    rec = root / "rec"
-    rec.mkdir()
-    for n in CLIPS:
-        for suffix in (".mpg", ".align"):
-            (rec / f"{n}{suffix}").symlink_to(train / f"{n}{suffix}")
-    build_speaker([rec], root / "spk", settings=SMALL, workers=1, progress=False)
-    return open_speaker(root / "spk")
+    return open_speaker(build_tiny_speaker(tmp_path_factory.mktemp("render"), CLIPS))
 
 
 @pytest.fixture(scope="module")

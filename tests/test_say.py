@@ -11,29 +11,12 @@ from pathlib import Path
 import av
 import pytest
 
-from talkinghead.database.build import BuildSettings, build_speaker
-
 
 @pytest.fixture(scope="module")
 def speaker(tmp_path_factory) -> Path:
-    from conftest import data_path
+    from conftest import build_tiny_speaker
 
-    train = data_path("grid_s1", "train")
-    root = tmp_path_factory.mktemp("say")
-    rec = root / "rec"
-    rec.mkdir()
-    for n in ("bbaf2n", "bbaf5a", "bbal8p", "bbas3a"):
-        for suffix in (".mpg", ".align"):
-            (rec / f"{n}{suffix}").symlink_to(train / f"{n}{suffix}")
-    out = root / "spk"
-    build_speaker(
-        [rec],
-        out,
-        settings=BuildSettings(aam_training=20, aam_max_iter=4, pca_components=16),
-        workers=1,
-        progress=False,
-    )
-    return out
+    return build_tiny_speaker(tmp_path_factory.mktemp("say"), ["bbaf2n", "bbaf5a", "bbal8p", "bbas3a"])
 
 
 def run(*args: str) -> tuple[int, str]:
