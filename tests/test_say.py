@@ -95,3 +95,30 @@ def test_say_refuses_damaged_database_and_unwritable_output(speaker, tmp_path):
     assert code == 2 and "frames.parquet" in err
     code, err = run("say", "hello", "--speaker", str(speaker), "-o", str(tmp_path / "no" / "x.mp4"))
     assert code == 2 and "does not exist" in err
+
+
+def test_evaluate_left_out_clip_and_refuse_a_database_clip(speaker, tmp_path):
+    from conftest import data_path
+
+    dev = tmp_path / "dev"
+    dev.mkdir()
+    for suffix in (".mpg", ".align"):
+        (dev / f"bbaz4n{suffix}").symlink_to(data_path("grid_s1", "dev", f"bbaz4n{suffix}"))
+    proc = subprocess.run(
+        [sys.executable, "-m", "talkinghead.cli", "evaluate", "--speaker", str(speaker), str(dev), "--json",
+         "--plots", str(tmp_path / "plots")],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    report = json.loads(proc.stdout)
+    assert report["recordings"] == 1
+    us = report["summary"]["unit_selection"]
+    assert us["r_h"] is not None and -1 <= us["r_h"] <= 1
+    assert set(report["summary"]) == {"unit_selection", "target_only", "viseme_images"}
+    assert (tmp_path / "plots" / "bbaz4n.png").stat().st_size > 1000
+    inside = tmp_path / "inside"
+    inside.mkdir()
+    for suffix in (".mpg", ".align"):
+        (inside / f"bbaf2n{suffix}").symlink_to(data_path("grid_s1", "train", f"bbaf2n{suffix}"))
+    code, err = run("evaluate", "--speaker", str(speaker), str(inside))
+    assert code == 2 and "part of the speaker database" in err

@@ -85,10 +85,6 @@ class Synthesizer:
             expression_words = None
         return self._plan(audio, timing, fps, expression_words)
 
-    def plan_timing(self, audio: Audio, timing: Timing, fps: float | None = None) -> Plan:
-        """Select mouths for a given timing (e.g. a recording's own alignment, for evaluation)."""
-        return self._plan(audio, timing, fps, None)
-
     def _plan(self, audio: Audio, timing: Timing, fps: float | None, word_expr: list[str] | None) -> Plan:
         rate = float(fps or self.speaker.fps)
         n = timing.frame_count(rate)
