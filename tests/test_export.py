@@ -1,0 +1,76 @@
+"""Exporters: Rhubarb mouth cues from visemes, and the MP4 writer's atomicity."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from talkinghead.errors import InputError
+from talkinghead.export.cues import VISEME_SHAPE, cues_json, cues_tsv, mouth_cues
+from talkinghead.export.video import write_video
+from talkinghead.speech.audio import Audio
+from talkinghead.speech.phones import VISEME_PHONES
+from talkinghead.speech.timing import Segment, Timing
+
+
+def test_every_viseme_has_a_rhubarb_shape():
+    assert set(VISEME_SHAPE) == set(VISEME_PHONES)
+    assert set(VISEME_SHAPE.values()) <= set("ABCDEFGHX")
+    assert VISEME_SHAPE[22] == "A" and VISEME_SHAPE[1] == "X" and VISEME_SHAPE[19] == "G"
+
+
+def test_cues_merge_equal_shapes_and_cover_the_timing():
+    t = Timing(
+        1.0,
+        (),
+        (Segment("sil", 0, 0.2), Segment("b", 0.2, 0.3), Segment("m", 0.3, 0.4), Segment("aa", 0.4, 0.7),
+         Segment("sil", 0.7, 1.0)),
+    )  # fmt: skip
+    cues = mouth_cues(t)
+    assert [(c.shape, c.start, c.end) for c in cues] == [
+        ("X", 0, 0.2),
+        ("A", 0.2, 0.4),
+        ("D", 0.4, 0.7),
+        ("X", 0.7, 1.0),
+    ]
+    data = json.loads(cues_json(cues, 1.0, "a.wav"))
+    assert data["metadata"] == {"soundFile": "a.wav", "duration": 1.0}
+    assert [c["value"] for c in data["mouthCues"]] == ["X", "A", "D", "X"]
+    assert cues_tsv(cues).splitlines() == ["0.00\tX", "0.20\tA", "0.40\tD", "0.70\tX", "1.00\tX"]
+
+
+def test_video_writer_leaves_nothing_when_frames_fail(tmp_path):
+    def frames():
+        yield np.zeros((64, 64, 3), np.uint8)
+        raise RuntimeError("renderer broke")
+
+    out = tmp_path / "x.mp4"
+    with pytest.raises(RuntimeError):
+        write_video(out, frames(), 25, Audio(np.zeros(16000, np.float32), 16000))
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_video_writer_refuses_bad_names_and_empty_input(tmp_path):
+    with pytest.raises(InputError, match="mp4"):
+        write_video(tmp_path / "x.avi", iter([np.zeros((8, 8, 3), np.uint8)]), 25)
+    with pytest.raises(InputError, match="no video frames"):
+        write_video(tmp_path / "x.mp4", iter([]), 25)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_video_has_audio_of_the_same_length(tmp_path):
+    import av
+
+    out = tmp_path / "y.mp4"
+    n = write_video(
+        out,
+        (np.full((48, 64, 3), i * 5, np.uint8) for i in range(50)),
+        25,
+        Audio(np.zeros(32000, np.float32), 16000),
+    )
+    assert n == 50
+    with av.open(str(out)) as c:
+        d = {s.type: float(s.duration * s.time_base) for s in c.streams}
+    assert abs(d["video"] - 2.0) < 0.05 and abs(d["audio"] - 2.0) < 0.05
