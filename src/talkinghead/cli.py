@@ -226,7 +226,7 @@ def cmd_say(args: argparse.Namespace) -> int:
     if args.cues and not args.cues.endswith((".json", ".tsv")):
         raise InputError(f"{args.cues}: --cues takes a .json or .tsv file name")
     speaker = open_speaker(args.speaker)
-    synth = Synthesizer(speaker)
+    synth = Synthesizer(speaker, morph=args.junctions == "morph")
     if args.audio:
         from talkinghead.speech.audio import load_audio
 
@@ -356,6 +356,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--timeline", help="write the selected database frame, costs and junctions per frame (JSON)"
     )
     p.add_argument("--cues", help="write mouth cues in Rhubarb Lip Sync's format (.json or .tsv)")
+    p.add_argument(
+        "--junctions",
+        default="morph",
+        choices=["morph", "cut"],
+        help="morph the junctions of selected segments with a large visual difference (default) or cut",
+    )
     p.set_defaults(func=cmd_say)
 
     p = sub.add_parser("evaluate", help="objective lip-sync scores against real recordings (sec. 5.1)")

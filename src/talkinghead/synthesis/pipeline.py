@@ -52,10 +52,11 @@ class Plan:
 class Synthesizer:
     """One speaker, ready to speak: its selection index and renderer are built once."""
 
-    def __init__(self, speaker: Speaker, weights: Weights | None = None):
+    def __init__(self, speaker: Speaker, weights: Weights | None = None, *, morph: bool = True):
         from talkinghead.synthesis.render import Renderer
 
         self.speaker = speaker
+        self.morph = morph
         self.index = SelectionIndex.from_speaker(speaker, weights)
         self.weights = weights or self.index.weights
         self.renderer = Renderer(speaker)
@@ -101,8 +102,17 @@ class Synthesizer:
     # -- rendering ------------------------------------------------------------------------------
 
     def frames(self, plan: Plan) -> Iterator[np.ndarray]:
-        """The output frames of ``plan``, one by one, as they are rendered."""
-        return self.renderer.render(plan.selection.rows)
+        """The output frames of ``plan``, one by one, as they are rendered.
+
+        With ``morph`` the junctions with a large visual difference are morphed over a few frames
+        (:mod:`talkinghead.synthesis.morph`, sec. 2.3.1); otherwise segments are cut directly."""
+        if not self.morph:
+            yield from self.renderer.render(plan.selection.rows)
+            return
+        from talkinghead.synthesis.morph import morphed_mouths
+
+        for i, (rgb, alpha) in enumerate(morphed_mouths(self.speaker, plan.selection)):
+            yield self.renderer.render_frame(i, rgb, alpha)
 
 
 def _log_inert_tags(script: Script) -> None:

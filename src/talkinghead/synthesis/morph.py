@@ -1,0 +1,314 @@
+"""Morphing at large junctions of the selected mouth sequence (thesis sec. 2.3.1, Fig. 2.13).
+
+Where two selected segments join with a large visual difference, a plain cross-dissolve shows two
+half-transparent mouths at once. The thesis morphs instead: both mouth images are warped to the
+interpolated lip shape ``(1 − t)·a_pts + t·b_pts`` (feature points from the lip AAM) and then
+cross-dissolved with weight ``t``. Small junctions are cut directly; only the largest ones (about a
+quarter of the transitions in the thesis) are morphed.
+
+:func:`feature_warp` is a piecewise-affine warp over a triangulation of the 20 lip landmarks (the lip
+bands of :func:`talkinghead.vision.aam.lip_triangles`) and fixed points on the image border (joined
+to the outer lip contour by angle around its centroid), built into one ``cv2.remap``.
+:func:`morph` is the morph of two images, :func:`junction_plan` says which output frames get a morph
+of which rows, and :func:`morphed_mouths` yields the mouth images of a selection with morphs applied.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from functools import lru_cache
+from typing import NamedTuple
+
+import cv2
+import numpy as np
+
+from talkinghead.database.store import Speaker
+from talkinghead.errors import InputError
+from talkinghead.synthesis.mouth import Selection
+from talkinghead.vision.aam import INNER, N_POINTS, OUTER, lip_triangles
+
+THRESHOLD_PERCENTILE = 75.0
+"""Default threshold: this percentile of the selection's junction distances ``f`` (Eq. 2.4), so that
+about the largest 25 % of the junctions between segments are morphed, as in the thesis."""
+
+BORDER_PER_SIDE = 5
+"""Points per image side (corners included) that stay fixed in :func:`feature_warp`."""
+
+BATCH = 256
+"""Output frames whose mouths :func:`morphed_mouths` reads from the database at once."""
+
+_LIP_TRIANGLES = np.array(
+    sorted((tuple(t) for t in lip_triangles() if max(t) < N_POINTS), key=lambda t: min(t) < INNER[0]), np.intp
+)
+"""The lip bands of the AAM triangulation, the mouth opening (inner points only) first: where a closed
+mouth's inner contours cross and fold the opening, the lips drawn after it win."""
+_MIN_AREA = 1e-3
+
+
+class MorphFrame(NamedTuple):
+    """One output ``frame`` shown as the morph of database rows ``row_a`` → ``row_b`` at weight ``t``."""
+
+    frame: int
+    row_a: int
+    row_b: int
+    t: float
+
+
+def border_points(height: int, width: int, per_side: int = BORDER_PER_SIDE) -> np.ndarray:
+    """``(4·(per_side − 1), 2)`` points around the image border (pixel-edge coordinates), anticlockwise
+    in image coordinates from the top-left corner."""
+    if per_side < 2:
+        raise InputError(f"border_points: per_side must be ≥ 2, got {per_side}")
+    x0, y0, x1, y1 = -0.5, -0.5, width - 0.5, height - 0.5
+    s = np.linspace(0.0, 1.0, per_side)[:-1]
+    sides = [
+        np.column_stack([x0 + s * 0, y0 + s * (y1 - y0)]),  # left, downwards
+        np.column_stack([x0 + s * (x1 - x0), y1 + s * 0]),  # bottom, rightwards
+        np.column_stack([x1 + s * 0, y1 - s * (y1 - y0)]),  # right, upwards
+        np.column_stack([x1 - s * (x1 - x0), y0 + s * 0]),  # top, leftwards
+    ]
+    return np.concatenate(sides).astype(np.float64)
+
+
+def _ring_triangles(pts: np.ndarray, n_border: int) -> np.ndarray:
+    """Triangles joining the outer lip contour to the border ring (indices ``N_POINTS…``), both
+    ordered by angle around the outer contour's centroid in ``pts``."""
+    centre = pts[OUTER].mean(axis=0)
+    border = np.arange(N_POINTS, N_POINTS + n_border)
+    ang_o = np.arctan2(*(pts[OUTER] - centre)[:, ::-1].T)
+    ang_b = np.arctan2(*(pts[border] - centre)[:, ::-1].T)
+    start = ang_o.min()
+    ang_o = np.mod(ang_o - start, 2 * np.pi)
+    ang_b = np.mod(ang_b - start, 2 * np.pi)
+    io, ib = np.argsort(ang_o, kind="stable"), np.argsort(ang_b, kind="stable")
+    a, ta = [*OUTER[io], OUTER[io[0]]], np.r_[ang_o[io], 2 * np.pi]
+    b, tb = [*border[ib], border[ib[0]]], np.r_[ang_b[ib], ang_b[ib[0]] + 2 * np.pi]
+    tris: list[tuple[int, int, int]] = []
+    i = j = 0
+    while i < len(a) - 1 or j < len(b) - 1:
+        if j == len(b) - 1 or (i < len(a) - 1 and ta[i + 1] <= tb[j + 1]):
+            tris.append((a[i], a[i + 1], b[j]))
+            i += 1
+        else:
+            tris.append((a[i], b[j + 1], b[j]))
+            j += 1
+    return np.array(tris, np.intp)
+
+
+def _check_points(name: str, pts: np.ndarray) -> np.ndarray:
+    p = np.asarray(pts, dtype=np.float64)
+    if p.shape != (N_POINTS, 2) or not np.all(np.isfinite(p)):
+        raise InputError(f"{name}: expected {N_POINTS} finite lip landmarks (20, 2), got {p.shape}")
+    return p
+
+
+def _check_image(name: str, image: np.ndarray) -> np.ndarray:
+    img = np.asarray(image)
+    if img.ndim not in (2, 3) or img.shape[0] < 2 or img.shape[1] < 2 or img.size == 0:
+        raise InputError(f"{name}: expected an (H, W) or (H, W, C) image, got shape {img.shape}")
+    return img
+
+
+@lru_cache(maxsize=8)
+def _pixel_grid(height: int, width: int) -> tuple[np.ndarray, np.ndarray]:
+    """Read-only ``(H, W)`` float32 pixel-centre coordinates ``x`` and ``y``."""
+    ys, xs = np.mgrid[0:height, 0:width].astype(np.float32)
+    xs.flags.writeable = False
+    ys.flags.writeable = False
+    return xs, ys
+
+
+def warp_maps(
+    height: int, width: int, src_pts: np.ndarray, dst_pts: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """``cv2.remap`` maps ``(H, W)`` float32 of the piecewise-affine warp moving ``src_pts`` to
+    ``dst_pts`` (lip landmarks ``(20, 2)``; the image border stays fixed). Each output pixel is mapped
+    through the affine map of the triangle of the destination shape that holds it."""
+    src = _check_points("feature_warp: src_pts", src_pts)
+    dst = _check_points("feature_warp: dst_pts", dst_pts)
+    border = border_points(height, width)
+    s_all = np.concatenate([src, border])
+    d_all = np.concatenate([dst, border])
+    tris = np.concatenate([_LIP_TRIANGLES, _ring_triangles(d_all, len(border))])
+    d_tri = d_all[tris]  # (n, 3, 2)
+    s_tri = s_all[tris]
+    e1, e2 = d_tri[:, 1] - d_tri[:, 0], d_tri[:, 2] - d_tri[:, 0]
+    keep = np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]) > _MIN_AREA
+    d_tri, s_tri = d_tri[keep], s_tri[keep]
+    # affine dst → src per triangle: M (2×3) with M·[x y 1]ᵀ = src
+    d_h = np.concatenate([d_tri, np.ones((len(d_tri), 3, 1))], axis=2)  # (n, 3, 3) rows [x y 1]
+    m = np.linalg.solve(d_h, s_tri).transpose(0, 2, 1)  # (n, 2, 3)
+    m = np.concatenate([m, [[[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]]])  # last: identity for uncovered pixels
+    label = np.full((height, width), -1, np.int32)
+    shift = 4
+    fixed = np.round(d_tri * (1 << shift)).astype(np.int32)
+    for k, poly in enumerate(fixed):
+        cv2.fillConvexPoly(label, poly, k, lineType=cv2.LINE_8, shift=shift)
+    xs, ys = _pixel_grid(height, width)
+    a = m.astype(np.float32)[label]  # (H, W, 2, 3)
+    map_x = a[..., 0, 0] * xs + a[..., 0, 1] * ys + a[..., 0, 2]
+    map_y = a[..., 1, 0] * xs + a[..., 1, 1] * ys + a[..., 1, 2]
+    return map_x, map_y
+
+
+def feature_warp(image: np.ndarray, src_pts: np.ndarray, dst_pts: np.ndarray) -> np.ndarray:
+    """``image`` ``(H, W)`` or ``(H, W, C)`` warped piecewise-affinely so that its lip landmarks move
+    from ``src_pts`` to ``dst_pts`` (``(20, 2)`` in pixel coordinates); the border stays in place.
+    Bilinear sampling, edge pixels replicated; same shape and dtype as ``image``."""
+    img = _check_image("feature_warp", image)
+    if np.array_equal(np.asarray(src_pts), np.asarray(dst_pts)):
+        _check_points("feature_warp: src_pts", src_pts)
+        return img.copy()
+    map_x, map_y = warp_maps(img.shape[0], img.shape[1], src_pts, dst_pts)
+    return _remap(img, map_x, map_y)
+
+
+def _remap(img: np.ndarray, map_x: np.ndarray, map_y: np.ndarray) -> np.ndarray:
+    if img.ndim == 3 and img.shape[2] > 4:
+        return np.stack([_remap(img[..., c], map_x, map_y) for c in range(img.shape[2])], axis=2)
+    out = cv2.remap(img, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    return out.reshape(img.shape)
+
+
+def morph(
+    a: np.ndarray, a_pts: np.ndarray, b: np.ndarray, b_pts: np.ndarray, t: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The morph of image ``a`` (landmarks ``a_pts``) into ``b`` (``b_pts``) at ``t`` ∈ [0, 1]: both
+    warped to the shape ``(1 − t)·a_pts + t·b_pts`` and cross-dissolved with weight ``t``. Images
+    ``(H, W)`` or ``(H, W, C)`` of one shape and dtype (stack the alpha as a last channel to morph it
+    too). Returns the image and the interpolated landmarks ``(20, 2)``; ``t = 0`` gives ``a``, ``t = 1``
+    gives ``b``."""
+    ia, ib = _check_image("morph: a", a), _check_image("morph: b", b)
+    if ia.shape != ib.shape or ia.dtype != ib.dtype:
+        raise InputError(f"morph: images differ: {ia.shape} {ia.dtype} and {ib.shape} {ib.dtype}")
+    if not 0.0 <= t <= 1.0:
+        raise InputError(f"morph: t must be in [0, 1], got {t}")
+    pa = _check_points("morph: a_pts", a_pts)
+    pb = _check_points("morph: b_pts", b_pts)
+    pts = (1.0 - t) * pa + t * pb
+    if t == 0.0:
+        return ia.copy(), pts
+    if t == 1.0:
+        return ib.copy(), pts
+    wa = feature_warp(ia, pa, pts)
+    wb = feature_warp(ib, pb, pts)
+    out = cv2.addWeighted(wa, 1.0 - t, wb, t, 0.0)
+    return out.reshape(ia.shape).astype(ia.dtype, copy=False), pts
+
+
+def default_threshold(selection: Selection, percentile: float = THRESHOLD_PERCENTILE) -> float:
+    """``percentile`` of the visual distances ``f`` at the junctions between segments of ``selection``
+    (``inf`` when it has none): junctions above it are morphed."""
+    starts = np.asarray(selection.segments)[1:, 0]
+    if starts.size == 0:
+        return float("inf")
+    return float(np.percentile(np.asarray(selection.visual, dtype=np.float64)[starts - 1], percentile))
+
+
+def _continued(rows: np.ndarray, j: int, k: int, linked: np.ndarray | None) -> int:
+    """The row shown at output frame ``k`` by the recording through ``rows[j]``: followed along
+    ``linked`` (forwards or backwards) as far as it goes, else held."""
+    r = int(rows[j])
+    if linked is None:
+        return r
+    for _ in range(abs(k - j)):
+        if k > j and r < len(linked) and linked[r]:
+            r += 1
+        elif k < j and 0 < r <= len(linked) and linked[r - 1]:
+            r -= 1
+        else:
+            break
+    return r
+
+
+def junction_plan(
+    selection: Selection,
+    threshold: float | None = None,
+    width: int = 2,
+    *,
+    linked: np.ndarray | None = None,
+) -> list[MorphFrame]:
+    """The morphed output frames of ``selection``, in frame order.
+
+    Every junction between segments (between output frames ``j`` and ``j + 1``) whose visual distance
+    ``f`` exceeds ``threshold`` (default :func:`default_threshold`) gets a morph on the frames
+    ``j + 1 − w … j + w`` with ``t`` rising linearly (``1/(2w+1) … 2w/(2w+1)``), ``w = width`` shrunk
+    so windows of neighbouring morphed junctions do not overlap. ``row_a`` is the outgoing segment's
+    recording (``rows[j]``) continued on its recorded neighbours, ``row_b`` the incoming one's
+    (``rows[j+1]``), continued backwards. ``linked`` ``(N,)``: ``linked[r]`` is true when database row
+    ``r + 1`` is the recorded frame after row ``r`` (:func:`linked_rows`); without it rows are held.
+    Smaller junctions are cut directly (no entry)."""
+    if width < 0:
+        raise InputError(f"junction_plan: width must be ≥ 0, got {width}")
+    rows = np.asarray(selection.rows)
+    n_frames = len(rows)
+    visual = np.asarray(selection.visual, dtype=np.float64)
+    if visual.shape != (max(n_frames - 1, 0),):
+        raise InputError(f"junction_plan: {n_frames} frames but {visual.shape} junction distances")
+    try:
+        thr = default_threshold(selection) if threshold is None else float(threshold)
+    except (TypeError, ValueError):
+        raise InputError(f"junction_plan: threshold must be a number, got {threshold!r}") from None
+    if np.isnan(thr):
+        raise InputError("junction_plan: threshold is NaN")
+    segments = np.asarray(selection.segments)
+    if segments.ndim != 2 or segments.shape[1] != 2:
+        raise InputError(f"junction_plan: segments must be (L, 2), got {segments.shape}")
+    starts = segments[1:, 0].astype(np.int64)
+    if starts.size and (starts.min() < 1 or starts.max() > n_frames - 1):
+        raise InputError(f"junction_plan: segment starts {starts.tolist()} outside 1…{n_frames - 1}")
+    junctions = starts[visual[starts - 1] > thr] - 1 if starts.size else starts
+    plan: list[MorphFrame] = []
+    for q, j in enumerate(junctions.tolist()):
+        w = width
+        if q > 0:
+            w = min(w, (j - int(junctions[q - 1])) // 2)
+        if q + 1 < len(junctions):
+            w = min(w, (int(junctions[q + 1]) - j) // 2)
+        lo, hi = j + 1 - w, j + w
+        for k in range(max(lo, 0), min(hi, n_frames - 1) + 1):
+            t = (k - lo + 1) / (2 * w + 1)
+            ra = _continued(rows, j, k, linked)
+            rb = _continued(rows, j + 1, k, linked)
+            plan.append(MorphFrame(k, ra, rb, t))
+    return plan
+
+
+def linked_rows(speaker: Speaker) -> np.ndarray:
+    """``(N,)`` bool: row ``r + 1`` is the next recorded frame of row ``r``'s utterance (last: false)."""
+    f = speaker.frames
+    out = np.zeros(len(f), bool)
+    if len(f) > 1:
+        out[:-1] = (f.utterance[1:] == f.utterance[:-1]) & (np.diff(f.frame) == 1)
+    return out
+
+
+def morphed_mouths(
+    speaker: Speaker, selection: Selection, threshold: float | None = None, width: int = 2
+) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+    """``(rgb (H, W, 3) uint8, alpha (H, W) uint8)`` of every output frame of ``selection``: the
+    selected mouth, or at the frames of :func:`junction_plan` the morph of its two rows (alpha
+    morphed alike). Mouths are read in batches of :data:`BATCH` output frames."""
+    rows = np.asarray(selection.rows, dtype=np.int64)
+    if rows.size and (rows.min() < 0 or rows.max() >= len(speaker)):
+        raise InputError(f"morphed_mouths: selection rows outside the database's {len(speaker)} frames")
+    plan = {p.frame: p for p in junction_plan(selection, threshold, width, linked=linked_rows(speaker))}
+    landmarks = speaker.frames.landmarks
+    for lo in range(0, len(rows), BATCH):
+        frames = range(lo, min(lo + BATCH, len(rows)))
+        need = [int(rows[k]) for k in frames]
+        need += [r for k in frames if k in plan for r in (plan[k].row_a, plan[k].row_b)]
+        uniq = np.unique(need)
+        images, alpha = speaker.mouths(uniq)
+        at = {int(r): i for i, r in enumerate(uniq)}
+        for k in frames:
+            p = plan.get(k)
+            if p is None:
+                i = at[int(rows[k])]
+                yield images[i], alpha[i]
+                continue
+            ia, ib = at[p.row_a], at[p.row_b]
+            a = np.dstack([images[ia], alpha[ia]])
+            b = np.dstack([images[ib], alpha[ib]])
+            out, _ = morph(a, landmarks[p.row_a, :N_POINTS], b, landmarks[p.row_b, :N_POINTS], p.t)
+            yield np.ascontiguousarray(out[..., :3]), np.ascontiguousarray(out[..., 3])
