@@ -32,7 +32,17 @@ def main() -> None:
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as d:
         out = Path(d) / "say.mp4"
-        cmd = [sys.executable, "-m", "talkinghead.cli", "say", TEXT, "--speaker", args.speaker, "-o", str(out)]
+        cmd = [
+            sys.executable,
+            "-m",
+            "talkinghead.cli",
+            "say",
+            TEXT,
+            "--speaker",
+            args.speaker,
+            "-o",
+            str(out),
+        ]
         t0 = time.perf_counter()
         proc = subprocess.run(cmd, capture_output=True, text=True)
         wall = time.perf_counter() - t0
