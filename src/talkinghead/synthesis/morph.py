@@ -25,7 +25,7 @@ import numpy as np
 from talkinghead.database.store import Speaker
 from talkinghead.errors import InputError
 from talkinghead.synthesis.mouth import Selection
-from talkinghead.vision.aam import INNER, N_POINTS, OUTER, lip_triangles
+from talkinghead.vision.aam import INNER, N_POINTS, OUTER, lip_triangles, zipper
 
 THRESHOLD_PERCENTILE = 75.0
 """Default threshold: this percentile of the selection's junction distances ``f`` (Eq. 2.4), so that
@@ -83,16 +83,7 @@ def _ring_triangles(pts: np.ndarray, n_border: int) -> np.ndarray:
     io, ib = np.argsort(ang_o, kind="stable"), np.argsort(ang_b, kind="stable")
     a, ta = [*OUTER[io], OUTER[io[0]]], np.r_[ang_o[io], 2 * np.pi]
     b, tb = [*border[ib], border[ib[0]]], np.r_[ang_b[ib], ang_b[ib[0]] + 2 * np.pi]
-    tris: list[tuple[int, int, int]] = []
-    i = j = 0
-    while i < len(a) - 1 or j < len(b) - 1:
-        if j == len(b) - 1 or (i < len(a) - 1 and ta[i + 1] <= tb[j + 1]):
-            tris.append((a[i], a[i + 1], b[j]))
-            i += 1
-        else:
-            tris.append((a[i], b[j + 1], b[j]))
-            j += 1
-    return np.array(tris, np.intp)
+    return np.array(zipper(a, ta, b, tb), np.intp)
 
 
 def _check_points(name: str, pts: np.ndarray) -> np.ndarray:

@@ -327,8 +327,9 @@ def _all_points(x: np.ndarray, margin_matrix: np.ndarray) -> np.ndarray:
     return np.concatenate([x, margin], axis=-2)
 
 
-def _zipper(a: list[int], ta: np.ndarray, b: list[int], tb: np.ndarray) -> list[tuple[int, int, int]]:
-    """Triangle strip between two polylines a, b with monotone parameters ta, tb (same start and end)."""
+def zipper(a: list[int], ta: np.ndarray, b: list[int], tb: np.ndarray) -> list[tuple[int, int, int]]:
+    """Triangle strip between two polylines a, b with monotone parameters ta, tb (same start and end);
+    degenerate triangles (a repeated vertex) are dropped."""
     tris = []
     i = j = 0
     while i < len(a) - 1 or j < len(b) - 1:
@@ -352,11 +353,11 @@ def lip_triangles() -> np.ndarray:
     inner = [*range(12, 20), 12]
     t12 = np.arange(13) / 12
     t8 = np.arange(9) / 8
-    tris = _zipper(margin, t12, outer, t12)
-    tris += _zipper(outer, t12, inner, t8)
+    tris = zipper(margin, t12, outer, t12)
+    tris += zipper(outer, t12, inner, t8)
     lower = [12, 13, 14, 15, 16]
     upper = [12, 19, 18, 17, 16]
-    tris += _zipper(lower, np.arange(5) / 4, upper, np.arange(5) / 4 + 1e-9)
+    tris += zipper(lower, np.arange(5) / 4, upper, np.arange(5) / 4 + 1e-9)
     return np.array(tris, np.intp)
 
 
