@@ -721,18 +721,6 @@ class Analysed:
     landmarks: np.ndarray  # (N, 20, 2)
 
 
-def speaker_mask(speaker: store.Speaker) -> Any:
-    """The 3D mask a database was built with."""
-    from talkinghead.vision.pose import FaceMask
-
-    m = speaker.model("mask3d")
-    if "mouth_width" not in m:
-        raise InputError(f"{speaker.path}: the database is from an older build (no mask width); rebuild it")
-    return FaceMask(
-        points=m["points"], rigid=m["rigid"], frames=int(m["frames"]), mouth_width=float(m["mouth_width"])
-    )
-
-
 def analyse_recording(rec: Recording, speaker: store.Speaker) -> Analysed:
     """Run ``rec`` through the same analysis as the build, with ``speaker``'s mask, AAM and PCA."""
     from talkinghead.vision.aam import AAM, fit_many
@@ -744,11 +732,8 @@ def analyse_recording(rec: Recording, speaker: store.Speaker) -> Analysed:
             f"{rec.video}: recorded at {t.fps:g} fps, the speaker database is {speaker.fps:g} fps"
         )
     w, h = speaker.mouth_size
-    settings = BuildSettings(
-        mouth_size=(w, h),
-        mouth_width=float(speaker.meta.get("analysis", {}).get("settings", {}).get("mouth_width", 60.0)),
-    )
-    res = normalize_recording(rec, t, speaker_mask(speaker), settings)
+    settings = BuildSettings(mouth_size=(w, h), mouth_width=speaker.view_mouth_width)
+    res = normalize_recording(rec, t, speaker.mask(), settings)
     model = AAM.load(speaker.path / store.MODELS / "aam.npz")
     lips = np.full(res.landmarks.shape, np.nan, np.float32)
     ok = res.valid & np.isfinite(res.landmarks).all(axis=(1, 2))

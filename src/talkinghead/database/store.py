@@ -957,6 +957,34 @@ class Speaker:
         return int(w), int(h)
 
     @property
+    def view_mouth_width(self) -> float:
+        """View pixels between the corners of a closed neutral mouth (the normalized view's scale)."""
+        settings = self.meta.get("analysis", {}).get("settings", {})
+        return float(settings.get("mouth_width", self.meta.get("mouth_width", 60.0)))
+
+    def mask(self) -> Any:
+        """The speaker's 3D mask (:class:`~talkinghead.vision.pose.FaceMask`) as the build made it.
+
+        Databases built before ``mask3d`` stored ``mouth_width`` fall back to the mean mesh's
+        frontal mouth-corner distance."""
+        from talkinghead.vision.pose import FaceMask
+
+        arrays = self.model("mask3d")
+        points = np.asarray(arrays["points"], np.float32)
+        if points.shape != (478, 3) or "rigid" not in arrays:
+            raise InputError(f"{self.path}: the mask3d model is damaged; rebuild the speaker database")
+        if "mouth_width" in arrays:
+            corners = float(arrays["mouth_width"])
+        else:
+            corners = float(np.linalg.norm(points[291, :2] - points[61, :2]))
+        return FaceMask(
+            points=points,
+            rigid=np.asarray(arrays["rigid"], np.int64),
+            frames=int(arrays.get("frames", 0)),
+            mouth_width=corners,
+        )
+
+    @property
     def utterances(self) -> tuple[str, ...]:
         return tuple(s["utterance"] for s in self.meta["sources"])
 

@@ -103,7 +103,7 @@ def evaluate(
     w = weights or index.weights
     target_only = replace(w, wcc=0.0)
     images = viseme_images(speaker)
-    mouth_width = float(speaker.meta.get("analysis", {}).get("settings", {}).get("mouth_width", 60.0))
+    mouth_width = speaker.view_mouth_width
     per_method: dict[str, list[Any]] = {m: [] for m in METHODS}
     utterances: list[dict[str, Any]] = []
     skipped: list[str] = []

@@ -31,7 +31,7 @@ import numpy as np
 from talkinghead.database.store import Speaker
 from talkinghead.errors import InputError
 from talkinghead.vision.normalize import Normalizer, ViewSpec
-from talkinghead.vision.pose import FaceMask, Pose, euler_to_matrix, focal_length
+from talkinghead.vision.pose import Pose, euler_to_matrix, focal_length
 
 RING_WIDTH = 6.0
 """View pixels inside the feathered edge that take part in the colour match (with the edge itself)."""
@@ -269,27 +269,9 @@ def _inverse_maps(
 
 
 def _normalizer(speaker: Speaker) -> Normalizer:
-    """The speaker's :class:`Normalizer`, as the build made it (3D mask and view from the database).
-    Databases built before ``mask3d`` stored ``mouth_width`` fall back to the mean mesh's frontal
-    mouth-corner distance."""
-    arrays = speaker.model("mask3d")
-    points = np.asarray(arrays["points"], np.float32)
-    if points.shape != (478, 3) or "rigid" not in arrays:
-        raise InputError(f"{speaker.path}: the mask3d model is damaged; rebuild the speaker database")
-    if "mouth_width" in arrays:
-        corners = float(arrays["mouth_width"])
-    else:
-        corners = float(np.linalg.norm(points[291, :2] - points[61, :2]))
-    mask = FaceMask(
-        points=points,
-        rigid=np.asarray(arrays["rigid"], np.int64),
-        frames=int(arrays.get("frames", 0)),
-        mouth_width=corners,
-    )
+    """The speaker's :class:`Normalizer`, as the build made it (3D mask and view from the database)."""
     w, h = speaker.mouth_size
-    settings = speaker.meta.get("analysis", {}).get("settings", {})
-    mouth_width = float(settings.get("mouth_width", speaker.meta.get("mouth_width", 60.0)))
-    return Normalizer(mask, ViewSpec(width=w, height=h, mouth_width=mouth_width))
+    return Normalizer(speaker.mask(), ViewSpec(width=w, height=h, mouth_width=speaker.view_mouth_width))
 
 
 class Renderer:
