@@ -250,24 +250,6 @@ class _FrameCache:
     weight: np.ndarray  # (h, w) float32 ring weights × the frame's own view alpha
 
 
-def _inverse_maps(
-    norm: Normalizer, pose: Pose, x0: int, y0: int, x1: int, y1: int, stride: int
-) -> tuple[np.ndarray, np.ndarray]:
-    """Fixed-point maps (``cv2.convertMaps``, CV_16SC2) of the frame pixels [x0, x1] × [y0, y1] to
-    the view pixels they show at ``pose``: the pixel rays of every ``stride``-th pixel are
-    intersected with the posed mask surface (as :meth:`Normalizer.paste` does), the rest
-    interpolated bilinearly (the mapping is smooth over the lower face)."""
-    xs = np.arange(x0, x1 + stride, stride, dtype=np.float64)
-    ys = np.arange(y0, y1 + stride, stride, dtype=np.float64)
-    gx, gy = np.meshgrid(xs, ys)
-    uv = norm._invert(np.stack([gx.ravel(), gy.ravel()], axis=1), pose)
-    coarse = uv.reshape(len(ys), len(xs), 2).astype(np.float32)
-    fx = np.arange(x1 - x0 + 1, dtype=np.float32) / np.float32(stride)
-    fy = np.arange(y1 - y0 + 1, dtype=np.float32) / np.float32(stride)
-    dense = cv2.remap(coarse, *np.meshgrid(fx, fy), cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    return cv2.convertMaps(dense[..., 0], dense[..., 1], cv2.CV_16SC2)
-
-
 def _normalizer(speaker: Speaker) -> Normalizer:
     """The speaker's :class:`Normalizer`, as the build made it (3D mask and view from the database)."""
     w, h = speaker.mouth_size
@@ -315,7 +297,7 @@ class Renderer:
         hf, wf = frame.shape[:2]
         # one projection of the view's surface gives the frame's normalized view and the region
         mx, my = norm.maps(pose)
-        facing = norm._facing(pose, norm._pre.normals).reshape(mx.shape).astype(np.float32)
+        facing = norm.facing(pose).astype(np.float32)
         view = cv2.remap(frame, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         inside = (mx >= 0) & (mx <= wf - 1) & (my >= 0) & (my <= hf - 1)
         a_view = norm.base_alpha * facing * inside  # as Normalizer.normalize
@@ -325,7 +307,7 @@ class Renderer:
         x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, wf - 1), min(y1, hf - 1)
         if x1 < x0 or y1 < y0:
             return None
-        map1, map2 = _inverse_maps(norm, pose, x0, y0, x1, y1, INVERSE_STRIDE)
+        map1, map2 = cv2.convertMaps(*norm.inverse_maps(pose, x0, y0, x1, y1, INVERSE_STRIDE), cv2.CV_16SC2)
         c = _FrameCache(
             roi=(y0, y1 + 1, x0, x1 + 1),
             map1=map1,

@@ -200,6 +200,11 @@ class Normalizer:
             xy = q[:, :2] * np.float32(pose.focal / pose.translation[2])
         return xy + pose.center.astype(np.float32)
 
+    def facing(self, pose: Pose) -> np.ndarray:
+        """(h, w) float32 visibility of the view's surface at ``pose``: 1 where the mask faces the
+        camera, ramping to 0 at grazing view (what :meth:`normalize` and :meth:`paste` apply)."""
+        return self._facing(pose, self._pre.normals).reshape(self.spec.height, self.spec.width)
+
     def _facing(self, pose: Pose, normals: np.ndarray) -> np.ndarray:
         """Visibility weight per surface point: 1 facing the camera, ramping to 0 at grazing view."""
         n_z = normals @ pose.matrix[2].astype(np.float32)  # z of the rotated outward normal
@@ -323,11 +328,13 @@ class Normalizer:
         alpha = self._pre.base_alpha * self._facing(pose, self._pre.normals).reshape(mx.shape) * inside
         return rgb, alpha.astype(np.float32)
 
-    def _inverse_maps(self, pose: Pose, x0: int, y0: int, x1: int, y1: int) -> tuple[np.ndarray, np.ndarray]:
-        """View coordinates (u, v maps, float32) of the frame pixels [x0, x1] × [y0, y1]. The rays
-        are cast on a grid of every :data:`PASTE_STRIDE`-th pixel and interpolated bilinearly in
-        between (the mapping is smooth over the lower face): 4× fewer rays."""
-        k = PASTE_STRIDE
+    def inverse_maps(
+        self, pose: Pose, x0: int, y0: int, x1: int, y1: int, stride: int = PASTE_STRIDE
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """View coordinates (u, v maps, float32) of the frame pixels [x0, x1] × [y0, y1] at ``pose``.
+        The rays are cast on a grid of every ``stride``-th pixel and interpolated bilinearly in
+        between (the mapping is smooth over the lower face): ``stride``² fewer rays."""
+        k = stride
         xs = np.arange(x0, x1 + k, k, dtype=np.float64)
         ys = np.arange(y0, y1 + k, k, dtype=np.float64)
         gx, gy = np.meshgrid(xs, ys)
@@ -358,7 +365,7 @@ class Normalizer:
         out = frame.copy()
         if x1 < x0 or y1 < y0:
             return out  # the mouth is outside this frame
-        mu, mv = self._inverse_maps(pose, x0, y0, x1, y1)
+        mu, mv = self.inverse_maps(pose, x0, y0, x1, y1)
         a_view = (np.asarray(alpha, np.float32) * self._facing(pose, self._pre.normals).reshape(h, w)).astype(
             np.float32
         )
