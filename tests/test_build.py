@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import shutil
@@ -14,9 +15,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from media import read_audio, read_video_frames, write_video
 from talkinghead.database.build import BuildSettings, build_speaker
 from talkinghead.database.store import open_speaker
+from talkinghead.export.video import write_video
+from talkinghead.speech.audio import load_audio
+from talkinghead.vision.video import read_frames
 
 GRID_CLIPS = ["bbaf2n", "bbaf5a", "bbal8p"]
 SMALL = BuildSettings(aam_training=20, aam_max_iter=4, pca_components=16)
@@ -69,18 +72,18 @@ def test_build_grid_slice_and_info(tmp_path, grid_train):
 def test_bad_recordings_are_skipped_with_reasons(tmp_path, grid_train, hdtf):
     rec = grid_folder(tmp_path, grid_train, names=GRID_CLIPS[:2])
     src = grid_train / "bbaf2n.mpg"
-    frames = list(read_video_frames(src, limit=50))
-    audio = read_audio(src)
+    frames = list(itertools.islice(read_frames(src), 50))
+    audio = load_audio(src, rate=None)
     # no face: the frames blanked
-    write_video(rec / "noface.mp4", [np.full_like(f, 128) for f in frames], audio=audio)
+    write_video(rec / "noface.mp4", [np.full_like(f, 128) for f in frames], 25, audio)
     (rec / "noface.txt").write_text("bin blue at f two now")
     # a transcript that does not match the audio
-    write_video(rec / "mismatch.mp4", frames, audio=audio)
+    write_video(rec / "mismatch.mp4", frames, 25, audio)
     (rec / "mismatch.txt").write_text(" ".join(["extraordinary"] * 30))
     # corrupt media
     (rec / "corrupt.mp4").write_bytes(b"\x00\x00\x00\x18ftypmp42" + os.urandom(4000))
     # two faces side by side
-    write_video(rec / "twofaces.mp4", [np.hstack([f, f]) for f in frames], audio=audio)
+    write_video(rec / "twofaces.mp4", [np.hstack([f, f]) for f in frames], 25, audio)
     (rec / "twofaces.txt").write_text("bin blue at f two now")
     # another frame rate (HDTF is 30 fps)
     (rec / "Obama_clip1.mp4").symlink_to(hdtf / "Obama_clip1.mp4")
