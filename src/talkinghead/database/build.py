@@ -113,23 +113,6 @@ def _digest(*parts: Any) -> str:
     return hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
-def frame_labels(timing: Timing, n: int, fps: float) -> tuple[np.ndarray, np.ndarray]:
-    """Phone and word at the centre of each of ``n`` video frames (silence / "" past the timing)."""
-    centres = (np.arange(n) + 0.5) / fps
-    phones = np.full(n, SILENCE, dtype=object)
-    words = np.full(n, "", dtype=object)
-    for seg_list, out in ((timing.phones, phones), (timing.words, words)):
-        if not seg_list:
-            continue
-        starts = np.array([s.start for s in seg_list])
-        ends = np.array([s.end for s in seg_list])
-        k = np.searchsorted(starts, centres, side="right") - 1
-        ok = (k >= 0) & (centres < ends[np.clip(k, 0, None)])
-        labels = np.array([s.label for s in seg_list], dtype=object)
-        out[ok] = labels[k[ok]]
-    return phones.astype(str), words.astype(str)
-
-
 def frame_expressions(expression: str, timing: Timing, n: int, fps: float) -> np.ndarray:
     """Per-frame expression label: ``smile_after`` takes are neutral while speaking, smiling after."""
     if expression != "smile_after":
@@ -249,7 +232,7 @@ def normalize_recording(
         inner = normalizer.to_view(t.points[i, LIPS_INNER], pose)
         lips[i] = lips_from_mediapipe(outer, inner)
     timing = Timing.from_dict(t.timing)
-    phones, words = frame_labels(timing, n, t.fps)
+    phones, words = timing.phones_at_frames(t.fps, n), timing.words_at_frames(t.fps, n)
     return store.UtteranceResult(
         utterance=rec.id,
         source=str(rec.video),

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from talkinghead.database.build import Analysed, analyse_recording, frame_labels
+from talkinghead.database.build import Analysed, analyse_recording
 from talkinghead.database.recordings import Recording, discover
 from talkinghead.database.store import Speaker
 from talkinghead.errors import InputError
@@ -116,7 +116,7 @@ def evaluate(
             skipped.append(f"{rec.id}: {exc}")
             continue
         n = len(real.valid)
-        phones, _ = frame_labels(real.timing, n, real.fps)
+        phones = real.timing.phones_at_frames(real.fps, n)
         synth = {
             "unit_selection": rows_trajectory(speaker, select_mouths(index, list(phones), w).rows),
             "target_only": rows_trajectory(speaker, select_mouths(index, list(phones), target_only).rows),

@@ -9,6 +9,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import numpy as np
+
 SILENCE = "sil"
 
 
@@ -45,17 +47,19 @@ class Timing:
         """Number of video frames at ``fps`` that cover the utterance."""
         return max(1, math.ceil(self.duration * fps - 1e-9))
 
-    def phones_at_frames(self, fps: float) -> list[str]:
-        """The phone at the centre of every video frame at ``fps`` (the thesis' phone track)."""
-        n = self.frame_count(fps)
-        labels: list[str] = []
-        k = 0
-        for i in range(n):
-            t = (i + 0.5) / fps
-            while k + 1 < len(self.phones) and self.phones[k].end <= t:
-                k += 1
-            labels.append(self.phones[k].label if self.phones else SILENCE)
-        return labels
+    def phones_at_frames(self, fps: float, n: int | None = None) -> list[str]:
+        """The phone at the centre of every video frame at ``fps`` (the thesis' phone track).
+
+        ``n`` frames (default :meth:`frame_count`); frames past the timing are silence."""
+        return _labels_at(self.phones, self._centres(fps, n), SILENCE)
+
+    def words_at_frames(self, fps: float, n: int | None = None) -> list[str]:
+        """The word at the centre of every video frame (``""`` in pauses)."""
+        return _labels_at(self.words, self._centres(fps, n), "")
+
+    def _centres(self, fps: float, n: int | None) -> np.ndarray:
+        count = self.frame_count(fps) if n is None else n
+        return (np.arange(count) + 0.5) / fps
 
     def shifted(self, offset: float) -> Timing:
         """The same timing moved ``offset`` seconds later, for concatenation."""
@@ -153,6 +157,18 @@ class Timing:
                     f'            text = "{label}"',
                 ]
         return "\n".join(out) + "\n"
+
+
+def _labels_at(segments: tuple[Segment, ...], times: np.ndarray, default: str) -> list[str]:
+    """Label of the segment holding each time (``default`` where none does)."""
+    out = np.full(len(times), default, dtype=object)
+    if segments:
+        starts = np.array([s.start for s in segments])
+        ends = np.array([s.end for s in segments])
+        k = np.searchsorted(starts, times, side="right") - 1
+        hit = (k >= 0) & (times < ends[np.clip(k, 0, None)])
+        out[hit] = np.array([s.label for s in segments], dtype=object)[k[hit]]
+    return [str(v) for v in out]
 
 
 def _fill_gaps(segments: tuple[Segment, ...], duration: float) -> list[Segment]:
