@@ -364,14 +364,8 @@ def build_speaker(
     """Analyse ``inputs`` (folders, manifests, videos) into the speaker database ``out``."""
     settings = settings or BuildSettings()
     t_start = time.perf_counter()
-    out = Path(out).absolute()
     recordings = discover(list(inputs))
-    if not out.parent.is_dir():
-        raise InputError(f"{out}: the folder {out.parent} does not exist; create it first")
-    if out.exists() and (
-        not out.is_dir() or (any(out.iterdir()) and not (out / store.SPEAKER_JSON).is_file())
-    ):
-        raise InputError(f"{out}: exists and is not a speaker database; choose another output folder")
+    out = store.check_target(out)
     work = out.parent / f".{out.name}{WORK_SUFFIX}"
     if work.exists() and not resume:
         shutil.rmtree(work)

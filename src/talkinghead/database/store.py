@@ -510,6 +510,26 @@ def _save_npz(path: Path, arrays: Mapping[str, np.ndarray]) -> None:
         np.savez(f, **arrays)
 
 
+def check_target(target: str | os.PathLike) -> Path:
+    """Refuse an output that cannot become a speaker database (before any work is done): a missing
+    or read-only parent folder, a file, or a folder with other contents (nothing is overwritten but
+    an existing database, and that only at commit)."""
+    t = Path(target).absolute()
+    parent = t.parent
+    if not parent.is_dir():
+        raise InputError(f"{t}: the folder {parent} does not exist; create it first")
+    if not os.access(parent, os.W_OK):
+        raise InputError(f"{t}: the folder {parent} is not writable; choose another output")
+    if t.exists():
+        if not t.is_dir():
+            raise InputError(f"{t}: is a file; give a folder name for the speaker database")
+        if any(t.iterdir()) and not (t / SPEAKER_JSON).is_file():
+            raise InputError(
+                f"{t}: is a folder that is not a speaker database; choose another output folder or empty it first"
+            )
+    return t
+
+
 class SpeakerWriter:
     """Builds a speaker database in a temporary directory and moves it into place at :meth:`commit`.
 
@@ -541,20 +561,8 @@ class SpeakerWriter:
         weights: Mapping[str, Any] | None = None,
         compression_level: int = 3,
     ) -> None:
-        self.target = Path(target).absolute()
+        self.target = check_target(target)
         parent = self.target.parent
-        if not parent.is_dir():
-            raise InputError(f"{self.target}: the folder {parent} does not exist; create it first")
-        if not os.access(parent, os.W_OK):
-            raise InputError(f"{self.target}: the folder {parent} is not writable; choose another output")
-        if self.target.exists():
-            if not self.target.is_dir():
-                raise InputError(f"{self.target}: is a file; give a folder name for the speaker database")
-            if any(self.target.iterdir()) and not (self.target / SPEAKER_JSON).is_file():
-                raise InputError(
-                    f"{self.target}: is a folder that is not a speaker database; "
-                    "choose another output folder or empty it first"
-                )
         if fps <= 0:
             raise InputError(f"fps must be positive, got {fps}")
         self.fps = float(fps)
