@@ -130,12 +130,7 @@ class Weights:
     def from_dict(data: Mapping[str, Any]) -> Weights:
         """Weights from a mapping (unknown keys are errors); ``visual`` may be a mapping of
         :class:`VisualWeights` fields."""
-        if not isinstance(data, Mapping):
-            raise InputError(f"unit-selection weights must be an object, got {type(data).__name__}")
-        known = {f.name for f in fields(Weights)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise InputError(f"unknown unit-selection weights {unknown}; known: {', '.join(sorted(known))}")
+        _check_fields(data, Weights, "unit-selection weights")
         kw = dict(data)
         if "visual" in kw and not isinstance(kw["visual"], VisualWeights):
             kw["visual"] = _visual_weights(kw["visual"])
@@ -172,13 +167,18 @@ def _integer(x: Any) -> bool:
     return isinstance(x, int | np.integer) and not isinstance(x, bool)
 
 
-def _visual_weights(data: Any) -> VisualWeights:
+def _check_fields(data: Any, cls: type, what: str) -> None:
+    """``data`` must be a mapping whose keys are fields of the dataclass ``cls``."""
     if not isinstance(data, Mapping):
-        raise InputError(f"visual weights must be an object, got {type(data).__name__}")
-    known = {f.name for f in fields(VisualWeights)}
+        raise InputError(f"{what} must be an object, got {type(data).__name__}")
+    known = {f.name for f in fields(cls)}
     unknown = sorted(set(data) - known)
     if unknown:
-        raise InputError(f"unknown visual weights {unknown}; known: {', '.join(sorted(known))}")
+        raise InputError(f"unknown {what} {unknown}; known: {', '.join(sorted(known))}")
+
+
+def _visual_weights(data: Any) -> VisualWeights:
+    _check_fields(data, VisualWeights, "visual weights")
     for k, v in data.items():
         ok = _integer(v) and v >= 1 if k == "n_pca" else _real(v) and v >= 0
         if not ok:
