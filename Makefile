@@ -2,13 +2,13 @@
 PYTHON ?= python3
 VENV   ?= .venv
 BIN    := $(VENV)/bin
-SYSTEM_PACKAGES := espeak-ng
+SYSTEM_PACKAGES := espeak-ng chromium
 
 .PHONY: install system-deps venv test test-all lint bench clean
 
 install: system-deps venv
 
-# Debian packages: espeak-ng (second TTS engine). Installed with apt-get when we are root;
+# Debian packages: espeak-ng (second TTS engine), chromium (browser tests, driven by Playwright). Installed with apt-get when we are root;
 # otherwise say what is missing.
 system-deps:
 	@missing=""; for p in $(SYSTEM_PACKAGES); do dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
