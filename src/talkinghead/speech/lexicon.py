@@ -74,6 +74,10 @@ class Lexicon:
     def __contains__(self, word: str) -> bool:
         return word in self._entries
 
+    def words(self) -> list[str]:
+        """Every word of the dictionary, in its order."""
+        return list(self._entries)
+
     def variants(self, word: str) -> list[tuple[str, ...]]:
         """All dictionary pronunciations of ``word`` (empty if it is not in the dictionary)."""
         return list(self._entries.get(word, []))
