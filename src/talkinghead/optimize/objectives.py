@@ -1,0 +1,184 @@
+"""What one individual (a set of unit-selection weights) scores on the training sentences.
+
+The FIDM of thesis sec. 2.3.2 — the three objectives of the Pareto optimisation — over the mouth
+sequences ``p_1 … p_N`` that the unit selection (:func:`talkinghead.synthesis.mouth.select_mouths`)
+picks for the training sentences, each driven by its own phone track:
+
+* average target cost ``TC_avg = (1/N) Σ_i TC_{p_i}`` (Eq. 2.12; lip synchronisation, minimised);
+* average segment length ``SL_avg = (1/L) Σ_l SL_l`` (Eq. 2.13; smoothness, maximised), a segment
+  being a run of consecutive recorded frames;
+* average visual difference at the joints ``VC_avg = (1/(L−1)) Σ_i f_pca(i, i+1)`` (Eq. 2.14), where
+  ``f_pca`` is the Euclidean distance of the PCA coefficients of the two mouths (Eq. 2.15), 0 inside
+  a segment (minimised). All stored PCA coefficients of the database are used.
+
+Over several sentences the sums are pooled: ``N`` is the number of frames of all sentences, ``L`` the
+number of their segments, ``L − 1`` becomes the number of joints (``Σ (L_s − 1)``).
+
+Beside them, the similarity with the real sequences that chooses the point on the Pareto front
+(Fig. 2.17): r_pca (first PCA coefficient) and r_h (outer lip height) of Eq. 2.16, computed exactly as
+``talkinghead evaluate`` does (:func:`talkinghead.evaluate.objective.score_utterance`, averaged over
+the sentences with :func:`~talkinghead.evaluate.objective.aggregate`), together with its closure match
+(Eq. 5.1) and turning-point rates (Eq. 5.2–5.3) for the report. Everything here is pure.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from talkinghead.evaluate import objective
+from talkinghead.evaluate.objective import Trajectories
+from talkinghead.optimize.training import LeftOut
+from talkinghead.synthesis.costs import Weights
+from talkinghead.synthesis.mouth import Selection, SelectionIndex, select_mouths
+
+OBJECTIVES = ("tc_avg", "sl_avg", "vc_avg")
+"""The FIDM objectives (Eq. 2.12, 2.13, 2.14), in the order of :attr:`Evaluation.minimised`."""
+
+
+@dataclass(frozen=True, eq=False)
+class TrainingData:
+    """Everything an evaluation needs, picklable (sent once to every worker process).
+
+    ``index`` the speaker's selection index; ``inner_height``, ``outer_height`` ``(N,)`` and ``pca``
+    ``(N, C)`` the database's per-row features (the trajectories of a selection); ``sentences`` the
+    analysed left-out recordings; ``mouth_width`` the closed-mouth width of the view (the scale of the
+    closure threshold and the turning-point hysteresis, as in ``evaluate``).
+    """
+
+    index: SelectionIndex
+    inner_height: np.ndarray
+    outer_height: np.ndarray
+    pca: np.ndarray
+    sentences: tuple[LeftOut, ...]
+    mouth_width: float
+
+    @property
+    def frames(self) -> int:
+        return sum(len(s) for s in self.sentences)
+
+
+@dataclass(frozen=True)
+class Fidm:
+    """The FIDM values (Eq. 2.12–2.14) of a set of selections, with the counts they pool."""
+
+    tc_avg: float
+    sl_avg: float
+    vc_avg: float
+    frames: int
+    segments: int
+    joints: int
+
+
+def joint_distances(selection: Selection, pca: np.ndarray) -> np.ndarray:
+    """``f_pca(i, i+1)`` (Eq. 2.15) at every junction of ``selection`` ``(T−1,)``; 0 between
+    consecutive recorded frames (inside a segment)."""
+    rows = selection.rows
+    d = np.linalg.norm(pca[rows[1:]].astype(np.float64) - pca[rows[:-1]], axis=1)
+    d[selection.skip == 0.0] = 0.0  # g_s = 0 exactly for the next recorded frame (Eq. 2.5)
+    return d
+
+
+def fidm(selections: Sequence[Selection], pca: np.ndarray) -> Fidm:
+    """Eq. 2.12–2.15 pooled over the selections of all training sentences."""
+    if not selections:
+        raise ValueError("fidm needs at least one selection")
+    frames = sum(len(s) for s in selections)
+    segments = sum(len(s.segments) for s in selections)
+    joints = segments - len(selections)
+    tc = sum(float(np.sum(s.target_cost)) for s in selections) / frames
+    vc_sum = sum(float(np.sum(joint_distances(s, pca))) for s in selections)
+    return Fidm(
+        tc_avg=tc,
+        sl_avg=frames / segments,
+        vc_avg=vc_sum / joints if joints else 0.0,
+        frames=frames,
+        segments=segments,
+        joints=joints,
+    )
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """One individual's FIDM (Eq. 2.12–2.14) and its similarity with the real sequences (Eq. 2.16,
+    5.1–5.3; means over the sentences as in ``evaluate``; NaN when undefined)."""
+
+    tc_avg: float
+    sl_avg: float
+    vc_avg: float
+    r_pca: float
+    r_h: float
+    closure_match_rate: float
+    r_tp: float
+    f_tp: float
+    seconds: float = 0.0
+
+    @property
+    def minimised(self) -> np.ndarray:
+        """The objective vector as minimised by NSGA-II: ``(TC_avg, −SL_avg, VC_avg)``."""
+        return np.array([self.tc_avg, -self.sl_avg, self.vc_avg], dtype=np.float64)
+
+    @property
+    def similarity(self) -> float:
+        """The criterion that chooses a point of the Pareto front: the mean of r_pca and r_h.
+
+        The thesis picks "the point on the Pareto-front with maximal similarity (r_pca, r_h)" and
+        observes that both curves peak at the same place (Fig. 2.17); where they do not, their mean
+        weighs appearance and movement equally. NaN (no correlation defined) ranks last.
+        """
+        values = [v for v in (self.r_pca, self.r_h) if math.isfinite(v)]
+        return float(np.mean(values)) if len(values) == 2 else -math.inf
+
+    def to_dict(self) -> dict[str, float | None]:
+        out: dict[str, float | None] = {}
+        for k, v in asdict(self).items():
+            out[k] = v if math.isfinite(v) else None
+        s = self.similarity
+        out["similarity"] = s if math.isfinite(s) else None
+        return out
+
+    @staticmethod
+    def from_dict(d: dict) -> Evaluation:
+        keys = ("tc_avg", "sl_avg", "vc_avg", "r_pca", "r_h", "closure_match_rate", "r_tp", "f_tp", "seconds")
+        return Evaluation(**{k: math.nan if d.get(k) is None else float(d[k]) for k in keys})
+
+
+def select_all(data: TrainingData, weights: Weights) -> list[Selection]:
+    """The unit selection for every training sentence, driven by its own phone track."""
+    return [select_mouths(data.index, s.phones, weights) for s in data.sentences]
+
+
+def similarity_scores(data: TrainingData, selections: Sequence[Selection]) -> dict[str, float]:
+    """r_pca, r_h (Eq. 2.16), closure match (Eq. 5.1), R_TP and F_TP (Eq. 5.2–5.3) of the selections
+    against the real sequences: per sentence as ``evaluate`` scores it, averaged over the sentences."""
+    scores = []
+    for sentence, sel in zip(data.sentences, selections, strict=True):
+        rows = sel.rows
+        synth = Trajectories(data.inner_height[rows], data.outer_height[rows], data.pca[rows])
+        scores.append(
+            objective.score_utterance(synth, sentence.real, sentence.phones, data.mouth_width, sentence.fps)
+        )
+    return objective.aggregate(scores)
+
+
+def evaluate_weights(data: TrainingData, weights: Weights) -> Evaluation:
+    """Select for all training sentences with ``weights``; their FIDM and similarity."""
+    t0 = time.perf_counter()
+    selections = select_all(data, weights)
+    f = fidm(selections, data.pca)
+    s = similarity_scores(data, selections)
+    return Evaluation(
+        tc_avg=f.tc_avg,
+        sl_avg=f.sl_avg,
+        vc_avg=f.vc_avg,
+        r_pca=s["r_pca"],
+        r_h=s["r_h"],
+        closure_match_rate=s["closure_match_rate"],
+        r_tp=s["r_tp"],
+        f_tp=s["f_tp"],
+        seconds=time.perf_counter() - t0,
+    )

@@ -1,0 +1,180 @@
+"""``talkinghead optimize`` as a library call: recordings in, ``weights.json`` (and plots) out.
+
+:func:`optimize_speaker` ties the pieces together (thesis sec. 2.3.2, 2.4.2):
+
+1. analyse the training (and test) recordings once, up front, with the database's own models
+   (:mod:`talkinghead.optimize.training`; refused when they are part of the database);
+2. run NSGA-II over the searched weights, every individual scored by the FIDM on the training
+   sentences (:mod:`talkinghead.optimize.pareto`, :mod:`talkinghead.optimize.objectives`);
+3. choose the front point most similar to the real sequences (mean of r_pca and r_h, Fig. 2.17);
+4. write ``weights.json`` (:mod:`talkinghead.optimize.weightsfile`), the figures
+   (:mod:`talkinghead.optimize.plots`) and, when asked, the weights into the speaker's ``speaker.json``.
+
+The work folder ``OUTPUT.work/`` beside the output holds the analysis cache and the per-generation
+checkpoint; ``resume=True`` continues an interrupted run from it. It is removed when the run ends.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import shutil
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from talkinghead import __version__
+from talkinghead.database.store import Speaker, open_speaker
+from talkinghead.errors import InputError
+from talkinghead.files import check_output_path
+from talkinghead.optimize.objectives import TrainingData, evaluate_weights
+from talkinghead.optimize.pareto import GenerationReport, RunResult, remove_work, run_nsga2
+from talkinghead.optimize.space import WEIGHTS_ONLY, SearchSpace, search_space
+from talkinghead.optimize.training import LeftOut, load_left_out, speaker_identity
+from talkinghead.optimize.weightsfile import apply_to_speaker, write_weights
+from talkinghead.synthesis.costs import Weights
+from talkinghead.synthesis.mouth import SelectionIndex
+
+DEFAULT_POPULATION = 24
+DEFAULT_GENERATIONS = 12
+
+
+def work_folder(output: str | os.PathLike) -> Path:
+    """The work folder of a run writing ``output``: ``OUTPUT.work/`` beside it."""
+    p = Path(output)
+    return p.with_name(p.name + ".work")
+
+
+def training_data(speaker: Speaker, sentences: Sequence[LeftOut], weights: Weights) -> TrainingData:
+    """The picklable evaluation context of ``sentences`` on ``speaker``'s database."""
+    f = speaker.frames
+    return TrainingData(
+        index=SelectionIndex.from_speaker(speaker, weights),
+        inner_height=f.inner_height,
+        outer_height=f.outer_height,
+        pca=f.pca,
+        sentences=tuple(sentences),
+        mouth_width=speaker.view_mouth_width,
+    )
+
+
+def _searched(space: SearchSpace, weights: Weights) -> dict[str, Any]:
+    return {n: getattr(weights, n) for n in space.names}
+
+
+def _front_table(result: RunResult) -> list[dict[str, Any]]:
+    rows = []
+    for i in result.front:
+        w = result.space.decode(result.X[i])
+        rows.append({"weights": _searched(result.space, w), **result.evaluations[i].to_dict(),
+                     "generation": int(result.born[i])})  # fmt: skip
+    return rows
+
+
+def optimize_speaker(
+    speaker_dir: str | os.PathLike,
+    train: Sequence[str | os.PathLike],
+    output: str | os.PathLike,
+    *,
+    test: Sequence[str | os.PathLike] = (),
+    plots: str | os.PathLike | None = None,
+    search: Sequence[str] = WEIGHTS_ONLY,
+    population: int = DEFAULT_POPULATION,
+    generations: int = DEFAULT_GENERATIONS,
+    workers: int = 1,
+    seed: int = 1,
+    apply: bool = False,
+    resume: bool = False,
+    progress: Callable[[str], None] | None = None,
+    generation_progress: Callable[[GenerationReport], None] | None = None,
+) -> dict[str, Any]:
+    """Optimise the unit-selection weights of a speaker on left-out ``train`` recordings.
+
+    Writes ``output`` (a weights file), the figures into ``plots`` and, with ``apply``, the chosen
+    weights into the speaker's ``speaker.json``; returns the report written to ``output``.
+    """
+    t_start = time.perf_counter()
+    out = check_output_path(output)
+    if plots is not None:
+        plots_dir = Path(plots)
+        if plots_dir.exists() and not plots_dir.is_dir():
+            raise InputError(f"{plots_dir}: is a file; --plots takes a folder")
+        if not plots_dir.absolute().parent.is_dir():
+            raise InputError(f"{plots_dir}: the folder {plots_dir.absolute().parent} does not exist")
+    if not train:
+        raise InputError("the training set is empty: give --train recordings left out of the database")
+    speaker = open_speaker(speaker_dir)
+    base = Weights.from_meta(speaker.meta)
+    space = search_space(search, base)
+    if population < 4 or generations < 1 or workers < 1:
+        raise InputError("--population must be ≥ 4, --generations and --workers ≥ 1")
+    work = work_folder(out)
+    if not resume and work.exists():
+        shutil.rmtree(work, ignore_errors=True)
+    cache = work / "analysis"
+
+    def say(msg: str) -> None:
+        if progress:
+            progress(msg)
+
+    train_set, skipped = load_left_out(speaker, train, cache=cache, workers=workers, what="training",
+                                       progress=lambda n: say(f"analysed {n}"))  # fmt: skip
+    test_set: list[LeftOut] = []
+    test_skipped: list[str] = []
+    if test:
+        test_set, test_skipped = load_left_out(speaker, test, cache=cache, workers=workers, what="test",
+                                               progress=lambda n: say(f"analysed {n}"))  # fmt: skip
+        both = sorted({s.name for s in train_set} & {s.name for s in test_set})
+        if both:
+            raise InputError(f"{', '.join(both[:5])}: in both the training and the test set; keep them apart")
+    t_analysis = time.perf_counter() - t_start
+    data = training_data(speaker, train_set, base)
+    reference = evaluate_weights(data, base)
+    fingerprint = {
+        "talkinghead": __version__,
+        "speaker": speaker_identity(speaker),
+        "training": [[s.name, len(s)] for s in train_set],
+    }
+    result = run_nsga2(data, space, population=population, generations=generations, workers=workers,
+                       seed=seed, work=work, resume=resume, fingerprint=fingerprint,
+                       progress=generation_progress)  # fmt: skip
+    chosen = space.decode(result.X[result.chosen])
+    best = result.evaluations[result.chosen]
+    report: dict[str, Any] = {
+        "speaker": str(speaker.path),
+        "searched": list(space.names),
+        "chosen": {"weights": _searched(space, chosen), **best.to_dict()},
+        "before": {"weights": _searched(space, base), **reference.to_dict()},
+        "selection_criterion": "max over the Pareto front of (r_pca + r_h) / 2 on the training sentences",
+        "training": {"recordings": [s.name for s in train_set], "frames": data.frames, "skipped": skipped},
+        "run": {
+            "population": population,
+            "generations": result.generations,
+            "evaluations": len(result.evaluations),
+            "seed": seed,
+            "workers": workers,
+            "analysis_seconds": round(t_analysis, 2),
+            "evaluation_seconds": round(result.seconds, 2),
+            "evaluations_per_second": round(result.evaluations_per_second, 3),
+        },
+        "front": _front_table(result),
+    }
+    if test_set:
+        test_data = dataclasses.replace(data, sentences=tuple(test_set))
+        report["test"] = {
+            "recordings": [s.name for s in test_set],
+            "skipped": test_skipped,
+            "chosen": evaluate_weights(test_data, chosen).to_dict(),
+            "before": evaluate_weights(test_data, base).to_dict(),
+        }
+    if plots is not None:
+        from talkinghead.optimize.plots import plot_run
+
+        report["plots"] = [str(p) for p in plot_run(Path(plots), result, reference)]
+    report["run"]["seconds"] = round(time.perf_counter() - t_start, 2)
+    write_weights(out, chosen, report)
+    if apply:
+        report["applied"] = str(apply_to_speaker(speaker.path, chosen))
+    remove_work(work)
+    return report

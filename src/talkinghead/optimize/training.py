@@ -1,0 +1,180 @@
+"""The training (and test) sentences of the optimisation: real recordings left out of the database.
+
+Thesis sec. 2.3.2: "the training set includes several recorded original sentences (as ground truth)
+which are not included in the database". Each recording is analysed once, up front, with the
+database's own models (:func:`talkinghead.database.build.analyse_recording`, as
+:mod:`talkinghead.evaluate.compare` does): its phone per video frame (from its own audio and
+alignment) drives the selection, its measured trajectories are the ground truth of Eq. 2.16.
+Recordings that are part of the database are refused (:func:`compare.check_left_out`): they would
+leak. Analyses are cached per recording in a folder (the optimiser's work folder), so a resumed run
+does not analyse again.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from talkinghead import __version__
+from talkinghead.database.recordings import Recording, discover
+from talkinghead.database.store import Speaker, open_speaker
+from talkinghead.errors import InputError
+from talkinghead.evaluate.compare import check_left_out, real_trajectory
+from talkinghead.evaluate.objective import Trajectories
+from talkinghead.files import atomic_path
+
+log = logging.getLogger(__name__)
+
+CACHE_VERSION = 1
+
+
+@dataclass(frozen=True, eq=False)
+class LeftOut:
+    """One analysed recording: ``phones`` the SAPI phone of each video frame (its own alignment),
+    ``real`` its measured trajectories (lip heights, PCA coefficients in the database's space)."""
+
+    name: str
+    fps: float
+    phones: tuple[str, ...]
+    real: Trajectories
+
+    def __len__(self) -> int:
+        return len(self.phones)
+
+
+def speaker_identity(speaker: Speaker) -> str:
+    """A short stable identity of a database (path, creation time, frame count) for cache keys."""
+    text = f"{os.path.realpath(speaker.path)}|{speaker.meta.get('created')}|{speaker.meta.get('frames')}"
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _cache_file(folder: Path, rec: Recording, identity: str) -> Path:
+    key = hashlib.sha256(f"{CACHE_VERSION}|{__version__}|{identity}|{rec.key()}".encode()).hexdigest()[:20]
+    stem = "".join(c if c.isalnum() or c in "-_." else "_" for c in rec.id)[:40] or "recording"
+    return folder / f"{stem}-{key}.npz"
+
+
+def _save(path: Path, item: LeftOut) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    r = item.real
+    assert r.valid is not None
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        np.savez(
+            f,
+            meta=np.array(json.dumps({"name": item.name, "fps": item.fps})),
+            phones=np.array(item.phones, dtype=str),
+            inner=r.inner_height,
+            outer=r.outer_height,
+            pca=r.pca if r.pca is not None else np.zeros((len(item), 0)),
+            valid=r.valid,
+        )
+
+
+def _load(path: Path) -> LeftOut | None:
+    """A cached analysis, or None when missing or damaged (then it is analysed again)."""
+    if not path.is_file():
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            meta = json.loads(str(z["meta"]))
+            pca = z["pca"]
+            real = Trajectories(z["inner"], z["outer"], pca if pca.shape[1] else None, z["valid"])
+            return LeftOut(str(meta["name"]), float(meta["fps"]), tuple(str(p) for p in z["phones"]), real)
+    except (OSError, ValueError, KeyError, InputError) as exc:
+        log.warning("%s: damaged analysis cache (%s); analysing again", path, exc)
+        return None
+
+
+def analyse_left_out(rec: Recording, speaker: Speaker) -> LeftOut:
+    """Analyse one recording with the database's models (raises :class:`InputError` when it cannot)."""
+    from talkinghead.database.build import analyse_recording
+
+    a = analyse_recording(rec, speaker)
+    n = len(a.valid)
+    phones = a.timing.phones_at_frames(a.fps, n)
+    return LeftOut(rec.id, float(a.fps), tuple(str(p) for p in phones), real_trajectory(a))
+
+
+_WORKER_SPEAKER: Speaker | None = None
+
+
+def _init_worker(path: str) -> None:
+    global _WORKER_SPEAKER
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles an interrupt
+    _WORKER_SPEAKER = open_speaker(path)
+
+
+def _analyse_in_worker(rec: Recording) -> LeftOut | str:
+    assert _WORKER_SPEAKER is not None
+    try:
+        return analyse_left_out(rec, _WORKER_SPEAKER)
+    except InputError as exc:
+        return str(exc)
+
+
+def load_left_out(
+    speaker: Speaker,
+    inputs: Sequence[str | os.PathLike],
+    *,
+    cache: Path | None = None,
+    workers: int = 1,
+    what: str = "training",
+    progress: Callable[[str], None] | None = None,
+) -> tuple[list[LeftOut], list[str]]:
+    """Analyse the recordings named by ``inputs`` (folders, manifests, videos) for the optimiser.
+
+    Returns the analysed recordings (in the order given) and the skipped ones with their reasons.
+    Refuses an empty set, recordings that are part of the database and a set of which none could be
+    analysed (:class:`InputError`).
+    """
+    if not inputs:
+        raise InputError(f"no {what} recordings given: name recordings left out of the speaker database")
+    recordings = discover(list(inputs))
+    if not recordings:
+        raise InputError(f"the {what} set is empty: {', '.join(map(str, inputs))} hold no videos")
+    check_left_out(speaker, recordings)
+    identity = speaker_identity(speaker)
+    results: dict[str, LeftOut | str] = {}
+    todo: list[Recording] = []
+    for rec in recordings:
+        cached = _load(_cache_file(cache, rec, identity)) if cache is not None else None
+        if cached is not None:
+            results[rec.id] = cached
+        else:
+            todo.append(rec)
+
+    def done(rec: Recording, item: LeftOut | str) -> None:
+        results[rec.id] = item
+        if progress:
+            progress(rec.id)
+        if cache is not None and isinstance(item, LeftOut):
+            _save(_cache_file(cache, rec, identity), item)
+
+    if workers > 1 and len(todo) > 1:
+        with ProcessPoolExecutor(
+            max_workers=min(workers, len(todo)), initializer=_init_worker, initargs=(str(speaker.path),)
+        ) as pool:
+            for rec, item in zip(todo, pool.map(_analyse_in_worker, todo), strict=True):
+                done(rec, item)
+    else:
+        for rec in todo:
+            try:
+                item: LeftOut | str = analyse_left_out(rec, speaker)
+            except InputError as exc:
+                item = str(exc)
+            done(rec, item)
+    analysed = [r for r in (results[rec.id] for rec in recordings) if isinstance(r, LeftOut)]
+    skipped = [f"{rec.id}: {results[rec.id]}" for rec in recordings if isinstance(results[rec.id], str)]
+    if not analysed:
+        raise InputError(f"none of the {what} recordings could be analysed: " + "; ".join(skipped[:5]))
+    return analysed, skipped
