@@ -21,6 +21,9 @@ VIDEO_SUFFIXES = (".mp4", ".mpg", ".mpeg", ".avi", ".mov", ".mkv", ".webm", ".m4
 EXPRESSIONS = ("neutral", "smile", "smile_after")
 KINDS = ("speech", "conversation")
 MANIFEST_FIELDS = frozenset({"video", "audio", "text", "expression", "kind", "id"})
+STUDIO_FIELDS = frozenset({"instruction", "seconds"})
+"""Fields of a recording plan (``talkinghead studio plan``) for the speaker, not for the analysis:
+accepted in a manifest so that a plan can be built as it is, and otherwise ignored."""
 
 
 @dataclass(frozen=True)
@@ -101,9 +104,10 @@ def _from_manifest(path: Path) -> list[Recording]:
             raise InputError(f"{where}: not valid JSON ({exc.msg}); one JSON object per line") from None
         if not isinstance(row, dict) or "video" not in row:
             raise InputError(f'{where}: each line needs at least {{"video": "path"}}')
-        unknown = set(row) - MANIFEST_FIELDS
+        unknown = set(row) - MANIFEST_FIELDS - STUDIO_FIELDS
         if unknown:
-            raise InputError(f"{where}: unknown fields {sorted(unknown)}; known: {sorted(MANIFEST_FIELDS)}")
+            known = sorted(MANIFEST_FIELDS | STUDIO_FIELDS)
+            raise InputError(f"{where}: unknown fields {sorted(unknown)}; known: {known}")
         expression = row.get("expression") or "neutral"
         kind = row.get("kind") or "speech"
         if expression not in EXPRESSIONS:
