@@ -265,10 +265,12 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from talkinghead.database.store import open_speaker
     from talkinghead.evaluate.compare import METHODS, evaluate
 
+    weights = _weights_arg(args.weights)  # a bad weights file is refused before any work
     speaker = open_speaker(args.speaker)
     report = evaluate(
         speaker,
         args.recordings,
+        weights=weights,
         plots=_Path(args.plots) if args.plots else None,
         progress=lambda name: print(f"evaluating {name}", file=sys.stderr),
     )
@@ -294,6 +296,58 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         )
     for s in report["skipped"]:
         print(f"skipped: {s}", file=sys.stderr)
+    return 0
+
+
+def _weights_arg(path: str | None):
+    """The unit-selection weights of a ``--weights FILE`` (checked), or None: the speaker's."""
+    if path is None:
+        return None
+    from talkinghead.optimize.weightsfile import read_weights
+
+    return read_weights(path)
+
+
+def cmd_optimize(args: argparse.Namespace) -> int:
+    from talkinghead.optimize import optimize_speaker
+
+    def generation(r) -> None:
+        print(
+            f"generation {r.generation}/{r.generations}: {r.evaluations} evaluations, "
+            f"front {r.front} points, best similarity {r.best_similarity:.3f}, "
+            f"{r.evaluations_per_second:.2f} evaluations/s",
+            file=sys.stderr,
+        )
+
+    report = optimize_speaker(
+        args.speaker,
+        args.train,
+        args.output,
+        test=args.test or (),
+        plots=args.plots,
+        search=[s for s in args.search.split(",") if s.strip()],
+        population=args.population,
+        generations=args.generations,
+        workers=args.workers,
+        seed=args.seed,
+        apply=args.apply,
+        resume=args.resume,
+        progress=lambda msg: print(msg, file=sys.stderr),
+        generation_progress=generation,
+    )
+    c, b = report["chosen"], report["before"]
+    print(f"{args.output}: {report['run']['evaluations']} evaluations in {report['run']['seconds']:.0f} s, "
+          f"front {len(report['front'])} points", file=sys.stderr)  # fmt: skip
+    print("weights: " + ", ".join(f"{k}={v:.4g}" for k, v in c["weights"].items()))
+    for name, row in (("training chosen", c), ("training before", b), *(
+        (f"test {k}", report["test"][k]) for k in ("chosen", "before") if "test" in report
+    )):  # fmt: skip
+        print(f"{name:16s} " + "  ".join(
+            f"{k} {row[k]:.3f}" if row.get(k) is not None else f"{k} -"
+            for k in ("r_pca", "r_h", "closure_match_rate", "r_tp", "tc_avg", "sl_avg", "vc_avg")
+        ))  # fmt: skip
+    if args.apply:
+        print(f"applied to {report['applied']}", file=sys.stderr)
     return 0
 
 
@@ -369,7 +423,32 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("recordings", nargs="+", help="recordings left out of the database (folders or manifests)")
     p.add_argument("--json", action="store_true", help="print the whole report as JSON")
     p.add_argument("--plots", help="write trajectory plots (Fig. 2.18, 5.2) into this folder")
+    p.add_argument("--weights", help="unit-selection weights file (from talkinghead optimize) to use")
     p.set_defaults(func=cmd_evaluate)
+
+    from talkinghead.optimize.run import DEFAULT_GENERATIONS, DEFAULT_POPULATION
+    from talkinghead.optimize.space import PARAMETERS, WEIGHTS_ONLY
+
+    p = sub.add_parser("optimize", help="Pareto-optimise the unit-selection weights (sec. 2.3.2)")
+    p.add_argument("--speaker", required=True, help="speaker database folder")
+    p.add_argument("--train", nargs="+", required=True, help="training recordings left out of the database")
+    p.add_argument("--test", nargs="+", help="test recordings: report chosen vs current weights on them")
+    p.add_argument("-o", "--output", required=True, help="weights file to write (JSON)")
+    p.add_argument("--plots", help="write Fig. 2.16 a, b and Fig. 2.17 into this folder")
+    p.add_argument("--generations", type=int, default=DEFAULT_GENERATIONS, help="NSGA-II generations")
+    p.add_argument("--population", type=int, default=DEFAULT_POPULATION, help="individuals per generation")
+    p.add_argument(
+        "--search",
+        default=",".join(WEIGHTS_ONLY),
+        help=f"comma-separated parameters to search, of {','.join(PARAMETERS)} (default: the 4 weights)",
+    )
+    p.add_argument("--seed", type=int, default=1, help="random seed of the genetic algorithm")
+    p.add_argument(
+        "--workers", type=int, default=max(1, min(os.cpu_count() or 1, 4)), help="worker processes"
+    )
+    p.add_argument("--apply", action="store_true", help="also write the weights into the speaker.json")
+    p.add_argument("--resume", action="store_true", help="continue an interrupted run from its checkpoint")
+    p.set_defaults(func=cmd_optimize)
 
     p = sub.add_parser("info", help="describe a speaker database")
     p.add_argument("speaker", help="speaker database folder")

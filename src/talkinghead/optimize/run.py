@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from talkinghead import __version__
+from talkinghead.database.recordings import discover
 from talkinghead.database.store import Speaker, open_speaker
 from talkinghead.errors import InputError
 from talkinghead.files import check_output_path
@@ -104,6 +105,9 @@ def optimize_speaker(
             raise InputError(f"{plots_dir}: the folder {plots_dir.absolute().parent} does not exist")
     if not train:
         raise InputError("the training set is empty: give --train recordings left out of the database")
+    discover(list(train))  # missing paths and folders without videos are refused before any work
+    if test:
+        discover(list(test))
     speaker = open_speaker(speaker_dir)
     base = Weights.from_meta(speaker.meta)
     space = search_space(search, base)
