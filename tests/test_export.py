@@ -74,3 +74,34 @@ def test_video_has_audio_of_the_same_length(tmp_path):
     with av.open(str(out)) as c:
         d = {s.type: float(s.duration * s.time_base) for s in c.streams}
     assert abs(d["video"] - 2.0) < 0.05 and abs(d["audio"] - 2.0) < 0.05
+
+
+def test_video_writer_keeps_audio_in_sync_over_many_pieces(tmp_path):
+    import av
+
+    from talkinghead.export.video import VideoWriter
+
+    out = tmp_path / "parts.mp4"
+    frames = [13, 7, 30, 1, 19]  # parts of odd lengths: each piece of audio lasts exactly its frames
+    with VideoWriter(out, 25) as video:
+        for k, n in enumerate(frames):
+            t = np.arange(round(n / 25 * 16000)) / 16000
+            video.add_audio(Audio((0.3 * np.sin(2 * np.pi * 440 * t)).astype(np.float32), 16000))
+            for i in range(n):
+                video.add_frame(np.full((48, 64, 3), (k * 40 + i) % 255, np.uint8))
+    assert video.frames == sum(frames)
+    with av.open(str(out)) as c:
+        d = {s.type: float(s.duration * s.time_base) for s in c.streams}
+    assert d["video"] == pytest.approx(sum(frames) / 25)
+    assert abs(d["audio"] - d["video"]) < 1024 / 44100 + 1e-6  # within one AAC frame
+
+
+def test_video_writer_drops_the_file_on_error(tmp_path):
+    from talkinghead.export.video import VideoWriter
+
+    out = tmp_path / "broken.mp4"
+    with pytest.raises(RuntimeError), VideoWriter(out, 25) as video:
+        video.add_audio(Audio(np.zeros(8000, np.float32), 16000))
+        video.add_frame(np.zeros((48, 64, 3), np.uint8))
+        raise RuntimeError("renderer broke")
+    assert list(tmp_path.iterdir()) == []

@@ -20,6 +20,7 @@ from talkinghead.speech.text import normalize_words
 from talkinghead.speech.timing import SILENCE, Segment, Timing
 from talkinghead.speech.tts import (
     MAX_WORDS,
+    SENTENCE_PAUSE,
     EspeakEngine,
     PhonemeSpan,
     Speech,
@@ -32,6 +33,7 @@ from talkinghead.speech.tts import (
     space_shares,
     spans_to_timing,
     speak,
+    speech_parts,
     split_sentences,
     spoken_text,
     synthesize_script,
@@ -211,6 +213,20 @@ def test_synthesize_script_honours_pauses() -> None:
     assert [round(p.duration, 3) for p in sils] == [0.2, 0.5, 0.3]
     assert speech.audio.duration == pytest.approx(0.2 + 0.2 + 0.5 + 0.1 + 0.3 + 0.1)
     assert speech.timing.duration == pytest.approx(speech.audio.duration)
+
+
+def test_speech_parts_cut_between_sentences_and_add_up_to_the_whole() -> None:
+    script = parse("One two three. Four five. Six seven eight nine ten eleven. Twelve.<break time='400ms'/>Thirteen.")
+    parts = list(speech_parts(script, FakeEngine(), max_words=4))
+    words = [[w.label for w in p.timing.words] for p in parts]
+    assert words == [["one", "two", "three"], ["four", "five"], ["six", "seven", "eight", "nine", "ten", "eleven"],
+                     ["twelve"], ["thirteen"]]  # fmt: skip
+    ends = [p.timing.phones[-1] for p in parts]  # a sentence pause inside a chunk, the break at its end
+    assert [round(e.duration, 3) for e in ends[:4]] == [SENTENCE_PAUSE] * 3 + [0.4]
+    assert all(e.label == SILENCE for e in ends[:4]) and ends[4].label != SILENCE
+    whole = synthesize_script(script, FakeEngine())
+    assert sum(p.audio.duration for p in parts) == pytest.approx(whole.audio.duration + 3 * SENTENCE_PAUSE)
+    assert [w.label for w in whole.timing.words] == [w for ws in words for w in ws]
 
 
 # --- errors ---------------------------------------------------------------------------------------

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from talkinghead.errors import InputError
-from talkinghead.speech.phones import PHONE_INDEX, SAPI_PHONES
+from talkinghead.speech.phones import PHONE_INDEX, SAPI_PHONES, closest_viseme
 from talkinghead.speech.timing import Segment, Timing
 from talkinghead.synthesis.costs import (
     SIL_INDEX,
@@ -180,13 +180,24 @@ def test_weights_change_the_trade_off(seed: int) -> None:
     assert sl[1] >= sl[0]
 
 
-def test_missing_viseme_falls_back_with_a_warning(caplog: pytest.LogCaptureFixture) -> None:
+def test_missing_viseme_falls_back_to_the_one_that_looks_alike() -> None:
     index = make_index({"a": ["sil", "aa", "iy", "s", "sil"]})  # no p/b/m (viseme 22)
-    with caplog.at_level(logging.WARNING, logger="talkinghead.synthesis.mouth"):
-        sel = select_mouths(index, ["sil", "m", "aa", "sil"])
-    assert "viseme 22" in caplog.text
-    assert len(sel.fallbacks) == 1 and sel.fallbacks[0][0] == 22
+    sel = select_mouths(index, ["sil", "m", "aa", "sil"])
+    assert sel.fallbacks == ((22, 1),)  # closed lips: the closed mouth at rest, not an open vowel
     assert len(sel) == 4
+    assert closest_viseme(6, [2, 3, 7, 14, 20, 22]) == 14  # er looks like r, not like p b m
+    assert closest_viseme(19, [1, 3, 16, 22]) != 3  # f v: lips near closed, never wide open
+
+
+def test_synthesizer_warns_once_per_missing_viseme(caplog: pytest.LogCaptureFixture) -> None:
+    from talkinghead.synthesis.pipeline import warn_fallbacks
+
+    index = make_index({"a": ["sil", "aa", "iy", "s", "sil"]})
+    warned: set[tuple[int, int]] = set()
+    with caplog.at_level(logging.WARNING, logger="talkinghead.synthesis.pipeline"):
+        for _ in range(3):
+            warn_fallbacks(select_mouths(index, ["sil", "m", "aa", "sil"]), warned)
+    assert caplog.text.count("viseme 22") == 1
 
 
 def test_expression_restricts_candidates() -> None:

@@ -10,7 +10,7 @@ import json
 import logging
 import os
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 
 from talkinghead import __version__
@@ -168,50 +168,18 @@ def cmd_info(args: argparse.Namespace) -> int:
     return 0
 
 
-def _timeline(plan, speaker) -> dict:
-    """Per output frame: the selected database frame and its costs; segments and junctions."""
-    sel = plan.selection
-    f = speaker.frames
-    frames = []
-    for i, row in enumerate(sel.rows.tolist()):
-        frames.append(
-            {
-                "frame": i,
-                "time": round(i / plan.fps, 4),
-                "phone": plan.phones[i],
-                "expression": plan.expression[i],
-                "row": row,
-                "utterance": str(f.utterance[row]),
-                "source_frame": int(f.frame[row]),
-                "target_cost": round(float(sel.target_cost[i]), 5),
-            }
-        )
-    junctions = [
-        {
-            "after_frame": int(i),
-            "visual": round(float(sel.visual[i]), 5),
-            "skip": round(float(sel.skip[i]), 5),
-            "concatenation": round(float(sel.concatenation[i]), 5),
-        }
-        for i in range(len(sel.rows) - 1)
-        if sel.skip[i] > 0 or sel.visual[i] > 0
-    ]
-    return {
-        "fps": plan.fps,
-        "frames": frames,
-        "segments": [[int(a), int(b)] for a, b in sel.segments.tolist()],
-        "junctions": junctions,
-        "costs": {"c1": float(sel.c1), "c2": float(sel.c2), "c3": float(sel.c3), "total": float(sel.cost)},
-        "mean_segment_length": float(sel.mean_segment_length),
-    }
-
-
 def cmd_say(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from tqdm import tqdm
+
     from talkinghead.database.store import open_speaker
     from talkinghead.export.cues import cues_json, cues_tsv, mouth_cues
-    from talkinghead.export.video import write_video
+    from talkinghead.export.timeline import TimelineBuilder
+    from talkinghead.export.video import VideoWriter
     from talkinghead.files import check_output_path, write_text_atomic
-    from talkinghead.synthesis.pipeline import Synthesizer
+    from talkinghead.markup import parse
+    from talkinghead.synthesis.pipeline import Synthesizer, script_word_expressions
 
     if args.speaker is None:
         raise InputError(
@@ -226,34 +194,51 @@ def cmd_say(args: argparse.Namespace) -> int:
     if args.cues and not args.cues.endswith((".json", ".tsv")):
         raise InputError(f"{args.cues}: --cues takes a .json or .tsv file name")
     speaker = open_speaker(args.speaker)
-    synth = Synthesizer(speaker, morph=args.junctions == "morph")
+    synth = Synthesizer(speaker, junctions=args.junctions)
     if args.audio:
         from talkinghead.speech.audio import load_audio
 
         if args.text is not None or args.text_file:
             raise InputError("give either TEXT (spoken by the TTS) or --audio with --transcript, not both")
-        plan = synth.plan_audio(load_audio(args.audio, rate=None), args.transcript, args.fps)
+        text = None
+        plans: Iterable = [synth.plan_audio(load_audio(args.audio, rate=None), args.transcript, args.fps)]
     else:
         if args.transcript:
             raise InputError("--transcript goes with --audio")
-        plan = synth.plan_text(_read_text_arg(args.text, args.text_file), voice=args.voice, fps=args.fps)
-    from tqdm import tqdm
-
-    frames = tqdm(synth.frames(plan), total=plan.frame_count, desc="render", unit="frame", leave=False)
-    count = write_video(args.output, frames, plan.fps, plan.audio)
-    if args.timeline:
-        write_text_atomic(args.timeline, json.dumps(_timeline(plan, speaker), indent=1) + "\n")
+        text = _read_text_arg(args.text, args.text_file)
+        plans = synth.stream_text(text, voice=args.voice, fps=args.fps)
+    fps = float(args.fps or speaker.fps)
+    timeline = TimelineBuilder(speaker, fps) if args.timeline else None
+    cues: list = []
+    duration = 0.0
+    segments: list[float] = []
+    spoken = len(script_word_expressions(parse(text))) if text is not None else 0
+    words = tqdm(total=spoken, desc="say", unit="word", disable=text is None, leave=False)
+    with words, VideoWriter(args.output, fps) as video:
+        for plan in plans:
+            video.add_audio(plan.audio)
+            for frame in synth.frames(plan, start=video.frames):
+                video.add_frame(frame)
+            if timeline is not None:
+                timeline.add(plan)
+            cues += [
+                replace(c, start=c.start + duration, end=c.end + duration) for c in mouth_cues(plan.timing)
+            ]
+            duration += plan.frame_count / fps
+            segments += plan.selection.segment_lengths.tolist()
+            words.update(len(plan.timing.words))
+    if timeline is not None:
+        write_text_atomic(args.timeline, json.dumps(timeline.report(), indent=1) + "\n")
     if args.cues:
-        cues = mouth_cues(plan.timing)
-        text = (
-            cues_json(cues, plan.timing.duration, str(args.audio or ""))
+        text_out = (
+            cues_json(cues, duration, str(args.audio or ""))
             if args.cues.endswith(".json")
             else cues_tsv(cues)
         )
-        write_text_atomic(args.cues, text)
+        write_text_atomic(args.cues, text_out)
     print(
-        f"{args.output}: {count} frames at {plan.fps:g} fps, {plan.audio.duration:.2f} s of speech, "
-        f"mean segment {plan.selection.mean_segment_length:.1f} frames",
+        f"{args.output}: {video.frames} frames at {fps:g} fps, {duration:.2f} s, "
+        f"mean segment {sum(segments) / max(len(segments), 1):.1f} frames",
         file=sys.stderr,
     )
     return 0
@@ -354,6 +339,41 @@ def cmd_optimize(args: argparse.Namespace) -> int:
 # -- parser --------------------------------------------------------------------------------------
 
 
+def cmd_studio_plan(args: argparse.Namespace) -> int:
+    from talkinghead.studio.plan import DEFAULT_SENTENCES, make_plan, plan_coverage, plan_minutes, write_plan
+
+    n = DEFAULT_SENTENCES if args.sentences is None else args.sentences
+    takes = make_plan(n, conversation=not args.no_conversation)
+    path = write_plan(takes, args.output)
+    cov = plan_coverage(takes).to_dict()
+    print(
+        f"{path}: {len(takes)} takes ({n} sentences × 3 expressions"
+        f"{'' if args.no_conversation else ' + conversation'}), {plan_minutes(takes):.0f} min of recording; "
+        f"phones {cov['phones_covered']}/{cov['phones_in_english']}, "
+        f"viseme pairs {cov['viseme_pairs_covered']}/{cov['viseme_pairs_in_english']}",
+        file=sys.stderr,
+    )
+    return 0
+
+
+def cmd_studio_coverage(args: argparse.Namespace) -> int:
+    from talkinghead.studio.corpus import coverage
+    from talkinghead.studio.coverage import report
+    from talkinghead.studio.plan import plan_coverage, read_plan
+
+    cov = plan_coverage(read_plan(args.plan)) if args.plan else coverage()
+    sys.stdout.write(json.dumps(cov.to_dict(), indent=1) + "\n" if args.json else report(cov))
+    return 0
+
+
+def cmd_studio_record(args: argparse.Namespace) -> int:
+    from talkinghead.studio.record import serve
+
+    serve(args.plan, args.output, host=args.host, port=args.port, open_browser=not args.no_browser,
+          log=lambda m: print(m, file=sys.stderr))  # fmt: skip
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="talkinghead",
@@ -413,8 +433,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--junctions",
         default="morph",
-        choices=["morph", "cut"],
-        help="morph the junctions of selected segments with a large visual difference (default) or cut",
+        choices=["morph", "blend", "cut"],
+        help="junctions of selected segments with a large visual difference: morph them (default), "
+        "cross-dissolve them (blend, for comparison) or cut every junction",
     )
     p.set_defaults(func=cmd_say)
 
@@ -454,6 +475,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("speaker", help="speaker database folder")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=cmd_info)
+
+    p = sub.add_parser("studio", help="record your own speaker: prompt corpus, session plan, recording page")
+    studio = p.add_subparsers(dest="studio_command", required=True, metavar="STUDIO_COMMAND")
+    q = studio.add_parser("plan", help="write a recording session (the thesis' protocol) as a manifest")
+    q.add_argument("-n", "--sentences", type=int, help="sentences, chosen for coverage (default 150)")
+    q.add_argument("-o", "--output", required=True, help="the plan, a .jsonl manifest")
+    q.add_argument("--no-conversation", action="store_true", help="leave out the conversation part")
+    q.set_defaults(func=cmd_studio_plan)
+    q = studio.add_parser("coverage", help="phones and viseme pairs covered by the corpus or a plan")
+    q.add_argument("--plan", help="a plan written by 'studio plan' (default: the whole corpus)")
+    q.add_argument("--json", action="store_true", help="print JSON")
+    q.set_defaults(func=cmd_studio_coverage)
+    q = studio.add_parser("record", help="serve the browser page that records a plan's takes")
+    q.add_argument("plan", help="a plan written by 'studio plan'")
+    q.add_argument("-o", "--output", required=True, help="session folder (new, empty, or this plan's)")
+    q.add_argument("--port", type=int, default=8765)
+    q.add_argument("--host", default="127.0.0.1", help="address to serve on (the camera needs localhost)")
+    q.add_argument("--no-browser", action="store_true", help="do not open a browser")
+    q.set_defaults(func=cmd_studio_record)
     return parser
 
 

@@ -6,10 +6,12 @@ the frame rate, so they stay in sync to within one frame by construction.
 
 from __future__ import annotations
 
+import contextlib
 import os
 from collections.abc import Iterable
 from fractions import Fraction
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -18,6 +20,131 @@ from talkinghead.files import atomic_path
 from talkinghead.speech.audio import Audio, resample
 
 AUDIO_RATE = 44_100
+AAC_FRAME = 1024
+"""Samples per AAC frame."""
+
+
+class VideoWriter:
+    """An H.264 + AAC video written frame by frame and audio piece by piece, with bounded memory.
+
+    Use as a context manager: the file appears at ``path`` only when the block ends without an
+    exception (written to a temporary file beside it, then renamed); on an error nothing is left.
+    Audio pieces are played one after another from time 0, like the frames, so a caller that gives
+    each piece of audio with exactly its frames' duration keeps the two in sync however long the
+    video runs. Audio given before the first frame waits for it (the streams are created with the
+    first frame, when the picture size is known)."""
+
+    def __init__(
+        self,
+        path: str | os.PathLike,
+        fps: float,
+        *,
+        audio: bool = True,
+        preset: str = "veryfast",
+        crf: int = 20,
+    ) -> None:
+        self.path = Path(path)
+        if self.path.suffix.lower() not in (".mp4", ".mov", ".mkv", ".m4v"):
+            raise InputError(f"{self.path}: give an .mp4 (or .mov/.mkv) output file name")
+        self.rate = Fraction(fps).limit_denominator(1001)
+        self.frames = 0
+        self._want_audio = audio
+        self._options = {"preset": preset, "crf": str(crf)}
+        self._container: Any = None
+        self._video: Any = None
+        self._audio: Any = None
+        self._pending: list[np.ndarray] = []  # audio at AUDIO_RATE not yet encoded
+        self._carry = np.zeros(0, np.float32)  # samples short of a whole AAC frame
+        self._samples = 0  # audio samples encoded so far
+        self._stack = contextlib.ExitStack()
+
+    def __enter__(self) -> VideoWriter:
+        import av
+
+        tmp = self._stack.enter_context(atomic_path(self.path))
+        fmt = "mp4" if self.path.suffix.lower() in (".mp4", ".m4v") else None
+        try:
+            self._container = av.open(str(tmp), "w", format=fmt)
+        except BaseException as exc:  # drop the temporary file, keep the error
+            self._stack.__exit__(type(exc), exc, exc.__traceback__)
+            raise
+        return self
+
+    def __exit__(self, kind: Any, error: Any, trace: Any) -> None:
+        if error is None:
+            try:
+                self._finish()
+            except BaseException as exc:  # the file is incomplete: drop it, then raise
+                self._container.close()
+                if not self._stack.__exit__(type(exc), exc, exc.__traceback__):
+                    raise
+                return
+        self._container.close()
+        self._stack.__exit__(kind, error, trace)
+
+    def add_frame(self, img: np.ndarray) -> None:
+        """Encode one H×W×3 uint8 RGB frame (the first fixes the picture size)."""
+        import av
+
+        if self._video is None:
+            self._open_streams(img.shape[0], img.shape[1])
+        vs = self._video
+        frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(img[: vs.height, : vs.width]), format="rgb24")
+        frame.pts = self.frames
+        frame.time_base = 1 / self.rate
+        for packet in vs.encode(frame):
+            self._container.mux(packet)
+        self.frames += 1
+
+    def add_audio(self, audio: Audio) -> None:
+        """Append ``audio`` (any rate; resampled) to the sound track."""
+        if not self._want_audio:
+            raise InputError(f"{self.path}: this video was opened without audio")
+        samples = np.clip(resample(audio, AUDIO_RATE).samples, -1.0, 1.0).astype(np.float32)
+        self._pending.append(samples)
+        if self._audio is not None:
+            self._encode_pending()
+
+    def _open_streams(self, height: int, width: int) -> None:
+        vs = self._container.add_stream("libx264", rate=self.rate)
+        vs.width, vs.height, vs.pix_fmt = width - width % 2, height - height % 2, "yuv420p"
+        vs.options = self._options
+        self._video = vs
+        if self._want_audio:
+            self._audio = self._container.add_stream("aac", rate=AUDIO_RATE)
+            self._audio.layout = "mono"
+            self._encode_pending()
+
+    def _encode_pending(self, flush: bool = False) -> None:
+        import av
+
+        data = np.concatenate([self._carry, *self._pending]) if self._pending else self._carry
+        self._pending = []
+        whole = len(data) - len(data) % AAC_FRAME
+        if flush and whole < len(data):
+            data = np.pad(data, (0, AAC_FRAME - len(data) % AAC_FRAME))
+            whole = len(data)
+        for i in range(0, whole, AAC_FRAME):
+            frame = av.AudioFrame.from_ndarray(
+                data[i : i + AAC_FRAME].reshape(1, -1), format="fltp", layout="mono"
+            )
+            frame.sample_rate = AUDIO_RATE
+            frame.pts = self._samples
+            frame.time_base = Fraction(1, AUDIO_RATE)
+            self._samples += AAC_FRAME
+            for packet in self._audio.encode(frame):
+                self._container.mux(packet)
+        self._carry = data[whole:]
+
+    def _finish(self) -> None:
+        if self._video is None:
+            raise InputError(f"{self.path}: nothing to write (no video frames)")
+        for packet in self._video.encode():
+            self._container.mux(packet)
+        if self._audio is not None:
+            self._encode_pending(flush=True)
+            for packet in self._audio.encode():
+                self._container.mux(packet)
 
 
 def write_video(
@@ -32,60 +159,9 @@ def write_video(
     """Encode ``frames`` (H×W×3 uint8 RGB) at ``fps`` with ``audio`` into ``path``; returns the frame count.
 
     The file appears only when complete (written to a temporary file beside it, then renamed)."""
-    import av
-
-    p = Path(path)
-    if p.suffix.lower() not in (".mp4", ".mov", ".mkv", ".m4v"):
-        raise InputError(f"{p}: give an .mp4 (or .mov/.mkv) output file name")
-    count = 0
-    with atomic_path(p) as tmp:
-        container = av.open(str(tmp), "w", format="mp4" if p.suffix.lower() in (".mp4", ".m4v") else None)
-        try:
-            vs = None
-            a_stream = None
-            rate = Fraction(fps).limit_denominator(1001)
-            if audio is not None:
-                a_stream = container.add_stream("aac", rate=AUDIO_RATE)
-                a_stream.layout = "mono"
-            for img in frames:
-                if vs is None:
-                    h, w = img.shape[:2]
-                    vs = container.add_stream("libx264", rate=rate)
-                    vs.width, vs.height, vs.pix_fmt = w - w % 2, h - h % 2, "yuv420p"
-                    vs.options = {"preset": preset, "crf": str(crf)}
-                frame = av.VideoFrame.from_ndarray(
-                    np.ascontiguousarray(img[: vs.height, : vs.width]), format="rgb24"
-                )
-                frame.pts = count
-                frame.time_base = 1 / rate
-                for packet in vs.encode(frame):
-                    container.mux(packet)
-                count += 1
-            if vs is None:
-                raise InputError(f"{p}: nothing to write (no video frames)")
-            for packet in vs.encode():
-                container.mux(packet)
-            if a_stream is not None and audio is not None:
-                _encode_audio(container, a_stream, resample(audio, AUDIO_RATE))
-        finally:
-            container.close()
-    return count
-
-
-def _encode_audio(container, stream, audio: Audio) -> None:
-    import av
-
-    samples = np.clip(audio.samples, -1.0, 1.0).astype(np.float32)
-    step = 1024
-    for i in range(0, len(samples), step):
-        chunk = samples[i : i + step]
-        if len(chunk) < step:
-            chunk = np.pad(chunk, (0, step - len(chunk)))
-        frame = av.AudioFrame.from_ndarray(chunk.reshape(1, -1), format="fltp", layout="mono")
-        frame.sample_rate = audio.rate
-        frame.pts = i
-        frame.time_base = Fraction(1, audio.rate)
-        for packet in stream.encode(frame):
-            container.mux(packet)
-    for packet in stream.encode():
-        container.mux(packet)
+    with VideoWriter(path, fps, audio=audio is not None, preset=preset, crf=crf) as out:
+        if audio is not None:
+            out.add_audio(audio)
+        for img in frames:
+            out.add_frame(img)
+    return out.frames

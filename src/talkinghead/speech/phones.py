@@ -10,6 +10,8 @@ Three alphabets meet here:
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+
 from talkinghead.errors import InputError
 from talkinghead.speech.timing import SILENCE
 
@@ -38,6 +40,30 @@ VISEME_PHONES: dict[int, tuple[str, ...]] = {
     21: ("k", "g", "ng"),
     22: ("p", "b", "m"),
 }
+
+VISEME_ARTICULATION: dict[int, tuple[float, float, float, float]] = {
+    1: (0.0, 0.0, 0.0, 0.5), 2: (0.6, 0.0, 0.3, 0.0), 3: (1.0, 0.0, 0.0, 0.0), 4: (0.7, 0.6, 0.0, 0.0),
+    5: (0.5, 0.0, 0.4, 0.0), 6: (0.35, 0.5, 0.0, 0.0), 7: (0.25, 0.0, 0.8, 0.0), 8: (0.2, 1.0, 0.0, 0.0),
+    9: (0.45, 0.8, 0.0, 0.0), 10: (0.8, 0.4, 0.0, 0.0), 11: (0.55, 0.6, 0.0, 0.0), 12: (0.85, 0.0, 0.3, 0.0),
+    13: (0.5, 0.0, 0.0, 0.0), 14: (0.3, 0.6, 0.0, 0.0), 15: (0.4, 0.0, 0.2, 0.0), 16: (0.15, 0.0, 0.6, 0.0),
+    17: (0.2, 0.6, 0.0, 0.0), 18: (0.25, 0.0, 0.3, 0.0), 19: (0.15, 0.0, 0.2, 0.8), 20: (0.3, 0.0, 0.3, 0.0),
+    21: (0.35, 0.0, 0.2, 0.0), 22: (0.0, 0.0, 0.0, 1.0),
+}  # fmt: skip
+"""A rough visible articulation of every viseme: (jaw opening, lip rounding, lip spreading, lip
+contact with the other lip or the teeth), each 0–1. A prior for a viseme a database has no frames
+of, where the data-driven distance ``M`` (Eq. 2.2) knows nothing about it."""
+
+
+def closest_viseme(viseme: int, present: Iterable[int]) -> int:
+    """The viseme of ``present`` that looks most like ``viseme`` by :data:`VISEME_ARTICULATION`."""
+    options = sorted(set(present))
+    if not options:
+        raise InputError("closest_viseme: no viseme to choose from")
+    a = VISEME_ARTICULATION[viseme]
+    return min(
+        options, key=lambda u: sum((x - y) ** 2 for x, y in zip(a, VISEME_ARTICULATION[u], strict=True))
+    )
+
 
 PHONE_VISEME: dict[str, int] = {p: v for v, phones in VISEME_PHONES.items() for p in phones}
 SAPI_PHONES: tuple[str, ...] = tuple(PHONE_VISEME)

@@ -69,6 +69,15 @@ class Timing:
             phones=tuple(Segment(p.label, p.start + offset, p.end + offset) for p in self.phones),
         )
 
+    def extended(self, duration: float) -> Timing:
+        """The same timing lasting ``duration`` seconds (≥ its own): silence added at the end."""
+        if duration < self.duration:
+            raise ValueError(f"extended: {duration} s is shorter than the timing's {self.duration} s")
+        if duration == self.duration:
+            return self
+        pad = Timing(duration - self.duration, (), (Segment(SILENCE, 0.0, duration - self.duration),))
+        return Timing.concatenate([self, pad])
+
     @staticmethod
     def concatenate(parts: list[Timing]) -> Timing:
         """Timings placed one after another; adjacent silences are merged."""

@@ -27,7 +27,7 @@ import shutil
 import subprocess
 import tempfile
 import threading
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
@@ -817,14 +817,49 @@ def get_engine(name: str = DEFAULT_VOICE) -> TTSEngine:
 # --- markup ---------------------------------------------------------------------------------------
 
 
+def speech_parts(script: Script, engine: TTSEngine, max_words: int | None = None) -> Iterator[Speech]:
+    """Speak a parsed markup script part by part, each part as soon as it is ready.
+
+    The script is cut at its pauses (``<break>`` tags, :meth:`Script.speech_chunks`); with
+    ``max_words`` a chunk is cut further between sentences into parts of at most that many words
+    (a longer sentence is a part of its own), with :data:`SENTENCE_PAUSE` of silence ending each
+    part but the chunk's last, so the parts played one after another sound exactly like the whole.
+    A chunk's pause ends its last part (a pause without words before it is a part of its own).
+    Memory stays bounded by the part, whatever the length of the text."""
+    rate, name = engine.sample_rate, engine.name
+    for text, pause in script.speech_chunks():
+        groups = _sentence_groups(text, max_words) if normalize_words(text) else []
+        for k, group in enumerate(groups):
+            speech = engine.synthesize(group)
+            gap = pause if k == len(groups) - 1 else SENTENCE_PAUSE
+            yield concatenate([speech, silence(gap, rate, name)], rate, name) if gap > 0 else speech
+        if not groups and pause > 0:
+            yield silence(pause, rate, name)
+
+
+def _sentence_groups(text: str, max_words: int | None) -> list[str]:
+    """``text`` as consecutive runs of whole sentences of at most ``max_words`` words (all of it
+    when ``max_words`` is None)."""
+    if max_words is None:
+        return [text]
+    groups: list[str] = []
+    current: list[str] = []
+    count = 0
+    for sentence in split_sentences(text):
+        n = len(normalize_words(sentence))
+        if current and count + n > max_words:
+            groups.append(" ".join(current))
+            current, count = [], 0
+        current.append(sentence)
+        count += n
+    if current:
+        groups.append(" ".join(current))
+    return groups
+
+
 def synthesize_script(script: Script, engine: TTSEngine) -> Speech:
     """Speak a parsed markup script, pausing after each chunk as its ``<break>`` tags say."""
-    parts: list[Speech] = []
-    for text, pause in script.speech_chunks():
-        if normalize_words(text):
-            parts.append(engine.synthesize(text))
-        if pause > 0:
-            parts.append(silence(pause, engine.sample_rate, engine.name))
+    parts = list(speech_parts(script, engine))
     return concatenate(parts, engine.sample_rate, engine.name)
 
 
@@ -842,12 +877,18 @@ def speak_script(script: Script, voice: str = DEFAULT_VOICE) -> Speech:
     an unpronounceable word raise :class:`InputError`), so nothing is synthesised in vain.
     """
     engine = get_engine(voice)
+    check_length(check_script(script))
+    return synthesize_script(script, engine)
+
+
+def check_script(script: Script) -> list[str]:
+    """The spoken words of ``script``, after refusing a script without words or with a word nobody
+    could say (:func:`check_words`); nothing is synthesised before this passes."""
     words = [w for text, _ in script.speech_chunks() for w in normalize_words(text)]
     if not words:
         raise InputError("the text has no words to speak; give some text")
-    check_length(words)
     check_words(words)
-    return synthesize_script(script, engine)
+    return words
 
 
 __all__ = [
@@ -867,6 +908,7 @@ __all__ = [
     "align_sequences",
     "assemble",
     "check_length",
+    "check_script",
     "check_words",
     "concatenate",
     "get_engine",
@@ -877,6 +919,7 @@ __all__ = [
     "spans_to_timing",
     "speak",
     "speak_script",
+    "speech_parts",
     "split_sentences",
     "spoken_text",
     "synthesize_script",

@@ -274,12 +274,35 @@ def linked_rows(speaker: Speaker) -> np.ndarray:
     return out
 
 
+def blend(a: np.ndarray, b: np.ndarray, t: float) -> np.ndarray:
+    """The plain cross-dissolve ``(1 − t)·a + t·b`` of two images of one shape and dtype: the
+    transition the thesis compares morphing with (Fig. 2.13), where two half-transparent mouths show."""
+    ia, ib = _check_image("blend: a", a), _check_image("blend: b", b)
+    if ia.shape != ib.shape or ia.dtype != ib.dtype:
+        raise InputError(f"blend: images differ: {ia.shape} {ia.dtype} and {ib.shape} {ib.dtype}")
+    if not 0.0 <= t <= 1.0:
+        raise InputError(f"blend: t must be in [0, 1], got {t}")
+    return cv2.addWeighted(ia, 1.0 - t, ib, t, 0.0).reshape(ia.shape)
+
+
+TRANSITIONS = ("morph", "blend")
+"""How :func:`morphed_mouths` crosses a large junction: feature-based morph or plain cross-dissolve."""
+
+
 def morphed_mouths(
-    speaker: Speaker, selection: Selection, threshold: float | None = None, width: int = 2
+    speaker: Speaker,
+    selection: Selection,
+    threshold: float | None = None,
+    width: int = 2,
+    *,
+    transition: str = "morph",
 ) -> Iterator[tuple[np.ndarray, np.ndarray]]:
     """``(rgb (H, W, 3) uint8, alpha (H, W) uint8)`` of every output frame of ``selection``: the
-    selected mouth, or at the frames of :func:`junction_plan` the morph of its two rows (alpha
-    morphed alike). Mouths are read in batches of :data:`BATCH` output frames."""
+    selected mouth, or at the frames of :func:`junction_plan` the ``transition`` of its two rows:
+    their :func:`morph` (default) or their :func:`blend` (alpha alike). Mouths are read in batches
+    of :data:`BATCH` output frames."""
+    if transition not in TRANSITIONS:
+        raise InputError(f"transition must be one of {', '.join(TRANSITIONS)}, got {transition!r}")
     rows = np.asarray(selection.rows, dtype=np.int64)
     if rows.size and (rows.min() < 0 or rows.max() >= len(speaker)):
         raise InputError(f"morphed_mouths: selection rows outside the database's {len(speaker)} frames")
@@ -301,5 +324,8 @@ def morphed_mouths(
             ia, ib = at[p.row_a], at[p.row_b]
             a = np.dstack([images[ia], alpha[ia]])
             b = np.dstack([images[ib], alpha[ib]])
-            out, _ = morph(a, landmarks[p.row_a, :N_POINTS], b, landmarks[p.row_b, :N_POINTS], p.t)
+            if transition == "blend":
+                out = blend(a, b, p.t)
+            else:
+                out, _ = morph(a, landmarks[p.row_a, :N_POINTS], b, landmarks[p.row_b, :N_POINTS], p.t)
             yield np.ascontiguousarray(out[..., :3]), np.ascontiguousarray(out[..., 3])

@@ -28,7 +28,7 @@ import numpy as np
 
 from talkinghead.database.store import Speaker
 from talkinghead.errors import InputError
-from talkinghead.speech.phones import PHONE_INDEX, PHONE_VISEME, SAPI_PHONES, VISEME_PHONES
+from talkinghead.speech.phones import PHONE_INDEX, PHONE_VISEME, SAPI_PHONES, VISEME_PHONES, closest_viseme
 from talkinghead.speech.timing import Timing
 from talkinghead.synthesis.costs import (
     Weights,
@@ -217,8 +217,9 @@ def select_mouths(
 
     ``weights`` default to the index's (the speaker's ``speaker.json``); ``expression`` (one label per
     frame, e.g. ``"smile"``) restricts the candidates to frames of that expression where the database
-    has them. A viseme without candidates falls back (with a logged warning) to the viseme closest by
-    ``M``. Building a :class:`SelectionIndex` once and passing it is much faster than a ``Speaker``.
+    has them. A viseme without candidates falls back to the one that looks most alike
+    (:func:`~talkinghead.speech.phones.closest_viseme`; ``M`` knows nothing of a phone without
+    frames), reported in :attr:`Selection.fallbacks`. Building a :class:`SelectionIndex` once and passing it is much faster than a ``Speaker``.
     """
     index = (
         SelectionIndex.from_speaker(speaker_or_index, weights)
@@ -362,20 +363,7 @@ def _expression_codes(index: SelectionIndex, expression: Sequence[str] | None, c
 
 def _pool(index: SelectionIndex, vis: int, expr: int, targets: np.ndarray) -> tuple[np.ndarray, int]:
     """Candidate rows of viseme ``vis`` (and expression code ``expr``, 999 = any) and the viseme used."""
-    used = vis
-    if vis not in index.candidates:
-        present = np.array(sorted(index.candidates))
-        # distance of each present viseme: closest of its phones by M, averaged over the targets
-        per_phone = index.matrix[np.unique(targets)].mean(axis=0)
-        score = [min(per_phone[PHONE_INDEX[p]] for p in VISEME_PHONES[int(u)]) for u in present]
-        used = int(present[int(np.argmin(score))])
-        log.warning(
-            "the speaker database has no frames of viseme %d (%s); using the closest viseme by M, %d (%s)",
-            vis,
-            " ".join(VISEME_PHONES[vis]),
-            used,
-            " ".join(VISEME_PHONES[used]),
-        )
+    used = vis if vis in index.candidates else closest_viseme(vis, index.candidates)
     pool = index.candidates[used]
     if expr != 999:
         sub = pool[index.expression[pool] == expr]

@@ -13,7 +13,7 @@ Tags without an effect yet (head motion, smile patterns) are accepted and logged
 from __future__ import annotations
 
 import logging
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -22,6 +22,7 @@ from talkinghead.database.store import Speaker
 from talkinghead.errors import InputError
 from talkinghead.markup import NEUTRAL, Script, parse
 from talkinghead.speech.audio import Audio
+from talkinghead.speech.phones import VISEME_PHONES
 from talkinghead.speech.text import normalize_words
 from talkinghead.speech.timing import Timing
 from talkinghead.synthesis.costs import Weights
@@ -49,29 +50,69 @@ class Plan:
         return len(self.phones)
 
 
+JUNCTIONS = ("morph", "blend", "cut")
+"""How junctions between selected segments are shown: large ones morphed (default, sec. 2.3.1) or
+cross-dissolved (for comparison, Fig. 2.13), or every junction cut directly."""
+
+STREAM_WORDS = 60
+"""Words per part when a text is synthesized in parts (:meth:`Synthesizer.stream_text`): about 20 s of
+speech, so the first frames come quickly and memory does not grow with the length of the text."""
+
+
 class Synthesizer:
     """One speaker, ready to speak: its selection index and renderer are built once."""
 
-    def __init__(self, speaker: Speaker, weights: Weights | None = None, *, morph: bool = True):
+    def __init__(self, speaker: Speaker, weights: Weights | None = None, *, junctions: str = "morph"):
         from talkinghead.synthesis.render import Renderer
 
+        if junctions not in JUNCTIONS:
+            raise InputError(f"junctions must be one of {', '.join(JUNCTIONS)}, got {junctions!r}")
         self.speaker = speaker
-        self.morph = morph
+        self.junctions = junctions
         self.index = SelectionIndex.from_speaker(speaker, weights)
         self.weights = weights or self.index.weights
         self.renderer = Renderer(speaker)
+        self._warned: set[tuple[int, int]] = set()  # viseme fallbacks already reported
 
     # -- planning -------------------------------------------------------------------------------
 
     def plan_text(self, source: str, voice: str = "joe", fps: float | None = None) -> Plan:
-        """Speak ``source`` (text with tags) with the TTS and select its mouths."""
+        """Speak ``source`` (text with tags) with the TTS and select its mouths, in one piece."""
         from talkinghead.speech.tts import speak_script
 
         script = parse(source)
         _log_inert_tags(script)
         speech = speak_script(script, voice)
-        expression_words = word_expressions(script, speech.timing)
+        expression_words = word_expressions(script, speech.timing.words)
         return self._plan(speech.audio, speech.timing, fps, expression_words)
+
+    def stream_text(
+        self, source: str, voice: str = "joe", fps: float | None = None, *, words: int = STREAM_WORDS
+    ) -> Iterator[Plan]:
+        """Speak ``source`` in parts of whole sentences of about ``words`` words, yielding each part's
+        plan as soon as it is spoken and selected (for long texts: bounded memory, early frames).
+
+        Every word is checked before the first part is spoken. Each part's audio is padded with
+        silence to a whole number of frames, so parts played one after another keep audio and
+        video in sync; :attr:`Plan.words` says how many words each part speaks (for progress)."""
+        from talkinghead.speech.tts import check_script, get_engine, speech_parts
+
+        script = parse(source)
+        _log_inert_tags(script)
+        engine = get_engine(voice)
+        spoken = check_script(script)
+        labels = script_word_expressions(script)
+        if labels is not None and len(labels) != len(spoken):
+            _warn_expressions(len(labels), len(spoken), script)
+            labels = None
+        done = 0
+        for speech in speech_parts(script, engine, words):
+            n = len(speech.timing.words)
+            part_labels = None if labels is None else labels[done : done + n]
+            done += n
+            rate = float(fps or self.speaker.fps)
+            audio, timing = _pad_to_frames(speech.audio, speech.timing, rate)
+            yield self._plan(audio, timing, rate, part_labels)
 
     def plan_audio(self, audio: Audio, transcript: str | None, fps: float | None = None) -> Plan:
         """Drive the head with recorded speech: align ``transcript`` (or recognise phones)."""
@@ -80,7 +121,7 @@ class Synthesizer:
         if transcript is not None:
             script = parse(transcript)
             timing = align_audio(audio, script.text, "audio")
-            expression_words = word_expressions(script, timing)
+            expression_words = word_expressions(script, timing.words)
         else:
             timing = recognize_phones(audio, "audio")
             expression_words = None
@@ -97,22 +138,52 @@ class Synthesizer:
         phones = timing.phones_at_frames(rate)
         expression = frame_expressions(timing, word_expr, n, rate)
         selection = select_mouths(self.index, phones, self.weights, expression)
+        warn_fallbacks(selection, self._warned)
         return Plan(audio, timing, rate, tuple(phones), tuple(expression), selection)
 
     # -- rendering ------------------------------------------------------------------------------
 
-    def frames(self, plan: Plan) -> Iterator[np.ndarray]:
-        """The output frames of ``plan``, one by one, as they are rendered.
+    def frames(self, plan: Plan, start: int = 0) -> Iterator[np.ndarray]:
+        """The output frames of ``plan``, one by one, as they are rendered; the first is output
+        frame ``start`` (the background continues from the parts rendered before).
 
-        With ``morph`` the junctions with a large visual difference are morphed over a few frames
-        (:mod:`talkinghead.synthesis.morph`, sec. 2.3.1); otherwise segments are cut directly."""
-        if not self.morph:
-            yield from self.renderer.render(plan.selection.rows)
+        Large junctions are morphed over a few frames (:mod:`talkinghead.synthesis.morph`,
+        sec. 2.3.1) or cross-dissolved, as :attr:`junctions` says; ``cut`` cuts every junction."""
+        if self.junctions == "cut":
+            yield from self.renderer.render(plan.selection.rows, start=start)
             return
         from talkinghead.synthesis.morph import morphed_mouths
 
-        for i, (rgb, alpha) in enumerate(morphed_mouths(self.speaker, plan.selection)):
-            yield self.renderer.render_frame(i, rgb, alpha)
+        mouths = morphed_mouths(self.speaker, plan.selection, transition=self.junctions)
+        for i, (rgb, alpha) in enumerate(mouths):
+            yield self.renderer.render_frame(start + i, rgb, alpha)
+
+
+def warn_fallbacks(selection: Selection, warned: set[tuple[int, int]]) -> None:
+    """Log each viseme the database has no frames of, and what stands in for it, once: ``warned``
+    holds the ``(wanted, used)`` pairs already reported (and gets the new ones)."""
+    for wanted, used in selection.fallbacks:
+        if (wanted, used) not in warned:
+            warned.add((wanted, used))
+            log.warning(
+                "the speaker database has no frames of viseme %d (%s); showing the one that looks most "
+                "alike, %d (%s)",
+                wanted,
+                " ".join(VISEME_PHONES[wanted]),
+                used,
+                " ".join(VISEME_PHONES[used]),
+            )
+
+
+def _pad_to_frames(audio: Audio, timing: Timing, fps: float) -> tuple[Audio, Timing]:
+    """``audio`` and ``timing`` lengthened with silence to exactly ``timing.frame_count(fps)`` frames."""
+    n = timing.frame_count(fps)
+    samples = round(n / fps * audio.rate)
+    if samples <= len(audio.samples):
+        return audio, timing
+    padded = np.zeros(samples, np.float32)
+    padded[: len(audio.samples)] = audio.samples
+    return Audio(padded, audio.rate), timing.extended(samples / audio.rate)
 
 
 def _log_inert_tags(script: Script) -> None:
@@ -127,22 +198,31 @@ def _log_inert_tags(script: Script) -> None:
         )
 
 
-def word_expressions(script: Script, timing: Timing) -> list[str] | None:
-    """The expression of every word of ``timing`` from the script's ``<prosody expression>`` spans.
-
-    Each script word is normalised on its own ("21" → "twenty one") so the spoken words can be
-    traced back to the written ones; when the counts disagree the expressions are dropped (logged).
-    """
+def script_word_expressions(script: Script) -> list[str]:
+    """The expression of every spoken word of ``script`` (from its ``<prosody expression>`` spans):
+    each written word is normalised on its own ("21" → "twenty one") so spoken words trace back to
+    written ones."""
     labels: list[str] = []
     for i, w in enumerate(script.words):
         labels += [script.expression_at(i)] * len(normalize_words(w.text))
-    if len(labels) != len(timing.words):
-        if any(s.kind == "expression" for s in script.spans):
-            log.warning(
-                "cannot place the expression tags: %d written words became %d spoken ones; speaking neutral",
-                len(labels),
-                len(timing.words),
-            )
+    return labels
+
+
+def _warn_expressions(written: int, spoken: int, script: Script) -> None:
+    if any(s.kind == "expression" for s in script.spans):
+        log.warning(
+            "cannot place the expression tags: %d written words became %d spoken ones; speaking neutral",
+            written,
+            spoken,
+        )
+
+
+def word_expressions(script: Script, words: Sequence[object]) -> list[str] | None:
+    """The expression of every word of a timing's ``words``, or None (logged) when the script's
+    words do not add up to them."""
+    labels = script_word_expressions(script)
+    if len(labels) != len(words):
+        _warn_expressions(len(labels), len(words), script)
         return None
     return labels
 

@@ -407,10 +407,15 @@ class Renderer:
         return out
 
     def render(
-        self, selected_rows: Sequence[int] | np.ndarray, background: Background | None = None
+        self,
+        selected_rows: Sequence[int] | np.ndarray,
+        background: Background | None = None,
+        *,
+        start: int = 0,
     ) -> Iterator[np.ndarray]:
         """Output frames (H, W, 3) uint8, one per database row of ``selected_rows`` (the unit
-        selection's result): each row's mouth image on the next background frame (ping-pong).
+        selection's result): each row's mouth image on the next background frame (ping-pong),
+        the first on output frame ``start`` (a video rendered in parts continues its background).
         Mouths are read from the database :data:`BATCH` at a time, the next batch in a
         background thread while the current one renders; each frame is a new array."""
         rows = np.asarray(selected_rows, np.int64).reshape(-1)
@@ -421,21 +426,21 @@ class Renderer:
             )
         bg = self.background if background is None else background
 
-        def prepare(start: int) -> tuple[np.ndarray, np.ndarray]:
+        def prepare(lo: int) -> tuple[np.ndarray, np.ndarray]:
             """The mouths of one batch, and the caches of the background frames it lands on."""
-            batch = rows[start : start + BATCH]
-            for i in range(start, start + len(batch)):
-                self._cache(bg, background_frame_index(i, len(bg)))
+            batch = rows[lo : lo + BATCH]
+            for i in range(lo, lo + len(batch)):
+                self._cache(bg, background_frame_index(start + i, len(bg)))
             return self.speaker.mouths(batch)
 
         # a worker prepares the next batch while this one renders (cache slots are filled
         # idempotently, so a frame the main thread reaches first is merely computed twice)
         with ThreadPoolExecutor(max_workers=1) as pool:
             pending = pool.submit(prepare, 0) if len(rows) else None
-            for start in range(0, len(rows), BATCH):
+            for lo in range(0, len(rows), BATCH):
                 assert pending is not None
                 images, alphas = pending.result()
-                nxt = start + BATCH
+                nxt = lo + BATCH
                 pending = pool.submit(prepare, nxt) if nxt < len(rows) else None
                 for k in range(len(images)):
-                    yield self.render_frame(start + k, images[k], alphas[k], background=bg)
+                    yield self.render_frame(start + lo + k, images[k], alphas[k], background=bg)
