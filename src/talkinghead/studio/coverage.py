@@ -20,7 +20,13 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 from talkinghead.speech.lexicon import Lexicon
-from talkinghead.speech.phones import ARPABET_TO_SAPI, PHONE_VISEME, SAPI_PHONES, arpabet_to_sapi
+from talkinghead.speech.phones import (
+    ARPABET_TO_SAPI,
+    PHONE_VISEME,
+    SAPI_PHONES,
+    VISEME_PHONES,
+    arpabet_to_sapi,
+)
 from talkinghead.speech.text import normalize_words
 from talkinghead.speech.timing import SILENCE
 
@@ -216,3 +222,31 @@ def measure(sentences: Sequence[str], lexicon: Lexicon | None = None) -> Coverag
     phones[SILENCE] = len(sentences)
     eng = english()
     return Coverage(len(sentences), dict(phones), dict(pairs), eng.phones, eng.pairs)
+
+
+def viseme_label(v: int) -> str:
+    """A viseme by its phones, e.g. ``22 (p b m)``."""
+    return f"{v} ({' '.join(VISEME_PHONES[v])})"
+
+
+def report(cov: Coverage) -> str:
+    """Coverage as text for people: figures first, then what is missing."""
+    d = cov.to_dict()
+    lines = [
+        f"sentences: {d['sentences']}",
+        f"phones: {d['phones_covered']} of the {d['phones_in_english']} that English text produces "
+        f"({d['phones_total']} SAPI phones; {', '.join(d['phones_not_in_english'])} are never produced by "
+        "the CMU dictionary through the phone mapping)",
+        f"viseme pairs: {d['viseme_pairs_covered']} of the {d['viseme_pairs_in_english']} that occur in English "
+        f"(at least once per {round(1 / english().min_rate):,} words) = {100 * d['viseme_pair_coverage']:.1f} %",
+    ]
+    if cov.missing_phones:
+        lines.append("missing phones: " + " ".join(cov.missing_phones))
+    if cov.missing_pairs:
+        lines.append(f"missing viseme pairs ({len(cov.missing_pairs)}):")
+        rates = english().pair_rates
+        for a, b in cov.missing_pairs:
+            lines.append(
+                f"  {viseme_label(a)} → {viseme_label(b)}  ({rates[(a, b)] * 1e6:.1f} per million words)"
+            )
+    return "\n".join(lines) + "\n"
