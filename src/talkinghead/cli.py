@@ -374,41 +374,6 @@ def cmd_studio_record(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_studio_plan(args: argparse.Namespace) -> int:
-    from talkinghead.studio.plan import DEFAULT_SENTENCES, make_plan, plan_coverage, plan_minutes, write_plan
-
-    n = DEFAULT_SENTENCES if args.sentences is None else args.sentences
-    takes = make_plan(n, conversation=not args.no_conversation)
-    path = write_plan(takes, args.output)
-    cov = plan_coverage(takes).to_dict()
-    print(
-        f"{path}: {len(takes)} takes ({n} sentences × 3 expressions"
-        f"{'' if args.no_conversation else ' + conversation'}), {plan_minutes(takes):.0f} min of recording; "
-        f"phones {cov['phones_covered']}/{cov['phones_in_english']}, "
-        f"viseme pairs {cov['viseme_pairs_covered']}/{cov['viseme_pairs_in_english']}",
-        file=sys.stderr,
-    )
-    return 0
-
-
-def cmd_studio_coverage(args: argparse.Namespace) -> int:
-    from talkinghead.studio.corpus import coverage
-    from talkinghead.studio.coverage import report
-    from talkinghead.studio.plan import plan_coverage, read_plan
-
-    cov = plan_coverage(read_plan(args.plan)) if args.plan else coverage()
-    sys.stdout.write(json.dumps(cov.to_dict(), indent=1) + "\n" if args.json else report(cov))
-    return 0
-
-
-def cmd_studio_record(args: argparse.Namespace) -> int:
-    from talkinghead.studio.record import serve
-
-    serve(args.plan, args.output, host=args.host, port=args.port, open_browser=not args.no_browser,
-          log=lambda m: print(m, file=sys.stderr))  # fmt: skip
-    return 0
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="talkinghead",
@@ -510,25 +475,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("speaker", help="speaker database folder")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=cmd_info)
-
-    p = sub.add_parser("studio", help="record your own speaker: prompt corpus, session plan, recording page")
-    studio = p.add_subparsers(dest="studio_command", required=True, metavar="STUDIO_COMMAND")
-    q = studio.add_parser("plan", help="write a recording session (the thesis' protocol) as a manifest")
-    q.add_argument("-n", "--sentences", type=int, help="sentences, chosen for coverage (default 150)")
-    q.add_argument("-o", "--output", required=True, help="the plan, a .jsonl manifest")
-    q.add_argument("--no-conversation", action="store_true", help="leave out the conversation part")
-    q.set_defaults(func=cmd_studio_plan)
-    q = studio.add_parser("coverage", help="phones and viseme pairs covered by the corpus or a plan")
-    q.add_argument("--plan", help="a plan written by 'studio plan' (default: the whole corpus)")
-    q.add_argument("--json", action="store_true", help="print JSON")
-    q.set_defaults(func=cmd_studio_coverage)
-    q = studio.add_parser("record", help="serve the browser page that records a plan's takes")
-    q.add_argument("plan", help="a plan written by 'studio plan'")
-    q.add_argument("-o", "--output", required=True, help="session folder (new, empty, or this plan's)")
-    q.add_argument("--port", type=int, default=8765)
-    q.add_argument("--host", default="127.0.0.1", help="address to serve on (the camera needs localhost)")
-    q.add_argument("--no-browser", action="store_true", help="do not open a browser")
-    q.set_defaults(func=cmd_studio_record)
 
     p = sub.add_parser("studio", help="record your own speaker: prompt corpus, session plan, recording page")
     studio = p.add_subparsers(dest="studio_command", required=True, metavar="STUDIO_COMMAND")
