@@ -33,8 +33,6 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 from scipy.spatial.distance import cdist
-from sklearn.decomposition import IncrementalPCA
-from sklearn.utils.extmath import randomized_svd
 
 from talkinghead.errors import InputError
 from talkinghead.files import atomic_path
@@ -300,6 +298,10 @@ def fit_mouth_pca(
 
     def vectors(rows: np.ndarray) -> np.ndarray:
         return spec.vectors(_take(images, rows), _alpha_rows(alphas if use_alpha else None, rows, (h, w)))
+
+    # scikit-learn is imported here, not at module level: reading a database needs no PCA fit
+    from sklearn.decomposition import IncrementalPCA
+    from sklearn.utils.extmath import randomized_svd
 
     if m * spec.dims * 4 <= max_memory:
         x = np.empty((m, spec.dims), dtype=np.float32)

@@ -17,6 +17,7 @@ import sys
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from functools import lru_cache
+from pathlib import Path
 
 import numpy as np
 
@@ -100,15 +101,30 @@ def closed_mouth(points: np.ndarray) -> np.ndarray:
         return gap < CLOSED_GAP * eyes
 
 
+def _tesselation() -> frozenset[tuple[int, int]]:
+    """MediaPipe's ``FACEMESH_TESSELATION`` edges, read from its plain-data module by path: importing
+    ``mediapipe`` itself takes over a second, which rendering (no face tracking) need not pay."""
+    import importlib.util
+
+    spec = importlib.util.find_spec("mediapipe")
+    if spec is None or not spec.submodule_search_locations:
+        raise ImportError("mediapipe is not installed; run make install")
+    path = Path(next(iter(spec.submodule_search_locations))) / "python" / "solutions" / "face_mesh_connections.py"
+    module_spec = importlib.util.spec_from_file_location("_talkinghead_facemesh_connections", path)
+    if module_spec is None or module_spec.loader is None:
+        raise ImportError(f"cannot read MediaPipe's face mesh connections from {path}")
+    module = importlib.util.module_from_spec(module_spec)
+    module_spec.loader.exec_module(module)
+    return module.FACEMESH_TESSELATION
+
+
 @lru_cache(maxsize=1)
 def mesh_triangles() -> np.ndarray:
     """(T, 3) vertex indices of the face mesh's triangles, recovered from MediaPipe's tesselation
     (which lists the triangles' edges): every 3-cycle of the edge graph."""
-    from mediapipe.python.solutions.face_mesh_connections import FACEMESH_TESSELATION
-
     n = N_MESH
     adj = np.zeros((n, n), bool)
-    e = np.array(sorted(FACEMESH_TESSELATION), np.intp)
+    e = np.array(sorted(_tesselation()), np.intp)
     adj[e[:, 0], e[:, 1]] = adj[e[:, 1], e[:, 0]] = True
     a, b = np.nonzero(np.triu(adj))
     common = adj[a] & adj[b]
