@@ -149,7 +149,7 @@ def word_frequencies(words: Iterable[str]) -> dict[str, float]:
 _LM_UNKNOWN = -(1 << 28)
 
 
-@functools.lru_cache(maxsize=1)
+@functools.lru_cache(maxsize=4)
 def english(min_rate: float = MIN_RATE) -> EnglishInventory:
     """The inventory of English: CMU dictionary pronunciations weighted by word frequency.
 
