@@ -183,3 +183,35 @@ def test_constant_rate_holds_the_last_frame_and_fits_the_sound():
     assert len(fitted.samples) == 50 and fitted.samples[:10].sum() == 0 and fitted.samples[10:].all()
     assert len(fit_length(sound, 0.0, 2.0).samples) == 200
     assert upload_suffix("video/webm;codecs=vp9,opus") == ".webm" and upload_suffix("video/mp4") == ".mp4"
+
+
+def test_cli_record_serves_the_page(tmp_path, plan):
+    import subprocess
+    import sys
+    import time
+    import urllib.request
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    cmd = [sys.executable, "-m", "talkinghead.cli", "studio", "record", str(plan), "-o", str(tmp_path / "s"),
+           "--port", str(port), "--no-browser"]  # fmt: skip
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 30
+        while True:
+            try:
+                with urllib.request.urlopen(f"http://127.0.0.1:{port}/api/session", timeout=2) as r:
+                    data = json.loads(r.read())
+                break
+            except OSError:
+                assert proc.poll() is None and time.monotonic() < deadline, "the server did not start"
+                time.sleep(0.2)
+        assert [t["id"] for t in data["takes"]] == ["one", "two", "talk"]
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=2) as r:
+            assert b"talkinghead studio" in r.read()
+    finally:
+        proc.terminate()
+        _, err = proc.communicate(timeout=10)
+    assert f"http://localhost:{port}/" in err and "talkinghead build" in err
+    assert (tmp_path / "s" / PLAN_NAME).is_file()
