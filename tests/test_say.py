@@ -122,3 +122,36 @@ def test_evaluate_left_out_clip_and_refuse_a_database_clip(speaker, tmp_path):
         (inside / f"bbaf2n{suffix}").symlink_to(data_path("grid_s1", "train", f"bbaf2n{suffix}"))
     code, err = run("evaluate", "--speaker", str(speaker), str(inside))
     assert code == 2 and "part of the speaker database" in err
+
+
+def test_say_checks_a_10000_word_text_before_speaking_any_of_it(speaker, tmp_path):
+    text = tmp_path / "long.txt"
+    text.write_text("Place the blue box by the window now. " * 1250 + "Then say zxqvv.", encoding="utf-8")
+    out = tmp_path / "long.mp4"
+    code, err = run("say", "--text-file", str(text), "--speaker", str(speaker), "-o", str(out))
+    assert code == 2 and "zxqvv" in err, err
+    assert list(tmp_path.iterdir()) == [text]  # nothing written, not even a partial video
+
+
+def test_long_text_is_spoken_and_rendered_in_parts_in_sync(speaker, tmp_path):
+    from talkinghead.database.store import open_speaker
+    from talkinghead.export.video import VideoWriter
+    from talkinghead.synthesis.pipeline import Synthesizer
+
+    synth = Synthesizer(open_speaker(speaker), junctions="blend")
+    text = "Bin blue at f two now. Place red by b again. <break time='300ms'/> Lay white with m soon please."
+    out = tmp_path / "parts.mp4"
+    frames = 0
+    words = []
+    with VideoWriter(out, synth.speaker.fps) as video:
+        for plan in synth.stream_text(text, words=6):
+            assert len(plan.audio.samples) == round(plan.frame_count / plan.fps * plan.audio.rate)
+            video.add_audio(plan.audio)
+            for frame in synth.frames(plan, start=video.frames):
+                video.add_frame(frame)
+            frames += plan.frame_count
+            words.append([w.label for w in plan.timing.words])
+    assert len(words) == 3 and [w for ws in words for w in ws][:3] == ["bin", "blue", "at"]
+    s = streams(out)
+    assert s["frames"] == frames
+    assert abs(s["video"] - s["audio"]) <= 1024 / 44100 + 1e-6
