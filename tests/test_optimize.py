@@ -340,3 +340,17 @@ def test_cli_optimize_apply_and_evaluate_with_the_weights(tmp_path):
     db_clip = str(data_path("grid_s1", "train", "bbaf2n.mpg"))
     proc = run("optimize", "--speaker", str(spk), "--train", db_clip, "-o", str(out))
     assert proc.returncode == 2 and "part of the speaker database" in proc.stderr
+
+
+def test_target_cost_objective_uses_the_reference_context(data):
+    from talkinghead.optimize.objectives import select_all
+
+    base = Weights()
+    sels = select_all(data, base)
+    for k, s in enumerate(sels):  # with the index's own weights it is the selection's TC (Eq. 2.1)
+        assert np.allclose(data.reference_target_costs(k, s.rows), s.target_cost)
+    short = Weights(context=0)  # a context of the frame alone: its own TC ignores the neighbours
+    sels = select_all(data, short)
+    own = np.mean(np.concatenate([s.target_cost for s in sels]))
+    assert own == 0.0  # the frame's own phone always matches its viseme's best candidates
+    assert evaluate_weights(data, short).tc_avg > evaluate_weights(data, base).tc_avg > own

@@ -4,7 +4,11 @@ The FIDM of thesis sec. 2.3.2 — the three objectives of the Pareto optimisatio
 sequences ``p_1 … p_N`` that the unit selection (:func:`talkinghead.synthesis.mouth.select_mouths`)
 picks for the training sentences, each driven by its own phone track:
 
-* average target cost ``TC_avg = (1/N) Σ_i TC_{p_i}`` (Eq. 2.12; lip synchronisation, minimised);
+* average target cost ``TC_avg = (1/N) Σ_i TC_{p_i}`` (Eq. 2.12; lip synchronisation, minimised).
+  ``TC_{p_i}`` (Eq. 2.1) is always measured with the *reference* context — the ``n`` and ``β1`` the
+  index was built with (the speaker's weights) — not with the individual's own: when ``n`` or ``β1``
+  are searched, a shorter or flatter context would otherwise lower the measured target cost without
+  selecting better mouths;
 * average segment length ``SL_avg = (1/L) Σ_l SL_l`` (Eq. 2.13; smoothness, maximised), a segment
   being a run of consecutive recorded frames;
 * average visual difference at the joints ``VC_avg = (1/(L−1)) Σ_i f_pca(i, i+1)`` (Eq. 2.14), where
@@ -23,6 +27,7 @@ the sentences with :func:`~talkinghead.evaluate.objective.aggregate`), together 
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from collections.abc import Sequence
@@ -33,7 +38,8 @@ import numpy as np
 from talkinghead.evaluate import objective
 from talkinghead.evaluate.objective import Trajectories
 from talkinghead.optimize.training import LeftOut
-from talkinghead.synthesis.costs import Weights
+from talkinghead.speech.phones import PHONE_INDEX
+from talkinghead.synthesis.costs import Weights, context_indices
 from talkinghead.synthesis.mouth import Selection, SelectionIndex, select_mouths
 
 OBJECTIVES = ("tc_avg", "sl_avg", "vc_avg")
@@ -61,6 +67,22 @@ class TrainingData:
     def frames(self) -> int:
         return sum(len(s) for s in self.sentences)
 
+    @functools.cached_property
+    def target_contexts(self) -> tuple[np.ndarray, ...]:
+        """Every sentence's output-frame contexts ``(T, 2n+1)`` at the index's ``n`` (Eq. 2.1)."""
+        out = []
+        for s in self.sentences:
+            track = np.array([PHONE_INDEX[p] for p in s.phones], dtype=np.int16)
+            out.append(context_indices(track, np.zeros(len(track), np.int8), self.index.n))
+        return tuple(out)
+
+    def reference_target_costs(self, k: int, rows: np.ndarray) -> np.ndarray:
+        """``TC`` (Eq. 2.1) of the database ``rows`` selected for sentence ``k`` ``(T,)``, with the
+        index's context length and the context weights ``v_t = e^(β1|t|)`` of its weights."""
+        v = self.index.weights.context_weights(self.index.n)
+        m = self.index.matrix[self.target_contexts[k], self.index.context[np.asarray(rows)]]
+        return m @ (v / v.sum())
+
 
 @dataclass(frozen=True)
 class Fidm:
@@ -83,14 +105,21 @@ def joint_distances(selection: Selection, pca: np.ndarray) -> np.ndarray:
     return d
 
 
-def fidm(selections: Sequence[Selection], pca: np.ndarray) -> Fidm:
-    """Eq. 2.12–2.15 pooled over the selections of all training sentences."""
+def fidm(
+    selections: Sequence[Selection], pca: np.ndarray, target_costs: Sequence[np.ndarray] | None = None
+) -> Fidm:
+    """Eq. 2.12–2.15 pooled over the selections of all training sentences.
+
+    ``target_costs`` (one ``(T,)`` array per selection) replace the selections' own ``TC`` in
+    Eq. 2.12 (see the module doc: the reference target cost).
+    """
     if not selections:
         raise ValueError("fidm needs at least one selection")
     frames = sum(len(s) for s in selections)
     segments = sum(len(s.segments) for s in selections)
     joints = segments - len(selections)
-    tc = sum(float(np.sum(s.target_cost)) for s in selections) / frames
+    tcs = [s.target_cost for s in selections] if target_costs is None else target_costs
+    tc = sum(float(np.sum(c)) for c in tcs) / frames
     vc_sum = sum(float(np.sum(joint_distances(s, pca))) for s in selections)
     return Fidm(
         tc_avg=tc,
@@ -169,7 +198,8 @@ def evaluate_weights(data: TrainingData, weights: Weights) -> Evaluation:
     """Select for all training sentences with ``weights``; their FIDM and similarity."""
     t0 = time.perf_counter()
     selections = select_all(data, weights)
-    f = fidm(selections, data.pca)
+    tcs = [data.reference_target_costs(k, s.rows) for k, s in enumerate(selections)]
+    f = fidm(selections, data.pca, tcs)
     s = similarity_scores(data, selections)
     return Evaluation(
         tc_avg=f.tc_avg,
