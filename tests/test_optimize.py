@@ -336,6 +336,16 @@ def test_cli_optimize_apply_and_evaluate_with_the_weights(tmp_path):
     assert json.loads(proc.stdout)["summary"]["unit_selection"]["r_h"] == pytest.approx(
         doc["test"]["chosen"]["r_h"]
     )
+    # a hand-edited weights file with a weight out of range: say and evaluate refuse it
+    d = json.loads(out.read_text())
+    d["unit_selection"]["wccg"] = -0.5
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(d))
+    for args in (("say", "hello", "--speaker", str(spk), "-o", str(tmp_path / "x.mp4")),
+                 ("evaluate", "--speaker", str(spk), *test)):  # fmt: skip
+        proc = run(*args, "--weights", str(bad))
+        assert proc.returncode == 2 and "wccg" in proc.stderr and str(bad) in proc.stderr
+    assert not (tmp_path / "x.mp4").exists()
     # a recording of the database is refused: it would leak
     db_clip = str(data_path("grid_s1", "train", "bbaf2n.mpg"))
     proc = run("optimize", "--speaker", str(spk), "--train", db_clip, "-o", str(out))

@@ -194,7 +194,7 @@ def cmd_say(args: argparse.Namespace) -> int:
     if args.cues and not args.cues.endswith((".json", ".tsv")):
         raise InputError(f"{args.cues}: --cues takes a .json or .tsv file name")
     speaker = open_speaker(args.speaker)
-    synth = Synthesizer(speaker, junctions=args.junctions)
+    synth = Synthesizer(speaker, _weights_arg(args.weights), junctions=args.junctions)
     if args.audio:
         from talkinghead.speech.audio import load_audio
 
@@ -437,6 +437,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="junctions of selected segments with a large visual difference: morph them (default), "
         "cross-dissolve them (blend, for comparison) or cut every junction",
     )
+    p.add_argument("--weights", help="unit-selection weights file (from talkinghead optimize) to use")
     p.set_defaults(func=cmd_say)
 
     p = sub.add_parser("evaluate", help="objective lip-sync scores against real recordings (sec. 5.1)")
