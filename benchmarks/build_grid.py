@@ -2,8 +2,8 @@
 
 1. Builds ``grid_s1/train`` (300 utterances, 22,500 frames) and reports end-to-end throughput
    (video frames per second of wall time, all stages) and the database summary.
-2. Builds ``grid_s1/dev`` with the same pipeline and measures, at the middle frame of every p/b/m
-   the inner lip height (closed when below ``--closed`` × the view's closed-mouth width, 60 px), and
+2. Builds ``grid_s1/dev`` with the same pipeline and measures in both databases (each with its own
+   AAM), at the middle frame of every p/b/m the inner lip height (closed when below ``--closed`` × the view's closed-mouth width, 60 px), and
    the same at the middle of every aa/ae/ay/aw (open when not closed).
 
 Prints one JSON object.
@@ -89,7 +89,9 @@ def main() -> None:
             "pca_explained_12": round(float(sum(summary["pca_explained_variance"][:12])), 4),
         }
         print(f"{name}: {report.frames} frames in {wall:.0f} s", file=sys.stderr)
-    out["dev"].update(closure_figures(Path(args.dev_out), args.closed, settings.mouth_width))
+    for name, dst in (("train", args.out), ("dev", args.dev_out)):
+        if name in out:  # closures of the train database too: its own AAM measures them
+            out[name].update(closure_figures(Path(dst), args.closed, settings.mouth_width))
     print(json.dumps(out))
 
 

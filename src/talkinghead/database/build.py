@@ -256,7 +256,7 @@ def normalize_recording(
 
 def fit_recording(path: Path, aam_path: Path) -> np.ndarray:
     """AAM lip landmarks (N, 20, 2) of every valid frame of a cached utterance (runs in a worker)."""
-    from talkinghead.vision.aam import AAM, fit_many
+    from talkinghead.vision.aam import AAM, fit_many, settle_inner_lips
 
     result = store.read_utterance(path)
     model = AAM.load(aam_path)
@@ -264,7 +264,8 @@ def fit_recording(path: Path, aam_path: Path) -> np.ndarray:
     ok = result.valid & np.isfinite(result.landmarks).all(axis=(1, 2))
     if ok.any():
         fit = fit_many(model, result.mouths[ok], result.landmarks[ok])
-        out[ok] = fit.landmarks
+        # closures read 0 whatever the AAM's training set: MediaPipe's lips decide contact
+        out[ok] = settle_inner_lips(result.mouths[ok], fit.landmarks, result.landmarks[ok])
     return out
 
 
@@ -700,7 +701,7 @@ class Analysed:
 
 def analyse_recording(rec: Recording, speaker: store.Speaker) -> Analysed:
     """Run ``rec`` through the same analysis as the build, with ``speaker``'s mask, AAM and PCA."""
-    from talkinghead.vision.aam import AAM, fit_many
+    from talkinghead.vision.aam import AAM, fit_many, settle_inner_lips
     from talkinghead.vision.features import lip_geometry
 
     t = track_recording(rec)
@@ -715,7 +716,8 @@ def analyse_recording(rec: Recording, speaker: store.Speaker) -> Analysed:
     lips = np.full(res.landmarks.shape, np.nan, np.float32)
     ok = res.valid & np.isfinite(res.landmarks).all(axis=(1, 2))
     if ok.any():
-        lips[ok] = fit_many(model, res.mouths[ok], res.landmarks[ok]).landmarks
+        fitted = fit_many(model, res.mouths[ok], res.landmarks[ok]).landmarks
+        lips[ok] = settle_inner_lips(res.mouths[ok], fitted, res.landmarks[ok])
     valid = ok & np.isfinite(lips).all(axis=(1, 2))
     lm = np.nan_to_num(lips)
     geometry = lip_geometry(lm, lip_layout())

@@ -686,6 +686,100 @@ def _fit_batch(model: AAM, images: np.ndarray, init_shapes: np.ndarray, max_iter
     )
 
 
+# --- inner-lip contact (closures) -------------------------------------------------------------------------
+
+INNER_UPPER_COLS = np.array([19, 18, 17])  # inner upper lip, left → right (pairs with INNER_LOWER_COLS)
+INNER_LOWER_COLS = np.array([13, 14, 15])
+_LUMA = np.array([0.299, 0.587, 0.114], np.float32)
+
+
+def inner_gaps(landmarks: np.ndarray) -> np.ndarray:
+    """Gap (…, 3) between the inner lips at their three column pairs (19–13, 18–14, 17–15), in pixels.
+
+    Measured along the normal of the corner line (0 → 6, pointing down), so positive when the lower inner
+    point is below the upper one; the inner height of ``mouth_measures`` is the centre column, clipped at 0.
+    """
+    lm = np.asarray(landmarks, float)
+    axis = lm[..., RIGHT_CORNER, :] - lm[..., LEFT_CORNER, :]
+    normal = (axis @ _ROT90) / np.maximum(np.linalg.norm(axis, axis=-1), 1e-12)[..., None]
+    d = lm[..., INNER_LOWER_COLS, :] - lm[..., INNER_UPPER_COLS, :]
+    return np.einsum("...ck,...k->...c", d, normal)
+
+
+def _darkest_points(images: np.ndarray, upper: np.ndarray, lower: np.ndarray, samples: int) -> np.ndarray:
+    """Darkest point (N, 3, 2) of every segment upper → lower (N, 3, 2) in the images (N, H, W, 3).
+
+    Luminance (BT.601) is sampled at ``samples`` equidistant points of each segment (bilinear); the minimum
+    is refined to sub-sample precision by the parabola through it and its neighbours. At a closure the
+    segment crosses the lips' contact line, a dark crease; this is where both inner contours belong.
+    """
+    n, height, width = images.shape[:3]
+    t = np.linspace(0.0, 1.0, samples)
+    pts = upper[:, :, None] + t[None, None, :, None] * (lower - upper)[:, :, None]  # (N, 3, S, 2)
+    lum = np.empty(pts.shape[:3], np.float32)
+    step = _max_batch(height)
+    for s in range(0, n, step):
+        part = pts[s : s + step].reshape(min(step, n - s), -1, 2)
+        mx = np.clip(part[..., 0], 0, width - 1).astype(np.float32)
+        my = (np.clip(part[..., 1], 0, height - 1) + np.arange(len(part))[:, None] * height).astype(np.float32)
+        rgb = cv2.remap(_stack(images[s : s + step]), mx, my, cv2.INTER_LINEAR)
+        lum[s : s + step] = (rgb @ _LUMA).reshape(-1, *pts.shape[1:3])
+    k = np.clip(lum.argmin(axis=2), 1, samples - 2)
+    y0, y1, y2 = (np.take_along_axis(lum, (k + o)[..., None], axis=2)[..., 0] for o in (-1, 0, 1))
+    curv = y0 - 2 * y1 + y2
+    offset = np.where(curv > 1e-6, 0.5 * (y0 - y2) / np.maximum(curv, 1e-6), 0.0)
+    at = np.clip((k + np.clip(offset, -1.0, 1.0)) / (samples - 1), 0.0, 1.0)
+    at = np.where(lum.min(axis=2) == lum.max(axis=2), 0.5, at)  # a flat profile: the middle
+    return upper + at[..., None] * (lower - upper)
+
+
+def settle_inner_lips(
+    images: np.ndarray,
+    fitted: np.ndarray,
+    reference: np.ndarray,
+    *,
+    ratio: float = 0.5,
+    samples: int = 17,
+) -> np.ndarray:
+    """Inner lip contours of AAM fits (N, 20, 2) that close where an independent detector sees contact.
+
+    Why: the AAM's texture model cannot tell the dark crease where closed lips touch from a thin mouth
+    opening (both are a dark band between the lips), so whether a fitted closure reads 0 depends on how the
+    refinement of sec. 2.3.1 happened to label the closed mouths of its 40 training images. On GRID s1 an
+    AAM trained on ``train`` left its inner contours ~1.4 px apart at p/b/m (55 % read closed), one trained
+    on ``dev`` closed them (87 %). ``reference`` (N, 20, 2) are landmarks from a detector that does not
+    depend on that training set (the MediaPipe lips the fit started from): its inner contours meet at
+    contact.
+
+    What: at each of the three inner column pairs where the reference sees less than ``ratio`` of the
+    fitted gap g (``inner_gaps``), i.e. where the two detectors disagree on whether there is an opening
+    rather than on its size, the gap is reduced to the reference gap g_ref: both points move towards the
+    darkest point of the image on the segment between them (``_darkest_points``, the contact line) by the
+    factor g_ref / g, so a closure collapses onto the crease. Elsewhere (openings both detectors see, where
+    the AAM's sub-pixel contours are the better measurement) and for all other landmarks the fit is kept. The
+    result feeds the inner height of ``features.lip_geometry`` (closure = inner height ≈ 0, sec. 2.2.1).
+    """
+    images = np.asarray(images)
+    out = np.array(fitted, float, copy=True)
+    ref = np.asarray(reference, float)
+    if out.shape != (len(images), N_POINTS, 2) or ref.shape != out.shape:
+        raise InputError(
+            f"settle_inner_lips: fitted and reference must be ({len(images)}, 20, 2), "
+            f"got {out.shape}, {ref.shape}"
+        )
+    if len(out) == 0:
+        return out
+    gap = inner_gaps(out)
+    gap_ref = np.maximum(inner_gaps(ref), 0.0)
+    shrink = (gap > 0) & (gap_ref < ratio * gap)
+    factor = np.where(shrink, gap_ref / np.where(gap > 0, gap, 1.0), 1.0)[..., None]  # (N, 3, 1)
+    upper, lower = out[:, INNER_UPPER_COLS], out[:, INNER_LOWER_COLS]
+    centre = _darkest_points(images, upper, lower, samples)
+    out[:, INNER_UPPER_COLS] = np.where(shrink[..., None], centre + factor * (upper - centre), upper)
+    out[:, INNER_LOWER_COLS] = np.where(shrink[..., None], centre + factor * (lower - centre), lower)
+    return out
+
+
 # --- training-set selection -------------------------------------------------------------------------------
 
 
