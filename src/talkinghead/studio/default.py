@@ -1,0 +1,216 @@
+"""The built-in default speaker: the synthetic actor's session, analysed once and cached.
+
+``talkinghead say`` without ``--speaker`` speaks with this database, so a fresh install works
+without any recordings. The first call renders the synthetic session
+(:mod:`talkinghead.studio.synthetic`) and runs the real analysis on it
+(:func:`talkinghead.database.build.build_speaker`, exactly as for recordings); later calls find it
+in the cache and return at once.
+
+Cache: ``$TALKINGHEAD_CACHE`` if set, else the user cache folder (``platformdirs``, e.g.
+``~/.cache/talkinghead``), under ``default-speaker/KEY/`` with ``session/`` (the rendered takes,
+which stay: the database refers to its videos for backgrounds) and ``speaker/`` (the database).
+``KEY`` digests :data:`DEFAULT_VERSION`, the package version, the source code of the modules that
+make the speaker (actor, corpus, speech, vision, database) and the session's settings, so a code
+change rebuilds. Safe against interruption and concurrent callers: a lock file serialises builders,
+the session is rendered into a temporary folder and renamed when complete, and the database build
+is itself atomic (and resumed from its work folder after an interruption). Older keys are removed
+after a successful build.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import math
+import os
+import shutil
+from collections.abc import Callable, Iterator
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from talkinghead.errors import InputError
+
+DEFAULT_VERSION = "1"
+"""Bump to force every cached default speaker to be rebuilt."""
+ENV_CACHE = "TALKINGHEAD_CACHE"
+ENV_SENTENCES = "TALKINGHEAD_DEFAULT_SENTENCES"
+"""Overrides the number of sentences of the default session (for tests and quick trials)."""
+FOLDER = "default-speaker"
+SOURCES = ("studio", "speech", "vision", "database")
+"""Subpackages whose source code is part of the cache key."""
+
+
+@dataclass(frozen=True)
+class DefaultSession:
+    """Size of the default speaker's synthetic session.
+
+    ``sentences`` read neutral (chosen from the corpus for phone and viseme coverage), the first
+    ``smile`` of them also smiling while speaking and ``smile_after`` smiling after, and one
+    conversation take. The default (10 + 4 + 4 + 1 takes, ≈ 75 s of video) is enough for every
+    viseme with context and smooth selection, and small enough to render and analyse within a few
+    minutes on two cores."""
+
+    sentences: int = 10
+    smile: int = 4
+    smile_after: int = 4
+    conversation: bool = True
+    fps: float = 25.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.sentences < 1 or self.smile < 0 or self.smile_after < 0:
+            raise InputError("the default session needs at least one sentence and no negative counts")
+
+    @staticmethod
+    def from_env() -> DefaultSession:
+        """The default size, or ``$TALKINGHEAD_DEFAULT_SENTENCES`` sentences (smiles scaled)."""
+        raw = os.environ.get(ENV_SENTENCES)
+        if not raw:
+            return DefaultSession()
+        try:
+            n = int(raw)
+        except ValueError:
+            raise InputError(f"{ENV_SENTENCES}={raw!r}: give a whole number of sentences") from None
+        if n < 1:
+            raise InputError(f"{ENV_SENTENCES}={raw!r}: give at least 1")
+        k = math.ceil(0.4 * n)
+        return DefaultSession(sentences=n, smile=k, smile_after=k)
+
+
+def cache_root(cache: str | os.PathLike | None = None) -> Path:
+    """Where cached speakers live: ``cache``, else ``$TALKINGHEAD_CACHE``, else the user cache."""
+    if cache is not None:
+        return Path(cache)
+    env = os.environ.get(ENV_CACHE)
+    if env:
+        return Path(env)
+    import platformdirs
+
+    return Path(platformdirs.user_cache_dir("talkinghead"))
+
+
+def session_sentences(session: DefaultSession) -> list[str]:
+    """The session's sentences: the corpus' best-covering ones (its planner's choice)."""
+    from talkinghead.studio import corpus
+
+    sentences = list(corpus.SENTENCES)
+    try:
+        from talkinghead.studio.plan import choose_sentences
+    except ImportError:
+        return sentences[: session.sentences]
+    return [sentences[i] for i in choose_sentences(session.sentences, sentences)]
+
+
+def _source_digest() -> str:
+    """Digest of the source files of :data:`SOURCES` (a code change gives a new cache key)."""
+    import talkinghead
+
+    root = Path(talkinghead.__file__).parent
+    h = hashlib.sha256()
+    for sub in SOURCES:
+        for p in sorted((root / sub).rglob("*.py")):
+            h.update(p.relative_to(root).as_posix().encode())
+            h.update(p.read_bytes())
+    return h.hexdigest()
+
+
+def cache_key(session: DefaultSession, sentences: list[str]) -> str:
+    """The key of a default speaker: version, code, settings and sentences."""
+    from talkinghead import __version__
+
+    payload = [DEFAULT_VERSION, __version__, _source_digest(), asdict(session), sentences]
+    return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:16]
+
+
+@contextlib.contextmanager
+def _locked(path: Path) -> Iterator[None]:
+    """An exclusive advisory lock on ``path`` (created), held for the block."""
+    import fcntl
+
+    with open(path, "a+") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+def _usable(speaker: Path) -> bool:
+    """A committed database that opens."""
+    if not (speaker / "speaker.json").is_file():
+        return False
+    from talkinghead.database.store import open_speaker
+    from talkinghead.errors import TalkingHeadError
+
+    try:
+        open_speaker(speaker)
+    except TalkingHeadError:
+        return False
+    return True
+
+
+def default_speaker(
+    cache: str | os.PathLike | None = None,
+    *,
+    rebuild: bool = False,
+    session: DefaultSession | None = None,
+    progress: bool = True,
+    workers: int = 2,
+    notify: Callable[[str], None] | None = None,
+) -> Path:
+    """The default speaker database folder, rendered and built first if it is not cached.
+
+    ``rebuild`` discards the cached one. ``notify`` receives one line before a (long) build."""
+    session = session or DefaultSession.from_env()
+    root = cache_root(cache) / FOLDER
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(
+            f"cannot create the speaker cache {root} ({exc.strerror}); set {ENV_CACHE} to a writable folder"
+        ) from None
+    if not os.access(root, os.W_OK):
+        raise InputError(f"the speaker cache {root} is not writable; set {ENV_CACHE} to a writable folder")
+    sentences = session_sentences(session)
+    key = cache_key(session, sentences)
+    final = root / key
+    speaker = final / "speaker"
+    with _locked(root / ".lock"):
+        if rebuild and final.exists():
+            shutil.rmtree(final)
+        if _usable(speaker):
+            return speaker
+        if notify is not None:
+            notify(f"building the default speaker once (cached in {final}); this takes a few minutes")
+        final.mkdir(parents=True, exist_ok=True)
+        manifest = _session(final, session, sentences, progress)
+        from talkinghead.database.build import build_speaker
+
+        if speaker.exists():  # a database that does not open: build it again
+            shutil.rmtree(speaker)
+        build_speaker([manifest], speaker, workers=workers, resume=True, progress=progress)
+        for old in root.iterdir():
+            if old.is_dir() and old.name != key:
+                shutil.rmtree(old, ignore_errors=True)
+    return speaker
+
+
+def _session(final: Path, session: DefaultSession, sentences: list[str], progress: bool) -> Path:
+    """The rendered session's manifest in ``final/session`` (rendered now unless complete)."""
+    from talkinghead.studio.synthetic import MANIFEST, plan_session, render_session
+
+    folder = final / "session"
+    manifest = folder / MANIFEST
+    if manifest.is_file():
+        return manifest
+    tmp = final / ".session.tmp"
+    for stale in (tmp, folder):
+        if stale.exists():
+            shutil.rmtree(stale)
+    takes = plan_session(
+        sentences, smile=session.smile, smile_after=session.smile_after, conversation=session.conversation
+    )
+    render_session(takes, tmp, fps=session.fps, seed=session.seed, progress=progress)
+    os.replace(tmp, folder)
+    return manifest
