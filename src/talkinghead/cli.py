@@ -181,18 +181,20 @@ def cmd_say(args: argparse.Namespace) -> int:
     from talkinghead.markup import parse
     from talkinghead.synthesis.pipeline import Synthesizer, script_word_expressions
 
-    if args.speaker is None:
-        raise InputError(
-            "no speaker database given: build one from recordings with "
-            "'talkinghead build RECORDINGS -o speakers/NAME' and pass --speaker speakers/NAME "
-            "(the built-in default speaker is not there yet)"
-        )
+    if args.speaker is not None and args.rebuild_default:
+        raise InputError("--rebuild-default rebuilds the built-in default speaker; leave out --speaker")
     check_output_path(args.output)
     for extra in (args.timeline, args.cues):
         if extra:
             check_output_path(extra)
     if args.cues and not args.cues.endswith((".json", ".tsv")):
         raise InputError(f"{args.cues}: --cues takes a .json or .tsv file name")
+    if args.speaker is None:  # the built-in synthetic speaker, built once and cached
+        from talkinghead.studio.default import default_speaker
+
+        args.speaker = default_speaker(
+            rebuild=args.rebuild_default, notify=lambda line: print(line, file=sys.stderr)
+        )
     speaker = open_speaker(args.speaker)
     synth = Synthesizer(speaker, _weights_arg(args.weights), junctions=args.junctions)
     if args.audio:
@@ -421,7 +423,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("text", nargs="?", help="text with optional tags, or - for standard input")
     p.add_argument("--text-file", help="read the text from this UTF-8 file")
     p.add_argument("-o", "--output", default="talkinghead.mp4", help="MP4 to write (default talkinghead.mp4)")
-    p.add_argument("--speaker", help="speaker database folder (from talkinghead build)")
+    p.add_argument(
+        "--speaker", help="speaker database folder (from talkinghead build; default: the built-in speaker)"
+    )
+    p.add_argument(
+        "--rebuild-default", action="store_true", help="render and analyse the built-in default speaker anew"
+    )
     p.add_argument("--audio", help="drive the head with this recorded speech instead of the TTS")
     p.add_argument("--transcript", help="with --audio: what is said (else phones are recognised)")
     p.add_argument("--voice", default="joe", choices=["joe", "espeak"], help="TTS engine (default: joe)")
