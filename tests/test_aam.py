@@ -233,3 +233,90 @@ def test_small_protocol_reports_errors(mouths):
     for stats in (res.manual_error, res.detection_error, res.detection_error_unrefined):
         assert 0 < stats["mean"] < 3 and stats["max"] >= stats["mean"]
     assert res.ground_truth.shape == (20, 20, 2)
+
+
+# --- inner-lip contact (settle_inner_lips) ----------------------------------------------------------------
+
+
+def _rotated(points: np.ndarray, degrees: float, centre=(64.0, 48.0)) -> np.ndarray:
+    a = np.deg2rad(degrees)
+    rot = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    return (np.asarray(points) - centre) @ rot.T + centre
+
+
+def test_inner_gaps_measure_along_the_mouth_normal():
+    lm = aam.lips_from_mediapipe(_ellipse_contour(64, 48, 30, 12), _ellipse_contour(64, 48, 26, 4))
+    gaps = aam.inner_gaps(lm)
+    assert gaps[1] == pytest.approx(8.0, abs=1e-9)  # centre column: the inner ellipse's full height
+    assert 0 < gaps[0] < 8 and gaps[0] == pytest.approx(gaps[2], abs=1e-9)  # half-lip columns, symmetric
+    assert np.allclose(aam.inner_gaps(_rotated(lm, 17.0)), gaps)  # a tilted mouth measures the same
+    crossed = lm.copy()
+    crossed[aam.INNER_LOWER_COLS, 1] -= 10.0  # lower inner points above the upper ones
+    assert (aam.inner_gaps(crossed) < 0).all()
+
+
+def test_darkest_point_finds_a_blurred_crease_to_a_tenth_of_a_pixel():
+    import cv2
+
+    y = np.arange(96, dtype=float)[:, None]
+    crease = 47.3
+    lum = 180.0 - 90.0 * np.exp(-0.5 * ((y - crease) / 1.2) ** 2)
+    img = np.repeat(np.repeat(lum, 128, axis=1)[..., None], 3, axis=2)
+    img = cv2.GaussianBlur(img, (0, 0), 0.5).clip(0, 255).astype(np.uint8)[None]
+    upper = np.array([[[40.0, 45.1], [64.0, 44.0], [88.0, 46.2]]])
+    lower = np.array([[[40.0, 50.0], [64.0, 51.5], [88.0, 48.0]]])
+    found = aam._darkest_points(img, upper, lower, samples=17)
+    assert np.abs(found[0, :, 1] - crease).max() < 0.1
+    assert np.allclose(found[0, :, 0], [40.0, 64.0, 88.0])
+
+
+def test_settle_collapses_an_opened_closure_onto_the_crease(mouths):
+    images, lips = mouths
+    closed = np.argsort(aam.mouth_measures(lips)[:, 2])[:6]  # MediaPipe: lips in contact
+    assert (aam.inner_gaps(lips[closed]) < 1.0).all()
+    # the bias of an AAM whose training set labelled closures open: lower inner lip 2 px too low
+    biased = lips[closed].copy()
+    biased[:, aam.INNER_LOWER_COLS, 1] += 2.0
+    assert (aam.mouth_measures(biased)[:, 2] > 1.5).all()
+    settled = aam.settle_inner_lips(images[closed], biased, lips[closed])
+    assert (aam.mouth_measures(settled)[:, 2] < 1.0).all()
+    assert np.allclose(
+        np.delete(settled, aam.INNER_LOWER_COLS.tolist() + aam.INNER_UPPER_COLS.tolist(), 1),
+        np.delete(biased, aam.INNER_LOWER_COLS.tolist() + aam.INNER_UPPER_COLS.tolist(), 1),
+    )
+    # the collapsed contour lies on the crease: darker than where the biased lower lip was
+    lum = images[closed].astype(float) @ np.array([0.299, 0.587, 0.114])
+
+    def at(points: np.ndarray) -> np.ndarray:
+        ij = np.rint(points).astype(int)
+        return lum[np.arange(len(lum))[:, None], ij[..., 1], ij[..., 0]]
+
+    centre = (settled[:, aam.INNER_LOWER_COLS] + settled[:, aam.INNER_UPPER_COLS]) / 2
+    assert (at(centre) < at(biased[:, aam.INNER_LOWER_COLS])).mean() >= 0.8
+    # … and where MediaPipe has the lips meet (the biased pair's midpoint would be 1 px below it)
+    contact = (lips[closed][:, aam.INNER_LOWER_COLS] + lips[closed][:, aam.INNER_UPPER_COLS]) / 2
+    assert np.abs(centre - contact).max() < 0.8
+
+
+def test_settle_keeps_open_mouths_and_a_more_open_reference(mouths, model):
+    images, lips = mouths
+    opened = np.argsort(aam.mouth_measures(lips)[:, 2])[-6:]
+    fitted = aam.fit_many(model, images[opened], lips[opened]).landmarks
+    assert np.array_equal(aam.settle_inner_lips(images[opened], fitted, lips[opened]), fitted)
+    wider = lips[opened].copy()
+    wider[:, aam.INNER_LOWER_COLS, 1] += 3.0
+    assert np.array_equal(aam.settle_inner_lips(images[opened], fitted, wider), fitted)
+    # a reference that sees the lips meet closes them, whatever the fit says
+    shut = lips[opened].copy()
+    shut[:, aam.INNER_LOWER_COLS] = shut[:, aam.INNER_UPPER_COLS]
+    assert (aam.mouth_measures(aam.settle_inner_lips(images[opened], fitted, shut))[:, 2] < 1e-6).all()
+
+
+def test_settle_checks_its_inputs():
+    img = np.zeros((2, 96, 128, 3), np.uint8)
+    lm = np.zeros((2, 20, 2))
+    with pytest.raises(InputError):
+        aam.settle_inner_lips(img, lm, lm[:1])
+    with pytest.raises(InputError):
+        aam.settle_inner_lips(img, lm[:, :12], lm[:, :12])
+    assert aam.settle_inner_lips(img[:0], lm[:0], lm[:0]).shape == (0, 20, 2)

@@ -709,7 +709,8 @@ def inner_gaps(landmarks: np.ndarray) -> np.ndarray:
 def _darkest_points(images: np.ndarray, upper: np.ndarray, lower: np.ndarray, samples: int) -> np.ndarray:
     """Darkest point (N, 3, 2) of every segment upper → lower (N, 3, 2) in the images (N, H, W, 3).
 
-    Luminance (BT.601) is sampled at ``samples`` equidistant points of each segment (bilinear); the minimum
+    Luminance (BT.601) is sampled at ``samples`` equidistant points of each segment (bicubic: bilinear
+    samples of a blurred line have their minimum at a pixel centre, biased by up to ⅓ px); the minimum
     is refined to sub-sample precision by the parabola through it and its neighbours. At a closure the
     segment crosses the lips' contact line, a dark crease; this is where both inner contours belong.
     """
@@ -721,8 +722,10 @@ def _darkest_points(images: np.ndarray, upper: np.ndarray, lower: np.ndarray, sa
     for s in range(0, n, step):
         part = pts[s : s + step].reshape(min(step, n - s), -1, 2)
         mx = np.clip(part[..., 0], 0, width - 1).astype(np.float32)
-        my = (np.clip(part[..., 1], 0, height - 1) + np.arange(len(part))[:, None] * height).astype(np.float32)
-        rgb = cv2.remap(_stack(images[s : s + step]), mx, my, cv2.INTER_LINEAR)
+        my = (np.clip(part[..., 1], 0, height - 1) + np.arange(len(part))[:, None] * height).astype(
+            np.float32
+        )
+        rgb = cv2.remap(_stack(images[s : s + step]), mx, my, cv2.INTER_CUBIC)
         lum[s : s + step] = (rgb @ _LUMA).reshape(-1, *pts.shape[1:3])
     k = np.clip(lum.argmin(axis=2), 1, samples - 2)
     y0, y1, y2 = (np.take_along_axis(lum, (k + o)[..., None], axis=2)[..., 0] for o in (-1, 0, 1))
