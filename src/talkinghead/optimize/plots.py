@@ -1,15 +1,16 @@
 """Figures of the Pareto optimisation (thesis Fig. 2.16 a, b and Fig. 2.17), as PNG files.
 
 * ``pareto_vc_sl.png`` (Fig. 2.16 a): the evaluation space ``VC_avg`` × ``SL_avg`` — every evaluated
-  individual in grey, the Pareto front in red (joined along ``VC_avg``), the chosen point as a star,
-  the speaker's weights before the optimisation as a black square; some front points are labelled
-  with their ``(r_pca, r_h)`` as in the thesis.
+  individual in grey, the points of the (three-objective) Pareto front as red dots, the front of this
+  two-objective projection as a red curve (as the thesis draws it), the chosen point as a star, the
+  speaker's weights before the optimisation as a black square; some front points are labelled with
+  their ``(r_pca, r_h)`` as in the thesis.
 * ``pareto_vc_tc.png`` (Fig. 2.16 b): the same for ``VC_avg`` × ``TC_avg``.
 * ``front_similarity.png`` (Fig. 2.17): r_pca (red) and r_h (blue) of the front points ordered by
   ``VC_avg``, the chosen point marked.
 
 The front is the non-dominated set in all three objectives, so in a 2-D projection some front points
-lie inside the cloud. matplotlib's Agg canvas is used directly (the global backend is not touched).
+lie inside the cloud, away from the curve. matplotlib's Agg canvas is used directly (the global backend is not touched).
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from matplotlib.figure import Figure
 
 from talkinghead.files import atomic_path
 from talkinghead.optimize.objectives import Evaluation
-from talkinghead.optimize.pareto import RunResult
+from talkinghead.optimize.pareto import RunResult, non_dominated
 
 FILES = ("pareto_vc_sl.png", "pareto_vc_tc.png", "front_similarity.png")
 
@@ -41,7 +42,12 @@ def _space(result: RunResult, reference: Evaluation | None, y: str, ylabel: str,
     front = list(result.front)
     fx = [ev[i].vc_avg for i in front]
     fy = [getattr(ev[i], y) for i in front]
-    ax.plot(fx, fy, "-o", color="tab:red", ms=4, lw=1, label="Pareto front")
+    ax.plot(fx, fy, "o", color="tab:red", ms=4, label="Pareto front (3 objectives)")
+    sign = -1.0 if y == "sl_avg" else 1.0  # SL_avg is maximised
+    pts = np.array([[e.vc_avg, sign * getattr(e, y)] for e in ev])
+    curve = pts[non_dominated(pts)]
+    curve = curve[np.argsort(curve[:, 0])]
+    ax.plot(curve[:, 0], sign * curve[:, 1], "-", color="tab:red", lw=1.2, label="front of this projection")
     step = max(1, len(front) // 6)
     for i in front[::step]:
         e = ev[i]

@@ -37,8 +37,8 @@ from talkinghead.optimize.weightsfile import apply_to_speaker, write_weights
 from talkinghead.synthesis.costs import Weights
 from talkinghead.synthesis.mouth import SelectionIndex
 
-DEFAULT_POPULATION = 24
-DEFAULT_GENERATIONS = 12
+DEFAULT_POPULATION = 20
+DEFAULT_GENERATIONS = 10
 
 
 def work_folder(output: str | os.PathLike) -> Path:
