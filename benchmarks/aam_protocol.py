@@ -5,7 +5,8 @@
 role of the hand-placed marks in the thesis). The AAM is refined on the 40; an extended AAM refined on all
 140 defines the ground truth of the 100 test images. Prints one JSON object: manual-vs-ground-truth error,
 detection error of the refined and the non-refined 40-image model (pixels: mean, std, max), refinement
-iterations and corrections, and the fitting time per image. ``--plots DIR`` writes the Fig. 2.10-style plot.
+iterations and corrections, and the fitting time per image; ``*_settled_px``: the same after the build's
+closure step (``settle_inner_lips``) on detections and ground truth. ``--plots DIR`` writes the Fig. 2.10-style plot.
 
     OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/aam_protocol.py [--data ../shared/data/grid_s1/train] [--plots out/]
 
@@ -227,6 +228,13 @@ def main() -> None:
     t0 = time.perf_counter()
     fitted = aam.fit_many(res.refinement.model, images, landmarks)
     t_fit = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    aam.settle_inner_lips(images, fitted.landmarks, landmarks)
+    t_settle = time.perf_counter() - t0
+    # the build's closure step (settle_inner_lips, MediaPipe = the manual marks as reference) on both sides
+    test_manual = landmarks[res.test]
+    settled = aam.settle_inner_lips(images[res.test], res.detected, test_manual)
+    truth_settled = aam.settle_inner_lips(images[res.test], res.ground_truth, test_manual)
 
     m = res.refinement.model
     report = {
@@ -242,6 +250,8 @@ def main() -> None:
         "manual_vs_ground_truth_px": _rounded(res.manual_error),
         "detection_refined_px": _rounded(res.detection_error),
         "detection_unrefined_px": _rounded(res.detection_error_unrefined),
+        "detection_refined_settled_px": _rounded(aam._error_stats(settled, truth_settled)),
+        "manual_vs_ground_truth_settled_px": _rounded(aam._error_stats(test_manual, truth_settled)),
         "refinement_40": _stats(res.refinement),
         "refinement_140": _stats(res.extended),
         "model": {
@@ -254,6 +264,7 @@ def main() -> None:
         },
         "fit_ms_per_image": round(1e3 * t_fit / len(images), 3),
         "fit_iterations_mean": round(float(fitted.iterations.mean()), 2),
+        "settle_ms_per_image": round(1e3 * t_settle / len(images), 3),
         "fit_ms_per_test_image_in_protocol": round(res.fit_ms, 3),
         "build_s_40_images": round(t_build, 3),
         "protocol_s": round(t_protocol, 1),
