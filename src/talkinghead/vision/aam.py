@@ -22,6 +22,11 @@ one ``cv2.remap``: the barycentric coordinates of every reference pixel are prec
 positions are a fixed linear map of the landmarks; a batch of images is stacked into one tall image and
 sampled by one ``remap`` per step.
 
+Closures (``settle_inner_lips``, after the search): the texture model sees the dark crease of touching lips
+like a thin opening, so a fit may leave its inner contours a pixel or two apart at a closure, depending on
+its training set; where the MediaPipe lips the search started from see contact, the fitted inner contours are
+collapsed onto the crease in the image, so a closure reads inner height ≈ 0 (sec. 2.2.1).
+
 Landmark scheme (Fig. 2.9), image coordinates (x right, y down), "left" = smaller x:
 
 ====== =====================================================================================
