@@ -10,8 +10,8 @@ Cache: ``$TALKINGHEAD_CACHE`` if set, else the user cache folder (``platformdirs
 ``~/.cache/talkinghead``), under ``default-speaker/KEY/`` with ``session/`` (the rendered takes,
 which stay: the database refers to its videos for backgrounds) and ``speaker/`` (the database).
 ``KEY`` digests :data:`DEFAULT_VERSION`, the package version, the source code of the modules that
-make the speaker (actor, corpus, speech, vision, database) and the session's settings, so a code
-change rebuilds. Safe against interruption and concurrent callers: a lock file serialises builders,
+make the speaker (the actor and its sentences, speech, vision, database), the corpus and the
+session's settings, so a code change rebuilds. Safe against interruption and concurrent callers: a lock file serialises builders,
 the session is rendered into a temporary folder and renamed when complete, and the database build
 is itself atomic (and resumed from its work folder after an interruption). Older keys are removed
 after a successful build.
@@ -37,8 +37,10 @@ ENV_CACHE = "TALKINGHEAD_CACHE"
 ENV_SENTENCES = "TALKINGHEAD_DEFAULT_SENTENCES"
 """Overrides the number of sentences of the default session (for tests and quick trials)."""
 FOLDER = "default-speaker"
-SOURCES = ("studio", "speech", "vision", "database")
+SOURCES = ("speech", "vision", "database")
 """Subpackages whose source code is part of the cache key."""
+STUDIO_SOURCES = ("rig", "warp", "inner_mouth", "trajectories", "synthetic", "default", "corpus", "plan")
+"""The studio modules that make the default speaker (the actor and the sentences it reads)."""
 
 
 @dataclass(frozen=True)
@@ -103,20 +105,22 @@ def session_sentences(session: DefaultSession) -> list[str]:
 
 
 def _source_digest() -> str:
-    """Digest of the source files of :data:`SOURCES` (a code change gives a new cache key)."""
+    """Digest of the source of :data:`SOURCES` and :data:`STUDIO_SOURCES` (a code change there
+    gives a new cache key)."""
     import talkinghead
 
     root = Path(talkinghead.__file__).parent
+    files = [p for sub in SOURCES for p in sorted((root / sub).rglob("*.py"))]
+    files += [root / "studio" / f"{name}.py" for name in STUDIO_SOURCES]
     h = hashlib.sha256()
-    for sub in SOURCES:
-        for p in sorted((root / sub).rglob("*.py")):
-            h.update(p.relative_to(root).as_posix().encode())
-            h.update(p.read_bytes())
+    for p in files:
+        h.update(p.relative_to(root).as_posix().encode())
+        h.update(p.read_bytes() if p.is_file() else b"")
     return h.hexdigest()
 
 
 def cache_key(session: DefaultSession, sentences: list[str]) -> str:
-    """The key of a default speaker: version, code, settings and sentences."""
+    """The key of a default speaker: version, code, settings and the corpus it chooses from."""
     from talkinghead import __version__
 
     payload = [DEFAULT_VERSION, __version__, _source_digest(), asdict(session), sentences]
@@ -172,8 +176,11 @@ def default_speaker(
         ) from None
     if not os.access(root, os.W_OK):
         raise InputError(f"the speaker cache {root} is not writable; set {ENV_CACHE} to a writable folder")
-    sentences = session_sentences(session)
-    key = cache_key(session, sentences)
+    from talkinghead.studio.corpus import SENTENCES
+
+    # the choice of sentences is a function of the corpus and the code, both in the key: choosing
+    # them (seconds) is left to a build
+    key = cache_key(session, list(SENTENCES))
     final = root / key
     speaker = final / "speaker"
     with _locked(root / ".lock"):
@@ -184,7 +191,7 @@ def default_speaker(
         if notify is not None:
             notify(f"building the default speaker once (cached in {final}); this takes a few minutes")
         final.mkdir(parents=True, exist_ok=True)
-        manifest = _session(final, session, sentences, progress)
+        manifest = _session(final, session, progress)
         from talkinghead.database.build import build_speaker
 
         if speaker.exists():  # a database that does not open: build it again
@@ -196,7 +203,7 @@ def default_speaker(
     return speaker
 
 
-def _session(final: Path, session: DefaultSession, sentences: list[str], progress: bool) -> Path:
+def _session(final: Path, session: DefaultSession, progress: bool) -> Path:
     """The rendered session's manifest in ``final/session`` (rendered now unless complete)."""
     from talkinghead.studio.synthetic import MANIFEST, plan_session, render_session
 
@@ -209,7 +216,10 @@ def _session(final: Path, session: DefaultSession, sentences: list[str], progres
         if stale.exists():
             shutil.rmtree(stale)
     takes = plan_session(
-        sentences, smile=session.smile, smile_after=session.smile_after, conversation=session.conversation
+        session_sentences(session),
+        smile=session.smile,
+        smile_after=session.smile_after,
+        conversation=session.conversation,
     )
     render_session(takes, tmp, fps=session.fps, seed=session.seed, progress=progress)
     os.replace(tmp, folder)

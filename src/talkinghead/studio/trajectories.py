@@ -5,8 +5,9 @@
   *dominance* over time, ``α · exp(−θ · max(|t − c| − hold · d / 2, 0))`` around its centre ``c``
   (flat over the middle ``hold`` of its duration ``d``); a parameter at time ``t`` is the
   dominance-weighted mean of the targets. Bilabials (p, b, m) are very dominant and aim *past*
-  closure (a negative gap: pressed lips), so once the gap is clipped at 0 the lips are in contact
-  through the middle of every p/b/m whatever its neighbours, and part gradually into the next vowel.
+  closure (a negative gap: pressed lips), so the lips close and part smoothly; on top of the blend
+  they are held in contact over the whole of every p/b/m (and :data:`CLOSURE_MARGIN` around it, the
+  uncertainty of an aligner's boundaries), whatever the neighbours.
 * **Smiles** of three sizes (``small``, ``medium``, ``large``: 0.35, 0.65, 1.0 of the photo's smile)
   for whole takes (smiling while speaking) or rising after the last word (smiling after speaking).
 * **Blinks** at random intervals (2–6 s), 70 ms closing and 130 ms opening.
@@ -75,6 +76,8 @@ TARGETS: dict[str, Target] = {
 """Targets per SAPI phone. Unknown phones fall back to ``ah``."""
 
 BILABIALS = frozenset({"p", "b", "m"})
+CLOSURE_MARGIN = 0.02
+"""Seconds before and after a bilabial over which the lips are held closed as well."""
 HOLD = 0.6
 """Share of a phone's duration, around its centre, over which its dominance is full."""
 SMILE_GAP = 0.04
@@ -110,6 +113,12 @@ def articulation(timing: Timing, times: np.ndarray, smile: np.ndarray | None = N
     gap = blend("gap")
     if smile is not None:
         gap = gap + SMILE_GAP * np.asarray(smile)
+    # the lips are in contact over the whole of every p/b/m (and CLOSURE_MARGIN around it: an
+    # aligner's boundaries are that uncertain), whatever the blend says
+    t = np.asarray(times, np.float64)
+    for p in phones:
+        if p.label in BILABIALS:
+            gap[(t >= p.start - CLOSURE_MARGIN) & (t <= p.end + CLOSURE_MARGIN)] = -PRESS
     gap = np.clip(gap + PRESS, 0.0, None)  # the rest lips overlap by PRESS (see the rig)
     jaw = np.clip(blend("jaw"), 0.0, None)
     out = np.zeros((len(times), len(CONTROLS)))
