@@ -364,3 +364,22 @@ def test_target_cost_objective_uses_the_reference_context(data):
     own = np.mean(np.concatenate([s.target_cost for s in sels]))
     assert own == 0.0  # the frame's own phone always matches its viseme's best candidates
     assert evaluate_weights(data, short).tc_avg > evaluate_weights(data, base).tc_avg > own
+
+
+def test_held_out_database_sentence_never_selects_its_own_utterance(data):
+    import dataclasses
+
+    from talkinghead.optimize.objectives import select_all
+
+    index = data.index
+    code = index.utterance_names.index("u03")
+    rows = np.flatnonzero(index.utterance == code)
+    phones = tuple(SAPI_PHONES[p] for p in index.phone[rows])
+    real = Trajectories(data.inner_height[rows], data.outer_height[rows], data.pca[rows])
+    kept = LeftOut("db:u03", 25.0, phones, real)  # not held out: it finds itself
+    held = LeftOut("db:u03", 25.0, phones, real, exclude="u03")
+    both = dataclasses.replace(data, sentences=(kept, held))
+    own, out = select_all(both, Weights())
+    assert np.mean(index.utterance[own.rows] == code) > 0.9
+    assert not np.any(index.utterance[out.rows] == code)
+    assert evaluate_weights(dataclasses.replace(data, sentences=(held,)), Weights()).r_h < 1.0

@@ -315,6 +315,7 @@ def cmd_optimize(args: argparse.Namespace) -> int:
         search=[s for s in args.search.split(",") if s.strip()],
         population=args.population,
         generations=args.generations,
+        database=args.database_sentences,
         workers=args.workers,
         seed=args.seed,
         apply=args.apply,
@@ -455,7 +456,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--weights", help="unit-selection weights file (from talkinghead optimize) to use")
     p.set_defaults(func=cmd_evaluate)
 
-    from talkinghead.optimize.run import DEFAULT_GENERATIONS, DEFAULT_POPULATION
+    from talkinghead.optimize.run import DEFAULT_DATABASE_SENTENCES, DEFAULT_GENERATIONS, DEFAULT_POPULATION
     from talkinghead.optimize.space import PARAMETERS, WEIGHTS_ONLY
 
     p = sub.add_parser("optimize", help="Pareto-optimise the unit-selection weights (sec. 2.3.2)")
@@ -470,6 +471,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--search",
         default=",".join(WEIGHTS_ONLY),
         help=f"comma-separated parameters to search, of {','.join(PARAMETERS)} (default: the 4 weights)",
+    )
+    p.add_argument(
+        "--database-sentences",
+        type=int,
+        default=DEFAULT_DATABASE_SENTENCES,
+        help="database sentences added to the training set, each left out of the database while it "
+        f"is selected for (leave-one-out; default {DEFAULT_DATABASE_SENTENCES}, 0: only --train)",
     )
     p.add_argument("--seed", type=int, default=1, help="random seed of the genetic algorithm")
     p.add_argument(

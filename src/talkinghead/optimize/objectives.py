@@ -27,6 +27,7 @@ the sentences with :func:`~talkinghead.evaluate.objective.aggregate`), together 
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import time
@@ -74,6 +75,22 @@ class TrainingData:
         for s in self.sentences:
             track = np.array([PHONE_INDEX[p] for p in s.phones], dtype=np.int16)
             out.append(context_indices(track, np.zeros(len(track), np.int8), self.index.n))
+        return tuple(out)
+
+    @functools.cached_property
+    def sentence_indexes(self) -> tuple[SelectionIndex, ...]:
+        """The index each sentence is selected from: :attr:`index`, or for a held-out database
+        sentence (:attr:`LeftOut.exclude`) the same index without the candidates of its utterance."""
+        out = []
+        for s in self.sentences:
+            if s.exclude is None:
+                out.append(self.index)
+                continue
+            if s.exclude not in self.index.utterance_names:
+                raise ValueError(f"{s.exclude}: not an utterance of the database")
+            code = self.index.utterance_names.index(s.exclude)
+            keep = {v: r[self.index.utterance[r] != code] for v, r in self.index.candidates.items()}
+            out.append(dataclasses.replace(self.index, candidates={v: r for v, r in keep.items() if r.size}))
         return tuple(out)
 
     def reference_target_costs(self, k: int, rows: np.ndarray) -> np.ndarray:
@@ -177,8 +194,12 @@ class Evaluation:
 
 
 def select_all(data: TrainingData, weights: Weights) -> list[Selection]:
-    """The unit selection for every training sentence, driven by its own phone track."""
-    return [select_mouths(data.index, s.phones, weights) for s in data.sentences]
+    """The unit selection for every training sentence, driven by its own phone track (a held-out
+    database sentence from the index without its own utterance)."""
+    return [
+        select_mouths(ix, s.phones, weights)
+        for ix, s in zip(data.sentence_indexes, data.sentences, strict=True)
+    ]
 
 
 def similarity_scores(data: TrainingData, selections: Sequence[Selection]) -> dict[str, float]:

@@ -32,13 +32,18 @@ from talkinghead.files import check_output_path
 from talkinghead.optimize.objectives import TrainingData, evaluate_weights
 from talkinghead.optimize.pareto import GenerationReport, RunResult, remove_work, run_nsga2
 from talkinghead.optimize.space import WEIGHTS_ONLY, SearchSpace, search_space
-from talkinghead.optimize.training import LeftOut, load_left_out, speaker_identity
+from talkinghead.optimize.training import LeftOut, database_sentences, load_left_out, speaker_identity
 from talkinghead.optimize.weightsfile import apply_to_speaker, write_weights
 from talkinghead.synthesis.costs import Weights
 from talkinghead.synthesis.mouth import SelectionIndex
 
-DEFAULT_POPULATION = 20
+DEFAULT_POPULATION = 16
 DEFAULT_GENERATIONS = 10
+DEFAULT_DATABASE_SENTENCES = 24
+"""Database sentences added to the training set by default, each held out when selected for
+(:func:`~talkinghead.optimize.training.database_sentences`): 16 left-out GRID sentences alone rank
+weights unlike the other 16 (the choice overfits them); with held-out database sentences the ranking
+agrees much better (``benchmarks/optimize_grid.py``)."""
 
 
 def work_folder(output: str | os.PathLike) -> Path:
@@ -83,6 +88,7 @@ def optimize_speaker(
     search: Sequence[str] = WEIGHTS_ONLY,
     population: int = DEFAULT_POPULATION,
     generations: int = DEFAULT_GENERATIONS,
+    database: int = DEFAULT_DATABASE_SENTENCES,
     workers: int = 1,
     seed: int = 1,
     apply: bool = False,
@@ -92,8 +98,10 @@ def optimize_speaker(
 ) -> dict[str, Any]:
     """Optimise the unit-selection weights of a speaker on left-out ``train`` recordings.
 
-    Writes ``output`` (a weights file), the figures into ``plots`` and, with ``apply``, the chosen
-    weights into the speaker's ``speaker.json``; returns the report written to ``output``.
+    ``database`` sentences of the database itself join the training set, each held out
+    (leave-one-utterance-out) when it is selected for. Writes ``output`` (a weights file), the figures
+    into ``plots`` and, with ``apply``, the chosen weights into the speaker's ``speaker.json``; returns
+    the report written to ``output``.
     """
     t_start = time.perf_counter()
     out = check_output_path(output)
@@ -111,8 +119,10 @@ def optimize_speaker(
     speaker = open_speaker(speaker_dir)
     base = Weights.from_meta(speaker.meta)
     space = search_space(search, base)
-    if population < 4 or generations < 1 or workers < 1:
-        raise InputError("--population must be ≥ 4, --generations and --workers ≥ 1")
+    if population < 4 or generations < 1 or workers < 1 or database < 0:
+        raise InputError(
+            "--population must be ≥ 4, --generations and --workers ≥ 1, --database-sentences ≥ 0"
+        )
     work = work_folder(out)
     if not resume and work.exists():
         shutil.rmtree(work, ignore_errors=True)
@@ -133,16 +143,22 @@ def optimize_speaker(
         if both:
             raise InputError(f"{', '.join(both[:5])}: in both the training and the test set; keep them apart")
     t_analysis = time.perf_counter() - t_start
-    data = training_data(speaker, train_set, base)
+    held_out = database_sentences(speaker, database)
+    data = training_data(speaker, [*train_set, *held_out], base)
     reference = evaluate_weights(data, base)
     fingerprint = {
         "talkinghead": __version__,
         "speaker": speaker_identity(speaker),
         "training": [[s.name, len(s)] for s in train_set],
     }
-    result = run_nsga2(data, space, population=population, generations=generations, workers=workers,
-                       seed=seed, work=work, resume=resume, fingerprint=fingerprint,
-                       progress=generation_progress)  # fmt: skip
+    try:
+        result = run_nsga2(data, space, population=population, generations=generations, workers=workers,
+                           seed=seed, work=work, resume=resume, fingerprint=fingerprint,
+                           progress=generation_progress)  # fmt: skip
+    except KeyboardInterrupt:
+        say(f"interrupted: the checkpoint of the last finished generation is in {work}; "
+            "run the same command with --resume to continue")  # fmt: skip
+        raise
     chosen = space.decode(result.X[result.chosen])
     best = result.evaluations[result.chosen]
     report: dict[str, Any] = {
@@ -151,7 +167,12 @@ def optimize_speaker(
         "chosen": {"weights": _searched(space, chosen), **best.to_dict()},
         "before": {"weights": _searched(space, base), **reference.to_dict()},
         "selection_criterion": "max over the Pareto front of (r_pca + r_h) / 2 on the training sentences",
-        "training": {"recordings": [s.name for s in train_set], "frames": data.frames, "skipped": skipped},
+        "training": {
+            "recordings": [s.name for s in train_set],
+            "database_sentences": [s.exclude for s in held_out],
+            "frames": data.frames,
+            "skipped": skipped,
+        },
         "run": {
             "population": population,
             "generations": result.generations,

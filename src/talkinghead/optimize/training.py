@@ -8,6 +8,12 @@ alignment) drives the selection, its measured trajectories are the ground truth 
 Recordings that are part of the database are refused (:func:`compare.check_left_out`): they would
 leak. Analyses are cached per recording in a folder (the optimiser's work folder), so a resumed run
 does not analyse again.
+
+A handful of left-out sentences gives a noisy estimate of how well a set of weights does (the thesis
+used 30). :func:`database_sentences` adds sentences of the database itself, each *held out by
+leave-one-utterance-out*: its own utterance is removed from the candidates when it is selected for
+(:attr:`LeftOut.exclude`), so it is scored exactly like a recording left out of the database, with
+the trajectories the build measured as ground truth.
 """
 
 from __future__ import annotations
@@ -39,12 +45,15 @@ CACHE_VERSION = 1
 @dataclass(frozen=True, eq=False)
 class LeftOut:
     """One analysed recording: ``phones`` the SAPI phone of each video frame (its own alignment),
-    ``real`` its measured trajectories (lip heights, PCA coefficients in the database's space)."""
+    ``real`` its measured trajectories (lip heights, PCA coefficients in the database's space);
+    ``exclude`` names the database utterance to leave out when selecting for it (a database sentence
+    held out, :func:`database_sentences`), None for a recording outside the database."""
 
     name: str
     fps: float
     phones: tuple[str, ...]
     real: Trajectories
+    exclude: str | None = None
 
     def __len__(self) -> int:
         return len(self.phones)
@@ -178,3 +187,29 @@ def load_left_out(
     if not analysed:
         raise InputError(f"none of the {what} recordings could be analysed: " + "; ".join(skipped[:5]))
     return analysed, skipped
+
+
+def database_sentences(speaker: Speaker, count: int) -> list[LeftOut]:
+    """``count`` speech utterances of the database (evenly spaced in name order), each to be selected
+    for with its own utterance left out: their phone tracks from the build's alignment, their
+    trajectories (lip heights, PCA) as the build measured them."""
+    if count <= 0:
+        return []
+    f = speaker.frames
+    names = [u for u in sorted(set(f.utterance[f.kind == "speech"].tolist()))
+             if np.any(f.phone[f.utterance == u] != "sil")]  # fmt: skip
+    if not names:
+        raise InputError(f"{speaker.path}: the database has no speech utterances to hold out")
+    picks = [
+        names[i]
+        for i in np.unique(np.linspace(0, len(names) - 1, min(count, len(names))).round().astype(int))
+    ]
+    out = []
+    for name in picks:
+        rows = np.flatnonzero(f.utterance == name)
+        rows = rows[np.argsort(f.frame[rows], kind="stable")]
+        real = Trajectories(f.inner_height[rows], f.outer_height[rows], f.pca[rows], f.valid[rows])
+        out.append(
+            LeftOut(f"db:{name}", float(speaker.fps), tuple(str(p) for p in f.phone[rows]), real, name)
+        )
+    return out
