@@ -3,10 +3,12 @@ and the lip-sync checks on its output.
 
 Runs ``talkinghead say "Hello, I am the default speaker." -o hello.mp4`` twice as a child process
 (as a user would) with ``TALKINGHEAD_CACHE`` pointing at an empty temporary folder: the first run
-renders the synthetic session and builds its database, the second finds it cached. Then the
-output is measured with the project's analysis (:func:`talkinghead.studio.recovery.measure_lipsync`):
-the correlation of MediaPipe's inner-lip gap with the audio level per frame, and the gap at the
-middle of every p/b/m (from forced alignment of the output's audio). Prints one JSON object
+renders the synthetic session and builds its database, the second finds it cached. A third run
+adds ``--timeline`` (the phone of every output frame), and its output is measured with the
+project's analysis (:func:`talkinghead.studio.recovery.measure_lipsync`): the correlation of
+MediaPipe's inner-lip gap with the audio level per frame, and the gap at the middle frame of every
+p/b/m of the timeline (and, for comparison, at the p/b/m middles of a forced alignment of the
+output's audio). Prints one JSON object
 (progress on stderr):
 
 * ``first_run_s`` / ``later_run_s``: wall time of the two runs (process start included);
@@ -33,10 +35,10 @@ from pathlib import Path
 TEXT = "Hello, I am the default speaker."
 
 
-def _say(cache: Path, out: Path, env_extra: dict[str, str]) -> float:
+def _say(cache: Path, out: Path, env_extra: dict[str, str], *extra: str) -> float:
     env = {**os.environ, "TALKINGHEAD_CACHE": str(cache), **env_extra}
     exe = Path(sys.executable).with_name("talkinghead")
-    cmd = [str(exe), "say", TEXT, "-o", str(out)]
+    cmd = [str(exe), "say", TEXT, "-o", str(out), *extra]
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, env=env, stdout=subprocess.PIPE, stderr=None, text=True, check=False)
     wall = time.perf_counter() - t0
@@ -58,6 +60,9 @@ def main() -> None:
     try:
         first = _say(cache, tmp / "hello.mp4", env_extra)
         later = _say(cache, tmp / "hello2.mp4", env_extra)
+        timeline = tmp / "hello3.json"
+        _say(cache, tmp / "hello3.mp4", env_extra, "--timeline", str(timeline))
+        phones = [f["phone"] for f in json.loads(timeline.read_text())["frames"]]
         from talkinghead.database.store import open_speaker
         from talkinghead.studio.recovery import measure_lipsync
         from talkinghead.vision.video import probe
@@ -66,7 +71,8 @@ def main() -> None:
         speaker = open_speaker(speakers[0])
         session = speakers[0].parent / "session"
         video_s = sum(probe(v).frames / probe(v).fps for v in session.glob("*.mp4"))
-        m = measure_lipsync(str(tmp / "hello2.mp4"), TEXT)
+        m = measure_lipsync(str(tmp / "hello3.mp4"), TEXT, phones)
+        aligned = measure_lipsync(str(tmp / "hello3.mp4"), TEXT)
         print(
             json.dumps(
                 {
@@ -79,6 +85,7 @@ def main() -> None:
                     "bilabials_closed": int(m.closed.sum()),
                     "bilabial_gaps": [round(float(g), 4) for g in m.bilabial_gaps],
                     "face_found": round(m.valid, 3),
+                    "bilabial_gaps_at_aligned_middles": [round(float(g), 4) for g in aligned.bilabial_gaps],
                     "cpu_count": os.cpu_count(),
                 }
             )

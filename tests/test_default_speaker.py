@@ -148,10 +148,11 @@ def test_say_on_the_default_speaker_moves_the_mouth_with_the_speech(tmp_path, mo
     speakers = list((tmp_path / "cache" / default.FOLDER).glob("*/speaker/speaker.json"))
     assert len(speakers) == 1
     stamp = speakers[0].stat().st_mtime_ns
-    out2 = tmp_path / "again.mp4"
-    assert main(["say", TEXT, "-o", str(out2)]) == 0
+    out2, timeline = tmp_path / "again.mp4", tmp_path / "again.json"
+    assert main(["say", TEXT, "-o", str(out2), "--timeline", str(timeline)]) == 0
     assert speakers[0].stat().st_mtime_ns == stamp  # cached, not rebuilt
-    m = measure_lipsync(str(out2), TEXT)
+    phones = [f["phone"] for f in json.loads(timeline.read_text())["frames"]]
+    m = measure_lipsync(str(out2), TEXT, phones)
     assert m.valid > 0.95
     assert m.correlation > 0.4, m.correlation
     assert len(m.closed) >= 2 and m.closed.all(), m.bilabial_gaps

@@ -260,3 +260,11 @@ def test_analysis_of_a_synthetic_session_recovers_its_truth(tmp_path):
     closed, opened = recovery.closures(speaker, truths)
     assert len(closed) >= 10 and (closed < 1.5).all(), closed
     assert (opened > 3.0).all(), opened
+
+
+def test_run_middles_pick_the_middle_frame_of_each_run():
+    from talkinghead.studio.recovery import run_middles
+
+    frames = ["sil", "m", "ae", "p", "p", "iy", "b", "b", "b", "m"]
+    assert run_middles(frames, ("p", "b", "m")).tolist() == [1, 4, 7, 9]
+    assert run_middles([], ("p",)).tolist() == []

@@ -167,7 +167,7 @@ class LipSync:
     ``gap`` (N,) MediaPipe's inner-lip gap per frame over the outer eye-corner distance (scale
     free); ``energy_db`` (N,) the audio's RMS level per frame (dB, floored 60 dB under the peak);
     ``correlation`` their Pearson correlation; ``bilabial_gaps`` the gap at the middle frame of every
-    p/b/m (middles from the project's forced alignment of the video's own audio to ``text``);
+    p/b/m (see :func:`measure_lipsync`);
     ``closed`` whether each is below :data:`~talkinghead.vision.landmarks.CLOSED_GAP`."""
 
     gap: np.ndarray
@@ -178,9 +178,23 @@ class LipSync:
     valid: float
 
 
-def measure_lipsync(video: str, text: str) -> LipSync:
+def run_middles(frame_phones: list[str], labels: tuple[str, ...]) -> np.ndarray:
+    """The middle frame of every run of consecutive frames whose phone is in ``labels``."""
+    out, i = [], 0
+    while i < len(frame_phones):
+        j = i
+        while j < len(frame_phones) and frame_phones[j] == frame_phones[i]:
+            j += 1
+        if frame_phones[i] in labels:
+            out.append(i + (j - i) // 2)
+        i = j
+    return np.asarray(out, int)
+
+
+def measure_lipsync(video: str, text: str, frame_phones: list[str] | None = None) -> LipSync:
     """Measure ``video`` (which says ``text``) with the project's own analysis: MediaPipe landmarks
-    of every decoded frame and forced alignment of its audio track."""
+    of every decoded frame; the p/b/m middles from ``frame_phones`` (the phone of every frame the
+    video was made from, e.g. ``say --timeline``) or else from forced alignment of its audio."""
     from talkinghead.speech.align import align_file
     from talkinghead.speech.audio import load_audio
     from talkinghead.vision.landmarks import CLOSED_GAP, EYE_OUTER, track_video
@@ -202,8 +216,11 @@ def measure_lipsync(video: str, text: str) -> LipSync:
     db = np.maximum(db, db.max() - 60.0)
     ok = track.valid & np.isfinite(gap)
     corr = float(np.corrcoef(gap[ok], db[ok])[0, 1]) if ok.sum() > 2 else float("nan")
-    timing = align_file(video, text)
-    idx = middle_frames(timing, BILABIALS, fps, n)
+    if frame_phones is not None:
+        idx = run_middles(list(frame_phones), BILABIALS)
+        idx = idx[idx < n]
+    else:
+        idx = middle_frames(align_file(video, text), BILABIALS, fps, n)
     bil = gap[idx]
     return LipSync(
         gap=gap,

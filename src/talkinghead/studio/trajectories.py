@@ -6,8 +6,8 @@
   (flat over the middle ``hold`` of its duration ``d``); a parameter at time ``t`` is the
   dominance-weighted mean of the targets. Bilabials (p, b, m) are very dominant and aim *past*
   closure (a negative gap: pressed lips), so the lips close and part smoothly; on top of the blend
-  they are held in contact over the whole of every p/b/m (and :data:`CLOSURE_MARGIN` around it, the
-  uncertainty of an aligner's boundaries), whatever the neighbours.
+  they are held in contact over the whole of every p/b/m (and :data:`CLOSURE_MARGIN` around it),
+  whatever the neighbours.
 * **Smiles** of three sizes (``small``, ``medium``, ``large``: 0.35, 0.65, 1.0 of the photo's smile)
   for whole takes (smiling while speaking) or rising after the last word (smiling after speaking).
 * **Blinks** at random intervals (2–6 s), 70 ms closing and 130 ms opening.
@@ -76,8 +76,10 @@ TARGETS: dict[str, Target] = {
 """Targets per SAPI phone. Unknown phones fall back to ``ah``."""
 
 BILABIALS = frozenset({"p", "b", "m"})
-CLOSURE_MARGIN = 0.02
-"""Seconds before and after a bilabial over which the lips are held closed as well."""
+CLOSURE_MARGIN = 0.04
+"""Seconds before and after a bilabial over which the lips are held closed as well: one video
+frame, anticipation and release of the closure, and the size of a forced aligner's larger boundary
+errors (its p95 is ~60 ms), so every frame the analysis labels p/b/m shows closed lips."""
 HOLD = 0.6
 """Share of a phone's duration, around its centre, over which its dominance is full."""
 SMILE_GAP = 0.04
