@@ -5,8 +5,9 @@ The database is ``grid_train`` (built from ``grid_s1/train`` by ``benchmarks/bui
 even positions (0, 2, …) are the training half the optimiser sees, odd positions (1, 3, …) the test
 half it never sees.
 
-1. ``talkinghead optimize`` with its default settings (population, generations; ``--workers 2``) on
-   the training half, timed end to end as a subprocess (analysis of the recordings included).
+1. ``talkinghead optimize`` with its default settings (population, generations, held-out database
+   sentences; ``--workers 2``) on the training half, timed end to end as a subprocess (analysis of
+   the recordings included).
 2. ``talkinghead evaluate --json`` on the test half, once with the optimised ``weights.json`` and
    once with a weights file of the thesis' default weights (:class:`Weights` defaults), side by side:
    r_h, r_pca, R_TP, F_TP, closure match (mean per utterance and pooled) and closure offset.
@@ -60,6 +61,7 @@ def main() -> None:
     ap.add_argument("--population", type=int, help="default: talkinghead optimize's")
     ap.add_argument("--generations", type=int, help="default: talkinghead optimize's")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--seed", type=int, help="default: talkinghead optimize's")
     args = ap.parse_args()
     if not (Path(args.speaker) / "speaker.json").is_file():
         sys.exit(f"{args.speaker}: no database; build it with .venv/bin/python benchmarks/build_grid.py")
@@ -72,6 +74,8 @@ def main() -> None:
         extra += ["--population", str(args.population)]
     if args.generations:
         extra += ["--generations", str(args.generations)]
+    if args.seed is not None:
+        extra += ["--seed", str(args.seed)]
     print(f"optimize on {len(train)} recordings …", file=sys.stderr)
     _, wall = cli("optimize", "--speaker", args.speaker, "--train", *map(str, train), "-o", str(weights),
                   "--plots", str(out / "plots"), "--workers", str(args.workers), *extra)  # fmt: skip
@@ -95,7 +99,10 @@ def main() -> None:
                 "split": "grid_s1/dev sorted by name: even positions train, odd positions test",
                 "train_recordings": [p.stem for p in train],
                 "test_recordings": [p.stem for p in test],
-                "settings": {k: report["run"][k] for k in ("population", "generations", "workers", "seed")},
+                "settings": {
+                    **{k: report["run"][k] for k in ("population", "generations", "workers", "seed")},
+                    "database_sentences": len(report["training"]["database_sentences"]),
+                },
                 "searched": report["searched"],
                 "optimize_wall_seconds": round(wall, 1),
                 "analysis_seconds": report["run"]["analysis_seconds"],
