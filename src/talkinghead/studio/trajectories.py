@@ -80,6 +80,11 @@ CLOSURE_MARGIN = 0.04
 """Seconds before and after a bilabial over which the lips are held closed as well: one video
 frame, anticipation and release of the closure, and the size of a forced aligner's larger boundary
 errors (its p95 is ~60 ms), so every frame the analysis labels p/b/m shows closed lips."""
+JAW_SCALE = 0.6
+"""The jaw drops this fraction of :data:`TARGETS`' ``jaw`` values (the lips part by their full
+``gap``). Measured with ``benchmarks/synthetic_recovery.py``: MediaPipe's rigid points (nose, eye
+corners, forehead) shift with a large jaw drop, biasing the estimated head pitch by about −13° per
+mouth width of jaw; at full scale the pose error was 1.59° RMS, mostly pitch."""
 HOLD = 0.6
 """Share of a phone's duration, around its centre, over which its dominance is full."""
 SMILE_GAP = 0.04
@@ -122,7 +127,7 @@ def articulation(timing: Timing, times: np.ndarray, smile: np.ndarray | None = N
         if p.label in BILABIALS:
             gap[(t >= p.start - CLOSURE_MARGIN) & (t <= p.end + CLOSURE_MARGIN)] = -PRESS
     gap = np.clip(gap + PRESS, 0.0, None)  # the rest lips overlap by PRESS (see the rig)
-    jaw = np.clip(blend("jaw"), 0.0, None)
+    jaw = JAW_SCALE * np.clip(blend("jaw"), 0.0, None)
     out = np.zeros((len(times), len(CONTROLS)))
     out[:, C["upper"]] = UPPER_SHARE * gap
     out[:, C["lower"]] = gap - UPPER_SHARE * gap
