@@ -65,7 +65,7 @@ def test_say_with_recorded_speech(speaker, tmp_path):
 @pytest.mark.parametrize(
     ("args", "needle"),
     [
-        (["hello"], "no speaker database"),
+        (["hello", "--speaker", "SPK", "--rebuild-default"], "--rebuild-default"),
         (["", "--speaker", "SPK"], "empty"),
         (["<prosody motion='wobble'>hi</prosody>", "--speaker", "SPK"], "column"),
         (["say zxqvv", "--speaker", "SPK"], "zxqvv"),
