@@ -296,7 +296,7 @@ def _weights_arg(path: str | None):
 
 
 def cmd_optimize(args: argparse.Namespace) -> int:
-    from talkinghead.optimize import optimize_speaker
+    from talkinghead.optimize.run import optimize_speaker
 
     def generation(r) -> None:
         print(
@@ -456,8 +456,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--weights", help="unit-selection weights file (from talkinghead optimize) to use")
     p.set_defaults(func=cmd_evaluate)
 
-    from talkinghead.optimize.run import DEFAULT_DATABASE_SENTENCES, DEFAULT_GENERATIONS, DEFAULT_POPULATION
-    from talkinghead.optimize.space import PARAMETERS, WEIGHTS_ONLY
+    from talkinghead.optimize.space import (
+        DEFAULT_DATABASE_SENTENCES,
+        DEFAULT_GENERATIONS,
+        DEFAULT_POPULATION,
+        PARAMETERS,
+        WEIGHTS_ONLY,
+    )
 
     p = sub.add_parser("optimize", help="Pareto-optimise the unit-selection weights (sec. 2.3.2)")
     p.add_argument("--speaker", required=True, help="speaker database folder")

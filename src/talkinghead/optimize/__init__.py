@@ -9,9 +9,7 @@
 * :mod:`~talkinghead.optimize.weightsfile`: ``weights.json`` and ``--apply`` into ``speaker.json``;
 * :mod:`~talkinghead.optimize.plots`: Fig. 2.16 a, b and Fig. 2.17;
 * :mod:`~talkinghead.optimize.run`: :func:`optimize_speaker`, what ``talkinghead optimize`` calls.
+
+Import the submodules themselves: nothing is imported here, so reading the defaults in
+:mod:`~talkinghead.optimize.space` (the command line parser does) stays light.
 """
-
-from talkinghead.optimize.run import optimize_speaker
-from talkinghead.optimize.weightsfile import read_weights
-
-__all__ = ["optimize_speaker", "read_weights"]

@@ -31,19 +31,18 @@ from talkinghead.errors import InputError
 from talkinghead.files import check_output_path
 from talkinghead.optimize.objectives import TrainingData, evaluate_weights
 from talkinghead.optimize.pareto import GenerationReport, RunResult, remove_work, run_nsga2
-from talkinghead.optimize.space import WEIGHTS_ONLY, SearchSpace, search_space
+from talkinghead.optimize.space import (
+    DEFAULT_DATABASE_SENTENCES,
+    DEFAULT_GENERATIONS,
+    DEFAULT_POPULATION,
+    WEIGHTS_ONLY,
+    SearchSpace,
+    search_space,
+)
 from talkinghead.optimize.training import LeftOut, database_sentences, load_left_out, speaker_identity
 from talkinghead.optimize.weightsfile import apply_to_speaker, write_weights
 from talkinghead.synthesis.costs import Weights
 from talkinghead.synthesis.mouth import SelectionIndex
-
-DEFAULT_POPULATION = 16
-DEFAULT_GENERATIONS = 10
-DEFAULT_DATABASE_SENTENCES = 24
-"""Database sentences added to the training set by default, each held out when selected for
-(:func:`~talkinghead.optimize.training.database_sentences`): 16 left-out GRID sentences alone rank
-weights unlike the other 16 (the choice overfits them); with held-out database sentences the ranking
-agrees much better (``benchmarks/optimize_grid.py``)."""
 
 
 def work_folder(output: str | os.PathLike) -> Path:

@@ -26,6 +26,15 @@ import numpy as np
 from talkinghead.errors import InputError
 from talkinghead.synthesis.costs import Weights
 
+DEFAULT_POPULATION = 16
+"""Defaults of ``talkinghead optimize`` (here, so the command line parser need not import the optimiser)."""
+DEFAULT_GENERATIONS = 10
+DEFAULT_DATABASE_SENTENCES = 24
+"""Database sentences added to the training set by default, each held out when selected for
+(:func:`~talkinghead.optimize.training.database_sentences`): 16 left-out GRID sentences alone rank
+weights unlike the other 16 (the choice overfits them); with held-out database sentences the ranking
+agrees much better (``benchmarks/optimize_grid.py``)."""
+
 
 @dataclass(frozen=True)
 class Parameter:
