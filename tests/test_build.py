@@ -212,3 +212,45 @@ def test_manifest_build_with_a_missing_video(tmp_path, grid_train):
     assert [s.utterance for s in report.skipped] == ["gone"] and "no such file" in report.skipped[0].reason
     f = open_speaker(tmp_path / "spk").frames
     assert set(np.unique(f.expression)) == {"neutral", "smile"}
+
+
+def test_exact_timing_sidecar_is_used_instead_of_alignment(tmp_path, grid_train):
+    from talkinghead.database.build import track_recording
+    from talkinghead.database.recordings import discover
+    from talkinghead.speech.timing import Segment, Timing
+
+    folder = grid_folder(tmp_path, grid_train, names=GRID_CLIPS[:1])
+    video = next(folder.glob("*.mpg"))
+    duration = load_audio(video).duration
+    exact = Timing(duration, (Segment("bin", 0.5, 0.9),),
+                   (Segment("sil", 0.0, 0.5), Segment("b", 0.5, 0.6), Segment("ih", 0.6, 0.9), Segment("sil", 0.9, duration)))  # fmt: skip
+    (folder / f"{video.stem}.timing.json").write_text(json.dumps(exact.to_dict()))
+    (rec,) = discover([folder])
+    assert rec.timing is not None
+    got = Timing.from_dict(track_recording(rec).timing)
+    assert [p.label for p in got.phones] == ["sil", "b", "ih", "sil"]  # not the aligner's "bin blue at …"
+    assert got.phones[1].start == pytest.approx(0.5, abs=1e-3)
+
+
+@pytest.mark.parametrize(
+    ("change", "needle"),
+    [
+        (lambda d: d["phones"].__setitem__(1, {"phone": "xx", "start": 0.5, "end": 0.6}), "unknown phones"),
+        (lambda d: d["phones"].__setitem__(1, {"phone": "b", "start": 0.55, "end": 0.6}), "without gaps"),
+        (lambda d: d.__setitem__("duration", 9.0), "is it the timing of this recording"),
+    ],
+)
+def test_bad_timing_sidecars_are_refused(tmp_path, change, needle):
+    from talkinghead.database.recordings import discover, read_timing
+    from talkinghead.errors import InputError
+
+    data = {"duration": 1.0, "words": [], "phones": [{"phone": "sil", "start": 0.0, "end": 0.5},
+            {"phone": "b", "start": 0.5, "end": 0.6}, {"phone": "sil", "start": 0.6, "end": 1.0}]}  # fmt: skip
+    change(data)
+    path = tmp_path / "a.timing.json"
+    path.write_text(json.dumps(data))
+    with pytest.raises(InputError, match=needle):
+        read_timing(path, 1.0)
+    (tmp_path / "m.jsonl").write_text(json.dumps({"video": "a.mp4", "timing": "missing.timing.json"}) + "\n")
+    with pytest.raises(InputError, match="does not exist"):
+        discover([tmp_path / "m.jsonl"])

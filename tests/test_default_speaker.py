@@ -66,12 +66,16 @@ class _Fakes:
         (folder / "a.mp4").write_bytes(b"video")
         if self.fail_render:
             raise KeyboardInterrupt
+        (folder / "session.timed.jsonl").write_text(
+            json.dumps({"video": "a.mp4", "timing": "a.timing.json"}) + "\n"
+        )
         (folder / "session.jsonl").write_text(json.dumps({"video": "a.mp4"}) + "\n")
         return folder / "session.jsonl"
 
     def build_speaker(self, inputs, out, *, workers, resume, progress):
         self.builds += 1
         assert Path(inputs[0]).is_file() and Path(inputs[0]).parent.name == "session"
+        assert Path(inputs[0]).name == "session.timed.jsonl"  # the actor's exact timing, not the aligner's
         Path(out).mkdir()
         (Path(out) / "speaker.json").write_text("{}")
 

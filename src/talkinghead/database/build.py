@@ -40,7 +40,7 @@ import numpy as np
 
 from talkinghead import __version__
 from talkinghead.database import store
-from talkinghead.database.recordings import Recording, discover
+from talkinghead.database.recordings import Recording, discover, read_timing
 from talkinghead.errors import InputError
 from talkinghead.speech.timing import SILENCE, Segment, Timing
 
@@ -147,7 +147,12 @@ def track_recording(rec: Recording) -> Track:
     else:
         audio = load_audio(rec.audio or rec.video)
         name = Path(rec.audio or rec.video).name
-        timing = recognize_phones(audio, name) if rec.text is None else align_audio(audio, rec.text, name)
+        if rec.timing is not None:  # exact timing given: no alignment
+            timing = read_timing(rec.timing, audio.duration)
+        elif rec.text is None:
+            timing = recognize_phones(audio, name)
+        else:
+            timing = align_audio(audio, rec.text, name)
     return Track(
         utterance=rec.id,
         fps=float(info.fps),

@@ -5,6 +5,10 @@ A folder holds videos, each with an optional sidecar transcript (``NAME.txt`` pl
 (``NAME.wav``, preferred over the video's own track). A manifest has one JSON object per line:
 ``{"video": "a/01.mp4", "audio": null, "text": "…", "expression": "neutral", "kind": "speech"}``
 with paths relative to the manifest. Without any transcript the build recognises phones.
+
+Where the exact timing is known (hand-labelled phones, or a synthetic session whose TTS gives its
+phone durations), a sidecar ``NAME.timing.json`` (or a manifest's ``"timing"`` field) holds it in
+the JSON form of ``talkinghead tts --timing``: the build then uses it instead of aligning the audio.
 """
 
 from __future__ import annotations
@@ -12,15 +16,21 @@ from __future__ import annotations
 import hashlib
 import json
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
+import numpy as np
+
 from talkinghead.errors import InputError
+from talkinghead.speech.phones import SAPI_PHONES
+from talkinghead.speech.timing import Timing
 
 VIDEO_SUFFIXES = (".mp4", ".mpg", ".mpeg", ".avi", ".mov", ".mkv", ".webm", ".m4v")
 EXPRESSIONS = ("neutral", "smile", "smile_after")
 KINDS = ("speech", "conversation")
-MANIFEST_FIELDS = frozenset({"video", "audio", "text", "expression", "kind", "id"})
+MANIFEST_FIELDS = frozenset({"video", "audio", "text", "timing", "expression", "kind", "id"})
+TIMING_SUFFIX = ".timing.json"
+"""Sidecar with the exact word and phone timing of a video (the JSON of ``talkinghead tts --timing``)."""
 STUDIO_FIELDS = frozenset({"instruction", "seconds"})
 """Fields of a recording plan (``talkinghead studio plan``) for the speaker, not for the analysis:
 accepted in a manifest so that a plan can be built as it is, and otherwise ignored."""
@@ -36,11 +46,12 @@ class Recording:
     text: str | None  # None: no transcript, phones are recognised
     expression: str = "neutral"
     kind: str = "speech"
+    timing: Path | None = None  # exact word/phone timing (JSON): used instead of aligning the audio
 
     def key(self) -> str:
         """A stable identity of the inputs (paths, sizes, times, text) for resumable caching."""
         h = hashlib.sha1()
-        for p in (self.video, self.audio):
+        for p in (self.video, self.audio, self.timing):
             if p is not None:
                 st = p.stat()
                 h.update(f"{p.resolve()}|{st.st_size}|{st.st_mtime_ns}".encode())
@@ -75,6 +86,37 @@ def read_textgrid_words(path: Path) -> str:
     )
 
 
+def read_timing(path: Path, duration: float) -> Timing:
+    """The word/phone timing of ``path`` (``{"duration", "words", "phones"}``, seconds, SAPI phones),
+    checked against the recording's ``duration``: phones must cover it without gaps or overlaps."""
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+        timing = Timing.from_dict(data)
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
+        raise InputError(
+            f"{path}: not a timing file ({exc}); write one with 'talkinghead tts --timing' or "
+            "'talkinghead align --format json'"
+        ) from None
+    bad = sorted({p.label for p in timing.phones} - set(SAPI_PHONES))
+    if bad:
+        raise InputError(f"{path}: unknown phones {bad}; use the SAPI phone set (see README, Phone set)")
+    if not timing.phones:
+        raise InputError(f"{path}: no phones; give the phones of the whole recording")
+    ends = np.array([(p.start, p.end) for p in timing.phones])
+    if (
+        abs(ends[0, 0]) > 1e-3
+        or np.any(np.abs(ends[1:, 0] - ends[:-1, 1]) > 1e-3)
+        or np.any(ends[:, 1] < ends[:, 0])
+    ):
+        raise InputError(f"{path}: the phones must follow each other from 0 s without gaps or overlaps")
+    if abs(timing.duration - duration) > 0.1:
+        raise InputError(
+            f"{path}: the timing lasts {timing.duration:.2f} s but the recording {duration:.2f} s; "
+            "is it the timing of this recording?"
+        )
+    return timing
+
+
 def _sidecar_text(video: Path) -> str | None:
     for suffix, reader in ((".txt", None), (".align", read_grid_align), (".TextGrid", read_textgrid_words)):
         side = video.with_suffix(suffix)
@@ -88,8 +130,21 @@ def _from_folder(folder: Path) -> list[Recording]:
     out = []
     for v in videos:
         wav = v.with_suffix(".wav")
-        out.append(Recording(id=v.stem, video=v, audio=wav if wav.is_file() else None, text=_sidecar_text(v)))
+        out.append(
+            Recording(
+                id=v.stem,
+                video=v,
+                audio=wav if wav.is_file() else None,
+                text=_sidecar_text(v),
+                timing=_sidecar_timing(v),
+            )
+        )
     return out
+
+
+def _sidecar_timing(video: Path) -> Path | None:
+    side = video.with_name(video.stem + TIMING_SUFFIX)
+    return side if side.is_file() else None
 
 
 def _from_manifest(path: Path) -> list[Recording]:
@@ -119,6 +174,9 @@ def _from_manifest(path: Path) -> list[Recording]:
         text = row.get("text")
         if text is None:
             text = _sidecar_text(video) if video.exists() else None
+        timing = (path.parent / row["timing"]).resolve() if row.get("timing") else None
+        if timing is not None and not timing.is_file():
+            raise InputError(f"{where}: the timing file {timing} does not exist")
         out.append(
             Recording(
                 id=str(row.get("id") or video.stem),
@@ -127,6 +185,7 @@ def _from_manifest(path: Path) -> list[Recording]:
                 text=text,
                 expression=expression,
                 kind=kind,
+                timing=timing,
             )
         )
     return out
@@ -147,7 +206,11 @@ def discover(inputs: list[str | Path]) -> list[Recording]:
             recs = _from_manifest(p)
         elif p.suffix.lower() in VIDEO_SUFFIXES:
             wav = p.with_suffix(".wav")
-            recs = [Recording(p.stem, p, wav if wav.is_file() else None, _sidecar_text(p))]
+            recs = [
+                Recording(
+                    p.stem, p, wav if wav.is_file() else None, _sidecar_text(p), timing=_sidecar_timing(p)
+                )
+            ]
         else:
             raise InputError(f"{p}: give a folder of videos, a .jsonl manifest or a video file")
         found += recs
@@ -156,7 +219,5 @@ def discover(inputs: list[str | Path]) -> list[Recording]:
     for r in found:
         n = seen.get(r.id, 0)
         seen[r.id] = n + 1
-        unique.append(
-            r if n == 0 else Recording(f"{r.id}~{n}", r.video, r.audio, r.text, r.expression, r.kind)
-        )
+        unique.append(r if n == 0 else replace(r, id=f"{r.id}~{n}"))
     return unique

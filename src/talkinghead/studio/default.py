@@ -204,12 +204,13 @@ def default_speaker(
 
 
 def _session(final: Path, session: DefaultSession, progress: bool) -> Path:
-    """The rendered session's manifest in ``final/session`` (rendered now unless complete)."""
-    from talkinghead.studio.synthetic import MANIFEST, plan_session, render_session
+    """The manifest with exact timing of the rendered session in ``final/session`` (rendered now
+    unless complete): the default database takes every frame's phone from the actor's own timing."""
+    from talkinghead.studio.synthetic import MANIFEST, TIMED_MANIFEST, plan_session, render_session
 
     folder = final / "session"
-    manifest = folder / MANIFEST
-    if manifest.is_file():
+    manifest = folder / TIMED_MANIFEST
+    if manifest.is_file() and (folder / MANIFEST).is_file():
         return manifest
     tmp = final / ".session.tmp"
     for stale in (tmp, folder):

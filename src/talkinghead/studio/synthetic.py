@@ -1,10 +1,12 @@
 """The synthetic actor: renders a whole recording session of the rigged photo, exactly as a real one.
 
 A session is a folder of takes, each ``NAME.mp4`` (H.264 video + AAC audio from the TTS, the piper
-"joe" voice whose phone durations are exact), ``NAME.txt`` (the transcript) and ``NAME.truth.npz``
-(the ground truth: phones, pose, landmarks, controls and expression per frame), plus
-``session.jsonl``, the manifest ``talkinghead build`` reads (DESIGN.md "Recordings": ``video``,
-``text``, ``expression`` neutral|smile|smile_after, ``kind`` speech|conversation). It follows the
+"joe" voice whose phone durations are exact), ``NAME.txt`` (the transcript), ``NAME.timing.json``
+(the exact word and phone timing) and ``NAME.truth.npz`` (the ground truth: phones, pose,
+landmarks, controls and expression per frame), plus ``session.jsonl``, the manifest
+``talkinghead build`` reads (DESIGN.md "Recordings": ``video``, ``text``, ``expression``
+neutral|smile|smile_after, ``kind`` speech|conversation; the build aligns the audio as for real
+recordings), and ``session.timed.jsonl``, the same with each take's exact timing. It follows the
 thesis' recording protocol: sentences read neutral, smiling while speaking, smiling after speaking,
 and conversation with nods, shakes and turns.
 
@@ -25,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from talkinghead.database.recordings import TIMING_SUFFIX
 from talkinghead.errors import InputError
 from talkinghead.speech.timing import Timing
 from talkinghead.studio import rig
@@ -39,6 +42,10 @@ from talkinghead.studio.trajectories import (
 
 FPS = 25.0
 MANIFEST = "session.jsonl"
+"""The session's manifest: ``build`` aligns every take's audio, as for real recordings."""
+TIMED_MANIFEST = "session.timed.jsonl"
+"""The same takes with their exact TTS timing (``NAME.timing.json``): ``build`` uses it instead of
+aligning, so every database frame has the phone the actor articulated (the default speaker)."""
 TRUTH_SUFFIX = ".truth.npz"
 EXPRESSIONS = ("neutral", "smile", "smile_after")
 KINDS = ("speech", "conversation")
@@ -248,6 +255,7 @@ def render_take(
     frames = render_frames(face, points, tracks["angles"], tracks["translation"])
     write_video(folder / f"{take.name}.mp4", frames, fps, speech.audio)
     write_text_atomic(folder / f"{take.name}.txt", " ".join(strip_tags(take.text).split()) + "\n")
+    write_text_atomic(folder / f"{take.name}{TIMING_SUFFIX}", json.dumps(speech.timing.to_dict()) + "\n")
     lm = points[:, : rig.N_LANDMARKS]
     truth = Truth(
         fps=fps,
@@ -351,15 +359,13 @@ def render_session(
         from tqdm import tqdm
 
         bar = tqdm(total=len(takes), desc="render", unit="take", dynamic_ncols=True)
-    lines = []
+    lines, timed = [], []
     for k, take in enumerate(takes):
         truth = render_take(take, out, fps=fps, seed=seed, face=face)
-        lines.append(
-            json.dumps(
-                {"video": f"{take.name}.mp4", "text": truth.meta.get("text") or _plain(take.text),
-                 "expression": take.expression, "kind": take.kind}
-            )
-        )  # fmt: skip
+        row = {"video": f"{take.name}.mp4", "text": truth.meta.get("text") or _plain(take.text),
+               "expression": take.expression, "kind": take.kind}  # fmt: skip
+        lines.append(json.dumps(row))
+        timed.append(json.dumps({**row, "timing": f"{take.name}{TIMING_SUFFIX}"}))
         if bar is not None:
             bar.update(1)
         elif callable(progress):
@@ -368,6 +374,7 @@ def render_session(
         bar.close()
     from talkinghead.files import write_text_atomic
 
+    write_text_atomic(out / TIMED_MANIFEST, "\n".join(timed) + "\n")
     manifest = out / MANIFEST
     write_text_atomic(manifest, "\n".join(lines) + "\n")
     return manifest
