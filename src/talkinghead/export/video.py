@@ -20,6 +20,9 @@ from talkinghead.files import atomic_path
 from talkinghead.speech.audio import Audio, resample
 
 AUDIO_RATE = 44_100
+"""Sample rate of the sound track when the audio's own rate is not one AAC has."""
+AAC_RATES = frozenset({8_000, 11_025, 12_000, 16_000, 22_050, 24_000, 32_000, 44_100, 48_000})
+"""Sample rates AAC encodes as they are (the TTS's 22,050 Hz is kept: no resampling, no scipy import)."""
 AAC_FRAME = 1024
 """Samples per AAC frame."""
 
@@ -53,7 +56,8 @@ class VideoWriter:
         self._container: Any = None
         self._video: Any = None
         self._audio: Any = None
-        self._pending: list[np.ndarray] = []  # audio at AUDIO_RATE not yet encoded
+        self._rate: int | None = None  # of the sound track: the first audio's, if AAC has it
+        self._pending: list[np.ndarray] = []  # audio at the track's rate, not yet encoded
         self._carry = np.zeros(0, np.float32)  # samples short of a whole AAC frame
         self._samples = 0  # audio samples encoded so far
         self._stack = contextlib.ExitStack()
@@ -100,7 +104,11 @@ class VideoWriter:
         """Append ``audio`` (any rate; resampled) to the sound track."""
         if not self._want_audio:
             raise InputError(f"{self.path}: this video was opened without audio")
-        samples = np.clip(resample(audio, AUDIO_RATE).samples, -1.0, 1.0).astype(np.float32)
+        if self._rate is None:
+            self._rate = audio.rate if audio.rate in AAC_RATES else AUDIO_RATE
+        if audio.rate != self._rate:
+            audio = resample(audio, self._rate)
+        samples = np.clip(audio.samples, -1.0, 1.0).astype(np.float32)
         self._pending.append(samples)
         if self._audio is not None:
             self._encode_pending()
@@ -111,7 +119,9 @@ class VideoWriter:
         vs.options = self._options
         self._video = vs
         if self._want_audio:
-            self._audio = self._container.add_stream("aac", rate=AUDIO_RATE)
+            if self._rate is None:  # audio comes after the first frame: the default rate
+                self._rate = AUDIO_RATE
+            self._audio = self._container.add_stream("aac", rate=self._rate)
             self._audio.layout = "mono"
             self._encode_pending()
 
@@ -120,18 +130,14 @@ class VideoWriter:
 
         data = np.concatenate([self._carry, *self._pending]) if self._pending else self._carry
         self._pending = []
-        whole = len(data) - len(data) % AAC_FRAME
-        if flush and whole < len(data):
-            data = np.pad(data, (0, AAC_FRAME - len(data) % AAC_FRAME))
-            whole = len(data)
+        whole = len(data) if flush else len(data) - len(data) % AAC_FRAME  # the last frame may be short
         for i in range(0, whole, AAC_FRAME):
-            frame = av.AudioFrame.from_ndarray(
-                data[i : i + AAC_FRAME].reshape(1, -1), format="fltp", layout="mono"
-            )
-            frame.sample_rate = AUDIO_RATE
+            chunk = data[i : min(i + AAC_FRAME, whole)]
+            frame = av.AudioFrame.from_ndarray(chunk.reshape(1, -1), format="fltp", layout="mono")
+            frame.sample_rate = self._audio.rate
             frame.pts = self._samples
-            frame.time_base = Fraction(1, AUDIO_RATE)
-            self._samples += AAC_FRAME
+            frame.time_base = Fraction(1, self._audio.rate)
+            self._samples += len(chunk)
             for packet in self._audio.encode(frame):
                 self._container.mux(packet)
         self._carry = data[whole:]
