@@ -7,6 +7,7 @@ it is complete, so an error or an interrupt never leaves a half-written file beh
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import tempfile
 from collections.abc import Iterator
@@ -46,3 +47,21 @@ def write_text_atomic(path: str | os.PathLike, text: str) -> None:
     """Write ``text`` (UTF-8) to ``path`` atomically."""
     with atomic_path(path) as tmp:
         tmp.write_text(text, encoding="utf-8")
+
+
+def jsonl_rows(path: Path, what: str = "one JSON object per line") -> Iterator[tuple[str, object]]:
+    """``(where, value)`` for every non-blank line of the JSON-lines file ``path`` (``where`` is
+    ``path:line`` for error messages); a line that is not JSON, or a file that is not UTF-8 text,
+    raises :class:`InputError` naming it (``what`` says what a line should hold)."""
+    try:
+        lines = Path(path).read_text(encoding="utf-8").splitlines()
+    except UnicodeDecodeError:
+        raise InputError(f"{path}: is not UTF-8 text; {what}") from None
+    for n, line in enumerate(lines, 1):
+        if not line.strip():
+            continue
+        where = f"{path}:{n}"
+        try:
+            yield where, json.loads(line)
+        except json.JSONDecodeError as exc:
+            raise InputError(f"{where}: not valid JSON ({exc.msg}); {what}") from None

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from talkinghead.errors import InputError
+from talkinghead.files import jsonl_rows
 from talkinghead.speech.phones import SAPI_PHONES
 from talkinghead.speech.timing import Timing
 
@@ -149,14 +150,7 @@ def _sidecar_timing(video: Path) -> Path | None:
 
 def _from_manifest(path: Path) -> list[Recording]:
     out = []
-    for n, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
-        if not line.strip():
-            continue
-        where = f"{path}:{n}"
-        try:
-            row = json.loads(line)
-        except json.JSONDecodeError as exc:
-            raise InputError(f"{where}: not valid JSON ({exc.msg}); one JSON object per line") from None
+    for where, row in jsonl_rows(path):
         if not isinstance(row, dict) or "video" not in row:
             raise InputError(f'{where}: each line needs at least {{"video": "path"}}')
         unknown = set(row) - MANIFEST_FIELDS - STUDIO_FIELDS

@@ -21,7 +21,7 @@ from pathlib import Path
 
 from talkinghead.database.recordings import EXPRESSIONS, KINDS, MANIFEST_FIELDS, STUDIO_FIELDS
 from talkinghead.errors import InputError
-from talkinghead.files import check_output_path, write_text_atomic
+from talkinghead.files import check_output_path, jsonl_rows, write_text_atomic
 from talkinghead.speech.text import normalize_words
 from talkinghead.studio.corpus import SENTENCES
 from talkinghead.studio.coverage import measure, sentence_phones, viseme_pairs
@@ -234,18 +234,7 @@ def read_plan(path: str | Path) -> list[Take]:
     takes: list[Take] = []
     ids: set[str] = set()
     videos: set[str] = set()
-    try:
-        lines = p.read_text(encoding="utf-8").splitlines()
-    except UnicodeDecodeError:
-        raise InputError(f"{p}: is not UTF-8 text; is it a plan?") from None
-    for n, line in enumerate(lines, 1):
-        if not line.strip():
-            continue
-        where = f"{p}:{n}"
-        try:
-            row = json.loads(line)
-        except json.JSONDecodeError as exc:
-            raise InputError(f"{where}: not valid JSON ({exc.msg}); one take per line") from None
+    for where, row in jsonl_rows(p, "a plan has one take per line"):
         take = _take_from_row(row, where)
         if take.id in ids or take.video.lower() in videos:
             raise InputError(f"{where}: take {take.id!r} ({take.video}) appears twice")
