@@ -42,7 +42,6 @@ from talkinghead import __version__
 from talkinghead.database import store
 from talkinghead.database.recordings import Recording, discover, read_timing
 from talkinghead.errors import InputError
-from talkinghead.speech.edges import visible_closures
 from talkinghead.speech.timing import SILENCE, Segment, Timing
 
 log = logging.getLogger(__name__)
@@ -150,9 +149,10 @@ def track_recording(rec: Recording) -> Track:
         name = Path(rec.audio or rec.video).name
         if rec.timing is not None:  # exact timing given: no alignment
             timing = read_timing(rec.timing, audio.duration)
-        else:  # aligned or recognised: post-pause stops get their visible closure (speech.edges)
-            timing = recognize_phones(audio, name) if rec.text is None else align_audio(audio, rec.text, name)
-            timing = visible_closures(timing)
+        elif rec.text is None:
+            timing = recognize_phones(audio, name)
+        else:
+            timing = align_audio(audio, rec.text, name)
     return Track(
         utterance=rec.id,
         fps=float(info.fps),

@@ -144,29 +144,3 @@ def refine_edges(timing: Timing, audio: Audio, settings: EdgeSettings | None = N
     )
     phones = [p for p in phones if p.end - p.start > 1e-9]
     return Timing(timing.duration, words, tuple(phones))
-
-
-MIN_VISIBLE_CLOSURE = 0.12
-"""Shortest closure (s) a stop after a pause is given in the per-frame phone labels of a recording
-(:func:`visible_closures`): chosen on the GRID s1 *train* database (p/b/m middle frames closed: 0.918
-with the acoustic timing, 0.935–0.940 for 0.10–0.16 s), a typical stop closure of careful speech."""
-
-
-def visible_closures(timing: Timing, min_closure: float = MIN_VISIBLE_CLOSURE) -> Timing:
-    """The timing with every stop (p b t d k g) that follows silence lasting at least ``min_closure``
-    seconds, its start moved back into the pause (never past the pause's start). Words are kept.
-
-    Acoustically such a stop begins at its burst (rule 1 above gives the silent closure back to the
-    pause, which is right for word boundaries); visibly the lips or tongue close well before it, so
-    the video frames before the burst show the stop, not the rest position. The build labels a
-    recording's frames with this timing (``timings.parquet`` stores it), so a ``p`` frame of the
-    database is a closed frame."""
-    phones = list(timing.phones)
-    for i in range(1, len(phones)):
-        prev, ph = phones[i - 1], phones[i]
-        if prev.label == SILENCE and ph.label in STOPS and ph.duration < min_closure:
-            start = max(prev.start, ph.end - min_closure)
-            phones[i - 1] = Segment(SILENCE, prev.start, start)
-            phones[i] = Segment(ph.label, start, ph.end)
-    kept = tuple(p for p in phones if p.end - p.start > 1e-9)
-    return Timing(timing.duration, timing.words, kept)
