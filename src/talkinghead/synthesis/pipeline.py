@@ -94,15 +94,15 @@ class Synthesizer:
 
         Every word is checked before the first part is spoken. Each part's audio is padded with
         silence to a whole number of frames, so parts played one after another keep audio and
-        video in sync; :attr:`Plan.words` says how many words each part speaks (for progress)."""
+        video in sync; each plan's ``timing.words`` are the words it speaks (for progress)."""
         from talkinghead.speech.tts import check_script, get_engine, speech_parts
 
         script = parse(source)
         _log_inert_tags(script)
         engine = get_engine(voice)
         spoken = check_script(script)
-        labels = script_word_expressions(script)
-        if labels is not None and len(labels) != len(spoken):
+        labels: list[str] | None = script_word_expressions(script)
+        if len(labels) != len(spoken):
             _warn_expressions(len(labels), len(spoken), script)
             labels = None
         done = 0
