@@ -47,6 +47,15 @@ def load_audio(path: str | os.PathLike, rate: int | None = ALIGN_RATE) -> Audio:
     ``rate=None`` keeps the stream's own rate. Raises :class:`InputError` naming the file when it
     is missing, is not media, or holds no audio track.
     """
+    audio, _ = load_timed_audio(path, rate)
+    if len(audio.samples) == 0:
+        raise InputError(f"{Path(path)}: the audio track is empty")
+    return audio
+
+
+def load_timed_audio(path: str | os.PathLike, rate: int | None = ALIGN_RATE) -> tuple[Audio, float]:
+    """:func:`load_audio` (an empty track allowed) and the time in seconds its first sample plays at
+    (not 0 in browser recordings, whose sound and picture start apart)."""
     import av  # local: PyAV is heavy to import and not needed by every command
 
     p = Path(path)
@@ -60,6 +69,7 @@ def load_audio(path: str | os.PathLike, rate: int | None = ALIGN_RATE) -> Audio:
         raise InputError(
             f"{p}: not a readable audio or video file ({exc}); convert it to WAV or MP4"
         ) from exc
+    start = None
     try:
         if not container.streams.audio:
             raise InputError(f"{p}: has no audio track; give a file with speech (or a sidecar .wav)")
@@ -69,6 +79,8 @@ def load_audio(path: str | os.PathLike, rate: int | None = ALIGN_RATE) -> Audio:
         parts: list[np.ndarray] = []
         try:
             for frame in container.decode(stream):
+                if start is None and frame.time is not None:
+                    start = float(frame.time)
                 for res in resampler.resample(frame):
                     parts.append(res.to_ndarray().reshape(-1))
             for res in resampler.resample(None):
@@ -78,9 +90,7 @@ def load_audio(path: str | os.PathLike, rate: int | None = ALIGN_RATE) -> Audio:
     finally:
         container.close()
     samples = np.concatenate(parts).astype(np.float32) if parts else np.zeros(0, np.float32)
-    if len(samples) == 0:
-        raise InputError(f"{p}: the audio track is empty")
-    return Audio(samples=samples, rate=int(out_rate))
+    return Audio(samples=samples, rate=int(out_rate)), start or 0.0
 
 
 def resample(audio: Audio, rate: int) -> Audio:

@@ -18,7 +18,8 @@ import numpy as np
 
 from talkinghead.errors import InputError
 from talkinghead.export.video import write_video
-from talkinghead.speech.audio import Audio
+from talkinghead.speech.audio import Audio, load_timed_audio
+from talkinghead.vision.video import read_timed_frames
 
 FPS = 25.0
 """Frame rate of every saved take (GRID's and the default speaker's)."""
@@ -54,8 +55,6 @@ def _open(src: Path):
 
 def _decode_audio(src: Path) -> tuple[Audio, float]:
     """The take's sound (mono, the stream's rate) and the time its first sample plays at."""
-    import av
-
     container = _open(src)
     try:
         if not container.streams.video:
@@ -65,42 +64,20 @@ def _decode_audio(src: Path) -> tuple[Audio, float]:
                 "the take has no sound track: the microphone sent nothing; check that it is connected "
                 "and allowed for this page, then record the take again"
             )
-        stream = container.streams.audio[0]
-        rate = stream.rate or stream.codec_context.sample_rate or 48_000
-        resampler = av.AudioResampler(format="flt", layout="mono", rate=rate)
-        parts: list[np.ndarray] = []
-        start = None
-        try:
-            for frame in container.decode(stream):
-                if start is None and frame.time is not None:
-                    start = float(frame.time)
-                parts.extend(r.to_ndarray().reshape(-1) for r in resampler.resample(frame))
-            parts.extend(r.to_ndarray().reshape(-1) for r in resampler.resample(None))
-        except av.error.FFmpegError as exc:
-            raise InputError(f"the take's sound is damaged ({exc}); record the take again") from exc
     finally:
         container.close()
-    samples = np.concatenate(parts).astype(np.float32) if parts else np.zeros(0, np.float32)
-    return Audio(samples, int(rate)), start or 0.0
+    try:
+        return load_timed_audio(src, rate=None)
+    except InputError as exc:
+        raise InputError(f"the take's sound is damaged ({exc}); record the take again") from exc
 
 
 def _timed_frames(src: Path) -> Iterator[tuple[float, np.ndarray]]:
     """Decoded camera frames (RGB) with their presentation times in seconds."""
-    import av
-
-    container = _open(src)
     try:
-        stream = container.streams.video[0]
-        stream.thread_type = "AUTO"
-        try:
-            for frame in container.decode(stream):
-                if frame.time is None:
-                    continue
-                yield float(frame.time), frame.to_ndarray(format="rgb24")
-        except av.error.FFmpegError as exc:
-            raise InputError(f"the take's picture is damaged ({exc}); record the take again") from exc
-    finally:
-        container.close()
+        yield from read_timed_frames(src)
+    except InputError as exc:
+        raise InputError(f"the take's picture is damaged ({exc}); record the take again") from exc
 
 
 def constant_rate(
@@ -176,12 +153,11 @@ def convert_take(src: str | Path, dst: str | Path, fps: float = FPS) -> SavedTak
     n = round((span[1] - origin) * fps) + 1
     if n < MIN_SECONDS * fps:
         raise InputError(f"the take is only {n / fps:.2f} s long; record it again")
-    probe = _timed_frames(src)
-    first = next(probe, None)
-    probe.close()
+    timed = _timed_frames(src)  # decoded once: the first frame gives the size, then all are written
+    first = next(timed, None)
     if first is None:
         raise InputError("the take holds no decodable picture; record it again")
     height, width = first[1].shape[:2]
-    frames = exactly(constant_rate(_timed_frames(src), fps, origin), n)
+    frames = exactly(constant_rate(itertools.chain([first], timed), fps, origin), n)
     count = write_video(dst, frames, fps, fit_length(audio, audio_start - origin, n / fps))
     return SavedTake(dst, count, fps, width - width % 2, height - height % 2, 20 * float(np.log10(peak)))

@@ -11,6 +11,7 @@ import os
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -105,9 +106,27 @@ def read_frames(path: str | os.PathLike, *, strict: bool = False) -> Iterator[np
     such a glitch and decodes to 75 clean-looking frames). ``strict=True`` makes any detected
     damage an error (FFmpeg ``err_detect=explode``), e.g. to vet new recordings.
     """
+    p = _checked_path(path)
+    n = 0
+    for frame in _decoded(p, strict):
+        n += 1
+        yield frame.to_ndarray(format="rgb24")
+    if n == 0:
+        raise InputError(f"{p}: the video stream holds no decodable frame; the file is damaged")
+
+
+def read_timed_frames(path: str | os.PathLike) -> Iterator[tuple[float, np.ndarray]]:
+    """Like :func:`read_frames`, each frame with its presentation time in seconds (frames without a
+    timestamp are skipped; no frame at all is not an error): for variable-rate recordings."""
+    for frame in _decoded(_checked_path(path), False):
+        if frame.time is not None:
+            yield float(frame.time), frame.to_ndarray(format="rgb24")
+
+
+def _decoded(p: Path, strict: bool) -> Iterator[Any]:
+    """PyAV's decoded frames of the first video stream of ``p`` (threaded; closed at the end)."""
     import av
 
-    p = _checked_path(path)
     container = _open(p)
     try:
         stream = container.streams.video[0]
@@ -118,12 +137,10 @@ def read_frames(path: str | os.PathLike, *, strict: bool = False) -> Iterator[np
         try:
             for frame in container.decode(stream):
                 n += 1
-                yield frame.to_ndarray(format="rgb24")
+                yield frame
         except av.error.FFmpegError as exc:
             raise InputError(
                 f"{p}: the video stream is corrupt after frame {n} ({exc}); re-encode or re-record it"
             ) from exc
-        if n == 0:
-            raise InputError(f"{p}: the video stream holds no decodable frame; the file is damaged")
     finally:
         container.close()
