@@ -168,6 +168,17 @@ def cmd_info(args: argparse.Namespace) -> int:
     return 0
 
 
+def _progress_to(bar) -> Callable[[int, int], None]:
+    """A ``progress(done, total)`` callback that drives the tqdm ``bar``."""
+
+    def update(done: int, total: int) -> None:
+        bar.total = total
+        bar.n = done
+        bar.refresh()
+
+    return update
+
+
 def cmd_say(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
@@ -178,8 +189,7 @@ def cmd_say(args: argparse.Namespace) -> int:
     from talkinghead.export.timeline import TimelineBuilder
     from talkinghead.export.video import VideoWriter
     from talkinghead.files import check_output_path, write_text_atomic
-    from talkinghead.markup import parse
-    from talkinghead.synthesis.pipeline import Synthesizer, script_word_expressions
+    from talkinghead.synthesis.pipeline import Synthesizer
 
     if args.speaker is not None and args.rebuild_default:
         raise InputError("--rebuild-default rebuilds the built-in default speaker; leave out --speaker")
@@ -208,14 +218,14 @@ def cmd_say(args: argparse.Namespace) -> int:
         if args.transcript:
             raise InputError("--transcript goes with --audio")
         text = _read_text_arg(args.text, args.text_file)
-        plans = synth.stream_text(text, voice=args.voice, fps=args.fps)
     fps = float(args.fps or speaker.fps)
     timeline = TimelineBuilder(speaker, fps) if args.timeline else None
     cues: list = []
     duration = 0.0
     segments: list[float] = []
-    spoken = len(script_word_expressions(parse(text))) if text is not None else 0
-    words = tqdm(total=spoken, desc="say", unit="word", disable=text is None, leave=False)
+    words = tqdm(desc="say", unit="word", disable=text is None, leave=False)
+    if text is not None:  # spoken (and its words checked) part by part inside the writer
+        plans = synth.stream_text(text, voice=args.voice, fps=args.fps, progress=_progress_to(words))
     with words, VideoWriter(args.output, fps) as video:
         for plan in plans:
             video.add_audio(plan.audio)
@@ -228,7 +238,6 @@ def cmd_say(args: argparse.Namespace) -> int:
             ]
             duration += plan.frame_count / fps
             segments += plan.selection.segment_lengths.tolist()
-            words.update(len(plan.timing.words))
     if timeline is not None:
         write_text_atomic(args.timeline, json.dumps(timeline.report(), indent=1) + "\n")
     if args.cues:

@@ -13,7 +13,7 @@ Tags without an effect yet (head motion, smile patterns) are accepted and logged
 from __future__ import annotations
 
 import logging
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -76,25 +76,21 @@ class Synthesizer:
 
     # -- planning -------------------------------------------------------------------------------
 
-    def plan_text(self, source: str, voice: str = "joe", fps: float | None = None) -> Plan:
-        """Speak ``source`` (text with tags) with the TTS and select its mouths, in one piece."""
-        from talkinghead.speech.tts import speak_script
-
-        script = parse(source)
-        _log_inert_tags(script)
-        speech = speak_script(script, voice)
-        expression_words = word_expressions(script, speech.timing.words)
-        return self._plan(speech.audio, speech.timing, fps, expression_words)
-
     def stream_text(
-        self, source: str, voice: str = "joe", fps: float | None = None, *, words: int = STREAM_WORDS
+        self,
+        source: str,
+        voice: str = "joe",
+        fps: float | None = None,
+        *,
+        words: int = STREAM_WORDS,
+        progress: Callable[[int, int], None] | None = None,
     ) -> Iterator[Plan]:
         """Speak ``source`` in parts of whole sentences of about ``words`` words, yielding each part's
         plan as soon as it is spoken and selected (for long texts: bounded memory, early frames).
 
         Every word is checked before the first part is spoken. Each part's audio is padded with
         silence to a whole number of frames, so parts played one after another keep audio and
-        video in sync; each plan's ``timing.words`` are the words it speaks (for progress)."""
+        video in sync. ``progress(done, total)`` is called with the spoken words before each part."""
         from talkinghead.speech.tts import check_script, get_engine, speech_parts
 
         script = parse(source)
@@ -105,14 +101,18 @@ class Synthesizer:
         if len(labels) != len(spoken):
             _warn_expressions(len(labels), len(spoken), script)
             labels = None
+        rate = float(fps or self.speaker.fps)
         done = 0
         for speech in speech_parts(script, engine, words):
+            if progress is not None:
+                progress(done, len(spoken))
             n = len(speech.timing.words)
             part_labels = None if labels is None else labels[done : done + n]
             done += n
-            rate = float(fps or self.speaker.fps)
             audio, timing = _pad_to_frames(speech.audio, speech.timing, rate)
             yield self._plan(audio, timing, rate, part_labels)
+        if progress is not None:
+            progress(done, len(spoken))
 
     def plan_audio(self, audio: Audio, transcript: str | None, fps: float | None = None) -> Plan:
         """Drive the head with recorded speech: align ``transcript`` (or recognise phones)."""
