@@ -35,12 +35,8 @@ def mid_frames(speaker, labels: tuple[str, ...]) -> list[int]:
     rows = []
     for utt in speaker.utterances:
         idx = np.flatnonzero(f.utterance == utt)
-        for seg in speaker.timing(utt).phones:
-            if seg.label in labels:
-                k = int(np.floor((seg.start + seg.end) / 2 * speaker.fps))
-                if 0 <= k < len(idx) and f.valid[idx[k]]:
-                    rows.append(int(idx[k]))
-    return rows
+        rows += [int(idx[k]) for k in speaker.timing(utt).middle_frames(labels, speaker.fps, len(idx))]
+    return [r for r in rows if f.valid[r]]
 
 
 def closure_figures(path: Path, closed_fraction: float, mouth_width: float) -> dict:

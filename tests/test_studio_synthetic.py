@@ -175,9 +175,7 @@ def test_take_files_and_truth(take):
 
 
 def _middles(truth, labels):
-    from talkinghead.studio.recovery import middle_frames
-
-    return middle_frames(truth.timing, labels, truth.fps, len(truth))
+    return truth.timing.middle_frames(labels, truth.fps, len(truth))
 
 
 def test_mouth_follows_the_phones_in_truth_and_in_the_rendered_video(take):

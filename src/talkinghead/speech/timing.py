@@ -7,6 +7,7 @@ from forced alignment of recorded speech.
 from __future__ import annotations
 
 import math
+from collections.abc import Collection
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -52,6 +53,14 @@ class Timing:
 
         ``n`` frames (default :meth:`frame_count`); frames past the timing are silence."""
         return _labels_at(self.phones, self._centres(fps, n), SILENCE)
+
+    def middle_frames(self, labels: Collection[str], fps: float, n: int | None = None) -> np.ndarray:
+        """Index of the frame holding the temporal middle of every phone whose label is in ``labels``
+        (those of ``n`` frames, default :meth:`frame_count`), e.g. to look at every p/b/m closure."""
+        count = self.frame_count(fps) if n is None else n
+        mids = [0.5 * (p.start + p.end) for p in self.phones if p.label in labels]
+        idx = np.floor(np.asarray(mids, np.float64) * fps).astype(np.int64)
+        return idx[(idx >= 0) & (idx < count)]
 
     def words_at_frames(self, fps: float, n: int | None = None) -> list[str]:
         """The word at the centre of every video frame (``""`` in pauses)."""

@@ -76,18 +76,13 @@ def draw_inner_mouth(
     tongue = np.zeros((rh, rw), np.uint8)
     body = mouth.tongue - offset
     tip = mouth.tip - offset
-    cv2.ellipse(
-        tongue,
-        (round(body[0] * 8), round(body[1] * 8)),
-        (round(0.34 * width * 8), round(0.13 * width * 8)),
-        0, 0, 360, 255, -1, cv2.LINE_AA, SHIFT,
-    )  # fmt: skip
-    cv2.ellipse(
-        tongue,
-        (round(tip[0] * 8), round(tip[1] * 8)),
-        (round(0.17 * width * 8), round(0.08 * width * 8)),
-        0, 0, 360, 255, -1, cv2.LINE_AA, SHIFT,
-    )  # fmt: skip
+    for centre, (rx, ry) in ((body, (0.34, 0.13)), (tip, (0.17, 0.08))):  # the tongue's body and tip
+        cv2.ellipse(
+            tongue,
+            (round(centre[0] * 8), round(centre[1] * 8)),
+            (round(rx * width * 8), round(ry * width * 8)),
+            0, 0, 360, 255, -1, cv2.LINE_AA, SHIFT,
+        )  # fmt: skip
     t = (tongue.astype(np.float32) / 255.0)[..., None]
     canvas = canvas * (1 - t) + TONGUE_RGB * t
     tooth_h = 0.16 * width

@@ -134,13 +134,6 @@ def smile_recall(speaker: Speaker, truths: Mapping[str, Truth]) -> tuple[float, 
     return (hit / tot if tot else float("nan"), neutral_hit / neutral_tot if neutral_tot else float("nan"))
 
 
-def middle_frames(timing: Timing, labels: tuple[str, ...], fps: float, n: int) -> np.ndarray:
-    """Frame index holding the middle of every phone of ``timing`` whose label is in ``labels``."""
-    mids = [0.5 * (p.start + p.end) for p in timing.phones if p.label in labels]
-    idx = np.floor(np.asarray(mids) * fps).astype(int)
-    return idx[(idx >= 0) & (idx < n)]
-
-
 def closures(speaker: Speaker, truths: Mapping[str, Truth]) -> tuple[np.ndarray, np.ndarray]:
     """(inner height at every p/b/m middle, inner height at every open-vowel middle), view pixels
     of the database; middles from the exact TTS timing."""
@@ -152,7 +145,7 @@ def closures(speaker: Speaker, truths: Mapping[str, Truth]) -> tuple[np.ndarray,
         h = f.inner_height[rows[:n]]
         ok = f.valid[rows[:n]]
         for labels, out in ((BILABIALS, closed), (OPEN_VOWELS, opened)):
-            i = middle_frames(t.timing, labels, t.fps, n)
+            i = t.timing.middle_frames(labels, t.fps, n)
             out.append(h[i[ok[i]]])
     return np.concatenate(closed), np.concatenate(opened)
 
@@ -220,7 +213,7 @@ def measure_lipsync(video: str, text: str, frame_phones: list[str] | None = None
         idx = run_middles(list(frame_phones), BILABIALS)
         idx = idx[idx < n]
     else:
-        idx = middle_frames(align_file(video, text), BILABIALS, fps, n)
+        idx = align_file(video, text).middle_frames(BILABIALS, fps, n)
     bil = gap[idx]
     return LipSync(
         gap=gap,
