@@ -31,7 +31,7 @@ import numpy as np
 
 from talkinghead import __version__
 from talkinghead.database.recordings import Recording, discover
-from talkinghead.database.store import Speaker, open_speaker
+from talkinghead.database.store import Speaker, cache_path, open_speaker
 from talkinghead.errors import InputError
 from talkinghead.evaluate.compare import check_left_out, real_trajectory
 from talkinghead.evaluate.objective import Trajectories
@@ -66,9 +66,8 @@ def speaker_identity(speaker: Speaker) -> str:
 
 
 def _cache_file(folder: Path, rec: Recording, identity: str) -> Path:
-    key = hashlib.sha256(f"{CACHE_VERSION}|{__version__}|{identity}|{rec.key()}".encode()).hexdigest()[:20]
-    stem = "".join(c if c.isalnum() or c in "-_." else "_" for c in rec.id)[:40] or "recording"
-    return folder / f"{stem}-{key}.npz"
+    settings = {"left_out": CACHE_VERSION, "version": __version__, "speaker": identity, "key": rec.key()}
+    return cache_path(folder, rec.video, settings)
 
 
 def _save(path: Path, item: LeftOut) -> None:
