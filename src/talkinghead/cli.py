@@ -200,12 +200,13 @@ def cmd_say(args: argparse.Namespace) -> int:
     if args.cues and not args.cues.endswith((".json", ".tsv")):
         raise InputError(f"{args.cues}: --cues takes a .json or .tsv file name")
     if args.speaker is None:  # the built-in synthetic speaker, built once and cached
-        from talkinghead.studio.default import default_speaker
+        from talkinghead.studio.default import open_default_speaker
 
-        args.speaker = default_speaker(
+        speaker = open_default_speaker(
             rebuild=args.rebuild_default, notify=lambda line: print(line, file=sys.stderr)
         )
-    speaker = open_speaker(args.speaker)
+    else:
+        speaker = open_speaker(args.speaker)
     synth = Synthesizer(speaker, _weights_arg(args.weights), junctions=args.junctions)
     if args.audio:
         from talkinghead.speech.audio import load_audio

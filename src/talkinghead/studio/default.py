@@ -28,8 +28,12 @@ import shutil
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from talkinghead.errors import InputError
+
+if TYPE_CHECKING:
+    from talkinghead.database.store import Speaker
 
 DEFAULT_VERSION = "1"
 """Bump to force every cached default speaker to be rebuilt."""
@@ -140,18 +144,26 @@ def _locked(path: Path) -> Iterator[None]:
             fcntl.flock(fh, fcntl.LOCK_UN)
 
 
-def _usable(speaker: Path) -> bool:
-    """A committed database that opens."""
+def _usable(speaker: Path) -> Speaker | None:
+    """The committed database at ``speaker``, opened, or None when there is none that opens."""
     if not (speaker / "speaker.json").is_file():
-        return False
+        return None
     from talkinghead.database.store import open_speaker
     from talkinghead.errors import TalkingHeadError
 
     try:
-        open_speaker(speaker)
+        return open_speaker(speaker)
     except TalkingHeadError:
-        return False
-    return True
+        return None
+
+
+def open_default_speaker(**kwargs: Any) -> Speaker:
+    """The default speaker, opened (built first if it is not cached; see :func:`default_speaker` for
+    the arguments). The database a cache check opened is the one returned: it is read once."""
+    from talkinghead.database.store import open_speaker
+
+    path, opened = _default_speaker(**kwargs)
+    return opened if opened is not None else open_speaker(path)
 
 
 def default_speaker(
@@ -166,6 +178,21 @@ def default_speaker(
     """The default speaker database folder, rendered and built first if it is not cached.
 
     ``rebuild`` discards the cached one. ``notify`` receives one line before a (long) build."""
+    return _default_speaker(
+        cache, rebuild=rebuild, session=session, progress=progress, workers=workers, notify=notify
+    )[0]
+
+
+def _default_speaker(
+    cache: str | os.PathLike | None = None,
+    *,
+    rebuild: bool = False,
+    session: DefaultSession | None = None,
+    progress: bool = True,
+    workers: int = 2,
+    notify: Callable[[str], None] | None = None,
+) -> tuple[Path, Speaker | None]:
+    """:func:`default_speaker`'s folder, and the database if checking the cache opened it."""
     session = session or DefaultSession.from_env()
     root = cache_root(cache) / FOLDER
     try:
@@ -186,8 +213,9 @@ def default_speaker(
     with _locked(root / ".lock"):
         if rebuild and final.exists():
             shutil.rmtree(final)
-        if _usable(speaker):
-            return speaker
+        opened = _usable(speaker)
+        if opened:
+            return speaker, opened
         if notify is not None:
             notify(f"building the default speaker once (cached in {final}); this takes a few minutes")
         final.mkdir(parents=True, exist_ok=True)
@@ -200,7 +228,7 @@ def default_speaker(
         for old in root.iterdir():
             if old.is_dir() and old.name != key:
                 shutil.rmtree(old, ignore_errors=True)
-    return speaker
+    return speaker, None
 
 
 def _session(final: Path, session: DefaultSession, progress: bool) -> Path:
