@@ -223,7 +223,7 @@ def cmd_say(args: argparse.Namespace) -> int:
     timeline = TimelineBuilder(speaker, fps) if args.timeline else None
     cues: list = []
     duration = 0.0
-    segments: list[float] = []
+    segments = 0
     words = tqdm(desc="say", unit="word", disable=text is None, leave=False)
     if text is not None:  # spoken (and its words checked) part by part inside the writer
         plans = synth.stream_text(text, voice=args.voice, fps=args.fps, progress=_progress_to(words))
@@ -238,7 +238,7 @@ def cmd_say(args: argparse.Namespace) -> int:
                 replace(c, start=c.start + duration, end=c.end + duration) for c in mouth_cues(plan.timing)
             ]
             duration += plan.frame_count / fps
-            segments += plan.selection.segment_lengths.tolist()
+            segments += len(plan.selection.segments)
     if timeline is not None:
         write_text_atomic(args.timeline, json.dumps(timeline.report(), indent=1) + "\n")
     if args.cues:
@@ -250,7 +250,7 @@ def cmd_say(args: argparse.Namespace) -> int:
         write_text_atomic(args.cues, text_out)
     print(
         f"{args.output}: {video.frames} frames at {fps:g} fps, {duration:.2f} s, "
-        f"mean segment {sum(segments) / max(len(segments), 1):.1f} frames",
+        f"mean segment {video.frames / max(segments, 1):.1f} frames",
         file=sys.stderr,
     )
     return 0
