@@ -261,17 +261,10 @@ def normalize_recording(
 
 def fit_recording(path: Path, aam_path: Path) -> np.ndarray:
     """AAM lip landmarks (N, 20, 2) of every valid frame of a cached utterance (runs in a worker)."""
-    from talkinghead.vision.aam import AAM, fit_many, settle_inner_lips
+    from talkinghead.vision.aam import AAM, fit_lips
 
     result = store.read_utterance(path)
-    model = AAM.load(aam_path)
-    out = np.full((len(result), 20, 2), np.nan, np.float32)
-    ok = result.valid & np.isfinite(result.landmarks).all(axis=(1, 2))
-    if ok.any():
-        fit = fit_many(model, result.mouths[ok], result.landmarks[ok])
-        # closures read 0 whatever the AAM's training set: MediaPipe's lips decide contact
-        out[ok] = settle_inner_lips(result.mouths[ok], fit.landmarks, result.landmarks[ok])
-    return out
+    return fit_lips(AAM.load(aam_path), result.mouths, result.landmarks, result.valid)
 
 
 # -- the pool -------------------------------------------------------------------------------------
@@ -706,7 +699,7 @@ class Analysed:
 
 def analyse_recording(rec: Recording, speaker: store.Speaker) -> Analysed:
     """Run ``rec`` through the same analysis as the build, with ``speaker``'s mask, AAM and PCA."""
-    from talkinghead.vision.aam import AAM, fit_many, settle_inner_lips
+    from talkinghead.vision.aam import AAM, fit_lips
     from talkinghead.vision.features import lip_geometry
 
     t = track_recording(rec)
@@ -718,12 +711,8 @@ def analyse_recording(rec: Recording, speaker: store.Speaker) -> Analysed:
     settings = BuildSettings(mouth_size=(w, h), mouth_width=speaker.view_mouth_width)
     res = normalize_recording(rec, t, speaker.mask(), settings)
     model = AAM.load(speaker.path / store.MODELS / "aam.npz")
-    lips = np.full(res.landmarks.shape, np.nan, np.float32)
-    ok = res.valid & np.isfinite(res.landmarks).all(axis=(1, 2))
-    if ok.any():
-        fitted = fit_many(model, res.mouths[ok], res.landmarks[ok]).landmarks
-        lips[ok] = settle_inner_lips(res.mouths[ok], fitted, res.landmarks[ok])
-    valid = ok & np.isfinite(lips).all(axis=(1, 2))
+    lips = fit_lips(model, res.mouths, res.landmarks, res.valid)
+    valid = np.isfinite(lips).all(axis=(1, 2))
     lm = np.nan_to_num(lips)
     geometry = lip_geometry(lm, lip_layout())
     pca = speaker.pca().transform(res.mouths, res.alpha)

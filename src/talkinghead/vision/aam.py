@@ -635,6 +635,19 @@ def fit_many(
     return AAMFit(*(np.concatenate([getattr(p, f.name) for p in parts]) for f in dataclasses.fields(AAMFit)))
 
 
+def fit_lips(model: AAM, images: np.ndarray, mediapipe: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """The analysis' lip landmarks (N, 20, 2) float32 of a recording's normalized mouths: the AAM
+    search from MediaPipe's lips (:func:`fit_many`) on every ``valid`` frame with finite MediaPipe
+    landmarks, then the closure step (:func:`settle_inner_lips`, MediaPipe deciding contact, so
+    closures read 0 whatever the AAM's training set); NaN on the other frames."""
+    out = np.full((len(images), N_POINTS, 2), np.nan, np.float32)
+    ok = np.asarray(valid, bool) & np.isfinite(mediapipe).all(axis=(1, 2))
+    if ok.any():
+        fitted = fit_many(model, images[ok], mediapipe[ok]).landmarks
+        out[ok] = settle_inner_lips(images[ok], fitted, mediapipe[ok])
+    return out
+
+
 def fit(
     model: AAM, image: np.ndarray, init_shape: np.ndarray, *, max_iter: int = 20, tol: float = 0.01
 ) -> AAMFit:
