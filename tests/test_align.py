@@ -8,7 +8,10 @@ import pytest
 from talkinghead.errors import InputError
 from talkinghead.speech.align import Aligner, AlignSettings, align_audio, align_file, recognize_phones
 from talkinghead.speech.audio import Audio, load_audio
+from talkinghead.speech.edges import burst_time, refine_edges
+from talkinghead.speech.lexicon import Lexicon
 from talkinghead.speech.phones import PHONE_VISEME
+from talkinghead.speech.timing import Segment, Timing
 
 GRID_UNIT = 1 / 25000
 
@@ -105,3 +108,47 @@ def test_alignment_does_not_depend_on_what_was_aligned_before(grid_dev):
     used = Aligner()
     used.align(a, "bin blue at z four now")
     assert used.align(b, text_b) == fresh
+
+
+def test_british_letter_name_zed_is_aligned_as_spoken(grid_dev):
+    # GRID s1 is British: the letter "z" is "zed"; the dictionary's "zee" alone gave it two phones of three
+    timing = align_file(grid_dev / "bbaz4n.mpg", "bin blue at z four now")
+    z = next(w for w in timing.words if w.label == "z")
+    inside = [p.label for p in timing.phones if p.start >= z.start - 1e-6 and p.end <= z.end + 1e-6]
+    assert inside == ["z", "eh", "d"]
+    assert Lexicon.default().pronounce("z").phones == ("Z", "IY")  # text to speech keeps the first
+
+
+def _burst_audio(burst_at: float, rate: int = 16000) -> Audio:
+    """0.6 s of faint noise with loud noise from ``burst_at`` on (a release burst and what follows)."""
+    rng = np.random.default_rng(0)
+    x = 1e-4 * rng.standard_normal(round(0.6 * rate))
+    x[round(burst_at * rate) :] += 0.3 * rng.standard_normal(len(x) - round(burst_at * rate))
+    return Audio(x.astype(np.float32), rate)
+
+
+@pytest.mark.parametrize(("stop_start", "expected"), [(0.30, 0.22), (0.10, 0.20)])
+def test_phrase_initial_stop_keeps_its_closure_before_the_burst(stop_start, expected):
+    # too short (the pause absorbed the silent closure) or too long: 80 ms of closure before the burst.
+    # Activity frames are stamped at their 25 ms window's start, like the aligner's: the window from
+    # 0.28 s already hears the burst at 0.30 s; inside a stop starting at 0.30 s, the burst is its start.
+    audio = _burst_audio(0.30)
+    timing = Timing(
+        0.6,
+        (Segment("pa", stop_start, 0.5),),
+        (Segment("sil", 0.0, stop_start), Segment("p", stop_start, 0.36), Segment("aa", 0.36, 0.5),
+         Segment("sil", 0.5, 0.6)),
+    )  # fmt: skip
+    out = refine_edges(timing, audio)
+    p = next(s for s in out.phones if s.label == "p")
+    assert p.start == pytest.approx(expected) and p.end == pytest.approx(0.36)
+    assert out.words[0].start == pytest.approx(expected)
+    assert out.phones[0] == Segment("sil", 0.0, p.start)
+
+
+def test_burst_time_is_the_start_of_the_activity_that_ends_the_stop():
+    active = np.zeros(60, bool)
+    active[30:] = True
+    assert burst_time(active, Segment("b", 0.2, 0.4)) == pytest.approx(0.30)
+    assert burst_time(active, Segment("b", 0.32, 0.4)) == pytest.approx(0.32)  # active throughout
+    assert burst_time(np.zeros(60, bool), Segment("b", 0.2, 0.4)) == pytest.approx(0.4)  # no burst heard

@@ -86,6 +86,8 @@ class Aligner:
             # bestpath=False: pocketsphinx' alignment test needs it for long utterances.
             self._align_decoder = Decoder(lm=None, bestpath=False, loglevel="FATAL")
             self._cmn_init = self._align_decoder.get_cmn()
+            for name, phones in self.lexicon.alternates():  # the aligner picks the variant spoken
+                self._align_decoder.add_word(name, phones, True)
         return self._align_decoder
 
     def _recogniser(self):

@@ -6,17 +6,25 @@ onset) and just after its last (releases, decays) in the silence, and it lets a 
 stop's closure, which sounds exactly like silence, absorb the pause before it. Both matter to a
 talking head, whose lips part at the smack and stay closed until the burst. Two general rules:
 
-1. A stop (p b t d k g) right after silence keeps at most ``max_stop_closure`` seconds: the rest
-   of its "closure" is indistinguishable from the pause and is given back to it.
+1. A stop (p b t d k g) right after silence is anchored at its **burst**: the first 10 ms frame of
+   the contiguous acoustic activity that ends it (release burst, aspiration, the voicing of the
+   next sound's onset). It gets ``max_stop_closure`` seconds of closure before the burst, taken
+   from the pause when the aligner gave it less (a post-pausal closure is silent, so the aligner
+   cannot see where it begins) and given back to the pause when it gave it more. Measuring the
+   closure back from the segment's end instead (the vowel onset) leaves the aspiration of a /p/ —
+   lips already apart — in the middle of a short segment: on GRID s1 (lip closure at the middle
+   frame of p/b/m, ``benchmarks/build_grid.py``) train 91.8 % → 95.9 %, phrase-initial 85.2 % → 96.1 %.
 2. A word edge next to silence moves into the silence over contiguous acoustic activity: frames
    where any of three bands (80–1000, 1000–4000, 4000–8000 Hz) is ``margin_db`` above that band's
    background level (its 20th percentile over the recording), within ``reach`` seconds, bridging
-   gaps of up to ``max_gap`` seconds.
+   gaps of up to ``max_gap`` seconds. Not for a phrase-initial stop: noise before its closure
+   (breath, a smack as the lips part for it) is not the stop, whose lips are closed.
 
 Measured against the GRID s1 corpus' own word alignments (which put phrase onsets at the first
-articulation noise), with the aligner's CMN priming: on the 32 dev clips the mean word boundary
-error is 24.7 ms and the 95th percentile 60 ms with these rules (without them, before priming
-existed, 28.9 / 98.5 ms); on 30 train clips, not used to choose the settings, 29.9 / 70 ms.
+articulation noise), with the aligner's CMN priming (``benchmarks/align_grid.py``): on the 32 dev
+clips the mean word boundary error is 22.4 ms and the 95th percentile 60 ms; on the 300 train clips
+24.4 / 60 ms (before rule 1 was measured from the burst and the letter z had its British variant,
+:data:`~talkinghead.speech.lexicon.EXTRA_VARIANTS`: 22.2 / 60 and 25.5 / 70 ms).
 """
 
 from __future__ import annotations
@@ -99,33 +107,44 @@ def _reach_forward(active: np.ndarray, t: float, limit: float, max_gap: int) -> 
     return best
 
 
+def burst_time(active: np.ndarray, stop: Segment) -> float:
+    """Start of the contiguous run of active 10 ms frames that ends the ``stop`` segment (its release
+    burst and what follows it, within the segment); the segment's end when its last frame is silent."""
+    first = max(0, round(stop.start / HOP))
+    k = min(round(stop.end / HOP), len(active)) - 1
+    while k >= first and active[k]:
+        k -= 1
+    return max(stop.start, min(stop.end, (k + 1) * HOP))
+
+
 def refine_edges(timing: Timing, audio: Audio, settings: EdgeSettings | None = None) -> Timing:
     """The timing with word edges next to silence refined by the two rules of this module."""
     s = settings or EdgeSettings()
     phones = list(timing.phones)
     moves: dict[float, float] = {}  # old edge time -> new edge time
-    # rule 1: phrase-initial stop closures (also at the very start, where the pause is implicit)
+    active = activity(audio, s)
+    # rule 1: phrase-initial stops from their burst (also at the very start, where the pause is implicit)
     if phones and phones[0].label in STOPS:
         phones.insert(0, Segment(SILENCE, phones[0].start, phones[0].start))
+    anchored: set[int] = set()
     for i in range(1, len(phones)):
         prev, ph = phones[i - 1], phones[i]
-        if prev.label == SILENCE and ph.label in STOPS and ph.duration > s.max_stop_closure:
-            new_start = round(ph.end - s.max_stop_closure, 3)
+        if prev.label == SILENCE and ph.label in STOPS:
+            new_start = round(max(prev.start, burst_time(active, ph) - s.max_stop_closure), 3)
             moves[ph.start] = new_start
             phones[i - 1] = Segment(SILENCE, prev.start, new_start)
             phones[i] = Segment(ph.label, new_start, ph.end)
+            anchored.add(i)
     # rule 2: edges over acoustic activity
-    active = activity(audio, s)
     gap = round(s.max_gap / HOP)
     for i, ph in enumerate(phones):
         if ph.label == SILENCE:
             continue
-        if i > 0 and phones[i - 1].label == SILENCE:
+        if i > 0 and phones[i - 1].label == SILENCE and i not in anchored:
             sil = phones[i - 1]
             new = _reach_back(active, ph.start, max(sil.start, ph.start - s.reach), gap)
             if new < ph.start:
-                old = next((k for k, v in moves.items() if v == ph.start), ph.start)
-                moves[old] = round(new, 3)
+                moves[ph.start] = round(new, 3)
                 phones[i - 1] = Segment(SILENCE, sil.start, round(new, 3))
                 phones[i] = Segment(ph.label, round(new, 3), ph.end)
         if i + 1 < len(phones) and phones[i + 1].label == SILENCE:

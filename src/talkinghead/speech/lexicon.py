@@ -42,6 +42,15 @@ def cmudict_path() -> Path:
     return Path(get_model_path()) / "en-us" / "cmudict-en-us.dict"
 
 
+EXTRA_VARIANTS: dict[str, tuple[tuple[str, ...], ...]] = {
+    "z": (("Z", "EH", "D"),),
+}
+"""Pronunciations the (American) CMU dictionary lacks, added as alternates after its own: the letter
+z is "zed" in British and Commonwealth English. The aligner is offered every variant and takes the
+one the speaker said (a GRID speaker saying "zed" was aligned as "z iy", two phones for three); text
+to speech keeps the first, the dictionary's."""
+
+
 @dataclass(frozen=True)
 class Pronunciation:
     word: str
@@ -69,6 +78,9 @@ class Lexicon:
                 if word.endswith(")") and "(" in word:
                     word = word[: word.index("(")]
                 entries.setdefault(word, []).append(tuple(parts[1:]))
+        for word, extra in EXTRA_VARIANTS.items():
+            known = entries.setdefault(word, [])
+            known += [v for v in extra if v not in known]
         return Lexicon(entries)
 
     def __contains__(self, word: str) -> bool:
@@ -81,6 +93,17 @@ class Lexicon:
     def variants(self, word: str) -> list[tuple[str, ...]]:
         """All dictionary pronunciations of ``word`` (empty if it is not in the dictionary)."""
         return list(self._entries.get(word, []))
+
+    def alternates(self) -> list[tuple[str, str]]:
+        """The :data:`EXTRA_VARIANTS` of this lexicon as pocketsphinx dictionary entries
+        (``("z(2)", "Z EH D")``): numbered after the word's other variants."""
+        out = []
+        for word, extra in EXTRA_VARIANTS.items():
+            variants = self._entries.get(word, [])
+            for v in extra:
+                if v in variants:
+                    out.append((f"{word}({variants.index(v) + 1})", " ".join(v)))
+        return out
 
     def pronounce(self, word: str) -> Pronunciation:
         """The first dictionary pronunciation, else one from G2P; raises for unpronounceable tokens."""
