@@ -20,7 +20,7 @@ from talkinghead.synthesis.costs import (
     target_costs,
     visual_costs,
 )
-from talkinghead.synthesis.mouth import SelectionIndex, select_for_timing, select_mouths
+from talkinghead.synthesis.mouth import FeatureTarget, SelectionIndex, select_for_timing, select_mouths
 from talkinghead.synthesis.viterbi import viterbi
 from talkinghead.vision.features import visual_cost
 
@@ -267,3 +267,22 @@ def test_real_dev_database_selects_its_own_frames() -> None:
     own = np.mean(speaker.frames.utterance[sel.rows] == utt)
     assert own >= 0.8, f"only {own:.0%} of the frames come from the utterance itself"
     assert sel.mean_segment_length > 5
+
+
+def test_feature_target_steers_the_selection_towards_wanted_features() -> None:
+    # two recordings of the same phones; their lip height differs: the target picks the matching one
+    track = ["sil", "m", "aa", "aa", "p", "sil"]
+    index = make_index({"a": track, "b": track})
+    height = np.r_[np.zeros(6), np.full(6, 5.0)][:, None]  # per database row
+    plain = select_mouths(index, track)
+    for want, name in ((0.0, "a"), (5.0, "b")):
+        target = FeatureTarget(height, np.full((6, 1), want), weight=1.0)
+        sel = select_mouths(index, track, feature_target=target)
+        assert np.all(index.utterance[sel.rows] == index.utterance_names.index(name))
+        assert np.all(sel.target_cost >= 0.0)
+    zero = select_mouths(index, track, feature_target=FeatureTarget(height, np.zeros((6, 1)), 0.0))
+    assert zero.rows.tolist() == plain.rows.tolist()
+    with pytest.raises(InputError, match="database rows"):
+        select_mouths(index, track, feature_target=FeatureTarget(height[:5], np.zeros((6, 1)), 1.0))
+    with pytest.raises(InputError, match="finite"):
+        FeatureTarget(height, np.full((6, 1), np.nan), 1.0)

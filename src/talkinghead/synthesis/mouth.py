@@ -207,11 +207,51 @@ class Selection:
         return float(np.mean(self.segment_lengths))
 
 
+@dataclass(frozen=True, eq=False)
+class FeatureTarget:
+    """A target in feature space, added to the target cost (not in the thesis).
+
+    ``database`` ``(N, D)`` one feature vector per database row, ``target`` ``(T, D)`` the wanted
+    vector of every output frame, ``weight`` the factor of their mean absolute difference
+    ``w · (1/D) Σ_d |target_t^d − database_u^d|``, added to ``TC(t, u)`` (Eq. 2.1) before the
+    candidates are pruned. With the real trajectories of a recording as the target it gives the
+    oracle bound of an evaluation: how close any selection from the same viseme classes can come.
+    """
+
+    database: np.ndarray
+    target: np.ndarray
+    weight: float
+
+    def __post_init__(self) -> None:
+        db = np.asarray(self.database, dtype=np.float64)
+        tg = np.asarray(self.target, dtype=np.float64)
+        if db.ndim != 2 or tg.ndim != 2 or db.shape[1] != tg.shape[1]:
+            raise InputError(
+                f"FeatureTarget: database {db.shape} and target {tg.shape} must be (N, D) and (T, D)"
+            )
+        if not (np.isfinite(db).all() and np.isfinite(tg).all()):
+            raise InputError("FeatureTarget: features must be finite (fill invalid frames first)")
+        if not np.isfinite(self.weight) or self.weight < 0:
+            raise InputError(f"FeatureTarget: weight={self.weight!r}: give a number >= 0")
+        object.__setattr__(self, "database", db)
+        object.__setattr__(self, "target", tg)
+
+    def costs(self, frames: np.ndarray, rows: np.ndarray, chunk: int = 64) -> np.ndarray:
+        """``(len(frames), len(rows))`` extra target costs of those output frames × database rows."""
+        out = np.empty((len(frames), len(rows)))
+        db = self.database[rows]
+        for i in range(0, len(frames), chunk):  # bounded (chunk, C, D) temporaries
+            tg = self.target[frames[i : i + chunk]]
+            out[i : i + chunk] = np.abs(tg[:, None, :] - db[None, :, :]).mean(axis=2)
+        return self.weight * out
+
+
 def select_mouths(
     speaker_or_index: Speaker | SelectionIndex,
     phone_track: Sequence[str],
     weights: Weights | None = None,
     expression: Sequence[str] | None = None,
+    feature_target: FeatureTarget | None = None,
 ) -> Selection:
     """Select one database mouth per output frame for ``phone_track`` (one SAPI phone per frame).
 
@@ -238,6 +278,13 @@ def select_mouths(
     if t_count == 0:
         raise InputError("the phone track is empty: give at least one phone per output frame")
     expr_codes = _expression_codes(index, expression, t_count)
+    if feature_target is not None and (
+        len(feature_target.database) != len(index) or len(feature_target.target) != t_count
+    ):
+        raise InputError(
+            f"feature target: {len(feature_target.database)} database rows and {len(feature_target.target)} "
+            f"target frames, for {len(index)} rows and {t_count} frames"
+        )
     index = index.with_context(w.context_length(index.fps))
     tctx = context_indices(track, np.zeros(t_count, np.int8), index.n)
     v = w.context_weights(index.n)
@@ -258,6 +305,8 @@ def select_mouths(
             fallbacks.append((vis, used))
             used_viseme[at] = used
         tc = target_costs(tctx[at], index.context[pool], index.matrix, v)
+        if feature_target is not None:
+            tc += feature_target.costs(at, pool)
         if pool.size > k_best:
             part = np.argpartition(tc, k_best - 1, axis=1)[:, :k_best]
             part_cost = np.take_along_axis(tc, part, axis=1)
@@ -272,7 +321,9 @@ def select_mouths(
             cand_cost[i] = best_cost[j]
 
     if w.successors:
-        _add_successors(index, cand_rows, cand_cost, tctx, used_viseme, expr_codes, v, w.successors)
+        _add_successors(
+            index, cand_rows, cand_cost, tctx, used_viseme, expr_codes, v, w.successors, feature_target
+        )
 
     feats = [index.features[r] for r in cand_rows]
     utts = [index.utterance[r] for r in cand_rows]
@@ -386,6 +437,7 @@ def _add_successors(
     expr_codes: np.ndarray,
     v: np.ndarray,
     limit: int,
+    feature_target: FeatureTarget | None = None,
 ) -> None:
     """Extend each frame's candidates (in place) by the next recorded frames of the previous frame's
     candidates that are valid, of the frame's viseme (and expression), and not yet listed; at most
@@ -404,6 +456,8 @@ def _add_successors(
         if not succ.size:
             continue
         tc = pair_target_costs(tctx[t], index.context[succ], index.matrix, v)
+        if feature_target is not None:
+            tc = tc + feature_target.costs(np.array([t]), succ)[0]
         if succ.size > limit:
             best = np.argsort(tc, kind="stable")[:limit]
             succ, tc = succ[best], tc[best]

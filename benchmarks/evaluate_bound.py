@@ -1,0 +1,83 @@
+"""How close can any unit selection come? The oracle bound of the sec. 5.1 evaluation on GRID s1 dev.
+
+The thesis' selection draws the mouth of every output frame from the database frames of the frame's
+viseme (Table 2.1). This benchmark keeps that restriction and everything else of the selection
+(target cost, concatenation cost, Viterbi, the default weights) but adds to the target cost the
+distance to the *real* recording's lip heights (``synthesis.mouth.FeatureTarget``: outer and inner
+height in units of a tenth of the mouth width, times ``--weights``). An oracle sees the answer, so
+its scores bound what better costs could reach with this database and these phone labels: a target
+the oracle misses cannot be met by any selection from the same candidates.
+
+Prints one JSON object: the ``evaluate`` summary (closure match, closure offset, R_TP, F_TP, r_h,
+r_pca, Eq. 5.1–5.3, 2.16) of the plain unit selection and of the oracle at each weight.
+
+    .venv/bin/python benchmarks/evaluate_bound.py [--speaker /tmp/talkinghead-bench/grid_train]
+        [--cache DIR] [--weights 0.3 1.0 3.0]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from talkinghead.database.store import open_speaker
+from talkinghead.evaluate import objective
+from talkinghead.evaluate.compare import rows_trajectory
+from talkinghead.optimize.training import LeftOut, load_left_out
+from talkinghead.synthesis.mouth import FeatureTarget, SelectionIndex, select_mouths
+
+DEV = Path(__file__).resolve().parents[2] / "shared" / "data" / "grid_s1" / "dev"
+FIGURES = ("closure_match_rate", "closure_offset_mean", "r_tp", "f_tp", "r_h", "r_pca",
+           "closures_real", "closures_matched", "tp_real", "tp_matched")  # fmt: skip
+
+
+def filled(x: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """``x`` with its invalid frames interpolated from the valid ones."""
+    ok = valid & np.isfinite(x)
+    t = np.arange(len(x))
+    return np.interp(t, t[ok], x[ok])
+
+
+def summary(scores: list[objective.ObjectiveScores]) -> dict[str, float]:
+    agg = objective.aggregate(scores)
+    return {k: round(agg[k], 4) for k in FIGURES}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--speaker", default="/tmp/talkinghead-bench/grid_train")
+    ap.add_argument("--dev", default=str(DEV))
+    ap.add_argument("--cache", default="/tmp/talkinghead-bench/evaluate-cache")
+    ap.add_argument("--weights", type=float, nargs="+", default=[0.3, 1.0, 3.0])
+    args = ap.parse_args()
+    speaker = open_speaker(args.speaker)
+    items, skipped = load_left_out(speaker, [args.dev], cache=Path(args.cache), workers=2, what="dev")
+    index = SelectionIndex.from_speaker(speaker)
+    scale = 0.1 * speaker.view_mouth_width
+    f = speaker.frames
+    database = np.column_stack([f.outer_height, f.inner_height]) / scale
+    database = np.where(np.isfinite(database), database, 0.0)  # invalid rows are never candidates
+
+    def scores(item: LeftOut, weight: float | None) -> objective.ObjectiveScores:
+        target = None
+        if weight is not None:
+            r = item.real
+            assert r.valid is not None
+            wanted = np.column_stack([filled(r.outer_height, r.valid), filled(r.inner_height, r.valid)])
+            target = FeatureTarget(database, wanted / scale, weight)
+        rows = select_mouths(index, list(item.phones), feature_target=target).rows
+        traj = rows_trajectory(speaker, rows)
+        return objective.score_utterance(traj, item.real, item.phones, speaker.view_mouth_width, item.fps)
+
+    out: dict = {"benchmark": "evaluate_bound", "speaker": str(speaker.path), "recordings": len(items),
+                 "skipped": skipped, "unit_selection": summary([scores(it, None) for it in items])}  # fmt: skip
+    for weight in args.weights:
+        out[f"oracle_{weight:g}"] = summary([scores(it, weight) for it in items])
+    print(json.dumps(out))
+
+
+if __name__ == "__main__":
+    main()
