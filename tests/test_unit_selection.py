@@ -20,7 +20,14 @@ from talkinghead.synthesis.costs import (
     target_costs,
     visual_costs,
 )
-from talkinghead.synthesis.mouth import FeatureTarget, SelectionIndex, select_for_timing, select_mouths
+from talkinghead.synthesis.mouth import (
+    FeatureTarget,
+    SelectionIndex,
+    candidate_lists,
+    search,
+    select_for_timing,
+    select_mouths,
+)
 from talkinghead.synthesis.viterbi import viterbi
 from talkinghead.vision.features import visual_cost
 
@@ -286,3 +293,18 @@ def test_feature_target_steers_the_selection_towards_wanted_features() -> None:
         select_mouths(index, track, feature_target=FeatureTarget(height[:5], np.zeros((6, 1)), 1.0))
     with pytest.raises(InputError, match="finite"):
         FeatureTarget(height, np.full((6, 1), np.nan), 1.0)
+
+
+def test_candidate_lists_serve_any_path_cost_weights() -> None:
+    index, track = random_database(3)
+    cands = candidate_lists(index, track, Weights(candidates=12))
+    for w in (
+        Weights(candidates=12),
+        Weights(candidates=12, wtc=3.0, wccg=0.3),
+        Weights(candidates=12, wcc=0.0),
+    ):
+        once = select_mouths(index, track, w)
+        again = search(index, cands, w)
+        assert again.rows.tolist() == once.rows.tolist() and again.cost == pytest.approx(once.cost)
+    with pytest.raises(InputError, match="candidate_lists"):
+        search(index, cands, Weights(candidates=13))

@@ -116,6 +116,10 @@ class Weights:
         w = np.exp(self.beta3 * np.arange(1, self.skip_p + 1, dtype=np.float64))
         return np.concatenate([[w[0]], w])
 
+    def candidate_key(self, fps: float) -> tuple[int, float, int, int]:
+        """What the candidate lists of a phone track depend on: ``(n, β1, K, successors)``."""
+        return (self.context_length(fps), float(self.beta1), int(self.candidates), int(self.successors))
+
     @property
     def terms(self) -> tuple[float, float, float]:
         """Factors of C1, C2, C3 in the path cost (Eq. 2.7): ``(wtc, wcc·wccf, wcc·wccg)``."""

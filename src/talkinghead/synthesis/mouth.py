@@ -260,14 +260,44 @@ def select_mouths(
     has them. A viseme without candidates falls back to the one that looks most alike
     (:func:`~talkinghead.speech.phones.closest_viseme`; ``M`` knows nothing of a phone without
     frames), reported in :attr:`Selection.fallbacks`. Building a :class:`SelectionIndex` once and passing it is much faster than a ``Speaker``.
+    ``feature_target`` (:class:`FeatureTarget`) adds a cost in feature space to the target cost.
+
+    The same as :func:`search` of :func:`candidate_lists`; call those two to search one phone track
+    with many weights of the path cost (the optimiser), which leave the candidates unchanged.
     """
-    index = (
-        SelectionIndex.from_speaker(speaker_or_index, weights)
-        if isinstance(speaker_or_index, Speaker)
-        else speaker_or_index
-    )
-    if not isinstance(index, SelectionIndex):
-        raise InputError(f"select_mouths needs a Speaker or a SelectionIndex, got {type(index).__name__}")
+    index = _as_index(speaker_or_index, weights)
+    w = weights or index.weights
+    return search(index, candidate_lists(index, phone_track, w, expression, feature_target), w)
+
+
+@dataclass(frozen=True, eq=False)
+class Candidates:
+    """The candidate lists of one phone track: per output frame the database ``rows`` and their
+    target costs ``cost`` (Eq. 2.1, pruned to the ``K`` best plus successors), the viseme
+    ``fallbacks``, and ``key`` (:meth:`Weights.candidate_key`): the weights they were made with.
+
+    They depend on the track, the context (``n``, ``β1``), ``K``, the successors, the expression and a
+    feature target, not on the weights of the path cost (``wtc wcc wccf wccg``) nor on ``β3``, ``p``.
+    """
+
+    rows: tuple[np.ndarray, ...]
+    cost: tuple[np.ndarray, ...]
+    fallbacks: tuple[tuple[int, int], ...]
+    key: tuple[int, float, int, int]
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+
+def candidate_lists(
+    speaker_or_index: Speaker | SelectionIndex,
+    phone_track: Sequence[str],
+    weights: Weights | None = None,
+    expression: Sequence[str] | None = None,
+    feature_target: FeatureTarget | None = None,
+) -> Candidates:
+    """The candidates of every output frame of ``phone_track`` (see :func:`select_mouths`)."""
+    index = _as_index(speaker_or_index, weights)
     w = weights or index.weights
     if not isinstance(w, Weights):
         raise InputError(f"weights must be a Weights, got {type(w).__name__}")
@@ -325,6 +355,26 @@ def select_mouths(
             index, cand_rows, cand_cost, tctx, used_viseme, expr_codes, v, w.successors, feature_target
         )
 
+    return Candidates(
+        rows=tuple(cand_rows),
+        cost=tuple(cand_cost),
+        fallbacks=tuple(sorted(set(fallbacks))),
+        key=w.candidate_key(index.fps),
+    )
+
+
+def search(index: SelectionIndex, candidates: Candidates, weights: Weights | None = None) -> Selection:
+    """The Viterbi search (Eq. 2.6–2.7) through ``candidates`` (:func:`candidate_lists` of the same
+    index) with the path-cost weights of ``weights`` (default: the index's)."""
+    w = weights or index.weights
+    if not isinstance(candidates, Candidates) or not isinstance(w, Weights):
+        raise InputError("search needs Candidates and Weights")
+    if candidates.key != w.candidate_key(index.fps):
+        raise InputError(
+            f"the candidates were made with context/β1/K/successors {candidates.key}, the weights have "
+            f"{w.candidate_key(index.fps)}: make them again with candidate_lists"
+        )
+    cand_rows, cand_cost, t_count = candidates.rows, candidates.cost, len(candidates)
     feats = [index.features[r] for r in cand_rows]
     utts = [index.utterance[r] for r in cand_rows]
     frames = [index.frame[r] for r in cand_rows]
@@ -351,8 +401,19 @@ def select_mouths(
         cost=result.cost,
         segments=_segments(result.c3_steps == 0.0),
         weights=w,
-        fallbacks=tuple(sorted(set(fallbacks))),
+        fallbacks=candidates.fallbacks,
     )
+
+
+def _as_index(speaker_or_index: Speaker | SelectionIndex, weights: Weights | None) -> SelectionIndex:
+    index = (
+        SelectionIndex.from_speaker(speaker_or_index, weights)
+        if isinstance(speaker_or_index, Speaker)
+        else speaker_or_index
+    )
+    if not isinstance(index, SelectionIndex):
+        raise InputError(f"select_mouths needs a Speaker or a SelectionIndex, got {type(index).__name__}")
+    return index
 
 
 def select_for_timing(
