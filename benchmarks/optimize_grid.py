@@ -11,8 +11,12 @@ half it never sees.
 2. ``talkinghead evaluate --json`` on the test half, once with the optimised ``weights.json`` and
    once with a weights file of the thesis' default weights (:class:`Weights` defaults), side by side:
    r_h, r_pca, R_TP, F_TP, closure match (mean per utterance and pooled) and closure offset.
+   Per utterance, the paired differences of r_h and closure match (mean, standard error, how many
+   utterances better / equal / worse): with 16 test clips, is a difference more than noise?
 
-Prints one JSON object (progress on stderr).
+Also printed: the training-set figures of the chosen and the current weights, the selection
+criterion, and whether the run kept the current weights (no Pareto point beat them on the training
+sentences). Prints one JSON object (progress on stderr).
 
     .venv/bin/python benchmarks/optimize_grid.py [--speaker /tmp/talkinghead-bench/grid_train]
         [--out /tmp/talkinghead-bench/optimize] [--population P --generations G] [--workers 2]
@@ -26,6 +30,8 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+
+import numpy as np
 
 from talkinghead.optimize.weightsfile import write_weights
 from talkinghead.synthesis.costs import Weights
@@ -42,6 +48,26 @@ def split(dev: Path) -> tuple[list[Path], list[Path]]:
     """The fixed split: sorted video names, even positions train, odd positions test."""
     videos = sorted(p for p in dev.iterdir() if p.suffix == ".mpg")
     return videos[0::2], videos[1::2]
+
+
+def paired(a: dict[str, dict], b: dict[str, dict]) -> dict[str, dict]:
+    """Per-utterance differences a − b of r_h and closure match on the same recordings: mean, its
+    standard error, and how many utterances are better / equal / worse (is a difference noise?)."""
+    out = {}
+    for key in ("r_h", "closure_match_rate"):
+        d = np.array(
+            [a[u][key] - b[u][key] for u in a if a[u].get(key) is not None and b[u].get(key) is not None]
+        )
+        out[key] = {
+            "mean_difference": round(float(d.mean()), 4),
+            "standard_error": round(float(d.std(ddof=1) / np.sqrt(len(d))), 4) if len(d) > 1 else None,
+            "better_equal_worse": [
+                int((d > 1e-9).sum()),
+                int((np.abs(d) <= 1e-9).sum()),
+                int((d < -1e-9).sum()),
+            ],
+        }
+    return out
 
 
 def cli(*args: str) -> tuple[subprocess.CompletedProcess, float]:
@@ -83,13 +109,16 @@ def main() -> None:
     default = out / "default_weights.json"
     write_weights(default, Weights(), {"note": "the thesis' default weights (talkinghead's Weights())"})
     side: dict[str, dict] = {}
+    per_utt: dict[str, dict[str, dict]] = {}
     for name, file in (("optimised", weights), ("default", default)):
         print(f"evaluate the test half with the {name} weights …", file=sys.stderr)
         proc, _ = cli(
             "evaluate", "--speaker", args.speaker, *map(str, test), "--weights", str(file), "--json"
         )
-        summary = json.loads(proc.stdout)["summary"]["unit_selection"]
+        result = json.loads(proc.stdout)
+        summary = result["summary"]["unit_selection"]
         side[name] = {k: summary.get(k) for k in FIGURES}
+        per_utt[name] = {u["utterance"]: u["unit_selection"] for u in result["utterances"]}
     o, d = side["optimised"], side["default"]
     print(
         json.dumps(
@@ -109,12 +138,15 @@ def main() -> None:
                 "evaluations": report["run"]["evaluations"],
                 "evaluations_per_second": report["run"]["evaluations_per_second"],
                 "front_points": len(report["front"]),
+                "selection_criterion": report["selection_criterion"],
+                "kept_current_weights": report["kept_current_weights"],
                 "chosen_weights": report["chosen"]["weights"],
                 "training": {
                     name: {k: report[key][k] for k in TRAIN_FIGURES}
                     for name, key in (("optimised", "chosen"), ("before", "before"))
                 },
                 "test_half": side,
+                "test_half_paired": paired(per_utt["optimised"], per_utt["default"]),
                 "acceptance": {
                     "r_h_better": o["r_h"] > d["r_h"],
                     "closure_match_not_worse": o["closure_match_rate"] >= d["closure_match_rate"],

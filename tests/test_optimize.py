@@ -20,7 +20,7 @@ from talkinghead.cli import main
 from talkinghead.errors import InputError
 from talkinghead.evaluate.objective import Trajectories
 from talkinghead.optimize.objectives import Evaluation, TrainingData, evaluate_weights, fidm
-from talkinghead.optimize.pareto import choose, non_dominated, run_nsga2
+from talkinghead.optimize.pareto import choose, improves, non_dominated, run_nsga2
 from talkinghead.optimize.space import PARAMETERS, search_space
 from talkinghead.optimize.training import LeftOut, load_left_out
 from talkinghead.optimize.weightsfile import apply_to_speaker, read_weights, write_weights
@@ -170,13 +170,33 @@ def test_run_front_is_non_dominated_and_the_choice_is_most_similar(data):
 
 
 def test_choose_prefers_similarity_then_r_h():
-    def ev(r_pca, r_h, tc=0.1):
-        return Evaluation(tc, 5.0, 1.0, r_pca, r_h, 1.0, 1.0, 0.0)
+    def ev(r_pca, r_h, tc=0.1, closure=1.0):
+        return Evaluation(tc, 5.0, 1.0, r_pca, r_h, closure, 1.0, 0.0)
 
-    evs = [ev(0.9, 0.7), ev(0.7, 0.9, tc=0.2), ev(0.7, 0.9, tc=0.1), ev(0.95, math.nan)]
+    evs = [
+        ev(0.9, 0.7),
+        ev(0.7, 0.9, tc=0.2),
+        ev(0.7, 0.9, tc=0.1),
+        ev(0.95, math.nan),
+        ev(0.9, 0.9, closure=0.5),
+    ]
     assert choose(evs, [0, 1, 2, 3]) == 2  # equal means: the higher r_h, then the lower TC
     assert choose(evs, [0, 3]) == 0  # an undefined correlation ranks last
-    assert evs[0].similarity == pytest.approx(0.8)
+    assert choose(evs, [0, 4]) == 0  # better correlations do not buy lost closures
+    assert evs[0].similarity == pytest.approx((0.9 + 0.7 + 1.0) / 3)
+    # no real closure in the training sentences: closure match undefined for all, (r_pca, r_h) remain
+    assert ev(0.9, 0.7, closure=math.nan).similarity == pytest.approx(0.8)
+
+
+def test_a_front_point_replaces_the_current_weights_only_when_more_similar():
+    def ev(r_pca, r_h, closure):
+        return Evaluation(0.1, 5.0, 1.0, r_pca, r_h, closure, 1.0, 0.0)
+
+    base = ev(0.85, 0.86, 0.90)
+    assert improves(ev(0.86, 0.87, 0.90), base)
+    assert not improves(ev(0.86, 0.88, 0.85), base)  # r_h up, closures traded away: worse overall
+    assert not improves(base, base)  # a tie keeps the current weights
+    assert not improves(ev(math.nan, 0.99, 1.0), base)
 
 
 def test_resume_reproduces_an_uninterrupted_run(data, tmp_path):
@@ -325,7 +345,13 @@ def test_cli_optimize_apply_and_evaluate_with_the_weights(tmp_path):
     chosen = read_weights(out)
     assert doc["run"]["evaluations"] == 12 and doc["test"]["recordings"] == ["bgbb2p"]
     front_sims = [row["similarity"] for row in doc["front"]]
-    assert doc["chosen"]["similarity"] == max(front_sims)
+    assert doc["front_best"]["similarity"] == max(front_sims)
+    if doc["kept_current_weights"]:  # no front point beat the weights before on the training sentences
+        assert doc["chosen"] == doc["before"] and doc["before"]["similarity"] >= max(front_sims)
+    else:
+        assert (
+            doc["chosen"] == doc["front_best"] and doc["chosen"]["similarity"] > doc["before"]["similarity"]
+        )
     assert all((plots / n).stat().st_size > 5000 for n in ("pareto_vc_sl.png", "pareto_vc_tc.png",
                                                            "front_similarity.png"))  # fmt: skip
     assert not (tmp_path / "weights.json.work").exists()

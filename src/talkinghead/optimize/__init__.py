@@ -4,7 +4,7 @@
   as genes;
 * :mod:`~talkinghead.optimize.training`: the left-out training/test recordings, analysed once;
 * :mod:`~talkinghead.optimize.objectives`: the FIDM objectives (Eq. 2.12–2.15) and the similarity
-  with the real sequences (r_pca, r_h of Eq. 2.16) of one set of weights;
+  with the real sequences (r_pca, r_h of Eq. 2.16, closure match of Eq. 5.1) of one set of weights;
 * :mod:`~talkinghead.optimize.pareto`: NSGA-II (pymoo) with checkpoints, the front, the choice;
 * :mod:`~talkinghead.optimize.weightsfile`: ``weights.json`` and ``--apply`` into ``speaker.json``;
 * :mod:`~talkinghead.optimize.plots`: Fig. 2.16 a, b and Fig. 2.17;

@@ -19,10 +19,11 @@ Over several sentences the sums are pooled: ``N`` is the number of frames of all
 number of their segments, ``L − 1`` becomes the number of joints (``Σ (L_s − 1)``).
 
 Beside them, the similarity with the real sequences that chooses the point on the Pareto front
-(Fig. 2.17): r_pca (first PCA coefficient) and r_h (outer lip height) of Eq. 2.16, computed exactly as
-``talkinghead evaluate`` does (:func:`talkinghead.evaluate.objective.score_utterance`, averaged over
-the sentences with :func:`~talkinghead.evaluate.objective.aggregate`), together with its closure match
-(Eq. 5.1) and turning-point rates (Eq. 5.2–5.3) for the report. Everything here is pure.
+(Fig. 2.17, :attr:`Evaluation.similarity`): r_pca (first PCA coefficient) and r_h (outer lip height)
+of Eq. 2.16 and the closure match (Eq. 5.1), computed exactly as ``talkinghead evaluate`` does
+(:func:`talkinghead.evaluate.objective.score_utterance`, averaged over the sentences with
+:func:`~talkinghead.evaluate.objective.aggregate`), with the turning-point rates (Eq. 5.2–5.3) for the
+report. Everything here is pure.
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ import functools
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
@@ -41,7 +42,7 @@ from talkinghead.evaluate.objective import Trajectories
 from talkinghead.optimize.training import LeftOut
 from talkinghead.speech.phones import PHONE_INDEX
 from talkinghead.synthesis.costs import Weights, context_indices
-from talkinghead.synthesis.mouth import Selection, SelectionIndex, select_mouths
+from talkinghead.synthesis.mouth import Candidates, Selection, SelectionIndex, candidate_lists, search
 
 OBJECTIVES = ("tc_avg", "sl_avg", "vc_avg")
 """The FIDM objectives (Eq. 2.12, 2.13, 2.14), in the order of :attr:`Evaluation.minimised`."""
@@ -63,6 +64,7 @@ class TrainingData:
     pca: np.ndarray
     sentences: tuple[LeftOut, ...]
     mouth_width: float
+    _candidates: dict[int, Candidates] = field(default_factory=dict, init=False, repr=False, compare=False)
 
     @property
     def frames(self) -> int:
@@ -92,6 +94,19 @@ class TrainingData:
             keep = {v: r[self.index.utterance[r] != code] for v, r in self.index.candidates.items()}
             out.append(dataclasses.replace(self.index, candidates={v: r for v, r in keep.items() if r.size}))
         return tuple(out)
+
+    def candidates(self, k: int, weights: Weights) -> Candidates:
+        """Sentence ``k``'s candidate lists for ``weights`` (:func:`~talkinghead.synthesis.mouth.candidate_lists`).
+
+        Kept while what they depend on stays (:meth:`Weights.candidate_key`): individuals that differ
+        only in the path-cost weights — the default search — share them, which makes an evaluation
+        about three times faster. One set per sentence, in this process (a worker's own copy).
+        """
+        cached = self._candidates.get(k)
+        if cached is None or cached.key != weights.candidate_key(self.index.fps):
+            cached = candidate_lists(self.sentence_indexes[k], self.sentences[k].phones, weights)
+            self._candidates[k] = cached
+        return cached
 
     def reference_target_costs(self, k: int, rows: np.ndarray) -> np.ndarray:
         """``TC`` (Eq. 2.1) of the database ``rows`` selected for sentence ``k`` ``(T,)``, with the
@@ -170,14 +185,26 @@ class Evaluation:
 
     @property
     def similarity(self) -> float:
-        """The criterion that chooses a point of the Pareto front: the mean of r_pca and r_h.
+        """The criterion that chooses a point of the Pareto front: the mean of r_pca, r_h (Eq. 2.16)
+        and the closure match rate (Eq. 5.1).
 
-        The thesis picks "the point on the Pareto-front with maximal similarity (r_pca, r_h)" and
-        observes that both curves peak at the same place (Fig. 2.17); where they do not, their mean
-        weighs appearance and movement equally. NaN (no correlation defined) ranks last.
+        The thesis picks "the point on the Pareto-front with maximal similarity (r_pca, r_h)"
+        (Fig. 2.17). Correlations of whole trajectories hardly see whether the lips close for a
+        bilabial (a few frames), so a choice by them alone trades closures away: choosing among the
+        front points of a GRID run on 16 recordings + 120 held-out database sentences and checking on
+        120 other database sentences, the choice by (r_pca, r_h) gained r_h +0.008 but lost closure
+        match −0.007 against the speaker's weights; with closures in the mean, r_h +0.008 and closure
+        match +0.02 (README, optimize). Closures are judged by themselves in sec. 5.1, so here they
+        weigh as much as each correlation.
+        When no training sentence has a real closure (closure match undefined for every individual
+        alike) the mean of r_pca and r_h remains. An undefined correlation ranks last.
         """
-        values = [v for v in (self.r_pca, self.r_h) if math.isfinite(v)]
-        return float(np.mean(values)) if len(values) == 2 else -math.inf
+        if not (math.isfinite(self.r_pca) and math.isfinite(self.r_h)):
+            return -math.inf
+        values = [self.r_pca, self.r_h]
+        if math.isfinite(self.closure_match_rate):
+            values.append(self.closure_match_rate)
+        return float(np.mean(values))
 
     def to_dict(self) -> dict[str, float | None]:
         out: dict[str, float | None] = {}
@@ -196,10 +223,7 @@ class Evaluation:
 def select_all(data: TrainingData, weights: Weights) -> list[Selection]:
     """The unit selection for every training sentence, driven by its own phone track (a held-out
     database sentence from the index without its own utterance)."""
-    return [
-        select_mouths(ix, s.phones, weights)
-        for ix, s in zip(data.sentence_indexes, data.sentences, strict=True)
-    ]
+    return [search(ix, data.candidates(k, weights), weights) for k, ix in enumerate(data.sentence_indexes)]
 
 
 def similarity_scores(data: TrainingData, selections: Sequence[Selection]) -> dict[str, float]:

@@ -11,8 +11,11 @@ uninterrupted one.
 
 The Pareto front is the set of non-dominated points among *all* individuals evaluated in the run
 (:func:`non_dominated`); on it the point with the highest similarity with the real sequences
-(:attr:`~talkinghead.optimize.objectives.Evaluation.similarity`, the mean of r_pca and r_h of
-Eq. 2.16) is chosen (:func:`choose`, Fig. 2.17).
+(:attr:`~talkinghead.optimize.objectives.Evaluation.similarity`: the mean of r_pca and r_h of
+Eq. 2.16 and the closure match of Eq. 5.1) is chosen (:func:`choose`, Fig. 2.17). The speaker's
+current weights are an individual of the first generation, and :func:`improves` keeps them unless
+the chosen point is more similar on the training sentences: the optimiser never hands back weights
+that did worse where it could measure them.
 """
 
 from __future__ import annotations
@@ -69,8 +72,8 @@ def non_dominated(F: np.ndarray) -> np.ndarray:
 
 
 def choose(evaluations: Sequence[Evaluation], front: Sequence[int]) -> int:
-    """The index (into ``evaluations``) of the front point with the highest similarity (mean of r_pca
-    and r_h); ties go to the higher r_h, then the lower target cost."""
+    """The index (into ``evaluations``) of the front point with the highest similarity (mean of r_pca,
+    r_h and closure match); ties go to the higher r_h, then the lower target cost."""
     if not front:
         raise ValueError("the Pareto front is empty")
 
@@ -80,6 +83,17 @@ def choose(evaluations: Sequence[Evaluation], front: Sequence[int]) -> int:
         return (e.similarity, r_h, -e.tc_avg)
 
     return max(front, key=key)
+
+
+def improves(candidate: Evaluation, base: Evaluation) -> bool:
+    """Whether ``candidate`` (the chosen front point) is more similar to the real sequences than
+    ``base`` (the speaker's current weights), on the same training sentences.
+
+    A front point can only replace the current weights when it beats them on the criterion that
+    chose it; otherwise the current weights stay (a run then reports that the front held nothing
+    better). NaN similarity never improves.
+    """
+    return bool(candidate.similarity > base.similarity)
 
 
 def front_order(evaluations: Sequence[Evaluation], front: Sequence[int]) -> list[int]:

@@ -6,7 +6,8 @@
    (:mod:`talkinghead.optimize.training`; refused when they are part of the database);
 2. run NSGA-II over the searched weights, every individual scored by the FIDM on the training
    sentences (:mod:`talkinghead.optimize.pareto`, :mod:`talkinghead.optimize.objectives`);
-3. choose the front point most similar to the real sequences (mean of r_pca and r_h, Fig. 2.17);
+3. choose the front point most similar to the real sequences (mean of r_pca, r_h and closure match,
+   Fig. 2.17), and keep the speaker's current weights unless it beats them on the training sentences;
 4. write ``weights.json`` (:mod:`talkinghead.optimize.weightsfile`), the figures
    (:mod:`talkinghead.optimize.plots`) and, when asked, the weights into the speaker's ``speaker.json``.
 
@@ -30,7 +31,7 @@ from talkinghead.database.store import Speaker, open_speaker
 from talkinghead.errors import InputError
 from talkinghead.files import check_output_path
 from talkinghead.optimize.objectives import TrainingData, evaluate_weights
-from talkinghead.optimize.pareto import GenerationReport, RunResult, remove_work, run_nsga2
+from talkinghead.optimize.pareto import GenerationReport, RunResult, improves, remove_work, run_nsga2
 from talkinghead.optimize.space import (
     DEFAULT_DATABASE_SENTENCES,
     DEFAULT_GENERATIONS,
@@ -149,6 +150,7 @@ def optimize_speaker(
         "talkinghead": __version__,
         "speaker": speaker_identity(speaker),
         "training": [[s.name, len(s)] for s in train_set],
+        "database_sentences": [s.exclude for s in held_out],
     }
     try:
         result = run_nsga2(data, space, population=population, generations=generations, workers=workers,
@@ -158,14 +160,24 @@ def optimize_speaker(
         say(f"interrupted: the checkpoint of the last finished generation is in {work}; "
             "run the same command with --resume to continue")  # fmt: skip
         raise
-    chosen = space.decode(result.X[result.chosen])
-    best = result.evaluations[result.chosen]
+    front_best = space.decode(result.X[result.chosen])
+    kept = not improves(result.evaluations[result.chosen], reference)
+    chosen, best = (base, reference) if kept else (front_best, result.evaluations[result.chosen])
+    if kept:
+        say("no point of the Pareto front is more similar to the real sequences than the current "
+            "weights on the training sentences: keeping the current weights")  # fmt: skip
     report: dict[str, Any] = {
         "speaker": str(speaker.path),
         "searched": list(space.names),
         "chosen": {"weights": _searched(space, chosen), **best.to_dict()},
         "before": {"weights": _searched(space, base), **reference.to_dict()},
-        "selection_criterion": "max over the Pareto front of (r_pca + r_h) / 2 on the training sentences",
+        "kept_current_weights": kept,
+        "front_best": {
+            "weights": _searched(space, front_best),
+            **result.evaluations[result.chosen].to_dict(),
+        },
+        "selection_criterion": "max over the Pareto front of (r_pca + r_h + closure match) / 3 on the "
+        "training sentences; the current weights are kept unless that point beats them",
         "training": {
             "recordings": [s.name for s in train_set],
             "database_sentences": [s.exclude for s in held_out],
@@ -195,7 +207,7 @@ def optimize_speaker(
     if plots is not None:
         from talkinghead.optimize.plots import plot_run
 
-        report["plots"] = [str(p) for p in plot_run(Path(plots), result, reference)]
+        report["plots"] = [str(p) for p in plot_run(Path(plots), result, reference, kept=kept)]
     report["run"]["seconds"] = round(time.perf_counter() - t_start, 2)
     write_weights(out, chosen, report)
     if apply:

@@ -29,11 +29,14 @@ from talkinghead.synthesis.costs import Weights
 DEFAULT_POPULATION = 16
 """Defaults of ``talkinghead optimize`` (here, so the command line parser need not import the optimiser)."""
 DEFAULT_GENERATIONS = 10
-DEFAULT_DATABASE_SENTENCES = 24
+DEFAULT_DATABASE_SENTENCES = 120
 """Database sentences added to the training set by default, each held out when selected for
-(:func:`~talkinghead.optimize.training.database_sentences`): 16 left-out GRID sentences alone rank
-weights unlike the other 16 (the choice overfits them); with held-out database sentences the ranking
-agrees much better (``benchmarks/optimize_grid.py``)."""
+(:func:`~talkinghead.optimize.training.database_sentences`). Differences between good weights are
+small against their spread over sentences (mean r_h gains of ≈ 0.01, per-sentence differences with a
+standard deviation of ≈ 0.06), so the choice needs many sentences: choosing on 16 GRID recordings +
+24 database sentences, the chosen weights beat the speaker's on 120 other database sentences in r_h
+and closure match together in 41 % of random draws, on 16 + 120 in 86 % (README, optimize). 120 keep
+the default run (16 × 10 evaluations) near 10 minutes on two cores."""
 
 
 @dataclass(frozen=True)
