@@ -216,7 +216,9 @@ def test_synthesize_script_honours_pauses() -> None:
 
 
 def test_speech_parts_cut_between_sentences_and_add_up_to_the_whole() -> None:
-    script = parse("One two three. Four five. Six seven eight nine ten eleven. Twelve.<break time='400ms'/>Thirteen.")
+    script = parse(
+        "One two three. Four five. Six seven eight nine ten eleven. Twelve.<break time='400ms'/>Thirteen."
+    )
     parts = list(speech_parts(script, FakeEngine(), max_words=4))
     words = [[w.label for w in p.timing.words] for p in parts]
     assert words == [["one", "two", "three"], ["four", "five"], ["six", "seven", "eight", "nine", "ten", "eleven"],

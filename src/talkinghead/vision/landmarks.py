@@ -109,7 +109,12 @@ def _tesselation() -> frozenset[tuple[int, int]]:
     spec = importlib.util.find_spec("mediapipe")
     if spec is None or not spec.submodule_search_locations:
         raise ImportError("mediapipe is not installed; run make install")
-    path = Path(next(iter(spec.submodule_search_locations))) / "python" / "solutions" / "face_mesh_connections.py"
+    path = (
+        Path(next(iter(spec.submodule_search_locations)))
+        / "python"
+        / "solutions"
+        / "face_mesh_connections.py"
+    )
     module_spec = importlib.util.spec_from_file_location("_talkinghead_facemesh_connections", path)
     if module_spec is None or module_spec.loader is None:
         raise ImportError(f"cannot read MediaPipe's face mesh connections from {path}")
