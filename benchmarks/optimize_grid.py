@@ -13,6 +13,8 @@ half it never sees.
    r_h, r_pca, R_TP, F_TP, closure match (mean per utterance and pooled) and closure offset.
    Per utterance, the paired differences of r_h and closure match (mean, standard error, how many
    utterances better / equal / worse): with 16 test clips, is a difference more than noise?
+3. A second test on many more sentences: the database utterances the optimiser did not hold out for
+   training, each selected for with its own utterance left out, optimised vs default weights.
 
 Also printed: the training-set figures of the chosen and the current weights, the selection
 criterion, and whether the run kept the current weights (no Pareto point beat them on the training
@@ -33,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from talkinghead.optimize.weightsfile import write_weights
+from talkinghead.optimize.weightsfile import read_weights, write_weights
 from talkinghead.synthesis.costs import Weights
 
 DEV = Path(__file__).resolve().parents[2] / "shared" / "data" / "grid_s1" / "dev"
@@ -67,6 +69,25 @@ def paired(a: dict[str, dict], b: dict[str, dict]) -> dict[str, dict]:
                 int((d < -1e-9).sum()),
             ],
         }
+    return out
+
+
+def unseen_database_sentences(speaker_dir: str, used: list[str], optimised: Weights) -> dict:
+    """The second test: every speech utterance of the database that was *not* among the optimiser's
+    held-out training sentences, each selected for with its own utterance left out (as the optimiser
+    scores them), optimised vs default weights: r_h, r_pca, closure match, R_TP (means per sentence).
+    Far more sentences than the 16 test clips, but from the database's own session and measurements."""
+    from talkinghead.database.store import open_speaker
+    from talkinghead.optimize.objectives import evaluate_weights
+    from talkinghead.optimize.run import training_data
+    from talkinghead.optimize.training import database_sentences
+
+    speaker = open_speaker(speaker_dir)
+    rest = [s for s in database_sentences(speaker, len(speaker.utterances)) if s.exclude not in set(used)]
+    out: dict = {"sentences": len(rest)}
+    for name, w in (("optimised", optimised), ("default", Weights())):
+        e = evaluate_weights(training_data(speaker, rest, w), w)
+        out[name] = {k: round(getattr(e, k), 4) for k in ("r_h", "r_pca", "closure_match_rate", "r_tp")}
     return out
 
 
@@ -120,6 +141,10 @@ def main() -> None:
         side[name] = {k: summary.get(k) for k in FIGURES}
         per_utt[name] = {u["utterance"]: u["unit_selection"] for u in result["utterances"]}
     o, d = side["optimised"], side["default"]
+    print("evaluate the database sentences the optimiser never saw …", file=sys.stderr)
+    unseen = unseen_database_sentences(
+        args.speaker, report["training"]["database_sentences"], read_weights(weights)
+    )
     print(
         json.dumps(
             {
@@ -147,6 +172,7 @@ def main() -> None:
                 },
                 "test_half": side,
                 "test_half_paired": paired(per_utt["optimised"], per_utt["default"]),
+                "unseen_database_sentences": unseen,
                 "acceptance": {
                     "r_h_better": o["r_h"] > d["r_h"],
                     "closure_match_not_worse": o["closure_match_rate"] >= d["closure_match_rate"],
