@@ -332,3 +332,15 @@ def test_espeak_end_to_end() -> None:
     assert speech.audio.rate == get_engine("espeak").sample_rate
     assert 0.15 * 7 < speech.audio.duration < 1.0 * 7
     assert_well_formed(speech, normalize_words(text))
+
+
+def test_phrase_initial_stops_keep_a_closure_a_video_frame_can_show() -> None:
+    # piper gives "Paul" after the sentence pause a ~35 ms /p/, its closure left in the pause; anchored
+    # at its burst it keeps 80 ms of closure, so frames at 25 fps show the closed lips before the burst
+    speech = get_engine("joe").synthesize("Bob bought a big bag. Paul paid.")
+    phones = speech.timing.phones
+    k = next(i for i in range(1, len(phones)) if phones[i - 1].label == "sil" and phones[i].label == "p")
+    assert phones[k].duration >= 0.08
+    paul = next(w for w in speech.timing.words if w.label == "paul")
+    assert paul.start == pytest.approx(phones[k].start)
+    assert speech.timing.phones_at_frames(25).count("p") >= 2

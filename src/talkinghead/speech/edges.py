@@ -117,13 +117,11 @@ def burst_time(active: np.ndarray, stop: Segment) -> float:
     return max(stop.start, min(stop.end, (k + 1) * HOP))
 
 
-def refine_edges(timing: Timing, audio: Audio, settings: EdgeSettings | None = None) -> Timing:
-    """The timing with word edges next to silence refined by the two rules of this module."""
-    s = settings or EdgeSettings()
-    phones = list(timing.phones)
-    moves: dict[float, float] = {}  # old edge time -> new edge time
-    active = activity(audio, s)
-    # rule 1: phrase-initial stops from their burst (also at the very start, where the pause is implicit)
+def _anchor_stops(
+    phones: list[Segment], active: np.ndarray, s: EdgeSettings, moves: dict[float, float]
+) -> set[int]:
+    """Rule 1 in place on ``phones`` (a phrase-initial stop at the very start gets an empty pause
+    before it first); records moved edges in ``moves``; the indices of the anchored stops."""
     if phones and phones[0].label in STOPS:
         phones.insert(0, Segment(SILENCE, phones[0].start, phones[0].start))
     anchored: set[int] = set()
@@ -135,6 +133,41 @@ def refine_edges(timing: Timing, audio: Audio, settings: EdgeSettings | None = N
             phones[i - 1] = Segment(SILENCE, prev.start, new_start)
             phones[i] = Segment(ph.label, new_start, ph.end)
             anchored.add(i)
+    return anchored
+
+
+def _moved(timing: Timing, phones: list[Segment], moves: dict[float, float]) -> Timing:
+    """``timing`` with ``phones`` and its word edges moved as ``moves`` says (empty phones dropped)."""
+    words = tuple(
+        Segment(w.label, moves.get(w.start, w.start), moves.get(w.end, w.end))
+        if w.start in moves or w.end in moves
+        else w
+        for w in timing.words
+    )
+    return Timing(timing.duration, words, tuple(p for p in phones if p.end - p.start > 1e-9))
+
+
+def anchor_stops(timing: Timing, audio: Audio, settings: EdgeSettings | None = None) -> Timing:
+    """Rule 1 alone: phrase-initial stops get ``max_stop_closure`` of closure before their burst.
+
+    For timings that are exact otherwise: piper gives a phrase-initial stop ~35 ms and leaves its
+    closure in the pause, so at 25 fps no video frame may show the closed lips; anchored, text to
+    speech follows the convention of aligned recordings. Applying it twice changes nothing more.
+    """
+    s = settings or EdgeSettings()
+    phones = list(timing.phones)
+    moves: dict[float, float] = {}
+    _anchor_stops(phones, activity(audio, s), s, moves)
+    return _moved(timing, phones, moves)
+
+
+def refine_edges(timing: Timing, audio: Audio, settings: EdgeSettings | None = None) -> Timing:
+    """The timing with word edges next to silence refined by the two rules of this module."""
+    s = settings or EdgeSettings()
+    phones = list(timing.phones)
+    moves: dict[float, float] = {}  # old edge time -> new edge time
+    active = activity(audio, s)
+    anchored = _anchor_stops(phones, active, s, moves)  # rule 1
     # rule 2: edges over acoustic activity
     gap = round(s.max_gap / HOP)
     for i, ph in enumerate(phones):
@@ -155,11 +188,4 @@ def refine_edges(timing: Timing, audio: Audio, settings: EdgeSettings | None = N
                 moves[ph.end] = round(new, 3)
                 phones[i] = Segment(ph.label, ph.start, round(new, 3))
                 phones[i + 1] = Segment(SILENCE, round(new, 3), sil.end)
-    words = tuple(
-        Segment(w.label, moves.get(w.start, w.start), moves.get(w.end, w.end))
-        if w.start in moves or w.end in moves
-        else w
-        for w in timing.words
-    )
-    phones = [p for p in phones if p.end - p.start > 1e-9]
-    return Timing(timing.duration, words, tuple(phones))
+    return _moved(timing, phones, moves)

@@ -36,6 +36,7 @@ import numpy as np
 
 from talkinghead.errors import InputError, TalkingHeadError
 from talkinghead.speech.audio import Audio, load_audio, resample
+from talkinghead.speech.edges import anchor_stops
 from talkinghead.speech.lexicon import Lexicon, check_pronounceable, strip_accents
 from talkinghead.speech.phones import VOWELS, arpabet_to_sapi, ipa_tokens, viseme
 from talkinghead.speech.text import normalize_words
@@ -655,7 +656,9 @@ def assemble(
     """Piper's sentences as one :class:`Speech`, :data:`SENTENCE_PAUSE` apart.
 
     Each sentence's timing comes from its spans (:func:`spans_to_timing`). A sentence without
-    durations, or with an IPA symbol that has no English phone, is force-aligned instead.
+    durations, or with an IPA symbol that has no English phone, is force-aligned instead. Then
+    phrase-initial stops get their closure before the burst, as aligned recordings do
+    (:func:`~talkinghead.speech.edges.anchor_stops`): piper leaves it in the pause.
     """
     parts: list[Speech] = []
     for k, sentence in enumerate(sentences):
@@ -672,7 +675,8 @@ def assemble(
         if timing is None:
             timing = _aligned(audio, sentence.words)
         parts.append(Speech(audio, timing, engine))
-    return concatenate(parts, rate, engine)
+    speech = concatenate(parts, rate, engine)
+    return Speech(speech.audio, anchor_stops(speech.timing, speech.audio), engine)
 
 
 def _aligned(audio: Audio, words: Sequence[str]) -> Timing:
