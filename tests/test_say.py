@@ -45,7 +45,8 @@ def test_say_text_writes_video_with_audio_timeline_and_cues(speaker, tmp_path):
     assert timeline["segments"][0][0] == 0 and timeline["segments"][-1][1] == s["frames"]
     assert {f["phone"] for f in timeline["frames"]} >= {"b", "sil"}
     lines = cues.read_text().splitlines()
-    assert lines[0].split("\t")[1] == "X" and all(line.split("\t")[1] in "ABCDEFGHX" for line in lines)
+    # "Bin …": the b's closure takes piper's short pause before it (closed lips: Rhubarb's A)
+    assert lines[0].split("\t")[1] == "A" and all(line.split("\t")[1] in "ABCDEFGHX" for line in lines)
 
 
 def test_say_with_recorded_speech(speaker, tmp_path):

@@ -27,6 +27,7 @@ from talkinghead.synthesis.mouth import (
     search,
     select_for_timing,
     select_mouths,
+    unclosed_bilabials,
 )
 from talkinghead.synthesis.viterbi import viterbi
 from talkinghead.vision.features import visual_cost
@@ -308,3 +309,15 @@ def test_candidate_lists_serve_any_path_cost_weights() -> None:
         assert again.rows.tolist() == once.rows.tolist() and again.cost == pytest.approx(once.cost)
     with pytest.raises(InputError, match="candidate_lists"):
         search(index, cands, Weights(candidates=13))
+
+
+def test_bilabial_segments_whose_lips_never_close_are_no_candidates() -> None:
+    phones = np.array(["sil", "b", "b", "aa", "b", "b", "aa", "m", "sil"])
+    utt = np.array(["u"] * 9)
+    closed = np.array([1, 0, 0, 0, 0, 1, 0, 0, 1], bool)
+    assert unclosed_bilabials(phones, utt, closed).tolist() == [0, 1, 1, 0, 0, 0, 0, 1, 0]
+    # the same phone in two utterances is two segments
+    two = unclosed_bilabials(np.array(["b", "b"]), np.array(["u", "v"]), np.array([True, False]))
+    assert two.tolist() == [False, True]
+    # when no bilabial of the database closes, the measurement is at fault: nothing is left out
+    assert not unclosed_bilabials(phones, utt, np.zeros(9, bool)).any()

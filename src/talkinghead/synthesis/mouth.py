@@ -28,6 +28,7 @@ import numpy as np
 
 from talkinghead.database.store import Speaker
 from talkinghead.errors import InputError
+from talkinghead.evaluate.objective import CLOSURE_THRESHOLD
 from talkinghead.speech.phones import PHONE_INDEX, PHONE_VISEME, SAPI_PHONES, VISEME_PHONES, closest_viseme
 from talkinghead.speech.timing import Timing
 from talkinghead.synthesis.costs import (
@@ -146,10 +147,15 @@ class SelectionIndex:
 
     @staticmethod
     def from_speaker(speaker: Speaker, weights: Weights | None = None) -> SelectionIndex:
-        """The index of an opened speaker database; ``weights`` default to its ``speaker.json``'s."""
+        """The index of an opened speaker database; ``weights`` default to its ``speaker.json``'s.
+
+        Candidates are its valid frames, less the frames of p/b/m segments in which the lips never
+        close (:func:`unclosed_bilabials`)."""
         w = weights or Weights.from_meta(speaker.meta)
         f = speaker.frames
         vf = visual_features(f.pca, speaker.pca().eigenvalues, f.geometry, f.visibility, w.visual)
+        closed = f.inner_height < CLOSURE_THRESHOLD * speaker.view_mouth_width
+        usable = f.valid & ~unclosed_bilabials(f.phone, f.utterance, f.valid & closed)
         return SelectionIndex.from_arrays(
             f.phone,
             f.utterance,
@@ -158,7 +164,7 @@ class SelectionIndex:
             vf.weights,
             speaker.phone_distance().matrix,
             speaker.fps,
-            valid=f.valid,
+            valid=usable,
             expression=f.expression,
             weights=w,
         )
@@ -168,6 +174,28 @@ class SelectionIndex:
         if n == self.n:
             return self
         return dataclasses.replace(self, n=n, context=context_indices(self.phone, self.utterance, n))
+
+
+def unclosed_bilabials(phones: np.ndarray, utterance: np.ndarray, closed: np.ndarray) -> np.ndarray:
+    """Frames of p/b/m segments (runs of one phone in one utterance) none of whose frames is ``closed``.
+
+    A bilabial is made by closing the lips; a segment that never shows them closed is a timing or
+    tracking error (on GRID s1 train 11 of 414, e.g. a phrase-initial b over a breath with the mouth
+    open), and selected for a p/b/m it would show an open mouth. They are left out of the candidates,
+    unless every bilabial segment of the database is like that (then the measurement is at fault, not
+    a few segments, and nothing is left out).
+    """
+    ph = np.asarray(phones).astype(str)
+    utt = np.asarray(utterance)
+    ok = np.asarray(closed, dtype=bool)
+    if ph.size == 0:
+        return np.zeros(0, dtype=bool)
+    seg = np.cumsum(np.r_[True, (ph[1:] != ph[:-1]) | (utt[1:] != utt[:-1])]) - 1
+    seg_closed = np.zeros(int(seg[-1]) + 1, dtype=bool)
+    np.logical_or.at(seg_closed, seg, ok)
+    bilabial = np.isin(ph, ("p", "b", "m"))
+    out = bilabial & ~seg_closed[seg]
+    return out if (bilabial & ~out).any() else np.zeros_like(out)
 
 
 @dataclass(frozen=True, eq=False)
