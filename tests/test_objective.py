@@ -71,6 +71,9 @@ def test_identical_sequences_score_perfectly() -> None:
     assert s.closures_real == s.closures_synth == s.closures_matched == N_CLOSURES
     assert s.closure_match_rate == 1.0 and s.closure_count_ratio == 1.0
     assert s.closure_offset_mean == 0.0 and s.closure_offset_max == 0.0
+    # the closures between openings are labelled m; the silence closures are not bilabial
+    assert s.closures_real_bilabial == s.closures_matched_bilabial == len(HEIGHTS) - 1
+    assert s.closure_match_rate_bilabial == 1.0
     assert s.tp_real == s.tp_matched == N_TP
     assert s.r_tp == 1.0 and s.f_tp == 0.0
     assert s.r_h == pytest.approx(1.0) and s.r_inner == pytest.approx(1.0)
@@ -94,6 +97,7 @@ def test_three_frame_shift_is_not() -> None:
     # Only the long silence closures still match (one contains the other); the 2-frame ones do not.
     assert s.closures_matched == 2
     assert s.closure_match_rate == pytest.approx(2 / N_CLOSURES)
+    assert s.closures_real_bilabial == len(HEIGHTS) - 1 and s.closure_match_rate_bilabial == 0.0
     assert s.r_tp == 0.0 and s.f_tp == pytest.approx(2.0)
     # ... but at 100 fps the same 3-frame shift is within ±0.04 s.
     s100 = score_utterance(trajectories(shifted(inner, 3)), trajectories(inner), phones, WIDTH, 100.0)

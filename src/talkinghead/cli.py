@@ -276,6 +276,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         return 0
     keys = (
         "closure_match_rate",
+        "closure_match_rate_bilabial",
         "closure_offset_mean",
         "r_tp",
         "f_tp",

@@ -21,6 +21,10 @@ Definitions (and the choices made where the thesis leaves room):
   after widening the real one by the tolerance, and either one interval contains the other or the
   smaller of the onset and release offsets ``min(|s0 − r0|, |s1 − r1|)`` is within the tolerance
   (so a closure shifted by more than the tolerance never matches, whatever its length).
+* **Bilabial closures**: the real closures with a p, b or m within the tolerance of them (the closures
+  the thesis singles out: "the timing of mouth closures is very critical … p, b and m"), and their
+  match rate :attr:`ObjectiveScores.closure_match_rate_bilabial`; the other real closures (silence,
+  rounded vowels, w, th …) are often single frames just under the threshold that text cannot predict.
 * **Turning points** (sec. 5.1): the peaks and troughs of a lip-height trajectory. Noise is removed by
   the thesis' amplitude hysteresis: a succeeding peak and trough must differ by at least 2 pixels
   at a mouth width of ~123 pixels (Fig. 5.6), i.e. ``tp_hysteresis = 2 / 123`` of the mouth width.
@@ -396,6 +400,19 @@ def match_closures(real: Closures, synth: Closures, tolerance: int) -> EventMatc
     return _assign(overlap & (contains | shifted), np.abs(offset), offset, len(real), len(synth))
 
 
+def bilabial_closures(closures: Closures, phones: np.ndarray | None, tolerance: int) -> np.ndarray:
+    """Which ``closures`` have a p, b or m label within ``tolerance`` frames of them (all False
+    without phones)."""
+    flags = np.zeros(len(closures), dtype=bool)
+    if phones is None or not len(closures):
+        return flags
+    bil = np.isin(np.asarray(phones).astype(str), ("p", "b", "m"))
+    near = np.concatenate(([0], np.cumsum(bil)))  # prefix sums: p/b/m labels in [a, b]
+    lo = np.clip(closures.start - tolerance, 0, bil.size)
+    hi = np.clip(closures.end + tolerance + 1, 0, bil.size)
+    return near[hi] - near[lo] > 0
+
+
 def match_turning_points(real: TurningPoints, synth: TurningPoints, tolerance: int) -> EventMatch:
     """Match synthesized turning points to real ones of the same kind within ``tolerance`` frames
     (valid turning points of Eq. 5.2)."""
@@ -538,6 +555,9 @@ class ObjectiveScores:
     closures_matched: int
     closure_match_rate: float  # Eq. 5.1, matched synthesized closures / real closures
     closure_count_ratio: float  # Eq. 5.1 read literally: synthesized / real closures
+    closures_real_bilabial: int  # real closures with a p/b/m within the tolerance
+    closures_matched_bilabial: int
+    closure_match_rate_bilabial: float  # matched / real, bilabial closures only
     closure_offset_mean: float  # mean signed offset of matched closure centres
     closure_offset_max: float  # largest absolute offset of matched closure centres
     tp_real: int
@@ -608,6 +628,9 @@ def score_utterance(
     cl_real = find_closures(real.inner_height, mouth_width, threshold=closure_threshold, valid=valid)
     cl_synth = find_closures(synth.inner_height, mouth_width, threshold=closure_threshold, valid=valid)
     cm = match_closures(cl_real, cl_synth, tol)
+    bil = bilabial_closures(cl_real, p, tol)
+    n_bil = int(bil.sum())
+    n_bil_matched = int(bil[cm.real].sum())
 
     def tps(t: Trajectories) -> TurningPoints:
         x = t.outer_height if tp_feature == "outer" else t.inner_height
@@ -644,6 +667,9 @@ def score_utterance(
         closures_matched=cm.n_matched,
         closure_match_rate=cm.rate,
         closure_count_ratio=len(cl_synth) / len(cl_real) if len(cl_real) else math.nan,
+        closures_real_bilabial=n_bil,
+        closures_matched_bilabial=n_bil_matched,
+        closure_match_rate_bilabial=n_bil_matched / n_bil if n_bil else math.nan,
         closure_offset_mean=_mean(cm.offset),
         closure_offset_max=float(np.abs(cm.offset).max()) if cm.n_matched else math.nan,
         tp_real=len(tp_real),
@@ -670,6 +696,8 @@ _COUNTS = (
     "closures_real",
     "closures_synth",
     "closures_matched",
+    "closures_real_bilabial",
+    "closures_matched_bilabial",
     "tp_real",
     "tp_synth",
     "tp_matched",
@@ -686,6 +714,7 @@ def aggregate(scores: Sequence[ObjectiveScores]) -> dict[str, float]:
     (NaNs left out; the thesis averages per utterance, sec. 5.1: "average match rate"); counts
     (``closures_real``, ``tp_matched``, ``silence_frames`` …) are totals. Pooled rates from the
     totals weight every event equally: ``pooled_closure_match_rate``, ``pooled_closure_count_ratio``,
+    ``pooled_closure_match_rate_bilabial``,
     ``pooled_r_tp``, ``pooled_f_tp``, ``pooled_silence_open_rate_synth`` / ``_real``. Plus
     ``utterances``, the number of utterances.
     """
@@ -708,6 +737,7 @@ def aggregate(scores: Sequence[ObjectiveScores]) -> dict[str, float]:
 
     out["pooled_closure_match_rate"] = ratio("closures_matched", "closures_real")
     out["pooled_closure_count_ratio"] = ratio("closures_synth", "closures_real")
+    out["pooled_closure_match_rate_bilabial"] = ratio("closures_matched_bilabial", "closures_real_bilabial")
     r_tp, f_tp = tp_rates(int(out["tp_matched"]), int(out["tp_real"]), int(out["tp_synth"]))
     out["pooled_r_tp"], out["pooled_f_tp"] = r_tp, f_tp
     out["pooled_silence_open_rate_synth"] = ratio("silence_open_synth", "silence_frames")
