@@ -109,6 +109,7 @@ def main() -> None:
     ap.add_argument("--generations", type=int, help="default: talkinghead optimize's")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--seed", type=int, help="default: talkinghead optimize's")
+    ap.add_argument("--database-sentences", type=int, help="default: talkinghead optimize's")
     args = ap.parse_args()
     if not (Path(args.speaker) / "speaker.json").is_file():
         sys.exit(f"{args.speaker}: no database; build it with .venv/bin/python benchmarks/build_grid.py")
@@ -123,6 +124,8 @@ def main() -> None:
         extra += ["--generations", str(args.generations)]
     if args.seed is not None:
         extra += ["--seed", str(args.seed)]
+    if args.database_sentences is not None:
+        extra += ["--database-sentences", str(args.database_sentences)]
     print(f"optimize on {len(train)} recordings …", file=sys.stderr)
     _, wall = cli("optimize", "--speaker", args.speaker, "--train", *map(str, train), "-o", str(weights),
                   "--plots", str(out / "plots"), "--workers", str(args.workers), *extra)  # fmt: skip

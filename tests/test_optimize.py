@@ -169,7 +169,7 @@ def test_run_front_is_non_dominated_and_the_choice_is_most_similar(data):
     assert result.evaluations[result.chosen].r_h > 0.5
 
 
-def test_choose_prefers_similarity_then_r_h():
+def test_choose_prefers_similarity_then_r_h_without_losing_closures():
     def ev(r_pca, r_h, tc=0.1, closure=1.0):
         return Evaluation(tc, 5.0, 1.0, r_pca, r_h, closure, 1.0, 0.0)
 
@@ -182,9 +182,10 @@ def test_choose_prefers_similarity_then_r_h():
     ]
     assert choose(evs, [0, 1, 2, 3]) == 2  # equal means: the higher r_h, then the lower TC
     assert choose(evs, [0, 3]) == 0  # an undefined correlation ranks last
-    assert choose(evs, [0, 4]) == 0  # better correlations do not buy lost closures
-    assert evs[0].similarity == pytest.approx((0.9 + 0.7 + 1.0) / 3)
-    # no real closure in the training sentences: closure match undefined for all, (r_pca, r_h) remain
+    assert choose(evs, [0, 4]) == 4  # without a bound the better correlations win …
+    assert choose(evs, [0, 4], closure_floor=0.9) == 0  # … but not by losing closures
+    assert choose(evs, [4], closure_floor=0.9) == 4  # nothing keeps them: the best point still
+    assert evs[0].similarity == pytest.approx((0.9 + 0.7) / 2)
     assert ev(0.9, 0.7, closure=math.nan).similarity == pytest.approx(0.8)
 
 
@@ -194,9 +195,11 @@ def test_a_front_point_replaces_the_current_weights_only_when_more_similar():
 
     base = ev(0.85, 0.86, 0.90)
     assert improves(ev(0.86, 0.87, 0.90), base)
-    assert not improves(ev(0.86, 0.88, 0.85), base)  # r_h up, closures traded away: worse overall
+    assert not improves(ev(0.86, 0.88, 0.85), base)  # r_h up, closures traded away: no
+    assert not improves(ev(0.84, 0.86, 0.99), base)  # closures up, less similar: no
     assert not improves(base, base)  # a tie keeps the current weights
     assert not improves(ev(math.nan, 0.99, 1.0), base)
+    assert improves(ev(0.86, 0.87, math.nan), ev(0.85, 0.86, math.nan))  # no closure in the sentences
 
 
 def test_resume_reproduces_an_uninterrupted_run(data, tmp_path):

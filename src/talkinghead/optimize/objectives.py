@@ -20,7 +20,7 @@ number of their segments, ``L − 1`` becomes the number of joints (``Σ (L_s �
 
 Beside them, the similarity with the real sequences that chooses the point on the Pareto front
 (Fig. 2.17, :attr:`Evaluation.similarity`): r_pca (first PCA coefficient) and r_h (outer lip height)
-of Eq. 2.16 and the closure match (Eq. 5.1), computed exactly as ``talkinghead evaluate`` does
+of Eq. 2.16, with the closure match (Eq. 5.1) as a bound on the choice, computed exactly as ``talkinghead evaluate`` does
 (:func:`talkinghead.evaluate.objective.score_utterance`, averaged over the sentences with
 :func:`~talkinghead.evaluate.objective.aggregate`), with the turning-point rates (Eq. 5.2–5.3) for the
 report. Everything here is pure.
@@ -185,26 +185,14 @@ class Evaluation:
 
     @property
     def similarity(self) -> float:
-        """The criterion that chooses a point of the Pareto front: the mean of r_pca, r_h (Eq. 2.16)
-        and the closure match rate (Eq. 5.1).
-
-        The thesis picks "the point on the Pareto-front with maximal similarity (r_pca, r_h)"
-        (Fig. 2.17). Correlations of whole trajectories hardly see whether the lips close for a
-        bilabial (a few frames), so a choice by them alone trades closures away: choosing among the
-        front points of a GRID run on 16 recordings + 120 held-out database sentences and checking on
-        120 other database sentences, the choice by (r_pca, r_h) gained r_h +0.008 but lost closure
-        match −0.007 against the speaker's weights; with closures in the mean, r_h +0.008 and closure
-        match +0.02 (README, optimize). Closures are judged by themselves in sec. 5.1, so here they
-        weigh as much as each correlation.
-        When no training sentence has a real closure (closure match undefined for every individual
-        alike) the mean of r_pca and r_h remains. An undefined correlation ranks last.
+        """The similarity that ranks the points of the Pareto front: the mean of r_pca and r_h
+        (Eq. 2.16; the thesis picks "the point on the Pareto-front with maximal similarity (r_pca,
+        r_h)", Fig. 2.17). Closures are not traded against it: they bound the choice
+        (:func:`~talkinghead.optimize.pareto.choose`). An undefined correlation ranks last.
         """
         if not (math.isfinite(self.r_pca) and math.isfinite(self.r_h)):
             return -math.inf
-        values = [self.r_pca, self.r_h]
-        if math.isfinite(self.closure_match_rate):
-            values.append(self.closure_match_rate)
-        return float(np.mean(values))
+        return float(np.mean([self.r_pca, self.r_h]))
 
     def to_dict(self) -> dict[str, float | None]:
         out: dict[str, float | None] = {}

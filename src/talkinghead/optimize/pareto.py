@@ -12,7 +12,8 @@ uninterrupted one.
 The Pareto front is the set of non-dominated points among *all* individuals evaluated in the run
 (:func:`non_dominated`); on it the point with the highest similarity with the real sequences
 (:attr:`~talkinghead.optimize.objectives.Evaluation.similarity`: the mean of r_pca and r_h of
-Eq. 2.16 and the closure match of Eq. 5.1) is chosen (:func:`choose`, Fig. 2.17). The speaker's
+Eq. 2.16) among those not worse on closure match (Eq. 5.1) than the current weights is chosen
+(:func:`choose`, Fig. 2.17). The speaker's
 current weights are an individual of the first generation, and :func:`improves` keeps them unless
 the chosen point is more similar on the training sentences: the optimiser never hands back weights
 that did worse where it could measure them.
@@ -71,9 +72,24 @@ def non_dominated(F: np.ndarray) -> np.ndarray:
     return keep
 
 
-def choose(evaluations: Sequence[Evaluation], front: Sequence[int]) -> int:
-    """The index (into ``evaluations``) of the front point with the highest similarity (mean of r_pca,
-    r_h and closure match); ties go to the higher r_h, then the lower target cost."""
+def _closure_kept(e: Evaluation, floor: float) -> bool:
+    """``e``'s closure match is at least ``floor`` (always when either is undefined)."""
+    if not (math.isfinite(floor) and math.isfinite(e.closure_match_rate)):
+        return True
+    return e.closure_match_rate >= floor - 1e-12
+
+
+def choose(evaluations: Sequence[Evaluation], front: Sequence[int], closure_floor: float = math.nan) -> int:
+    """The index (into ``evaluations``) of the front point with the highest similarity (mean of r_pca
+    and r_h) among those whose closure match is at least ``closure_floor`` (the current weights'
+    on the same sentences); all front points when none is. Ties go to the higher r_h, then the
+    lower target cost.
+
+    Why a bound and not a term of the mean: closures are judged by themselves in sec. 5.1 ("the
+    single most important criterion", sec. 2.3.2), while whole-trajectory correlations hardly see
+    whether the lips close for a bilabial; ranked by a mean, the choice traded one for the other
+    and swung between them from run to run (GRID: with 120 or 240 held-out database sentences).
+    """
     if not front:
         raise ValueError("the Pareto front is empty")
 
@@ -82,18 +98,17 @@ def choose(evaluations: Sequence[Evaluation], front: Sequence[int]) -> int:
         r_h = e.r_h if math.isfinite(e.r_h) else -math.inf
         return (e.similarity, r_h, -e.tc_avg)
 
-    return max(front, key=key)
+    allowed = [i for i in front if _closure_kept(evaluations[i], closure_floor)]
+    return max(allowed or list(front), key=key)
 
 
 def improves(candidate: Evaluation, base: Evaluation) -> bool:
-    """Whether ``candidate`` (the chosen front point) is more similar to the real sequences than
-    ``base`` (the speaker's current weights), on the same training sentences.
-
-    A front point can only replace the current weights when it beats them on the criterion that
-    chose it; otherwise the current weights stay (a run then reports that the front held nothing
-    better). NaN similarity never improves.
+    """Whether ``candidate`` (the chosen front point) should replace ``base`` (the speaker's current
+    weights), on the same training sentences: more similar (mean of r_pca and r_h) and not worse on
+    closure match. Otherwise the current weights stay (a run then reports that the front held
+    nothing better). NaN similarity never improves.
     """
-    return bool(candidate.similarity > base.similarity)
+    return bool(candidate.similarity > base.similarity and _closure_kept(candidate, base.closure_match_rate))
 
 
 def front_order(evaluations: Sequence[Evaluation], front: Sequence[int]) -> list[int]:
@@ -249,8 +264,10 @@ def run_nsga2(
     resume: bool = False,
     fingerprint: dict[str, Any] | None = None,
     progress: Callable[[GenerationReport], None] | None = None,
+    closure_floor: float = math.nan,
 ) -> RunResult:
-    """Run NSGA-II for ``generations`` generations of ``population`` individuals.
+    """Run NSGA-II for ``generations`` generations of ``population`` individuals; the chosen point
+    as :func:`choose` with ``closure_floor``.
 
     With ``work``, a checkpoint is written there after every generation; with ``resume`` a run
     continues from it (``fingerprint`` — any JSON-like description of the run's inputs — must match
@@ -314,7 +331,7 @@ def run_nsga2(
         evaluations=evaluations,
         born=np.array(state.born, dtype=np.int64),
         front=tuple(front),
-        chosen=choose(evaluations, front),
+        chosen=choose(evaluations, front, closure_floor),
         generations=state.generation,
         seconds=state.seconds,
     )

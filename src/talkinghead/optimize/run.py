@@ -6,8 +6,9 @@
    (:mod:`talkinghead.optimize.training`; refused when they are part of the database);
 2. run NSGA-II over the searched weights, every individual scored by the FIDM on the training
    sentences (:mod:`talkinghead.optimize.pareto`, :mod:`talkinghead.optimize.objectives`);
-3. choose the front point most similar to the real sequences (mean of r_pca, r_h and closure match,
-   Fig. 2.17), and keep the speaker's current weights unless it beats them on the training sentences;
+3. choose the front point most similar to the real sequences (mean of r_pca and r_h, Fig. 2.17) among
+   those not worse on closure match than the speaker's current weights, and keep the current weights unless
+   it beats them on the training sentences;
 4. write ``weights.json`` (:mod:`talkinghead.optimize.weightsfile`), the figures
    (:mod:`talkinghead.optimize.plots`) and, when asked, the weights into the speaker's ``speaker.json``.
 
@@ -155,7 +156,7 @@ def optimize_speaker(
     try:
         result = run_nsga2(data, space, population=population, generations=generations, workers=workers,
                            seed=seed, work=work, resume=resume, fingerprint=fingerprint,
-                           progress=generation_progress)  # fmt: skip
+                           progress=generation_progress, closure_floor=reference.closure_match_rate)  # fmt: skip
     except KeyboardInterrupt:
         say(f"interrupted: the checkpoint of the last finished generation is in {work}; "
             "run the same command with --resume to continue")  # fmt: skip
@@ -176,8 +177,9 @@ def optimize_speaker(
             "weights": _searched(space, front_best),
             **result.evaluations[result.chosen].to_dict(),
         },
-        "selection_criterion": "max over the Pareto front of (r_pca + r_h + closure match) / 3 on the "
-        "training sentences; the current weights are kept unless that point beats them",
+        "selection_criterion": "max over the Pareto front of (r_pca + r_h) / 2 among the points whose "
+        "closure match is not below the current weights', on the training sentences; the current weights "
+        "are kept unless that point beats them so",
         "training": {
             "recordings": [s.name for s in train_set],
             "database_sentences": [s.exclude for s in held_out],
