@@ -35,8 +35,9 @@ DEFAULT_DATABASE_SENTENCES = 120
 small against their spread over sentences (mean r_h gains of ≈ 0.01, per-sentence differences with a
 standard deviation of ≈ 0.06), so the choice needs many sentences: choosing on 16 GRID recordings +
 24 database sentences, the chosen weights beat the speaker's on 120 other database sentences in r_h
-and closure match together in 41 % of random draws, on 16 + 120 in 86 % (README, optimize). 120 keep
-the default run (16 × 10 evaluations) near 10 minutes on two cores."""
+and closure match together in 41 % of random draws, on 16 + 120 in 86 % (README, optimize; choosing by
+the mean of r_pca, r_h and closure match). With 120 the default run (16 × 10 evaluations) takes about
+2.5 minutes on two cores (candidate lists reused, :meth:`~talkinghead.optimize.objectives.TrainingData.candidates`)."""
 
 
 @dataclass(frozen=True)
