@@ -99,8 +99,8 @@ class TrainingData:
         """Sentence ``k``'s candidate lists for ``weights`` (:func:`~talkinghead.synthesis.mouth.candidate_lists`).
 
         Kept while what they depend on stays (:meth:`Weights.candidate_key`): individuals that differ
-        only in the path-cost weights — the default search — share them, which makes an evaluation
-        about three times faster. One set per sentence, in this process (a worker's own copy).
+        only in the path-cost weights — the default search — share them, which makes a default run
+        about four times faster (GRID: 560 s → 141 s, the same result). One set per sentence, in this process (a worker's own copy).
         """
         cached = self._candidates.get(k)
         if cached is None or cached.key != weights.candidate_key(self.index.fps):

@@ -15,8 +15,8 @@ The Pareto front is the set of non-dominated points among *all* individuals eval
 Eq. 2.16) among those not worse on closure match (Eq. 5.1) than the current weights is chosen
 (:func:`choose`, Fig. 2.17). The speaker's
 current weights are an individual of the first generation, and :func:`improves` keeps them unless
-the chosen point is more similar on the training sentences: the optimiser never hands back weights
-that did worse where it could measure them.
+the chosen point is more similar and not worse on closures on the training sentences: the optimiser
+never hands back weights that did worse where it could measure them.
 """
 
 from __future__ import annotations
@@ -85,8 +85,8 @@ def choose(evaluations: Sequence[Evaluation], front: Sequence[int], closure_floo
     on the same sentences); all front points when none is. Ties go to the higher r_h, then the
     lower target cost.
 
-    Why a bound and not a term of the mean: closures are judged by themselves in sec. 5.1 ("the
-    single most important criterion", sec. 2.3.2), while whole-trajectory correlations hardly see
+    Why a bound and not a term of the mean: closures are judged by themselves in sec. 5.1 (they "may
+    be the single most important criterion", sec. 2.3.2), while whole-trajectory correlations hardly see
     whether the lips close for a bilabial; ranked by a mean, the choice traded one for the other
     and swung between them from run to run (GRID: with 120 or 240 held-out database sentences).
     """
