@@ -34,13 +34,6 @@ FIGURES = ("closure_match_rate", "closure_offset_mean", "r_tp", "f_tp", "r_h", "
            "closures_real", "closures_matched", "tp_real", "tp_matched")  # fmt: skip
 
 
-def filled(x: np.ndarray, valid: np.ndarray) -> np.ndarray:
-    """``x`` with its invalid frames interpolated from the valid ones."""
-    ok = valid & np.isfinite(x)
-    t = np.arange(len(x))
-    return np.interp(t, t[ok], x[ok])
-
-
 def summary(scores: list[objective.ObjectiveScores]) -> dict[str, float]:
     agg = objective.aggregate(scores)
     return {k: round(agg[k], 4) for k in FIGURES}
@@ -66,7 +59,8 @@ def main() -> None:
         if weight is not None:
             r = item.real
             assert r.valid is not None
-            wanted = np.column_stack([filled(r.outer_height, r.valid), filled(r.inner_height, r.valid)])
+            wanted = np.column_stack([objective.fill_invalid(r.outer_height, r.valid),
+                                      objective.fill_invalid(r.inner_height, r.valid)])  # fmt: skip
             target = FeatureTarget(database, wanted / scale, weight)
         rows = select_mouths(index, list(item.phones), feature_target=target).rows
         traj = rows_trajectory(speaker, rows)

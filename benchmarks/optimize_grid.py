@@ -83,7 +83,8 @@ def unseen_database_sentences(speaker_dir: str, used: list[str], optimised: Weig
     from talkinghead.optimize.training import database_sentences
 
     speaker = open_speaker(speaker_dir)
-    rest = [s for s in database_sentences(speaker, len(speaker.utterances)) if s.exclude not in set(used)]
+    seen = set(used)
+    rest = [s for s in database_sentences(speaker, len(speaker.utterances)) if s.exclude not in seen]
     out: dict = {"sentences": len(rest)}
     for name, w in (("optimised", optimised), ("default", Weights())):
         e = evaluate_weights(training_data(speaker, rest, w), w)

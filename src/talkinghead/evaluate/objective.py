@@ -67,9 +67,8 @@ from scipy.optimize import linear_sum_assignment
 
 from talkinghead.errors import InputError
 from talkinghead.speech.timing import SILENCE
+from talkinghead.vision.features import CLOSURE_THRESHOLD
 
-CLOSURE_THRESHOLD = 0.025
-"""Default closure threshold on the inner lip height, as a share of the mouth width."""
 TP_HYSTERESIS = 2.0 / 123.0
 """Default turning-point hysteresis: 2 pixels at a 123-pixel-wide mouth (sec. 5.1, Fig. 5.6)."""
 TOLERANCE_S = 0.04
@@ -186,7 +185,7 @@ def tolerance_frames(fps: float, tolerance_s: float = TOLERANCE_S) -> int:
     return math.floor(tolerance_s * fps + 1e-9)
 
 
-def _fill_invalid(x: np.ndarray, valid: np.ndarray | None) -> np.ndarray:
+def fill_invalid(x: np.ndarray, valid: np.ndarray | None) -> np.ndarray:
     """Linearly interpolate the invalid (or non-finite) frames of ``x`` from their valid neighbours."""
     ok = np.isfinite(x) & _mask(valid, x.size)
     if not ok.any():
@@ -226,7 +225,7 @@ def find_closures(
 ) -> Closures:
     """Closures (sec. 5.1): runs of at least ``min_frames`` frames with inner lip height below
     ``threshold · mouth_width``. Invalid frames are interpolated from their neighbours first."""
-    x = _fill_invalid(_as_1d(inner_height, "inner_height"), valid)
+    x = fill_invalid(_as_1d(inner_height, "inner_height"), valid)
     level = threshold * _check_positive(mouth_width, "mouth_width")
     closed = (x < level).astype(np.int8)
     edges = np.diff(np.concatenate(([0], closed, [0])))
@@ -270,7 +269,7 @@ def find_turning_points(
     """
     y = _as_1d(trajectory, "trajectory")
     valid_mask = None if valid is None else _mask(valid, y.size)
-    y = _fill_invalid(y, valid_mask)
+    y = fill_invalid(y, valid_mask)
     delta = hysteresis * _check_positive(mouth_width, "mouth_width")
     empty = TurningPoints(np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int8), np.zeros(0))
     # Flat runs → one sample at the run's centre.

@@ -37,6 +37,9 @@ from scipy.spatial.distance import cdist
 from talkinghead.errors import InputError
 from talkinghead.files import atomic_path
 
+CLOSURE_THRESHOLD = 0.025
+"""Lips are closed when the inner lip height is below this share of the mouth width (1.5 px at the
+view's 60 px closed-mouth width): the closure of sec. 5.1 for evaluation, and for selection."""
 DEFAULT_COMPONENTS = 32
 """PCA components stored per image; Eq. 2.2 uses the first ``K = 12``, the rest are for later use."""
 M_COMPONENTS = 12
