@@ -28,7 +28,6 @@ import numpy as np
 
 from talkinghead.database.store import Speaker
 from talkinghead.errors import InputError
-from talkinghead.evaluate.objective import CLOSURE_THRESHOLD
 from talkinghead.speech.phones import PHONE_INDEX, PHONE_VISEME, SAPI_PHONES, VISEME_PHONES, closest_viseme
 from talkinghead.speech.timing import Timing
 from talkinghead.synthesis.costs import (
@@ -40,7 +39,7 @@ from talkinghead.synthesis.costs import (
     visual_costs,
 )
 from talkinghead.synthesis.viterbi import viterbi
-from talkinghead.vision.features import visual_features
+from talkinghead.vision.features import CLOSURE_THRESHOLD, visual_features
 
 log = logging.getLogger(__name__)
 
@@ -155,7 +154,7 @@ class SelectionIndex:
         f = speaker.frames
         vf = visual_features(f.pca, speaker.pca().eigenvalues, f.geometry, f.visibility, w.visual)
         closed = f.inner_height < CLOSURE_THRESHOLD * speaker.view_mouth_width
-        usable = f.valid & ~unclosed_bilabials(f.phone, f.utterance, f.valid & closed)
+        usable = f.valid & ~unclosed_bilabials(f.phone, f.utterance, f.valid & closed, f.phone_seg)
         return SelectionIndex.from_arrays(
             f.phone,
             f.utterance,
@@ -176,8 +175,12 @@ class SelectionIndex:
         return dataclasses.replace(self, n=n, context=context_indices(self.phone, self.utterance, n))
 
 
-def unclosed_bilabials(phones: np.ndarray, utterance: np.ndarray, closed: np.ndarray) -> np.ndarray:
-    """Frames of p/b/m segments (runs of one phone in one utterance) none of whose frames is ``closed``.
+def unclosed_bilabials(
+    phones: np.ndarray, utterance: np.ndarray, closed: np.ndarray, segment: np.ndarray | None = None
+) -> np.ndarray:
+    """Frames of p/b/m segments none of whose frames is ``closed``. A segment is one phone of an
+    utterance's timing: ``segment`` its index there (``frames.phone_seg``), so that "bob bought"
+    has two b's; without it, runs of one label in one utterance.
 
     A bilabial is made by closing the lips; a segment that never shows them closed is a timing or
     tracking error (on GRID s1 train 11 of 414, e.g. a phrase-initial b over a breath with the mouth
@@ -190,7 +193,10 @@ def unclosed_bilabials(phones: np.ndarray, utterance: np.ndarray, closed: np.nda
     ok = np.asarray(closed, dtype=bool)
     if ph.size == 0:
         return np.zeros(0, dtype=bool)
-    seg = np.cumsum(np.r_[True, (ph[1:] != ph[:-1]) | (utt[1:] != utt[:-1])]) - 1
+    new = (ph[1:] != ph[:-1]) | (utt[1:] != utt[:-1])
+    if segment is not None:
+        new |= np.asarray(segment)[1:] != np.asarray(segment)[:-1]
+    seg = np.cumsum(np.r_[True, new]) - 1
     seg_closed = np.zeros(int(seg[-1]) + 1, dtype=bool)
     np.logical_or.at(seg_closed, seg, ok)
     bilabial = np.isin(ph, ("p", "b", "m"))
