@@ -57,11 +57,34 @@ def test_vidtimit_transcribed_sentences_align(vidtimit, name, text):
 
 
 def test_vidtimit_untranscribed_sentence_gives_phones(vidtimit):
-    timing = recognize_phones(load_audio(vidtimit / "si1279.wav"))
+    audio = load_audio(vidtimit / "si1279.wav")
+    timing = recognize_phones(audio)
     spoken = timing.phone_labels(spoken_only=True)
     assert len(spoken) > 10
     assert timing.words == ()
     check_covering(timing)
+    # the same audio gives the same phones, whatever was recognised before
+    recognize_phones(load_audio(vidtimit / "sa1.wav"))
+    assert recognize_phones(audio) == timing
+
+
+def test_recognised_phones_follow_the_transcript_alignment(grid_dev):
+    # Without a transcript, the phones of GRID clips agree with the true transcript's alignment on
+    # most frames, and the bilabial closures are found (with the priming passes; without them 31 % of
+    # the p/b/m frames were found, agreement 0.63).
+    agree, found, total = [], 0, 0
+    for name in ("bbaz4n", "bbiz2p", "bgbb2p", "bgwb4n"):
+        audio = load_audio(grid_dev / f"{name}.mpg")
+        n = round(audio.duration * 25)
+        text = " ".join(w for w, _, _ in grid_words(grid_dev / f"{name}.align"))
+        ref = np.asarray(align_audio(audio, text).phones_at_frames(25, n))
+        hyp = np.asarray(recognize_phones(audio).phones_at_frames(25, n))
+        agree.append(np.mean([PHONE_VISEME[a] == PHONE_VISEME[b] for a, b in zip(ref, hyp, strict=True)]))
+        bil = np.isin(ref, ("p", "b", "m"))
+        found += int(np.isin(hyp[bil], ("p", "b", "m")).sum())
+        total += int(bil.sum())
+    assert np.mean(agree) > 0.70
+    assert found / total > 0.4
 
 
 def test_out_of_dictionary_word_gets_a_g2p_pronunciation(vidtimit):

@@ -36,6 +36,16 @@ MIN_PHONE_SECONDS = 0.03
 SILENT_DBFS = -50.0
 """Audio whose loudest 25 ms window stays below this level holds no speech."""
 
+PHONE_PRIMING_PASSES = 4
+"""Decodes of phone recognition that only adapt the live cepstral means to the recording before the
+one that counts, each recognition with a new decoder (:meth:`Aligner._recogniser`). Measured against
+the transcripts' alignment (frames with the right viseme / speech frames with the right viseme /
+p/b/m frames labelled p/b/m): GRID s1 dev 0.735 / 0.556 / 0.508 (``benchmarks/recognize.py``; with
+0, 1, 2 passes 0.633 / 0.493 / 0.308, 0.682 / 0.510 / 0.408, 0.720 / 0.532 / 0.433). VidTIMIT sa1 and
+sa2 (9 s of speech) 0.469 / 0.247, before 0.469 / 0.285. One decode of the whole utterance
+(utterance-level means) did as well on GRID (0.741 / 0.555 / 0.517) but labelled only 122 of
+VidTIMIT's 156 speech frames speech (4 passes: 133), and it cannot keep a deadline."""
+
 CMN_PRIMING_PASSES = 2
 """Decodes of the word pass that only adapt the live cepstral means to the recording. Measured on
 GRID s1 dev (word boundary error mean / p95): 0 passes 28.5 / 80 ms, 1 pass 25.5 / 68.5 ms,
@@ -63,7 +73,8 @@ class AlignSettings:
 
 
 class Aligner:
-    """One pocketsphinx decoder set up for alignment, and one for phone recognition (made lazily).
+    """One pocketsphinx decoder set up for alignment (made lazily); phone recognition makes its own
+    per utterance.
 
     Not thread-safe: use one instance per thread (:func:`default_aligner` does).
     """
@@ -72,9 +83,7 @@ class Aligner:
         self.lexicon = lexicon or Lexicon.default()
         self.settings = settings or AlignSettings()
         self._align_decoder = None
-        self._phone_decoder = None
         self._cmn_init = ""
-        self._cmn_init_phones = ""
         self._added: set[str] = set()
 
     # -- decoders -----------------------------------------------------------------------------
@@ -90,21 +99,23 @@ class Aligner:
                 self._align_decoder.add_word(name, phones, True)
         return self._align_decoder
 
-    def _recogniser(self):
-        if self._phone_decoder is None:
-            from pocketsphinx import Decoder, get_model_path
+    @staticmethod
+    def _recogniser():
+        """A new phone-loop decoder (~0.1 s to make). One per utterance: pocketsphinx carries state
+        from one utterance to the next that resetting the cepstral means does not clear (the same
+        clip gave 9 phones first, 13 after itself, 8 after another), so a reused decoder would make
+        the phones depend on what was recognised before."""
+        from pocketsphinx import Decoder, get_model_path
 
-            self._phone_decoder = Decoder(
-                allphone=os.path.join(get_model_path(), "en-us", "en-us-phone.lm.bin"),
-                lm=None,
-                lw=2.0,
-                pip=0.3,
-                beam=1e-200,
-                pbeam=1e-20,
-                loglevel="FATAL",
-            )
-            self._cmn_init_phones = self._phone_decoder.get_cmn()
-        return self._phone_decoder
+        return Decoder(
+            allphone=os.path.join(get_model_path(), "en-us", "en-us-phone.lm.bin"),
+            lm=None,
+            lw=2.0,
+            pip=0.3,
+            beam=1e-200,
+            pbeam=1e-20,
+            loglevel="FATAL",
+        )
 
     def _decode(self, decoder, pcm: bytes, duration: float, what: str) -> None:
         limit = self.settings.deadline(duration)
@@ -184,8 +195,9 @@ class Aligner:
         """Phone sequence and timing of speech without a transcript (no words)."""
         audio16 = _prepare(audio, name)
         decoder = self._recogniser()
-        decoder.set_cmn(self._cmn_init_phones)
-        self._decode(decoder, audio16.to_int16().tobytes(), audio16.duration, f"{name}: phone recognition")
+        pcm = audio16.to_int16().tobytes()
+        for _ in range(PHONE_PRIMING_PASSES + 1):
+            self._decode(decoder, pcm, audio16.duration, f"{name}: phone recognition")
         segs = [
             Segment(
                 arpabet_to_sapi(s.word) if s.word.upper().rstrip("012") != "SIL" else SILENCE,
