@@ -145,9 +145,9 @@ def test_resume_after_a_finished_stage_redoes_nothing(tmp_path, grid_train, monk
     calls = []
     real = build.track_recording
 
-    def counting(r):
+    def counting(r, *args):
         calls.append(r.id)
-        return real(r)
+        return real(r, *args)
 
     monkeypatch.setattr(build, "track_recording", counting)
 
@@ -254,3 +254,30 @@ def test_bad_timing_sidecars_are_refused(tmp_path, change, needle):
     (tmp_path / "m.jsonl").write_text(json.dumps({"video": "a.mp4", "timing": "missing.timing.json"}) + "\n")
     with pytest.raises(InputError, match="does not exist"):
         discover([tmp_path / "m.jsonl"])
+
+
+def test_build_corrects_a_recording_whose_sound_is_early(tmp_path, grid_train):
+    # One clip's audio as a sidecar .wav, 200 ms early (its start cut): the build finds the offset
+    # from lips and loudness, says so, and puts the phones back on the mouths they belong to. (A 3 s
+    # clip is a hard case, resolved for about 3 in 4 clips and offsets: benchmarks/avsync.py.)
+    from talkinghead.speech.align import align_audio
+    from talkinghead.speech.audio import Audio, write_wav
+    from talkinghead.speech.timing import SILENCE
+
+    rec = grid_folder(tmp_path, grid_train, names=["bbaf2n", "bbaf5a"])
+    audio = load_audio(grid_train / "bbaf2n.mpg")
+    k = round(0.2 * audio.rate)
+    write_wav(
+        Audio(np.concatenate([audio.samples[k:], np.zeros(k, np.float32)]), audio.rate), rec / "bbaf2n.wav"
+    )
+    report = build_speaker([rec], tmp_path / "spk", settings=SMALL, workers=1, progress=False)
+    assert any(w.startswith("bbaf2n: the sound comes 200 ms before the mouth") for w in report.warnings)
+    spk = open_speaker(tmp_path / "spk")
+    offsets = {s["utterance"]: s["av_offset_s"] for s in spk.meta["sources"]}
+    assert offsets == {"bbaf2n": pytest.approx(-0.2, abs=0.041), "bbaf5a": 0.0}
+    f = spk.frames
+    rows = np.flatnonzero(f.utterance == "bbaf2n")
+    words = [w for w in (grid_train / "bbaf2n.align").read_text().split()[2::3] if w not in ("sil", "sp")]
+    truth = np.asarray(align_audio(audio, " ".join(words)).phones_at_frames(25, len(rows)))
+    speech = truth != SILENCE
+    assert np.mean(f.phone[rows][speech] == truth[speech]) > 0.8

@@ -121,7 +121,7 @@ def _mouth_size(value: str) -> tuple[int, int]:
 def cmd_build(args: argparse.Namespace) -> int:
     from talkinghead.database.build import BuildSettings, build_speaker
 
-    settings = BuildSettings(mouth_size=args.mouth_size)
+    settings = BuildSettings(mouth_size=args.mouth_size, av_sync=not args.no_av_sync)
     report = build_speaker(
         args.recordings,
         args.output,
@@ -429,6 +429,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--resume", action="store_true", help="reuse what an interrupted build finished")
     p.add_argument("--mouth-size", type=_mouth_size, default=(128, 96), help="normalized mouth image WxH")
+    p.add_argument(
+        "--no-av-sync",
+        action="store_true",
+        help="keep every recording's audio timing as it is (by default a clear audio–video offset, "
+        "found from the lips and the loudness, is corrected and reported)",
+    )
     p.set_defaults(func=cmd_build)
 
     p = sub.add_parser("say", help="make the talking head say a text (or lip-sync recorded speech)")

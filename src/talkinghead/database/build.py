@@ -62,6 +62,7 @@ class BuildSettings:
     aam_training: int = 40
     aam_max_iter: int = 10
     aam_candidates: int = 4000  # frames sampled (evenly) to choose the AAM training set from
+    av_sync: bool = True  # find and correct a recording's audio–video offset (database.avsync)
 
     def as_dict(self) -> dict[str, Any]:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
@@ -102,8 +103,10 @@ class Track:
     points: np.ndarray  # (N, 478, 3) float32
     valid: np.ndarray  # (N,) bool
     faces: np.ndarray  # (N,) int8
-    timing: dict  # Timing.to_dict()
+    timing: dict  # Timing.to_dict(), on the video's clock
     has_speech: bool
+    av_offset: float = 0.0  # s the sound came after the mouth (timing moved by it); 0: in sync
+    av_sync: tuple[float, float] = (float("nan"), float("nan"))  # lip–loudness r at no lag, at the offset
 
 
 # -- helpers --------------------------------------------------------------------------------------
@@ -125,11 +128,16 @@ def frame_expressions(expression: str, timing: Timing, n: int, fps: float) -> np
 # -- stage 1: track -------------------------------------------------------------------------------
 
 
-def track_recording(rec: Recording) -> Track:
-    """Landmarks of every frame and the timing of the speech of one recording (runs in a worker)."""
+def track_recording(rec: Recording, av_sync: bool = True) -> Track:
+    """Landmarks of every frame and the timing of the speech of one recording (runs in a worker).
+
+    With ``av_sync``, a recording whose sound is clearly offset from its mouth (:mod:`avsync`) gets
+    its timing moved onto the video's clock; exact timing files (``rec.timing``) are trusted as they are.
+    """
+    from talkinghead.database.avsync import corrected_timing, estimate_offset
     from talkinghead.speech.align import align_audio, recognize_phones
     from talkinghead.speech.audio import load_audio
-    from talkinghead.vision.landmarks import LandmarkDetector
+    from talkinghead.vision.landmarks import LandmarkDetector, lip_opening
     from talkinghead.vision.video import probe, read_frames
 
     info = probe(rec.video)
@@ -141,6 +149,7 @@ def track_recording(rec: Recording) -> Track:
     if not track.valid.any():
         raise InputError(f"{rec.video}: no face found in any of its {n} frames")
     duration = n / info.fps
+    offset, sync = 0.0, (float("nan"), float("nan"))
     has_audio = rec.audio is not None or info.has_audio
     if not has_audio:
         timing = Timing(duration, (), (Segment(SILENCE, 0.0, duration),))
@@ -153,6 +162,12 @@ def track_recording(rec: Recording) -> Track:
             timing = recognize_phones(audio, name)
         else:
             timing = align_audio(audio, rec.text, name)
+        if av_sync and rec.timing is None:
+            off = estimate_offset(lip_opening(track.points), track.valid, audio, float(info.fps))
+            sync = (off.r_zero, off.r_best)
+            if off.found:
+                timing = corrected_timing(timing, off.seconds, timing.duration)
+                offset = off.seconds
     return Track(
         utterance=rec.id,
         fps=float(info.fps),
@@ -162,12 +177,14 @@ def track_recording(rec: Recording) -> Track:
         faces=track.faces,
         timing=timing.to_dict(),
         has_speech=has_audio,
+        av_offset=offset,
+        av_sync=sync,
     )
 
 
-def _track_path(work: Path, rec: Recording) -> Path:
+def _track_path(work: Path, rec: Recording, av_sync: bool) -> Path:
     """Cache file of a recording's stage-1 result: keyed by its inputs and the code's version."""
-    return work / "tracks" / f"{_digest(rec.key(), __version__)}.npz"
+    return work / "tracks" / f"{_digest(rec.key(), __version__, av_sync)}.npz"
 
 
 def _save_track(path: Path, t: Track) -> None:
@@ -179,6 +196,8 @@ def _save_track(path: Path, t: Track) -> None:
         "size": list(t.size),
         "timing": t.timing,
         "has_speech": t.has_speech,
+        "av_offset": t.av_offset,
+        "av_sync": [None if not np.isfinite(v) else v for v in t.av_sync],
     }
     with atomic_path(path) as tmp, open(tmp, "wb") as f:
         np.savez_compressed(f, meta=np.array(json.dumps(meta)), points=t.points, valid=t.valid, faces=t.faces)
@@ -197,6 +216,8 @@ def _load_track(path: Path) -> Track | None:
                 faces=z["faces"],
                 timing=meta["timing"],
                 has_speech=meta["has_speech"],
+                av_offset=float(meta["av_offset"]),
+                av_sync=tuple(float("nan") if v is None else float(v) for v in meta["av_sync"]),
             )
     except (OSError, ValueError, KeyError, EOFError):
         return None  # damaged cache: analyse again
@@ -253,6 +274,7 @@ def normalize_recording(
         mouths=mouths,
         alpha=alpha,
         timing=t.timing,
+        av_offset=t.av_offset,
     )
 
 
@@ -390,7 +412,7 @@ def build_speaker(
         tracks: dict[str, Track] = {}
         todo: list[Recording] = []
         for r in recordings:
-            cached = _load_track(_track_path(work, r)) if resume else None
+            cached = _load_track(_track_path(work, r, settings.av_sync)) if resume else None
             if cached is not None:
                 tracks[r.id] = cached
             else:
@@ -399,13 +421,13 @@ def build_speaker(
         bar = _Progress(progress, len(recordings), "track")
         for t in tracks.values():
             bar.update(len(t.valid))
-        for i, res in _run(pool, track_recording, [(r,) for r in todo]):
+        for i, res in _run(pool, track_recording, [(r, settings.av_sync) for r in todo]):
             r = todo[i]
             if isinstance(res, Exception):
                 skipped.append(Skip(r.id, str(r.video), str(res)))
                 bar.update(0)
                 continue
-            _save_track(_track_path(work, r), res)
+            _save_track(_track_path(work, r, settings.av_sync), res)
             tracks[r.id] = res
             bar.update(len(res.valid))
         bar.close()
@@ -434,6 +456,13 @@ def build_speaker(
             elif (t.faces > 1).any():
                 warnings.append(
                     f"{uid}: two faces in {int((t.faces > 1).sum())} frames; the tracked face is used"
+                )
+            if uid in tracks and t.av_offset:
+                r0, r1 = t.av_sync
+                warnings.append(
+                    f"{uid}: the sound comes {abs(t.av_offset) * 1000:.0f} ms "
+                    f"{'after' if t.av_offset > 0 else 'before'} the mouth (lip opening vs loudness "
+                    f"r = {r0:.2f} as recorded, {r1:.2f} at the offset); its phone timing was moved onto the video"
                 )
             if uid in tracks and not t.valid.all():
                 warnings.append(

@@ -171,7 +171,9 @@ class UtteranceResult:
     ``valid`` (face found), ``pose`` ``(N, 6)`` (``rx ry rz tx ty tz``), ``landmarks`` ``(N, L, D)``
     float32 (the 478×3 face mesh or lip points only), ``mouths`` ``(N, H, W, 3)`` uint8 normalized
     mouth images with ``alpha`` ``(N, H, W)`` uint8, ``frame`` (index in the recording; default
-    ``0 … N−1``). ``timing`` is ``Timing.to_dict()`` of the utterance.
+    ``0 … N−1``). ``timing`` is ``Timing.to_dict()`` of the utterance, on the video's clock;
+    ``av_offset`` how much later the recording's sound came than its mouth (s; the build moved the
+    timing by it, :mod:`talkinghead.database.avsync`; 0 when in sync).
     """
 
     utterance: str
@@ -189,6 +191,7 @@ class UtteranceResult:
     alpha: np.ndarray
     timing: dict
     frame: np.ndarray | None = None
+    av_offset: float = 0.0
 
     def __post_init__(self) -> None:
         n = len(np.asarray(self.time))
@@ -278,6 +281,7 @@ def save_utterance(
         "fps": result.fps,
         "frames": len(result),
         "timing": result.timing,
+        "av_offset": result.av_offset,
         "settings": settings,
     }
     arrays = {name: getattr(result, name) for name in _ARRAYS}
@@ -306,6 +310,7 @@ def read_utterance(path: str | os.PathLike) -> UtteranceResult:
             kind=meta["kind"],
             fps=meta["fps"],
             timing=meta["timing"],
+            av_offset=float(meta.get("av_offset", 0.0)),
             **arrays,
         )
     except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as e:
@@ -677,6 +682,7 @@ class SpeakerWriter:
                 "kind": result.kind,
                 "rows": (self._rows, self._rows + n),
                 "timing": timing,
+                "av_offset": float(result.av_offset),
                 "columns": {
                     "frame": result.frame,
                     "time": result.time,
@@ -871,6 +877,7 @@ class SpeakerWriter:
                     "kind": u["kind"],
                     "rows": list(u["rows"]),
                     "duration": u["timing"].duration,
+                    "av_offset_s": round(u["av_offset"], 4),
                 }
                 for u in self._utts
             ],

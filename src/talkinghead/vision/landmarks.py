@@ -101,6 +101,17 @@ def closed_mouth(points: np.ndarray) -> np.ndarray:
         return gap < CLOSED_GAP * eyes
 
 
+def lip_opening(points: np.ndarray) -> np.ndarray:
+    """(N, 478, ≥2) landmarks → (N,) outer lip height (0–17) as a fraction of the outer eye-corner
+    distance in the image plane: how far the mouth is open, free of scale and roughly of pose (NaN
+    where undefined)."""
+    p = np.asarray(points, np.float64)[..., :2]
+    height = np.linalg.norm(p[:, UPPER_LIP_OUTER] - p[:, LOWER_LIP_OUTER], axis=-1)
+    eyes = np.linalg.norm(p[:, EYE_OUTER[0]] - p[:, EYE_OUTER[1]], axis=-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(eyes > 0, height / eyes, np.nan)
+
+
 def _tesselation() -> frozenset[tuple[int, int]]:
     """MediaPipe's ``FACEMESH_TESSELATION`` edges, read from its plain-data module by path: importing
     ``mediapipe`` itself takes over a second, which rendering (no face tracking) need not pay."""
