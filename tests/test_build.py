@@ -275,6 +275,9 @@ def test_build_corrects_a_recording_whose_sound_is_early(tmp_path, grid_train):
     spk = open_speaker(tmp_path / "spk")
     offsets = {s["utterance"]: s["av_offset_s"] for s in spk.meta["sources"]}
     assert offsets == {"bbaf2n": pytest.approx(-0.2, abs=0.041), "bbaf5a": 0.0}
+    from talkinghead.database.store import info
+
+    assert list(info(spk)["av_offsets"]) == ["bbaf2n"]
     f = spk.frames
     rows = np.flatnonzero(f.utterance == "bbaf2n")
     words = [w for w in (grid_train / "bbaf2n.align").read_text().split()[2::3] if w not in ("sil", "sp")]

@@ -165,6 +165,9 @@ def cmd_info(args: argparse.Namespace) -> int:
     print("  frames per viseme: " + ", ".join(f"{v}: {n}" for v, n in data["visemes"].items()))
     if data["missing_phones"]:
         print(f"  missing phones: {' '.join(data['missing_phones'])}")
+    if data["av_offsets"]:
+        shown = ", ".join(f"{u} {1000 * s:+.0f} ms" for u, s in data["av_offsets"].items())
+        print(f"  audio–video offsets corrected (sound after the mouth +): {shown}")
     return 0
 
 

@@ -1162,7 +1162,8 @@ def info(speaker: Speaker) -> dict[str, Any]:
 
     ``phones`` and ``visemes`` count the *valid* frames (face found) per SAPI phone (all 43, in
     ``SAPI_PHONES`` order) and per viseme 1–22; ``missing_phones`` have none (their row of ``M``
-    is filled from their viseme, see :class:`PhoneDistances`).
+    is filled from their viseme, see :class:`PhoneDistances`). ``av_offsets``: the recordings whose
+    audio–video offset the build corrected, in seconds (the sound after the mouth: positive).
     """
     f = speaker.frames
     ok = f.valid
@@ -1187,6 +1188,9 @@ def info(speaker: Speaker) -> dict[str, Any]:
         "pca_explained_variance": [round(float(r), 6) for r in pca.explained_variance_ratio],
         "models": sorted(speaker.meta["models"]),
         "alpha": speaker.meta["mouths"].get("alpha"),
+        "av_offsets": {
+            s["utterance"]: s["av_offset_s"] for s in speaker.meta["sources"] if s.get("av_offset_s")
+        },
     }
 
 
