@@ -1,17 +1,17 @@
 """Audio–video offset of a recording: found from the mouth and the speech envelope, then corrected.
 
 Footage from the wild is often out of sync: a re-encoded or re-muxed clip, a sidecar ``.wav`` cut
-from another copy (HDTF's Obama clips: the sound 3–5 frames after the mouth; VidTIMIT fadg0: up to
-12 frames). Phone labels taken from the audio then sit on the wrong mouths, and a database built from
+from another copy (HDTF's Obama clips: the sound 3–6 frames after the mouth; VidTIMIT fadg0: up to
+11 frames). Phone labels taken from the audio then sit on the wrong mouths, and a database built from
 them cannot lip-sync. The mouth opening follows the loudness of the speech closely (syllable nuclei are
 open, closures are quiet), so the lag that best correlates the two is the recording's offset.
 
 :func:`estimate_offset` correlates the outer lip opening per video frame with the log energy of the
-speech band (300–3000 Hz, where the vowels' formants are) over the same frame, at every lag within ±``max_offset_s``; the best lag counts as an offset
-only when the recording does not look in sync and the lag is clearly better (:class:`SyncSettings`),
-so well-synchronised recordings (GRID: best lag 0 or ±1 frame, the mouth's natural lead) are left
-alone. :func:`corrected_timing`
-moves the audio's timing onto the video's clock. Pure functions on numpy arrays.
+speech band (300–3000 Hz, where the vowels' formants are) over the same frame, at every lag within
+±``max_offset_s``; the best lag counts as an offset only when the recording does not look in sync
+and the lag is clearly better (:class:`SyncSettings`), so well-synchronised recordings (GRID: best
+lag 0 or ±1 frame, the mouth's natural lead) are left alone. :func:`corrected_timing` moves the
+audio's timing onto the video's clock. Pure functions on numpy arrays.
 """
 
 from __future__ import annotations
@@ -33,19 +33,18 @@ class SyncSettings:
     GRID s1 train clips, all studio-synchronised, peak at 5–15 frames). A recording therefore counts
     as in sync when its correlation has a local peak within ±1 frame of no lag that reaches
     ``in_sync_correlation`` and ``in_sync_ratio`` of the best lag's; otherwise the best lag is its
-    offset if it correlates at least
-    ``min_correlation``, ``min_gain`` better than no lag, is at least ``min_offset_s`` (smaller ones
-    are the mouth's natural lead over the sound) and lies inside the search range ``max_offset_s``
-    (a peak on its edge is no peak).
+    offset if it correlates at least ``min_correlation``, ``min_gain`` better than no lag, is at least
+    ``min_offset_s`` (smaller ones are the mouth's natural lead over the sound) and lies inside the
+    search range ``max_offset_s`` (a peak on its edge is no peak). The values were chosen on GRID s1
+    train with its sound moved by hand (the ratio 0.7: 0.8 corrected 11 of the 300 clips as recorded,
+    none 1, but found only 109 of the offsets of 240 ms that 0.7 finds 222 of).
 
-    Measured on GRID s1 train (300 clips, lip heights of the database; ``tests/test_avsync.py``
-    checks the same on the lip landmarks): as recorded 2 clips corrected (wrongly), 298 left alone;
-    with the sound moved 160 ms later 241 corrected to within a frame of the true offset, 35 to
-    another, 24 left; 160 ms earlier 225 / 28 / 47; 240 ms later (about one syllable, the hardest
-    case) 222 / 27 / 51. (Ratio 0.8: 11 of the 300 wrongly corrected; no ratio: 1, but 240 ms later
-    only 109 right.) Found in the shared footage: HDTF's three Obama clips 3–5 frames (lip–loudness
-    correlation 0.51–0.60 there against 0.12–0.25 as recorded), VidTIMIT fadg0 3 of 10 sentences
-    10–12 frames; GRID s1 dev none.
+    Measured with the lip landmarks (``benchmarks/avsync.py``, 107 GRID s1 clips): as recorded none
+    corrected; the sound 160 ms late 84 corrected to within a frame, 8 to another offset, 15 left
+    alone; 160 ms early 57 / 10 / 40; 240 ms late 61 / 5 / 41; 240 ms early 32 / 4 / 71. A build of
+    all 300 GRID s1 train clips corrects one (sgib8n, 80 ms early). In the shared footage: HDTF's
+    Obama clips 100–240 ms late (lip–loudness correlation 0.56–0.67 at the offset, 0.27–0.29 as
+    recorded), VidTIMIT fadg0 si1279 and sx19 360 and 440 ms late.
     """
 
     max_offset_s: float = 0.6
@@ -90,9 +89,9 @@ def frame_log_energy(audio: Audio, fps: float, n: int) -> np.ndarray:
 
 
 SPEECH_BAND = (300.0, 3000.0)
-"""Band of the envelope (Hz). Against the plain log energy on GRID s1 train with the sound moved
-(150 clips each; 160 ms later, earlier, 240 ms later): 125 / 98 / 88 corrected right, 5 / 7 / 3
-wrongly, against 120 / 113 / 111 and 19 / 16 / 15 — fewer right, far fewer wrong."""
+"""Band of the envelope (Hz). Against the plain log energy, on the lip heights of a GRID s1 train
+database (150 clips, the sound moved 160 ms later, earlier, 240 ms later): 125 / 98 / 88 corrected
+right, 5 / 7 / 3 wrongly, against 120 / 113 / 111 and 19 / 16 / 15: fewer right, far fewer wrong."""
 
 
 def speech_envelope(audio: Audio, fps: float, n: int) -> np.ndarray:
