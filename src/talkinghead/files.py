@@ -31,16 +31,29 @@ def check_output_path(path: str | os.PathLike) -> Path:
 
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
-    """A temporary path to write to; renamed to ``path`` when the block ends without error."""
+    """A temporary path to write to; renamed to ``path`` when the block ends without error.
+
+    The file gets the permissions a plain ``open(path, "w")`` would give it (those of the file it
+    replaces, or 0666 less the umask), not the private 0600 of a temporary file.
+    """
     p = check_output_path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".part" + p.suffix, dir=p.parent)
     os.close(fd)
     tmp_path = Path(tmp)
     try:
         yield tmp_path
+        if tmp_path.is_file():
+            os.chmod(tmp_path, p.stat().st_mode & 0o7777 if p.is_file() else _new_file_mode())
         os.replace(tmp_path, p)
     finally:
         tmp_path.unlink(missing_ok=True)
+
+
+def _new_file_mode() -> int:
+    """0666 less the process' umask: the mode ``open()`` gives a new file."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return 0o666 & ~mask
 
 
 def write_text_atomic(path: str | os.PathLike, text: str) -> None:
