@@ -727,11 +727,13 @@ class Analysed:
 
 
 def analyse_recording(rec: Recording, speaker: store.Speaker) -> Analysed:
-    """Run ``rec`` through the same analysis as the build, with ``speaker``'s mask, AAM and PCA."""
+    """Run ``rec`` through the same analysis as the build, with ``speaker``'s mask, AAM and PCA (and
+    its audio–video offset correction on or off as the build had it)."""
     from talkinghead.vision.aam import AAM, fit_lips
     from talkinghead.vision.features import lip_geometry
 
-    t = track_recording(rec)
+    built = speaker.meta.get("analysis", {}).get("settings", {})
+    t = track_recording(rec, av_sync=bool(built.get("av_sync", True)))
     if abs(t.fps - speaker.fps) > 1e-3:
         raise InputError(
             f"{rec.video}: recorded at {t.fps:g} fps, the speaker database is {speaker.fps:g} fps"
