@@ -314,6 +314,10 @@ def test_cli_refuses_before_any_work(tmp_path, capsys):
     code = main(["optimize", "--speaker", str(tmp_path / "nospk"), "--train", str(tmp_path / "gone"),
                  "-o", str(out)])  # fmt: skip
     assert code == 2 and "no such folder" in capsys.readouterr().err
+    code = main(
+        ["optimize", "--speaker", str(tmp_path / "nospk"), "--database-sentences", "0", "-o", str(out)]
+    )
+    assert code == 2 and "the training set is empty" in capsys.readouterr().err
     bad = tmp_path / "bad.json"
     write_weights(bad, Weights())
     d = json.loads(bad.read_text())
@@ -379,6 +383,23 @@ def test_cli_optimize_apply_and_evaluate_with_the_weights(tmp_path):
     db_clip = str(data_path("grid_s1", "train", "bbaf2n.mpg"))
     proc = run("optimize", "--speaker", str(spk), "--train", db_clip, "-o", str(out))
     assert proc.returncode == 2 and "part of the speaker database" in proc.stderr
+
+
+def test_optimize_a_speaker_without_left_out_recordings(tmp_path):
+    # Footage recorded once, nothing left out: the held-out database sentences are the training set.
+    from conftest import build_tiny_speaker
+
+    spk = build_tiny_speaker(tmp_path, ["bbaf2n", "bbaf5a", "bbal8p"])
+    out = tmp_path / "weights.json"
+    code = main(
+        ["optimize", "--speaker", str(spk), "-o", str(out), "--population", "4", "--generations", "1"]
+    )
+    assert code == 0
+    doc = json.loads(out.read_text())
+    assert doc["training"]["recordings"] == []
+    assert sorted(doc["training"]["database_sentences"]) == ["bbaf2n", "bbaf5a", "bbal8p"]
+    assert doc["run"]["evaluations"] == 4 and math.isfinite(doc["chosen"]["r_h"])
+    read_weights(out)
 
 
 def test_target_cost_objective_uses_the_reference_context(data):

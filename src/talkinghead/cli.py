@@ -486,7 +486,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("optimize", help="Pareto-optimise the unit-selection weights (sec. 2.3.2)")
     p.add_argument("--speaker", required=True, help="speaker database folder")
-    p.add_argument("--train", nargs="+", required=True, help="training recordings left out of the database")
+    p.add_argument(
+        "--train",
+        nargs="+",
+        default=[],
+        help="training recordings left out of the database (without them: only held-out database sentences)",
+    )
     p.add_argument("--test", nargs="+", help="test recordings: report chosen vs current weights on them")
     p.add_argument("-o", "--output", required=True, help="weights file to write (JSON)")
     p.add_argument("--plots", help="write Fig. 2.16 a, b and Fig. 2.17 into this folder")

@@ -100,7 +100,8 @@ def optimize_speaker(
     """Optimise the unit-selection weights of a speaker on left-out ``train`` recordings.
 
     ``database`` sentences of the database itself join the training set, each held out
-    (leave-one-utterance-out) when it is selected for. Writes ``output`` (a weights file), the figures
+    (leave-one-utterance-out) when it is selected for; without ``train`` recordings they are the whole
+    training set (a speaker recorded once, with nothing left out). Writes ``output`` (a weights file), the figures
     into ``plots`` and, with ``apply``, the chosen weights into the speaker's ``speaker.json``; returns
     the report written to ``output``.
     """
@@ -112,9 +113,13 @@ def optimize_speaker(
             raise InputError(f"{plots_dir}: is a file; --plots takes a folder")
         if not plots_dir.absolute().parent.is_dir():
             raise InputError(f"{plots_dir}: the folder {plots_dir.absolute().parent} does not exist")
-    if not train:
-        raise InputError("the training set is empty: give --train recordings left out of the database")
-    discover(list(train))  # missing paths and folders without videos are refused before any work
+    if not train and database <= 0:
+        raise InputError(
+            "the training set is empty: give --train recordings left out of the database, "
+            "or database sentences to hold out (--database-sentences N)"
+        )
+    if train:
+        discover(list(train))  # missing paths and folders without videos are refused before any work
     if test:
         discover(list(test))
     speaker = open_speaker(speaker_dir)
@@ -133,8 +138,11 @@ def optimize_speaker(
         if progress:
             progress(msg)
 
-    train_set, skipped = load_left_out(speaker, train, cache=cache, workers=workers, what="training",
-                                       progress=lambda n: say(f"analysed {n}"))  # fmt: skip
+    train_set: list[LeftOut] = []
+    skipped: list[str] = []
+    if train:
+        train_set, skipped = load_left_out(speaker, train, cache=cache, workers=workers, what="training",
+                                           progress=lambda n: say(f"analysed {n}"))  # fmt: skip
     test_set: list[LeftOut] = []
     test_skipped: list[str] = []
     if test:
