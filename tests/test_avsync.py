@@ -92,3 +92,16 @@ def test_corrected_timing_moves_phones_onto_the_video_clock():
     assert early.phones[1].start == pytest.approx(0.7)
     for a, b in zip(early.phones, early.phones[1:], strict=False):
         assert a.end == pytest.approx(b.start) and not (a.label == b.label == SILENCE)
+
+
+def test_silent_audio_or_no_face_gives_no_offset():
+    rng = np.random.default_rng(1)
+    opening = np.abs(rng.normal(size=100))
+    silent = Audio(np.zeros(64000, np.float32), 16000)
+    off = estimate_offset(opening, np.ones(100, bool), silent, 25.0)
+    assert not off.found and off.seconds == 0.0
+    noise = Audio(rng.normal(0, 0.1, 64000).astype(np.float32), 16000)
+    assert not estimate_offset(opening, np.zeros(100, bool), noise, 25.0).found  # no face anywhere
+    short = Audio(rng.normal(0, 0.1, 8000).astype(np.float32), 16000)  # 0.5 s of sound for 4 s of video
+    off = estimate_offset(opening, np.ones(100, bool), short, 25.0)  # frames past the sound: no error
+    assert np.isfinite(off.r_zero)
