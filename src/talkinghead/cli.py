@@ -118,6 +118,12 @@ def _mouth_size(value: str) -> tuple[int, int]:
     return w, h
 
 
+SMALL_DATABASE_FRAMES = 10_000
+"""Below this many frames ``build`` suggests ``optimize``: the default weights were chosen on a 22,500-frame
+database, and every database of 1,200–2,400 frames measured selected better with its own (README,
+``benchmarks/optimize_other.py``)."""
+
+
 def cmd_build(args: argparse.Namespace) -> int:
     from talkinghead.database.build import BuildSettings, build_speaker
 
@@ -141,6 +147,12 @@ def cmd_build(args: argparse.Namespace) -> int:
         print(f"skipped {len(report.skipped)} recordings:", file=sys.stderr)
         for s in report.skipped:
             print(f"  {s.utterance} ({s.source}): {s.reason}", file=sys.stderr)
+    if report.utterances > 1 and report.frames < SMALL_DATABASE_FRAMES:
+        print(
+            f"hint: a database this small selects better with weights tuned for it: "
+            f"talkinghead optimize --speaker {report.path} -o {report.path}/weights.json --apply",
+            file=sys.stderr,
+        )
     return 0
 
 
