@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from talkinghead.evaluate.objective import cross_correlation
 from talkinghead.speech.audio import ALIGN_RATE, Audio, resample
 from talkinghead.speech.timing import SILENCE, Segment, Timing
 
@@ -105,13 +106,6 @@ def speech_envelope(audio: Audio, fps: float, n: int) -> np.ndarray:
     return frame_log_energy(Audio(y.astype(np.float32), a.rate), fps, n)
 
 
-def _corr(a: np.ndarray, b: np.ndarray) -> float:
-    a = a - a.mean()
-    b = b - b.mean()
-    den = float(np.sqrt((a * a).sum() * (b * b).sum()))
-    return float((a * b).sum() / den) if den > 0 else float("nan")
-
-
 def lag_correlations(opening: np.ndarray, envelope: np.ndarray, max_lag: int) -> np.ndarray:
     """Pearson r of ``opening[t]`` with ``envelope[t + k]`` for ``k = −max_lag … max_lag``
     (``(2·max_lag + 1,)``; NaN where fewer than half the frames overlap)."""
@@ -120,7 +114,7 @@ def lag_correlations(opening: np.ndarray, envelope: np.ndarray, max_lag: int) ->
     for i, k in enumerate(range(-max_lag, max_lag + 1)):
         lo, hi = max(0, -k), min(n, n - k)
         if hi - lo >= max(8, n // 2):
-            out[i] = _corr(opening[lo:hi], envelope[lo + k : hi + k])
+            out[i] = cross_correlation(opening[lo:hi], envelope[lo + k : hi + k])
     return out
 
 
@@ -162,7 +156,7 @@ def estimate_offset(
     lag = best - max_lag
     r_best, r_zero = float(r[best]), float(r[max_lag])
     found = (
-        not _peak_near_zero(r, max_lag, max(s.in_sync_correlation, s.in_sync_ratio * float(np.nanmax(r))))
+        not _peak_near_zero(r, max_lag, max(s.in_sync_correlation, s.in_sync_ratio * r_best))
         and s.min_offset_s <= abs(lag) / fps
         and abs(lag) < max_lag
         and r_best >= s.min_correlation
