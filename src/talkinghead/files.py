@@ -49,11 +49,16 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
         tmp_path.unlink(missing_ok=True)
 
 
-def _new_file_mode() -> int:
-    """0666 less the process' umask: the mode ``open()`` gives a new file."""
+def umask() -> int:
+    """The process' file-mode creation mask (read without changing it for good)."""
     mask = os.umask(0o022)
     os.umask(mask)
-    return 0o666 & ~mask
+    return mask
+
+
+def _new_file_mode() -> int:
+    """0666 less the umask: the mode ``open()`` gives a new file."""
+    return 0o666 & ~umask()
 
 
 def write_text_atomic(path: str | os.PathLike, text: str) -> None:

@@ -732,8 +732,7 @@ def analyse_recording(rec: Recording, speaker: store.Speaker) -> Analysed:
     from talkinghead.vision.aam import AAM, fit_lips
     from talkinghead.vision.features import lip_geometry
 
-    built = speaker.meta.get("analysis", {}).get("settings", {})
-    t = track_recording(rec, av_sync=bool(built.get("av_sync", True)))
+    t = track_recording(rec, av_sync=bool(speaker.analysis_settings.get("av_sync", True)))
     if abs(t.fps - speaker.fps) > 1e-3:
         raise InputError(
             f"{rec.video}: recorded at {t.fps:g} fps, the speaker database is {speaker.fps:g} fps"

@@ -58,7 +58,7 @@ from zarr.codecs import ZstdCodec
 
 from talkinghead import __version__
 from talkinghead.errors import InputError
-from talkinghead.files import atomic_path
+from talkinghead.files import atomic_path, umask
 from talkinghead.speech.phones import PHONE_INDEX, PHONE_VISEME, SAPI_PHONES, VISEME_PHONES
 from talkinghead.speech.timing import SILENCE, Segment, Timing
 from talkinghead.vision.features import (
@@ -575,9 +575,7 @@ class SpeakerWriter:
         self.analysis = dict(analysis or {})
         self.weights = {"visual": dataclasses.asdict(VisualWeights()), **dict(weights or {})}
         self._tmp = Path(tempfile.mkdtemp(prefix=f".{self.target.name}.building-", dir=parent))
-        umask = os.umask(0)
-        os.umask(umask)
-        self._tmp.chmod(0o777 & ~umask)  # mkdtemp makes it private; the database is an ordinary folder
+        self._tmp.chmod(0o777 & ~umask())  # mkdtemp makes it private; the database is an ordinary folder
         self._state = "open"
         w, h = self.mouth_size
         self._codec = ZstdCodec(level=compression_level)
@@ -972,10 +970,14 @@ class Speaker:
         return int(w), int(h)
 
     @property
+    def analysis_settings(self) -> dict[str, Any]:
+        """The build's analysis settings (``BuildSettings.as_dict()``; empty for old databases)."""
+        return dict(self.meta.get("analysis", {}).get("settings", {}))
+
+    @property
     def view_mouth_width(self) -> float:
         """View pixels between the corners of a closed neutral mouth (the normalized view's scale)."""
-        settings = self.meta.get("analysis", {}).get("settings", {})
-        return float(settings.get("mouth_width", self.meta.get("mouth_width", 60.0)))
+        return float(self.analysis_settings.get("mouth_width", self.meta.get("mouth_width", 60.0)))
 
     def mask(self) -> Any:
         """The speaker's 3D mask (:class:`~talkinghead.vision.pose.FaceMask`) as the build made it.
