@@ -94,22 +94,24 @@ CLOSED_GAP = 0.01
 def closed_mouth(points: np.ndarray) -> np.ndarray:
     """(N, 478, ≥2) landmarks → (N,) bool: the lips are closed (inner gap < :data:`CLOSED_GAP`
     of the eye-corner distance; scale and pose free)."""
-    p = np.asarray(points, np.float64)
-    gap = np.linalg.norm(p[:, UPPER_LIP_INNER] - p[:, LOWER_LIP_INNER], axis=-1)
-    eyes = np.linalg.norm(p[:, EYE_OUTER[0]] - p[:, EYE_OUTER[1]], axis=-1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return gap < CLOSED_GAP * eyes
+    return _per_eye_distance(np.asarray(points, np.float64), UPPER_LIP_INNER, LOWER_LIP_INNER) < CLOSED_GAP
 
 
 def lip_opening(points: np.ndarray) -> np.ndarray:
     """(N, 478, ≥2) landmarks → (N,) outer lip height (0–17) as a fraction of the outer eye-corner
     distance in the image plane: how far the mouth is open, free of scale and roughly of pose (NaN
     where undefined)."""
-    p = np.asarray(points, np.float64)[..., :2]
-    height = np.linalg.norm(p[:, UPPER_LIP_OUTER] - p[:, LOWER_LIP_OUTER], axis=-1)
+    ratio = _per_eye_distance(np.asarray(points, np.float64)[..., :2], UPPER_LIP_OUTER, LOWER_LIP_OUTER)
+    return np.where(np.isfinite(ratio), ratio, np.nan)
+
+
+def _per_eye_distance(p: np.ndarray, a: int, b: int) -> np.ndarray:
+    """(N,) distance of points ``a`` and ``b`` in units of the outer eye-corner distance (scale
+    free; inf or NaN where the eye corners coincide)."""
+    d = np.linalg.norm(p[:, a] - p[:, b], axis=-1)
     eyes = np.linalg.norm(p[:, EYE_OUTER[0]] - p[:, EYE_OUTER[1]], axis=-1)
     with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(eyes > 0, height / eyes, np.nan)
+        return d / eyes
 
 
 def _tesselation() -> frozenset[tuple[int, int]]:
