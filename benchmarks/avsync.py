@@ -20,26 +20,14 @@ import json
 import time
 from pathlib import Path
 
-import numpy as np
-
 from talkinghead.database.avsync import estimate_offset
 from talkinghead.database.recordings import discover
-from talkinghead.speech.audio import Audio, load_audio
+from talkinghead.speech.audio import delayed, load_audio
 from talkinghead.vision.landmarks import LandmarkDetector, lip_opening
 from talkinghead.vision.video import probe, read_frames
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 SHIFTS = (0.0, 0.16, -0.16, 0.24, -0.24)
-
-
-def shifted(audio: Audio, seconds: float) -> Audio:
-    """The same sound ``seconds`` later (silence in front, the end cut) or earlier (negative)."""
-    if seconds == 0:
-        return audio
-    k = round(abs(seconds) * audio.rate)
-    x, pad = audio.samples, np.zeros(k, audio.samples.dtype)
-    y = np.concatenate([pad, x[: x.size - k]]) if seconds > 0 else np.concatenate([x[k:], pad])
-    return Audio(y, audio.rate)
 
 
 def main() -> None:
@@ -59,7 +47,7 @@ def main() -> None:
             track = detector.track(read_frames(path))
             opening, audio, fps = lip_opening(track.points), load_audio(path), float(probe(path).fps)
             for s in SHIFTS:
-                off = estimate_offset(opening, track.valid, shifted(audio, s), fps)
+                off = estimate_offset(opening, track.valid, delayed(audio, s), fps)
                 key = (
                     "left"
                     if not off.found

@@ -6,20 +6,10 @@ import numpy as np
 import pytest
 
 from talkinghead.database.avsync import corrected_timing, estimate_offset, frame_log_energy, lag_correlations
-from talkinghead.speech.audio import Audio, load_audio
+from talkinghead.speech.audio import Audio, delayed, load_audio
 from talkinghead.speech.timing import SILENCE, Segment, Timing
 from talkinghead.vision.landmarks import LandmarkDetector, lip_opening
 from talkinghead.vision.video import read_frames
-
-
-def shifted(audio: Audio, seconds: float) -> Audio:
-    """The same sound ``seconds`` later (silence in front, the end cut) or earlier (negative)."""
-    k = round(abs(seconds) * audio.rate)
-    x = audio.samples
-    pad = np.zeros(k, x.dtype)
-    y = np.concatenate([pad, x[: x.size - k]]) if seconds > 0 else np.concatenate([x[k:], pad])
-    return Audio(y, audio.rate)
-
 
 CLIPS = ("bgbb2p", "bbaz4n", "lgbs6n", "prbqzp", "swwjzp", "pgwy8n")
 
@@ -50,7 +40,7 @@ def test_offset_sounds_are_found(grid_clips):
     right = wrong = 0
     for opening, valid, audio in grid_clips:
         for seconds in (0.2, -0.16):
-            off = estimate_offset(opening, valid, shifted(audio, seconds), 25.0)
+            off = estimate_offset(opening, valid, delayed(audio, seconds), 25.0)
             if off.found:
                 ok = abs(off.seconds - seconds) <= 0.041
                 right, wrong = right + ok, wrong + (not ok)

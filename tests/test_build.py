@@ -261,15 +261,12 @@ def test_build_corrects_a_recording_whose_sound_is_early(tmp_path, grid_train):
     # from lips and loudness, says so, and puts the phones back on the mouths they belong to. (A 3 s
     # clip is a hard case, resolved for about 3 in 4 clips and offsets: benchmarks/avsync.py.)
     from talkinghead.speech.align import align_audio
-    from talkinghead.speech.audio import Audio, write_wav
+    from talkinghead.speech.audio import delayed, write_wav
     from talkinghead.speech.timing import SILENCE
 
     rec = grid_folder(tmp_path, grid_train, names=["bbaf2n", "bbaf5a"])
     audio = load_audio(grid_train / "bbaf2n.mpg")
-    k = round(0.2 * audio.rate)
-    write_wav(
-        Audio(np.concatenate([audio.samples[k:], np.zeros(k, np.float32)]), audio.rate), rec / "bbaf2n.wav"
-    )
+    write_wav(delayed(audio, -0.2), rec / "bbaf2n.wav")
     report = build_speaker([rec], tmp_path / "spk", settings=SMALL, workers=1, progress=False)
     assert any(w.startswith("bbaf2n: the sound comes 200 ms before the mouth") for w in report.warnings)
     spk = open_speaker(tmp_path / "spk")

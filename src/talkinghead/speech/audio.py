@@ -106,6 +106,18 @@ def resample(audio: Audio, rate: int) -> Audio:
     return Audio(samples=out.astype(np.float32), rate=rate)
 
 
+def delayed(audio: Audio, seconds: float) -> Audio:
+    """The same sound ``seconds`` later (silence in front, the end cut) or earlier (negative: the
+    start cut, silence at the end); the length stays. E.g. to put a recording out of sync."""
+    k = min(round(abs(seconds) * audio.rate), len(audio.samples))
+    x = audio.samples
+    if k == 0:
+        return audio
+    pad = np.zeros(k, x.dtype)
+    y = np.concatenate([pad, x[: x.size - k]]) if seconds > 0 else np.concatenate([x[k:], pad])
+    return Audio(y, audio.rate)
+
+
 def write_wav(audio: Audio, path: str | os.PathLike) -> None:
     """Write 16-bit PCM mono WAV atomically (temp file in the same folder, then rename)."""
     with atomic_path(path) as tmp, wave.open(str(tmp), "wb") as w:
