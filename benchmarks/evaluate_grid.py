@@ -67,7 +67,7 @@ def acceptance(summary: dict[str, dict]) -> dict[str, dict]:
 def held_out(path: str) -> dict:
     """Every speech utterance of the database at ``path`` selected for without its own utterance."""
     speaker = open_speaker(path)
-    sentences = database_sentences(speaker, 10**6)
+    sentences = database_sentences(speaker)
     weights = Weights.from_meta(speaker.meta)
     data = training_data(speaker, sentences, weights)
     out: dict = {"speaker": path, "utterances": len(sentences), "frames": data.frames}

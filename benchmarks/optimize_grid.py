@@ -84,7 +84,7 @@ def unseen_database_sentences(speaker_dir: str, used: list[str], optimised: Weig
 
     speaker = open_speaker(speaker_dir)
     seen = set(used)
-    rest = [s for s in database_sentences(speaker, len(speaker.utterances)) if s.exclude not in seen]
+    rest = [s for s in database_sentences(speaker) if s.exclude not in seen]
     out: dict = {"sentences": len(rest)}
     for name, w in (("optimised", optimised), ("default", Weights())):
         e = evaluate_weights(training_data(speaker, rest, w), w)

@@ -61,9 +61,7 @@ def main() -> None:
     data = {}
     for name, path in zip(names, args.speakers, strict=True):
         speaker = open_speaker(path)
-        data[name] = training_data(
-            speaker, database_sentences(speaker, 10**6), Weights.from_meta(speaker.meta)
-        )
+        data[name] = training_data(speaker, database_sentences(speaker), Weights.from_meta(speaker.meta))
     table = {w: {d: scores(data[d], weights) for d in names} for w, weights in chosen.items()}
     print(json.dumps({"benchmark": "optimize_other", "runs": runs, "scores_by_weights_then_database": table}))
 

@@ -188,11 +188,11 @@ def load_left_out(
     return analysed, skipped
 
 
-def database_sentences(speaker: Speaker, count: int) -> list[LeftOut]:
-    """``count`` speech utterances of the database (evenly spaced in name order), each to be selected
-    for with its own utterance left out: their phone tracks from the build's alignment, their
-    trajectories (lip heights, PCA) as the build measured them."""
-    if count <= 0:
+def database_sentences(speaker: Speaker, count: int | None = None) -> list[LeftOut]:
+    """``count`` speech utterances of the database (evenly spaced in name order; None: all), each to
+    be selected for with its own utterance left out: their phone tracks from the build's alignment,
+    their trajectories (lip heights, PCA) as the build measured them."""
+    if count is not None and count <= 0:
         return []
     f = speaker.frames
     names = [u for u in sorted(set(f.utterance[f.kind == "speech"].tolist()))
@@ -201,7 +201,11 @@ def database_sentences(speaker: Speaker, count: int) -> list[LeftOut]:
         raise InputError(f"{speaker.path}: the database has no speech utterances to hold out")
     picks = [
         names[i]
-        for i in np.unique(np.linspace(0, len(names) - 1, min(count, len(names))).round().astype(int))
+        for i in np.unique(
+            np.linspace(0, len(names) - 1, len(names) if count is None else min(count, len(names)))
+            .round()
+            .astype(int)
+        )
     ]
     out = []
     for name in picks:
