@@ -25,8 +25,9 @@ import numpy as np
 
 from talkinghead.database.store import open_speaker
 from talkinghead.evaluate import objective
-from talkinghead.evaluate.compare import rows_trajectory
+from talkinghead.evaluate.compare import shown_trajectory
 from talkinghead.optimize.training import LeftOut, load_left_out
+from talkinghead.synthesis.morph import linked_rows
 from talkinghead.synthesis.mouth import FeatureTarget, SelectionIndex, select_mouths
 
 DEV = Path(__file__).resolve().parents[2] / "shared" / "data" / "grid_s1" / "dev"
@@ -51,6 +52,7 @@ def main() -> None:
     index = SelectionIndex.from_speaker(speaker)
     scale = 0.1 * speaker.view_mouth_width
     f = speaker.frames
+    linked = linked_rows(speaker)
     database = np.column_stack([f.outer_height, f.inner_height]) / scale
     database = np.where(np.isfinite(database), database, 0.0)  # invalid rows are never candidates
 
@@ -62,8 +64,8 @@ def main() -> None:
             wanted = np.column_stack([objective.fill_invalid(r.outer_height, r.valid),
                                       objective.fill_invalid(r.inner_height, r.valid)])  # fmt: skip
             target = FeatureTarget(database, wanted / scale, weight)
-        rows = select_mouths(index, list(item.phones), feature_target=target).rows
-        traj = rows_trajectory(speaker, rows)
+        selection = select_mouths(index, list(item.phones), feature_target=target)
+        traj = shown_trajectory(selection, f.inner_height, f.outer_height, f.pca, linked)
         return objective.score_utterance(traj, item.real, item.phones, speaker.view_mouth_width, item.fps)
 
     out: dict = {"benchmark": "evaluate_bound", "speaker": str(speaker.path), "recordings": len(items),

@@ -19,6 +19,7 @@ from talkinghead.synthesis.morph import (
     junction_plan,
     linked_rows,
     morph,
+    morphed_features,
     morphed_mouths,
     warp_maps,
 )
@@ -179,9 +180,11 @@ def test_junction_plan_only_touches_frames_near_large_junctions():
     # a recording that ends: held at its last row
     linked[10] = False
     assert [p.row_a for p in junction_plan(sel, 1.0, width=2, linked=linked)] == [8, 9, 10, 10]
-    # the default threshold (75th percentile of the junction distances) morphs only the large one
-    assert default_threshold(sel) == pytest.approx(np.percentile([5.0, 0.5], 75))
-    assert [p.frame for p in junction_plan(sel)] == [8, 9, 10, 11]
+    # the default threshold (25th percentile of the junction distances) cuts the smallest quarter,
+    # here the small junction; the default morph covers the two frames beside the junction
+    assert default_threshold(sel) == pytest.approx(np.percentile([5.0, 0.5], 25))
+    assert [p.frame for p in junction_plan(sel)] == [9, 10]
+    np.testing.assert_allclose([p.t for p in junction_plan(sel)], [1 / 3, 2 / 3])
     assert junction_plan(sel, 10.0) == []
     assert all(isinstance(p, MorphFrame) for p in plan)
 
@@ -198,15 +201,31 @@ def test_junction_plan_windows_do_not_overlap():
     assert [p.frame for p in junction_plan(edge, 1.0, width=2)] == [0, 1, 2]
 
 
+def test_morphed_features_blend_the_rows_of_morphed_frames():
+    feats = np.arange(20, dtype=np.float64).reshape(10, 2) * 10.0
+    rows = np.array([1, 2, 7, 8])
+    plan = [MorphFrame(1, 2, 6, 1 / 3), MorphFrame(2, 3, 7, 2 / 3)]
+    out = morphed_features(feats, rows, plan)
+    np.testing.assert_allclose(out[[0, 3]], feats[[1, 8]])
+    np.testing.assert_allclose(out[1], feats[2] * 2 / 3 + feats[6] / 3)
+    np.testing.assert_allclose(out[2], feats[3] / 3 + feats[7] * 2 / 3)
+    np.testing.assert_allclose(morphed_features(feats[:, 0], rows, []), feats[rows, 0])
+    assert out.dtype == np.float64 and not np.shares_memory(out, feats)
+
+
 # ------------------------------------------------------------------------------------------------
 # real database
 
 
 @pytest.fixture(scope="module")
-def speaker() -> Speaker:
-    if not (GRID_TRAIN / "speaker.json").exists():
-        pytest.skip(f"needs the benchmark database {GRID_TRAIN} (absent)")
-    return open_speaker(GRID_TRAIN)
+def speaker(tmp_path_factory) -> Speaker:
+    """The benchmark database when it is there, else a small one built from four GRID clips."""
+    if (GRID_TRAIN / "speaker.json").exists():
+        return open_speaker(GRID_TRAIN)
+    from conftest import build_tiny_speaker
+
+    clips = ["bbaf2n", "bbaf5a", "bbal8p", "bbas3a"]
+    return open_speaker(build_tiny_speaker(tmp_path_factory.mktemp("morph"), clips))
 
 
 def mouth_pairs(speaker: Speaker, count: int, seed: int = 0) -> list[tuple[int, int]]:
@@ -270,3 +289,30 @@ def test_morphed_junction_is_smoother_than_a_cut_and_sharper_than_a_blend(speake
         assert mad(m, a) < mad(a, b) and mad(m, b) < mad(a, b)
     assert np.median(ratios) > 1.1
     assert np.mean(np.array(ratios) > 1.0) >= 0.75
+
+
+def test_morphed_features_are_what_the_morphed_image_measures(speaker):
+    """The evaluation scores a morphed frame by the blend of its two rows' features; measuring the
+    morphed image itself (lip heights of its lip points, PCA projection of its pixels) agrees: the
+    outer height to 0.1 px, the inner height (a widest gap, not linear in the points) and the
+    appearance to within 6 % and a third of the step even between an open and a closed mouth
+    (junctions of real selections are far smaller steps)."""
+    from talkinghead.database.build import lip_layout
+    from talkinghead.vision.features import lip_geometry
+
+    f, lm, pca = speaker.frames, speaker.frames.landmarks, speaker.pca()
+    for ra, rb in mouth_pairs(speaker, 6, seed=3):
+        (a, b), (al_a, al_b) = speaker.mouths([ra, rb])
+        for t in (1 / 3, 2 / 3):
+            img, pts = morph(np.dstack([a, al_a]), lm[ra], np.dstack([b, al_b]), lm[rb], t)
+            blend = morphed_features(
+                np.column_stack([f.inner_height, f.outer_height, f.pca[:, 0]]), np.array([0]),
+                [MorphFrame(0, ra, rb, t)],
+            )[0]  # fmt: skip
+            geometry = lip_geometry(pts[None], lip_layout())
+            assert abs(geometry.inner_height[0] - blend[0]) < 0.06 * abs(
+                f.inner_height[ra] - f.inner_height[rb]
+            )
+            assert abs(geometry.outer_height[0] - blend[1]) < 0.1
+            c0 = pca.transform(img[None, ..., :3], img[None, ..., 3], n_components=1)[0, 0]
+            assert abs(c0 - blend[2]) < 0.35 * abs(f.pca[ra, 0] - f.pca[rb, 0])

@@ -3,8 +3,9 @@
 For every recording left out of the speaker database: analyse its real video with the database's
 own models (:func:`~talkinghead.database.build.analyse_recording`: the same landmarks, pose,
 normalization, AAM and PCA as the build), drive the unit selection with its *real* audio and
-alignment, and compare the selected mouths' trajectories with the real ones
-(:mod:`talkinghead.evaluate.objective`). Two baselines run on the same input: the target cost alone
+alignment, and compare the trajectories of the mouths the rendered video shows
+(:func:`shown_trajectory`: the selected frames' measured features, blended where the renderer morphs
+across a junction) with the real ones (:mod:`talkinghead.evaluate.objective`). Two baselines run on the same input: the target cost alone
 (no concatenation cost), and one fixed mouth image per viseme with cross-fades.
 """
 
@@ -26,7 +27,8 @@ from talkinghead.errors import InputError
 from talkinghead.evaluate.objective import Trajectories
 from talkinghead.speech.phones import PHONE_VISEME
 from talkinghead.synthesis.costs import Weights
-from talkinghead.synthesis.mouth import SelectionIndex, select_mouths
+from talkinghead.synthesis.morph import junction_plan, linked_rows, morphed_features
+from talkinghead.synthesis.mouth import Selection, SelectionIndex, select_mouths
 
 log = logging.getLogger(__name__)
 
@@ -39,10 +41,24 @@ def real_trajectory(a: Analysed) -> Trajectories:
     return Trajectories(a.inner_height, a.outer_height, a.pca, a.valid)
 
 
-def rows_trajectory(speaker: Speaker, rows: np.ndarray) -> Trajectories:
-    """The database features of the selected rows."""
-    f = speaker.frames
-    return Trajectories(f.inner_height[rows], f.outer_height[rows], f.pca[rows])
+def shown_trajectory(
+    selection: Selection,
+    inner_height: np.ndarray,
+    outer_height: np.ndarray,
+    pca: np.ndarray,
+    linked: np.ndarray | None = None,
+) -> Trajectories:
+    """The trajectories of what the rendered video of ``selection`` shows, from the database's per-row
+    features: the selected rows', and on the frames the renderer morphs across a junction (its
+    default :func:`~talkinghead.synthesis.morph.junction_plan`, rows continued along ``linked``) the
+    blend of the two rows' (:func:`~talkinghead.synthesis.morph.morphed_features`)."""
+    plan = junction_plan(selection, linked=linked)
+    rows = selection.rows
+    return Trajectories(
+        morphed_features(inner_height, rows, plan),
+        morphed_features(outer_height, rows, plan),
+        morphed_features(pca, rows, plan),
+    )
 
 
 def viseme_images(speaker: Speaker) -> dict[int, int]:
@@ -104,6 +120,12 @@ def evaluate(
     target_only = replace(w, wcc=0.0)
     images = viseme_images(speaker)
     mouth_width = speaker.view_mouth_width
+    f = speaker.frames
+    linked = linked_rows(speaker)
+
+    def shown(selection: Selection) -> Trajectories:
+        return shown_trajectory(selection, f.inner_height, f.outer_height, f.pca, linked)
+
     per_method: dict[str, list[Any]] = {m: [] for m in METHODS}
     utterances: list[dict[str, Any]] = []
     skipped: list[str] = []
@@ -118,8 +140,8 @@ def evaluate(
         n = len(real.valid)
         phones = real.timing.phones_at_frames(real.fps, n)
         synth = {
-            "unit_selection": rows_trajectory(speaker, select_mouths(index, list(phones), w).rows),
-            "target_only": rows_trajectory(speaker, select_mouths(index, list(phones), target_only).rows),
+            "unit_selection": shown(select_mouths(index, list(phones), w)),
+            "target_only": shown(select_mouths(index, list(phones), target_only)),
             "viseme_images": viseme_trajectory(speaker, phones, images),
         }
         row: dict[str, Any] = {"utterance": rec.id, "frames": n}

@@ -38,7 +38,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from talkinghead.evaluate import objective
-from talkinghead.evaluate.objective import Trajectories
+from talkinghead.evaluate.compare import shown_trajectory
 from talkinghead.optimize.training import LeftOut
 from talkinghead.speech.phones import PHONE_INDEX
 from talkinghead.synthesis.costs import Weights, context_indices
@@ -55,7 +55,9 @@ class TrainingData:
     ``index`` the speaker's selection index; ``inner_height``, ``outer_height`` ``(N,)`` and ``pca``
     ``(N, C)`` the database's per-row features (the trajectories of a selection); ``sentences`` the
     analysed left-out recordings; ``mouth_width`` the closed-mouth width of the view (the scale of the
-    closure threshold and the turning-point hysteresis, as in ``evaluate``).
+    closure threshold and the turning-point hysteresis, as in ``evaluate``); ``linked`` ``(N,)`` which
+    rows are followed by their next recorded frame (:func:`~talkinghead.synthesis.morph.linked_rows`:
+    the morphs of the rendered sequence continue on them; None holds the rows).
     """
 
     index: SelectionIndex
@@ -64,6 +66,7 @@ class TrainingData:
     pca: np.ndarray
     sentences: tuple[LeftOut, ...]
     mouth_width: float
+    linked: np.ndarray | None = None
     _candidates: dict[int, Candidates] = field(default_factory=dict, init=False, repr=False, compare=False)
 
     @property
@@ -219,8 +222,7 @@ def similarity_scores(data: TrainingData, selections: Sequence[Selection]) -> di
     against the real sequences: per sentence as ``evaluate`` scores it, averaged over the sentences."""
     scores = []
     for sentence, sel in zip(data.sentences, selections, strict=True):
-        rows = sel.rows
-        synth = Trajectories(data.inner_height[rows], data.outer_height[rows], data.pca[rows])
+        synth = shown_trajectory(sel, data.inner_height, data.outer_height, data.pca, data.linked)
         scores.append(
             objective.score_utterance(synth, sentence.real, sentence.phones, data.mouth_width, sentence.fps)
         )

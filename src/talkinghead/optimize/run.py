@@ -44,6 +44,7 @@ from talkinghead.optimize.space import (
 from talkinghead.optimize.training import LeftOut, database_sentences, load_left_out, speaker_identity
 from talkinghead.optimize.weightsfile import apply_to_speaker, write_weights
 from talkinghead.synthesis.costs import Weights
+from talkinghead.synthesis.morph import linked_rows
 from talkinghead.synthesis.mouth import SelectionIndex
 
 
@@ -63,6 +64,7 @@ def training_data(speaker: Speaker, sentences: Sequence[LeftOut], weights: Weigh
         pca=f.pca,
         sentences=tuple(sentences),
         mouth_width=speaker.view_mouth_width,
+        linked=linked_rows(speaker),
     )
 
 

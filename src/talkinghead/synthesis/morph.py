@@ -3,14 +3,18 @@
 Where two selected segments join with a large visual difference, a plain cross-dissolve shows two
 half-transparent mouths at once. The thesis morphs instead: both mouth images are warped to the
 interpolated lip shape ``(1 − t)·a_pts + t·b_pts`` (feature points from the lip AAM) and then
-cross-dissolved with weight ``t``. Small junctions are cut directly; only the largest ones (about a
-quarter of the transitions in the thesis) are morphed.
+cross-dissolved with weight ``t``. Small junctions are cut directly. The thesis morphs only the largest
+quarter of the transitions; we morph all but the smallest quarter, over two frames. Scored on the
+rendered mouths on GRID s1 dev (``talkinghead evaluate``, closure match / R_TP / F_TP): 0.925 / 0.808 /
+0.319, against 0.920 / 0.775 / 0.408 for the thesis' quarter over four frames (which blurs the timing of
+the turning points) and 0.906 / 0.796 / 0.390 for hard cuts everywhere.
 
 :func:`feature_warp` is a piecewise-affine warp over a triangulation of the 20 lip landmarks (the lip
 bands of :func:`talkinghead.vision.aam.lip_triangles`) and fixed points on the image border (joined
 to the outer lip contour by angle around its centroid), built into one ``cv2.remap``.
 :func:`morph` is the morph of two images, :func:`junction_plan` says which output frames get a morph
-of which rows, and :func:`morphed_mouths` yields the mouth images of a selection with morphs applied.
+of which rows, :func:`morphed_mouths` yields the mouth images of a selection with morphs applied and
+:func:`morphed_features` the per-frame features of what they show (for the evaluation).
 """
 
 from __future__ import annotations
@@ -27,9 +31,12 @@ from talkinghead.errors import InputError
 from talkinghead.synthesis.mouth import Selection
 from talkinghead.vision.aam import INNER, N_POINTS, OUTER, lip_triangles, zipper
 
-THRESHOLD_PERCENTILE = 75.0
+THRESHOLD_PERCENTILE = 25.0
 """Default threshold: this percentile of the selection's junction distances ``f`` (Eq. 2.4), so that
-about the largest 25 % of the junctions between segments are morphed, as in the thesis."""
+the smallest quarter of the junctions between segments are cut and the rest morphed (see above)."""
+
+WIDTH = 1
+"""Default half-width of a morph: the frames ``j`` and ``j + 1`` on either side of a junction."""
 
 BORDER_PER_SIDE = 5
 """Points per image side (corners included) that stay fixed in :func:`feature_warp`."""
@@ -215,7 +222,7 @@ def _continued(rows: np.ndarray, j: int, k: int, linked: np.ndarray | None) -> i
 def junction_plan(
     selection: Selection,
     threshold: float | None = None,
-    width: int = 2,
+    width: int = WIDTH,
     *,
     linked: np.ndarray | None = None,
 ) -> list[MorphFrame]:
@@ -265,6 +272,27 @@ def junction_plan(
     return plan
 
 
+def morphed_features(features: np.ndarray, rows: np.ndarray, plan: list[MorphFrame]) -> np.ndarray:
+    """Per-row ``features`` ``(N,)`` or ``(N, D)`` of the output frames ``rows`` ``(T,)`` as rendered with
+    ``plan`` (:func:`junction_plan`): ``features[rows]``, and at a morphed frame ``(1 − t)·a + t·b`` of
+    its two rows' features (float64, a new array).
+
+    The morph moves the lip points linearly and cross-dissolves linearly, so this is what measuring
+    the morphed image gives: on GRID s1 (110 morphed frames) lip heights from the interpolated AAM
+    points differ from the blend by at most 0.16 px (median 0), and the first PCA coefficient of the
+    morphed image from the blend by at most 0.09 of its standard deviation (median 0.004)
+    (``tests/test_morph.py`` checks it)."""
+    feats = np.asarray(features)
+    out = feats[np.asarray(rows, dtype=np.int64)].astype(np.float64)
+    if plan:
+        frame = np.array([p.frame for p in plan], dtype=np.int64)
+        t = np.array([p.t for p in plan]).reshape((-1,) + (1,) * (feats.ndim - 1))
+        a = feats[np.array([p.row_a for p in plan], dtype=np.int64)]
+        b = feats[np.array([p.row_b for p in plan], dtype=np.int64)]
+        out[frame] = (1.0 - t) * a + t * b
+    return out
+
+
 def linked_rows(speaker: Speaker) -> np.ndarray:
     """``(N,)`` bool: row ``r + 1`` is the next recorded frame of row ``r``'s utterance (last: false)."""
     f = speaker.frames
@@ -293,7 +321,7 @@ def morphed_mouths(
     speaker: Speaker,
     selection: Selection,
     threshold: float | None = None,
-    width: int = 2,
+    width: int = WIDTH,
     *,
     transition: str = "morph",
 ) -> Iterator[tuple[np.ndarray, np.ndarray]]:
