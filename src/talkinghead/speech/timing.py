@@ -13,6 +13,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 SILENCE = "sil"
+CLOSURES = frozenset({"p", "b", "m"})
+"""The phones made by closing the lips: none of them may fall between two video frames."""
 
 
 @dataclass(frozen=True)
@@ -51,8 +53,21 @@ class Timing:
     def phones_at_frames(self, fps: float, n: int | None = None) -> list[str]:
         """The phone at the centre of every video frame at ``fps`` (the thesis' phone track).
 
-        ``n`` frames (default :meth:`frame_count`); frames past the timing are silence."""
-        return _labels_at(self.phones, self._centres(fps, n), SILENCE)
+        ``n`` frames (default :meth:`frame_count`); frames past the timing are silence. A p, b or m
+        (:data:`CLOSURES`) too short to hold a frame centre takes the frame holding its middle: at
+        25 fps a closure under 40 ms may fall between two centres (piper's m in "I am" lasts 38–56 ms
+        from run to run), and a lip closure lost to the sampling is one the video never shows."""
+        out = _labels_at(self.phones, self._centres(fps, n), SILENCE)
+        for p in self.phones:
+            if p.label not in CLOSURES:
+                continue
+            first = math.ceil(p.start * fps - 0.5)  # the first frame whose centre is at or after the start
+            if (first + 0.5) / fps < p.end:
+                continue  # it holds a centre: labelled already
+            k = math.floor(0.5 * (p.start + p.end) * fps)
+            if 0 <= k < len(out):
+                out[k] = p.label
+        return out
 
     def middle_frames(self, labels: Collection[str], fps: float, n: int | None = None) -> np.ndarray:
         """Index of the frame holding the temporal middle of every phone whose label is in ``labels``
