@@ -105,3 +105,42 @@ def test_video_writer_drops_the_file_on_error(tmp_path):
         video.add_frame(np.zeros((48, 64, 3), np.uint8))
         raise RuntimeError("renderer broke")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_video_writer_encodes_a_reused_buffer_frame_by_frame(tmp_path):
+    import av
+
+    from talkinghead.export.video import VideoWriter
+
+    out = tmp_path / "reused.mp4"
+    buffer = np.zeros((48, 64, 3), np.uint8)
+    levels = [20, 120, 220, 70]
+    with VideoWriter(out, 25, audio=False) as video:
+        for level in levels:
+            buffer[...] = level  # the caller renders into one buffer; the writer encodes later
+            video.add_frame(buffer)
+    with av.open(str(out)) as c:
+        means = [float(f.to_ndarray(format="rgb24").mean()) for f in c.decode(video=0)]
+    assert means == pytest.approx(levels, abs=4)
+
+
+def test_video_writer_raises_the_encoders_error_and_drops_the_file(tmp_path, monkeypatch):
+    from talkinghead.export.video import VideoWriter
+
+    real = VideoWriter._encode_frame
+
+    def failing(self, img):  # the encoder thread fails on its third frame (e.g. a full disk)
+        if self._encoded == 2:
+            raise OSError("No space left on device")
+        real(self, img)
+
+    monkeypatch.setattr(VideoWriter, "_encode_frame", failing)
+    out = tmp_path / "full.mp4"
+    with pytest.raises(OSError, match="No space"), VideoWriter(out, 25, audio=False) as video:
+        for _ in range(200):  # raised by a later add_frame, or at the end of the block
+            video.add_frame(np.zeros((48, 64, 3), np.uint8))
+    assert list(tmp_path.iterdir()) == []
+    monkeypatch.undo()
+    with pytest.raises(InputError, match="H×W×3 uint8"), VideoWriter(tmp_path / "bad.mp4", 25) as video:
+        video.add_frame(np.zeros((48, 64), np.uint8))
+    assert list(tmp_path.iterdir()) == []

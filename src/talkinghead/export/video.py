@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import contextlib
 import os
+import queue
+import threading
 from collections.abc import Iterable
 from fractions import Fraction
 from pathlib import Path
@@ -25,6 +27,8 @@ AAC_RATES = frozenset({8_000, 11_025, 12_000, 16_000, 22_050, 24_000, 32_000, 44
 """Sample rates AAC encodes as they are (the TTS's 22,050 Hz is kept: no resampling, no scipy import)."""
 AAC_FRAME = 1024
 """Samples per AAC frame."""
+QUEUE_FRAMES = 8
+"""Frames (and audio pieces) waiting for the encoder thread at most: the bound on its memory."""
 
 
 class VideoWriter:
@@ -35,7 +39,11 @@ class VideoWriter:
     Audio pieces are played one after another from time 0, like the frames, so a caller that gives
     each piece of audio with exactly its frames' duration keeps the two in sync however long the
     video runs. Audio given before the first frame waits for it (the streams are created with the
-    first frame, when the picture size is known)."""
+    first frame, when the picture size is known).
+
+    Encoding runs in a thread of its own (PyAV releases the interpreter while libx264 and the colour
+    conversion work), fed through a queue of at most :data:`QUEUE_FRAMES` items, so the caller renders
+    the next frames meanwhile; an error of the encoder is raised by the next call or at the end."""
 
     def __init__(
         self,
@@ -61,6 +69,11 @@ class VideoWriter:
         self._carry = np.zeros(0, np.float32)  # samples short of a whole AAC frame
         self._samples = 0  # audio samples encoded so far
         self._stack = contextlib.ExitStack()
+        self._queue: queue.Queue[tuple[str, np.ndarray] | None] = queue.Queue(QUEUE_FRAMES)
+        self._thread: threading.Thread | None = None
+        self._error: BaseException | None = None
+        self._encoded = 0  # frames the encoder has taken (their pts)
+        self._abort = False  # the caller failed: the queued items are dropped, not encoded
 
     def __enter__(self) -> VideoWriter:
         import av
@@ -72,11 +85,16 @@ class VideoWriter:
         except BaseException as exc:  # drop the temporary file, keep the error
             self._stack.__exit__(type(exc), exc, exc.__traceback__)
             raise
+        self._thread = threading.Thread(target=self._encode_loop, name="talkinghead-encoder", daemon=True)
+        self._thread.start()
         return self
 
     def __exit__(self, kind: Any, error: Any, trace: Any) -> None:
+        self._abort = error is not None
+        self._stop()
         if error is None:
             try:
+                self._raise_encoder_error()
                 self._finish()
             except BaseException as exc:  # the file is incomplete: drop it, then raise
                 self._container.close()
@@ -87,17 +105,12 @@ class VideoWriter:
         self._stack.__exit__(kind, error, trace)
 
     def add_frame(self, img: np.ndarray) -> None:
-        """Encode one H×W×3 uint8 RGB frame (the first fixes the picture size)."""
-        import av
-
-        if self._video is None:
-            self._open_streams(img.shape[0], img.shape[1])
-        vs = self._video
-        frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(img[: vs.height, : vs.width]), format="rgb24")
-        frame.pts = self.frames
-        frame.time_base = 1 / self.rate
-        for packet in vs.encode(frame):
-            self._container.mux(packet)
+        """Encode one H×W×3 uint8 RGB frame (the first fixes the picture size); a copy is queued,
+        so the caller may reuse ``img``."""
+        frame = np.asarray(img)
+        if frame.ndim != 3 or frame.shape[2] != 3 or frame.dtype != np.uint8:
+            raise InputError(f"{self.path}: a frame must be H×W×3 uint8 RGB, got {frame.shape} {frame.dtype}")
+        self._put("frame", frame.copy())
         self.frames += 1
 
     def add_audio(self, audio: Audio) -> None:
@@ -108,10 +121,68 @@ class VideoWriter:
             self._rate = audio.rate if audio.rate in AAC_RATES else AUDIO_RATE
         if audio.rate != self._rate:
             audio = resample(audio, self._rate)
-        samples = np.clip(audio.samples, -1.0, 1.0).astype(np.float32)
-        self._pending.append(samples)
-        if self._audio is not None:
-            self._encode_pending()
+        self._put("audio", np.clip(audio.samples, -1.0, 1.0).astype(np.float32))
+
+    # ---------------------------------------------------------------------------- encoder thread
+
+    def _put(self, kind: str, data: np.ndarray) -> None:
+        self._raise_encoder_error()
+        if self._thread is None:
+            raise InputError(f"{self.path}: use the VideoWriter in a with block")
+        while True:  # a put that cannot wait forever on an encoder that died
+            try:
+                self._queue.put((kind, data), timeout=0.5)
+                return
+            except queue.Full:
+                self._raise_encoder_error()
+
+    def _raise_encoder_error(self) -> None:
+        if self._error is not None:
+            raise self._error
+
+    def _stop(self) -> None:
+        """End the encoder thread after the queued items (or at once after its error)."""
+        if self._thread is None:
+            return
+        while self._thread.is_alive():
+            try:
+                self._queue.put(None, timeout=0.5)
+                break
+            except queue.Full:
+                continue
+        self._thread.join()
+        self._thread = None
+
+    def _encode_loop(self) -> None:
+        while True:
+            item = self._queue.get()
+            if item is None:
+                return
+            if self._error is not None or self._abort:
+                continue  # drain: the caller raises the error
+            try:
+                kind, data = item
+                if kind == "frame":
+                    self._encode_frame(data)
+                else:
+                    self._pending.append(data)
+                    if self._audio is not None:
+                        self._encode_pending()
+            except BaseException as exc:  # handed to the caller's thread, raised there
+                self._error = exc
+
+    def _encode_frame(self, img: np.ndarray) -> None:
+        import av
+
+        if self._video is None:
+            self._open_streams(img.shape[0], img.shape[1])
+        vs = self._video
+        frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(img[: vs.height, : vs.width]), format="rgb24")
+        frame.pts = self._encoded
+        frame.time_base = 1 / self.rate
+        for packet in vs.encode(frame):
+            self._container.mux(packet)
+        self._encoded += 1
 
     def _open_streams(self, height: int, width: int) -> None:
         vs = self._container.add_stream("libx264", rate=self.rate)

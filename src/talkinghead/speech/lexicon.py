@@ -11,6 +11,7 @@ import functools
 import re
 import threading
 import unicodedata
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -58,30 +59,51 @@ class Pronunciation:
     source: str  # "cmudict" or "g2p"
 
 
+class _TextEntries(Mapping[str, list[tuple[str, ...]]]):
+    """Word → pronunciations, stored as the dictionary's text (one variant a line) and split on access."""
+
+    def __init__(self, raw: dict[str, str]):
+        self._raw = raw
+
+    def __getitem__(self, word: str) -> list[tuple[str, ...]]:
+        return [tuple(v.split()) for v in self._raw[word].split("\n")]
+
+    def __contains__(self, word: object) -> bool:
+        return word in self._raw
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._raw)
+
+    def __len__(self) -> int:
+        return len(self._raw)
+
+
 class Lexicon:
     """Word → ARPAbet pronunciations. Read-only after construction; safe to share between threads."""
 
-    def __init__(self, entries: dict[str, list[tuple[str, ...]]]):
+    def __init__(self, entries: Mapping[str, list[tuple[str, ...]]]):
         self._entries = entries
 
     @staticmethod
     @functools.lru_cache(maxsize=1)
     def default() -> Lexicon:
-        """The bundled CMU dictionary, loaded once per process."""
-        entries: dict[str, list[tuple[str, ...]]] = {}
-        with open(cmudict_path(), encoding="utf-8") as fh:
-            for line in fh:
-                parts = line.split()
-                if len(parts) < 2:
-                    continue
-                word = parts[0]
-                if word.endswith(")") and "(" in word:
-                    word = word[: word.index("(")]
-                entries.setdefault(word, []).append(tuple(parts[1:]))
+        """The bundled CMU dictionary, loaded once per process (its 135,000 lines are kept as text
+        per word and split when a word is looked up: loading takes half the time)."""
+        raw: dict[str, str] = {}
+        for line in cmudict_path().read_text(encoding="utf-8").splitlines():
+            word, _, phones = line.strip().partition(" ")
+            phones = phones.strip()
+            if not phones:
+                continue
+            if word.endswith(")") and "(" in word:
+                word = word[: word.index("(")]
+            known = raw.get(word)
+            raw[word] = phones if known is None else f"{known}\n{phones}"
         for word, extra in EXTRA_VARIANTS.items():
-            known = entries.setdefault(word, [])
+            known = [tuple(v.split()) for v in raw[word].split("\n")] if word in raw else []
             known += [v for v in extra if v not in known]
-        return Lexicon(entries)
+            raw[word] = "\n".join(" ".join(v) for v in known)
+        return Lexicon(_TextEntries(raw))
 
     def __contains__(self, word: str) -> bool:
         return word in self._entries

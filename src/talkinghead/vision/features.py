@@ -31,8 +31,6 @@ from typing import Any
 
 import cv2
 import numpy as np
-from scipy.spatial import cKDTree
-from scipy.spatial.distance import cdist
 
 from talkinghead.errors import InputError
 from talkinghead.files import atomic_path
@@ -792,6 +790,8 @@ def phone_distance_matrix(
             filled.append("global")
     gamma = gamma_weights(n_components, beta2)
     weighted = means * gamma
+    from scipy.spatial.distance import cdist  # here: synthesis reads a database without scipy.spatial
+
     matrix = cdist(weighted, weighted) / gamma.sum()
     np.fill_diagonal(matrix, 0.0)
     matrix = (matrix + matrix.T) / 2
@@ -997,6 +997,8 @@ def switching_matrix(
         raise InputError(f"visemes must be 1–{N_VISEMES}")
     src = keep & (expr == source)
     tgt = keep & (expr == target)
+
+    from scipy.spatial import cKDTree  # here: synthesis reads a database without scipy.spatial
 
     def ability(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         counts = np.bincount(vis[a] - 1, minlength=N_VISEMES)
