@@ -66,7 +66,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from talkinghead.errors import InputError
-from talkinghead.speech.timing import SILENCE
+from talkinghead.speech.timing import BILABIALS, SILENCE
 from talkinghead.vision.features import CLOSURE_THRESHOLD
 
 TP_HYSTERESIS = 2.0 / 123.0
@@ -405,7 +405,7 @@ def bilabial_closures(closures: Closures, phones: np.ndarray | None, tolerance: 
     flags = np.zeros(len(closures), dtype=bool)
     if phones is None or not len(closures):
         return flags
-    bil = np.isin(np.asarray(phones).astype(str), ("p", "b", "m"))
+    bil = np.isin(np.asarray(phones).astype(str), BILABIALS)
     near = np.concatenate(([0], np.cumsum(bil)))  # prefix sums: p/b/m labels in [a, b]
     lo = np.clip(closures.start - tolerance, 0, bil.size)
     hi = np.clip(closures.end + tolerance + 1, 0, bil.size)

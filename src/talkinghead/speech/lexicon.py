@@ -100,9 +100,8 @@ class Lexicon:
             known = raw.get(word)
             raw[word] = phones if known is None else f"{known}\n{phones}"
         for word, extra in EXTRA_VARIANTS.items():
-            known = [tuple(v.split()) for v in raw[word].split("\n")] if word in raw else []
-            known += [v for v in extra if v not in known]
-            raw[word] = "\n".join(" ".join(v) for v in known)
+            known = raw[word].split("\n") if word in raw else []
+            raw[word] = "\n".join(known + [v for v in map(" ".join, extra) if v not in known])
         return Lexicon(_TextEntries(raw))
 
     def __contains__(self, word: str) -> bool:

@@ -13,8 +13,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 SILENCE = "sil"
-CLOSURES = frozenset({"p", "b", "m"})
-"""The phones made by closing the lips: none of them may fall between two video frames."""
+BILABIALS = ("p", "b", "m")
+"""The phones made by closing the lips (viseme 22): none of them may fall between two video frames."""
 
 
 @dataclass(frozen=True)
@@ -54,12 +54,12 @@ class Timing:
         """The phone at the centre of every video frame at ``fps`` (the thesis' phone track).
 
         ``n`` frames (default :meth:`frame_count`); frames past the timing are silence. A p, b or m
-        (:data:`CLOSURES`) too short to hold a frame centre takes the frame holding its middle: at
+        (:data:`BILABIALS`) too short to hold a frame centre takes the frame holding its middle: at
         25 fps a closure under 40 ms may fall between two centres (piper's m in "I am" lasts 38–56 ms
         from run to run), and a lip closure lost to the sampling is one the video never shows."""
         out = _labels_at(self.phones, self._centres(fps, n), SILENCE)
         for p in self.phones:
-            if p.label not in CLOSURES:
+            if p.label not in BILABIALS:
                 continue
             first = math.ceil(p.start * fps - 0.5)  # the first frame whose centre is at or after the start
             if (first + 0.5) / fps < p.end:

@@ -25,11 +25,10 @@ import numpy as np
 
 from talkinghead.database.store import Speaker
 from talkinghead.errors import InputError
-from talkinghead.speech.timing import SILENCE, Timing
+from talkinghead.speech.timing import BILABIALS, SILENCE, Timing
 from talkinghead.studio.synthetic import Truth
 from talkinghead.vision.pose import euler_to_matrix, rotation_angle
 
-BILABIALS = ("p", "b", "m")
 OPEN_VOWELS = ("aa", "ae", "ay", "aw", "ao")
 
 

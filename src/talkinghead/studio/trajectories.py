@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from talkinghead.errors import InputError
-from talkinghead.speech.timing import SILENCE, Timing
+from talkinghead.speech.timing import BILABIALS, SILENCE, Timing
 from talkinghead.studio.rig import CONTROLS, PRESS, C
 
 SMILE_SIZES = {"small": 0.35, "medium": 0.65, "large": 1.0}
@@ -75,7 +75,6 @@ TARGETS: dict[str, Target] = {
 }  # fmt: skip
 """Targets per SAPI phone. Unknown phones fall back to ``ah``."""
 
-BILABIALS = frozenset({"p", "b", "m"})
 CLOSURE_MARGIN = 0.04
 """Seconds before and after a bilabial over which the lips are held closed as well: one video
 frame, anticipation and release of the closure, and the size of a forced aligner's larger boundary

@@ -29,7 +29,7 @@ import numpy as np
 from talkinghead.database.store import Speaker
 from talkinghead.errors import InputError
 from talkinghead.speech.phones import PHONE_INDEX, PHONE_VISEME, SAPI_PHONES, VISEME_PHONES, closest_viseme
-from talkinghead.speech.timing import Timing
+from talkinghead.speech.timing import BILABIALS, Timing
 from talkinghead.synthesis.costs import (
     Weights,
     context_indices,
@@ -199,7 +199,7 @@ def unclosed_bilabials(
     seg = np.cumsum(np.r_[True, new]) - 1
     seg_closed = np.zeros(int(seg[-1]) + 1, dtype=bool)
     np.logical_or.at(seg_closed, seg, ok)
-    bilabial = np.isin(ph, ("p", "b", "m"))
+    bilabial = np.isin(ph, BILABIALS)
     out = bilabial & ~seg_closed[seg]
     return out if (bilabial & ~out).any() else np.zeros_like(out)
 
