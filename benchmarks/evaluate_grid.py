@@ -2,7 +2,8 @@
 
 1. ``talkinghead evaluate --json`` (a subprocess, timed) with the ``grid_train`` database (built from
    ``grid_s1/train`` by ``benchmarks/build_grid.py``) on all 32 ``grid_s1/dev`` recordings, which are
-   left out of it: unit selection and the two baselines (target cost only; one image per viseme).
+   left out of it: unit selection, the two baselines (the target cost of Eq. 2.1 only; one image per
+   viseme) and the ablation ``heard_target_only`` (target cost and audio target, no concatenation).
    Printed per method: closure match (Eq. 5.1, one-to-one, and the literal count ratio), at p/b/m,
    closure offset, R_TP, F_TP (Eq. 5.2–5.3), r_h, r_pca (Eq. 2.16), silence-open rates; and every
    acceptance figure with its target and whether it is met.
@@ -71,7 +72,12 @@ def held_out(path: str) -> dict:
     weights = Weights.from_meta(speaker.meta)
     data = training_data(speaker, sentences, weights)
     out: dict = {"speaker": path, "utterances": len(sentences), "frames": data.frames}
-    for name, w in (("unit_selection", weights), ("target_only", replace(weights, wcc=0.0))):
+    methods = (
+        ("unit_selection", weights),
+        ("target_only", replace(weights, wcc=0.0, wat=0.0)),
+        ("heard_target_only", replace(weights, wcc=0.0)),
+    )
+    for name, w in methods:
         e = evaluate_weights(data, w)
         out[name] = {
             k: round(getattr(e, k), 4)

@@ -5,7 +5,9 @@ it) the phone track of its own alignment (the ``grid_dev`` database's timing) is
 selected frames' ``outer_height``, ``inner_height`` and PCA coefficient 1 are correlated (Eq. 2.16)
 with the dev utterance's own measured values at the same frames (PCA 1: the dev mouths projected
 into the train database's PCA space). Reported: index build time (once),
-ms per output frame of selection, mean segment length (Eq. 2.13), mean per-utterance r (and the
+ms per output frame of selection (from the phones alone, and with the audio target of recorded
+speech as ``say --audio`` selects: the dev utterance's sound through the train database's audio lip
+model, the prediction timed on its own), mean segment length (Eq. 2.13), mean per-utterance r (and the
 r of all frames pooled) for each measure, and the same for a "mismatched" baseline (selection of
 another dev utterance's track, truncated) as a floor.
 
@@ -24,8 +26,9 @@ import time
 import numpy as np
 
 from talkinghead.database.store import open_speaker
+from talkinghead.speech.audio import delayed, load_audio
 from talkinghead.synthesis.costs import Weights
-from talkinghead.synthesis.mouth import SelectionIndex, select_mouths
+from talkinghead.synthesis.mouth import SelectionIndex, audio_target, select_mouths
 
 
 def corr(a: np.ndarray, b: np.ndarray) -> float:
@@ -81,6 +84,24 @@ def main() -> None:
         n_frames += len(track)
         seg_lengths.append(sel.mean_segment_length)
         selections.append(sel)
+    heard_s = predict_s = 0.0
+    lip_model = train.lip_model()
+    heights = np.column_stack([tr.outer_height, tr.inner_height])
+    heard_r: list[float] = []
+    sources = {s["utterance"]: s for s in dev.meta["sources"]}
+    for utt, (rows, track) in zip(dev.utterances, tracks, strict=True) if lip_model else ():
+        audio = load_audio(sources[utt]["source"])
+        t0 = time.perf_counter()
+        heard = delayed(audio, -sources[utt].get("av_offset_s", 0.0))
+        predicted = lip_model.predict(heard, dev.timing(utt), dev.fps, len(track))
+        t1 = time.perf_counter()
+        target = audio_target(heights, predicted, train.view_mouth_width, weights.wat)
+        sel = select_mouths(index, track, weights, feature_target=target)
+        t2 = time.perf_counter()
+        predict_s += t1 - t0
+        heard_s += t2 - t1
+        ok = f.valid[rows]
+        heard_r.append(corr(tr.outer_height[sel.rows][ok], f.outer_height[rows][ok]))
     for i, ((rows, _track), sel) in enumerate(zip(tracks, selections, strict=True)):
         ok = f.valid[rows]
         other = selections[(i + 1) % len(selections)]  # baseline: another utterance's selection
@@ -101,6 +122,9 @@ def main() -> None:
         "weights": weights.to_dict(),
         "index_build_s": round(build_s, 3),
         "ms_per_frame": round(1000 * select_s / n_frames, 4),
+        "ms_per_frame_audio_target": round(1000 * heard_s / n_frames, 4) if lip_model else None,
+        "audio_prediction_ms_per_frame": round(1000 * predict_s / n_frames, 4) if lip_model else None,
+        "r_h_outer_audio_target": round(float(np.nanmean(heard_r)), 4) if lip_model else None,
         "mean_segment_length": round(float(np.mean(seg_lengths)), 3),
         "r_h_outer": round(float(np.nanmean(per["outer_height"])), 4),
         "r_h_inner": round(float(np.nanmean(per["inner_height"])), 4),

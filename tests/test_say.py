@@ -115,7 +115,7 @@ def test_evaluate_left_out_clip_and_refuse_a_database_clip(speaker, tmp_path):
     assert report["recordings"] == 1
     us = report["summary"]["unit_selection"]
     assert us["r_h"] is not None and -1 <= us["r_h"] <= 1
-    assert set(report["summary"]) == {"unit_selection", "target_only", "viseme_images"}
+    assert set(report["summary"]) == {"unit_selection", "target_only", "viseme_images", "heard_target_only"}
     assert (tmp_path / "plots" / "bbaz4n.png").stat().st_size > 1000
     inside = tmp_path / "inside"
     inside.mkdir()

@@ -180,6 +180,11 @@ def cmd_info(args: argparse.Namespace) -> int:
     if data["av_offsets"]:
         shown = ", ".join(f"{u} {1000 * s:+.0f} ms" for u, s in data["av_offsets"].items())
         print(f"  audio–video offsets corrected (sound after the mouth +): {shown}")
+    lips = data["audio_lip_model"]
+    if lips is None:
+        print("  audio lip model: none (recorded speech drives the selection by its phones only)")
+    else:
+        print(f"  audio lip model: held-out r with the measured outer lip height {lips['held_out_r']}")
     return 0
 
 
@@ -300,11 +305,11 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         "silence_open_rate_synth",
     )
     print(f"{report['recordings']} recordings against {report['speaker']}")
-    print(f"{'method':16s}" + "".join(f"{k:>26s}" for k in keys))
+    print(f"{'method':18s}" + "".join(f"{k:>26s}" for k in keys))
     for m in METHODS:
         row = report["summary"][m]
         print(
-            f"{m:16s}"
+            f"{m:18s}"
             + "".join(f"{row.get(k) if row.get(k) is None else round(row[k], 3):>26}" for k in keys)
         )
     for s in report["skipped"]:

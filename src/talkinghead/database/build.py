@@ -543,7 +543,23 @@ def build_speaker(
 
     # stage 6: store
     t0 = time.perf_counter()
-    frames = _write(out, order, utt_paths, lips, mask, aam_path, settings, fps, refinement_info, progress)
+    sounds = {
+        u: (by_id[u].audio or by_id[u].video, tracks[u].av_offset) for u in order if tracks[u].has_speech
+    }
+    frames = _write(
+        out,
+        order,
+        utt_paths,
+        lips,
+        mask,
+        aam_path,
+        settings,
+        fps,
+        refinement_info,
+        progress,
+        sounds,
+        warnings,
+    )
     stage_seconds["store"] = time.perf_counter() - t0
     shutil.rmtree(work, ignore_errors=True)
     return BuildReport(
@@ -646,6 +662,68 @@ def _lips_found(order: list[str], lips: dict[str, np.ndarray]) -> np.ndarray:
     return np.concatenate([np.isfinite(lips[u]).all(axis=(1, 2)) for u in order])
 
 
+def fit_audio_lip_model(
+    order: list[str],
+    phones: list[np.ndarray],
+    sounds: dict[str, tuple[Path, float]],
+    heights: np.ndarray,
+    valid: np.ndarray,
+    fps: float,
+    progress: bool = False,
+) -> dict[str, np.ndarray] | str:
+    """The audio lip model (:mod:`talkinghead.speech.lipmodel`) of a database whose rows are the
+    utterances ``order`` (``phones[i]`` the phone of each of its frames, in order), fitted on the
+    speech utterances (``sounds[u]``: the file holding its sound and the seconds the sound came after
+    the mouth, which is undone first) to ``heights`` ``(N, 2)``, the measured outer and inner lip
+    height of every row. Returns its arrays plus ``held_out`` ``(N, 2)``, every row predicted without
+    its fold (NaN for utterances without speech) and ``held_out_r``, the correlation of the held-out
+    outer heights with the measured ones on the rows it learnt from; or a warning saying why there
+    is none."""
+    from talkinghead.speech.audio import delayed, load_audio
+    from talkinghead.speech.lipmodel import MIN_HELD_OUT_R, fit_lip_model, frame_inputs
+    from talkinghead.speech.spectrum import frame_spectra
+
+    lengths = [len(p) for p in phones]
+    starts = np.concatenate([[0], np.cumsum(lengths)]).astype(int)
+    inputs, targets, masks, spoken = [], [], [], []
+    bar = _Progress(progress, len(order), "lips from audio")
+    for i, uid in enumerate(order):
+        rows = slice(starts[i], starts[i + 1])
+        if uid in sounds:
+            path, offset = sounds[uid]
+            try:
+                audio = load_audio(path)
+            except InputError as exc:
+                log.warning("%s: its sound cannot be read for the audio lip model (%s)", uid, exc)
+            else:
+                spectra = frame_spectra(delayed(audio, -offset), fps, lengths[i])
+                inputs.append(frame_inputs(spectra, [str(p) for p in phones[i]]).astype(np.float32))
+                targets.append(heights[rows])
+                masks.append(valid[rows])
+                spoken.append(i)
+        bar.update(lengths[i])
+    bar.close()
+    try:
+        if not inputs:
+            raise InputError("no recording with speech")
+        model, held_out = fit_lip_model(inputs, targets, masks, fps)
+    except InputError as exc:
+        return f"no audio lip model: {exc} (selection driven by recorded speech will use the phones only)"
+    rows_out = np.full((int(starts[-1]), heights.shape[1]), np.nan, np.float32)
+    for k, i in enumerate(spoken):
+        rows_out[starts[i] : starts[i + 1]] = held_out[k]
+    learnt = np.concatenate([np.zeros(n, bool) if i not in spoken else valid[starts[i] : starts[i + 1]]
+                             for i, n in enumerate(lengths)])  # fmt: skip
+    learnt &= np.isfinite(heights).all(axis=1)
+    r = float(np.corrcoef(rows_out[learnt, 0], heights[learnt, 0])[0, 1])
+    if not r >= MIN_HELD_OUT_R:
+        return (
+            f"no audio lip model: its held-out predictions correlate with the measured lip heights by "
+            f"r = {r:.2f} only (< {MIN_HELD_OUT_R}); selection driven by recorded speech will use the phones only"
+        )
+    return {**model.to_arrays(), "held_out": rows_out, "held_out_r": np.array(r)}
+
+
 def _write(
     out: Path,
     order: list[str],
@@ -657,8 +735,10 @@ def _write(
     fps: float,
     refinement_info: dict[str, Any],
     progress: bool,
+    sounds: dict[str, tuple[Path, float]],
+    warnings: list[str],
 ) -> int:
-    """Stage 6: features over the whole database, written atomically."""
+    """Stage 6: features over the whole database and the audio lip model, written atomically."""
     from dataclasses import replace
 
     from talkinghead.vision.features import fit_mouth_pca, lip_geometry, teeth_tongue
@@ -667,15 +747,17 @@ def _write(
     layout = lip_layout()
     with store.SpeakerWriter(out, fps=fps, mouth_size=settings.mouth_size, analysis=analysis) as writer:
         bar = _Progress(progress, len(order), "store")
-        all_lips, init_lips = [], []
+        all_lips, init_lips, all_phones, all_valid = [], [], [], []
         for uid in order:
             res = store.read_utterance(utt_paths[uid])
             init_lips.append(res.landmarks)
+            all_phones.append(res.phone)
             expr = frame_expressions(res.expression, res.timing_value(), len(res), res.fps)
             lm = lips[uid]
             valid = res.valid & np.isfinite(lm).all(axis=(1, 2))
             lm = np.nan_to_num(lm)
             writer.add_utterance(replace(res, valid=valid, landmarks=lm), expressions=expr)
+            all_valid.append(valid)
             all_lips.append(lm)
             bar.update(len(res))
         bar.close()
@@ -689,6 +771,14 @@ def _write(
         )
         writer.set_pca(pca)
         writer.set_features(pca=coeffs, geometry=geometry, visibility=visibility, landmarks=landmarks)
+        heights = np.column_stack([geometry.outer_height, geometry.inner_height])
+        lip_model = fit_audio_lip_model(
+            order, all_phones, sounds, heights, np.concatenate(all_valid), fps, progress
+        )
+        if isinstance(lip_model, str):
+            warnings.append(lip_model)
+        else:
+            writer.add_model(store.LIP_MODEL, lip_model)
         with np.load(aam_path, allow_pickle=False) as z:
             writer.add_model("aam", {k: z[k] for k in z.files})
         # MediaPipe's lips in the view: the "manual" landmarks of the AAM study (sec. 2.3.1)
@@ -724,11 +814,12 @@ class Analysed:
     inner_height: np.ndarray
     pca: np.ndarray  # (N, C) in the speaker's PCA space
     landmarks: np.ndarray  # (N, 20, 2)
+    heard_lips: np.ndarray | None = None  # (N, 2) outer, inner lip height predicted from its sound
 
 
 def analyse_recording(rec: Recording, speaker: store.Speaker) -> Analysed:
-    """Run ``rec`` through the same analysis as the build, with ``speaker``'s mask, AAM and PCA (and
-    its audio–video offset correction on or off as the build had it)."""
+    """Run ``rec`` through the same analysis as the build, with ``speaker``'s mask, AAM, PCA and
+    audio lip model (and its audio–video offset correction on or off as the build had it)."""
     from talkinghead.vision.aam import AAM, fit_lips
     from talkinghead.vision.features import lip_geometry
 
@@ -757,4 +848,18 @@ def analyse_recording(rec: Recording, speaker: store.Speaker) -> Analysed:
         inner_height=np.asarray(geometry.inner_height),
         pca=np.asarray(pca),
         landmarks=lm,
+        heard_lips=predicted_lip_heights(rec, t, speaker),
     )
+
+
+def predicted_lip_heights(rec: Recording, t: Track, speaker: store.Speaker) -> np.ndarray | None:
+    """``(N, 2)`` the outer and inner lip height of every video frame of ``rec`` predicted from its
+    sound and phones by ``speaker``'s audio lip model (the sound moved onto the video's clock as its
+    timing was), or None when there is no model or no sound."""
+    from talkinghead.speech.audio import delayed, load_audio
+
+    model = speaker.lip_model()
+    if model is None or not t.has_speech:
+        return None
+    audio = load_audio(rec.audio or rec.video)
+    return model.predict(delayed(audio, -t.av_offset), Timing.from_dict(t.timing), t.fps, len(t.valid))

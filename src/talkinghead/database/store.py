@@ -14,7 +14,8 @@ One speaker is one directory (format version :data:`FORMAT_VERSION`)::
                               ``mouths.alpha`` says which: ``"per_image"`` or ``"shared"``)
       models/                 pca.npz (MouthPCA), phone_distance.npz (M, Eq. 2.2),
                               switching.npz (Eq. 3.1–3.2, only when both expressions were recorded),
-                              aam.npz, mask3d.npz, … (arrays handed over by their builders)
+                              aam.npz, mask3d.npz, lips_audio.npz (the audio lip model), …
+                              (arrays handed over by their builders)
       backgrounds/poses.parquet   per-frame head pose of every recorded utterance (BACKGROUND_SCHEMA);
                               the videos themselves stay where they are: ``speaker.json``
                               ``backgrounds[].video`` is their path
@@ -59,6 +60,7 @@ from zarr.codecs import ZstdCodec
 from talkinghead import __version__
 from talkinghead.errors import InputError
 from talkinghead.files import atomic_path, umask
+from talkinghead.speech.lipmodel import LipModel
 from talkinghead.speech.phones import PHONE_INDEX, PHONE_VISEME, SAPI_PHONES, VISEME_PHONES
 from talkinghead.speech.timing import SILENCE, Segment, Timing
 from talkinghead.vision.features import (
@@ -82,6 +84,8 @@ FRAMES = "frames.parquet"
 TIMINGS = "timings.parquet"
 MOUTHS = "mouths.zarr"
 MODELS = "models"
+LIP_MODEL = "lips_audio"
+"""``models/lips_audio.npz``: the audio lip model's arrays and its held-out predictions of every row."""
 BACKGROUND_POSES = "backgrounds/poses.parquet"
 PATTERNS = "patterns.parquet"
 POSE_COLUMNS = ("rx", "ry", "rz", "tx", "ty", "tz")
@@ -1039,6 +1043,21 @@ class Speaker:
     def phone_distance(self) -> PhoneDistances:
         return PhoneDistances.from_arrays(self.model("phone_distance"))
 
+    def lip_model(self) -> LipModel | None:
+        """The audio lip model (:mod:`talkinghead.speech.lipmodel`), or ``None`` when the database
+        has none (built before it existed, or from too little speech)."""
+        if LIP_MODEL not in self.meta.get("models", {}):
+            return None
+        return LipModel.from_arrays(self.model(LIP_MODEL))
+
+    def held_out_lip_heights(self) -> np.ndarray | None:
+        """``(N, 2)`` each row's outer and inner lip height predicted from its sound and phones by the
+        lip model fitted without its utterance's fold (NaN where the utterance had no speech), or
+        ``None`` without a model."""
+        if LIP_MODEL not in self.meta.get("models", {}):
+            return None
+        return np.asarray(self.model(LIP_MODEL)["held_out"], dtype=np.float64)
+
     def switching(self) -> SwitchingMatrix | None:
         """The switching matrix (Eq. 3.1–3.2), or ``None`` when the database has one expression."""
         if "switching" not in self.meta.get("models", {}):
@@ -1189,11 +1208,20 @@ def info(speaker: Speaker) -> dict[str, Any]:
         "pca_components": pca.n_components,
         "pca_explained_variance": [round(float(r), 6) for r in pca.explained_variance_ratio],
         "models": sorted(speaker.meta["models"]),
+        "audio_lip_model": _lip_model_info(speaker),
         "alpha": speaker.meta["mouths"].get("alpha"),
         "av_offsets": {
             s["utterance"]: s["av_offset_s"] for s in speaker.meta["sources"] if s.get("av_offset_s")
         },
     }
+
+
+def _lip_model_info(speaker: Speaker) -> dict[str, Any] | None:
+    if LIP_MODEL not in speaker.meta.get("models", {}):
+        return None
+    arrays = speaker.model(LIP_MODEL)
+    r = float(arrays["held_out_r"]) if "held_out_r" in arrays else None
+    return {"context_frames": int(arrays["context"]), "held_out_r": None if r is None else round(r, 4)}
 
 
 def iter_utterance_rows(speaker: Speaker) -> Iterator[tuple[str, slice]]:

@@ -3,10 +3,14 @@
 For every recording left out of the speaker database: analyse its real video with the database's
 own models (:func:`~talkinghead.database.build.analyse_recording`: the same landmarks, pose,
 normalization, AAM and PCA as the build), drive the unit selection with its *real* audio and
-alignment, and compare the trajectories of the mouths the rendered video shows
+alignment (and, when the database has an audio lip model, the lip heights its sound predicts:
+:func:`~talkinghead.synthesis.mouth.audio_target`, as ``say --audio`` does), and compare the
+trajectories of the mouths the rendered video shows
 (:func:`shown_trajectory`: the selected frames' measured features, blended where the renderer morphs
-across a junction) with the real ones (:mod:`talkinghead.evaluate.objective`). Two baselines run on the same input: the target cost alone
-(no concatenation cost), and one fixed mouth image per viseme with cross-fades.
+across a junction) with the real ones (:mod:`talkinghead.evaluate.objective`). Two baselines run on
+the same input: the target cost of Eq. 2.1 alone (no concatenation cost, no audio target, as in the
+thesis), and one fixed mouth image per viseme with cross-fades; and an ablation, the target cost with
+the audio target but no concatenation cost.
 """
 
 from __future__ import annotations
@@ -28,11 +32,14 @@ from talkinghead.evaluate.objective import Trajectories
 from talkinghead.speech.phones import PHONE_VISEME
 from talkinghead.synthesis.costs import Weights
 from talkinghead.synthesis.morph import junction_plan, linked_rows, morphed_features
-from talkinghead.synthesis.mouth import Selection, SelectionIndex, select_mouths
+from talkinghead.synthesis.mouth import Selection, SelectionIndex, audio_target, select_mouths
 
 log = logging.getLogger(__name__)
 
-METHODS = ("unit_selection", "target_only", "viseme_images")
+METHODS = ("unit_selection", "target_only", "viseme_images", "heard_target_only")
+"""The unit selection, the two baselines of the thesis' comparison (the target cost of Eq. 2.1 alone;
+one image per viseme) and, not a baseline, an ablation: the target cost with the audio target but no
+concatenation cost (the same as ``target_only`` when the database has no audio lip model)."""
 CROSSFADE_FRAMES = 2
 """Frames over which the viseme-image baseline cross-fades from one image to the next."""
 
@@ -122,6 +129,7 @@ def evaluate(
     mouth_width = speaker.view_mouth_width
     f = speaker.frames
     linked = linked_rows(speaker)
+    lip_heights = np.column_stack([f.outer_height, f.inner_height])
 
     def shown(selection: Selection) -> Trajectories:
         return shown_trajectory(selection, f.inner_height, f.outer_height, f.pca, linked)
@@ -139,10 +147,12 @@ def evaluate(
             continue
         n = len(real.valid)
         phones = real.timing.phones_at_frames(real.fps, n)
+        heard = audio_target(lip_heights, real.heard_lips, mouth_width, w.wat)
         synth = {
-            "unit_selection": shown(select_mouths(index, list(phones), w)),
+            "unit_selection": shown(select_mouths(index, list(phones), w, feature_target=heard)),
             "target_only": shown(select_mouths(index, list(phones), target_only)),
             "viseme_images": viseme_trajectory(speaker, phones, images),
+            "heard_target_only": shown(select_mouths(index, list(phones), target_only, feature_target=heard)),
         }
         row: dict[str, Any] = {"utterance": rec.id, "frames": n}
         real_t = real_trajectory(real)

@@ -42,7 +42,14 @@ from talkinghead.evaluate.compare import shown_trajectory
 from talkinghead.optimize.training import LeftOut
 from talkinghead.speech.phones import PHONE_INDEX
 from talkinghead.synthesis.costs import Weights, context_indices
-from talkinghead.synthesis.mouth import Candidates, Selection, SelectionIndex, candidate_lists, search
+from talkinghead.synthesis.mouth import (
+    Candidates,
+    Selection,
+    SelectionIndex,
+    audio_target,
+    candidate_lists,
+    search,
+)
 
 OBJECTIVES = ("tc_avg", "sl_avg", "vc_avg")
 """The FIDM objectives (Eq. 2.12, 2.13, 2.14), in the order of :attr:`Evaluation.minimised`."""
@@ -99,7 +106,8 @@ class TrainingData:
         return tuple(out)
 
     def candidates(self, k: int, weights: Weights) -> Candidates:
-        """Sentence ``k``'s candidate lists for ``weights`` (:func:`~talkinghead.synthesis.mouth.candidate_lists`).
+        """Sentence ``k``'s candidate lists for ``weights`` (:func:`~talkinghead.synthesis.mouth.candidate_lists`,
+        with the audio target of its sound, :func:`~talkinghead.synthesis.mouth.audio_target`, as ``evaluate``).
 
         Kept while what they depend on stays (:meth:`Weights.candidate_key`): individuals that differ
         only in the path-cost weights — the default search — share them, which makes a default run
@@ -107,7 +115,10 @@ class TrainingData:
         """
         cached = self._candidates.get(k)
         if cached is None or cached.key != weights.candidate_key(self.index.fps):
-            cached = candidate_lists(self.sentence_indexes[k], self.sentences[k].phones, weights)
+            sentence = self.sentences[k]
+            heights = np.column_stack([self.outer_height, self.inner_height])
+            heard = audio_target(heights, sentence.heard_lips, self.mouth_width, weights.wat)
+            cached = candidate_lists(self.sentence_indexes[k], sentence.phones, weights, feature_target=heard)
             self._candidates[k] = cached
         return cached
 

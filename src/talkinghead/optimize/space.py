@@ -8,7 +8,8 @@ of :class:`~talkinghead.synthesis.costs.Weights`:
   orders of magnitude (the skip cost ``g_s`` reaches ``e^(0.6·5) ≈ 20`` while ``M`` averages ≈ 0.18);
 * optionally ``beta1`` (context weights of Eq. 2.1), ``beta3`` (skip cost of Eq. 2.5) — linear;
 * optionally the context length ``n`` of Eq. 2.1 (``context``) and the candidate count ``K``
-  (``candidates``) — integers, rounded from real genes.
+  (``candidates``) — integers, rounded from real genes;
+* optionally ``wat``, the weight of the audio target (not in the thesis) — linear, from 0 (off).
 
 Parameters not searched keep the value of a base :class:`Weights` (the speaker's ``speaker.json``).
 Pure functions; no pymoo here.
@@ -79,6 +80,7 @@ PARAMETERS: dict[str, Parameter] = {
         Parameter("beta3", 0.1, 1.5),
         Parameter("context", 1, 10, integer=True),
         Parameter("candidates", 10, 150, integer=True),
+        Parameter("wat", 0.0, 2.0),
     )
 }
 """Every parameter that can be searched, with its bounds."""

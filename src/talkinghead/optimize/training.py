@@ -39,7 +39,7 @@ from talkinghead.files import atomic_path
 
 log = logging.getLogger(__name__)
 
-CACHE_VERSION = 1
+CACHE_VERSION = 2
 
 
 @dataclass(frozen=True, eq=False)
@@ -47,13 +47,17 @@ class LeftOut:
     """One analysed recording: ``phones`` the SAPI phone of each video frame (its own alignment),
     ``real`` its measured trajectories (lip heights, PCA coefficients in the database's space);
     ``exclude`` names the database utterance to leave out when selecting for it (a database sentence
-    held out, :func:`database_sentences`), None for a recording outside the database."""
+    held out, :func:`database_sentences`), None for a recording outside the database;
+    ``heard_lips`` ``(n, 2)`` the outer and inner lip height of each frame predicted from its sound
+    and phones by the database's audio lip model (None without one: the selection then sees the
+    phones only)."""
 
     name: str
     fps: float
     phones: tuple[str, ...]
     real: Trajectories
     exclude: str | None = None
+    heard_lips: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.phones)
@@ -83,6 +87,7 @@ def _save(path: Path, item: LeftOut) -> None:
             outer=r.outer_height,
             pca=r.pca if r.pca is not None else np.zeros((len(item), 0)),
             valid=r.valid,
+            heard_lips=item.heard_lips if item.heard_lips is not None else np.zeros((0, 2)),
         )
 
 
@@ -95,7 +100,9 @@ def _load(path: Path) -> LeftOut | None:
             meta = json.loads(str(z["meta"]))
             pca = z["pca"]
             real = Trajectories(z["inner"], z["outer"], pca if pca.shape[1] else None, z["valid"])
-            return LeftOut(str(meta["name"]), float(meta["fps"]), tuple(str(p) for p in z["phones"]), real)
+            phones = tuple(str(p) for p in z["phones"])
+            heard = z["heard_lips"] if len(z["heard_lips"]) == len(phones) else None
+            return LeftOut(str(meta["name"]), float(meta["fps"]), phones, real, heard_lips=heard)
     except (OSError, ValueError, KeyError, InputError) as exc:
         log.warning("%s: damaged analysis cache (%s); analysing again", path, exc)
         return None
@@ -108,7 +115,9 @@ def analyse_left_out(rec: Recording, speaker: Speaker) -> LeftOut:
     a = analyse_recording(rec, speaker)
     n = len(a.valid)
     phones = a.timing.phones_at_frames(a.fps, n)
-    return LeftOut(rec.id, float(a.fps), tuple(str(p) for p in phones), real_trajectory(a))
+    return LeftOut(
+        rec.id, float(a.fps), tuple(str(p) for p in phones), real_trajectory(a), heard_lips=a.heard_lips
+    )
 
 
 _WORKER_SPEAKER: Speaker | None = None
@@ -191,7 +200,8 @@ def load_left_out(
 def database_sentences(speaker: Speaker, count: int | None = None) -> list[LeftOut]:
     """``count`` speech utterances of the database (evenly spaced in name order; None: all), each to
     be selected for with its own utterance left out: their phone tracks from the build's alignment,
-    their trajectories (lip heights, PCA) as the build measured them."""
+    their trajectories (lip heights, PCA) as the build measured them, their lip heights predicted from
+    the sound by the audio lip model fitted without them (:meth:`Speaker.held_out_lip_heights`)."""
     if count is not None and count <= 0:
         return []
     f = speaker.frames
@@ -207,12 +217,13 @@ def database_sentences(speaker: Speaker, count: int | None = None) -> list[LeftO
             .astype(int)
         )
     ]
+    heard = speaker.held_out_lip_heights()
     out = []
     for name in picks:
         rows = np.flatnonzero(f.utterance == name)
         rows = rows[np.argsort(f.frame[rows], kind="stable")]
         real = Trajectories(f.inner_height[rows], f.outer_height[rows], f.pca[rows], f.valid[rows])
-        out.append(
-            LeftOut(f"db:{name}", float(speaker.fps), tuple(str(p) for p in f.phone[rows]), real, name)
-        )
+        audio = None if heard is None or not np.isfinite(heard[rows]).all() else heard[rows]
+        phones = tuple(str(p) for p in f.phone[rows])
+        out.append(LeftOut(f"db:{name}", float(speaker.fps), phones, real, name, audio))
     return out

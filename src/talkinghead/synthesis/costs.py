@@ -70,9 +70,17 @@ class Weights:
     successors: int = 40
     visual: VisualWeights = field(default_factory=VisualWeights)
     """``k_d`` of the visual cost; used when an index is built (it fixes the feature matrix)."""
+    wat: float = 0.2
+    """Weight of the audio target (not in the thesis): when recorded speech drives the selection and
+    the database has an audio lip model (:mod:`talkinghead.speech.lipmodel`), ``wat · ½ Σ_k |ĥ_t^k −
+    h_u^k| / (0.1 · mouth width)`` over the outer and inner lip height is added to the target cost,
+    ``ĥ_t`` the heights heard in the recording, ``h_u`` the candidate's
+    (:func:`~talkinghead.synthesis.mouth.audio_target`). 0 turns it off. Chosen on the 300 sentences of
+    the GRID s1 train database, each held out (0 / 0.2 / 0.3 / 0.5: r_h 0.865 / 0.901 / 0.901 / 0.901,
+    closure match 0.872 / 0.876 / 0.873 / 0.870, R_TP 0.820 / 0.828 / 0.818 / 0.825)."""
 
     def __post_init__(self) -> None:
-        for name in ("wtc", "wcc", "wccf", "wccg"):
+        for name in ("wtc", "wcc", "wccf", "wccg", "wat"):
             value = getattr(self, name)
             if not _real(value) or not 0.0 <= value <= 1e6:
                 raise InputError(f"unit-selection weight {name}={value!r}: give a number in [0, 1e6]")
@@ -116,9 +124,15 @@ class Weights:
         w = np.exp(self.beta3 * np.arange(1, self.skip_p + 1, dtype=np.float64))
         return np.concatenate([[w[0]], w])
 
-    def candidate_key(self, fps: float) -> tuple[int, float, int, int]:
-        """What the candidate lists of a phone track depend on: ``(n, β1, K, successors)``."""
-        return (self.context_length(fps), float(self.beta1), int(self.candidates), int(self.successors))
+    def candidate_key(self, fps: float) -> tuple[int, float, int, int, float]:
+        """What the candidate lists of a phone track depend on: ``(n, β1, K, successors, wat)``."""
+        return (
+            self.context_length(fps),
+            float(self.beta1),
+            int(self.candidates),
+            int(self.successors),
+            float(self.wat),
+        )
 
     @property
     def terms(self) -> tuple[float, float, float]:

@@ -280,6 +280,31 @@ class FeatureTarget:
         return self.weight * out
 
 
+AUDIO_TARGET_SCALE = 0.1
+"""The audio target's unit: this fraction of the view's mouth width (about 4 px of lip height)."""
+
+
+def audio_target(
+    heights: np.ndarray, predicted: np.ndarray | None, mouth_width: float, weight: float
+) -> FeatureTarget | None:
+    """The audio target of a selection (not in the thesis): ``wat · ½ Σ_k |ĥ_t^k − h_u^k| / (0.1 ·
+    mouth width)`` added to ``TC(t, u)``, ``ĥ_t`` the outer and inner lip height of output frame
+    ``t`` predicted from its sound and phones (:meth:`talkinghead.speech.lipmodel.LipModel.predict`),
+    ``h_u`` database row ``u``'s measured ones (``heights`` ``(N, 2)``; rows without lips count as 0:
+    they are no candidates). None when there is no prediction or ``weight`` is 0: the selection then
+    sees the phones only."""
+    if predicted is None or weight == 0:
+        return None
+    scale = AUDIO_TARGET_SCALE * float(mouth_width)
+    if not np.isfinite(scale) or scale <= 0:
+        raise InputError(f"audio target: mouth width {mouth_width!r} must be > 0")
+    db = np.where(np.isfinite(heights), heights, 0.0) / scale
+    wanted = np.asarray(predicted, dtype=np.float64) / scale
+    if not np.isfinite(wanted).all():
+        raise InputError("audio target: the predicted lip heights must be finite")
+    return FeatureTarget(db, wanted, weight)
+
+
 def select_mouths(
     speaker_or_index: Speaker | SelectionIndex,
     phone_track: Sequence[str],
@@ -317,7 +342,7 @@ class Candidates:
     rows: tuple[np.ndarray, ...]
     cost: tuple[np.ndarray, ...]
     fallbacks: tuple[tuple[int, int], ...]
-    key: tuple[int, float, int, int]
+    key: tuple[int, float, int, int, float]
 
     def __len__(self) -> int:
         return len(self.rows)
@@ -405,7 +430,7 @@ def search(index: SelectionIndex, candidates: Candidates, weights: Weights | Non
         raise InputError("search needs Candidates and Weights")
     if candidates.key != w.candidate_key(index.fps):
         raise InputError(
-            f"the candidates were made with context/β1/K/successors {candidates.key}, the weights have "
+            f"the candidates were made with context/β1/K/successors/wat {candidates.key}, the weights have "
             f"{w.candidate_key(index.fps)}: make them again with candidate_lists"
         )
     cand_rows, cand_cost, t_count = candidates.rows, candidates.cost, len(candidates)

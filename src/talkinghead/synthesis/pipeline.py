@@ -5,7 +5,8 @@ text + tags ─► markup ─► TTS (its own phone durations) ─► phone trac
 phone track ─► unit selection (Eq. 2.1–2.7, Viterbi) ─► rendering onto the background ─► frames
 
 Driven by recorded speech instead, the timing comes from forced alignment of its transcript (or
-phone recognition without one), so synthesis never knows which it got. :func:`frames` is a
+phone recognition without one), and the lip heights its sound predicts (the database's audio lip
+model, :mod:`talkinghead.speech.lipmodel`) join the target cost. :func:`frames` is a
 generator: a caller (the CLI's video writer, the server's stream) takes frames as they are ready.
 Tags without an effect yet (head motion, smile patterns) are accepted and logged.
 """
@@ -26,7 +27,7 @@ from talkinghead.speech.phones import VISEME_PHONES
 from talkinghead.speech.text import normalize_words
 from talkinghead.speech.timing import Timing
 from talkinghead.synthesis.costs import Weights
-from talkinghead.synthesis.mouth import Selection, SelectionIndex, select_mouths
+from talkinghead.synthesis.mouth import Selection, SelectionIndex, audio_target, select_mouths
 
 log = logging.getLogger(__name__)
 
@@ -72,6 +73,7 @@ class Synthesizer:
         self.index = SelectionIndex.from_speaker(speaker, weights)
         self.weights = weights or self.index.weights
         self.renderer = Renderer(speaker)
+        self.lip_model = speaker.lip_model()
         self._warned: set[tuple[int, int]] = set()  # viseme fallbacks already reported
 
     # -- planning -------------------------------------------------------------------------------
@@ -125,9 +127,20 @@ class Synthesizer:
         else:
             timing = recognize_phones(audio, "audio")
             expression_words = None
-        return self._plan(audio, timing, fps, expression_words)
+        return self._plan(audio, timing, fps, expression_words, heard=True)
 
-    def _plan(self, audio: Audio, timing: Timing, fps: float | None, word_expr: list[str] | None) -> Plan:
+    def _plan(
+        self,
+        audio: Audio,
+        timing: Timing,
+        fps: float | None,
+        word_expr: list[str] | None,
+        *,
+        heard: bool = False,
+    ) -> Plan:
+        """``heard``: the audio is recorded speech, so the lip heights its sound predicts (the audio
+        lip model, when the database has one) join the target cost; synthetic speech is another
+        voice than the one the model learnt, and its phones are exact."""
         rate = float(fps or self.speaker.fps)
         n = timing.frame_count(rate)
         if n > MAX_FRAMES:
@@ -137,7 +150,13 @@ class Synthesizer:
             )
         phones = timing.phones_at_frames(rate)
         expression = frame_expressions(timing, word_expr, n, rate)
-        selection = select_mouths(self.index, phones, self.weights, expression)
+        target = None
+        if heard and self.lip_model is not None and self.weights.wat > 0:
+            predicted = self.lip_model.predict(audio, timing, rate, n)
+            f = self.speaker.frames
+            heights = np.column_stack([f.outer_height, f.inner_height])
+            target = audio_target(heights, predicted, self.speaker.view_mouth_width, self.weights.wat)
+        selection = select_mouths(self.index, phones, self.weights, expression, target)
         warn_fallbacks(selection, self._warned)
         return Plan(audio, timing, rate, tuple(phones), tuple(expression), selection)
 

@@ -1,0 +1,166 @@
+"""The audio lip model: spectra per video frame, the ridge fit, and its use on real GRID speech."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from talkinghead.errors import InputError
+from talkinghead.speech.audio import Audio
+from talkinghead.speech.lipmodel import (
+    MIN_ROWS,
+    OUTPUTS,
+    LipModel,
+    fit_lip_model,
+    frame_inputs,
+    stack_context,
+)
+from talkinghead.speech.spectrum import BANDS, RATE, SUBFRAMES, frame_spectra, mel_filterbank
+
+FPS = 25.0
+
+
+def tone(freq: float, seconds: float, rate: int = RATE) -> Audio:
+    t = np.arange(round(seconds * rate)) / rate
+    return Audio((0.3 * np.sin(2 * np.pi * freq * t)).astype(np.float32), rate)
+
+
+def test_spectra_put_a_tone_in_its_band_and_silence_beyond_the_audio():
+    spec = frame_spectra(tone(1000.0, 1.0), FPS, 30)  # 1.2 s of frames for 1 s of sound
+    assert spec.shape == (30, SUBFRAMES * BANDS)
+    bands = spec[10].reshape(SUBFRAMES, BANDS)
+    centres = np.argmax(mel_filterbank(), axis=1) * RATE / 512
+    assert abs(centres[np.argmax(bands[0])] - 1000.0) < 150  # the loudest band is the tone's
+    assert np.allclose(spec[-2:], np.log(1e-8))  # frames after the end: silence
+    # another sample rate is resampled: the same spectra in the bands that hold the sound
+    other = frame_spectra(tone(1000.0, 1.0, 22050), FPS, 30)
+    loud = spec[5:20] > spec[5:20].max() - 10
+    assert np.abs(other[5:20] - spec[5:20])[loud].max() < 0.5
+
+
+def test_spectra_refuse_a_bad_frame_rate():
+    with pytest.raises(InputError, match="frame rate"):
+        frame_spectra(tone(500.0, 0.2), 0.0, 3)
+
+
+def synthetic_utterances(count: int, frames: int, seed: int = 0):
+    """Noise whose loudness follows a random 'lip height' (outer; inner half of it), phones
+    alternating between two visemes: the model should hear the heights."""
+    rng = np.random.default_rng(seed)
+    inputs, heights, valid = [], [], []
+    for _ in range(count):
+        h = np.convolve(rng.uniform(0, 20, frames), np.ones(5) / 5, mode="same")
+        env = np.repeat(h, RATE // int(FPS)) / 20
+        noise = rng.standard_normal(len(env)) * env
+        phones = ["aa" if i % 6 < 3 else "sil" for i in range(frames)]
+        inputs.append(frame_inputs(frame_spectra(Audio(noise.astype(np.float32), RATE), FPS, frames), phones))
+        heights.append(np.column_stack([h, h / 2]))
+        valid.append(np.ones(frames, bool))
+    return inputs, heights, valid
+
+
+def test_fit_predicts_held_out_heights_and_round_trips():
+    spectra, heights, valid = synthetic_utterances(10, 60)
+    model, held_out = fit_lip_model(spectra, heights, valid, FPS)
+    assert held_out[0].shape == (60, len(OUTPUTS))
+    for k in range(len(OUTPUTS)):  # each utterance predicted by a model that never saw it
+        r = [np.corrcoef(p[:, k], h[:, k])[0, 1] for p, h in zip(held_out, heights, strict=True)]
+        assert min(r) > 0.8
+    again = LipModel.from_arrays(model.to_arrays())
+    assert np.allclose(again.predict_inputs(spectra[0]), model.predict_inputs(spectra[0]))
+    # the per-shift prediction equals the stacked-matrix formula
+    x = stack_context(spectra[0], model.context)
+    direct = model.intercept + ((x - model.mean) / model.scale) @ model.coef
+    assert np.allclose(direct, model.predict_inputs(spectra[0]))
+    # a model stored by another version of the format is refused with what to do
+    old = {k: v for k, v in model.to_arrays().items() if k != "outputs"}
+    with pytest.raises(InputError, match="rebuild"):
+        LipModel.from_arrays(old)
+
+
+def test_inputs_name_a_bad_phone_and_a_length_mismatch():
+    spectra = np.zeros((3, SUBFRAMES * BANDS))
+    with pytest.raises(InputError, match="unknown phone 'zz'"):
+        frame_inputs(spectra, ["sil", "zz", "aa"])
+    with pytest.raises(InputError, match="2 phones for 3 frames"):
+        frame_inputs(spectra, ["sil", "aa"])
+
+
+def test_fit_refuses_too_little_speech_and_invalid_frames_do_not_count():
+    spectra, heights, valid = synthetic_utterances(2, 100)
+    with pytest.raises(InputError, match=f"at least {MIN_ROWS}"):
+        fit_lip_model(spectra, heights, valid, FPS)
+    spectra, heights, valid = synthetic_utterances(8, 80)
+    valid = [np.zeros(80, bool) for _ in valid]
+    with pytest.raises(InputError, match="0 frames"):
+        fit_lip_model(spectra, heights, valid, FPS)
+
+
+def test_predict_at_another_frame_rate_interpolates():
+    from talkinghead.speech.timing import Segment, Timing
+
+    spectra, heights, valid = synthetic_utterances(10, 60)
+    model, _ = fit_lip_model(spectra, heights, valid, FPS)
+    audio = Audio(np.random.default_rng(1).standard_normal(RATE * 2).astype(np.float32) * 0.1, RATE)
+    timing = Timing(2.0, (), (Segment("sil", 0.0, 1.0), Segment("aa", 1.0, 2.0)))
+    own = model.predict(audio, timing, FPS, 51)  # the model's rate, one frame past the end
+    double = model.predict(audio, timing, 2 * FPS, 100)
+    assert double.shape == (100, len(OUTPUTS))
+    t, t_own = (np.arange(100) + 0.5) / 50, (np.arange(51) + 0.5) / 25
+    assert np.allclose(double[:, 0], np.interp(t, t_own, own[:, 0]))
+    assert np.allclose(double[:, 1], np.interp(t, t_own, own[:, 1]))
+
+
+# -- on real speech ---------------------------------------------------------------------------------
+
+CLIPS = ["bbaf2n", "bbaf5a", "bbal8p", "bbas3a", "bbaz6p", "bbbf7s", "bbbm1s", "bbbmzn"]
+
+
+@pytest.fixture(scope="module")
+def speaker(tmp_path_factory):
+    from conftest import build_tiny_speaker
+    from talkinghead.database.store import open_speaker
+
+    return open_speaker(build_tiny_speaker(tmp_path_factory.mktemp("lips"), CLIPS))
+
+
+def test_build_fits_a_model_that_hears_the_lips_of_unseen_speech(speaker):
+    from conftest import data_path
+    from talkinghead.database.build import analyse_recording
+    from talkinghead.database.recordings import discover
+    from talkinghead.database.store import info
+    from talkinghead.evaluate.objective import cross_correlation
+
+    summary = info(speaker)["audio_lip_model"]
+    assert summary is not None and summary["held_out_r"] > 0.5  # 8 utterances of GRID s1
+    held = speaker.held_out_lip_heights()
+    assert held is not None and held.shape == (len(speaker.frames), 2) and np.isfinite(held).all()
+    (rec,) = discover([data_path("grid_s1", "dev", "bbaz4n.mpg")])
+    real = analyse_recording(rec, speaker)
+    assert real.heard_lips is not None and real.heard_lips.shape == (len(real.valid), 2)
+    assert cross_correlation(real.heard_lips[:, 0], real.outer_height, real.valid) > 0.5
+    assert cross_correlation(real.heard_lips[:, 1], real.inner_height, real.valid) > 0.5
+
+
+def test_recorded_speech_selects_mouths_nearer_the_heard_lip_heights(speaker):
+    from dataclasses import replace
+
+    from conftest import data_path
+    from talkinghead.speech.audio import load_audio
+    from talkinghead.synthesis.pipeline import Synthesizer
+
+    audio = load_audio(data_path("grid_s1", "dev", "bbaz4n.mpg"))
+    heard = Synthesizer(speaker)
+    deaf = Synthesizer(speaker, replace(heard.weights, wat=0.0))
+    assert heard.lip_model is not None
+    with_target = heard.plan_audio(audio, "bin blue at z four now")
+    without = deaf.plan_audio(audio, "bin blue at z four now")
+    predicted = heard.lip_model.predict(audio, with_target.timing, with_target.fps, with_target.frame_count)
+    f = speaker.frames
+    heights = np.column_stack([f.outer_height, f.inner_height])
+
+    def distance(plan) -> float:
+        return float(np.abs(heights[plan.selection.rows] - predicted).mean())
+
+    assert with_target.phones == without.phones
+    assert distance(with_target) < 0.9 * distance(without)
