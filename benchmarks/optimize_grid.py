@@ -17,8 +17,9 @@ half it never sees.
    training, each selected for with its own utterance left out, optimised vs default weights.
 
 Also printed: the training-set figures of the chosen and the current weights, the selection
-criterion, and whether the run kept the current weights (no Pareto point beat them on the training
-sentences). Prints one JSON object (progress on stderr).
+criterion, whether the run kept the current weights (no Pareto point beat them on the training
+sentences beyond two standard errors of the paired per-sentence gain), that gain and the front's best
+weights. Prints one JSON object (progress on stderr).
 
     .venv/bin/python benchmarks/optimize_grid.py [--speaker /tmp/talkinghead-bench/grid_train]
         [--out /tmp/talkinghead-bench/optimize] [--population P --generations G] [--workers 2]
@@ -169,6 +170,8 @@ def main() -> None:
                 "front_points": len(report["front"]),
                 "selection_criterion": report["selection_criterion"],
                 "kept_current_weights": report["kept_current_weights"],
+                "similarity_gain": report["similarity_gain"],
+                "front_best_weights": report["front_best"]["weights"],
                 "chosen_weights": report["chosen"]["weights"],
                 "training": {
                     name: {k: report[key][k] for k in TRAIN_FIGURES}

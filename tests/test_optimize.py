@@ -202,6 +202,21 @@ def test_a_front_point_replaces_the_current_weights_only_when_more_similar():
     assert improves(ev(0.86, 0.87, math.nan), ev(0.85, 0.86, math.nan))  # no closure in the sentences
 
 
+def test_a_gain_within_the_noise_of_the_sentences_is_not_clear():
+    from talkinghead.optimize.pareto import paired_gain
+
+    rng = np.random.default_rng(3)
+    base = rng.uniform(0.6, 0.95, 100)
+    noisy = base + rng.normal(0.0, 0.05, 100)  # no real gain: the mean difference is noise
+    assert not paired_gain(noisy, base).clear
+    better = base + 0.02 + rng.normal(0.0, 0.05, 100)  # 0.02 a sentence, SE 0.005
+    g = paired_gain(better, base)
+    assert g.clear and g.sentences == 100 and g.mean == pytest.approx(0.02, abs=0.012)
+    # undefined sentences are left out; one sentence is never clear
+    assert paired_gain(np.array([np.nan, 0.9, 0.8]), np.array([0.5, 0.5, 0.5])).sentences == 2
+    assert not paired_gain(np.array([0.99]), np.array([0.1])).clear
+
+
 def test_resume_reproduces_an_uninterrupted_run(data, tmp_path):
     space = search_space(["wtc", "wcc", "wccf", "wccg", "beta1"], Weights())
     kw = {"population": 6, "generations": 3, "seed": 2}
@@ -353,8 +368,10 @@ def test_cli_optimize_apply_and_evaluate_with_the_weights(tmp_path):
     assert doc["run"]["evaluations"] == 12 and doc["test"]["recordings"] == ["bgbb2p"]
     front_sims = [row["similarity"] for row in doc["front"]]
     assert doc["front_best"]["similarity"] == max(front_sims)
-    if doc["kept_current_weights"]:  # no front point beat the weights before on the training sentences
-        assert doc["chosen"] == doc["before"] and doc["before"]["similarity"] >= max(front_sims)
+    gain = doc["similarity_gain"]
+    if doc["kept_current_weights"]:  # no front point beat the weights before, or not beyond the noise
+        assert doc["chosen"] == doc["before"]
+        assert doc["before"]["similarity"] >= max(front_sims) or not gain["mean"] > 2 * gain["standard_error"]
     else:
         assert (
             doc["chosen"] == doc["front_best"] and doc["chosen"]["similarity"] > doc["before"]["similarity"]

@@ -305,12 +305,13 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         "silence_open_rate_synth",
     )
     print(f"{report['recordings']} recordings against {report['speaker']}")
-    print(f"{'method':18s}" + "".join(f"{k:>26s}" for k in keys))
+    width = max(map(len, keys)) + 2
+    print(f"{'method':18s}" + "".join(f"{k:>{width}s}" for k in keys))
     for m in METHODS:
         row = report["summary"][m]
         print(
             f"{m:18s}"
-            + "".join(f"{row.get(k) if row.get(k) is None else round(row[k], 3):>26}" for k in keys)
+            + "".join(f"{row.get(k) if row.get(k) is None else round(row[k], 3):>{width}}" for k in keys)
         )
     for s in report["skipped"]:
         print(f"skipped: {s}", file=sys.stderr)

@@ -719,7 +719,7 @@ def fit_audio_lip_model(
     if not r >= MIN_HELD_OUT_R:
         return (
             f"no audio lip model: its held-out predictions correlate with the measured lip heights by "
-            f"r = {r:.2f} only (< {MIN_HELD_OUT_R}); selection driven by recorded speech will use the phones only"
+            f"r = {r:.3f} only (< {MIN_HELD_OUT_R}); selection driven by recorded speech will use the phones only"
         )
     return {**model.to_arrays(), "held_out": rows_out, "held_out_r": np.array(r)}
 

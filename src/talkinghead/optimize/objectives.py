@@ -228,16 +228,28 @@ def select_all(data: TrainingData, weights: Weights) -> list[Selection]:
     return [search(ix, data.candidates(k, weights), weights) for k, ix in enumerate(data.sentence_indexes)]
 
 
-def similarity_scores(data: TrainingData, selections: Sequence[Selection]) -> dict[str, float]:
-    """r_pca, r_h (Eq. 2.16), closure match (Eq. 5.1), R_TP and F_TP (Eq. 5.2–5.3) of the selections
-    against the real sequences: per sentence as ``evaluate`` scores it, averaged over the sentences."""
+def sentence_scores(data: TrainingData, selections: Sequence[Selection]) -> list[objective.ObjectiveScores]:
+    """Every sentence's scores (Eq. 2.16, 5.1–5.3) against its real sequence, as ``evaluate`` scores it."""
     scores = []
     for sentence, sel in zip(data.sentences, selections, strict=True):
         synth = shown_trajectory(sel, data.inner_height, data.outer_height, data.pca, data.linked)
         scores.append(
             objective.score_utterance(synth, sentence.real, sentence.phones, data.mouth_width, sentence.fps)
         )
-    return objective.aggregate(scores)
+    return scores
+
+
+def similarity_scores(data: TrainingData, selections: Sequence[Selection]) -> dict[str, float]:
+    """r_pca, r_h (Eq. 2.16), closure match (Eq. 5.1), R_TP and F_TP (Eq. 5.2–5.3) of the selections
+    against the real sequences: per sentence as ``evaluate`` scores it, averaged over the sentences."""
+    return objective.aggregate(sentence_scores(data, selections))
+
+
+def sentence_similarities(data: TrainingData, weights: Weights) -> np.ndarray:
+    """``(S,)`` every training sentence's similarity with ``weights``: the mean of its r_pca and r_h
+    (:attr:`Evaluation.similarity` per sentence; NaN where a correlation is undefined)."""
+    scores = sentence_scores(data, select_all(data, weights))
+    return np.array([(s.r_pca + s.r_h) / 2 for s in scores], dtype=np.float64)
 
 
 def evaluate_weights(data: TrainingData, weights: Weights) -> Evaluation:

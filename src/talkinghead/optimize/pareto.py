@@ -111,6 +111,42 @@ def improves(candidate: Evaluation, base: Evaluation) -> bool:
     return bool(candidate.similarity > base.similarity and _closure_kept(candidate, base.closure_match_rate))
 
 
+SIGNIFICANCE = 2.0
+"""How many standard errors the chosen point's mean per-sentence gain in similarity must reach to
+replace the current weights: below it the gain is within what the choice of sentences gives."""
+
+
+@dataclass(frozen=True)
+class Gain:
+    """The paired per-sentence difference in similarity, candidate − current weights."""
+
+    mean: float
+    standard_error: float
+    sentences: int
+
+    @property
+    def clear(self) -> bool:
+        """Whether the gain exceeds :data:`SIGNIFICANCE` standard errors (never with under 2 sentences)."""
+        return bool(self.sentences >= 2 and self.mean > SIGNIFICANCE * self.standard_error)
+
+    def to_dict(self) -> dict[str, float | int]:
+        return {
+            "mean": round(self.mean, 5) if math.isfinite(self.mean) else None,
+            "standard_error": round(self.standard_error, 5) if math.isfinite(self.standard_error) else None,
+            "sentences": self.sentences,
+            "required_standard_errors": SIGNIFICANCE,
+        }
+
+
+def paired_gain(candidate: np.ndarray, base: np.ndarray) -> Gain:
+    """:class:`Gain` of per-sentence similarities ``candidate`` over ``base`` (same sentences; NaNs left out)."""
+    d = np.asarray(candidate, dtype=np.float64) - np.asarray(base, dtype=np.float64)
+    d = d[np.isfinite(d)]
+    if d.size < 2:
+        return Gain(float(d.mean()) if d.size else math.nan, math.nan, int(d.size))
+    return Gain(float(d.mean()), float(d.std(ddof=1) / math.sqrt(d.size)), int(d.size))
+
+
 def front_order(evaluations: Sequence[Evaluation], front: Sequence[int]) -> list[int]:
     """The front's points ordered along the visual-difference axis (``VC_avg``, as Fig. 2.17)."""
     return sorted(front, key=lambda i: (evaluations[i].vc_avg, evaluations[i].tc_avg))

@@ -31,8 +31,16 @@ from talkinghead.database.recordings import discover
 from talkinghead.database.store import Speaker, open_speaker
 from talkinghead.errors import InputError
 from talkinghead.files import check_output_path
-from talkinghead.optimize.objectives import TrainingData, evaluate_weights
-from talkinghead.optimize.pareto import GenerationReport, RunResult, improves, remove_work, run_nsga2
+from talkinghead.optimize.objectives import TrainingData, evaluate_weights, sentence_similarities
+from talkinghead.optimize.pareto import (
+    SIGNIFICANCE,
+    GenerationReport,
+    RunResult,
+    improves,
+    paired_gain,
+    remove_work,
+    run_nsga2,
+)
 from talkinghead.optimize.space import (
     DEFAULT_DATABASE_SENTENCES,
     DEFAULT_GENERATIONS,
@@ -173,23 +181,31 @@ def optimize_speaker(
         raise
     front_best = space.decode(result.X[result.chosen])
     kept = not improves(result.evaluations[result.chosen], reference)
-    chosen, best = (base, reference) if kept else (front_best, result.evaluations[result.chosen])
+    gain = paired_gain(sentence_similarities(data, front_best), sentence_similarities(data, base))
     if kept:
         say("no point of the Pareto front is more similar to the real sequences than the current "
             "weights on the training sentences: keeping the current weights")  # fmt: skip
+    elif not gain.clear:
+        kept = True
+        say(f"the front's best is more similar than the current weights by {gain.mean:+.4f} ± "
+            f"{gain.standard_error:.4f} per sentence ({gain.sentences} sentences), within the noise "
+            f"(< {SIGNIFICANCE:g} standard errors): keeping the current weights")  # fmt: skip
+    chosen, best = (base, reference) if kept else (front_best, result.evaluations[result.chosen])
     report: dict[str, Any] = {
         "speaker": str(speaker.path),
         "searched": list(space.names),
         "chosen": {"weights": _searched(space, chosen), **best.to_dict()},
         "before": {"weights": _searched(space, base), **reference.to_dict()},
         "kept_current_weights": kept,
+        "similarity_gain": gain.to_dict(),
         "front_best": {
             "weights": _searched(space, front_best),
             **result.evaluations[result.chosen].to_dict(),
         },
         "selection_criterion": "max over the Pareto front of (r_pca + r_h) / 2 among the points whose "
         "closure match is not below the current weights', on the training sentences; the current weights "
-        "are kept unless that point beats them so",
+        f"are kept unless that point beats them so, by more than {SIGNIFICANCE:g} standard errors of the "
+        "paired per-sentence gain",
         "training": {
             "recordings": [s.name for s in train_set],
             "database_sentences": [s.exclude for s in held_out],
