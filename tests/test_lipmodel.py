@@ -164,3 +164,15 @@ def test_recorded_speech_selects_mouths_nearer_the_heard_lip_heights(speaker):
 
     assert with_target.phones == without.phones
     assert distance(with_target) < 0.9 * distance(without)
+
+
+def test_evaluate_drives_the_selection_with_the_heard_lips(speaker):
+    from conftest import data_path
+    from talkinghead.evaluate.compare import evaluate
+
+    report = evaluate(speaker, [data_path("grid_s1", "dev", "bbaz4n.mpg")])
+    s = report["summary"]
+    assert set(s) == {"unit_selection", "target_only", "viseme_images", "heard_target_only"}
+    # the thesis' target-only baseline hears nothing; the ablation with the audio target does
+    assert s["heard_target_only"]["r_h"] != s["target_only"]["r_h"]
+    assert s["heard_target_only"]["r_h"] > s["target_only"]["r_h"]
