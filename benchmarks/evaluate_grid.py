@@ -7,6 +7,9 @@
    Printed per method: closure match (Eq. 5.1, one-to-one, and the literal count ratio), at p/b/m,
    closure offset, R_TP, F_TP (Eq. 5.2–5.3), r_h, r_pca (Eq. 2.16), silence-open rates; and every
    acceptance figure with its target and whether it is met.
+   With ``--no-transcripts`` the same videos without their ``.align`` files: the phones are recognised,
+   the audio target comes from the sound-only lip model (audio-only driving); the figures are then
+   against the recognised phones where they need phones (p/b/m closures, silence).
 2. With ``--others DIR...`` (speaker databases of other corpora, e.g. ``benchmarks/build_other.py``'s
    VidTIMIT and HDTF builds): each database's utterances selected for with their own utterance left out
    (their alignment drives the selection, their measured trajectories are the reference), unit
@@ -15,7 +18,7 @@
 Prints one JSON object (the subprocess' progress on stderr).
 
     .venv/bin/python benchmarks/evaluate_grid.py [--speaker /tmp/talkinghead-bench/grid_train]
-        [--dev ../shared/data/grid_s1/dev] [--others /tmp/talkinghead-bench/other_v4/vidtimit_fadg0 ...]
+        [--dev ../shared/data/grid_s1/dev] [--no-transcripts] [--others /tmp/talkinghead-bench/other_v4/vidtimit_fadg0 ...]
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ import argparse
 import json
 import subprocess
 import sys
+import tempfile
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -91,17 +95,27 @@ def main() -> None:
     ap.add_argument("--speaker", default="/tmp/talkinghead-bench/grid_train")
     ap.add_argument("--dev", default=str(DEV))
     ap.add_argument("--others", nargs="*", default=[])
+    ap.add_argument("--no-transcripts", action="store_true",
+                    help="drive the selection as untranscribed speech: the dev videos without their .align files "
+                         "(phones recognised, the sound-only lip model)")  # fmt: skip
     args = ap.parse_args()
     exe = Path(sys.executable).with_name("talkinghead")
-    t0 = time.perf_counter()
-    run = subprocess.run([str(exe), "evaluate", "--speaker", args.speaker, args.dev, "--json"],
-                         stdout=subprocess.PIPE, text=True, check=True)  # fmt: skip
-    wall = time.perf_counter() - t0
+    with tempfile.TemporaryDirectory() as tmp:
+        dev = Path(args.dev)
+        if args.no_transcripts:  # the same videos, no transcripts beside them
+            dev = Path(tmp)
+            for video in sorted(Path(args.dev).glob("*.mpg")):
+                (dev / video.name).symlink_to(video.resolve())
+        t0 = time.perf_counter()
+        run = subprocess.run([str(exe), "evaluate", "--speaker", args.speaker, str(dev), "--json"],
+                             stdout=subprocess.PIPE, text=True, check=True)  # fmt: skip
+        wall = time.perf_counter() - t0
     report = json.loads(run.stdout)
     summary = {m: {k: report["summary"][m].get(k) for k in FIGURES} for m in report["summary"]}
     out = {
         "benchmark": "evaluate_grid",
         "speaker": args.speaker,
+        "transcripts": not args.no_transcripts,
         "weights": Weights.from_meta(open_speaker(args.speaker).meta).to_dict(),
         "recordings": report["recordings"],
         "skipped": report["skipped"],

@@ -78,6 +78,19 @@ def test_fit_predicts_held_out_heights_and_round_trips():
         LipModel.from_arrays(old)
 
 
+def test_a_sound_only_model_needs_no_timing_and_a_phone_model_does():
+    inputs, heights, valid = synthetic_utterances(10, 60)
+    sound = [x[:, : SUBFRAMES * BANDS] for x in inputs]
+    model, _ = fit_lip_model(sound, heights, valid, FPS, uses_phones=False)
+    again = LipModel.from_arrays(model.to_arrays())
+    assert not again.uses_phones
+    audio = Audio(np.random.default_rng(2).standard_normal(RATE).astype(np.float32) * 0.1, RATE)
+    assert again.predict(audio, None, FPS, 25).shape == (25, len(OUTPUTS))
+    with_phones, _ = fit_lip_model(inputs, heights, valid, FPS)
+    with pytest.raises(InputError, match="timing"):
+        with_phones.predict(audio, None, FPS, 25)
+
+
 def test_inputs_name_a_bad_phone_and_a_length_mismatch():
     spectra = np.zeros((3, SUBFRAMES * BANDS))
     with pytest.raises(InputError, match="unknown phone 'zz'"):
@@ -133,6 +146,10 @@ def test_build_fits_a_model_that_hears_the_lips_of_unseen_speech(speaker):
 
     summary = info(speaker)["audio_lip_model"]
     assert summary is not None and summary["held_out_r"] > 0.5  # 8 utterances of GRID s1
+    assert summary["sound_only_held_out_r"] > 0.5
+    assert (
+        speaker.lip_model(recognised=True) is not None and not speaker.lip_model(recognised=True).uses_phones
+    )
     held = speaker.held_out_lip_heights()
     assert held is not None and held.shape == (len(speaker.frames), 2) and np.isfinite(held).all()
     (rec,) = discover([data_path("grid_s1", "dev", "bbaz4n.mpg")])
@@ -176,3 +193,25 @@ def test_evaluate_drives_the_selection_with_the_heard_lips(speaker):
     # the thesis' target-only baseline hears nothing; the ablation with the audio target does
     assert s["heard_target_only"]["r_h"] != s["target_only"]["r_h"]
     assert s["heard_target_only"]["r_h"] > s["target_only"]["r_h"]
+
+
+def test_speech_without_a_transcript_is_heard_by_the_sound_only_model(speaker):
+    from dataclasses import replace
+
+    from conftest import data_path
+    from talkinghead.speech.audio import load_audio
+    from talkinghead.synthesis.pipeline import Synthesizer
+
+    audio = load_audio(data_path("grid_s1", "dev", "bbaz4n.mpg"))
+    heard = Synthesizer(speaker)
+    deaf = Synthesizer(speaker, replace(heard.weights, wat_recognised=0.0))
+    with_target, without = heard.plan_audio(audio, None), deaf.plan_audio(audio, None)
+    predicted = heard.sound_lip_model.predict(audio, None, with_target.fps, with_target.frame_count)
+    f = speaker.frames
+    heights = np.column_stack([f.outer_height, f.inner_height])
+
+    def distance(plan) -> float:
+        return float(np.abs(heights[plan.selection.rows] - predicted).mean())
+
+    assert with_target.phones == without.phones  # the same recognised phones
+    assert distance(with_target) < 0.9 * distance(without)

@@ -184,7 +184,11 @@ def cmd_info(args: argparse.Namespace) -> int:
     if lips is None:
         print("  audio lip model: none (recorded speech drives the selection by its phones only)")
     else:
-        print(f"  audio lip model: held-out r with the measured outer lip height {lips['held_out_r']}")
+        sound = lips.get("sound_only_held_out_r")
+        print(
+            f"  audio lip model: held-out r with the measured outer lip height {lips['held_out_r']}"
+            + (f" (from the sound alone {sound})" if sound is not None else "")
+        )
     return 0
 
 

@@ -670,15 +670,16 @@ def fit_audio_lip_model(
     valid: np.ndarray,
     fps: float,
     progress: bool = False,
-) -> dict[str, np.ndarray] | str:
-    """The audio lip model (:mod:`talkinghead.speech.lipmodel`) of a database whose rows are the
+) -> dict[str, dict[str, np.ndarray]] | list[str]:
+    """The audio lip models (:mod:`talkinghead.speech.lipmodel`) of a database whose rows are the
     utterances ``order`` (``phones[i]`` the phone of each of its frames, in order), fitted on the
     speech utterances (``sounds[u]``: the file holding its sound and the seconds the sound came after
     the mouth, which is undone first) to ``heights`` ``(N, 2)``, the measured outer and inner lip
-    height of every row. Returns its arrays plus ``held_out`` ``(N, 2)``, every row predicted without
-    its fold (NaN for utterances without speech) and ``held_out_r``, the correlation of the held-out
-    outer heights with the measured ones on the rows it learnt from; or a warning saying why there
-    is none."""
+    height of every row: the model that hears sound and visemes (``store.LIP_MODEL``) and the one
+    that hears the sound alone (``store.LIP_SOUND_MODEL``). Returns each one's arrays plus
+    ``held_out`` ``(N, 2)``, every row predicted without its fold (NaN for utterances without speech)
+    and ``held_out_r``, the correlation of the held-out outer heights with the measured ones on the
+    rows it learnt from; or the warnings saying why there is none."""
     from talkinghead.speech.audio import delayed, load_audio
     from talkinghead.speech.lipmodel import MIN_HELD_OUT_R, fit_lip_model, frame_inputs
     from talkinghead.speech.spectrum import frame_spectra
@@ -696,32 +697,43 @@ def fit_audio_lip_model(
             except InputError as exc:
                 log.warning("%s: its sound cannot be read for the audio lip model (%s)", uid, exc)
             else:
-                spectra = frame_spectra(delayed(audio, -offset), fps, lengths[i])
-                inputs.append(frame_inputs(spectra, [str(p) for p in phones[i]]).astype(np.float32))
+                spectra = frame_spectra(delayed(audio, -offset), fps, lengths[i]).astype(np.float32)
+                inputs.append(spectra)
                 targets.append(heights[rows])
                 masks.append(valid[rows])
                 spoken.append(i)
         bar.update(lengths[i])
     bar.close()
-    try:
-        if not inputs:
-            raise InputError("no recording with speech")
-        model, held_out = fit_lip_model(inputs, targets, masks, fps)
-    except InputError as exc:
-        return f"no audio lip model: {exc} (selection driven by recorded speech will use the phones only)"
-    rows_out = np.full((int(starts[-1]), heights.shape[1]), np.nan, np.float32)
-    for k, i in enumerate(spoken):
-        rows_out[starts[i] : starts[i + 1]] = held_out[k]
+    if not inputs:
+        return ["no audio lip model: no recording with speech"]
     learnt = np.concatenate([np.zeros(n, bool) if i not in spoken else valid[starts[i] : starts[i + 1]]
                              for i, n in enumerate(lengths)])  # fmt: skip
     learnt &= np.isfinite(heights).all(axis=1)
-    r = float(np.corrcoef(rows_out[learnt, 0], heights[learnt, 0])[0, 1])
-    if not r >= MIN_HELD_OUT_R:
-        return (
-            f"no audio lip model: its held-out predictions correlate with the measured lip heights by "
-            f"r = {r:.3f} only (< {MIN_HELD_OUT_R}); selection driven by recorded speech will use the phones only"
-        )
-    return {**model.to_arrays(), "held_out": rows_out, "held_out_r": np.array(r)}
+    with_phones = [frame_inputs(x, [str(p) for p in phones[i]]) for x, i in zip(inputs, spoken, strict=True)]
+    out: dict[str, dict[str, np.ndarray]] = {}
+    warnings: list[str] = []
+    for name, uses_phones, data in (
+        (store.LIP_MODEL, True, with_phones),
+        (store.LIP_SOUND_MODEL, False, inputs),
+    ):
+        what = "audio lip model" if uses_phones else "sound-only lip model (for speech without a transcript)"
+        try:
+            model, held_out = fit_lip_model(data, targets, masks, fps, uses_phones=uses_phones)
+        except InputError as exc:
+            warnings.append(f"no {what}: {exc}; selection driven by recorded speech will use the phones only")
+            break
+        rows_out = np.full((int(starts[-1]), heights.shape[1]), np.nan, np.float32)
+        for k, i in enumerate(spoken):
+            rows_out[starts[i] : starts[i + 1]] = held_out[k]
+        r = float(np.corrcoef(rows_out[learnt, 0], heights[learnt, 0])[0, 1])
+        if not r >= MIN_HELD_OUT_R:
+            warnings.append(
+                f"no {what}: its held-out predictions correlate with the measured lip heights by "
+                f"r = {r:.3f} only (< {MIN_HELD_OUT_R}); selection driven by recorded speech will use the phones only"
+            )
+            continue
+        out[name] = {**model.to_arrays(), "held_out": rows_out, "held_out_r": np.array(r)}
+    return out or warnings
 
 
 def _write(
@@ -775,10 +787,11 @@ def _write(
         lip_model = fit_audio_lip_model(
             order, all_phones, sounds, heights, np.concatenate(all_valid), fps, progress
         )
-        if isinstance(lip_model, str):
-            warnings.append(lip_model)
+        if isinstance(lip_model, list):
+            warnings.extend(lip_model)
         else:
-            writer.add_model(store.LIP_MODEL, lip_model)
+            for name, arrays in lip_model.items():
+                writer.add_model(name, arrays)
         with np.load(aam_path, allow_pickle=False) as z:
             writer.add_model("aam", {k: z[k] for k in z.files})
         # MediaPipe's lips in the view: the "manual" landmarks of the AAM study (sec. 2.3.1)
@@ -815,6 +828,7 @@ class Analysed:
     pca: np.ndarray  # (N, C) in the speaker's PCA space
     landmarks: np.ndarray  # (N, 20, 2)
     heard_lips: np.ndarray | None = None  # (N, 2) outer, inner lip height predicted from its sound
+    phones_recognised: bool = False  # its phones were recognised (no transcript, no timing file)
 
 
 def analyse_recording(rec: Recording, speaker: store.Speaker) -> Analysed:
@@ -849,16 +863,23 @@ def analyse_recording(rec: Recording, speaker: store.Speaker) -> Analysed:
         pca=np.asarray(pca),
         landmarks=lm,
         heard_lips=predicted_lip_heights(rec, t, speaker),
+        phones_recognised=recognised(rec),
     )
+
+
+def recognised(rec: Recording) -> bool:
+    """Whether ``rec``'s phones come from phone recognition (no transcript, no exact timing)."""
+    return rec.text is None and rec.timing is None
 
 
 def predicted_lip_heights(rec: Recording, t: Track, speaker: store.Speaker) -> np.ndarray | None:
     """``(N, 2)`` the outer and inner lip height of every video frame of ``rec`` predicted from its
-    sound and phones by ``speaker``'s audio lip model (the sound moved onto the video's clock as its
-    timing was), or None when there is no model or no sound."""
+    sound and phones by ``speaker``'s audio lip model (from the sound alone when its phones were
+    recognised; the sound moved onto the video's clock as its timing was), or None when there is no
+    model or no sound."""
     from talkinghead.speech.audio import delayed, load_audio
 
-    model = speaker.lip_model()
+    model = speaker.lip_model(recognised=recognised(rec))
     if model is None or not t.has_speech:
         return None
     audio = load_audio(rec.audio or rec.video)

@@ -86,6 +86,8 @@ MOUTHS = "mouths.zarr"
 MODELS = "models"
 LIP_MODEL = "lips_audio"
 """``models/lips_audio.npz``: the audio lip model's arrays and its held-out predictions of every row."""
+LIP_SOUND_MODEL = "lips_sound"
+"""``models/lips_sound.npz``: the same from the sound alone, for speech whose phones were recognised."""
 BACKGROUND_POSES = "backgrounds/poses.parquet"
 PATTERNS = "patterns.parquet"
 POSE_COLUMNS = ("rx", "ry", "rz", "tx", "ty", "tz")
@@ -1043,12 +1045,14 @@ class Speaker:
     def phone_distance(self) -> PhoneDistances:
         return PhoneDistances.from_arrays(self.model("phone_distance"))
 
-    def lip_model(self) -> LipModel | None:
-        """The audio lip model (:mod:`talkinghead.speech.lipmodel`), or ``None`` when the database
-        has none (built before it existed, or from too little speech)."""
-        if LIP_MODEL not in self.meta.get("models", {}):
+    def lip_model(self, recognised: bool = False) -> LipModel | None:
+        """The audio lip model (:mod:`talkinghead.speech.lipmodel`) for speech with aligned phones,
+        or with ``recognised`` the sound-only one for speech whose phones were recognised; ``None``
+        when the database has none (built before it existed, or from too little speech)."""
+        name = LIP_SOUND_MODEL if recognised else LIP_MODEL
+        if name not in self.meta.get("models", {}):
             return None
-        return LipModel.from_arrays(self.model(LIP_MODEL))
+        return LipModel.from_arrays(self.model(name))
 
     def held_out_lip_heights(self) -> np.ndarray | None:
         """``(N, 2)`` each row's outer and inner lip height predicted from its sound and phones by the
@@ -1220,8 +1224,13 @@ def _lip_model_info(speaker: Speaker) -> dict[str, Any] | None:
     if LIP_MODEL not in speaker.meta.get("models", {}):
         return None
     arrays = speaker.model(LIP_MODEL)
-    r = float(arrays["held_out_r"]) if "held_out_r" in arrays else None
-    return {"context_frames": int(arrays["context"]), "held_out_r": None if r is None else round(r, 4)}
+    out: dict[str, Any] = {
+        "context_frames": int(arrays["context"]),
+        "held_out_r": round(float(arrays["held_out_r"]), 4),
+    }
+    if LIP_SOUND_MODEL in speaker.meta.get("models", {}):
+        out["sound_only_held_out_r"] = round(float(speaker.model(LIP_SOUND_MODEL)["held_out_r"]), 4)
+    return out
 
 
 def iter_utterance_rows(speaker: Speaker) -> Iterator[tuple[str, slice]]:

@@ -147,7 +147,9 @@ def evaluate(
             continue
         n = len(real.valid)
         phones = real.timing.phones_at_frames(real.fps, n)
-        heard = audio_target(lip_heights, real.heard_lips, mouth_width, w.wat)
+        heard = audio_target(
+            lip_heights, real.heard_lips, mouth_width, w.audio_weight(real.phones_recognised)
+        )
         synth = {
             "unit_selection": shown(select_mouths(index, list(phones), w, feature_target=heard)),
             "target_only": shown(select_mouths(index, list(phones), target_only)),

@@ -117,7 +117,8 @@ class TrainingData:
         if cached is None or cached.key != weights.candidate_key(self.index.fps):
             sentence = self.sentences[k]
             heights = np.column_stack([self.outer_height, self.inner_height])
-            heard = audio_target(heights, sentence.heard_lips, self.mouth_width, weights.wat)
+            weight = weights.audio_weight(sentence.phones_recognised)
+            heard = audio_target(heights, sentence.heard_lips, self.mouth_width, weight)
             cached = candidate_lists(self.sentence_indexes[k], sentence.phones, weights, feature_target=heard)
             self._candidates[k] = cached
         return cached

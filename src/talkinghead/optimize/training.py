@@ -50,7 +50,7 @@ class LeftOut:
     held out, :func:`database_sentences`), None for a recording outside the database;
     ``heard_lips`` ``(n, 2)`` the outer and inner lip height of each frame predicted from its sound
     and phones by the database's audio lip model (None without one: the selection then sees the
-    phones only)."""
+    phones only; from the sound alone when ``phones_recognised``: no transcript)."""
 
     name: str
     fps: float
@@ -58,6 +58,7 @@ class LeftOut:
     real: Trajectories
     exclude: str | None = None
     heard_lips: np.ndarray | None = None
+    phones_recognised: bool = False
 
     def __len__(self) -> int:
         return len(self.phones)
@@ -81,7 +82,9 @@ def _save(path: Path, item: LeftOut) -> None:
     with atomic_path(path) as tmp, open(tmp, "wb") as f:
         np.savez(
             f,
-            meta=np.array(json.dumps({"name": item.name, "fps": item.fps})),
+            meta=np.array(
+                json.dumps({"name": item.name, "fps": item.fps, "recognised": item.phones_recognised})
+            ),
             phones=np.array(item.phones, dtype=str),
             inner=r.inner_height,
             outer=r.outer_height,
@@ -102,7 +105,8 @@ def _load(path: Path) -> LeftOut | None:
             real = Trajectories(z["inner"], z["outer"], pca if pca.shape[1] else None, z["valid"])
             phones = tuple(str(p) for p in z["phones"])
             heard = z["heard_lips"] if len(z["heard_lips"]) == len(phones) else None
-            return LeftOut(str(meta["name"]), float(meta["fps"]), phones, real, heard_lips=heard)
+            return LeftOut(str(meta["name"]), float(meta["fps"]), phones, real, heard_lips=heard,
+                           phones_recognised=bool(meta["recognised"]))  # fmt: skip
     except (OSError, ValueError, KeyError, InputError) as exc:
         log.warning("%s: damaged analysis cache (%s); analysing again", path, exc)
         return None
@@ -116,7 +120,12 @@ def analyse_left_out(rec: Recording, speaker: Speaker) -> LeftOut:
     n = len(a.valid)
     phones = a.timing.phones_at_frames(a.fps, n)
     return LeftOut(
-        rec.id, float(a.fps), tuple(str(p) for p in phones), real_trajectory(a), heard_lips=a.heard_lips
+        rec.id,
+        float(a.fps),
+        tuple(str(p) for p in phones),
+        real_trajectory(a),
+        heard_lips=a.heard_lips,
+        phones_recognised=a.phones_recognised,
     )
 
 

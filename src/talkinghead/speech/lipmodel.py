@@ -9,7 +9,9 @@ lips, from the silence of a /k/, open ones). A ridge regression from the log-mel
 frames around a video frame (``±context`` frames) to that frame's outer and inner lip height
 (:data:`OUTPUTS`) is fitted on the speaker's own recordings when the database is built, and adds a
 cost in feature space to the target cost of a selection driven by recorded speech
-(:func:`talkinghead.synthesis.mouth.audio_target`).
+(:func:`talkinghead.synthesis.mouth.audio_target`). A second model hears the sound alone, for speech
+whose phones were recognised rather than aligned to a transcript: recognised visemes are often wrong
+(GRID s1 dev: a third of the frames), and a model that trusts them passes their errors on.
 
 The inputs are standardised (mean and deviation of the training rows) and the ridge penalty
 ``λ`` (:data:`RIDGE`) is on the standardised coefficients. The normal equations are summed one
@@ -18,12 +20,12 @@ predictions of the database's own frames (:func:`held_out_predictions`, ``folds`
 utterances), for scoring on database sentences without letting a sentence predict itself.
 
 Chosen on GRID s1 (model fitted on the 300 train utterances): its predictions of the 32 dev
-recordings correlate with their measured outer lip height by r = 0.907 (0.873 from the sound alone,
-0.901 with the viseme of the frame alone).
+recordings correlate with their measured outer lip height by r = 0.90 (0.87 from the sound alone).
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
@@ -61,9 +63,12 @@ def stack_context(x: np.ndarray, context: int = CONTEXT) -> np.ndarray:
     return np.concatenate([_shifted(x, j) for j in range(-context, context + 1)], axis=1)
 
 
-def frame_inputs(spectra: np.ndarray, phones: Sequence[str]) -> np.ndarray:
-    """One frame's inputs: its spectra and its viseme one-hot, ``(n, D + 23)``."""
+def frame_inputs(spectra: np.ndarray, phones: Sequence[str] | None) -> np.ndarray:
+    """One frame's inputs: its spectra and its viseme one-hot, ``(n, D + 23)``; the spectra alone,
+    ``(n, D)``, without ``phones`` (the sound-only model)."""
     spectra = np.asarray(spectra, dtype=np.float64)
+    if phones is None:
+        return spectra
     if len(phones) != len(spectra):
         raise InputError(f"lip model: {len(phones)} phones for {len(spectra)} frames of sound")
     try:
@@ -78,7 +83,8 @@ def frame_inputs(spectra: np.ndarray, phones: Sequence[str]) -> np.ndarray:
 @dataclass(frozen=True, eq=False)
 class LipModel:
     """``heights = intercept + Σ_d coef_d · (x_d − mean_d) / scale_d`` over the stacked frame inputs
-    ``x`` (:func:`frame_inputs` of ``±context`` frames); ``coef`` ``(D, len(OUTPUTS))``."""
+    ``x`` (:func:`frame_inputs` of ``±context`` frames); ``coef`` ``(D, len(OUTPUTS))``;
+    ``uses_phones``: the inputs hold the visemes (else the sound alone)."""
 
     fps: float
     context: int
@@ -86,6 +92,7 @@ class LipModel:
     scale: np.ndarray
     coef: np.ndarray
     intercept: np.ndarray
+    uses_phones: bool = True
 
     def predict_inputs(self, inputs: np.ndarray) -> np.ndarray:
         """``(n, len(OUTPUTS))`` lip heights of each frame of ``inputs`` (one utterance, at :attr:`fps`)."""
@@ -102,18 +109,21 @@ class LipModel:
             out += ((_shifted(inputs, j) - self.mean[s]) / self.scale[s]) @ self.coef[s]
         return out
 
-    def predict(self, audio: Audio, timing: Timing, fps: float, n: int) -> np.ndarray:
+    def predict(self, audio: Audio, timing: Timing | None, fps: float, n: int) -> np.ndarray:
         """``(n, len(OUTPUTS))`` lip heights at the centres of the video frames ``0 … n − 1`` (at
-        ``fps``) of ``audio`` spoken with ``timing``; computed at the model's own frame rate and
-        interpolated when ``fps`` differs."""
+        ``fps``) of ``audio`` spoken with ``timing`` (not needed by a sound-only model); computed at
+        the model's own frame rate and interpolated when ``fps`` differs."""
+        if self.uses_phones and timing is None:
+            raise InputError("lip model: this model hears the phones too; give the speech's timing")
+
+        def own_rate(m: int) -> np.ndarray:
+            phones = timing.phones_at_frames(self.fps, m) if self.uses_phones and timing else None
+            return self.predict_inputs(frame_inputs(frame_spectra(audio, self.fps, m), phones))
+
         if abs(fps - self.fps) < 1e-6:
-            return self.predict_inputs(
-                frame_inputs(frame_spectra(audio, self.fps, n), timing.phones_at_frames(self.fps, n))
-            )
+            return own_rate(n)
         m = int(np.ceil(n * self.fps / fps)) + 1
-        own = self.predict_inputs(
-            frame_inputs(frame_spectra(audio, self.fps, m), timing.phones_at_frames(self.fps, m))
-        )
+        own = own_rate(m)
         t, t_own = (np.arange(n) + 0.5) / fps, (np.arange(m) + 0.5) / self.fps
         return np.column_stack([np.interp(t, t_own, own[:, k]) for k in range(own.shape[1])])
 
@@ -126,6 +136,7 @@ class LipModel:
             "coef": self.coef,
             "intercept": self.intercept,
             "outputs": np.array(OUTPUTS),
+            "uses_phones": np.array(self.uses_phones),
         }
 
     @staticmethod
@@ -141,6 +152,7 @@ class LipModel:
             scale=np.asarray(a["scale"], dtype=np.float64),
             coef=np.asarray(a["coef"], dtype=np.float64),
             intercept=np.asarray(a["intercept"], dtype=np.float64),
+            uses_phones=bool(a["uses_phones"]) if "uses_phones" in a else True,
         )
 
 
@@ -153,11 +165,12 @@ def fit_lip_model(
     context: int = CONTEXT,
     ridge: float = RIDGE,
     folds: int = FOLDS,
+    uses_phones: bool = True,
 ) -> tuple[LipModel, list[np.ndarray]]:
     """Fit the model on utterances (``inputs[u]`` ``(n_u, D)`` its :func:`frame_inputs`,
     ``heights[u]`` ``(n_u, len(OUTPUTS))`` the measured lip heights of each frame, ``valid[u]`` the
-    frames to learn from); also return each utterance's held-out predictions (from the model fitted
-    without its fold: :func:`held_out_predictions`).
+    frames to learn from; ``uses_phones`` whether they hold the visemes); also return each
+    utterance's held-out predictions (from the model fitted without its fold: :func:`held_out_predictions`).
 
     Raises :class:`InputError` with fewer than :data:`MIN_ROWS` frames to learn from."""
     if not len(inputs) == len(heights) == len(valid):
@@ -191,7 +204,9 @@ def fit_lip_model(
         gram[u % folds] += z.T @ z
         rhs[u % folds] += z.T @ (y[m] - y_mean)
     coef = np.linalg.solve(gram.sum(axis=0) + ridge * np.eye(dim), rhs.sum(axis=0))
-    model = LipModel(float(fps), int(context), mean, scale, coef, np.asarray(y_mean, dtype=np.float64))
+    model = LipModel(
+        float(fps), int(context), mean, scale, coef, np.asarray(y_mean, dtype=np.float64), uses_phones
+    )
     return model, held_out_predictions(model, inputs, gram, rhs, ridge)
 
 
@@ -207,5 +222,5 @@ def held_out_predictions(
     out = []
     for k in range(folds):
         coef = np.linalg.solve(total_g - gram[k] + penalty, total_r - rhs[k])
-        out.append(LipModel(model.fps, model.context, model.mean, model.scale, coef, model.intercept))
+        out.append(dataclasses.replace(model, coef=coef))
     return [out[u % folds].predict_inputs(x) for u, x in enumerate(inputs)]

@@ -78,9 +78,14 @@ class Weights:
     (:func:`~talkinghead.synthesis.mouth.audio_target`). 0 turns it off. Chosen on the 300 sentences of
     the GRID s1 train database, each held out (0 / 0.2 / 0.3 / 0.5: r_h 0.865 / 0.901 / 0.901 / 0.901,
     closure match 0.872 / 0.876 / 0.873 / 0.870, R_TP 0.820 / 0.828 / 0.818 / 0.825)."""
+    wat_recognised: float = 0.5
+    """``wat`` for speech whose phones were recognised (no transcript), with the sound-only lip model:
+    the phones are less reliable, the sound counts more. Chosen on GRID s1 dev driven by recognised
+    phones (0 / 0.2 / 0.5 / 1.2: r_h 0.746 / 0.861 / 0.874 / 0.874, closure match 0.716 / 0.759 /
+    0.760 / 0.726)."""
 
     def __post_init__(self) -> None:
-        for name in ("wtc", "wcc", "wccf", "wccg", "wat"):
+        for name in ("wtc", "wcc", "wccf", "wccg", "wat", "wat_recognised"):
             value = getattr(self, name)
             if not _real(value) or not 0.0 <= value <= 1e6:
                 raise InputError(f"unit-selection weight {name}={value!r}: give a number in [0, 1e6]")
@@ -124,15 +129,21 @@ class Weights:
         w = np.exp(self.beta3 * np.arange(1, self.skip_p + 1, dtype=np.float64))
         return np.concatenate([[w[0]], w])
 
-    def candidate_key(self, fps: float) -> tuple[int, float, int, int, float]:
-        """What the candidate lists of a phone track depend on: ``(n, β1, K, successors, wat)``."""
+    def candidate_key(self, fps: float) -> tuple[int, float, int, int, float, float]:
+        """What the candidate lists of a phone track depend on: ``(n, β1, K, successors, wat,
+        wat_recognised)``."""
         return (
             self.context_length(fps),
             float(self.beta1),
             int(self.candidates),
             int(self.successors),
             float(self.wat),
+            float(self.wat_recognised),
         )
+
+    def audio_weight(self, recognised: bool) -> float:
+        """The audio target's weight: :attr:`wat_recognised` for recognised phones, else :attr:`wat`."""
+        return self.wat_recognised if recognised else self.wat
 
     @property
     def terms(self) -> tuple[float, float, float]:

@@ -342,7 +342,7 @@ class Candidates:
     rows: tuple[np.ndarray, ...]
     cost: tuple[np.ndarray, ...]
     fallbacks: tuple[tuple[int, int], ...]
-    key: tuple[int, float, int, int, float]
+    key: tuple[int, float, int, int, float, float]
 
     def __len__(self) -> int:
         return len(self.rows)

@@ -74,6 +74,7 @@ class Synthesizer:
         self.weights = weights or self.index.weights
         self.renderer = Renderer(speaker)
         self.lip_model = speaker.lip_model()
+        self.sound_lip_model = speaker.lip_model(recognised=True)
         self._warned: set[tuple[int, int]] = set()  # viseme fallbacks already reported
 
     # -- planning -------------------------------------------------------------------------------
@@ -127,7 +128,7 @@ class Synthesizer:
         else:
             timing = recognize_phones(audio, "audio")
             expression_words = None
-        return self._plan(audio, timing, fps, expression_words, heard=True)
+        return self._plan(audio, timing, fps, expression_words, heard=True, recognised=transcript is None)
 
     def _plan(
         self,
@@ -137,10 +138,12 @@ class Synthesizer:
         word_expr: list[str] | None,
         *,
         heard: bool = False,
+        recognised: bool = False,
     ) -> Plan:
         """``heard``: the audio is recorded speech, so the lip heights its sound predicts (the audio
-        lip model, when the database has one) join the target cost; synthetic speech is another
-        voice than the one the model learnt, and its phones are exact."""
+        lip model, when the database has one; the sound-only one when its phones were
+        ``recognised``) join the target cost; synthetic speech is another voice than the one the
+        model learnt, and its phones are exact."""
         rate = float(fps or self.speaker.fps)
         n = timing.frame_count(rate)
         if n > MAX_FRAMES:
@@ -151,11 +154,13 @@ class Synthesizer:
         phones = timing.phones_at_frames(rate)
         expression = frame_expressions(timing, word_expr, n, rate)
         target = None
-        if heard and self.lip_model is not None and self.weights.wat > 0:
-            predicted = self.lip_model.predict(audio, timing, rate, n)
+        model = self.sound_lip_model if recognised else self.lip_model
+        weight = self.weights.audio_weight(recognised)
+        if heard and model is not None and weight > 0:
+            predicted = model.predict(audio, timing, rate, n)
             f = self.speaker.frames
             heights = np.column_stack([f.outer_height, f.inner_height])
-            target = audio_target(heights, predicted, self.speaker.view_mouth_width, self.weights.wat)
+            target = audio_target(heights, predicted, self.speaker.view_mouth_width, weight)
         selection = select_mouths(self.index, phones, self.weights, expression, target)
         warn_fallbacks(selection, self._warned)
         return Plan(audio, timing, rate, tuple(phones), tuple(expression), selection)
