@@ -14,7 +14,7 @@ One speaker is one directory (format version :data:`FORMAT_VERSION`)::
                               ``mouths.alpha`` says which: ``"per_image"`` or ``"shared"``)
       models/                 pca.npz (MouthPCA), phone_distance.npz (M, Eq. 2.2),
                               switching.npz (Eq. 3.1–3.2, only when both expressions were recorded),
-                              aam.npz, mask3d.npz, lips_audio.npz (the audio lip model), …
+                              aam.npz, mask3d.npz, lips_audio.npz and lips_sound.npz (the audio lip models), …
                               (arrays handed over by their builders)
       backgrounds/poses.parquet   per-frame head pose of every recorded utterance (BACKGROUND_SCHEMA);
                               the videos themselves stay where they are: ``speaker.json``
@@ -1221,15 +1221,14 @@ def info(speaker: Speaker) -> dict[str, Any]:
 
 
 def _lip_model_info(speaker: Speaker) -> dict[str, Any] | None:
-    if LIP_MODEL not in speaker.meta.get("models", {}):
+    """The audio lip models' context and held-out r (None for a model the database lacks)."""
+    models = speaker.meta.get("models", {})
+    present = [n for n in (LIP_MODEL, LIP_SOUND_MODEL) if n in models]
+    if not present:
         return None
-    arrays = speaker.model(LIP_MODEL)
-    out: dict[str, Any] = {
-        "context_frames": int(arrays["context"]),
-        "held_out_r": round(float(arrays["held_out_r"]), 4),
-    }
-    if LIP_SOUND_MODEL in speaker.meta.get("models", {}):
-        out["sound_only_held_out_r"] = round(float(speaker.model(LIP_SOUND_MODEL)["held_out_r"]), 4)
+    out: dict[str, Any] = {"context_frames": int(speaker.model(present[0])["context"])}
+    for key, name in (("held_out_r", LIP_MODEL), ("sound_only_held_out_r", LIP_SOUND_MODEL)):
+        out[key] = round(float(speaker.model(name)["held_out_r"]), 4) if name in models else None
     return out
 
 

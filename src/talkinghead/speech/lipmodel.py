@@ -117,7 +117,7 @@ class LipModel:
             raise InputError("lip model: this model hears the phones too; give the speech's timing")
 
         def own_rate(m: int) -> np.ndarray:
-            phones = timing.phones_at_frames(self.fps, m) if self.uses_phones and timing else None
+            phones = timing.phones_at_frames(self.fps, m) if self.uses_phones and timing is not None else None
             return self.predict_inputs(frame_inputs(frame_spectra(audio, self.fps, m), phones))
 
         if abs(fps - self.fps) < 1e-6:

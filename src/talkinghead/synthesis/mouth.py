@@ -281,7 +281,7 @@ class FeatureTarget:
 
 
 AUDIO_TARGET_SCALE = 0.1
-"""The audio target's unit: this fraction of the view's mouth width (about 4 px of lip height)."""
+"""The audio target's unit: this fraction of the view's mouth width (6 px of lip height at the default 60 px)."""
 
 
 def audio_target(
