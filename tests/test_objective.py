@@ -252,3 +252,10 @@ def test_plot_is_written(tmp_path) -> None:
     assert len(data) > 5000 and data[:8] == b"\x89PNG\r\n\x1a\n"
     with pytest.raises(InputError):
         plot_trajectories(tmp_path / "bad.png", trajectories(inner[:-1]), trajectories(inner))
+    # with the heard lip heights drawn in: a different picture; a wrong shape is refused
+    heard = np.column_stack([inner + 10.0, inner])
+    with_heard = plot_trajectories(tmp_path / "heard.png", trajectories(shifted(inner, 1)), trajectories(inner),
+                                   phones=phones, mouth_width=WIDTH, fps=FPS, heard=heard)  # fmt: skip
+    assert with_heard.read_bytes() != data
+    with pytest.raises(InputError, match="heard"):
+        plot_trajectories(tmp_path / "bad.png", trajectories(inner), trajectories(inner), heard=heard[:, :1])

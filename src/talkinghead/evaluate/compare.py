@@ -175,6 +175,7 @@ def evaluate(
                 mouth_width=mouth_width,
                 fps=real.fps,
                 title=rec.id,
+                heard=real.heard_lips,
             )
     if not utterances:
         raise InputError("no recording could be evaluated: " + "; ".join(skipped[:5]))

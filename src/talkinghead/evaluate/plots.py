@@ -86,13 +86,15 @@ def plot_trajectories(
     tp_hysteresis: float = TP_HYSTERESIS,
     tp_feature: Literal["outer", "inner"] = "outer",
     silence: str = SILENCE,
+    heard: np.ndarray | None = None,
     dpi: int = 110,
 ) -> Path:
     """Plot real vs synthesized trajectories like Fig. 5.2 and write them to the PNG ``path``.
 
     ``mouth_width`` (pixels) scales the closure threshold and the turning-point hysteresis as in
     :func:`talkinghead.evaluate.objective.score_utterance`; without it no closures or turning points
-    are marked. Returns the written path.
+    are marked. ``heard`` ``(N, 2)``: the outer and inner lip heights the audio lip model heard,
+    drawn dashed in panels (a) and (b). Returns the written path.
     """
     if not isinstance(synth, Trajectories) or not isinstance(real, Trajectories):
         raise InputError("synth and real must be Trajectories")
@@ -106,6 +108,8 @@ def plot_trajectories(
             raise InputError(f"phones must hold one label per frame ({n}), got shape {labels.shape}")
     if fps <= 0:
         raise InputError(f"fps must be positive, got {fps!r}")
+    if heard is not None and np.shape(heard) != (n, 2):
+        raise InputError(f"heard must be (frames, 2) = ({n}, 2), got {np.shape(heard)}")
     valid = synth.mask & real.mask
     frames = np.arange(n)
     has_pca = synth.pca is not None and real.pca is not None
@@ -131,6 +135,16 @@ def plot_trajectories(
         ax.set_ylabel(name, fontsize=8)
         ax.tick_params(labelsize=7)
         ax.grid(alpha=0.25)
+    if heard is not None:
+        for k, ax in enumerate(axes[:2]):
+            ax.plot(
+                frames,
+                heard[:, k],
+                color="0.45",
+                linewidth=0.9,
+                linestyle="--",
+                label="heard (audio lip model)",
+            )
 
     r_h = cross_correlation(synth.outer_height, real.outer_height, valid)
     axes[0].set_title(f"r_h = {r_h:.2f}", fontsize=8, loc="right")
