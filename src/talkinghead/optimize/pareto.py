@@ -129,7 +129,7 @@ class Gain:
         """Whether the gain exceeds :data:`SIGNIFICANCE` standard errors (never with under 2 sentences)."""
         return bool(self.sentences >= 2 and self.mean > SIGNIFICANCE * self.standard_error)
 
-    def to_dict(self) -> dict[str, float | int]:
+    def to_dict(self) -> dict[str, float | int | None]:
         return {
             "mean": round(self.mean, 5) if math.isfinite(self.mean) else None,
             "standard_error": round(self.standard_error, 5) if math.isfinite(self.standard_error) else None,
