@@ -3,8 +3,9 @@
 The thesis' selection draws the mouth of every output frame from the database frames of the frame's
 viseme (Table 2.1). This benchmark keeps that restriction and everything else of the selection
 (target cost, concatenation cost, Viterbi, the default weights) but adds to the target cost the
-distance to the *real* recording's lip heights (``synthesis.mouth.FeatureTarget``: outer and inner
-height in units of a tenth of the mouth width, times ``--weights``). An oracle sees the answer, so
+distance to the *real* recording's lip heights, in the form of the audio target
+(``synthesis.mouth.audio_target``: outer and inner height in units of a tenth of the mouth width,
+times ``--weights``), as if the audio lip model heard them exactly. An oracle sees the answer, so
 its scores bound what better costs could reach with this database and these phone labels: a target
 the oracle misses cannot be met by any selection from the same candidates.
 
@@ -27,8 +28,9 @@ from talkinghead.database.store import open_speaker
 from talkinghead.evaluate import objective
 from talkinghead.evaluate.compare import shown_trajectory
 from talkinghead.optimize.training import LeftOut, load_left_out
+from talkinghead.speech.lipmodel import lip_heights
 from talkinghead.synthesis.morph import linked_rows
-from talkinghead.synthesis.mouth import FeatureTarget, SelectionIndex, select_mouths
+from talkinghead.synthesis.mouth import SelectionIndex, audio_target, select_mouths
 
 DEV = Path(__file__).resolve().parents[2] / "shared" / "data" / "grid_s1" / "dev"
 FIGURES = ("closure_match_rate", "closure_offset_mean", "r_tp", "f_tp", "r_h", "r_pca",
@@ -50,20 +52,22 @@ def main() -> None:
     speaker = open_speaker(args.speaker)
     items, skipped = load_left_out(speaker, [args.dev], cache=Path(args.cache), workers=2, what="dev")
     index = SelectionIndex.from_speaker(speaker)
-    scale = 0.1 * speaker.view_mouth_width
     f = speaker.frames
     linked = linked_rows(speaker)
-    database = np.column_stack([f.outer_height, f.inner_height]) / scale
-    database = np.where(np.isfinite(database), database, 0.0)  # invalid rows are never candidates
+    heights = lip_heights(f)
 
     def scores(item: LeftOut, weight: float | None) -> objective.ObjectiveScores:
         target = None
         if weight is not None:
             r = item.real
             assert r.valid is not None
-            wanted = np.column_stack([objective.fill_invalid(r.outer_height, r.valid),
-                                      objective.fill_invalid(r.inner_height, r.valid)])  # fmt: skip
-            target = FeatureTarget(database, wanted / scale, weight)
+            real = lip_heights(r)
+            wanted = np.column_stack(
+                [objective.fill_invalid(real[:, k], r.valid) for k in range(real.shape[1])]
+            )
+            target = audio_target(
+                heights, wanted, speaker.view_mouth_width, weight
+            )  # the audio target's form
         selection = select_mouths(index, list(item.phones), feature_target=target)
         traj = shown_trajectory(selection, f.inner_height, f.outer_height, f.pca, linked)
         return objective.score_utterance(traj, item.real, item.phones, speaker.view_mouth_width, item.fps)

@@ -27,6 +27,7 @@ import numpy as np
 
 from talkinghead.database.store import open_speaker
 from talkinghead.speech.audio import delayed, load_audio
+from talkinghead.speech.lipmodel import lip_heights
 from talkinghead.synthesis.costs import Weights
 from talkinghead.synthesis.mouth import SelectionIndex, audio_target, select_mouths
 
@@ -86,7 +87,7 @@ def main() -> None:
         selections.append(sel)
     heard_s = predict_s = 0.0
     lip_model = train.lip_model()
-    heights = np.column_stack([tr.outer_height, tr.inner_height])
+    heights = lip_heights(tr)
     heard_r: list[float] = []
     sources = {s["utterance"]: s for s in dev.meta["sources"]}
     for utt, (rows, track) in zip(dev.utterances, tracks, strict=True) if lip_model else ():

@@ -13,6 +13,7 @@ from talkinghead.speech.lipmodel import (
     LipModel,
     fit_lip_model,
     frame_inputs,
+    lip_heights,
     stack_context,
 )
 from talkinghead.speech.spectrum import BANDS, RATE, SUBFRAMES, frame_spectra, mel_filterbank
@@ -173,8 +174,7 @@ def test_recorded_speech_selects_mouths_nearer_the_heard_lip_heights(speaker):
     with_target = heard.plan_audio(audio, "bin blue at z four now")
     without = deaf.plan_audio(audio, "bin blue at z four now")
     predicted = heard.lip_model.predict(audio, with_target.timing, with_target.fps, with_target.frame_count)
-    f = speaker.frames
-    heights = np.column_stack([f.outer_height, f.inner_height])
+    heights = lip_heights(speaker.frames)
 
     def distance(plan) -> float:
         return float(np.abs(heights[plan.selection.rows] - predicted).mean())
@@ -207,8 +207,7 @@ def test_speech_without_a_transcript_is_heard_by_the_sound_only_model(speaker):
     deaf = Synthesizer(speaker, replace(heard.weights, wat_recognised=0.0))
     with_target, without = heard.plan_audio(audio, None), deaf.plan_audio(audio, None)
     predicted = heard.sound_lip_model.predict(audio, None, with_target.fps, with_target.frame_count)
-    f = speaker.frames
-    heights = np.column_stack([f.outer_height, f.inner_height])
+    heights = lip_heights(speaker.frames)
 
     def distance(plan) -> float:
         return float(np.abs(heights[plan.selection.rows] - predicted).mean())

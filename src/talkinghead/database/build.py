@@ -753,6 +753,7 @@ def _write(
     """Stage 6: features over the whole database and the audio lip model, written atomically."""
     from dataclasses import replace
 
+    from talkinghead.speech.lipmodel import lip_heights
     from talkinghead.vision.features import fit_mouth_pca, lip_geometry, teeth_tongue
 
     analysis = {"talkinghead_version": __version__, "settings": settings.as_dict(), "aam": refinement_info}
@@ -783,9 +784,8 @@ def _write(
         )
         writer.set_pca(pca)
         writer.set_features(pca=coeffs, geometry=geometry, visibility=visibility, landmarks=landmarks)
-        heights = np.column_stack([geometry.outer_height, geometry.inner_height])
         lip_model = fit_audio_lip_model(
-            order, all_phones, sounds, heights, np.concatenate(all_valid), fps, progress
+            order, all_phones, sounds, lip_heights(geometry), np.concatenate(all_valid), fps, progress
         )
         if isinstance(lip_model, list):
             warnings.extend(lip_model)

@@ -29,6 +29,7 @@ from talkinghead.database.recordings import Recording, discover
 from talkinghead.database.store import Speaker
 from talkinghead.errors import InputError
 from talkinghead.evaluate.objective import Trajectories
+from talkinghead.speech.lipmodel import lip_heights
 from talkinghead.speech.phones import PHONE_VISEME
 from talkinghead.synthesis.costs import Weights
 from talkinghead.synthesis.morph import junction_plan, linked_rows, morphed_features
@@ -129,7 +130,7 @@ def evaluate(
     mouth_width = speaker.view_mouth_width
     f = speaker.frames
     linked = linked_rows(speaker)
-    lip_heights = np.column_stack([f.outer_height, f.inner_height])
+    heights = lip_heights(f)
 
     def shown(selection: Selection) -> Trajectories:
         return shown_trajectory(selection, f.inner_height, f.outer_height, f.pca, linked)
@@ -147,9 +148,7 @@ def evaluate(
             continue
         n = len(real.valid)
         phones = real.timing.phones_at_frames(real.fps, n)
-        heard = audio_target(
-            lip_heights, real.heard_lips, mouth_width, w.audio_weight(real.phones_recognised)
-        )
+        heard = audio_target(heights, real.heard_lips, mouth_width, w.audio_weight(real.phones_recognised))
         synth = {
             "unit_selection": shown(select_mouths(index, list(phones), w, feature_target=heard)),
             "target_only": shown(select_mouths(index, list(phones), target_only)),

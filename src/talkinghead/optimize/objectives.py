@@ -40,6 +40,7 @@ import numpy as np
 from talkinghead.evaluate import objective
 from talkinghead.evaluate.compare import shown_trajectory
 from talkinghead.optimize.training import LeftOut
+from talkinghead.speech.lipmodel import lip_heights
 from talkinghead.speech.phones import PHONE_INDEX
 from talkinghead.synthesis.costs import Weights, context_indices
 from talkinghead.synthesis.mouth import (
@@ -105,6 +106,11 @@ class TrainingData:
             out.append(dataclasses.replace(self.index, candidates={v: r for v, r in keep.items() if r.size}))
         return tuple(out)
 
+    @functools.cached_property
+    def lip_heights(self) -> np.ndarray:
+        """``(N, 2)`` the database's lip heights in the audio lip model's order (the audio target's side)."""
+        return lip_heights(self)
+
     def candidates(self, k: int, weights: Weights) -> Candidates:
         """Sentence ``k``'s candidate lists for ``weights`` (:func:`~talkinghead.synthesis.mouth.candidate_lists`,
         with the audio target of its sound, :func:`~talkinghead.synthesis.mouth.audio_target`, as ``evaluate``).
@@ -116,9 +122,8 @@ class TrainingData:
         cached = self._candidates.get(k)
         if cached is None or cached.key != weights.candidate_key(self.index.fps):
             sentence = self.sentences[k]
-            heights = np.column_stack([self.outer_height, self.inner_height])
             weight = weights.audio_weight(sentence.phones_recognised)
-            heard = audio_target(heights, sentence.heard_lips, self.mouth_width, weight)
+            heard = audio_target(self.lip_heights, sentence.heard_lips, self.mouth_width, weight)
             cached = candidate_lists(self.sentence_indexes[k], sentence.phones, weights, feature_target=heard)
             self._candidates[k] = cached
         return cached

@@ -52,6 +52,13 @@ kept: it would add noise to the target cost (GRID s1: 0.85 from 300 utterances).
 _VISEMES = max(VISEME_PHONES) + 1
 
 
+def lip_heights(source: object) -> np.ndarray:
+    """``(N, len(OUTPUTS))`` the measured lip heights of ``source`` (anything with ``outer_height`` and
+    ``inner_height`` arrays: a database's frames, a :class:`~talkinghead.vision.features.LipGeometry`)
+    as columns in the model's :data:`OUTPUTS` order: what it learns from and what it is compared with."""
+    return np.column_stack([np.asarray(getattr(source, name), dtype=np.float64) for name in OUTPUTS])
+
+
 def _shifted(x: np.ndarray, j: int) -> np.ndarray:
     """``x`` moved by ``j`` frames (row ``i`` holds row ``i + j``), edges repeated."""
     n = len(x)

@@ -23,6 +23,7 @@ from talkinghead.database.store import Speaker
 from talkinghead.errors import InputError
 from talkinghead.markup import NEUTRAL, Script, parse
 from talkinghead.speech.audio import Audio
+from talkinghead.speech.lipmodel import lip_heights
 from talkinghead.speech.phones import VISEME_PHONES
 from talkinghead.speech.text import normalize_words
 from talkinghead.speech.timing import Timing
@@ -158,8 +159,7 @@ class Synthesizer:
         weight = self.weights.audio_weight(recognised)
         if heard and model is not None and weight > 0:
             predicted = model.predict(audio, timing, rate, n)
-            f = self.speaker.frames
-            heights = np.column_stack([f.outer_height, f.inner_height])
+            heights = lip_heights(self.speaker.frames)
             target = audio_target(heights, predicted, self.speaker.view_mouth_width, weight)
         selection = select_mouths(self.index, phones, self.weights, expression, target)
         warn_fallbacks(selection, self._warned)
