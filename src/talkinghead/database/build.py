@@ -107,6 +107,9 @@ class Track:
     has_speech: bool
     av_offset: float = 0.0  # s the sound came after the mouth (timing moved by it); 0: in sync
     av_sync: tuple[float, float] = (float("nan"), float("nan"))  # lip–loudness r at no lag, at the offset
+    spectra: np.ndarray | None = (
+        None  # (N, D) float32 log-mel per video frame (the lip model's input); None: no sound
+    )
 
 
 # -- helpers --------------------------------------------------------------------------------------
@@ -136,7 +139,8 @@ def track_recording(rec: Recording, av_sync: bool = True) -> Track:
     """
     from talkinghead.database.avsync import corrected_timing, estimate_offset
     from talkinghead.speech.align import align_audio, recognize_phones
-    from talkinghead.speech.audio import load_audio
+    from talkinghead.speech.audio import delayed, load_audio
+    from talkinghead.speech.spectrum import frame_spectra
     from talkinghead.vision.landmarks import LandmarkDetector, lip_opening
     from talkinghead.vision.video import probe, read_frames
 
@@ -150,6 +154,7 @@ def track_recording(rec: Recording, av_sync: bool = True) -> Track:
         raise InputError(f"{rec.video}: no face found in any of its {n} frames")
     duration = n / info.fps
     offset, sync = 0.0, (float("nan"), float("nan"))
+    spectra = None
     has_audio = rec.audio is not None or info.has_audio
     if not has_audio:
         timing = Timing(duration, (), (Segment(SILENCE, 0.0, duration),))
@@ -168,6 +173,8 @@ def track_recording(rec: Recording, av_sync: bool = True) -> Track:
             if off.found:
                 timing = corrected_timing(timing, off.seconds, timing.duration)
                 offset = off.seconds
+        # what the audio lip model hears, on the video's clock as the timing is
+        spectra = frame_spectra(delayed(audio, -offset), float(info.fps), n).astype(np.float32)
     return Track(
         utterance=rec.id,
         fps=float(info.fps),
@@ -179,6 +186,7 @@ def track_recording(rec: Recording, av_sync: bool = True) -> Track:
         has_speech=has_audio,
         av_offset=offset,
         av_sync=sync,
+        spectra=spectra,
     )
 
 
@@ -200,7 +208,9 @@ def _save_track(path: Path, t: Track) -> None:
         "av_sync": [None if not np.isfinite(v) else v for v in t.av_sync],
     }
     with atomic_path(path) as tmp, open(tmp, "wb") as f:
-        np.savez_compressed(f, meta=np.array(json.dumps(meta)), points=t.points, valid=t.valid, faces=t.faces)
+        spectra = t.spectra if t.spectra is not None else np.zeros((0, 0), np.float32)
+        np.savez_compressed(f, meta=np.array(json.dumps(meta)), points=t.points, valid=t.valid, faces=t.faces,
+                            spectra=spectra)  # fmt: skip
 
 
 def _load_track(path: Path) -> Track | None:
@@ -218,6 +228,7 @@ def _load_track(path: Path) -> Track | None:
                 has_speech=meta["has_speech"],
                 av_offset=float(meta["av_offset"]),
                 av_sync=tuple(float("nan") if v is None else float(v) for v in meta["av_sync"]),
+                spectra=z["spectra"] if z["spectra"].size else None,
             )
     except (OSError, ValueError, KeyError, EOFError):
         return None  # damaged cache: analyse again
@@ -543,9 +554,7 @@ def build_speaker(
 
     # stage 6: store
     t0 = time.perf_counter()
-    sounds = {
-        u: (by_id[u].audio or by_id[u].video, tracks[u].av_offset) for u in order if tracks[u].has_speech
-    }
+    spectra = {u: tracks[u].spectra for u in order if tracks[u].spectra is not None}
     frames = _write(
         out,
         order,
@@ -557,7 +566,7 @@ def build_speaker(
         fps,
         refinement_info,
         progress,
-        sounds,
+        spectra,
         warnings,
     )
     stage_seconds["store"] = time.perf_counter() - t0
@@ -665,49 +674,33 @@ def _lips_found(order: list[str], lips: dict[str, np.ndarray]) -> np.ndarray:
 def fit_audio_lip_model(
     order: list[str],
     phones: list[np.ndarray],
-    sounds: dict[str, tuple[Path, float]],
+    spectra: dict[str, np.ndarray],
     heights: np.ndarray,
     valid: np.ndarray,
     fps: float,
-    progress: bool = False,
 ) -> dict[str, dict[str, np.ndarray]] | list[str]:
     """The audio lip models (:mod:`talkinghead.speech.lipmodel`) of a database whose rows are the
     utterances ``order`` (``phones[i]`` the phone of each of its frames, in order), fitted on the
-    speech utterances (``sounds[u]``: the file holding its sound and the seconds the sound came after
-    the mouth, which is undone first) to ``heights`` ``(N, 2)``, the measured outer and inner lip
-    height of every row: the model that hears sound and visemes (``store.LIP_MODEL``) and the one
-    that hears the sound alone (``store.LIP_SOUND_MODEL``). Returns each one's arrays plus
-    ``held_out`` ``(N, 2)``, every row predicted without its fold (NaN for utterances without speech)
-    and ``held_out_r``, the correlation of the held-out outer heights with the measured ones on the
-    rows it learnt from; or the warnings saying why there is none."""
-    from talkinghead.speech.audio import delayed, load_audio
+    utterances with sound (``spectra[u]``: :attr:`Track.spectra`, heard on the video's clock) to
+    ``heights`` ``(N, 2)``, the measured outer and inner lip height of every row: the model that
+    hears sound and visemes (``store.LIP_MODEL``) and the one that hears the sound alone
+    (``store.LIP_SOUND_MODEL``). Returns each one's arrays plus ``held_out`` ``(N, 2)``, every row
+    predicted without its fold (NaN for utterances without speech) and ``held_out_r``, the
+    correlation of the held-out outer heights with the measured ones on the rows it learnt from; or
+    the warnings saying why there is none."""
     from talkinghead.speech.lipmodel import MIN_HELD_OUT_R, fit_lip_model, frame_inputs
-    from talkinghead.speech.spectrum import frame_spectra
 
     lengths = [len(p) for p in phones]
     starts = np.concatenate([[0], np.cumsum(lengths)]).astype(int)
-    inputs, targets, masks, spoken = [], [], [], []
-    bar = _Progress(progress, len(order), "lips from audio")
-    for i, uid in enumerate(order):
-        rows = slice(starts[i], starts[i + 1])
-        if uid in sounds:
-            path, offset = sounds[uid]
-            try:
-                audio = load_audio(path)
-            except InputError as exc:
-                log.warning("%s: its sound cannot be read for the audio lip model (%s)", uid, exc)
-            else:
-                spectra = frame_spectra(delayed(audio, -offset), fps, lengths[i]).astype(np.float32)
-                inputs.append(spectra)
-                targets.append(heights[rows])
-                masks.append(valid[rows])
-                spoken.append(i)
-        bar.update(lengths[i])
-    bar.close()
+    spoken = [i for i, uid in enumerate(order) if uid in spectra]
+    inputs = [spectra[order[i]] for i in spoken]
+    targets = [heights[starts[i] : starts[i + 1]] for i in spoken]
+    masks = [valid[starts[i] : starts[i + 1]] for i in spoken]
     if not inputs:
         return ["no audio lip model: no recording with speech"]
-    learnt = np.concatenate([np.zeros(n, bool) if i not in spoken else valid[starts[i] : starts[i + 1]]
-                             for i, n in enumerate(lengths)])  # fmt: skip
+    learnt = np.zeros(len(heights), bool)
+    for i in spoken:
+        learnt[starts[i] : starts[i + 1]] = valid[starts[i] : starts[i + 1]]
     learnt &= np.isfinite(heights).all(axis=1)
     with_phones = [frame_inputs(x, [str(p) for p in phones[i]]) for x, i in zip(inputs, spoken, strict=True)]
     out: dict[str, dict[str, np.ndarray]] = {}
@@ -747,7 +740,7 @@ def _write(
     fps: float,
     refinement_info: dict[str, Any],
     progress: bool,
-    sounds: dict[str, tuple[Path, float]],
+    spectra: dict[str, np.ndarray],
     warnings: list[str],
 ) -> int:
     """Stage 6: features over the whole database and the audio lip model, written atomically."""
@@ -785,7 +778,7 @@ def _write(
         writer.set_pca(pca)
         writer.set_features(pca=coeffs, geometry=geometry, visibility=visibility, landmarks=landmarks)
         lip_model = fit_audio_lip_model(
-            order, all_phones, sounds, lip_heights(geometry), np.concatenate(all_valid), fps, progress
+            order, all_phones, spectra, lip_heights(geometry), np.concatenate(all_valid), fps
         )
         if isinstance(lip_model, list):
             warnings.extend(lip_model)
@@ -874,13 +867,13 @@ def recognised(rec: Recording) -> bool:
 
 def predicted_lip_heights(rec: Recording, t: Track, speaker: store.Speaker) -> np.ndarray | None:
     """``(N, 2)`` the outer and inner lip height of every video frame of ``rec`` predicted from its
-    sound and phones by ``speaker``'s audio lip model (from the sound alone when its phones were
-    recognised; the sound moved onto the video's clock as its timing was), or None when there is no
-    model or no sound."""
-    from talkinghead.speech.audio import delayed, load_audio
+    sound (the track's spectra, on the video's clock, at the database's frame rate as
+    :func:`analyse_recording` checks) and phones by ``speaker``'s audio lip model (from the sound
+    alone when its phones were recognised), or None when there is no model or no sound."""
+    from talkinghead.speech.lipmodel import frame_inputs
 
     model = speaker.lip_model(recognised=recognised(rec))
-    if model is None or not t.has_speech:
+    if model is None or t.spectra is None:
         return None
-    audio = load_audio(rec.audio or rec.video)
-    return model.predict(delayed(audio, -t.av_offset), Timing.from_dict(t.timing), t.fps, len(t.valid))
+    phones = Timing.from_dict(t.timing).phones_at_frames(t.fps, len(t.valid)) if model.uses_phones else None
+    return model.predict_inputs(frame_inputs(t.spectra, phones))
