@@ -245,27 +245,22 @@ def sentence_scores(data: TrainingData, selections: Sequence[Selection]) -> list
     return scores
 
 
-def similarity_scores(data: TrainingData, selections: Sequence[Selection]) -> dict[str, float]:
-    """r_pca, r_h (Eq. 2.16), closure match (Eq. 5.1), R_TP and F_TP (Eq. 5.2–5.3) of the selections
-    against the real sequences: per sentence as ``evaluate`` scores it, averaged over the sentences."""
-    return objective.aggregate(sentence_scores(data, selections))
-
-
-def sentence_similarities(data: TrainingData, weights: Weights) -> np.ndarray:
-    """``(S,)`` every training sentence's similarity with ``weights``: the mean of its r_pca and r_h
-    (:attr:`Evaluation.similarity` per sentence; NaN where a correlation is undefined)."""
-    scores = sentence_scores(data, select_all(data, weights))
-    return np.array([(s.r_pca + s.r_h) / 2 for s in scores], dtype=np.float64)
-
-
 def evaluate_weights(data: TrainingData, weights: Weights) -> Evaluation:
     """Select for all training sentences with ``weights``; their FIDM and similarity."""
+    return evaluate_sentences(data, weights)[0]
+
+
+def evaluate_sentences(data: TrainingData, weights: Weights) -> tuple[Evaluation, np.ndarray]:
+    """:func:`evaluate_weights`, and from the same selections every sentence's similarity ``(S,)``:
+    the mean of its r_pca and r_h (:attr:`Evaluation.similarity` per sentence; NaN where undefined)."""
     t0 = time.perf_counter()
     selections = select_all(data, weights)
     tcs = [data.reference_target_costs(k, s.rows) for k, s in enumerate(selections)]
     f = fidm(selections, data.pca, tcs)
-    s = similarity_scores(data, selections)
-    return Evaluation(
+    scores = sentence_scores(data, selections)
+    s = objective.aggregate(scores)
+    per_sentence = np.array([(x.r_pca + x.r_h) / 2 for x in scores], dtype=np.float64)
+    evaluation = Evaluation(
         tc_avg=f.tc_avg,
         sl_avg=f.sl_avg,
         vc_avg=f.vc_avg,
@@ -276,3 +271,4 @@ def evaluate_weights(data: TrainingData, weights: Weights) -> Evaluation:
         f_tp=s["f_tp"],
         seconds=time.perf_counter() - t0,
     )
+    return evaluation, per_sentence

@@ -31,7 +31,7 @@ from talkinghead.database.recordings import discover
 from talkinghead.database.store import Speaker, open_speaker
 from talkinghead.errors import InputError
 from talkinghead.files import check_output_path
-from talkinghead.optimize.objectives import TrainingData, evaluate_weights, sentence_similarities
+from talkinghead.optimize.objectives import TrainingData, evaluate_sentences, evaluate_weights
 from talkinghead.optimize.pareto import (
     SIGNIFICANCE,
     GenerationReport,
@@ -164,7 +164,7 @@ def optimize_speaker(
     t_analysis = time.perf_counter() - t_start
     held_out = database_sentences(speaker, database)
     data = training_data(speaker, [*train_set, *held_out], base)
-    reference = evaluate_weights(data, base)
+    reference, base_similarities = evaluate_sentences(data, base)
     fingerprint = {
         "talkinghead": __version__,
         "speaker": speaker_identity(speaker),
@@ -181,7 +181,7 @@ def optimize_speaker(
         raise
     front_best = space.decode(result.X[result.chosen])
     kept = not improves(result.evaluations[result.chosen], reference)
-    gain = paired_gain(sentence_similarities(data, front_best), sentence_similarities(data, base))
+    gain = paired_gain(evaluate_sentences(data, front_best)[1], base_similarities)
     if kept:
         say("no point of the Pareto front is more similar to the real sequences than the current "
             "weights on the training sentences: keeping the current weights")  # fmt: skip
