@@ -13,6 +13,7 @@ Tags without an effect yet (head motion, smile patterns) are accepted and logged
 
 from __future__ import annotations
 
+import functools
 import logging
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
@@ -23,7 +24,7 @@ from talkinghead.database.store import Speaker
 from talkinghead.errors import InputError
 from talkinghead.markup import NEUTRAL, Script, parse
 from talkinghead.speech.audio import Audio
-from talkinghead.speech.lipmodel import lip_heights
+from talkinghead.speech.lipmodel import LipModel, lip_heights
 from talkinghead.speech.phones import VISEME_PHONES
 from talkinghead.speech.text import normalize_words
 from talkinghead.speech.timing import Timing
@@ -74,9 +75,17 @@ class Synthesizer:
         self.index = SelectionIndex.from_speaker(speaker, weights)
         self.weights = weights or self.index.weights
         self.renderer = Renderer(speaker)
-        self.lip_model = speaker.lip_model()
-        self.sound_lip_model = speaker.lip_model(recognised=True)
         self._warned: set[tuple[int, int]] = set()  # viseme fallbacks already reported
+
+    @functools.cached_property
+    def lip_model(self) -> LipModel | None:
+        """The database's audio lip model, read when recorded speech first needs it (text never does)."""
+        return self.speaker.lip_model()
+
+    @functools.cached_property
+    def sound_lip_model(self) -> LipModel | None:
+        """The sound-only lip model, for recorded speech without a transcript."""
+        return self.speaker.lip_model(recognised=True)
 
     # -- planning -------------------------------------------------------------------------------
 
