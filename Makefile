@@ -21,10 +21,13 @@ system-deps:
 	  fi; \
 	fi
 
+# The last step compiles the package: an editable install compiles nothing, and with PYTHONDONTWRITEBYTECODE
+# set every run would compile it again (a fifth of a second of each `say`).
 venv:
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 	$(BIN)/python -m pip install -q -e '.[dev]'
+	$(BIN)/python -m compileall -q src >/dev/null
 
 test:
 	$(BIN)/python -m pytest -q -m "not slow"

@@ -32,6 +32,7 @@ from talkinghead.speech.tts import (
     silence,
     space_shares,
     spans_to_timing,
+    preload,
     speak,
     speech_parts,
     split_sentences,
@@ -231,6 +232,16 @@ def test_speech_parts_cut_between_sentences_and_add_up_to_the_whole() -> None:
     assert [w.label for w in whole.timing.words] == [w for ws in words for w in ws]
 
 
+def test_speech_parts_first_part_is_bounded_alone() -> None:
+    script = parse("Good morning. Place the blue box by the window now. Then go. <break time='300ms'/>Bye.")
+    words = [[w.label for w in p.timing.words] for p in speech_parts(script, FakeEngine(), None, 3)]
+    assert words == [["good", "morning"], ["place", "the", "blue", "box", "by", "the", "window", "now", "then", "go"],
+                     ["bye"]]  # fmt: skip
+    bounded = [[w.label for w in p.timing.words] for p in speech_parts(script, FakeEngine(), 9, 3)]
+    assert bounded == [["good", "morning"], ["place", "the", "blue", "box", "by", "the", "window", "now"],
+                       ["then", "go"], ["bye"]]  # fmt: skip
+
+
 # --- errors ---------------------------------------------------------------------------------------
 
 
@@ -274,6 +285,13 @@ def joe():
     engine = get_engine("joe")
     engine.voice()  # load once for the module
     return engine
+
+
+def test_preload_loads_the_voice_or_says_what_is_wrong(joe) -> None:
+    assert preload("joe").result(timeout=120) is None
+    assert joe._voice is not None
+    with pytest.raises(InputError, match="unknown voice 'robot'"):
+        preload("robot").result(timeout=10)
 
 
 def test_piper_speech_is_plausible_and_well_timed(joe) -> None:

@@ -223,6 +223,11 @@ def cmd_say(args: argparse.Namespace) -> int:
             check_output_path(extra)
     if args.cues and not args.cues.endswith((".json", ".tsv")):
         raise InputError(f"{args.cues}: --cues takes a .json or .tsv file name")
+    voice_ready = None
+    if not args.audio:  # the voice loads while the speaker opens
+        from talkinghead.speech.tts import preload
+
+        voice_ready = preload(args.voice)
     if args.speaker is None:  # the built-in synthetic speaker, built once and cached
         from talkinghead.studio.default import open_default_speaker
 
@@ -243,6 +248,8 @@ def cmd_say(args: argparse.Namespace) -> int:
         if args.transcript:
             raise InputError("--transcript goes with --audio")
         text = _read_text_arg(args.text, args.text_file)
+    if voice_ready is not None:
+        voice_ready.result()
     fps = float(args.fps or speaker.fps)
     timeline = TimelineBuilder(speaker, fps) if args.timeline else None
     cues: list = []

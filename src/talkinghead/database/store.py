@@ -25,7 +25,7 @@ One speaker is one directory (format version :data:`FORMAT_VERSION`)::
 renames it into place at :meth:`SpeakerWriter.commit` (an existing database is swapped out in one
 step; until then it stays untouched, and an error or a crash leaves it intact). :func:`open_speaker`
 checks the version and the parts and says what to do when they are old or damaged; images are read
-lazily from zarr. :func:`info` summarises a database (``talkinghead info``).
+lazily, straight from their chunk files (:mod:`talkinghead.database.chunks`). :func:`info` summarises a database (``talkinghead info``).
 
 The build caches each analysed utterance as one ``.npz`` (:class:`UtteranceResult`,
 :func:`save_utterance`, :func:`load_utterance`, :func:`list_finished`), named by a stable hash of its
@@ -54,10 +54,9 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
-import zarr
-from zarr.codecs import ZstdCodec
 
 from talkinghead import __version__
+from talkinghead.database.chunks import direct_chunks
 from talkinghead.errors import InputError
 from talkinghead.files import atomic_path, umask
 from talkinghead.speech.lipmodel import LipModel
@@ -584,6 +583,9 @@ class SpeakerWriter:
         self._tmp.chmod(0o777 & ~umask())  # mkdtemp makes it private; the database is an ordinary folder
         self._state = "open"
         w, h = self.mouth_size
+        import zarr
+        from zarr.codecs import ZstdCodec
+
         self._codec = ZstdCodec(level=compression_level)
         self._group = zarr.open_group(self._tmp / MOUTHS, mode="w")
         self._images = self._group.create_array(
@@ -957,9 +959,10 @@ class Speaker:
     frames: Frames
     table: pa.Table
     images: Any
-    """zarr array ``(N, H, W, 3)`` uint8, read-only; ``images[i]`` reads one image."""
+    """``(N, H, W, 3)`` uint8, read-only: a zarr array, or the :class:`~talkinghead.database.chunks.
+    DirectChunks` reading its chunk files (the store's own layout); ``images[i]`` reads one image."""
     alpha: Any
-    """zarr array ``(N, H, W)`` uint8, or one shared ``(H, W)`` numpy mask."""
+    """``(N, H, W)`` uint8 (like :attr:`images`), or one shared ``(H, W)`` numpy mask."""
 
     @property
     def format_version(self) -> int:
@@ -1159,12 +1162,7 @@ def open_speaker(path: str | os.PathLike) -> Speaker:
     frames = frames_from_table(table, p)
     if not (p / MOUTHS).is_dir():
         raise _damaged(p, f"{MOUTHS} is missing")
-    try:
-        group = zarr.open_group(p / MOUTHS, mode="r")
-        images = group["images"]
-        alpha = group["alpha"]
-    except (OSError, KeyError, ValueError, zarr.errors.BaseZarrError) as e:
-        raise _damaged(p, f"{MOUTHS} is unreadable ({type(e).__name__}: {e})") from None
+    images, alpha = _open_mouths(p)
     if images.shape != (n, h, w, 3):
         raise _damaged(
             p,
@@ -1180,6 +1178,23 @@ def open_speaker(path: str | os.PathLike) -> Speaker:
         if not (p / rel).is_file():
             raise _damaged(p, f"the {name} model ({rel}) is missing")
     return Speaker(p, meta, frames, table, images, alpha)
+
+
+def _open_mouths(p: Path) -> tuple[Any, Any]:
+    """The ``images`` and ``alpha`` arrays of the mouth store: read directly when they have the
+    store's own layout (:mod:`talkinghead.database.chunks`, without even importing zarr), else
+    through zarr."""
+    images = direct_chunks(p / MOUTHS / "images")
+    alpha = direct_chunks(p / MOUTHS / "alpha")
+    if images is not None and alpha is not None:
+        return images, alpha
+    import zarr
+
+    try:
+        group = zarr.open_group(p / MOUTHS, mode="r")
+        return images or group["images"], alpha or group["alpha"]
+    except (OSError, KeyError, ValueError, zarr.errors.BaseZarrError) as e:
+        raise _damaged(p, f"{MOUTHS} is unreadable ({type(e).__name__}: {e})") from None
 
 
 def info(speaker: Speaker) -> dict[str, Any]:

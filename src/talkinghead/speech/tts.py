@@ -28,6 +28,7 @@ import subprocess
 import tempfile
 import threading
 from collections.abc import Iterator, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
@@ -696,8 +697,8 @@ def _aligned(audio: Audio, words: Sequence[str]) -> Timing:
 class PiperEngine:
     """Piper with the "joe" US English voice; timing from the model's own phoneme durations.
 
-    The voice (≈ 1 s to load, as the ONNX graph is patched in memory to expose durations) is
-    loaded on first use, once per instance; use :func:`get_engine` to share one per process.
+    The voice (its ONNX graph patched to expose durations, optimised and cached on disk by
+    :func:`~talkinghead.speech.voice.load_voice`) is loaded on first use, once per instance; use :func:`get_engine` to share one per process.
     Loading is locked and onnxruntime sessions may run concurrently, but piper's espeak-ng
     phonemiser and the lexicon's G2P (used to label glued words) guard the same C library with
     two different locks, so concurrent callers should not mix the two.
@@ -728,9 +729,9 @@ class PiperEngine:
         """The loaded :class:`piper.PiperVoice` (loaded on the first call)."""
         with self._lock:
             if self._voice is None:
-                from piper import PiperVoice
+                from talkinghead.speech.voice import load_voice
 
-                self._voice = PiperVoice.load(self.model_path, self.config_path, include_alignments=True)
+                self._voice = load_voice(self.model_path, self.config_path)
             return self._voice
 
     def render(self, text: str) -> tuple[PiperSentence, ...]:
@@ -818,21 +819,46 @@ def get_engine(name: str = DEFAULT_VOICE) -> TTSEngine:
     return _engine(key)
 
 
+def preload(voice: str = DEFAULT_VOICE) -> Future[None]:
+    """Start loading ``voice`` (for piper: its ONNX session) and the pronunciation lexicon in a
+    background thread, for a caller with other work to do first (``say`` opens the speaker
+    meanwhile). ``result()`` waits until both are loaded and raises what loading raised (an
+    unknown voice: :class:`InputError`)."""
+
+    def load() -> None:
+        engine = get_engine(voice)
+        if isinstance(engine, PiperEngine):
+            engine.voice()
+        Lexicon.default()
+
+    pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="talkinghead-voice")
+    try:
+        return pool.submit(load)
+    finally:
+        pool.shutdown(wait=False)
+
+
 # --- markup ---------------------------------------------------------------------------------------
 
 
-def speech_parts(script: Script, engine: TTSEngine, max_words: int | None = None) -> Iterator[Speech]:
+def speech_parts(
+    script: Script, engine: TTSEngine, max_words: int | None = None, first_words: int | None = None
+) -> Iterator[Speech]:
     """Speak a parsed markup script part by part, each part as soon as it is ready.
 
     The script is cut at its pauses (``<break>`` tags, :meth:`Script.speech_chunks`); with
     ``max_words`` a chunk is cut further between sentences into parts of at most that many words
     (a longer sentence is a part of its own), with :data:`SENTENCE_PAUSE` of silence ending each
     part but the chunk's last, so the parts played one after another sound exactly like the whole.
-    A chunk's pause ends its last part (a pause without words before it is a part of its own).
-    Memory stays bounded by the part, whatever the length of the text."""
+    ``first_words`` bounds the first part alike (when smaller), so a caller that renders each part
+    as it comes starts early. A chunk's pause ends its last part (a pause without words before it
+    is a part of its own). Memory stays bounded by the part, whatever the length of the text."""
     rate, name = engine.sample_rate, engine.name
+    first = first_words
     for text, pause in script.speech_chunks():
-        groups = _sentence_groups(text, max_words) if normalize_words(text) else []
+        groups = _sentence_groups(text, max_words, first) if normalize_words(text) else []
+        if groups:
+            first = None
         for k, group in enumerate(groups):
             speech = engine.synthesize(group)
             gap = pause if k == len(groups) - 1 else SENTENCE_PAUSE
@@ -841,19 +867,23 @@ def speech_parts(script: Script, engine: TTSEngine, max_words: int | None = None
             yield silence(pause, rate, name)
 
 
-def _sentence_groups(text: str, max_words: int | None) -> list[str]:
+def _sentence_groups(text: str, max_words: int | None, first: int | None = None) -> list[str]:
     """``text`` as consecutive runs of whole sentences of at most ``max_words`` words (all of it
-    when ``max_words`` is None)."""
-    if max_words is None:
+    when ``max_words`` is None), the first run of at most ``first`` words when that is smaller."""
+    if max_words is None and first is None:
         return [text]
+    limit = min(m for m in (max_words, first) if m is not None)
+    sentences = split_sentences(text)
     groups: list[str] = []
     current: list[str] = []
     count = 0
-    for sentence in split_sentences(text):
+    for k, sentence in enumerate(sentences):
         n = len(normalize_words(sentence))
-        if current and count + n > max_words:
+        if current and count + n > limit:
             groups.append(" ".join(current))
-            current, count = [], 0
+            if max_words is None:  # only the first run was bounded: the rest is one run
+                return [*groups, " ".join(sentences[k:])]
+            current, count, limit = [], 0, max_words
         current.append(sentence)
         count += n
     if current:
@@ -917,6 +947,7 @@ __all__ = [
     "concatenate",
     "get_engine",
     "label_words",
+    "preload",
     "read_chunk",
     "silence",
     "space_shares",

@@ -30,6 +30,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from talkinghead.cache import ENV_CACHE, cache_root
 from talkinghead.errors import InputError
 
 if TYPE_CHECKING:
@@ -37,7 +38,6 @@ if TYPE_CHECKING:
 
 DEFAULT_VERSION = "1"
 """Bump to force every cached default speaker to be rebuilt."""
-ENV_CACHE = "TALKINGHEAD_CACHE"
 ENV_SENTENCES = "TALKINGHEAD_DEFAULT_SENTENCES"
 """Overrides the number of sentences of the default session (for tests and quick trials)."""
 FOLDER = "default-speaker"
@@ -82,18 +82,6 @@ class DefaultSession:
             raise InputError(f"{ENV_SENTENCES}={raw!r}: give at least 1")
         k = math.ceil(0.4 * n)
         return DefaultSession(sentences=n, smile=k, smile_after=k)
-
-
-def cache_root(cache: str | os.PathLike | None = None) -> Path:
-    """Where cached speakers live: ``cache``, else ``$TALKINGHEAD_CACHE``, else the user cache."""
-    if cache is not None:
-        return Path(cache)
-    env = os.environ.get(ENV_CACHE)
-    if env:
-        return Path(env)
-    import platformdirs
-
-    return Path(platformdirs.user_cache_dir("talkinghead"))
 
 
 def session_sentences(session: DefaultSession) -> list[str]:

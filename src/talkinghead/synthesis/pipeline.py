@@ -60,6 +60,9 @@ cross-dissolved (for comparison, Fig. 2.13), or every junction cut directly."""
 STREAM_WORDS = 60
 """Words per part when a text is synthesized in parts (:meth:`Synthesizer.stream_text`): about 20 s of
 speech, so the first frames come quickly and memory does not grow with the length of the text."""
+FIRST_WORDS = 12
+"""Words of the first part at most (a longer first sentence is the part): its frames are rendered
+while the next part is spoken, so a short one starts the video early."""
 
 
 class Synthesizer:
@@ -96,14 +99,20 @@ class Synthesizer:
         fps: float | None = None,
         *,
         words: int = STREAM_WORDS,
+        first_words: int = FIRST_WORDS,
         progress: Callable[[int, int], None] | None = None,
     ) -> Iterator[Plan]:
-        """Speak ``source`` in parts of whole sentences of about ``words`` words, yielding each part's
-        plan as soon as it is spoken and selected (for long texts: bounded memory, early frames).
+        """Speak ``source`` in parts of whole sentences of about ``words`` words (the first of about
+        ``first_words``), yielding each part's plan as soon as it is spoken and selected (for long
+        texts: bounded memory, early frames).
 
-        Every word is checked before the first part is spoken. Each part's audio is padded with
-        silence to a whole number of frames, so parts played one after another keep audio and
-        video in sync. ``progress(done, total)`` is called with the spoken words before each part."""
+        Every word is checked before the first part is spoken. While the caller renders a part, the
+        next one is spoken in a worker thread (the voice's ONNX session leaves the interpreter
+        free). Each part's audio is padded with silence to a whole number of frames, so parts played
+        one after another keep audio and video in sync. ``progress(done, total)`` is called with
+        the spoken words before each part."""
+        from concurrent.futures import ThreadPoolExecutor
+
         from talkinghead.speech.tts import check_script, get_engine, speech_parts
 
         script = parse(source)
@@ -116,14 +125,18 @@ class Synthesizer:
             labels = None
         rate = float(fps or self.speaker.fps)
         done = 0
-        for speech in speech_parts(script, engine, words):
-            if progress is not None:
-                progress(done, len(spoken))
-            n = len(speech.timing.words)
-            part_labels = None if labels is None else labels[done : done + n]
-            done += n
-            audio, timing = _pad_to_frames(speech.audio, speech.timing, rate)
-            yield self._plan(audio, timing, rate, part_labels)
+        parts = speech_parts(script, engine, words, first_words)
+        with ThreadPoolExecutor(max_workers=1, thread_name_prefix="talkinghead-tts") as pool:
+            ahead = pool.submit(next, parts, None)
+            while (speech := ahead.result()) is not None:
+                ahead = pool.submit(next, parts, None)
+                if progress is not None:
+                    progress(done, len(spoken))
+                n = len(speech.timing.words)
+                part_labels = None if labels is None else labels[done : done + n]
+                done += n
+                audio, timing = _pad_to_frames(speech.audio, speech.timing, rate)
+                yield self._plan(audio, timing, rate, part_labels)
         if progress is not None:
             progress(done, len(spoken))
 

@@ -20,7 +20,6 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from scipy.ndimage import binary_fill_holes
 
 from talkinghead.errors import InputError
 from talkinghead.vision.landmarks import CHIN, MOUTH_CORNERS, NOSE_BASE, NOSTRILS, mesh_triangles
@@ -139,6 +138,8 @@ class Normalizer:
         margin = max(w, h) // 2
         uv = mesh[:, :2] * scale + origin + margin
         raw = _rasterize_depth(uv, mesh[:, 2], mesh_triangles(), w + 2 * margin, h + 2 * margin)
+        from scipy.ndimage import binary_fill_holes  # local: rendering never needs scipy
+
         coverage = binary_fill_holes(np.isfinite(raw))
         covered = coverage[margin : margin + h, margin : margin + w]
         depth_ext = _fill_holes(raw)  # the mesh has no triangles across the lips: filled
