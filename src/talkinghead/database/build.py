@@ -362,18 +362,19 @@ def _run(
 class _Progress:
     """A tqdm bar over utterances with a frame count, or nothing when disabled."""
 
-    def __init__(self, enabled: bool, total: int, desc: str):
+    def __init__(self, enabled: bool, total: int, desc: str, unit: str = "utt"):
         self.bar = None
         if enabled:
             from tqdm import tqdm
 
-            self.bar = tqdm(total=total, desc=desc, unit="utt", dynamic_ncols=True, leave=True)
+            self.bar = tqdm(total=total, desc=desc, unit=unit, dynamic_ncols=True, leave=True)
         self.frames = 0
 
     def update(self, frames: int) -> None:
         self.frames += frames
         if self.bar is not None:
-            self.bar.set_postfix(frames=self.frames)
+            if self.frames:
+                self.bar.set_postfix(frames=self.frames)
             self.bar.update(1)
 
     def close(self) -> None:
@@ -678,6 +679,7 @@ def fit_audio_lip_model(
     heights: np.ndarray,
     valid: np.ndarray,
     fps: float,
+    progress: Callable[[], None] | None = None,
 ) -> dict[str, dict[str, np.ndarray]] | list[str]:
     """The audio lip models (:mod:`talkinghead.speech.lipmodel`) of a database whose rows are the
     utterances ``order`` (``phones[i]`` the phone of each of its frames, in order), fitted on the
@@ -687,7 +689,8 @@ def fit_audio_lip_model(
     (``store.LIP_SOUND_MODEL``). Returns each one's arrays plus ``held_out`` ``(N, 2)``, every row
     predicted without its fold (NaN for utterances without speech) and ``held_out_r``, the
     correlation of the held-out outer heights with the measured ones on the rows it learnt from; or
-    the warnings saying why there is none."""
+    the warnings saying why there is none. ``progress()`` is called after each network is trained
+    (:data:`~talkinghead.speech.lipmodel.FOLDS` per model)."""
     from talkinghead.speech.lipmodel import MIN_HELD_OUT_R, fit_lip_model, frame_inputs
 
     lengths = [len(p) for p in phones]
@@ -711,7 +714,9 @@ def fit_audio_lip_model(
     ):
         what = "audio lip model" if uses_phones else "sound-only lip model (for speech without a transcript)"
         try:
-            model, held_out = fit_lip_model(data, targets, masks, fps, uses_phones=uses_phones)
+            model, held_out = fit_lip_model(
+                data, targets, masks, fps, uses_phones=uses_phones, progress=progress
+            )
         except InputError as exc:
             warnings.append(f"no {what}: {exc}; selection driven by recorded speech will use the phones only")
             break
@@ -746,7 +751,7 @@ def _write(
     """Stage 6: features over the whole database and the audio lip model, written atomically."""
     from dataclasses import replace
 
-    from talkinghead.speech.lipmodel import lip_heights
+    from talkinghead.speech.lipmodel import FOLDS, lip_heights
     from talkinghead.vision.features import fit_mouth_pca, lip_geometry, teeth_tongue
 
     analysis = {"talkinghead_version": __version__, "settings": settings.as_dict(), "aam": refinement_info}
@@ -777,9 +782,17 @@ def _write(
         )
         writer.set_pca(pca)
         writer.set_features(pca=coeffs, geometry=geometry, visibility=visibility, landmarks=landmarks)
+        bar = _Progress(progress and bool(spectra), 2 * FOLDS, "lip models", unit="net")
         lip_model = fit_audio_lip_model(
-            order, all_phones, spectra, lip_heights(geometry), np.concatenate(all_valid), fps
+            order,
+            all_phones,
+            spectra,
+            lip_heights(geometry),
+            np.concatenate(all_valid),
+            fps,
+            progress=lambda: bar.update(0),
         )
+        bar.close()
         if isinstance(lip_model, list):
             warnings.extend(lip_model)
         else:

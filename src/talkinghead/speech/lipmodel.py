@@ -4,7 +4,7 @@ and its phones.
 Not in the thesis, whose selection knows only the phones: two frames of the same phone context look
 alike to the target cost (Eq. 2.1), yet one is spoken louder, longer, more clearly than the other.
 The sound tells them apart; the phones tell apart what sounds alike (the silence of a /b/, closed
-lips, from the silence of a /k/, open ones). A ridge regression from the log-mel spectra
+lips, from the silence of a /k/, open ones). A small neural network from the log-mel spectra
 (:func:`talkinghead.speech.spectrum.frame_spectra`) and the viseme (Table 2.1, one-hot) of the
 frames around a video frame (``±context`` frames) to that frame's outer and inner lip height
 (:data:`OUTPUTS`) is fitted on the speaker's own recordings when the database is built, and adds a
@@ -13,20 +13,22 @@ cost in feature space to the target cost of a selection driven by recorded speec
 whose phones were recognised rather than aligned to a transcript: recognised visemes are often wrong
 (GRID s1 dev: a third of the frames), and a model that trusts them passes their errors on.
 
-The inputs are standardised (mean and deviation of the training rows) and the ridge penalty
-``λ`` (:data:`RIDGE`) is on the standardised coefficients. The normal equations are summed one
-utterance at a time, so memory does not grow with the database; the same sums give held-out
-predictions of the database's own frames (:func:`held_out_predictions`, ``folds`` groups of whole
-utterances), for scoring on database sentences without letting a sentence predict itself.
+The network has one hidden layer of ReLU units (:class:`Training`), on inputs standardised with the
+mean and deviation of the training rows, trained by least squares with Adam and dropout. The model
+is an ensemble of ``folds`` networks, each trained without one fold of whole utterances, so the
+same fit gives held-out predictions of the database's own frames (each utterance by the member
+that never saw it), for scoring on database sentences without letting a sentence predict itself.
+Databases built before keep their linear (ridge) model, which loads as an exact equivalent network.
 
-Chosen on GRID s1 (model fitted on the 300 train utterances): its predictions of the 32 dev
-recordings correlate with their measured outer lip height by r = 0.90 (0.87 from the sound alone).
+Chosen on GRID s1 (model fitted on the 300 train utterances), against the ridge regression on the
+same inputs: its predictions of the 32 dev recordings correlate with their measured outer lip height
+by r = 0.926 (ridge 0.889), the inner by 0.916 (0.864), with a mean error of 1.26 px (1.53).
 """
 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -41,8 +43,6 @@ OUTPUTS = ("outer_height", "inner_height")
 """What the model predicts for every frame, in this order (pixels of the normalized mouth view)."""
 CONTEXT = 2
 """Video frames of sound and phones on each side of the predicted frame (±80 ms at 25 fps)."""
-RIDGE = 100.0
-"""``λ`` of the ridge regression, chosen on GRID s1 dev (30 and 300 predicted slightly worse)."""
 MIN_ROWS = 500
 """Fewest frames with speech and lips to fit a model from (20 s at 25 fps)."""
 FOLDS = 5
@@ -89,32 +89,51 @@ def frame_inputs(spectra: np.ndarray, phones: Sequence[str] | None) -> np.ndarra
 
 @dataclass(frozen=True, eq=False)
 class LipModel:
-    """``heights = intercept + Σ_d coef_d · (x_d − mean_d) / scale_d`` over the stacked frame inputs
-    ``x`` (:func:`frame_inputs` of ``±context`` frames); ``coef`` ``(D, len(OUTPUTS))``;
-    ``uses_phones``: the inputs hold the visemes (else the sound alone)."""
+    """An ensemble of one-hidden-layer networks over the stacked frame inputs ``x``
+    (:func:`frame_inputs` of ``±context`` frames): member ``k`` maps the standardised inputs
+    ``z = (x − mean) / scale`` to ``relu(z·w1[k] + b1[k])·w2[k] + b2[k]``; the heights are the members'
+    mean times ``y_scale`` plus ``y_mean``. ``w1`` ``(K, D, H)``, ``b1`` ``(K, H)``, ``w2``
+    ``(K, H, len(OUTPUTS))``, ``b2`` ``(K, len(OUTPUTS))``; ``uses_phones``: the inputs hold the
+    visemes (else the sound alone)."""
 
     fps: float
     context: int
     mean: np.ndarray
     scale: np.ndarray
-    coef: np.ndarray
-    intercept: np.ndarray
+    w1: np.ndarray
+    b1: np.ndarray
+    w2: np.ndarray
+    b2: np.ndarray
+    y_mean: np.ndarray
+    y_scale: np.ndarray
     uses_phones: bool = True
+
+    @property
+    def members(self) -> int:
+        return int(self.w1.shape[0])
+
+    def member(self, k: int) -> LipModel:
+        """The model of member ``k`` alone (the one fitted without fold ``k``)."""
+        one = slice(k, k + 1)
+        return dataclasses.replace(self, w1=self.w1[one], b1=self.b1[one], w2=self.w2[one], b2=self.b2[one])
 
     def predict_inputs(self, inputs: np.ndarray) -> np.ndarray:
         """``(n, len(OUTPUTS))`` lip heights of each frame of ``inputs`` (one utterance, at :attr:`fps`)."""
         inputs = np.asarray(inputs, dtype=np.float64)
         d = inputs.shape[1]
-        if self.coef.shape != ((2 * self.context + 1) * d, len(OUTPUTS)):
+        if self.w1.shape[1] != (2 * self.context + 1) * d or self.w2.shape[2] != len(OUTPUTS):
             raise InputError(
-                f"lip model: coefficients {self.coef.shape} do not fit inputs of {d} values per frame; "
+                f"lip model: weights {self.w1.shape} do not fit inputs of {d} values per frame; "
                 "rebuild the speaker database"
             )
-        out = np.tile(self.intercept, (len(inputs), 1))
+        hidden = np.repeat(self.b1[:, None, :], len(inputs), axis=1)  # (K, n, H)
         for k, j in enumerate(range(-self.context, self.context + 1)):  # no (n, 5·D) temporary
             s = slice(k * d, (k + 1) * d)
-            out += ((_shifted(inputs, j) - self.mean[s]) / self.scale[s]) @ self.coef[s]
-        return out
+            z = ((_shifted(inputs, j) - self.mean[s]) / self.scale[s]).astype(np.float32)
+            hidden += z @ self.w1[:, s, :]
+        np.maximum(hidden, 0.0, out=hidden)
+        out = (hidden @ self.w2 + self.b2[:, None, :]).mean(axis=0)
+        return out.astype(np.float64) * self.y_scale + self.y_mean
 
     def predict(self, audio: Audio, timing: Timing | None, fps: float, n: int) -> np.ndarray:
         """``(n, len(OUTPUTS))`` lip heights at the centres of the video frames ``0 … n − 1`` (at
@@ -140,27 +159,117 @@ class LipModel:
             "context": np.array(self.context),
             "mean": self.mean,
             "scale": self.scale,
-            "coef": self.coef,
-            "intercept": self.intercept,
+            "w1": self.w1,
+            "b1": self.b1,
+            "w2": self.w2,
+            "b2": self.b2,
+            "y_mean": self.y_mean,
+            "y_scale": self.y_scale,
             "outputs": np.array(OUTPUTS),
             "uses_phones": np.array(self.uses_phones),
         }
 
     @staticmethod
     def from_arrays(a: dict[str, np.ndarray]) -> LipModel:
+        """The model stored by :meth:`to_arrays`; also the linear (ridge) model of databases built
+        before the networks, as a network that computes it exactly: a hidden layer of
+        ``[a, −a]`` (``a`` the linear prediction) and ``relu(a) − relu(−a) = a``."""
         if tuple(str(x) for x in a.get("outputs", ())) != OUTPUTS:
             raise InputError(
                 "the speaker database's lip model is of an older kind; rebuild the speaker database"
             )
+        f32 = np.float32
+        if "coef" in a:  # the linear model of earlier builds
+            coef = np.asarray(a["coef"], dtype=f32)
+            eye = np.eye(coef.shape[1], dtype=f32)
+            w1 = np.concatenate([coef, -coef], axis=1)[None]
+            w2 = np.concatenate([eye, -eye], axis=0)[None]
+            b1, b2 = np.zeros((1, w1.shape[2]), f32), np.zeros((1, coef.shape[1]), f32)
+            y_mean, y_scale = np.asarray(a["intercept"], np.float64), np.ones(coef.shape[1])
+        else:
+            w1, b1 = np.asarray(a["w1"], f32), np.asarray(a["b1"], f32)
+            w2, b2 = np.asarray(a["w2"], f32), np.asarray(a["b2"], f32)
+            y_mean, y_scale = np.asarray(a["y_mean"], np.float64), np.asarray(a["y_scale"], np.float64)
         return LipModel(
             fps=float(a["fps"]),
             context=int(a["context"]),
             mean=np.asarray(a["mean"], dtype=np.float64),
             scale=np.asarray(a["scale"], dtype=np.float64),
-            coef=np.asarray(a["coef"], dtype=np.float64),
-            intercept=np.asarray(a["intercept"], dtype=np.float64),
+            w1=w1,
+            b1=b1,
+            w2=w2,
+            b2=b2,
+            y_mean=y_mean,
+            y_scale=y_scale,
             uses_phones=bool(a["uses_phones"]) if "uses_phones" in a else True,
         )
+
+
+@dataclass(frozen=True)
+class Training:
+    """How the networks are trained: ``hidden`` ReLU units, ``dropout`` of them during training,
+    an L2 penalty ``weight_decay`` on the weights (weights of inputs that never vary in training,
+    such as a viseme a small database lacks, decay to zero instead of keeping their random start),
+    Adam (``learning_rate``) on minibatches of ``batch`` rows for ``epochs`` passes over the rows,
+    but at least ``min_steps`` and at most ``max_steps`` steps (small databases get enough steps,
+    large ones a bounded time), from at most ``max_rows`` rows (a seeded random choice: bounded
+    memory), weights drawn from ``seed``."""
+
+    hidden: int = 128
+    dropout: float = 0.3
+    weight_decay: float = 1e-4
+    learning_rate: float = 1e-3
+    batch: int = 256
+    epochs: int = 20
+    min_steps: int = 300
+    max_steps: int = 1500
+    max_rows: int = 60_000
+    seed: int = 0
+
+
+def _train_member(
+    x: np.ndarray, y: np.ndarray, how: Training, seed: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """One network fitted to standardised inputs ``x`` ``(m, D)`` and outputs ``y`` ``(m, O)``
+    (float32) by least squares: Adam on minibatches, dropout on the hidden units."""
+    rng = np.random.default_rng(seed)
+    m, d = x.shape
+    h, o = how.hidden, y.shape[1]
+    params = [
+        (rng.standard_normal((d, h)) / np.sqrt(d)).astype(np.float32),
+        np.zeros(h, np.float32),
+        (rng.standard_normal((h, o)) / np.sqrt(h)).astype(np.float32),
+        np.zeros(o, np.float32),
+    ]
+    first = [np.zeros_like(p) for p in params]
+    second = [np.zeros_like(p) for p in params]
+    b1_, b2_ = 0.9, 0.999
+    steps = int(np.clip(how.epochs * -(-m // how.batch), how.min_steps, how.max_steps))
+    keep_p = 1.0 - how.dropout
+    order = rng.permutation(m)
+    at = 0
+    for t in range(1, steps + 1):
+        if at + how.batch > m:
+            order, at = rng.permutation(m), 0
+        idx = order[at : at + how.batch]
+        at += how.batch
+        xb, yb = x[idx], y[idx]
+        w1, b1, w2, b2 = params
+        pre = xb @ w1 + b1
+        keep = (rng.random(pre.shape, dtype=np.float32) < keep_p) / np.float32(keep_p)
+        act = np.maximum(pre, 0.0) * keep
+        err = (act @ w2 + b2 - yb) * np.float32(2.0 / len(idx))
+        g_pre = (err @ w2.T) * keep * (pre > 0)
+        decay = np.float32(how.weight_decay)
+        grads = [xb.T @ g_pre + decay * w1, g_pre.sum(axis=0), act.T @ err + decay * w2, err.sum(axis=0)]
+        lr = how.learning_rate * np.sqrt(1.0 - b2_**t) / (1.0 - b1_**t)
+        for p, g, m1, m2 in zip(params, grads, first, second, strict=True):
+            m1 *= b1_
+            m1 += (1.0 - b1_) * g
+            m2 *= b2_
+            m2 += (1.0 - b2_) * g * g
+            p -= np.float32(lr) * m1 / (np.sqrt(m2) + np.float32(1e-8))
+    return params[0], params[1], params[2], params[3]
 
 
 def fit_lip_model(
@@ -170,16 +279,21 @@ def fit_lip_model(
     fps: float,
     *,
     context: int = CONTEXT,
-    ridge: float = RIDGE,
     folds: int = FOLDS,
     uses_phones: bool = True,
+    training: Training = Training(),
+    progress: Callable[[], None] | None = None,
 ) -> tuple[LipModel, list[np.ndarray]]:
     """Fit the model on utterances (``inputs[u]`` ``(n_u, D)`` its :func:`frame_inputs`,
     ``heights[u]`` ``(n_u, len(OUTPUTS))`` the measured lip heights of each frame, ``valid[u]`` the
     frames to learn from; ``uses_phones`` whether they hold the visemes); also return each
-    utterance's held-out predictions (from the model fitted without its fold: :func:`held_out_predictions`).
+    utterance's held-out predictions.
 
-    Raises :class:`InputError` with fewer than :data:`MIN_ROWS` frames to learn from."""
+    Utterance ``u`` is in fold ``u mod folds`` (fewer folds with fewer utterances); member ``k`` of
+    the ensemble is trained without fold ``k``, so member ``u mod folds`` predicts utterance ``u``
+    without having seen it. With a single utterance the one member learns from it and the held-out
+    predictions are NaN. ``progress()`` is called after each member is trained. Raises
+    :class:`InputError` with fewer than :data:`MIN_ROWS` frames to learn from."""
     if not len(inputs) == len(heights) == len(valid):
         raise ValueError("fit_lip_model: one inputs, heights and valid array per utterance")
     ys = [np.asarray(h, dtype=np.float64).reshape(len(h), -1) for h in heights]
@@ -189,45 +303,46 @@ def fit_lip_model(
         raise InputError(
             f"{total} frames with speech and lips found; the audio lip model needs at least {MIN_ROWS}"
         )
-
-    def stacked() -> Iterator[np.ndarray]:  # one utterance at a time: memory stays per utterance
-        for x in inputs:
-            yield stack_context(np.asarray(x, dtype=np.float64), context)
-
-    # pass 1: standardisation of the training rows
-    dim = (2 * context + 1) * np.asarray(inputs[0]).shape[1]
-    sx, sxx = np.zeros(dim), np.zeros(dim)
-    for x, m in zip(stacked(), masks, strict=True):
-        sx += x[m].sum(axis=0)
-        sxx += (x[m] ** 2).sum(axis=0)
-    mean = sx / total
-    scale = np.sqrt(np.maximum(sxx / total - mean**2, 0.0)) + 1e-6
-    y_mean = sum(y[m].sum(axis=0) for y, m in zip(ys, masks, strict=True)) / total
-    # pass 2: normal equations per fold
-    gram = np.zeros((folds, dim, dim))
-    rhs = np.zeros((folds, dim, ys[0].shape[1]))
-    for u, (x, y, m) in enumerate(zip(stacked(), ys, masks, strict=True)):
-        z = (x[m] - mean) / scale
-        gram[u % folds] += z.T @ z
-        rhs[u % folds] += z.T @ (y[m] - y_mean)
-    coef = np.linalg.solve(gram.sum(axis=0) + ridge * np.eye(dim), rhs.sum(axis=0))
+    rng = np.random.default_rng(training.seed)
+    keep_rows = min(1.0, training.max_rows / total)
+    xs, yt, fold = [], [], []
+    n_folds = max(1, min(folds, sum(1 for m in masks if m.any())))
+    for u, (x, y, m) in enumerate(zip(inputs, ys, masks, strict=True)):
+        rows = np.flatnonzero(m)
+        if keep_rows < 1.0:
+            rows = rows[rng.random(rows.size) < keep_rows]
+        xs.append(stack_context(np.asarray(x, dtype=np.float64), context)[rows].astype(np.float32))
+        yt.append(y[rows])
+        fold.append(np.full(rows.size, u % n_folds))
+    x_all, y_all, fold_all = np.concatenate(xs), np.concatenate(yt), np.concatenate(fold)
+    del xs
+    mean = x_all.mean(axis=0, dtype=np.float64)
+    scale = x_all.std(axis=0, dtype=np.float64)
+    scale[scale < 1e-6] = 1.0  # inputs constant in training (a viseme never seen) stay as they are
+    x_all -= mean.astype(np.float32)
+    x_all /= scale.astype(np.float32)
+    y_mean, y_scale = y_all.mean(axis=0), y_all.std(axis=0) + 1e-6
+    y_std = ((y_all - y_mean) / y_scale).astype(np.float32)
+    members = []
+    for k in range(n_folds):
+        train = fold_all != k if n_folds > 1 else np.ones(len(fold_all), bool)
+        members.append(_train_member(x_all[train], y_std[train], training, training.seed + k))
+        if progress is not None:
+            progress()
     model = LipModel(
-        float(fps), int(context), mean, scale, coef, np.asarray(y_mean, dtype=np.float64), uses_phones
+        float(fps),
+        int(context),
+        mean,
+        scale,
+        np.stack([m[0] for m in members]),
+        np.stack([m[1] for m in members]),
+        np.stack([m[2] for m in members]),
+        np.stack([m[3] for m in members]),
+        y_mean,
+        y_scale,
+        uses_phones,
     )
-    return model, held_out_predictions(model, inputs, gram, rhs, ridge)
-
-
-def held_out_predictions(
-    model: LipModel, inputs: Sequence[np.ndarray], gram: np.ndarray, rhs: np.ndarray, ridge: float
-) -> list[np.ndarray]:
-    """Each utterance ``u`` predicted by the model fitted on the other folds (``u mod folds`` is its
-    fold; ``gram``/``rhs`` the per-fold normal equations). The standardisation stays the whole
-    database's (a mean and deviation per input: no sentence's lips leak through it)."""
-    folds, dim = gram.shape[:2]
-    total_g, total_r = gram.sum(axis=0), rhs.sum(axis=0)
-    penalty = ridge * np.eye(dim)
-    out = []
-    for k in range(folds):
-        coef = np.linalg.solve(total_g - gram[k] + penalty, total_r - rhs[k])
-        out.append(dataclasses.replace(model, coef=coef))
-    return [out[u % folds].predict_inputs(x) for u, x in enumerate(inputs)]
+    if n_folds == 1:
+        return model, [np.full((len(x), len(OUTPUTS)), np.nan) for x in inputs]
+    own = [model.member(k) for k in range(n_folds)]
+    return model, [own[u % n_folds].predict_inputs(x) for u, x in enumerate(inputs)]
