@@ -23,6 +23,7 @@ weights. Prints one JSON object (progress on stderr).
 
     .venv/bin/python benchmarks/optimize_grid.py [--speaker /tmp/talkinghead-bench/grid_train]
         [--out /tmp/talkinghead-bench/optimize] [--population P --generations G] [--workers 2]
+        [--search wtc,wcc,wccf,wccg,wat]
 """
 
 from __future__ import annotations
@@ -112,6 +113,7 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--seed", type=int, help="default: talkinghead optimize's")
     ap.add_argument("--database-sentences", type=int, help="default: talkinghead optimize's")
+    ap.add_argument("--search", help="parameters to search (talkinghead optimize --search); default: its own")
     args = ap.parse_args()
     if not (Path(args.speaker) / "speaker.json").is_file():
         sys.exit(f"{args.speaker}: no database; build it with .venv/bin/python benchmarks/build_grid.py")
@@ -128,6 +130,8 @@ def main() -> None:
         extra += ["--seed", str(args.seed)]
     if args.database_sentences is not None:
         extra += ["--database-sentences", str(args.database_sentences)]
+    if args.search:
+        extra += ["--search", args.search]
     print(f"optimize on {len(train)} recordings …", file=sys.stderr)
     _, wall = cli("optimize", "--speaker", args.speaker, "--train", *map(str, train), "-o", str(weights),
                   "--plots", str(out / "plots"), "--workers", str(args.workers), *extra)  # fmt: skip

@@ -62,7 +62,7 @@ def synthetic_utterances(count: int, frames: int, seed: int = 0):
 
 def test_fit_predicts_held_out_heights_and_round_trips():
     spectra, heights, valid = synthetic_utterances(10, 60)
-    model, held_out = fit_lip_model(spectra, heights, valid, FPS)
+    model, held_out = fit_lip_model(spectra, heights, valid, FPS, kinds=("network",))
     assert held_out[0].shape == (60, len(OUTPUTS))
     for k in range(len(OUTPUTS)):  # each utterance predicted by a model that never saw it
         r = [np.corrcoef(p[:, k], h[:, k])[0, 1] for p, h in zip(held_out, heights, strict=True)]
@@ -77,7 +77,7 @@ def test_fit_predicts_held_out_heights_and_round_trips():
     assert np.allclose(direct, model.predict_inputs(spectra[0]), atol=1e-4)
     assert np.allclose(held_out[3], model.member(3).predict_inputs(spectra[3]))  # fold 3's member
     # fitting is deterministic
-    again_fit, _ = fit_lip_model(spectra, heights, valid, FPS)
+    again_fit, _ = fit_lip_model(spectra, heights, valid, FPS, kinds=(model.kind,))
     assert np.array_equal(again_fit.w1, model.w1)
     # a model stored by another version of the format is refused with what to do
     old = {k: v for k, v in model.to_arrays().items() if k != "outputs"}
@@ -98,9 +98,27 @@ def test_a_linear_model_of_an_earlier_build_predicts_exactly_as_it_did():
     assert np.allclose(model.predict_inputs(x), linear, atol=1e-4)
 
 
+def test_the_kind_that_predicts_the_held_out_folds_best_is_kept():
+    from talkinghead.speech.lipmodel import held_out_r
+
+    spectra, heights, valid = synthetic_utterances(10, 60)
+    scores = {}
+    for kind in ("ridge", "network"):
+        model, held = fit_lip_model(spectra, heights, valid, FPS, kinds=(kind,))
+        assert model.kind == kind and LipModel.from_arrays(model.to_arrays()).kind == kind
+        scores[kind] = held_out_r(held, heights, valid)
+    best, held = fit_lip_model(spectra, heights, valid, FPS)
+    assert best.kind == max(scores, key=scores.get)
+    assert held_out_r(held, heights, valid) == pytest.approx(max(scores.values()))
+    ridge, _ = fit_lip_model(spectra, heights, valid, FPS, kinds=("ridge",))
+    assert ridge.w1.shape[2] == 2 * len(OUTPUTS)  # the linear model as its exact network
+    with pytest.raises(ValueError, match="unknown kind"):
+        fit_lip_model(spectra, heights, valid, FPS, kinds=("forest",))
+
+
 def test_one_utterance_gives_a_model_but_no_held_out_predictions():
     spectra, heights, valid = synthetic_utterances(1, 600)
-    model, held_out = fit_lip_model(spectra, heights, valid, FPS)
+    model, held_out = fit_lip_model(spectra, heights, valid, FPS, kinds=("network",))
     assert model.members == 1 and np.isnan(held_out[0]).all()
     assert np.corrcoef(model.predict_inputs(spectra[0])[:, 0], heights[0][:, 0])[0, 1] > 0.8
 
@@ -174,6 +192,7 @@ def test_build_fits_a_model_that_hears_the_lips_of_unseen_speech(speaker):
     summary = info(speaker)["audio_lip_model"]
     assert summary is not None and summary["held_out_r"] > 0.5  # 8 utterances of GRID s1
     assert summary["sound_only_held_out_r"] > 0.5
+    assert summary["kind"] == speaker.lip_model().kind and summary["kind"] in ("ridge", "network")
     assert (
         speaker.lip_model(recognised=True) is not None and not speaker.lip_model(recognised=True).uses_phones
     )

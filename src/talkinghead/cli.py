@@ -184,11 +184,12 @@ def cmd_info(args: argparse.Namespace) -> int:
     if lips is None:
         print("  audio lip model: none (recorded speech drives the selection by its phones only)")
     else:
+        heard = lips.get("held_out_r")
         sound = lips.get("sound_only_held_out_r")
-        print(
-            f"  audio lip model: held-out r with the measured outer lip height {lips['held_out_r']}"
-            + (f" (from the sound alone {sound})" if sound is not None else "")
-        )
+        parts = [] if heard is None else [f"{lips.get('kind')}, from sound and phones {heard}"]
+        if sound is not None:
+            parts.append(f"{lips.get('sound_only_kind')}, from the sound alone {sound}")
+        print("  audio lip model: held-out r with the measured outer lip height: " + "; ".join(parts))
     return 0
 
 

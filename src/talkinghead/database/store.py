@@ -1236,14 +1236,18 @@ def info(speaker: Speaker) -> dict[str, Any]:
 
 
 def _lip_model_info(speaker: Speaker) -> dict[str, Any] | None:
-    """The audio lip models' context and held-out r (None for a model the database lacks)."""
+    """The audio lip models' context, held-out r and kind (``kind``, ``sound_only_kind``: "network" or
+    "ridge"; None for a model the database lacks)."""
     models = speaker.meta.get("models", {})
     present = [n for n in (LIP_MODEL, LIP_SOUND_MODEL) if n in models]
     if not present:
         return None
     out: dict[str, Any] = {"context_frames": int(speaker.model(present[0])["context"])}
     for key, name in (("held_out_r", LIP_MODEL), ("sound_only_held_out_r", LIP_SOUND_MODEL)):
-        out[key] = round(float(speaker.model(name)["held_out_r"]), 4) if name in models else None
+        arrays = speaker.model(name) if name in models else None
+        out[key] = None if arrays is None else round(float(arrays["held_out_r"]), 4)
+        kind = None if arrays is None else LipModel.from_arrays(arrays).kind
+        out[key.replace("held_out_r", "kind")] = kind
     return out
 
 

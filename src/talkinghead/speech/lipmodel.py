@@ -18,11 +18,15 @@ mean and deviation of the training rows, trained by least squares with Adam and 
 is an ensemble of ``folds`` networks, each trained without one fold of whole utterances, so the
 same fit gives held-out predictions of the database's own frames (each utterance by the member
 that never saw it), for scoring on database sentences without letting a sentence predict itself.
-Databases built before keep their linear (ridge) model, which loads as an exact equivalent network.
+The build also fits the ridge regression of the previous version on the same folds (in no time) and
+keeps whichever predicts the held-out folds better: a few minutes of speech are too little for the
+networks (HDTF Obama, 3 clips, 2,104 frames: held-out r 0.61 against the ridge's 0.66), while GRID's
+300 utterances are plenty (0.913 against 0.883). A ridge model is held as a network that computes
+it exactly, and databases built before load their ridge model so.
 
 Chosen on GRID s1 (model fitted on the 300 train utterances), against the ridge regression on the
 same inputs: its predictions of the 32 dev recordings correlate with their measured outer lip height
-by r = 0.926 (ridge 0.889), the inner by 0.916 (0.864), with a mean error of 1.26 px (1.53).
+by r = 0.925 (ridge 0.889), the inner by 0.9155 (0.864), with mean errors of 1.28 and 1.29 px (1.53, 1.63).
 """
 
 from __future__ import annotations
@@ -43,12 +47,16 @@ OUTPUTS = ("outer_height", "inner_height")
 """What the model predicts for every frame, in this order (pixels of the normalized mouth view)."""
 CONTEXT = 2
 """Video frames of sound and phones on each side of the predicted frame (±80 ms at 25 fps)."""
+KINDS = ("ridge", "network")
+"""The models :func:`fit_lip_model` fits and chooses from by their held-out predictions."""
+RIDGE = 100.0
+"""``λ`` of the ridge regression (on standardised inputs and outputs; chosen on GRID s1 dev)."""
 MIN_ROWS = 500
 """Fewest frames with speech and lips to fit a model from (20 s at 25 fps)."""
 FOLDS = 5
 MIN_HELD_OUT_R = 0.3
 """A model whose held-out outer-height predictions correlate less with the measured heights is not
-kept: it would add noise to the target cost (GRID s1: 0.85 from 300 utterances)."""
+kept: it would add noise to the target cost (GRID s1, 300 utterances: 0.91)."""
 _VISEMES = max(VISEME_PHONES) + 1
 
 
@@ -94,7 +102,8 @@ class LipModel:
     ``z = (x − mean) / scale`` to ``relu(z·w1[k] + b1[k])·w2[k] + b2[k]``; the heights are the members'
     mean times ``y_scale`` plus ``y_mean``. ``w1`` ``(K, D, H)``, ``b1`` ``(K, H)``, ``w2``
     ``(K, H, len(OUTPUTS))``, ``b2`` ``(K, len(OUTPUTS))``; ``uses_phones``: the inputs hold the
-    visemes (else the sound alone)."""
+    visemes (else the sound alone); ``kind``: ``"network"``, or ``"ridge"`` for a linear model held
+    as a network that computes it exactly (:func:`_linear_as_network`)."""
 
     fps: float
     context: int
@@ -107,6 +116,7 @@ class LipModel:
     y_mean: np.ndarray
     y_scale: np.ndarray
     uses_phones: bool = True
+    kind: str = "network"
 
     @property
     def members(self) -> int:
@@ -167,6 +177,7 @@ class LipModel:
             "y_scale": self.y_scale,
             "outputs": np.array(OUTPUTS),
             "uses_phones": np.array(self.uses_phones),
+            "kind": np.array(self.kind),
         }
 
     @staticmethod
@@ -180,16 +191,14 @@ class LipModel:
             )
         f32 = np.float32
         if "coef" in a:  # the linear model of earlier builds
-            coef = np.asarray(a["coef"], dtype=f32)
-            eye = np.eye(coef.shape[1], dtype=f32)
-            w1 = np.concatenate([coef, -coef], axis=1)[None]
-            w2 = np.concatenate([eye, -eye], axis=0)[None]
-            b1, b2 = np.zeros((1, w1.shape[2]), f32), np.zeros((1, coef.shape[1]), f32)
-            y_mean, y_scale = np.asarray(a["intercept"], np.float64), np.ones(coef.shape[1])
+            w1, b1, w2, b2 = (x[None] for x in _linear_as_network(np.asarray(a["coef"], dtype=f32)))
+            y_mean, y_scale = np.asarray(a["intercept"], np.float64), np.ones(w2.shape[2])
+            kind = "ridge"
         else:
             w1, b1 = np.asarray(a["w1"], f32), np.asarray(a["b1"], f32)
             w2, b2 = np.asarray(a["w2"], f32), np.asarray(a["b2"], f32)
             y_mean, y_scale = np.asarray(a["y_mean"], np.float64), np.asarray(a["y_scale"], np.float64)
+            kind = str(a["kind"]) if "kind" in a else "network"
         return LipModel(
             fps=float(a["fps"]),
             context=int(a["context"]),
@@ -202,6 +211,7 @@ class LipModel:
             y_mean=y_mean,
             y_scale=y_scale,
             uses_phones=bool(a["uses_phones"]) if "uses_phones" in a else True,
+            kind=kind,
         )
 
 
@@ -282,6 +292,8 @@ def fit_lip_model(
     folds: int = FOLDS,
     uses_phones: bool = True,
     training: Training = Training(),
+    kinds: Sequence[str] = KINDS,
+    ridge: float = RIDGE,
     progress: Callable[[], None] | None = None,
 ) -> tuple[LipModel, list[np.ndarray]]:
     """Fit the model on utterances (``inputs[u]`` ``(n_u, D)`` its :func:`frame_inputs`,
@@ -291,8 +303,13 @@ def fit_lip_model(
 
     Utterance ``u`` is in fold ``u mod folds`` (fewer folds with fewer utterances); member ``k`` of
     the ensemble is trained without fold ``k``, so member ``u mod folds`` predicts utterance ``u``
-    without having seen it. With a single utterance the one member learns from it and the held-out
-    predictions are NaN. ``progress()`` is called after each member is trained. Raises
+    without having seen it. Each of ``kinds`` is fitted so (``"ridge"``: the ridge regression with
+    penalty ``ridge`` on the standardised coefficients, in no time; ``"network"``: the networks of
+    ``training``), and the one whose held-out predictions correlate best with the measured heights
+    (:func:`held_out_r`) is returned: a few minutes of speech give the networks too little to learn
+    from, and the ridge regression predicts the held-out folds better. With a single utterance there is
+    no held-out fold: the first kind is fitted on it and the held-out predictions are NaN.
+    ``progress()`` is called after each network is trained. Raises
     :class:`InputError` with fewer than :data:`MIN_ROWS` frames to learn from."""
     if not len(inputs) == len(heights) == len(valid):
         raise ValueError("fit_lip_model: one inputs, heights and valid array per utterance")
@@ -323,26 +340,53 @@ def fit_lip_model(
     x_all /= scale.astype(np.float32)
     y_mean, y_scale = y_all.mean(axis=0), y_all.std(axis=0) + 1e-6
     y_std = ((y_all - y_mean) / y_scale).astype(np.float32)
-    members = []
-    for k in range(n_folds):
-        train = fold_all != k if n_folds > 1 else np.ones(len(fold_all), bool)
-        members.append(_train_member(x_all[train], y_std[train], training, training.seed + k))
-        if progress is not None:
-            progress()
-    model = LipModel(
-        float(fps),
-        int(context),
-        mean,
-        scale,
-        np.stack([m[0] for m in members]),
-        np.stack([m[1] for m in members]),
-        np.stack([m[2] for m in members]),
-        np.stack([m[3] for m in members]),
-        y_mean,
-        y_scale,
-        uses_phones,
-    )
-    if n_folds == 1:
-        return model, [np.full((len(x), len(OUTPUTS)), np.nan) for x in inputs]
-    own = [model.member(k) for k in range(n_folds)]
-    return model, [own[u % n_folds].predict_inputs(x) for u, x in enumerate(inputs)]
+    folds_of = [fold_all != k if n_folds > 1 else np.ones(len(fold_all), bool) for k in range(n_folds)]
+    fitted: list[tuple[float, LipModel, list[np.ndarray]]] = []
+    for kind in kinds:
+        if kind == "ridge":
+            members = [_ridge_member(x_all[t], y_std[t], ridge) for t in folds_of]
+        elif kind == "network":
+            members = []
+            for k, t in enumerate(folds_of):
+                members.append(_train_member(x_all[t], y_std[t], training, training.seed + k))
+                if progress is not None:
+                    progress()
+        else:
+            raise ValueError(f"fit_lip_model: unknown kind {kind!r}")
+        arrays = [np.stack([m[i] for m in members]) for i in range(4)]
+        model = LipModel(float(fps), int(context), mean, scale, *arrays, y_mean, y_scale, uses_phones, kind)
+        if n_folds == 1:
+            return model, [np.full((len(x), len(OUTPUTS)), np.nan) for x in inputs]
+        own = [model.member(k) for k in range(n_folds)]
+        held = [own[u % n_folds].predict_inputs(x) for u, x in enumerate(inputs)]
+        fitted.append((held_out_r(held, ys, masks), model, held))
+    _, model, held = max(fitted, key=lambda f: f[0] if np.isfinite(f[0]) else -np.inf)
+    return model, held
+
+
+def held_out_r(
+    predicted: Sequence[np.ndarray], heights: Sequence[np.ndarray], valid: Sequence[np.ndarray]
+) -> float:
+    """The mean over :data:`OUTPUTS` of the correlation of ``predicted`` with the measured ``heights``
+    on the ``valid`` rows, pooled over the utterances (what :func:`fit_lip_model` chooses by)."""
+    p = np.concatenate([np.asarray(x)[m] for x, m in zip(predicted, valid, strict=True)])
+    y = np.concatenate([np.asarray(h)[m] for h, m in zip(heights, valid, strict=True)])
+    return float(np.mean([np.corrcoef(p[:, k], y[:, k])[0, 1] for k in range(y.shape[1])]))
+
+
+def _ridge_member(
+    x: np.ndarray, y: np.ndarray, ridge: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The ridge regression ``y ≈ x·c`` (standardised inputs and outputs, penalty ``ridge`` on ``c``)
+    as a network with the hidden layer ``[a, −a]`` (``a = x·c``) and ``relu(a) − relu(−a) = a``."""
+    gram = (x.T @ x).astype(np.float64) + ridge * np.eye(x.shape[1])
+    coef = np.linalg.solve(gram, (x.T @ y).astype(np.float64)).astype(np.float32)
+    return _linear_as_network(coef)
+
+
+def _linear_as_network(coef: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(w1, b1, w2, b2)`` of the network computing ``x·coef`` exactly."""
+    eye = np.eye(coef.shape[1], dtype=np.float32)
+    w1 = np.concatenate([coef, -coef], axis=1).astype(np.float32)
+    w2 = np.concatenate([eye, -eye], axis=0)
+    return w1, np.zeros(w1.shape[1], np.float32), w2, np.zeros(coef.shape[1], np.float32)
