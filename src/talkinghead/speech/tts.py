@@ -850,15 +850,16 @@ def speech_parts(
     ``max_words`` a chunk is cut further between sentences into parts of at most that many words
     (a longer sentence is a part of its own), with :data:`SENTENCE_PAUSE` of silence ending each
     part but the chunk's last, so the parts played one after another sound exactly like the whole.
-    ``first_words`` bounds the first part alike (when smaller), so a caller that renders each part
-    as it comes starts early. A chunk's pause ends its last part (a pause without words before it
-    is a part of its own). Memory stays bounded by the part, whatever the length of the text."""
+    ``first_words`` bounds the first part (when smaller), and the bound doubles from part to part up
+    to ``max_words``: a caller that renders each part while the next is spoken starts early and is
+    soon kept busy. A chunk's pause ends its last part (a pause without words before it is a part
+    of its own). Memory stays bounded by the part, whatever the length of the text."""
     rate, name = engine.sample_rate, engine.name
-    first = first_words
+    limit = max_words if first_words is None else min(first_words, max_words or first_words)
     for text, pause in script.speech_chunks():
-        groups = _sentence_groups(text, max_words, first) if normalize_words(text) else []
-        if groups:
-            first = None
+        groups: list[str] = []
+        if normalize_words(text):
+            groups, limit = _sentence_groups(text, max_words, limit)
         for k, group in enumerate(groups):
             speech = engine.synthesize(group)
             gap = pause if k == len(groups) - 1 else SENTENCE_PAUSE
@@ -867,12 +868,12 @@ def speech_parts(
             yield silence(pause, rate, name)
 
 
-def _sentence_groups(text: str, max_words: int | None, first: int | None = None) -> list[str]:
-    """``text`` as consecutive runs of whole sentences of at most ``max_words`` words (all of it
-    when ``max_words`` is None), the first run of at most ``first`` words when that is smaller."""
-    if max_words is None and first is None:
-        return [text]
-    limit = min(m for m in (max_words, first) if m is not None)
+def _sentence_groups(text: str, max_words: int | None, limit: int | None) -> tuple[list[str], int | None]:
+    """``text`` as consecutive runs of whole sentences: the first of at most ``limit`` words, each
+    next one's bound doubled, up to ``max_words`` (None: no bound; once the bound is None the rest is
+    one run). Returns the runs and the bound of the run after them."""
+    if limit is None:
+        return [text], None
     sentences = split_sentences(text)
     groups: list[str] = []
     current: list[str] = []
@@ -881,14 +882,21 @@ def _sentence_groups(text: str, max_words: int | None, first: int | None = None)
         n = len(normalize_words(sentence))
         if current and count + n > limit:
             groups.append(" ".join(current))
-            if max_words is None:  # only the first run was bounded: the rest is one run
-                return [*groups, " ".join(sentences[k:])]
-            current, count, limit = [], 0, max_words
+            current, count, limit = [], 0, _grown(limit, max_words)
+            if limit is None:
+                return [*groups, " ".join(sentences[k:])], None
         current.append(sentence)
         count += n
     if current:
         groups.append(" ".join(current))
-    return groups
+        limit = _grown(limit, max_words)
+    return groups, limit
+
+
+def _grown(limit: int, max_words: int | None) -> int | None:
+    """The next part's bound: twice ``limit``, at most ``max_words`` (None once past the first part
+    when there is no ``max_words``: the rest is one part)."""
+    return None if max_words is None else max(min(2 * limit, max_words), 1)
 
 
 def synthesize_script(script: Script, engine: TTSEngine) -> Speech:

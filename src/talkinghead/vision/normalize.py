@@ -58,28 +58,31 @@ class ViewSpec:
 
 def _rasterize_depth(uv: np.ndarray, z: np.ndarray, tris: np.ndarray, w: int, h: int) -> np.ndarray:
     """Depth map (h, w) of a triangle mesh seen frontally: the nearest (smallest z) surface at each
-    pixel centre, NaN where no triangle covers it. ``uv`` (V, 2) vertex positions in view pixels."""
-    depth = np.full((h, w), np.inf)
-    for tri in tris:
-        p = uv[tri]
-        x0, y0 = np.floor(p.min(axis=0)).astype(int)
-        x1, y1 = np.ceil(p.max(axis=0)).astype(int)
-        x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, w - 1), min(y1, h - 1)
-        if x1 < x0 or y1 < y0:
-            continue
-        gx, gy = np.meshgrid(np.arange(x0, x1 + 1), np.arange(y0, y1 + 1))
-        m = np.array([[p[0, 0] - p[2, 0], p[1, 0] - p[2, 0]], [p[0, 1] - p[2, 1], p[1, 1] - p[2, 1]]])
-        det = np.linalg.det(m)
-        if abs(det) < 1e-9:
-            continue
-        inv = np.linalg.inv(m)
-        l0 = inv[0, 0] * (gx - p[2, 0]) + inv[0, 1] * (gy - p[2, 1])
-        l1 = inv[1, 0] * (gx - p[2, 0]) + inv[1, 1] * (gy - p[2, 1])
-        l2 = 1.0 - l0 - l1
-        inside = (l0 >= -1e-6) & (l1 >= -1e-6) & (l2 >= -1e-6)
-        zz = l0 * z[tri[0]] + l1 * z[tri[1]] + l2 * z[tri[2]]
-        sub = depth[y0 : y1 + 1, x0 : x1 + 1]
-        np.minimum(sub, np.where(inside, zz, np.inf), out=sub)
+    pixel centre, NaN where no triangle covers it. ``uv`` (V, 2) vertex positions in view pixels.
+
+    All triangles at once: every pixel of every triangle's bounding box is tested with its
+    barycentric coordinates, and the nearest depth kept per pixel (a z-buffer)."""
+    p = np.asarray(uv, dtype=np.float64)[tris]  # (T, 3, 2)
+    lo = np.maximum(np.floor(p.min(axis=1)).astype(np.int64), 0)
+    hi = np.minimum(np.ceil(p.max(axis=1)).astype(np.int64), [w - 1, h - 1])
+    a, b = p[:, 0] - p[:, 2], p[:, 1] - p[:, 2]  # the columns of the barycentric matrix
+    det = a[:, 0] * b[:, 1] - b[:, 0] * a[:, 1]
+    ok = (hi >= lo).all(axis=1) & (np.abs(det) >= 1e-9)
+    nx, ny = hi[:, 0] - lo[:, 0] + 1, hi[:, 1] - lo[:, 1] + 1
+    counts = np.where(ok, nx * ny, 0)
+    t = np.repeat(np.arange(len(tris)), counts)
+    local = np.arange(t.size) - np.repeat(np.cumsum(counts) - counts, counts)
+    gx, gy = lo[t, 0] + local % nx[t], lo[t, 1] + local // nx[t]
+    dx, dy = gx - p[t, 2, 0], gy - p[t, 2, 1]
+    l0 = (b[t, 1] * dx - b[t, 0] * dy) / det[t]
+    l1 = (a[t, 0] * dy - a[t, 1] * dx) / det[t]
+    l2 = 1.0 - l0 - l1
+    inside = (l0 >= -1e-6) & (l1 >= -1e-6) & (l2 >= -1e-6)
+    zt = np.asarray(z, dtype=np.float64)[tris]
+    zz = l0 * zt[t, 0] + l1 * zt[t, 1] + l2 * zt[t, 2]
+    depth = np.full(h * w, np.inf)
+    np.minimum.at(depth, (gy * w + gx)[inside], zz[inside])
+    depth = depth.reshape(h, w)
     depth[~np.isfinite(depth)] = np.nan
     return depth
 
