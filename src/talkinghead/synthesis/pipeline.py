@@ -61,8 +61,9 @@ STREAM_WORDS = 60
 """Words per part when a text is synthesized in parts (:meth:`Synthesizer.stream_text`): about 20 s of
 speech, so the first frames come quickly and memory does not grow with the length of the text."""
 FIRST_WORDS = 12
-"""Words of the first part at most (a longer first sentence is the part): its frames are rendered
-while the next part is spoken, so a short one starts the video early."""
+"""Words of the first part at most (a longer first sentence is the part; each next part may have
+twice as many as the one before, up to :data:`STREAM_WORDS`): a part's frames are rendered while the
+next part is spoken, so a short first one starts the video early."""
 
 
 class Synthesizer:
@@ -103,7 +104,7 @@ class Synthesizer:
         progress: Callable[[int, int], None] | None = None,
     ) -> Iterator[Plan]:
         """Speak ``source`` in parts of whole sentences of about ``words`` words (the first of about
-        ``first_words``), yielding each part's plan as soon as it is spoken and selected (for long
+        ``first_words``, doubling from there), yielding each part's plan as soon as it is spoken and selected (for long
         texts: bounded memory, early frames).
 
         Every word is checked before the first part is spoken. While the caller renders a part, the
