@@ -104,8 +104,8 @@ class Synthesizer:
         progress: Callable[[int, int], None] | None = None,
     ) -> Iterator[Plan]:
         """Speak ``source`` in parts of whole sentences of about ``words`` words (the first of about
-        ``first_words``, doubling from there), yielding each part's plan as soon as it is spoken and selected (for long
-        texts: bounded memory, early frames).
+        ``first_words``, doubling from there), yielding each part's plan as soon as it is spoken and
+        selected (for long texts: bounded memory, early frames).
 
         Every word is checked before the first part is spoken. While the caller renders a part, the
         next one is spoken in a worker thread (the voice's ONNX session leaves the interpreter
