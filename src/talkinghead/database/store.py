@@ -25,7 +25,8 @@ One speaker is one directory (format version :data:`FORMAT_VERSION`)::
 renames it into place at :meth:`SpeakerWriter.commit` (an existing database is swapped out in one
 step; until then it stays untouched, and an error or a crash leaves it intact). :func:`open_speaker`
 checks the version and the parts and says what to do when they are old or damaged; images are read
-lazily, straight from their chunk files (:mod:`talkinghead.database.chunks`). :func:`info` summarises a database (``talkinghead info``).
+lazily, straight from their chunk files (:mod:`talkinghead.database.chunks`). :func:`info`
+summarises a database (``talkinghead info``).
 
 The build caches each analysed utterance as one ``.npz`` (:class:`UtteranceResult`,
 :func:`save_utterance`, :func:`load_utterance`, :func:`list_finished`), named by a stable hash of its
