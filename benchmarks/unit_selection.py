@@ -96,7 +96,9 @@ def main() -> None:
         heard = delayed(audio, -sources[utt].get("av_offset_s", 0.0))
         predicted = lip_model.predict(heard, dev.timing(utt), dev.fps, len(track))
         t1 = time.perf_counter()
-        target = audio_target(heights, predicted, train.view_mouth_width, weights.wat)
+        target = audio_target(
+            heights, predicted, train.view_mouth_width, weights.wat, weights.concatenation_factor(False)
+        )
         sel = select_mouths(index, track, weights, feature_target=target)
         t2 = time.perf_counter()
         predict_s += t1 - t0

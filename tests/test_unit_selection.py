@@ -296,6 +296,25 @@ def test_feature_target_steers_the_selection_towards_wanted_features() -> None:
         FeatureTarget(height, np.full((6, 1), np.nan), 1.0)
 
 
+def test_heard_speech_weighs_the_concatenation_cost_by_its_factor() -> None:
+    from dataclasses import replace
+
+    index, track = random_database(3)
+    w = Weights(candidates=12)
+    assert w.path_terms() == w.terms
+    assert w.path_terms(0.7) == pytest.approx((w.wtc, w.wcc * 0.7 * w.wccf, w.wcc * 0.7 * w.wccg))
+    assert w.concatenation_factor(False) == w.heard_concatenation and w.concatenation_factor(True) == 1.0
+    heights = np.random.default_rng(5).uniform(0, 10, (len(index.utterance), 1))
+    target = FeatureTarget(heights, np.full((len(track), 1), 4.0), 0.3, w.heard_concatenation)
+    cands = candidate_lists(index, track, w, feature_target=target)
+    assert cands.concatenation == 0.7 and candidate_lists(index, track, w).concatenation == 1.0
+    heard = search(index, cands, w)
+    same = search(index, replace(cands, concatenation=1.0), replace(w, wcc=w.wcc * w.heard_concatenation))
+    assert heard.rows.tolist() == same.rows.tolist() and heard.cost == pytest.approx(same.cost)
+    with pytest.raises(InputError, match="heard_concatenation"):
+        Weights(heard_concatenation=-1.0)
+
+
 def test_candidate_lists_serve_any_path_cost_weights() -> None:
     index, track = random_database(3)
     cands = candidate_lists(index, track, Weights(candidates=12))

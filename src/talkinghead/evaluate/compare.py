@@ -148,7 +148,14 @@ def evaluate(
             continue
         n = len(real.valid)
         phones = real.timing.phones_at_frames(real.fps, n)
-        heard = audio_target(heights, real.heard_lips, mouth_width, w.audio_weight(real.phones_recognised))
+        recognised = real.phones_recognised
+        heard = audio_target(
+            heights,
+            real.heard_lips,
+            mouth_width,
+            w.audio_weight(recognised),
+            w.concatenation_factor(recognised),
+        )
         synth = {
             "unit_selection": shown(select_mouths(index, list(phones), w, feature_target=heard)),
             "target_only": shown(select_mouths(index, list(phones), target_only)),

@@ -122,8 +122,9 @@ class TrainingData:
         cached = self._candidates.get(k)
         if cached is None or cached.key != weights.candidate_key(self.index.fps):
             sentence = self.sentences[k]
-            weight = weights.audio_weight(sentence.phones_recognised)
-            heard = audio_target(self.lip_heights, sentence.heard_lips, self.mouth_width, weight)
+            rec = sentence.phones_recognised
+            weight, factor = weights.audio_weight(rec), weights.concatenation_factor(rec)
+            heard = audio_target(self.lip_heights, sentence.heard_lips, self.mouth_width, weight, factor)
             cached = candidate_lists(self.sentence_indexes[k], sentence.phones, weights, feature_target=heard)
             self._candidates[k] = cached
         return cached

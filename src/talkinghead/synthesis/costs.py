@@ -70,14 +70,23 @@ class Weights:
     successors: int = 40
     visual: VisualWeights = field(default_factory=VisualWeights)
     """``k_d`` of the visual cost; used when an index is built (it fixes the feature matrix)."""
-    wat: float = 0.2
+    wat: float = 0.3
     """Weight of the audio target (not in the thesis): when recorded speech drives the selection and
     the database has an audio lip model (:mod:`talkinghead.speech.lipmodel`), ``wat · ½ Σ_k |ĥ_t^k −
     h_u^k| / (0.1 · mouth width)`` over the outer and inner lip height is added to the target cost,
     ``ĥ_t`` the heights heard in the recording, ``h_u`` the candidate's
-    (:func:`~talkinghead.synthesis.mouth.audio_target`). 0 turns it off. Chosen on the 300 sentences of
-    the GRID s1 train database, each held out (0 / 0.2 / 0.3 / 0.5: r_h 0.865 / 0.901 / 0.901 / 0.901,
-    closure match 0.872 / 0.876 / 0.873 / 0.870, R_TP 0.820 / 0.828 / 0.818 / 0.825)."""
+    (:func:`~talkinghead.synthesis.mouth.audio_target`). 0 turns it off. Chosen with
+    :attr:`heard_concatenation` on the 300 sentences of the GRID s1 train database, each held out
+    (lip model of networks; ``wat`` / ``heard_concatenation`` 0.2 / 1, 0.2 / 0.5, 0.3 / 0.7: closure
+    match 0.899 / 0.902 / 0.899, R_TP 0.838 / 0.844 / 0.852, F_TP 0.332 / 0.322 / 0.310, r_h 0.915 /
+    0.918 / 0.918)."""
+    heard_concatenation: float = 0.7
+    """Factor of ``wcc`` in the path cost (Eq. 2.7) when the audio target of transcribed speech is in
+    the target cost (not in the thesis): following the heard lips needs shorter segments than the
+    phones alone. Text, which has no audio target, keeps the full ``wcc``, and so does speech whose
+    phones were recognised (:meth:`concatenation_factor`; GRID dev without transcripts, 1 / 0.7:
+    closure match 0.814 / 0.805, at p/b/m 0.911 / 0.875, r_h 0.907 / 0.905) (with 0.7 there GRID dev from the phones
+    alone lost closures: 0.925 → 0.886, at p/b/m 0.983 → 0.937)."""
     wat_recognised: float = 0.5
     """``wat`` for speech whose phones were recognised (no transcript), with the sound-only lip model:
     the phones are less reliable, the sound counts more. Chosen on GRID s1 dev driven by recognised
@@ -85,7 +94,7 @@ class Weights:
     0.760 / 0.726)."""
 
     def __post_init__(self) -> None:
-        for name in ("wtc", "wcc", "wccf", "wccg", "wat", "wat_recognised"):
+        for name in ("wtc", "wcc", "wccf", "wccg", "wat", "wat_recognised", "heard_concatenation"):
             value = getattr(self, name)
             if not _real(value) or not 0.0 <= value <= 1e6:
                 raise InputError(f"unit-selection weight {name}={value!r}: give a number in [0, 1e6]")
@@ -149,6 +158,17 @@ class Weights:
     def terms(self) -> tuple[float, float, float]:
         """Factors of C1, C2, C3 in the path cost (Eq. 2.7): ``(wtc, wcc·wccf, wcc·wccg)``."""
         return (self.wtc, self.wcc * self.wccf, self.wcc * self.wccg)
+
+    def path_terms(self, concatenation: float = 1.0) -> tuple[float, float, float]:
+        """:attr:`terms` with ``wcc`` times ``concatenation`` (a feature target's factor)."""
+        wcc = self.wcc * concatenation
+        return (self.wtc, wcc * self.wccf, wcc * self.wccg)
+
+    def concatenation_factor(self, recognised: bool) -> float:
+        """The factor of ``wcc`` while the audio target follows the heard lips: :attr:`heard_concatenation`
+        for transcribed speech, 1 for recognised phones (their selection leans on the sound already,
+        through :attr:`wat_recognised`; a weaker concatenation cost lost p/b/m closures there)."""
+        return 1.0 if recognised else self.heard_concatenation
 
     def to_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "visual"}

@@ -250,11 +250,14 @@ class FeatureTarget:
     ``w · (1/D) Σ_d |target_t^d − database_u^d|``, added to ``TC(t, u)`` (Eq. 2.1) before the
     candidates are pruned. With the real trajectories of a recording as the target it gives the
     oracle bound of an evaluation: how close any selection from the same viseme classes can come.
+    ``concatenation`` multiplies ``wcc`` in the search of a selection with this target
+    (:attr:`Weights.heard_concatenation` for the heard lips of transcribed speech).
     """
 
     database: np.ndarray
     target: np.ndarray
     weight: float
+    concatenation: float = 1.0
 
     def __post_init__(self) -> None:
         db = np.asarray(self.database, dtype=np.float64)
@@ -267,6 +270,8 @@ class FeatureTarget:
             raise InputError("FeatureTarget: features must be finite (fill invalid frames first)")
         if not np.isfinite(self.weight) or self.weight < 0:
             raise InputError(f"FeatureTarget: weight={self.weight!r}: give a number >= 0")
+        if not np.isfinite(self.concatenation) or self.concatenation < 0:
+            raise InputError(f"FeatureTarget: concatenation={self.concatenation!r}: give a number >= 0")
         object.__setattr__(self, "database", db)
         object.__setattr__(self, "target", tg)
 
@@ -285,14 +290,19 @@ AUDIO_TARGET_SCALE = 0.1
 
 
 def audio_target(
-    heights: np.ndarray, predicted: np.ndarray | None, mouth_width: float, weight: float
+    heights: np.ndarray,
+    predicted: np.ndarray | None,
+    mouth_width: float,
+    weight: float,
+    concatenation: float = 1.0,
 ) -> FeatureTarget | None:
     """The audio target of a selection (not in the thesis): ``wat · ½ Σ_k |ĥ_t^k − h_u^k| / (0.1 ·
     mouth width)`` added to ``TC(t, u)``, ``ĥ_t`` the outer and inner lip height of output frame
     ``t`` predicted from its sound and phones (:meth:`talkinghead.speech.lipmodel.LipModel.predict`),
     ``h_u`` database row ``u``'s measured ones (``heights`` ``(N, 2)``; rows without lips count as 0:
     they are no candidates). None when there is no prediction or ``weight`` is 0: the selection then
-    sees the phones only."""
+    sees the phones only. ``concatenation``: the factor of ``wcc`` while following the heard lips
+    (:meth:`Weights.concatenation_factor`)."""
     if predicted is None or weight == 0:
         return None
     scale = AUDIO_TARGET_SCALE * float(mouth_width)
@@ -302,7 +312,7 @@ def audio_target(
     wanted = np.asarray(predicted, dtype=np.float64) / scale
     if not np.isfinite(wanted).all():
         raise InputError("audio target: the predicted lip heights must be finite")
-    return FeatureTarget(db, wanted, weight)
+    return FeatureTarget(db, wanted, weight, concatenation)
 
 
 def select_mouths(
@@ -343,6 +353,9 @@ class Candidates:
     cost: tuple[np.ndarray, ...]
     fallbacks: tuple[tuple[int, int], ...]
     key: tuple[int, float, int, int, float, float]
+    concatenation: float = 1.0
+    """The feature target's factor of ``wcc`` (:attr:`FeatureTarget.concatenation`; 1 without one),
+    applied by the search."""
 
     def __len__(self) -> int:
         return len(self.rows)
@@ -419,6 +432,7 @@ def candidate_lists(
         cost=tuple(cand_cost),
         fallbacks=tuple(sorted(set(fallbacks))),
         key=w.candidate_key(index.fps),
+        concatenation=1.0 if feature_target is None else float(feature_target.concatenation),
     )
 
 
@@ -446,7 +460,8 @@ def search(index: SelectionIndex, candidates: Candidates, weights: Weights | Non
         f[g == 0.0] = 0.0  # the next recorded frame: no concatenation (sec. 2.3.2)
         return f, g
 
-    result = viterbi(cand_cost, step, w.terms)
+    terms = w.path_terms(candidates.concatenation)
+    result = viterbi(cand_cost, step, terms)
     rows = np.array([cand_rows[t][result.path[t]] for t in range(t_count)], dtype=np.int64)
     return Selection(
         rows=rows,

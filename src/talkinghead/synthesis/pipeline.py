@@ -183,7 +183,8 @@ class Synthesizer:
         if heard and model is not None and weight > 0:
             predicted = model.predict(audio, timing, rate, n)
             heights = lip_heights(self.speaker.frames)
-            target = audio_target(heights, predicted, self.speaker.view_mouth_width, weight)
+            factor = self.weights.concatenation_factor(recognised)
+            target = audio_target(heights, predicted, self.speaker.view_mouth_width, weight, factor)
         selection = select_mouths(self.index, phones, self.weights, expression, target)
         warn_fallbacks(selection, self._warned)
         return Plan(audio, timing, rate, tuple(phones), tuple(expression), selection)
