@@ -83,10 +83,10 @@ class Weights:
     heard_concatenation: float = 0.7
     """Factor of ``wcc`` in the path cost (Eq. 2.7) when the audio target of transcribed speech is in
     the target cost (not in the thesis): following the heard lips needs shorter segments than the
-    phones alone. Text, which has no audio target, keeps the full ``wcc``, and so does speech whose
-    phones were recognised (:meth:`concatenation_factor`; GRID dev without transcripts, 1 / 0.7:
-    closure match 0.814 / 0.805, at p/b/m 0.911 / 0.875, r_h 0.907 / 0.905) (with 0.7 there GRID dev from the phones
-    alone lost closures: 0.925 → 0.886, at p/b/m 0.983 → 0.937)."""
+    phones alone. Text, which has no audio target, keeps the full ``wcc`` (with 0.7, GRID dev selected
+    from the phones alone lost closures: 0.925 → 0.886, at p/b/m 0.983 → 0.937), and so does speech
+    whose phones were recognised (:meth:`concatenation_factor`; GRID dev without transcripts, 1 / 0.7:
+    closure match 0.814 / 0.805, at p/b/m 0.911 / 0.875, r_h 0.907 / 0.905)."""
     wat_recognised: float = 0.5
     """``wat`` for speech whose phones were recognised (no transcript), with the sound-only lip model:
     the phones are less reliable, the sound counts more. Chosen on GRID s1 dev driven by recognised
