@@ -691,7 +691,7 @@ def fit_audio_lip_model(
     correlation of the held-out outer heights with the measured ones on the rows it learnt from; or
     the warnings saying why there is none. ``progress()`` is called after each network is trained
     (:data:`~talkinghead.speech.lipmodel.FOLDS` per model)."""
-    from talkinghead.speech.lipmodel import MIN_HELD_OUT_R, fit_lip_model, frame_inputs
+    from talkinghead.speech.lipmodel import MIN_HELD_OUT_R, fit_lip_model, frame_inputs, held_out_correlations
 
     lengths = [len(p) for p in phones]
     starts = np.concatenate([[0], np.cumsum(lengths)]).astype(int)
@@ -701,10 +701,6 @@ def fit_audio_lip_model(
     masks = [valid[starts[i] : starts[i + 1]] for i in spoken]
     if not inputs:
         return ["no audio lip model: no recording with speech"]
-    learnt = np.zeros(len(heights), bool)
-    for i in spoken:
-        learnt[starts[i] : starts[i + 1]] = valid[starts[i] : starts[i + 1]]
-    learnt &= np.isfinite(heights).all(axis=1)
     with_phones = [frame_inputs(x, [str(p) for p in phones[i]]) for x, i in zip(inputs, spoken, strict=True)]
     out: dict[str, dict[str, np.ndarray]] = {}
     warnings: list[str] = []
@@ -723,7 +719,7 @@ def fit_audio_lip_model(
         rows_out = np.full((int(starts[-1]), heights.shape[1]), np.nan, np.float32)
         for k, i in enumerate(spoken):
             rows_out[starts[i] : starts[i + 1]] = held_out[k]
-        r = float(np.corrcoef(rows_out[learnt, 0], heights[learnt, 0])[0, 1])
+        r = float(held_out_correlations(held_out, targets, masks)[0])  # outer height
         if not r >= MIN_HELD_OUT_R:
             warnings.append(
                 f"no {what}: its held-out predictions correlate with the measured lip heights by "

@@ -1240,15 +1240,14 @@ def _lip_model_info(speaker: Speaker) -> dict[str, Any] | None:
     """The audio lip models' context, held-out r and kind (``kind``, ``sound_only_kind``: "network" or
     "ridge"; None for a model the database lacks)."""
     models = speaker.meta.get("models", {})
-    present = [n for n in (LIP_MODEL, LIP_SOUND_MODEL) if n in models]
-    if not present:
+    arrays = {n: speaker.model(n) for n in (LIP_MODEL, LIP_SOUND_MODEL) if n in models}  # each read once
+    if not arrays:
         return None
-    out: dict[str, Any] = {"context_frames": int(speaker.model(present[0])["context"])}
-    for key, name in (("held_out_r", LIP_MODEL), ("sound_only_held_out_r", LIP_SOUND_MODEL)):
-        arrays = speaker.model(name) if name in models else None
-        out[key] = None if arrays is None else round(float(arrays["held_out_r"]), 4)
-        kind = None if arrays is None else LipModel.from_arrays(arrays).kind
-        out[key.replace("held_out_r", "kind")] = kind
+    out: dict[str, Any] = {"context_frames": int(next(iter(arrays.values()))["context"])}
+    for prefix, name in (("", LIP_MODEL), ("sound_only_", LIP_SOUND_MODEL)):
+        a = arrays.get(name)
+        out[prefix + "held_out_r"] = None if a is None else round(float(a["held_out_r"]), 4)
+        out[prefix + "kind"] = None if a is None else LipModel.from_arrays(a).kind
     return out
 
 

@@ -238,12 +238,13 @@ class Training:
 
 
 def _train_member(
-    x: np.ndarray, y: np.ndarray, how: Training, seed: int
+    x: np.ndarray, y: np.ndarray, rows: np.ndarray, how: Training, seed: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """One network fitted to standardised inputs ``x`` ``(m, D)`` and outputs ``y`` ``(m, O)``
-    (float32) by least squares: Adam on minibatches, dropout on the hidden units."""
+    """One network fitted to the ``rows`` of standardised inputs ``x`` ``(N, D)`` and outputs ``y``
+    ``(N, O)`` (float32) by least squares: Adam on minibatches, dropout on the hidden units. The
+    minibatches are gathered from ``x`` itself, so no copy of the training rows is made."""
     rng = np.random.default_rng(seed)
-    m, d = x.shape
+    m, d = rows.size, x.shape[1]
     h, o = how.hidden, y.shape[1]
     params = [
         (rng.standard_normal((d, h)) / np.sqrt(d)).astype(np.float32),
@@ -256,11 +257,11 @@ def _train_member(
     b1_, b2_ = 0.9, 0.999
     steps = int(np.clip(how.epochs * -(-m // how.batch), how.min_steps, how.max_steps))
     keep_p = 1.0 - how.dropout
-    order = rng.permutation(m)
+    order = rows[rng.permutation(m)]
     at = 0
     for t in range(1, steps + 1):
         if at + how.batch > m:
-            order, at = rng.permutation(m), 0
+            order, at = rows[rng.permutation(m)], 0
         idx = order[at : at + how.batch]
         at += how.batch
         xb, yb = x[idx], y[idx]
@@ -340,15 +341,15 @@ def fit_lip_model(
     x_all /= scale.astype(np.float32)
     y_mean, y_scale = y_all.mean(axis=0), y_all.std(axis=0) + 1e-6
     y_std = ((y_all - y_mean) / y_scale).astype(np.float32)
-    folds_of = [fold_all != k if n_folds > 1 else np.ones(len(fold_all), bool) for k in range(n_folds)]
     fitted: list[tuple[float, LipModel, list[np.ndarray]]] = []
     for kind in kinds:
         if kind == "ridge":
-            members = [_ridge_member(x_all[t], y_std[t], ridge) for t in folds_of]
+            members = _ridge_members(x_all, y_std, fold_all, n_folds, ridge)
         elif kind == "network":
             members = []
-            for k, t in enumerate(folds_of):
-                members.append(_train_member(x_all[t], y_std[t], training, training.seed + k))
+            for k in range(n_folds):
+                rows = np.flatnonzero(fold_all != k) if n_folds > 1 else np.arange(len(fold_all))
+                members.append(_train_member(x_all, y_std, rows, training, training.seed + k))
                 if progress is not None:
                     progress()
         else:
@@ -364,24 +365,46 @@ def fit_lip_model(
     return model, held
 
 
+def held_out_correlations(
+    predicted: Sequence[np.ndarray], heights: Sequence[np.ndarray], valid: Sequence[np.ndarray]
+) -> np.ndarray:
+    """``(len(OUTPUTS),)`` the correlation of ``predicted`` with the measured ``heights``, per output,
+    on the ``valid`` rows with finite heights, pooled over the utterances."""
+    keep = [
+        np.asarray(v, bool) & np.isfinite(np.asarray(h)).all(axis=1)
+        for h, v in zip(heights, valid, strict=True)
+    ]
+    p = np.concatenate([np.asarray(x)[m] for x, m in zip(predicted, keep, strict=True)])
+    y = np.concatenate([np.asarray(h)[m] for h, m in zip(heights, keep, strict=True)])
+    return np.array([np.corrcoef(p[:, k], y[:, k])[0, 1] for k in range(y.shape[1])])
+
+
 def held_out_r(
     predicted: Sequence[np.ndarray], heights: Sequence[np.ndarray], valid: Sequence[np.ndarray]
 ) -> float:
-    """The mean over :data:`OUTPUTS` of the correlation of ``predicted`` with the measured ``heights``
-    on the ``valid`` rows, pooled over the utterances (what :func:`fit_lip_model` chooses by)."""
-    p = np.concatenate([np.asarray(x)[m] for x, m in zip(predicted, valid, strict=True)])
-    y = np.concatenate([np.asarray(h)[m] for h, m in zip(heights, valid, strict=True)])
-    return float(np.mean([np.corrcoef(p[:, k], y[:, k])[0, 1] for k in range(y.shape[1])]))
+    """The mean of :func:`held_out_correlations` over :data:`OUTPUTS` (what :func:`fit_lip_model`
+    chooses by)."""
+    return float(np.mean(held_out_correlations(predicted, heights, valid)))
 
 
-def _ridge_member(
-    x: np.ndarray, y: np.ndarray, ridge: float
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The ridge regression ``y ≈ x·c`` (standardised inputs and outputs, penalty ``ridge`` on ``c``)
-    as a network with the hidden layer ``[a, −a]`` (``a = x·c``) and ``relu(a) − relu(−a) = a``."""
-    gram = (x.T @ x).astype(np.float64) + ridge * np.eye(x.shape[1])
-    coef = np.linalg.solve(gram, (x.T @ y).astype(np.float64)).astype(np.float32)
-    return _linear_as_network(coef)
+def _ridge_members(
+    x: np.ndarray, y: np.ndarray, fold: np.ndarray, n_folds: int, ridge: float
+) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+    """Member ``k``: the ridge regression ``y ≈ x·c`` on the rows outside fold ``k`` (all rows with
+    one fold; standardised inputs and outputs, penalty ``ridge`` on ``c``), as a network with the
+    hidden layer ``[a, −a]`` (``a = x·c``) and ``relu(a) − relu(−a) = a``. The normal equations are
+    summed once per fold; each member solves the total less its own fold's."""
+    d, o = x.shape[1], y.shape[1]
+    gram, rhs = np.zeros((n_folds, d, d)), np.zeros((n_folds, d, o))
+    for k in range(n_folds):
+        xk, yk = x[fold == k], y[fold == k]
+        gram[k], rhs[k] = xk.T @ xk, xk.T @ yk
+    total_g, total_r, penalty = gram.sum(axis=0), rhs.sum(axis=0), ridge * np.eye(d)
+    members = []
+    for k in range(n_folds):
+        g, r = (total_g - gram[k], total_r - rhs[k]) if n_folds > 1 else (total_g, total_r)
+        members.append(_linear_as_network(np.linalg.solve(g + penalty, r).astype(np.float32)))
+    return members
 
 
 def _linear_as_network(coef: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

@@ -698,7 +698,8 @@ class PiperEngine:
     """Piper with the "joe" US English voice; timing from the model's own phoneme durations.
 
     The voice (its ONNX graph patched to expose durations, optimised and cached on disk by
-    :func:`~talkinghead.speech.voice.load_voice`) is loaded on first use, once per instance; use :func:`get_engine` to share one per process.
+    :func:`~talkinghead.speech.voice.load_voice`) is loaded on first use, once per instance; use
+    :func:`get_engine` to share one per process.
     Loading is locked and onnxruntime sessions may run concurrently, but piper's espeak-ng
     phonemiser and the lexicon's G2P (used to label glued words) guard the same C library with
     two different locks, so concurrent callers should not mix the two.
