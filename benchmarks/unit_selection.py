@@ -29,7 +29,7 @@ from talkinghead.database.store import open_speaker
 from talkinghead.speech.audio import delayed, load_audio
 from talkinghead.speech.lipmodel import lip_heights
 from talkinghead.synthesis.costs import Weights
-from talkinghead.synthesis.mouth import SelectionIndex, audio_target, select_mouths
+from talkinghead.synthesis.mouth import SelectionIndex, heard_target, select_mouths
 
 
 def corr(a: np.ndarray, b: np.ndarray) -> float:
@@ -96,9 +96,7 @@ def main() -> None:
         heard = delayed(audio, -sources[utt].get("av_offset_s", 0.0))
         predicted = lip_model.predict(heard, dev.timing(utt), dev.fps, len(track))
         t1 = time.perf_counter()
-        target = audio_target(
-            heights, predicted, train.view_mouth_width, weights.wat, weights.concatenation_factor(False)
-        )
+        target = heard_target(heights, predicted, train.view_mouth_width, weights)
         sel = select_mouths(index, track, weights, feature_target=target)
         t2 = time.perf_counter()
         predict_s += t1 - t0

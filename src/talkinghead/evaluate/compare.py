@@ -33,7 +33,7 @@ from talkinghead.speech.lipmodel import lip_heights
 from talkinghead.speech.phones import PHONE_VISEME
 from talkinghead.synthesis.costs import Weights
 from talkinghead.synthesis.morph import junction_plan, linked_rows, morphed_features
-from talkinghead.synthesis.mouth import Selection, SelectionIndex, audio_target, select_mouths
+from talkinghead.synthesis.mouth import Selection, SelectionIndex, heard_target, select_mouths
 
 log = logging.getLogger(__name__)
 
@@ -148,14 +148,7 @@ def evaluate(
             continue
         n = len(real.valid)
         phones = real.timing.phones_at_frames(real.fps, n)
-        recognised = real.phones_recognised
-        heard = audio_target(
-            heights,
-            real.heard_lips,
-            mouth_width,
-            w.audio_weight(recognised),
-            w.concatenation_factor(recognised),
-        )
+        heard = heard_target(heights, real.heard_lips, mouth_width, w, real.phones_recognised)
         synth = {
             "unit_selection": shown(select_mouths(index, list(phones), w, feature_target=heard)),
             "target_only": shown(select_mouths(index, list(phones), target_only)),

@@ -47,8 +47,8 @@ from talkinghead.synthesis.mouth import (
     Candidates,
     Selection,
     SelectionIndex,
-    audio_target,
     candidate_lists,
+    heard_target,
     search,
 )
 
@@ -122,9 +122,9 @@ class TrainingData:
         cached = self._candidates.get(k)
         if cached is None or cached.key != weights.candidate_key(self.index.fps):
             sentence = self.sentences[k]
-            rec = sentence.phones_recognised
-            weight, factor = weights.audio_weight(rec), weights.concatenation_factor(rec)
-            heard = audio_target(self.lip_heights, sentence.heard_lips, self.mouth_width, weight, factor)
+            heard = heard_target(
+                self.lip_heights, sentence.heard_lips, self.mouth_width, weights, sentence.phones_recognised
+            )
             cached = candidate_lists(self.sentence_indexes[k], sentence.phones, weights, feature_target=heard)
             self._candidates[k] = cached
         return cached

@@ -315,6 +315,25 @@ def audio_target(
     return FeatureTarget(db, wanted, weight, concatenation)
 
 
+def heard_target(
+    heights: np.ndarray,
+    predicted: np.ndarray | None,
+    mouth_width: float,
+    weights: Weights,
+    recognised: bool = False,
+) -> FeatureTarget | None:
+    """:func:`audio_target` with the weight and concatenation factor ``weights`` give recorded
+    speech: transcribed (:attr:`Weights.wat`, :attr:`Weights.heard_concatenation`) or with
+    ``recognised`` phones (:attr:`Weights.wat_recognised`, factor 1)."""
+    return audio_target(
+        heights,
+        predicted,
+        mouth_width,
+        weights.audio_weight(recognised),
+        weights.concatenation_factor(recognised),
+    )
+
+
 def select_mouths(
     speaker_or_index: Speaker | SelectionIndex,
     phone_track: Sequence[str],

@@ -29,7 +29,7 @@ from talkinghead.speech.phones import VISEME_PHONES
 from talkinghead.speech.text import normalize_words
 from talkinghead.speech.timing import Timing
 from talkinghead.synthesis.costs import Weights
-from talkinghead.synthesis.mouth import Selection, SelectionIndex, audio_target, select_mouths
+from talkinghead.synthesis.mouth import Selection, SelectionIndex, heard_target, select_mouths
 
 log = logging.getLogger(__name__)
 
@@ -179,12 +179,10 @@ class Synthesizer:
         expression = frame_expressions(timing, word_expr, n, rate)
         target = None
         model = self.sound_lip_model if recognised else self.lip_model
-        weight = self.weights.audio_weight(recognised)
-        if heard and model is not None and weight > 0:
+        if heard and model is not None and self.weights.audio_weight(recognised) > 0:
             predicted = model.predict(audio, timing, rate, n)
             heights = lip_heights(self.speaker.frames)
-            factor = self.weights.concatenation_factor(recognised)
-            target = audio_target(heights, predicted, self.speaker.view_mouth_width, weight, factor)
+            target = heard_target(heights, predicted, self.speaker.view_mouth_width, self.weights, recognised)
         selection = select_mouths(self.index, phones, self.weights, expression, target)
         warn_fallbacks(selection, self._warned)
         return Plan(audio, timing, rate, tuple(phones), tuple(expression), selection)
