@@ -23,6 +23,7 @@ from talkinghead.synthesis.costs import (
 from talkinghead.synthesis.mouth import (
     FeatureTarget,
     SelectionIndex,
+    bilabial_holds,
     candidate_lists,
     search,
     select_for_timing,
@@ -340,3 +341,36 @@ def test_bilabial_segments_whose_lips_never_close_are_no_candidates() -> None:
     assert two.tolist() == [False, True]
     # when no bilabial of the database closes, the measurement is at fault: nothing is left out
     assert not unclosed_bilabials(phones, utt, np.zeros(9, bool)).any()
+
+
+def test_bilabial_holds_spare_the_release_of_a_held_bilabial() -> None:
+    track = ["sil", "p", "p", "ay", "m", "b", "ah", "b", "sil", "m", "m", "m"]
+    assert bilabial_holds(track).astype(int).tolist() == [0, 1, 0, 0, 1, 0, 0, 1, 0, 1, 1, 0]
+    indices = np.array([PHONE_INDEX[p] for p in track])
+    assert bilabial_holds(indices).tolist() == bilabial_holds(track).tolist()
+    assert not bilabial_holds(["sil", "aa", "s"]).any()
+
+
+def test_bilabial_closure_prefers_closed_lips_where_the_phones_tie() -> None:
+    # two recordings of "sil m m aa sil": in "open" the lips part early, in "closed" they stay shut.
+    # The phones tie (target cost 0 for both), so without the closure cost the first listed wins.
+    track = ["sil", "m", "m", "aa", "sil"]
+    apart = np.array([0, 1, 1, 1, 0, 0, 0, 0, 1, 0], bool)  # the rows of "open", then of "closed"
+    index = make_index({"open": track, "closed": track}, lips_apart=apart)
+    off = select_mouths(index, track, Weights(wbc=0.0, wcc=0.0))
+    on = select_mouths(index, track, Weights(wbc=1.0, wcc=0.0))
+    held = bilabial_holds(track)
+    assert index.lips_apart[off.rows][held].all()  # the tie went to the open lips
+    assert not index.lips_apart[on.rows][held].any()
+    assert on.target_cost[held].max() == 0.0  # closed candidates pay nothing
+    # a database that knows nothing of its lips (all closed, the default) selects as before
+    plain = make_index({"open": track, "closed": track})
+    assert select_mouths(plain, track, Weights(wcc=0.0)).rows.tolist() == off.rows.tolist()
+    # the candidate lists depend on wbc: lists made without it are refused for weights with it
+    cands = candidate_lists(index, track, Weights(wbc=0.0))
+    with pytest.raises(InputError, match="candidate_lists"):
+        search(index, cands, Weights(wbc=1.0))
+    with pytest.raises(InputError, match="wbc"):
+        Weights(wbc=-1.0)
+    with pytest.raises(InputError, match="lips_apart"):
+        make_index({"open": track}, lips_apart=apart)

@@ -93,8 +93,22 @@ class Weights:
     phones (0 / 0.2 / 0.5 / 1.2: r_h 0.746 / 0.861 / 0.874 / 0.874, closure match 0.716 / 0.759 /
     0.760 / 0.726)."""
 
+    wbc: float = 1.0
+    """Weight of the bilabial closure (not in the thesis): added to the target cost of a candidate whose
+    lips are apart (inner lip height at or above the closure threshold) for an output frame that
+    must show them closed: a p, b or m frame other than the release, the last frame of a bilabial
+    held over two or more frames (:func:`~talkinghead.synthesis.mouth.bilabial_holds`). "The timing of
+    mouth closures is very critical … p, b and m" (sec. 2.3.2), and the target cost of Eq. 2.1 sees
+    phone labels only: a p/b/m frame of the database may show the lips opening for the next sound.
+    With 1 the closed frames win whenever the database has some of that context; 0 turns it off.
+    HDTF Obama (3 clips, each held out in turn, recognised phones, ``benchmarks/evaluate_grid.py
+    --others``): p/b/m closures matched 0.31 → 0.73, all closures 0.18 → 0.31, r_h 0.600 → 0.608
+    (0.5 / 3: p/b/m 0.67 / 0.75). GRID s1, whose p/b/m frames are nearly all closed, is unchanged
+    within one event (dev: the same closures, R_TP and F_TP; 300 train sentences each held out:
+    closures matched 1,303 → 1,304 of 1,457)."""
+
     def __post_init__(self) -> None:
-        for name in ("wtc", "wcc", "wccf", "wccg", "wat", "wat_recognised", "heard_concatenation"):
+        for name in ("wtc", "wcc", "wccf", "wccg", "wat", "wat_recognised", "heard_concatenation", "wbc"):
             value = getattr(self, name)
             if not _real(value) or not 0.0 <= value <= 1e6:
                 raise InputError(f"unit-selection weight {name}={value!r}: give a number in [0, 1e6]")
@@ -138,9 +152,9 @@ class Weights:
         w = np.exp(self.beta3 * np.arange(1, self.skip_p + 1, dtype=np.float64))
         return np.concatenate([[w[0]], w])
 
-    def candidate_key(self, fps: float) -> tuple[int, float, int, int, float, float]:
+    def candidate_key(self, fps: float) -> tuple[int, float, int, int, float, float, float]:
         """What the candidate lists of a phone track depend on: ``(n, β1, K, successors, wat,
-        wat_recognised)``."""
+        wat_recognised, wbc)``."""
         return (
             self.context_length(fps),
             float(self.beta1),
@@ -148,6 +162,7 @@ class Weights:
             int(self.successors),
             float(self.wat),
             float(self.wat_recognised),
+            float(self.wbc),
         )
 
     def audio_weight(self, recognised: bool) -> float:

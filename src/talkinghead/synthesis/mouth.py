@@ -6,6 +6,11 @@ one is given. They are ranked by the target cost (Eq. 2.1) and the ``K`` best ke
 (:func:`talkinghead.synthesis.viterbi.viterbi`) then minimises the path cost (Eq. 2.6–2.7) with the
 concatenation cost (Eq. 2.3) of the visual cost (Eq. 2.4) and the skip cost (Eq. 2.5).
 
+Not in the thesis, the target cost has two more terms: the audio target of recorded speech
+(:class:`FeatureTarget`, :func:`audio_target`) and the bilabial closure (:attr:`Weights.wbc`,
+:func:`bilabial_holds`): a p, b or m frame that must show closed lips costs more with a candidate
+whose lips are apart.
+
 Between a frame and the next recorded frame of the same utterance the concatenation cost is 0
 (``g_s = 0`` by Eq. 2.5, and ``f`` is taken as 0 too: the transition is the recording itself, "there
 are no concatenation costs in the mouth image segment", sec. 2.3.2); elsewhere ``f`` is Eq. 2.4.
@@ -44,6 +49,7 @@ from talkinghead.vision.features import CLOSURE_THRESHOLD, visual_features
 log = logging.getLogger(__name__)
 
 _PHONE_VISEME_ARR = np.array([PHONE_VISEME[p] for p in SAPI_PHONES], dtype=np.int8)
+_BILABIAL_ARR = np.isin(np.array(SAPI_PHONES), BILABIALS)
 
 
 @dataclass(frozen=True, eq=False)
@@ -56,7 +62,9 @@ class SelectionIndex:
     indices (Eq. 2.1, ``sil`` beyond the utterance ends); ``features`` ``(N, D)`` visual feature
     vectors ``U`` with weights ``kd`` ``(D,)`` (Eq. 2.4); ``matrix`` ``M`` (43×43, Eq. 2.2);
     ``candidates[v]`` the valid rows of viseme ``v`` (1–22; missing when the database has none);
-    ``weights`` the speaker's default :class:`Weights`.
+    ``weights`` the speaker's default :class:`Weights`; ``lips_apart`` ``(N,)`` whether a row's inner
+    lips are apart (at or above the closure threshold; all false when not known), for the bilabial
+    closure (:attr:`Weights.wbc`).
     """
 
     fps: float
@@ -74,6 +82,7 @@ class SelectionIndex:
     matrix: np.ndarray
     candidates: dict[int, np.ndarray]
     weights: Weights
+    lips_apart: np.ndarray
 
     def __len__(self) -> int:
         return len(self.phone)
@@ -91,11 +100,13 @@ class SelectionIndex:
         valid: np.ndarray | None = None,
         expression: Sequence[str] | np.ndarray | None = None,
         weights: Weights | None = None,
+        lips_apart: np.ndarray | None = None,
     ) -> SelectionIndex:
         """An index from per-frame arrays (rows of one utterance contiguous, in frame order).
 
         ``phones`` SAPI labels (or ``M`` row indices), ``features`` ``(N, D)``, ``kd`` ``(D,)``,
-        ``matrix`` the 43×43 ``M`` in ``SAPI_PHONES`` order. ``expression`` defaults to ``"neutral"``.
+        ``matrix`` the 43×43 ``M`` in ``SAPI_PHONES`` order. ``expression`` defaults to ``"neutral"``,
+        ``lips_apart`` to all false (no bilabial closure cost).
         """
         w = weights or Weights()
         ph = _phone_indices(phones, "database phones")
@@ -107,11 +118,12 @@ class SelectionIndex:
         m = np.asarray(matrix, dtype=np.float64)
         ok = np.ones(count, dtype=bool) if valid is None else np.asarray(valid, dtype=bool)
         expr = np.full(count, "neutral") if expression is None else np.asarray(expression).astype(str)
-        if not (len(utt_labels) == len(fr) == len(feats) == len(ok) == len(expr) == count):
+        apart = np.zeros(count, dtype=bool) if lips_apart is None else np.asarray(lips_apart, dtype=bool)
+        if not (len(utt_labels) == len(fr) == len(feats) == len(ok) == len(expr) == len(apart) == count):
             raise InputError(
                 f"SelectionIndex: per-frame arrays differ in length: phones {count}, utterance "
                 f"{len(utt_labels)}, frame {len(fr)}, features {len(feats)}, valid {len(ok)}, "
-                f"expression {len(expr)}"
+                f"expression {len(expr)}, lips_apart {len(apart)}"
             )
         if feats.ndim != 2 or kd_arr.shape != (feats.shape[1],):
             raise InputError(f"SelectionIndex: features {feats.shape} and weights kd {kd_arr.shape} disagree")
@@ -142,6 +154,7 @@ class SelectionIndex:
             matrix=m,
             candidates={v: r for v, r in cands.items() if r.size},
             weights=w,
+            lips_apart=apart,
         )
 
     @staticmethod
@@ -166,6 +179,7 @@ class SelectionIndex:
             valid=usable,
             expression=f.expression,
             weights=w,
+            lips_apart=~closed,
         )
 
     def with_context(self, n: int) -> SelectionIndex:
@@ -202,6 +216,18 @@ def unclosed_bilabials(
     bilabial = np.isin(ph, BILABIALS)
     out = bilabial & ~seg_closed[seg]
     return out if (bilabial & ~out).any() else np.zeros_like(out)
+
+
+def bilabial_holds(phone_track: Sequence[str] | np.ndarray) -> np.ndarray:
+    """``(T,)`` bool: the output frames of ``phone_track`` (SAPI labels or phone indices) that must show
+    the lips closed: every p, b or m frame but the release, the last frame of a run of two or more
+    bilabial frames (where the lips part for the next sound). A bilabial of one frame is held: at 25
+    fps it is the only frame that can show the closure. See :attr:`Weights.wbc`."""
+    track = _phone_indices(phone_track, "phone track")
+    bilabial = _BILABIAL_ARR[track]
+    after = np.r_[bilabial[1:], False]
+    before = np.r_[False, bilabial[:-1]]
+    return bilabial & (after | ~before)
 
 
 @dataclass(frozen=True, eq=False)
@@ -364,14 +390,14 @@ class Candidates:
     target costs ``cost`` (Eq. 2.1, pruned to the ``K`` best plus successors), the viseme
     ``fallbacks``, and ``key`` (:meth:`Weights.candidate_key`): the weights they were made with.
 
-    They depend on the track, the context (``n``, ``β1``), ``K``, the successors, the expression and a
-    feature target, not on the weights of the path cost (``wtc wcc wccf wccg``) nor on ``β3``, ``p``.
+    They depend on the track, the context (``n``, ``β1``), ``K``, the successors, the expression, a
+    feature target and the bilabial closure (``wbc``), not on the weights of the path cost (``wtc wcc wccf wccg``) nor on ``β3``, ``p``.
     """
 
     rows: tuple[np.ndarray, ...]
     cost: tuple[np.ndarray, ...]
     fallbacks: tuple[tuple[int, int], ...]
-    key: tuple[int, float, int, int, float, float]
+    key: tuple[int, float, int, int, float, float, float]
     concatenation: float = 1.0
     """The feature target's factor of ``wcc`` (:attr:`FeatureTarget.concatenation`; 1 without one),
     applied by the search."""
@@ -409,6 +435,7 @@ def candidate_lists(
     index = index.with_context(w.context_length(index.fps))
     tctx = context_indices(track, np.zeros(t_count, np.int8), index.n)
     v = w.context_weights(index.n)
+    holds = bilabial_holds(track)
 
     # candidate lists: group output frames by (viseme, expression), score each group at once (Eq. 2.1)
     visemes = _PHONE_VISEME_ARR[track]
@@ -428,6 +455,7 @@ def candidate_lists(
         tc = target_costs(tctx[at], index.context[pool], index.matrix, v)
         if feature_target is not None:
             tc += feature_target.costs(at, pool)
+        _add_closure_costs(tc, holds[at], index.lips_apart[pool], w.wbc)
         if pool.size > k_best:
             part = np.argpartition(tc, k_best - 1, axis=1)[:, :k_best]
             part_cost = np.take_along_axis(tc, part, axis=1)
@@ -443,7 +471,17 @@ def candidate_lists(
 
     if w.successors:
         _add_successors(
-            index, cand_rows, cand_cost, tctx, used_viseme, expr_codes, v, w.successors, feature_target
+            index,
+            cand_rows,
+            cand_cost,
+            tctx,
+            used_viseme,
+            expr_codes,
+            v,
+            w.successors,
+            feature_target,
+            holds,
+            w.wbc,
         )
 
     return Candidates(
@@ -592,10 +630,13 @@ def _add_successors(
     v: np.ndarray,
     limit: int,
     feature_target: FeatureTarget | None = None,
+    holds: np.ndarray | None = None,
+    wbc: float = 0.0,
 ) -> None:
     """Extend each frame's candidates (in place) by the next recorded frames of the previous frame's
     candidates that are valid, of the frame's viseme (and expression), and not yet listed; at most
-    ``limit`` per frame, lowest target cost (Eq. 2.1) first."""
+    ``limit`` per frame, lowest target cost (Eq. 2.1, with the feature target and the bilabial
+    closure of ``holds``) first."""
     count = len(index)
     vis_of = _PHONE_VISEME_ARR[index.phone]
     for t in range(1, len(cand_rows)):
@@ -612,11 +653,20 @@ def _add_successors(
         tc = pair_target_costs(tctx[t], index.context[succ], index.matrix, v)
         if feature_target is not None:
             tc = tc + feature_target.costs(np.array([t]), succ)[0]
+        if holds is not None and holds[t] and wbc:
+            tc = tc + wbc * index.lips_apart[succ]
         if succ.size > limit:
             best = np.argsort(tc, kind="stable")[:limit]
             succ, tc = succ[best], tc[best]
         cand_rows[t] = np.concatenate([cand_rows[t], succ])
         cand_cost[t] = np.concatenate([cand_cost[t], tc])
+
+
+def _add_closure_costs(tc: np.ndarray, holds: np.ndarray, apart: np.ndarray, wbc: float) -> None:
+    """Add ``wbc`` (in place) to the target costs ``tc`` ``(F, C)`` of the candidates whose lips are
+    ``apart`` ``(C,)`` in the output frames that ``holds`` ``(F,)`` a bilabial closure."""
+    if wbc and holds.any() and apart.any():
+        tc[np.ix_(holds, apart)] += wbc
 
 
 def _segments(consecutive: np.ndarray) -> np.ndarray:
