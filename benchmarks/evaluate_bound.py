@@ -9,8 +9,12 @@ times ``--weights``), as if the audio lip model heard them exactly. An oracle se
 its scores bound what better costs could reach with this database and these phone labels: a target
 the oracle misses cannot be met by any selection from the same candidates.
 
-Prints one JSON object: the ``evaluate`` summary (closure match, closure offset, R_TP, F_TP, r_h,
-r_pca, Eq. 5.1–5.3, 2.16) of the plain unit selection and of the oracle at each weight.
+The oracle follows the real heights as the selection of transcribed recorded speech follows the
+heard ones: with the concatenation cost weakened by the speaker's ``heard_concatenation``. Prints one
+JSON object: the ``evaluate`` summary (closure match, closure offset, R_TP, F_TP, r_h, r_pca,
+Eq. 5.1–5.3, 2.16) of the unit selection from the phones alone (``phones_only``: text), with the lip
+heights the audio lip model heard (``heard``: the default for recorded speech, what ``evaluate``
+reports as ``unit_selection``), and of the oracle at each weight.
 
     .venv/bin/python benchmarks/evaluate_bound.py [--speaker /tmp/talkinghead-bench/grid_train]
         [--cache DIR] [--weights 0.3 1.0 3.0]
@@ -30,7 +34,7 @@ from talkinghead.evaluate.compare import shown_trajectory
 from talkinghead.optimize.training import LeftOut, load_left_out
 from talkinghead.speech.lipmodel import lip_heights
 from talkinghead.synthesis.morph import linked_rows
-from talkinghead.synthesis.mouth import SelectionIndex, audio_target, select_mouths
+from talkinghead.synthesis.mouth import SelectionIndex, audio_target, heard_target, select_mouths
 
 DEV = Path(__file__).resolve().parents[2] / "shared" / "data" / "grid_s1" / "dev"
 FIGURES = ("closure_match_rate", "closure_offset_mean", "r_tp", "f_tp", "r_h", "r_pca",
@@ -56,24 +60,28 @@ def main() -> None:
     linked = linked_rows(speaker)
     heights = lip_heights(f)
 
-    def scores(item: LeftOut, weight: float | None) -> objective.ObjectiveScores:
+    w = index.weights
+    mouth_width = speaker.view_mouth_width
+
+    def scores(item: LeftOut, weight: float | None, heard: bool = False) -> objective.ObjectiveScores:
         target = None
-        if weight is not None:
+        if heard:
+            target = heard_target(heights, item.heard_lips, mouth_width, w)
+        elif weight is not None:
             r = item.real
             assert r.valid is not None
             real = lip_heights(r)
             wanted = np.column_stack(
                 [objective.fill_invalid(real[:, k], r.valid) for k in range(real.shape[1])]
             )
-            target = audio_target(
-                heights, wanted, speaker.view_mouth_width, weight
-            )  # the audio target's form
+            target = audio_target(heights, wanted, mouth_width, weight, w.heard_concatenation)
         selection = select_mouths(index, list(item.phones), feature_target=target)
         traj = shown_trajectory(selection, f.inner_height, f.outer_height, f.pca, linked)
         return objective.score_utterance(traj, item.real, item.phones, speaker.view_mouth_width, item.fps)
 
     out: dict = {"benchmark": "evaluate_bound", "speaker": str(speaker.path), "recordings": len(items),
-                 "skipped": skipped, "unit_selection": summary([scores(it, None) for it in items])}  # fmt: skip
+                 "skipped": skipped, "phones_only": summary([scores(it, None) for it in items]),
+                 "heard": summary([scores(it, None, heard=True) for it in items])}  # fmt: skip
     for weight in args.weights:
         out[f"oracle_{weight:g}"] = summary([scores(it, weight) for it in items])
     print(json.dumps(out))

@@ -391,7 +391,8 @@ class Candidates:
     ``fallbacks``, and ``key`` (:meth:`Weights.candidate_key`): the weights they were made with.
 
     They depend on the track, the context (``n``, ``β1``), ``K``, the successors, the expression, a
-    feature target and the bilabial closure (``wbc``), not on the weights of the path cost (``wtc wcc wccf wccg``) nor on ``β3``, ``p``.
+    feature target and the bilabial closure (``wbc``), not on the weights of the path cost (``wtc wcc
+    wccf wccg``) nor on ``β3``, ``p``.
     """
 
     rows: tuple[np.ndarray, ...]
