@@ -259,3 +259,27 @@ def test_speech_without_a_transcript_is_heard_by_the_sound_only_model(speaker):
 
     assert with_target.phones == without.phones  # the same recognised phones
     assert distance(with_target) < 0.95 * distance(without)  # 8 clips: 1.56 against 1.72
+
+
+def test_bilabials_of_real_speech_show_closed_lips(speaker):
+    """The bilabial closure cost (``Weights.wbc``) on real footage: the p/b/m frames that must show
+    closed lips do, where without the cost the selection took open ones (8 clips: 4 of 9 held frames
+    of these two dev recordings, one transcribed, one with its phones recognised)."""
+    from dataclasses import replace
+
+    from conftest import data_path
+    from talkinghead.speech.audio import load_audio
+    from talkinghead.synthesis.mouth import bilabial_holds
+    from talkinghead.synthesis.pipeline import Synthesizer
+
+    with_cost = Synthesizer(speaker)
+    without = Synthesizer(speaker, replace(with_cost.weights, wbc=0.0))
+    apart = {"with": 0, "without": 0}
+    for clip, transcript in (("brbg4p", "bin red by g four please"), ("lrby9s", None)):
+        audio = load_audio(data_path("grid_s1", "dev", f"{clip}.mpg"))
+        for name, synth in (("with", with_cost), ("without", without)):
+            plan = synth.plan_audio(audio, transcript)
+            holds = bilabial_holds(plan.phones)
+            assert holds.any()
+            apart[name] += int(with_cost.index.lips_apart[plan.selection.rows][holds].sum())
+    assert apart["without"] >= 2 and apart["with"] == 0, apart
