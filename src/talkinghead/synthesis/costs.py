@@ -102,10 +102,11 @@ class Weights:
     phone labels only: a p/b/m frame of the database may show the lips opening for the next sound.
     With 1 the closed frames win whenever the database has some of that context; 0 turns it off.
     HDTF Obama (3 clips, each held out in turn, recognised phones, ``benchmarks/evaluate_grid.py
-    --others``): p/b/m closures matched 0.31 → 0.73, all closures 0.18 → 0.31, r_h 0.600 → 0.608
-    (0.5 / 3: p/b/m 0.67 / 0.75). GRID s1, whose p/b/m frames are nearly all closed, is unchanged
-    within one event (dev: the same closures, R_TP and F_TP; 300 train sentences each held out:
-    closures matched 1,303 → 1,304 of 1,457)."""
+    --others``): p/b/m closures matched 0.31 → 0.73, all closures 0.18 → 0.31, r_h 0.600 → 0.608,
+    but r_pca 0.264 → 0.216 (0.5 / 3: p/b/m 0.67 / 0.75). GRID s1, whose p/b/m frames are nearly all
+    closed, hardly changes: dev the same closures, R_TP and F_TP; without transcripts closure match
+    0.814 → 0.826 (p/b/m 0.911 → 0.964), F_TP 0.447 → 0.458; the 300 train sentences, each held out,
+    closure match 0.899 → 0.901, F_TP 0.310 → 0.308, r_h 0.918 → 0.918."""
 
     def __post_init__(self) -> None:
         for name in ("wtc", "wcc", "wccf", "wccg", "wat", "wat_recognised", "heard_concatenation", "wbc"):
