@@ -54,11 +54,12 @@ def acceptance(summary: dict[str, dict]) -> dict[str, dict]:
     for key, op, target in (("closure_match_rate", ">=", 0.95), ("r_tp", ">=", 0.80), ("f_tp", "<=", 0.25),
                             ("r_h", ">=", 0.75), ("r_pca", ">=", 0.85)):  # fmt: skip
         v = us[key]
-        out[key] = {"value": round(v, 4), "target": f"{op} {target}",
+        out[key] = {"value": round(v, 4), "standard_error": _se(us, key), "target": f"{op} {target}",
                     "met": bool(v >= target if op == ">=" else v <= target)}  # fmt: skip
     off = us["closure_offset_mean"]
     out["closure_offset_mean"] = {
         "value": round(off, 4),
+        "standard_error": _se(us, "closure_offset_mean"),
         "target": "|x| <= 1 frame",
         "met": bool(abs(off) <= 1),
     }
@@ -67,6 +68,12 @@ def acceptance(summary: dict[str, dict]) -> dict[str, dict]:
         out[f"{key}_beats_baselines"] = {"value": round(us[key], 4), "baselines": others,
                                          "met": bool(all(us[key] > v for v in others.values()))}  # fmt: skip
     return out
+
+
+def _se(row: dict, key: str) -> float | None:
+    """The standard error over the utterances of a mean figure (None where undefined)."""
+    se = row.get(f"{key}_se")
+    return None if se is None else round(se, 4)
 
 
 def held_out(path: str) -> dict:

@@ -227,6 +227,11 @@ def test_aggregate_means_and_pooled_rates() -> None:
     assert agg["pooled_r_tp"] == pytest.approx(0.5)
     assert agg["pooled_f_tp"] == pytest.approx(1.0)
     assert agg["pooled_closure_match_rate"] == pytest.approx((N_CLOSURES + 2) / (2 * N_CLOSURES))
+    # standard errors of the means over the utterances: R_TP 1 and 0 → sd √0.5, over √2
+    assert agg["r_tp_se"] == pytest.approx(0.5)
+    assert agg["r_h_se"] == pytest.approx(abs(same.r_h - far.r_h) / 2)
+    assert "tp_real_se" not in agg  # counts are totals
+    assert math.isnan(aggregate([same])["r_tp_se"])
     assert set(same.to_dict()) >= {"r_h", "r_pca", "closure_match_rate", "r_tp", "f_tp"}
     # An utterance without real closures (and without phone labels) has undefined rates: left out of means.
     wide = np.full(inner.size, 6.0) + inner

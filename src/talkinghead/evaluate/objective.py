@@ -715,7 +715,9 @@ def aggregate(scores: Sequence[ObjectiveScores]) -> dict[str, float]:
     totals weight every event equally: ``pooled_closure_match_rate``, ``pooled_closure_count_ratio``,
     ``pooled_closure_match_rate_bilabial``,
     ``pooled_r_tp``, ``pooled_f_tp``, ``pooled_silence_open_rate_synth`` / ``_real``. Plus
-    ``utterances``, the number of utterances.
+    ``utterances``, the number of utterances, and for every mean its standard error over the
+    utterances, ``<name>_se`` (sample standard deviation / √n; NaN with fewer than two): on 32 GRID
+    clips a closure match of 0.92 carries about ±0.02, so differences of that size are noise.
     """
     scores = list(scores)
     if not scores:
@@ -730,6 +732,9 @@ def aggregate(scores: Sequence[ObjectiveScores]) -> dict[str, float]:
             out[f.name] = float(finite.sum())
         else:
             out[f.name] = float(finite.mean()) if finite.size else math.nan
+            out[f"{f.name}_se"] = (
+                float(finite.std(ddof=1) / math.sqrt(finite.size)) if finite.size > 1 else math.nan
+            )
 
     def ratio(num: str, den: str) -> float:
         return out[num] / out[den] if out[den] else math.nan
