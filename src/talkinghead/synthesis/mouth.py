@@ -436,7 +436,7 @@ def candidate_lists(
     index = index.with_context(w.context_length(index.fps))
     tctx = context_indices(track, np.zeros(t_count, np.int8), index.n)
     v = w.context_weights(index.n)
-    holds = bilabial_holds(track)
+    extra = _TargetTerms(feature_target, bilabial_holds(track), index.lips_apart, w.wbc)
 
     # candidate lists: group output frames by (viseme, expression), score each group at once (Eq. 2.1)
     visemes = _PHONE_VISEME_ARR[track]
@@ -454,9 +454,7 @@ def candidate_lists(
             fallbacks.append((vis, used))
             used_viseme[at] = used
         tc = target_costs(tctx[at], index.context[pool], index.matrix, v)
-        if feature_target is not None:
-            tc += feature_target.costs(at, pool)
-        _add_closure_costs(tc, holds[at], index.lips_apart[pool], w.wbc)
+        extra.add(tc, at, pool)
         if pool.size > k_best:
             part = np.argpartition(tc, k_best - 1, axis=1)[:, :k_best]
             part_cost = np.take_along_axis(tc, part, axis=1)
@@ -471,19 +469,7 @@ def candidate_lists(
             cand_cost[i] = best_cost[j]
 
     if w.successors:
-        _add_successors(
-            index,
-            cand_rows,
-            cand_cost,
-            tctx,
-            used_viseme,
-            expr_codes,
-            v,
-            w.successors,
-            feature_target,
-            holds,
-            w.wbc,
-        )
+        _add_successors(index, cand_rows, cand_cost, tctx, used_viseme, expr_codes, v, w.successors, extra)
 
     return Candidates(
         rows=tuple(cand_rows),
@@ -630,14 +616,11 @@ def _add_successors(
     expr_codes: np.ndarray,
     v: np.ndarray,
     limit: int,
-    feature_target: FeatureTarget | None = None,
-    holds: np.ndarray | None = None,
-    wbc: float = 0.0,
+    extra: _TargetTerms,
 ) -> None:
     """Extend each frame's candidates (in place) by the next recorded frames of the previous frame's
     candidates that are valid, of the frame's viseme (and expression), and not yet listed; at most
-    ``limit`` per frame, lowest target cost (Eq. 2.1, with the feature target and the bilabial
-    closure of ``holds``) first."""
+    ``limit`` per frame, lowest target cost (Eq. 2.1 with the ``extra`` terms) first."""
     count = len(index)
     vis_of = _PHONE_VISEME_ARR[index.phone]
     for t in range(1, len(cand_rows)):
@@ -652,10 +635,7 @@ def _add_successors(
         if not succ.size:
             continue
         tc = pair_target_costs(tctx[t], index.context[succ], index.matrix, v)
-        if feature_target is not None:
-            tc = tc + feature_target.costs(np.array([t]), succ)[0]
-        if holds is not None and holds[t] and wbc:
-            tc = tc + wbc * index.lips_apart[succ]
+        extra.add(tc[None, :], np.array([t]), succ)
         if succ.size > limit:
             best = np.argsort(tc, kind="stable")[:limit]
             succ, tc = succ[best], tc[best]
@@ -663,11 +643,27 @@ def _add_successors(
         cand_cost[t] = np.concatenate([cand_cost[t], tc])
 
 
-def _add_closure_costs(tc: np.ndarray, holds: np.ndarray, apart: np.ndarray, wbc: float) -> None:
-    """Add ``wbc`` (in place) to the target costs ``tc`` ``(F, C)`` of the candidates whose lips are
-    ``apart`` ``(C,)`` in the output frames that ``holds`` ``(F,)`` a bilabial closure."""
-    if wbc and holds.any() and apart.any():
-        tc[np.ix_(holds, apart)] += wbc
+@dataclass(frozen=True)
+class _TargetTerms:
+    """The terms added to the target cost of Eq. 2.1 (not in the thesis): a feature target (the audio
+    target) and the bilabial closure, ``wbc`` for a candidate whose lips are apart (``lips_apart``
+    per database row) in an output frame that ``holds`` one (:func:`bilabial_holds`)."""
+
+    feature_target: FeatureTarget | None
+    holds: np.ndarray
+    lips_apart: np.ndarray
+    wbc: float
+
+    def add(self, tc: np.ndarray, frames: np.ndarray, rows: np.ndarray) -> None:
+        """Add the terms (in place) to ``tc`` ``(len(frames), len(rows))``, the target costs of those
+        output frames × database rows."""
+        if self.feature_target is not None:
+            tc += self.feature_target.costs(frames, rows)
+        held = self.holds[frames]
+        if self.wbc and held.any():
+            apart = self.lips_apart[rows]
+            if apart.any():
+                tc[np.ix_(held, apart)] += self.wbc
 
 
 def _segments(consecutive: np.ndarray) -> np.ndarray:
