@@ -173,7 +173,7 @@ class Weights:
     @property
     def terms(self) -> tuple[float, float, float]:
         """Factors of C1, C2, C3 in the path cost (Eq. 2.7): ``(wtc, wcc·wccf, wcc·wccg)``."""
-        return (self.wtc, self.wcc * self.wccf, self.wcc * self.wccg)
+        return self.path_terms()
 
     def path_terms(self, concatenation: float = 1.0) -> tuple[float, float, float]:
         """:attr:`terms` with ``wcc`` times ``concatenation`` (a feature target's factor)."""
