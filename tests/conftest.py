@@ -44,6 +44,16 @@ def grid_clip_folder(root: Path, names: list[str], split: str = "train") -> Path
     return rec
 
 
+GRID4 = ["bbaf2n", "bbaf5a", "bbal8p", "bbas3a"]
+"""Four GRID s1 train clips: the small real database most tests read."""
+
+
+@pytest.fixture(scope="session")
+def grid4_speaker(tmp_path_factory) -> Path:
+    """The speaker database of :data:`GRID4`, built once per test session (read it, never change it)."""
+    return build_tiny_speaker(tmp_path_factory.mktemp("grid4"), GRID4)
+
+
 def build_tiny_speaker(root: Path, names: list[str]) -> Path:
     """A small real speaker database from a few GRID train clips (light AAM and PCA settings)."""
     from talkinghead.database.build import BuildSettings, build_speaker

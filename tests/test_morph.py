@@ -27,7 +27,6 @@ from talkinghead.synthesis.mouth import Selection
 from talkinghead.synthesis.render import cross_dissolve
 
 H, W = 96, 128
-GRID_TRAIN = Path("/tmp/talkinghead-bench/grid_train")
 
 
 def lips(cx: float = 64.0, cy: float = 50.0, half_width: float = 28.0, opening: float = 6.0) -> np.ndarray:
@@ -218,14 +217,9 @@ def test_morphed_features_blend_the_rows_of_morphed_frames():
 
 
 @pytest.fixture(scope="module")
-def speaker(tmp_path_factory) -> Speaker:
-    """The benchmark database when it is there, else a small one built from four GRID clips."""
-    if (GRID_TRAIN / "speaker.json").exists():
-        return open_speaker(GRID_TRAIN)
-    from conftest import build_tiny_speaker
-
-    clips = ["bbaf2n", "bbaf5a", "bbal8p", "bbas3a"]
-    return open_speaker(build_tiny_speaker(tmp_path_factory.mktemp("morph"), clips))
+def speaker(grid4_speaker: Path) -> Speaker:
+    """The small real database of four GRID clips (built for the test session)."""
+    return open_speaker(grid4_speaker)
 
 
 def mouth_pairs(speaker: Speaker, count: int, seed: int = 0) -> list[tuple[int, int]]:
@@ -291,28 +285,46 @@ def test_morphed_junction_is_smoother_than_a_cut_and_sharper_than_a_blend(speake
     assert np.mean(np.array(ratios) > 1.0) >= 0.75
 
 
+def crossing(points: np.ndarray, layout) -> float:
+    """How far (px) the inner lip chains of ``points`` (20, 2) cross, 0 where they do not: the
+    stored inner height is clipped at 0, so lips pressed together hide this overlap. Measured by
+    moving the inner lower chain (corners excepted) 5 px down, perpendicular to the mouth axis."""
+    from talkinghead.vision.features import lip_geometry
+
+    corners = points[layout.corners]
+    axis = (corners[1] - corners[0]) / np.linalg.norm(corners[1] - corners[0])
+    normal = np.array([-axis[1], axis[0]]) * np.sign(axis[0])
+    moved = points.copy()
+    lower = np.setdiff1d(layout.inner_lower, np.r_[layout.inner_upper, layout.corners])
+    moved[lower] += 5.0 * normal
+    return max(5.0 - float(lip_geometry(moved[None], layout).inner_height[0]), 0.0)
+
+
 def test_morphed_features_are_what_the_morphed_image_measures(speaker):
     """The evaluation scores a morphed frame by the blend of its two rows' features; measuring the
-    morphed image itself (lip heights of its lip points, PCA projection of its pixels) agrees: the
-    outer height to 0.1 px, the inner height (a widest gap, not linear in the points) and the
-    appearance to within 6 % and a third of the step even between an open and a closed mouth
-    (junctions of real selections are far smaller steps)."""
+    morphed image itself (lip heights of its lip points, PCA projection of its pixels) agrees, even
+    between an open and a closed mouth (junctions of real selections are far smaller steps): the
+    outer height to 0.1 px, the appearance to within a third of the step. The inner height is a
+    widest gap, at most the blend and within 6 % of the step below it; where a closed mouth's lip
+    chains cross by ``c`` px (its stored height clipped at 0), up to ``t·c`` lower still."""
     from talkinghead.database.build import lip_layout
     from talkinghead.vision.features import lip_geometry
 
+    layout = lip_layout()
     f, lm, pca = speaker.frames, speaker.frames.landmarks, speaker.pca()
     for ra, rb in mouth_pairs(speaker, 6, seed=3):
         (a, b), (al_a, al_b) = speaker.mouths([ra, rb])
+        step = abs(f.inner_height[ra] - f.inner_height[rb])
         for t in (1 / 3, 2 / 3):
             img, pts = morph(np.dstack([a, al_a]), lm[ra], np.dstack([b, al_b]), lm[rb], t)
             blend = morphed_features(
                 np.column_stack([f.inner_height, f.outer_height, f.pca[:, 0]]), np.array([0]),
                 [MorphFrame(0, ra, rb, t)],
             )[0]  # fmt: skip
-            geometry = lip_geometry(pts[None], lip_layout())
-            assert abs(geometry.inner_height[0] - blend[0]) < 0.06 * abs(
-                f.inner_height[ra] - f.inner_height[rb]
-            )
+            geometry = lip_geometry(pts[None], layout)
+            hidden = (1 - t) * crossing(lm[ra], layout) + t * crossing(lm[rb], layout)
+            assert geometry.inner_height[0] <= blend[0] + 1e-3
+            assert geometry.inner_height[0] >= blend[0] - 0.06 * step - hidden - 1e-3
             assert abs(geometry.outer_height[0] - blend[1]) < 0.1
             c0 = pca.transform(img[None, ..., :3], img[None, ..., 3], n_components=1)[0, 0]
             assert abs(c0 - blend[2]) < 0.35 * abs(f.pca[ra, 0] - f.pca[rb, 0])

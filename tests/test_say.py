@@ -13,10 +13,8 @@ import pytest
 
 
 @pytest.fixture(scope="module")
-def speaker(tmp_path_factory) -> Path:
-    from conftest import build_tiny_speaker
-
-    return build_tiny_speaker(tmp_path_factory.mktemp("say"), ["bbaf2n", "bbaf5a", "bbal8p", "bbas3a"])
+def speaker(grid4_speaker: Path) -> Path:
+    return grid4_speaker
 
 
 def run(*args: str) -> tuple[int, str]:

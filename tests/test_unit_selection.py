@@ -33,8 +33,6 @@ from talkinghead.synthesis.mouth import (
 from talkinghead.synthesis.viterbi import viterbi
 from talkinghead.vision.features import visual_cost
 
-DEV_DB = Path("/tmp/talkinghead-bench/grid_dev")
-
 
 def phone_matrix(seed: int = 0) -> np.ndarray:
     """A symmetric 43×43 ``M`` with a zero diagonal (distances of random points on a line)."""
@@ -263,19 +261,20 @@ def test_bad_input_raises_input_error() -> None:
         select_mouths(index, ["sil"], expression=["smile", "smile"])
 
 
-def test_real_dev_database_selects_its_own_frames() -> None:
-    if not (DEV_DB / "speaker.json").is_file():
-        pytest.skip(f"needs the GRID dev database at {DEV_DB} (benchmarks/build_grid.py builds it)")
+def test_real_database_selects_its_own_frames(grid4_speaker: Path) -> None:
     from talkinghead.database.store import open_speaker
 
-    speaker = open_speaker(DEV_DB)
+    speaker = open_speaker(grid4_speaker)
     index = SelectionIndex.from_speaker(speaker)
     utt = speaker.utterances[3]
     track = speaker.timing(utt).phones_at_frames(speaker.fps)
     sel = select_mouths(index, track)
     own = np.mean(speaker.frames.utterance[sel.rows] == utt)
     assert own >= 0.8, f"only {own:.0%} of the frames come from the utterance itself"
-    assert sel.mean_segment_length > 5
+    # while it speaks, its frames play in recorded order (a silence may hold one frame)
+    speech = np.asarray(track[1:]) != "sil"
+    forward = np.diff(sel.rows) == 1
+    assert forward[speech].mean() >= 0.9
 
 
 def test_feature_target_steers_the_selection_towards_wanted_features() -> None:

@@ -278,10 +278,8 @@ def morphed_features(features: np.ndarray, rows: np.ndarray, plan: list[MorphFra
     its two rows' features (float64, a new array).
 
     The morph moves the lip points linearly and cross-dissolves linearly, so this is what measuring
-    the morphed image gives: on GRID s1 (110 morphed frames) lip heights from the interpolated AAM
-    points differ from the blend by at most 0.16 px (median 0), and the first PCA coefficient of the
-    morphed image from the blend by at most 0.09 of its standard deviation (median 0.004)
-    (``tests/test_morph.py`` checks it)."""
+    the morphed image gives, up to the inner height's non-linearity: a widest gap clipped at 0 is at
+    most the blend, lower where a closed mouth's lip chains cross (``tests/test_morph.py`` bounds it)."""
     feats = np.asarray(features)
     out = feats[np.asarray(rows, dtype=np.int64)].astype(np.float64)
     if plan:
