@@ -11,7 +11,6 @@ from talkinghead.synthesis.render import (
     Background,
     Renderer,
     background_frame_index,
-    colour_gain,
     cross_dissolve,
     load_background,
 )
@@ -53,7 +52,7 @@ def test_ping_pong_indexing():
         background_frame_index(-1, 5)
 
 
-def test_cross_dissolve_and_colour_gain_are_plain():
+def test_cross_dissolve_is_plain():
     a = np.full((4, 5, 3), 100, np.uint8)
     b = np.full((4, 5, 3), 200, np.uint8)
     assert (cross_dissolve(a, b, 0.0) == a).all() and (cross_dissolve(a, b, 1.0) == b).all()
@@ -62,12 +61,6 @@ def test_cross_dissolve_and_colour_gain_are_plain():
         cross_dissolve(a, b[:3], 0.5)
     with pytest.raises(InputError):
         cross_dissolve(a, b, 1.5)
-    mouth = np.full((96, 128, 3), 80.0, np.float32)
-    ref = np.full((96, 128, 3), 100.0, np.float32)
-    weight = np.zeros((96, 128), np.float32)
-    assert np.allclose(colour_gain(mouth, weight, ref), 1.0)
-    weight[:10] = 1.0
-    assert np.allclose(colour_gain(mouth, weight, ref), 1.25, atol=1e-3)
 
 
 def test_own_mouths_on_own_background_reproduce_the_frames(speaker, background):

@@ -373,3 +373,21 @@ def test_bilabial_closure_prefers_closed_lips_where_the_phones_tie() -> None:
         Weights(wbc=-1.0)
     with pytest.raises(InputError, match="lips_apart"):
         make_index({"open": track}, lips_apart=apart)
+
+
+def test_a_row_cost_steers_the_selection_away_from_otherwise_lit_recordings() -> None:
+    # two recordings of the same phones: the one pasted onto a background of another lighting costs more
+    track = ["sil", "m", "aa", "iy", "s", "sil"]
+    index = make_index({"a": track, "b": track})
+    for avoid, want in (("a", "b"), ("b", "a")):
+        cost = np.where(index.utterance == index.utterance_names.index(avoid), 1.0, 0.0)
+        sel = select_mouths(index.with_row_cost(cost), track)
+        assert np.all(index.utterance[sel.rows] == index.utterance_names.index(want))
+    assert index.with_row_cost(np.zeros(len(index))).row_cost is None  # nothing to add
+    assert index.with_row_cost(None) is index
+    with pytest.raises(InputError, match="row cost"):
+        index.with_row_cost(np.full(len(index), -1.0))
+    with pytest.raises(InputError, match="row cost"):
+        index.with_row_cost(np.zeros(3))
+    with pytest.raises(InputError, match="wlc"):
+        Weights(wlc=-1.0)

@@ -6,6 +6,7 @@ Exit codes: 0 success, 2 bad input (the message names the input and what to do),
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import logging
 import os
@@ -210,6 +211,7 @@ def cmd_say(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from talkinghead.database.store import open_speaker
+    from talkinghead.export.composite_debug import CompositeDebugWriter
     from talkinghead.export.cues import cues_json, cues_tsv, mouth_cues
     from talkinghead.export.timeline import TimelineBuilder
     from talkinghead.export.video import VideoWriter
@@ -259,10 +261,11 @@ def cmd_say(args: argparse.Namespace) -> int:
     words = tqdm(desc="say", unit="word", disable=text is None, leave=False)
     if text is not None:  # spoken (and its words checked) part by part inside the writer
         plans = synth.stream_text(text, voice=args.voice, fps=args.fps, progress=_progress_to(words))
-    with words, VideoWriter(args.output, fps) as video:
+    debug = CompositeDebugWriter(args.debug_composite, speaker) if args.debug_composite else contextlib.nullcontext()
+    with words, debug, VideoWriter(args.output, fps) as video:
         for plan in plans:
             video.add_audio(plan.audio)
-            for frame in synth.frames(plan, start=video.frames):
+            for frame in synth.frames(plan, start=video.frames, debug=debug.add if args.debug_composite else None):
                 video.add_frame(frame)
             if timeline is not None:
                 timeline.add(plan)
@@ -302,6 +305,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         weights=weights,
         plots=_Path(args.plots) if args.plots else None,
         progress=lambda name: print(f"evaluating {name}", file=sys.stderr),
+        composite=not args.no_composite,
     )
     if args.json:
         print(json.dumps(report, indent=1))
@@ -325,6 +329,11 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
             f"{m:18s}"
             + "".join(f"{row.get(k) if row.get(k) is None else round(row[k], 3):>{width}}" for k in keys)
         )
+    look = report["composite"]
+    if look is not None:
+        print("rendered look (seam excess ΔE, flicker ΔE, sharpness): "
+              + ", ".join(f"{k} {look['synthesized'][k]} against {look['real'][k]} ({look['ratio'][k]}×)"
+                          for k in look["ratio"]))  # fmt: skip
     for s in report["skipped"]:
         print(f"skipped: {s}", file=sys.stderr)
     return 0
@@ -496,6 +505,12 @@ def build_parser() -> argparse.ArgumentParser:
         "cross-dissolve them (blend, for comparison) or cut every junction",
     )
     p.add_argument("--weights", help="unit-selection weights file (from talkinghead optimize) to use")
+    p.add_argument(
+        "--debug-composite",
+        metavar="DIR",
+        help="write per frame the background view, the selected and relit mouth, the light gain and the "
+        "pasting masks into this new folder (PNG, frames.jsonl)",
+    )
     p.set_defaults(func=cmd_say)
 
     p = sub.add_parser("evaluate", help="objective lip-sync scores against real recordings (sec. 5.1)")
@@ -504,6 +519,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print the whole report as JSON")
     p.add_argument("--plots", help="write trajectory plots (Fig. 2.18, 5.2) into this folder")
     p.add_argument("--weights", help="unit-selection weights file (from talkinghead optimize) to use")
+    p.add_argument(
+        "--no-composite",
+        action="store_true",
+        help="score the lip sync only: do not render the selections and measure their seams and sharpness",
+    )
     p.set_defaults(func=cmd_evaluate)
 
     from talkinghead.optimize.space import (

@@ -29,6 +29,7 @@ import multiprocessing
 import os
 import shutil
 import time
+import warnings
 from collections import Counter
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import Future, ProcessPoolExecutor
@@ -36,6 +37,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 
 from talkinghead import __version__
@@ -43,6 +45,15 @@ from talkinghead.database import store
 from talkinghead.database.recordings import Recording, discover, read_timing
 from talkinghead.errors import InputError
 from talkinghead.speech.timing import SILENCE, Segment, Timing
+from talkinghead.vision.region import (
+    OUTLINE_MARGIN,
+    SHADING_GRID,
+    lip_zone,
+    paste_region,
+    polygon_mask,
+    shading_layout,
+    skin_region,
+)
 
 log = logging.getLogger(__name__)
 
@@ -63,6 +74,7 @@ class BuildSettings:
     aam_max_iter: int = 10
     aam_candidates: int = 4000  # frames sampled (evenly) to choose the AAM training set from
     av_sync: bool = True  # find and correct a recording's audio–video offset (database.avsync)
+    outline_margin: float = OUTLINE_MARGIN  # × mouth width: a mouth image's alpha stays this far inside its face outline
 
     def as_dict(self) -> dict[str, Any]:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
@@ -242,7 +254,7 @@ def normalize_recording(
 ) -> store.UtteranceResult:
     """Pose per frame, normalized mouth images and MediaPipe's lips in the view (runs in a worker)."""
     from talkinghead.vision.aam import lips_from_mediapipe
-    from talkinghead.vision.landmarks import LIPS_INNER, LIPS_OUTER, FaceTrack
+    from talkinghead.vision.landmarks import FACE_OVAL, LIPS_INNER, LIPS_OUTER, FaceTrack
     from talkinghead.vision.normalize import Normalizer, ViewSpec
     from talkinghead.vision.pose import estimate_poses
     from talkinghead.vision.video import read_frames
@@ -262,12 +274,15 @@ def normalize_recording(
         if not valid[i]:
             continue
         pose = poses[i]
-        rgb, a = normalizer.normalize(frame, pose)
+        rgb, visible = normalizer.view(frame, pose, cv2.INTER_CUBIC)
         mouths[i] = rgb
-        alpha[i] = np.clip(a * 255.0 + 0.5, 0, 255).astype(np.uint8)
         outer = normalizer.to_view(t.points[i, LIPS_OUTER], pose)
         inner = normalizer.to_view(t.points[i, LIPS_INNER], pose)
         lips[i] = lips_from_mediapipe(outer, inner)
+        # this frame's own skin: inside its own face outline, whatever the jaw does
+        skin = skin_region((h, w), normalizer.to_view(t.points[i, FACE_OVAL], pose), normalizer.nose_y,
+                           polygon_mask(outer, (h, w)) > 0, settings.mouth_width, margin=settings.outline_margin)  # fmt: skip
+        alpha[i] = np.clip(skin * visible * 255.0 + 0.5, 0, 255).astype(np.uint8)
     timing = Timing.from_dict(t.timing)
     phones, words = timing.phones_at_frames(t.fps, n), timing.words_at_frames(t.fps, n)
     return store.UtteranceResult(
@@ -755,6 +770,7 @@ def _write(
     with store.SpeakerWriter(out, fps=fps, mouth_size=settings.mouth_size, analysis=analysis) as writer:
         bar = _Progress(progress, len(order), "store")
         all_lips, init_lips, all_phones, all_valid = [], [], [], []
+        spans: dict[str, slice] = {}
         for uid in order:
             res = store.read_utterance(utt_paths[uid])
             init_lips.append(res.landmarks)
@@ -763,7 +779,7 @@ def _write(
             lm = lips[uid]
             valid = res.valid & np.isfinite(lm).all(axis=(1, 2))
             lm = np.nan_to_num(lm)
-            writer.add_utterance(replace(res, valid=valid, landmarks=lm), expressions=expr)
+            spans[uid] = writer.add_utterance(replace(res, valid=valid, landmarks=lm), expressions=expr)
             all_valid.append(valid)
             all_lips.append(lm)
             bar.update(len(res))
@@ -778,6 +794,7 @@ def _write(
         )
         writer.set_pca(pca)
         writer.set_features(pca=coeffs, geometry=geometry, visibility=visibility, landmarks=landmarks)
+        writer.add_model("shading", _shading(writer, spans, np.concatenate(all_valid), landmarks, mask, settings))
         bar = _Progress(progress and bool(spectra), 2 * FOLDS, "lip models", unit="net")
         lip_model = fit_audio_lip_model(
             order,
@@ -809,6 +826,42 @@ def _write(
         )
         writer.commit()
         return len(landmarks)
+
+
+SHADING_SAMPLES = 8
+"""Frames per utterance (evenly spread) whose shading layout is averaged into the utterance's."""
+
+
+def _shading(
+    writer: store.SpeakerWriter,
+    rows: dict[str, slice],
+    valid: np.ndarray,
+    landmarks: np.ndarray,
+    mask: Any,
+    settings: BuildSettings,
+) -> dict[str, np.ndarray]:
+    """The ``shading`` model: every utterance's mean shading layout (vision.region.shading_layout)
+    over the skin of the renderer's pasting region, from a few of its frames: tells which recordings
+    share a lighting (synthesis.composite.lighting_costs)."""
+    from talkinghead.vision.normalize import Normalizer, ViewSpec
+
+    w, h = settings.mouth_size
+    normalizer = Normalizer(mask, ViewSpec(width=w, height=h, mouth_width=settings.mouth_width))
+    zone = lip_zone(landmarks[valid], (h, w))
+    skin = paste_region(normalizer, zone) * ~zone
+    shared = getattr(writer.alpha, "ndim", 0) == 2
+    layouts = np.full((len(rows), SHADING_GRID[0] * SHADING_GRID[1] * 3), np.nan, np.float32)
+    for k, span in enumerate(rows.values()):
+        seen = np.arange(span.start, span.stop)[valid[span]]
+        if len(seen) == 0:
+            continue
+        pick = seen[np.linspace(0, len(seen) - 1, min(SHADING_SAMPLES, len(seen))).round().astype(int)]
+        images = np.asarray(writer.images.oindex[pick])
+        alphas = np.broadcast_to(writer.alpha, images.shape[:3]) if shared else np.asarray(writer.alpha.oindex[pick])
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # a cell no sampled frame shows: NaN
+            layouts[k] = np.nanmean(shading_layout(images, alphas, skin), axis=0)
+    return {"utterances": np.array(list(rows)), "layout": layouts}
 
 
 # -- analysing a recording with an existing speaker's models -------------------------------------

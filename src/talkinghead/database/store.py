@@ -1022,12 +1022,18 @@ class Speaker:
         """Images ``(n, H, W, 3)`` and alpha ``(n, H, W)`` of frame rows ``index`` (int, slice, ints)."""
         idx = np.atleast_1d(self.frames.image[index]).astype(np.int64)
         uniq, inv = np.unique(idx, return_inverse=True)
-        images = np.asarray(self.images.oindex[uniq])[inv]
+        return np.asarray(self.images.oindex[uniq])[inv], self._alphas(uniq, inv)
+
+    def alphas(self, index: Any) -> np.ndarray:
+        """The alpha ``(n, H, W)`` of frame rows ``index`` alone (their images are not read)."""
+        idx = np.atleast_1d(self.frames.image[index]).astype(np.int64)
+        uniq, inv = np.unique(idx, return_inverse=True)
+        return self._alphas(uniq, inv)
+
+    def _alphas(self, uniq: np.ndarray, inv: np.ndarray) -> np.ndarray:
         if getattr(self.alpha, "ndim", 0) == 2:
-            alpha = np.broadcast_to(np.asarray(self.alpha), (len(idx), *self.alpha.shape)).copy()
-        else:
-            alpha = np.asarray(self.alpha.oindex[uniq])[inv]
-        return images, alpha
+            return np.broadcast_to(np.asarray(self.alpha), (len(inv), *self.alpha.shape)).copy()
+        return np.asarray(self.alpha.oindex[uniq])[inv]
 
     def model(self, name: str) -> dict[str, np.ndarray]:
         """The arrays of ``models/NAME.npz``."""

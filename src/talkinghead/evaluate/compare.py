@@ -28,12 +28,14 @@ from talkinghead.database.build import Analysed, analyse_recording
 from talkinghead.database.recordings import Recording, discover
 from talkinghead.database.store import Speaker
 from talkinghead.errors import InputError
+from talkinghead.evaluate.composite import RenderedLook
 from talkinghead.evaluate.objective import Trajectories
 from talkinghead.speech.lipmodel import lip_heights
 from talkinghead.speech.phones import PHONE_VISEME
 from talkinghead.synthesis.costs import Weights
 from talkinghead.synthesis.morph import junction_plan, linked_rows, morphed_features
 from talkinghead.synthesis.mouth import Selection, SelectionIndex, heard_target, select_mouths
+from talkinghead.synthesis.render import default_background
 
 log = logging.getLogger(__name__)
 
@@ -117,13 +119,16 @@ def evaluate(
     weights: Weights | None = None,
     plots: Path | None = None,
     progress: Callable[[str], None] | None = None,
+    composite: bool = True,
 ) -> dict[str, Any]:
-    """The sec. 5.1 comparison for every recording in ``inputs``; a JSON-ready report."""
+    """The sec. 5.1 comparison for every recording in ``inputs``; a JSON-ready report. With
+    ``composite``, the unit selection is also rendered and its look measured beside the recording
+    (:class:`~talkinghead.evaluate.composite.RenderedLook`: seam, flicker, sharpness)."""
     from talkinghead.evaluate import objective
 
     recordings = discover(list(inputs))
     check_left_out(speaker, recordings)
-    index = SelectionIndex.from_speaker(speaker, weights)
+    index = SelectionIndex.from_speaker(speaker, weights, background=default_background(speaker))
     w = weights or index.weights
     target_only = replace(w, wcc=0.0)
     images = viseme_images(speaker)
@@ -135,6 +140,7 @@ def evaluate(
     def shown(selection: Selection) -> Trajectories:
         return shown_trajectory(selection, f.inner_height, f.outer_height, f.pca, linked)
 
+    look = RenderedLook(speaker) if composite else None
     per_method: dict[str, list[Any]] = {m: [] for m in METHODS}
     utterances: list[dict[str, Any]] = []
     skipped: list[str] = []
@@ -149,8 +155,11 @@ def evaluate(
         n = len(real.valid)
         phones = real.timing.phones_at_frames(real.fps, n)
         heard = heard_target(heights, real.heard_lips, mouth_width, w, real.phones_recognised)
+        chosen = select_mouths(index, list(phones), w, feature_target=heard)
+        if look is not None:
+            look.add(chosen, rec.video)
         synth = {
-            "unit_selection": shown(select_mouths(index, list(phones), w, feature_target=heard)),
+            "unit_selection": shown(chosen),
             "target_only": shown(select_mouths(index, list(phones), target_only)),
             "viseme_images": viseme_trajectory(speaker, phones, images),
             "heard_target_only": shown(select_mouths(index, list(phones), target_only, feature_target=heard)),
@@ -183,6 +192,7 @@ def evaluate(
         "recordings": len(utterances),
         "skipped": skipped,
         "summary": {m: _finite(objective.aggregate(per_method[m])) for m in METHODS},
+        "composite": None if look is None else look.report(),
         "utterances": utterances,
     }
 

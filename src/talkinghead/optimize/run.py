@@ -54,6 +54,7 @@ from talkinghead.optimize.weightsfile import apply_to_speaker, write_weights
 from talkinghead.synthesis.costs import Weights
 from talkinghead.synthesis.morph import linked_rows
 from talkinghead.synthesis.mouth import SelectionIndex
+from talkinghead.synthesis.render import default_background
 
 
 def work_folder(output: str | os.PathLike) -> Path:
@@ -66,7 +67,7 @@ def training_data(speaker: Speaker, sentences: Sequence[LeftOut], weights: Weigh
     """The picklable evaluation context of ``sentences`` on ``speaker``'s database."""
     f = speaker.frames
     return TrainingData(
-        index=SelectionIndex.from_speaker(speaker, weights),
+        index=SelectionIndex.from_speaker(speaker, weights, background=default_background(speaker)),
         inner_height=f.inner_height,
         outer_height=f.outer_height,
         pca=f.pca,

@@ -108,8 +108,16 @@ class Weights:
     0.814 → 0.826 (p/b/m 0.911 → 0.964), F_TP 0.447 → 0.458; the 300 train sentences, each held out,
     closure match 0.899 → 0.901, F_TP 0.310 → 0.308, r_h 0.918 → 0.918."""
 
+    wlc: float = 10.0
+    """Weight of the lighting match (not in the thesis): a candidate from a recording lit otherwise
+    than the background it is pasted on costs ``wlc · max(0, d − 0.06)`` more, ``d`` the difference of
+    their shading layouts (:func:`~talkinghead.synthesis.composite.lighting_costs`): a gain can match
+    the overall light of a mouth, not a side light's highlights and shadows. Recordings of one session
+    differ by less than 0.06, so it changes nothing there; HDTF's Obama sessions differ by 0.15 (1 = the
+    bilabial closure's weight). Takes effect when an index is built for a background; 0 turns it off."""
+
     def __post_init__(self) -> None:
-        for name in ("wtc", "wcc", "wccf", "wccg", "wat", "wat_recognised", "heard_concatenation", "wbc"):
+        for name in ("wtc", "wcc", "wccf", "wccg", "wat", "wat_recognised", "heard_concatenation", "wbc", "wlc"):
             value = getattr(self, name)
             if not _real(value) or not 0.0 <= value <= 1e6:
                 raise InputError(f"unit-selection weight {name}={value!r}: give a number in [0, 1e6]")

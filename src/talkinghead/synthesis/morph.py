@@ -152,7 +152,8 @@ def warp_maps(
 def feature_warp(image: np.ndarray, src_pts: np.ndarray, dst_pts: np.ndarray) -> np.ndarray:
     """``image`` ``(H, W)`` or ``(H, W, C)`` warped piecewise-affinely so that its lip landmarks move
     from ``src_pts`` to ``dst_pts`` (``(20, 2)`` in pixel coordinates); the border stays in place.
-    Bilinear sampling, edge pixels replicated; same shape and dtype as ``image``."""
+    Bicubic sampling (a morphed mouth should be as sharp as the recorded ones), edge pixels
+    replicated; same shape and dtype as ``image``."""
     img = _check_image("feature_warp", image)
     if np.array_equal(np.asarray(src_pts), np.asarray(dst_pts)):
         _check_points("feature_warp: src_pts", src_pts)
@@ -164,7 +165,7 @@ def feature_warp(image: np.ndarray, src_pts: np.ndarray, dst_pts: np.ndarray) ->
 def _remap(img: np.ndarray, map_x: np.ndarray, map_y: np.ndarray) -> np.ndarray:
     if img.ndim == 3 and img.shape[2] > 4:
         return np.stack([_remap(img[..., c], map_x, map_y) for c in range(img.shape[2])], axis=2)
-    out = cv2.remap(img, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    out = cv2.remap(img, map_x, map_y, cv2.INTER_CUBIC, borderMode=cv2.BORDER_REPLICATE)
     return out.reshape(img.shape)
 
 

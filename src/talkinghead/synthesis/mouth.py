@@ -35,6 +35,7 @@ from talkinghead.database.store import Speaker
 from talkinghead.errors import InputError
 from talkinghead.speech.phones import PHONE_INDEX, PHONE_VISEME, SAPI_PHONES, VISEME_PHONES, closest_viseme
 from talkinghead.speech.timing import BILABIALS, Timing
+from talkinghead.synthesis.composite import lighting_costs
 from talkinghead.synthesis.costs import (
     Weights,
     context_indices,
@@ -83,6 +84,8 @@ class SelectionIndex:
     candidates: dict[int, np.ndarray]
     weights: Weights
     lips_apart: np.ndarray
+    row_cost: np.ndarray | None = None
+    """``(N,)`` a cost added to the target cost of every row (the lighting match), or ``None``."""
 
     def __len__(self) -> int:
         return len(self.phone)
@@ -158,11 +161,15 @@ class SelectionIndex:
         )
 
     @staticmethod
-    def from_speaker(speaker: Speaker, weights: Weights | None = None) -> SelectionIndex:
+    def from_speaker(
+        speaker: Speaker, weights: Weights | None = None, *, background: str | None = None
+    ) -> SelectionIndex:
         """The index of an opened speaker database; ``weights`` default to its ``speaker.json``'s.
 
         Candidates are its valid frames, less the frames of p/b/m segments in which the lips never
-        close (:func:`unclosed_bilabials`)."""
+        close (:func:`unclosed_bilabials`). ``background``: the utterance whose recording the mouths
+        will be pasted onto; rows of recordings lit otherwise then cost more
+        (:func:`~talkinghead.synthesis.composite.lighting_costs`, :attr:`Weights.wlc`)."""
         w = weights or Weights.from_meta(speaker.meta)
         f = speaker.frames
         vf = visual_features(f.pca, speaker.pca().eigenvalues, f.geometry, f.visibility, w.visual)
@@ -180,7 +187,16 @@ class SelectionIndex:
             expression=f.expression,
             weights=w,
             lips_apart=~closed,
-        )
+        ).with_row_cost(None if background is None else lighting_costs(speaker, background, w.wlc))
+
+    def with_row_cost(self, cost: np.ndarray | None) -> SelectionIndex:
+        """The same index with ``cost`` ``(N,)`` (finite, ≥ 0) added to every row's target cost."""
+        if cost is None:
+            return self if self.row_cost is None else dataclasses.replace(self, row_cost=None)
+        c = np.asarray(cost, dtype=np.float64)
+        if c.shape != (len(self),) or not np.isfinite(c).all() or (c < 0).any():
+            raise InputError(f"row cost: expected {len(self)} finite costs >= 0, got shape {c.shape}")
+        return dataclasses.replace(self, row_cost=c if c.any() else None)
 
     def with_context(self, n: int) -> SelectionIndex:
         """The same index with context length ``n`` (recomputes the ``(N, 2n+1)`` contexts)."""
@@ -436,7 +452,7 @@ def candidate_lists(
     index = index.with_context(w.context_length(index.fps))
     tctx = context_indices(track, np.zeros(t_count, np.int8), index.n)
     v = w.context_weights(index.n)
-    extra = _TargetTerms(feature_target, bilabial_holds(track), index.lips_apart, w.wbc)
+    extra = _TargetTerms(feature_target, bilabial_holds(track), index.lips_apart, w.wbc, index.row_cost)
 
     # candidate lists: group output frames by (viseme, expression), score each group at once (Eq. 2.1)
     visemes = _PHONE_VISEME_ARR[track]
@@ -646,19 +662,23 @@ def _add_successors(
 @dataclass(frozen=True)
 class _TargetTerms:
     """The terms added to the target cost of Eq. 2.1 (not in the thesis): a feature target (the audio
-    target) and the bilabial closure, ``wbc`` for a candidate whose lips are apart (``lips_apart``
-    per database row) in an output frame that ``holds`` one (:func:`bilabial_holds`)."""
+    target), the bilabial closure, ``wbc`` for a candidate whose lips are apart (``lips_apart``
+    per database row) in an output frame that ``holds`` one (:func:`bilabial_holds`), and the index's
+    cost per row (the lighting match)."""
 
     feature_target: FeatureTarget | None
     holds: np.ndarray
     lips_apart: np.ndarray
     wbc: float
+    row_cost: np.ndarray | None = None
 
     def add(self, tc: np.ndarray, frames: np.ndarray, rows: np.ndarray) -> None:
         """Add the terms (in place) to ``tc`` ``(len(frames), len(rows))``, the target costs of those
         output frames × database rows."""
         if self.feature_target is not None:
             tc += self.feature_target.costs(frames, rows)
+        if self.row_cost is not None:
+            tc += self.row_cost[rows][None, :]
         held = self.holds[frames]
         if self.wbc and held.any():
             apart = self.lips_apart[rows]

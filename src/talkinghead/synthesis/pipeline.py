@@ -30,6 +30,7 @@ from talkinghead.speech.text import normalize_words
 from talkinghead.speech.timing import Timing
 from talkinghead.synthesis.costs import Weights
 from talkinghead.synthesis.mouth import Selection, SelectionIndex, heard_target, select_mouths
+from talkinghead.synthesis.render import CompositeParts, Renderer
 
 log = logging.getLogger(__name__)
 
@@ -70,15 +71,13 @@ class Synthesizer:
     """One speaker, ready to speak: its selection index and renderer are built once."""
 
     def __init__(self, speaker: Speaker, weights: Weights | None = None, *, junctions: str = "morph"):
-        from talkinghead.synthesis.render import Renderer
-
         if junctions not in JUNCTIONS:
             raise InputError(f"junctions must be one of {', '.join(JUNCTIONS)}, got {junctions!r}")
         self.speaker = speaker
         self.junctions = junctions
-        self.index = SelectionIndex.from_speaker(speaker, weights)
-        self.weights = weights or self.index.weights
         self.renderer = Renderer(speaker)
+        self.index = SelectionIndex.from_speaker(speaker, weights, background=self.renderer.background_utterance)
+        self.weights = weights or self.index.weights
         self._warned: set[tuple[int, int]] = set()  # viseme fallbacks already reported
 
     @functools.cached_property
@@ -189,19 +188,33 @@ class Synthesizer:
 
     # -- rendering ------------------------------------------------------------------------------
 
-    def frames(self, plan: Plan, start: int = 0) -> Iterator[np.ndarray]:
+    def frames(
+        self, plan: Plan, start: int = 0, debug: Callable[[int, int, CompositeParts], None] | None = None
+    ) -> Iterator[np.ndarray]:
         """The output frames of ``plan``, one by one, as they are rendered; the first is output
         frame ``start`` (the background continues from the parts rendered before).
 
         Large junctions are morphed over a few frames (:mod:`talkinghead.synthesis.morph`,
-        sec. 2.3.1) or cross-dissolved, as :attr:`junctions` says; ``cut`` cuts every junction."""
-        if self.junctions == "cut":
+        sec. 2.3.1) or cross-dissolved, as :attr:`junctions` says; ``cut`` cuts every junction.
+        ``debug(frame, row, parts)`` is called with what went into every frame
+        (:class:`~talkinghead.synthesis.render.CompositeParts`; ``row`` the selected database row)."""
+        if self.junctions == "cut" and debug is None:
             yield from self.renderer.render(plan.selection.rows, start=start)
             return
         from talkinghead.synthesis.morph import morphed_mouths
 
-        mouths = morphed_mouths(self.speaker, plan.selection, transition=self.junctions)
+        cut = self.junctions == "cut"  # with debug: every junction cut, the mouths read one by one
+        mouths = morphed_mouths(
+            self.speaker,
+            plan.selection,
+            float("inf") if cut else None,
+            transition="morph" if cut else self.junctions,
+        )
         for i, (rgb, alpha) in enumerate(mouths):
+            if debug is not None:
+                parts = self.renderer.composite_parts(start + i, rgb, alpha)
+                if parts is not None:
+                    debug(start + i, int(plan.selection.rows[i]), parts)
             yield self.renderer.render_frame(start + i, rgb, alpha)
 
 

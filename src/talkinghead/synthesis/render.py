@@ -3,17 +3,14 @@
 Each selected mouth image is a frontal, normalized view of the lower face. To show it, it is
 projected back onto a recorded *background* frame at that frame's head pose (the inverse of
 :meth:`~talkinghead.vision.normalize.Normalizer.normalize`) and alpha-blended through the soft edge
-of the mask. The thesis' Turing-test viewers spotted lighting changes on the cheeks and the neck,
-where a mouth recorded under one head pose is pasted onto a face lit for another: here the mouth
-image is first corrected by a smooth, low-frequency per-channel gain field, estimated in a ring
-inside the alpha edge between the mouth image and the background frame's *own* normalized lower
-face (:func:`colour_gain`), so the pasted skin meets the surrounding skin without a seam.
+of the pasting region, which stays on skin at every pose, with its light matched to the frame's
+own (:mod:`talkinghead.synthesis.composite`).
 
 Per background frame, everything that does not depend on the mouth is computed once and cached
 (:class:`_FrameCache`: the frame's region of interest, the fixed-point inverse maps view → frame,
-the visibility of the mask at that pose, the normalized background view and its ring weights).
-The hot path of :meth:`Renderer.render_frame` is then a gain estimate on a 4× reduced grid, two
-``cv2.remap`` of a 128 × 96 image into the region of interest, and one ``cv2.blendLinear``.
+the visibility of the mask at that pose and the frame's own normalized view). The hot path of
+:meth:`Renderer.render_frame` is then a robust lighting fit on a 4× reduced grid, two ``cv2.remap``
+of a 128 × 96 image into the region of interest, and one ``cv2.blendLinear``.
 :meth:`Renderer.render` reads the mouths and fills the caches of the next batch in a worker thread.
 :meth:`Renderer.frame_alpha` and :meth:`Renderer.region` expose the pasted opacity and region (for
 seam measurements); :func:`cross_dissolve` is the plain blend of two mouth images.
@@ -30,13 +27,11 @@ import numpy as np
 
 from talkinghead.database.store import Speaker
 from talkinghead.errors import InputError
+from talkinghead.synthesis.composite import Lighting
 from talkinghead.vision.normalize import Normalizer, ViewSpec
 from talkinghead.vision.pose import Pose, euler_to_matrix, focal_length
+from talkinghead.vision.region import lip_zone, paste_region
 
-RING_WIDTH = 6.0
-"""View pixels inside the feathered edge that take part in the colour match (with the edge itself)."""
-GAIN_LIMITS = (0.5, 2.0)
-"""The colour gain never darkens or brightens a mouth image by more than this."""
 BATCH = 32
 """Mouth images read from the database at a time by :meth:`Renderer.render`."""
 INVERSE_STRIDE = 4
@@ -51,7 +46,9 @@ INVERSE_STRIDE = 4
 class Background:
     """A recorded background sequence: ``frames`` (F, H, W, 3) uint8 RGB decoded once from the
     source video, ``poses`` (F, 6) ``rx ry rz tx ty tz`` and ``valid`` (F,) per frame (NaN poses where
-    no face was found), and the pinhole camera the poses were estimated with."""
+    no face was found), the pinhole camera the poses were estimated with, and ``skin``, where each
+    frame's own face lets a mouth be pasted (its mouth image's alpha in the database; ``None``:
+    anywhere in the pasting region)."""
 
     utterance: str
     frames: np.ndarray
@@ -60,6 +57,7 @@ class Background:
     focal: float
     center: np.ndarray
     perspective: bool = False
+    skin: np.ndarray | None = None  # (F, h, w) uint8 each frame's own skin region in the mouth view
 
     def __post_init__(self) -> None:
         f = self.frames
@@ -71,6 +69,10 @@ class Background:
             raise InputError(
                 f"background {self.utterance!r}: expected poses ({len(f)}, 6) and valid ({len(f)},), "
                 f"got {self.poses.shape} and {self.valid.shape}"
+            )
+        if self.skin is not None and (self.skin.ndim != 3 or len(self.skin) != len(f) or self.skin.dtype != np.uint8):
+            raise InputError(
+                f"background {self.utterance!r}: expected skin ({len(f)}, h, w) uint8, got {self.skin.shape} {self.skin.dtype}"
             )
 
     def __len__(self) -> int:
@@ -125,6 +127,18 @@ def _background_rows(speaker: Speaker) -> dict[str, tuple[np.ndarray, np.ndarray
     return out
 
 
+def _longest_valid(speaker: Speaker, rows: dict[str, tuple[np.ndarray, np.ndarray]]) -> str:
+    if not rows:
+        raise InputError(f"{speaker.path}: the speaker database has no background sequences; rebuild it")
+    return max(rows, key=lambda u: (bool(rows[u][1].all()), int(rows[u][1].sum()), len(rows[u][1])))
+
+
+def default_background(speaker: Speaker) -> str:
+    """The utterance :func:`load_background` takes by default (without decoding it): the one with a
+    face in every frame and the most frames (else the one with the most frames with a face)."""
+    return _longest_valid(speaker, _background_rows(speaker))
+
+
 def load_background(speaker: Speaker, utterance: str | None = None) -> Background:
     """The background sequence of ``utterance`` (decoded from its source video), or by default the
     longest valid one: the utterance with a face in every frame and the most frames (else the one
@@ -132,10 +146,8 @@ def load_background(speaker: Speaker, utterance: str | None = None) -> Backgroun
     from talkinghead.vision.video import read_frames
 
     rows = _background_rows(speaker)
-    if not rows:
-        raise InputError(f"{speaker.path}: the speaker database has no background sequences; rebuild it")
     if utterance is None:
-        utterance = max(rows, key=lambda u: (bool(rows[u][1].all()), int(rows[u][1].sum()), len(rows[u][1])))
+        utterance = _longest_valid(speaker, rows)
     if utterance not in rows:
         raise InputError(
             f"{speaker.path}: no background sequence {utterance!r}; see `talkinghead info {speaker.path}`"
@@ -169,7 +181,19 @@ def load_background(speaker: Speaker, utterance: str | None = None) -> Backgroun
         valid=valid[:count],
         focal=focal_length((w, h)),
         center=np.array([w / 2.0, h / 2.0]),
+        skin=_background_skin(speaker, utterance, count),
     )
+
+
+def _background_skin(speaker: Speaker, utterance: str, count: int) -> np.ndarray | None:
+    """The mouth-view alpha of the first ``count`` frames of ``utterance`` (their rows of the
+    database), ``None`` when the database does not hold all of them."""
+    f = speaker.frames
+    rows = np.flatnonzero(f.utterance == utterance)
+    rows = rows[np.argsort(f.frame[rows], kind="stable")]
+    if len(rows) < count or not np.array_equal(f.frame[rows[:count]], np.arange(count)):
+        return None
+    return speaker.alphas(rows[:count])
 
 
 # --------------------------------------------------------------------------------------------------
@@ -187,53 +211,6 @@ def cross_dissolve(a: np.ndarray, b: np.ndarray, t: float) -> np.ndarray:
     return cv2.addWeighted(a, 1.0 - t, b, t, 0.0)
 
 
-def ring_weights(base_alpha: np.ndarray, width: float = RING_WIDTH) -> np.ndarray:
-    """(h, w) float32 weights of the band where the colour match is measured: the soft edge of the
-    lower-face region ``base_alpha`` and ``width`` pixels inside it, fading out inwards."""
-    region = (base_alpha > 0).astype(np.uint8)
-    dist = cv2.distanceTransform(region, cv2.DIST_L2, 5)
-    edge = float(dist[base_alpha >= 1.0].min()) if (base_alpha >= 1.0).any() else 0.0
-    t = np.clip((dist - edge) / max(width, 1e-6), 0.0, 1.0)
-    return (region * (1.0 - t * t * (3.0 - 2.0 * t))).astype(np.float32)
-
-
-def colour_gain(
-    mouth: np.ndarray,
-    weight: np.ndarray,
-    reference: np.ndarray,
-    *,
-    factor: int = 4,
-    sigma: float = 2.0,
-    limits: tuple[float, float] = GAIN_LIMITS,
-) -> np.ndarray:
-    """(h, w, 3) float32 smooth per-channel gain that makes ``mouth`` (h, w, 3) match ``reference``
-    (h, w, 3, the background's own normalized lower face) where ``weight`` (h, w) is high.
-
-    The weighted local means of both images are compared on a grid ``factor``× coarser, blurred by
-    a Gaussian of ``sigma`` coarse pixels; far from the weights (the mouth's interior) the gain
-    tends to the global ratio of the weighted means. Lighting is multiplicative, so a dark mouth
-    interior stays dark. Without any weight the gain is 1."""
-    h, w = weight.shape
-    wt = weight[..., None]
-    lw, lh = max(w // factor, 1), max(h // factor, 1)
-    # INTER_AREA averages whole blocks: the coarse grids keep the weighted sums (up to factor²)
-    lo_w = cv2.resize(weight, (lw, lh), interpolation=cv2.INTER_AREA)
-    total = float(lo_w.sum())
-    if total <= 1e-6:
-        return np.ones((h, w, 3), np.float32)
-    lo_m = cv2.resize(np.multiply(wt, mouth, dtype=np.float32), (lw, lh), interpolation=cv2.INTER_AREA)
-    lo_r = cv2.resize(np.multiply(wt, reference, dtype=np.float32), (lw, lh), interpolation=cv2.INTER_AREA)
-    gm = lo_m.reshape(-1, 3).sum(axis=0) / total  # global weighted means
-    gr = lo_r.reshape(-1, 3).sum(axis=0) / total
-    sw = cv2.GaussianBlur(lo_w, (0, 0), sigma)
-    sm = cv2.GaussianBlur(lo_m, (0, 0), sigma)
-    sr = cv2.GaussianBlur(lo_r, (0, 0), sigma)
-    tau = np.float32(0.1 * max(float(sw.max()), 1e-6))
-    gain = (sr + tau * gr) / np.maximum(sm + tau * gm, np.float32(1e-3))
-    np.clip(gain, limits[0], limits[1], out=gain)
-    return cv2.resize(gain, (w, h), interpolation=cv2.INTER_LINEAR)
-
-
 # --------------------------------------------------------------------------------------------------
 # the renderer
 
@@ -245,9 +222,26 @@ class _FrameCache:
     roi: tuple[int, int, int, int]  # y0, y1, x0, x1 (exclusive ends) of the pasted region
     map1: np.ndarray  # fixed-point inverse maps frame ROI → view (cv2.convertMaps, CV_16SC2)
     map2: np.ndarray
-    facing: np.ndarray  # (h, w) float32 visibility of the mask at this pose
-    view: np.ndarray  # (h, w, 3) float32 the frame's own normalized lower face
-    weight: np.ndarray  # (h, w) float32 ring weights × the frame's own view alpha
+    limit: np.ndarray  # (h, w) float32 the most a mouth may cover: region, this frame's skin, facing
+    view: np.ndarray  # (h, w, 3) float32 the frame's own normalized view
+    visible: np.ndarray  # (h, w) float32 where that view shows this frame's skin
+
+
+@dataclass(frozen=True, eq=False)
+class CompositeParts:
+    """What went into one output frame, for whoever chases an artefact (``say --debug-composite``):
+    in the mouth view, the background frame's own ``view``, the ``mouth`` as selected, the ``relit``
+    mouth, the light match's ``gain`` (h, w, 3; ``None`` when it was off or saw nothing) and the
+    pasting ``alpha`` (h, w); in the frame, ``frame_alpha`` (H, W), the opacity the mouth covered it
+    with, and ``background_frame``, the recorded frame it was pasted on."""
+
+    view: np.ndarray
+    mouth: np.ndarray
+    relit: np.ndarray
+    gain: np.ndarray | None
+    alpha: np.ndarray
+    frame_alpha: np.ndarray
+    background_frame: int
 
 
 def _normalizer(speaker: Speaker) -> Normalizer:
@@ -261,7 +255,7 @@ class Renderer:
 
     Rebuilds the speaker's 3D mask and :class:`Normalizer` from the database; ``background`` is the
     default :class:`Background` (by default the longest valid one, decoded on first use).
-    ``match_colour`` turns the seam-free colour correction on (default) or off.
+    ``match_colour`` turns the lighting match on (default) or off.
     Not thread-safe (per-background-frame caches and work buffers are reused).
     """
 
@@ -271,11 +265,24 @@ class Renderer:
         h, w = self.normalizer.base_alpha.shape
         self.match_colour = match_colour
         self._background = background
-        self._ring = ring_weights(self.normalizer.base_alpha)
-        self._support = self.normalizer.base_alpha > 0
+        zone = lip_zone(speaker.frames.landmarks[speaker.frames.valid], (h, w))
+        self._region = paste_region(self.normalizer, zone)
+        self.lighting = Lighting.for_region(self._region, zone)
+        self._support = self._region > 0
         self._caches: dict[Background, list[_FrameCache | None]] = {}  # by identity
         self._alpha = np.empty((h, w), np.float32)
         self._mouth = np.empty((h, w, 3), np.float32)
+
+    @property
+    def paste_alpha(self) -> np.ndarray:
+        """(h, w) float32 the pasting region in the mouth view: where, and how opaquely, a mouth
+        image covers the background (before the mouth's own alpha and the pose's visibility)."""
+        return self._region
+
+    @property
+    def background_utterance(self) -> str:
+        """The utterance of the default background sequence (without decoding it)."""
+        return self._background.utterance if self._background is not None else default_background(self.speaker)
 
     @property
     def background(self) -> Background:
@@ -300,7 +307,6 @@ class Renderer:
         facing = norm.facing(pose).astype(np.float32)
         view = cv2.remap(frame, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         inside = (mx >= 0) & (mx <= wf - 1) & (my >= 0) & (my <= hf - 1)
-        a_view = norm.base_alpha * facing * inside  # as Normalizer.normalize
         sx, sy = mx[self._support], my[self._support]
         x0, y0 = int(np.floor(sx.min())) - 1, int(np.floor(sy.min())) - 1
         x1, y1 = int(np.ceil(sx.max())) + 1, int(np.ceil(sy.max())) + 1
@@ -308,13 +314,16 @@ class Renderer:
         if x1 < x0 or y1 < y0:
             return None
         map1, map2 = cv2.convertMaps(*norm.inverse_maps(pose, x0, y0, x1, y1, INVERSE_STRIDE), cv2.CV_16SC2)
+        visible = facing * inside
+        if bg.skin is not None:
+            visible = np.minimum(visible, bg.skin[j] * np.float32(1.0 / 255.0))
         c = _FrameCache(
             roi=(y0, y1 + 1, x0, x1 + 1),
             map1=map1,
             map2=map2,
-            facing=facing,
+            limit=np.minimum(np.minimum(self._region, facing), visible).astype(np.float32),
             view=view.astype(np.float32),
-            weight=(self._ring * a_view).astype(np.float32),
+            visible=visible.astype(np.float32),
         )
         slots[j] = c
         return c
@@ -330,7 +339,8 @@ class Renderer:
         return slice(y0, y1), slice(x0, x1)
 
     def _view_alpha(self, mouth_alpha: np.ndarray) -> np.ndarray:
-        """``mouth_alpha`` as float32 in [0, 1], in the reused work buffer."""
+        """The opacity of a mouth of alpha ``mouth_alpha`` in the view: float32 in [0, 1], no more
+        than the pasting region's, in the reused work buffer."""
         alpha = self._alpha
         if mouth_alpha.dtype == np.uint8:
             np.multiply(mouth_alpha, np.float32(1.0 / 255.0), out=alpha, dtype=np.float32)
@@ -351,12 +361,35 @@ class Renderer:
         c = self._cache(bg, j)
         if c is None:
             return full
-        alpha = self._view_alpha(mouth_alpha) * c.facing
+        alpha = np.minimum(self._view_alpha(mouth_alpha), c.limit)
         y0, y1, x0, x1 = c.roi
         full[y0:y1, x0:x1] = cv2.remap(
             alpha, c.map1, c.map2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0
         )
         return full
+
+    def composite_parts(
+        self, out_index: int, mouth_rgb: np.ndarray, mouth_alpha: np.ndarray, background: Background | None = None
+    ) -> CompositeParts | None:
+        """The :class:`CompositeParts` of output frame ``out_index`` with this mouth (as
+        :meth:`render_frame` pastes it), ``None`` where its background frame shows no face."""
+        bg = self.background if background is None else background
+        j = background_frame_index(out_index, len(bg))
+        c = self._cache(bg, j)
+        if c is None:
+            return None
+        alpha = self._view_alpha(mouth_alpha).copy()
+        gain = self.lighting.gain(mouth_rgb, c.view, alpha * c.visible) if self.match_colour else None
+        relit = self.lighting.correct(mouth_rgb, c.view, alpha * c.visible, self._mouth) if gain is not None else mouth_rgb
+        return CompositeParts(
+            view=np.rint(c.view).astype(np.uint8),
+            mouth=mouth_rgb.copy(),
+            relit=relit.copy(),
+            gain=gain,
+            alpha=np.minimum(alpha, c.limit),
+            frame_alpha=self.frame_alpha(out_index, mouth_alpha, bg),
+            background_frame=j,
+        )
 
     def render_frame(
         self,
@@ -392,16 +425,14 @@ class Renderer:
             return out
         alpha = self._view_alpha(mouth_alpha)
         if self.match_colour:
-            gain = colour_gain(mouth_rgb, c.weight * alpha, c.view)
-            np.multiply(mouth_rgb, gain, out=self._mouth, dtype=np.float32)
-            np.clip(self._mouth, 0.0, 255.0, out=self._mouth)
-            src_view = np.rint(self._mouth).astype(np.uint8)
+            src_view = self.lighting.correct(mouth_rgb, c.view, alpha * c.visible, self._mouth)
         else:
             src_view = mouth_rgb
-        np.multiply(alpha, c.facing, out=alpha)
+        np.minimum(alpha, c.limit, out=alpha)
         y0, y1, x0, x1 = c.roi
         a = cv2.remap(alpha, c.map1, c.map2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-        src = cv2.remap(src_view, c.map1, c.map2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        # bicubic: the mouth was resampled once already (normalized); bilinear again blurs it visibly
+        src = cv2.remap(src_view, c.map1, c.map2, cv2.INTER_CUBIC, borderMode=cv2.BORDER_REPLICATE)
         roi = out[y0:y1, x0:x1]
         roi[...] = cv2.blendLinear(src, roi, a, 1.0 - a)
         return out

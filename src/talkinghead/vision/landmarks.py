@@ -58,6 +58,13 @@ NOSE_BASE = 2
 NOSTRILS = np.array([98, 327], np.intp)
 """Alar base (left, right): the outer ends of the nostrils."""
 CHIN = 152
+FACE_OVAL = np.array(
+    [10, 338, 297, 332, 284, 251, 389, 356, 454, 323, 361, 288, 397, 365, 379, 378, 400, 377,
+     152, 148, 176, 149, 150, 136, 172, 58, 132, 93, 234, 127, 162, 21, 54, 103, 67, 109],
+    np.intp,
+)  # fmt: skip
+"""The face's outline, 36 points in order round the face from the top of the forehead (10) by the
+right side of the image, the chin (152) and back: the jaw line is its lower half."""
 
 EYE_OUTER = np.array([33, 263], np.intp)
 """Outer eye corners (left, right)."""

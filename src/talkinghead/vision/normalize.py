@@ -27,6 +27,8 @@ from talkinghead.vision.pose import FaceMask, Pose
 
 PASTE_STRIDE = 2
 """Pixel spacing of the rays cast by :meth:`Normalizer.paste` (interpolated in between)."""
+NORMAL_SMOOTHING = 2.0
+"""Gaussian blur (view pixels) of the mask's depth before its normals are taken."""
 
 
 @dataclass(frozen=True)
@@ -110,6 +112,7 @@ class _Precomputed:
     support: np.ndarray  # (M, 3) float32 surface points where base_alpha > 0 (for frame ROIs)
     scale: float  # view pixels per mask unit
     origin: np.ndarray  # (2,) view pixel of the mask origin
+    nose_y: float  # view row where the lower-face region begins (below the nostrils)
 
 
 class Normalizer:
@@ -149,7 +152,10 @@ class Normalizer:
         depth = depth_ext[margin : margin + h, margin : margin + w]
         gx, gy = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
         surface = np.stack([(gx - origin[0]) / scale, (gy - origin[1]) / scale, depth], axis=-1)
-        dzdy, dzdx = np.gradient(depth * scale)  # z per view pixel → slope per mask unit
+        # the surface's turn from a smoothed depth: visibility is about the face turning away, not
+        # about the mesh's small steps (under the nose they left see-through dots in the upper lip)
+        smooth = cv2.GaussianBlur(depth_ext, (0, 0), NORMAL_SMOOTHING)[margin : margin + h, margin : margin + w]
+        dzdy, dzdx = np.gradient(smooth * scale)  # z per view pixel → slope per mask unit
         normals = np.stack([dzdx, dzdy, -np.ones_like(depth)], axis=-1)
         normals /= np.linalg.norm(normals, axis=-1, keepdims=True)
         # lower face: mesh-covered, below the nostrils, feathered towards every edge
@@ -176,6 +182,7 @@ class Normalizer:
             support=np.ascontiguousarray(flat[base_alpha.ravel() > 0], np.float32),
             scale=float(scale),
             origin=origin,
+            nose_y=nose_y,
         )
 
     # --- geometry -------------------------------------------------------------------------------
@@ -189,6 +196,17 @@ class Normalizer:
     def base_alpha(self) -> np.ndarray:
         """(h, w) float32 the lower-face region of the view, soft-edged (pose independent)."""
         return self._pre.base_alpha
+
+    @property
+    def nose_y(self) -> float:
+        """The view row where the lower face begins: :attr:`ViewSpec.nose_margin` below the nostrils."""
+        return self._pre.nose_y
+
+    @property
+    def face(self) -> np.ndarray:
+        """(h, w) bool the view pixels on the face mesh (the mouth opening included)."""
+        m, h, w = self._pre.margin, self.spec.height, self.spec.width
+        return self._pre.coverage[m : m + h, m : m + w] > 0.5
 
     def mask_to_view(self, points: np.ndarray) -> np.ndarray:
         """(K, ≥2) mask coordinates → (K, 2) view pixels (the orthographic frontal projection)."""
@@ -324,13 +342,22 @@ class Normalizer:
         """The frontal normalized view of ``frame`` (H×W×3 uint8) at ``pose``: an (h, w, 3) uint8
         RGB image and an (h, w) float32 alpha in [0, 1] — the lower-face region, soft-edged, and 0
         where the mask surface turns away from the camera or falls outside the frame."""
+        rgb, visible = self.view(frame, pose)
+        return rgb, (self._pre.base_alpha * visible).astype(np.float32)
+
+    def view(
+        self, frame: np.ndarray, pose: Pose, interpolation: int = cv2.INTER_LINEAR
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The whole frontal view of ``frame`` at ``pose`` (not only the lower face): an (h, w, 3)
+        uint8 RGB image and an (h, w) float32 visibility in [0, 1], 0 where the mask surface turns
+        away from the camera or falls outside the frame."""
         _check_frame(frame)
         mx, my = self.maps(pose)
-        rgb = cv2.remap(frame, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        rgb = cv2.remap(frame, mx, my, interpolation, borderMode=cv2.BORDER_REPLICATE)
         hf, wf = frame.shape[:2]
         inside = (mx >= 0) & (mx <= wf - 1) & (my >= 0) & (my <= hf - 1)
-        alpha = self._pre.base_alpha * self._facing(pose, self._pre.normals).reshape(mx.shape) * inside
-        return rgb, alpha.astype(np.float32)
+        visible = self._facing(pose, self._pre.normals).reshape(mx.shape) * inside
+        return rgb, visible.astype(np.float32)
 
     def inverse_maps(
         self, pose: Pose, x0: int, y0: int, x1: int, y1: int, stride: int = PASTE_STRIDE
