@@ -4,11 +4,15 @@ For every speaker database given (``NAME=DIR``; ``default`` is the built-in defa
 speaks a fixed ~10 s text into an MP4 (as a user would), and :mod:`talkinghead.evaluate.composite`
 measures it from the video alone: the CIELAB step between the skin just inside and just outside the
 renderer's pasting region (ΔE per sector of its edge), how far it departs from the step the face
-itself shows there (the seam excess), that step's frame-to-frame flicker, and the Laplacian variance
-of the mouth. The same measurement of the background recording the video was rendered on (up to
+itself shows there (the seam excess), how far the pasted skin's colour departs from the face's own
+there (the skin excess, which sees a smear or a patch away from the edge), the step's frame-to-frame
+flicker, and the Laplacian variance of the mouth. The same measurement of the background recording the video was rendered on (up to
 ``--real-frames`` frames of it, where nothing is pasted) is the reference. Acceptance: seam excess
 and flicker within 1.2× of the recording's, sharpness ≥ 0.8 of its. ``--sheets DIR`` writes
-a contact sheet of 12 frames of every rendered video (``NAME.png``) and keeps the videos.
+a contact sheet of 12 frames of every rendered video (``NAME.png``) and keeps the videos;
+``--videos DIR`` measures videos rendered before (``DIR/NAME.mp4``, e.g. by an earlier version)
+instead of saying the text, and ``--region lower-face`` measures at the edge of the whole lower face,
+where the renderer pasted before the pasting region kept to skin.
 
 Prints one JSON object (progress on stderr).
 
@@ -31,7 +35,13 @@ import cv2
 import numpy as np
 
 from talkinghead.database.store import Speaker, open_speaker
-from talkinghead.evaluate.composite import measure_video, seam_bands, seam_reference, summarise
+from talkinghead.evaluate.composite import (
+    look_reference,
+    measure_video,
+    seam_bands,
+    shown_sharpness,
+    summarise,
+)
 from talkinghead.synthesis.render import Renderer
 
 TEXT = (
@@ -62,27 +72,33 @@ def background_video(speaker: Speaker, renderer: Renderer) -> str:
     return next(e["source"] for e in speaker.meta["sources"] if e["utterance"] == utt)
 
 
-def measure(speaker: Speaker, video: Path, real_frames: int) -> dict:
-    """The composite figures of ``video`` against those of its background recording."""
+def measure(speaker: Speaker, video: Path, rows: np.ndarray, real_frames: int, region: str = "renderer") -> dict:
+    """The composite figures of ``video`` (showing the database ``rows``) against those of its
+    background recording (seams, flicker) and of the recorded frames it shows (sharpness), at the edge
+    of the renderer's pasting region (or of the lower-face region, ``region="lower-face"``)."""
     renderer = Renderer(speaker)
     norm = renderer.normalizer
-    bands = seam_bands(renderer.paste_alpha, norm.face, speaker.frames.landmarks[speaker.frames.valid])
+    alpha = renderer.paste_alpha if region == "renderer" else norm.base_alpha
+    bands = seam_bands(alpha, norm.face, speaker.frames.landmarks[speaker.frames.valid])
     mask = speaker.mask()
     t0 = time.perf_counter()
     reference = measure_video(background_video(speaker, renderer), norm, mask, bands, max_frames=real_frames)
     real = summarise([reference])
-    synth = summarise([measure_video(video, norm, mask, bands)], seam_reference([reference]))
+    synth = summarise([measure_video(video, norm, mask, bands)], look_reference([reference]))
     ratio = {
         k: round(getattr(synth, k) / max(getattr(real, k), 1e-9), 3)
-        for k in ("seam_delta_e", "seam_excess", "seam_flicker", "sharpness")
+        for k in ("seam_delta_e", "seam_excess", "skin_excess", "seam_flicker")
     }
+    shown = shown_sharpness(speaker, rows, norm, mask, bands)
+    ratio["sharpness"] = round(synth.sharpness / max(shown, 1e-9), 3)
     return {
         "background": renderer.background.utterance,
-        "real": real.as_dict(),
+        "real": {**real.as_dict(), "sharpness_of_the_mouths_shown": round(shown, 2)},
         "say": synth.as_dict(),
         "ratio": ratio,
         "accept": {
             "seam_within_1.2": ratio["seam_excess"] <= 1.2,
+            "patches_within_1.2": ratio["skin_excess"] <= 1.2,
             "flicker_within_1.2": ratio["seam_flicker"] <= 1.2,
             "sharpness_at_least_0.8": ratio["sharpness"] >= 0.8,
         },
@@ -91,8 +107,9 @@ def measure(speaker: Speaker, video: Path, real_frames: int) -> dict:
 
 
 def say(speaker_dir: str | None, out: Path) -> float:
-    """Run ``talkinghead say`` of :data:`TEXT` into ``out``; its wall time / audio duration."""
-    cmd = [sys.executable, "-m", "talkinghead.cli", "say", TEXT, "-o", str(out)]
+    """Run ``talkinghead say`` of :data:`TEXT` into ``out`` (its timeline beside it, ``.json``); its
+    wall time / audio duration."""
+    cmd = [sys.executable, "-m", "talkinghead.cli", "say", TEXT, "-o", str(out), "--timeline", str(out.with_suffix(".json"))]
     if speaker_dir is not None:
         cmd += ["--speaker", speaker_dir]
     t0 = time.perf_counter()
@@ -112,6 +129,11 @@ def main() -> None:
     ap.add_argument("speakers", nargs="+", help="NAME=DIR speaker databases, or 'default'")
     ap.add_argument("--real-frames", type=int, default=600)
     ap.add_argument("--sheets", help="folder for contact sheets and the rendered videos")
+    ap.add_argument("--videos", help="measure the videos NAME.mp4 of this folder (rendered before) instead of saying")
+    ap.add_argument("--region", choices=["renderer", "lower-face"], default="renderer",
+                    help="where the seam is measured: the renderer's pasting region (default), or the whole "
+                    "lower face, where the renderer before this benchmark pasted (its sides lie on the face "
+                    "outline: only the upper sectors have skin outside)")  # fmt: skip
     args = ap.parse_args()
     sheets = Path(args.sheets) if args.sheets else None
     if sheets is not None:
@@ -123,9 +145,12 @@ def main() -> None:
             path = path or None
             if path is None and name != "default":
                 sys.exit(f"{item}: give NAME=DIR, or 'default' for the built-in speaker")
-            video = (sheets or Path(tmp)) / f"{name}.mp4"
-            print(f"{name}: say", file=sys.stderr)
-            rtf = say(path, video)
+            if args.videos:
+                video, rtf = Path(args.videos) / f"{name}.mp4", float("nan")
+            else:
+                video = (sheets or Path(tmp)) / f"{name}.mp4"
+                print(f"{name}: say", file=sys.stderr)
+                rtf = say(path, video)
             if path is None:
                 from talkinghead.studio.default import open_default_speaker
 
@@ -133,7 +158,9 @@ def main() -> None:
             else:
                 speaker = open_speaker(path)
             print(f"{name}: measuring", file=sys.stderr)
-            row = measure(speaker, video, args.real_frames)
+            timeline = json.loads(video.with_suffix(".json").read_text())
+            rows = np.array([fr["row"] for fr in timeline["frames"]])
+            row = measure(speaker, video, rows, args.real_frames, args.region)
             row["say_wall_over_audio"] = round(rtf, 3)
             if sheets is not None:
                 row["sheet"] = str(sheets / f"{name}.png")

@@ -15,10 +15,10 @@ import pytest
 from talkinghead.errors import InputError
 from talkinghead.evaluate.composite import (
     FrameMeasures,
+    look_reference,
     measure_frames,
     measure_view,
     seam_bands,
-    seam_reference,
     summarise,
 )
 from talkinghead.synthesis.composite import LIGHTING_TOLERANCE, Lighting, lighting_cost, lighting_costs
@@ -117,10 +117,12 @@ def test_light_match_brings_a_darker_mouth_to_the_background():
     gain = light.gain(mouth, ref, visible)
     assert gain is not None and gain.shape == (H, W, 3)
     assert np.allclose(gain[20:90, 10:118], 1.25, atol=0.02)
-    relit = light.correct(mouth, ref, visible, np.empty((H, W, 3), np.float32))
+    relit, used = light.correct(mouth, ref, visible, np.empty((H, W, 3), np.float32))
+    assert used is not None and np.allclose(used, gain)
     assert np.abs(relit[55, 64].astype(float) - ref[55, 64]).max() <= 2.0  # inside the lip zone too
     assert light.gain(mouth, ref, np.zeros((H, W), np.float32)) is None
-    assert light.correct(mouth, ref, np.zeros((H, W), np.float32), np.empty((H, W, 3), np.float32)) is mouth
+    same, none = light.correct(mouth, ref, np.zeros((H, W), np.float32), np.empty((H, W, 3), np.float32))
+    assert same is mouth and none is None
     with pytest.raises(InputError):
         Lighting.for_region(region, np.ones((H, W), bool))
 
@@ -139,8 +141,8 @@ def test_the_seam_measure_sees_a_step_at_the_region_edge_and_its_flicker():
     step = flat.copy()
     step[region > 0.5] = 175  # a brighter pasted patch
     visible = np.ones((H, W), np.float32)
-    seam0, _ = measure_view(flat, visible, bands)
-    seam1, _ = measure_view(step, visible, bands)
+    seam0, _, skin0 = measure_view(flat, visible, bands)
+    seam1, _, skin1 = measure_view(step, visible, bands)
     seen = np.isfinite(seam1[:, 0])
     assert seen.sum() >= 4
     assert np.abs(seam0[seen]).max() < 0.5 and (seam1[seen, 0] > 5.0).all()
@@ -149,8 +151,11 @@ def test_the_seam_measure_sees_a_step_at_the_region_edge_and_its_flicker():
     fs, ff = summarise([steady]), summarise([flicker])
     assert fs.seam_flicker == pytest.approx(0.0) and ff.seam_flicker > 5.0
     assert fs.seam_excess == pytest.approx(0.0, abs=1e-9)  # against its own mean
-    against_flat = summarise([steady], seam_reference([FrameMeasures(np.stack([seam0] * 2), np.ones(2))]))
-    assert against_flat.seam_excess > 5.0
+    flat_ref = look_reference([FrameMeasures(np.stack([seam0] * 2), np.ones(2), np.stack([skin0] * 2))])
+    stepped = FrameMeasures(np.stack([seam1] * 2), np.ones(2), np.stack([skin1] * 2))
+    against_flat = summarise([stepped], flat_ref)
+    assert against_flat.seam_excess > 5.0 and against_flat.skin_excess > 5.0  # the patch shows in its cells
+    assert summarise([stepped]).skin_excess == pytest.approx(0.0, abs=1e-9)
     with pytest.raises(InputError):
         summarise([FrameMeasures(np.full((2, 8, 3), np.nan), np.full(2, np.nan))])
 
@@ -232,11 +237,11 @@ def test_the_measure_on_real_footage_tells_a_darkened_mouth_from_a_matched_one(s
     norm, mask = matched.normalizer, speaker.mask()
     bands = seam_bands(matched.paste_alpha, norm.face, f.landmarks[f.valid])
     real = measure_frames(list(bg.frames[: len(other)]), norm, mask, bands)
-    ref = seam_reference([real])
+    ref = look_reference([real])
     good = measure_frames([matched.render_frame(i, dark[i], alphas[i], background=bg) for i in range(len(other))], norm, mask, bands)
     bad = measure_frames([plain.render_frame(i, dark[i], alphas[i], background=bg) for i in range(len(other))], norm, mask, bands)
     own, g, b = summarise([real]), summarise([good], ref), summarise([bad], ref)
-    assert b.seam_excess > 2.0 * g.seam_excess
+    assert b.seam_excess > 2.0 * g.seam_excess and b.skin_excess > 2.0 * g.skin_excess
     assert g.seam_excess < 1.5 * own.seam_excess + 1.0
     assert 0.6 * own.sharpness < g.sharpness < 1.6 * own.sharpness
 

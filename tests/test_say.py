@@ -115,6 +115,17 @@ def test_evaluate_left_out_clip_and_refuse_a_database_clip(speaker, tmp_path):
     assert us["r_h"] is not None and -1 <= us["r_h"] <= 1
     assert set(report["summary"]) == {"unit_selection", "target_only", "viseme_images", "heard_target_only"}
     assert (tmp_path / "plots" / "bbaz4n.png").stat().st_size > 1000
+    # the rendered selection's look beside the recording's: same speaker, same studio, same figures
+    look = report["composite"]
+    assert look["real"]["frames"] == look["synthesized"]["frames"] == 75
+    for k in ("seam_excess", "seam_flicker", "sharpness"):
+        assert 0.3 < look["ratio"][k] < 3.0, (k, look)
+    proc = subprocess.run(
+        [sys.executable, "-m", "talkinghead.cli", "evaluate", "--speaker", str(speaker), str(dev), "--json",
+         "--no-composite"],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert proc.returncode == 0 and json.loads(proc.stdout)["composite"] is None
     inside = tmp_path / "inside"
     inside.mkdir()
     for suffix in (".mpg", ".align"):

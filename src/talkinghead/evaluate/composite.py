@@ -17,11 +17,16 @@ the face's own shading) is the reference a synthesized video is held to.
   :attr:`~CompositeFigures.seam_excess` measures what a viewer notices: how far each frame's step
   departs from the mean step of a reference recording (the background's own, for a synthesized
   video), sector by sector.
+* **patches** (:attr:`~CompositeFigures.skin_excess`): the same for the colour of the pasted skin
+  itself, in the cells of a grid over the region beside the lips, against the reference's mean
+  colour there: a smear or a lighter chin inside the region, away from its edge.
 * **flicker** (:attr:`~CompositeFigures.seam_flicker`): the frame-to-frame change of that
   inside − outside colour difference (ΔE per sector), mean over consecutive measured frames.
 * **sharpness** (:attr:`~CompositeFigures.sharpness`): the variance of the Laplacian of the log grey
-  mouth image (× 1000) in a box around the lips (the lips' extent over the database), mean over
-  frames; on log intensities, so relighting the mouth does not change it.
+  mouth image (× 1000) in a box around the lips (the lips' extent over the database), where the
+  region is opaque and the face seen, mean over the frames turned less than 20°; on log intensities, so relighting the mouth
+  does not change it. Its reference is the recorded frames a video shows (:func:`shown_sharpness`):
+  an open mouth with teeth is sharper than a closed one.
 """
 
 from __future__ import annotations
@@ -41,7 +46,8 @@ from talkinghead.errors import InputError
 from talkinghead.synthesis.mouth import Selection
 from talkinghead.vision.landmarks import LandmarkDetector
 from talkinghead.vision.normalize import Normalizer
-from talkinghead.vision.pose import FaceMask, estimate_poses
+from talkinghead.vision.pose import FaceMask, estimate_poses, rotation_angle
+from talkinghead.vision.region import lip_zone
 
 BAND = 4
 """Width (view pixels) of the bands just inside and just outside the pasting region's edge."""
@@ -49,6 +55,13 @@ SECTORS = 8
 """Angular sectors of the edge, about the region's centre, compared separately."""
 MIN_PIXELS = 12
 """A sector counts in a frame only where both of its bands have this many visible pixels."""
+MEASURE_INTER = cv2.INTER_CUBIC
+"""The measure normalizes frames as the build does (bicubic), so a recorded frame measures as stored."""
+SKIN_GRID = (4, 3)
+"""Columns × rows of the skin cells over the view: a patch of another colour shows in its cell."""
+SHARP_MAX_TURN = 20.0
+"""Degrees: the sharpness is measured on frames turned less than this from frontal (the frontal view
+of a turned face is resampled unevenly, which changes its Laplacian whatever the mouth)."""
 SHARP_OFFSET = 8.0
 """Grey levels added before the logarithm of the sharpness figure (the dark mouth cavity is noise)."""
 
@@ -63,7 +76,13 @@ class SeamBands:
     outer: np.ndarray
     sector: np.ndarray
     mouth_box: tuple[int, int, int, int]
+    opaque: np.ndarray  # (h, w) bool where the region is opaque: the sharpness looks only there
+    cell: np.ndarray  # (h, w) int the skin cell of every opaque pixel beside the lips (−1 elsewhere)
     sectors: int = SECTORS
+
+    @property
+    def cells(self) -> int:
+        return int(self.cell.max()) + 1
 
 
 def seam_bands(
@@ -77,7 +96,8 @@ def seam_bands(
     """The bands of a pasting ``region`` (h, w) alpha in [0, 1]: ``inner`` where it is opaque and
     within ``band`` px of its soft edge, ``outer`` where it is 0 and within ``band`` px of it, on the
     ``face`` (h, w bool: the face mesh in the view). ``lips`` (N, L, 2) lip landmarks of the
-    database in view pixels give the mouth box (their 2–98 % extent, 4 px beyond)."""
+    database in view pixels give the mouth box (their 2–98 % extent, 4 px beyond) and the lip zone,
+    which the skin cells (a grid over the opaque region) leave out."""
     a = np.asarray(region, np.float32)
     if a.ndim != 2 or face.shape != a.shape:
         raise InputError(f"seam bands: region {a.shape} and face {face.shape} must be one (h, w) view")
@@ -105,39 +125,59 @@ def seam_bands(
     x1 = int(np.clip(np.ceil(np.percentile(pts[..., 0].max(axis=1), 98)) + 5, x0 + 1, w))
     y0 = int(np.clip(np.floor(np.percentile(pts[..., 1].min(axis=1), 2)) - 4, 0, h - 1))
     y1 = int(np.clip(np.ceil(np.percentile(pts[..., 1].max(axis=1), 98)) + 5, y0 + 1, h))
-    return SeamBands(inner=inner, outer=outer, sector=sector, mouth_box=(y0, y1, x0, x1), sectors=sectors)
+    gx_cells, gy_cells = SKIN_GRID
+    grid = (gy * gy_cells // h) * gx_cells + (gx * gx_cells // w)
+    cell = np.where(opaque & ~lip_zone(pts, (h, w)), grid, -1)
+    return SeamBands(
+        inner=inner, outer=outer, sector=sector, mouth_box=(y0, y1, x0, x1), opaque=opaque, cell=cell,
+        sectors=sectors,
+    )  # fmt: skip
 
 
 @dataclass(frozen=True, eq=False)
 class FrameMeasures:
     """Per frame: ``seam`` (F, K, 3) mean CIELAB inside − outside per sector (NaN where a sector is
-    hidden or the frame has no face), ``sharpness`` (F,) (NaN without a face)."""
+    hidden or the frame has no face), ``skin`` (F, C, 3) mean CIELAB of each skin cell (NaN alike),
+    ``sharpness`` (F,) (NaN without a face or turned too far)."""
 
     seam: np.ndarray
     sharpness: np.ndarray
+    skin: np.ndarray | None = None
 
 
-def measure_view(rgb: np.ndarray, alpha: np.ndarray, bands: SeamBands) -> tuple[np.ndarray, float]:
-    """The seam vector (K, 3) and the sharpness of one normalized view ``rgb`` (h, w, 3) uint8 with its
-    visibility ``alpha`` (h, w; pixels below 0.5 are hidden at this pose)."""
+def _label_means(lab: np.ndarray, label: np.ndarray, count: int) -> np.ndarray:
+    """(count, 3) mean CIELAB of the pixels of each label (``label`` (h, w), −1: none); NaN where a
+    label has fewer than :data:`MIN_PIXELS` pixels."""
+    flat = label.ravel()
+    use = flat >= 0
+    lab_flat = lab.reshape(-1, 3)[use]
+    flat = flat[use]
+    n = np.bincount(flat, minlength=count).astype(np.float64)
+    sums = np.stack([np.bincount(flat, weights=lab_flat[:, c], minlength=count) for c in range(3)], 1)
+    means = sums / np.maximum(n, 1.0)[:, None]
+    means[n < MIN_PIXELS] = np.nan
+    return means
+
+
+def measure_view(
+    rgb: np.ndarray, alpha: np.ndarray, bands: SeamBands
+) -> tuple[np.ndarray, float, np.ndarray]:
+    """The seam vector (K, 3), the sharpness and the skin cells' colours (C, 3) of one normalized
+    view ``rgb`` (h, w, 3) uint8 with its visibility ``alpha`` (h, w; below 0.5 hidden at this pose)."""
     lab = cv2.cvtColor(rgb.astype(np.float32) * np.float32(1.0 / 255.0), cv2.COLOR_RGB2Lab)
     seen = alpha >= 0.5
-    k = bands.sectors
-    label = np.where(seen & (bands.sector >= 0), bands.sector * 2 + bands.outer, -1).ravel()
-    use = label >= 0
-    lab_flat = lab.reshape(-1, 3)[use]
-    label = label[use]
-    count = np.bincount(label, minlength=2 * k).astype(np.float64)
-    sums = np.stack([np.bincount(label, weights=lab_flat[:, c], minlength=2 * k) for c in range(3)], 1)
-    ok = (count[0::2] >= MIN_PIXELS) & (count[1::2] >= MIN_PIXELS)
-    means = sums / np.maximum(count, 1.0)[:, None]
-    seam = means[0::2] - means[1::2]
-    seam[~ok] = np.nan
+    means = _label_means(lab, np.where(seen & (bands.sector >= 0), bands.sector * 2 + bands.outer, -1), 2 * bands.sectors)
+    seam = means[0::2] - means[1::2]  # NaN where either band is hidden
+    skin = _label_means(lab, np.where(seen, bands.cell, -1), bands.cells)
     y0, y1, x0, x1 = bands.mouth_box
     grey = cv2.cvtColor(rgb[y0:y1, x0:x1], cv2.COLOR_RGB2GRAY).astype(np.float32)
-    # of log intensity, so a lighting gain does not change it
-    sharp = float(cv2.Laplacian(np.log(grey + np.float32(SHARP_OFFSET)), cv2.CV_32F).var()) * 1000.0
-    return seam, sharp
+    # of log intensity, so a lighting gain does not change it; only in the region, where the face is
+    # seen (at a turned pose the box reaches past the silhouette, whose edge is not the mouth's)
+    lap = cv2.Laplacian(np.log(grey + np.float32(SHARP_OFFSET)), cv2.CV_32F)
+    inside = (seen & bands.opaque)[y0:y1, x0:x1].astype(np.uint8)
+    shown = cv2.erode(inside, np.ones((3, 3), np.uint8)) > 0
+    sharp = float(lap[shown].var()) * 1000.0 if shown.sum() >= 0.5 * bands.opaque[y0:y1, x0:x1].sum() else float("nan")
+    return seam, sharp, skin
 
 
 def measure_frames(
@@ -177,17 +217,40 @@ def _measure(
         raise InputError("composite measure: the video holds no frames")
     size = _frame_size(frames())
     poses = estimate_poses(track, mask, size)
-    k = bands.sectors
-    seam = np.full((n, k, 3), np.nan)
+    seam = np.full((n, bands.sectors, 3), np.nan)
+    skin = np.full((n, bands.cells, 3), np.nan)
     sharp = np.full(n, np.nan)
     ok = poses.valid & track.valid
+    frontal = np.zeros(n, bool)
+    frontal[ok] = rotation_angle(poses.matrix[ok]) <= np.radians(SHARP_MAX_TURN)
     for i, frame in enumerate(frames()):
         if i >= n:
             break
         if ok[i]:
-            rgb, alpha = normalizer.view(frame, poses[i])
-            seam[i], sharp[i] = measure_view(rgb, alpha, bands)
-    return FrameMeasures(seam=seam, sharpness=sharp)
+            rgb, alpha = normalizer.view(frame, poses[i], MEASURE_INTER)
+            seam[i], sharp[i], skin[i] = measure_view(rgb, alpha, bands)
+            if not frontal[i]:
+                sharp[i] = np.nan
+    return FrameMeasures(seam=seam, sharpness=sharp, skin=skin)
+
+
+def shown_sharpness(
+    speaker: Speaker, rows: np.ndarray, normalizer: Normalizer, mask: FaceMask, bands: SeamBands
+) -> float:
+    """The mean sharpness of the recorded frames behind database ``rows`` (e.g. the rows a
+    synthesized video shows, from ``say --timeline``), each measured in its source video exactly as
+    :func:`measure_video` measures any video: the reference of a video's sharpness with the same
+    mouths in it (an open mouth with teeth is sharper than a closed one, so another recording's mean
+    would not do)."""
+    f = speaker.frames
+    rows = np.asarray(rows, np.int64)
+    sources = {e["utterance"]: e["source"] for e in speaker.meta["sources"]}
+    values = []
+    for utt in np.unique(f.utterance[rows]):
+        frames = f.frame[rows[f.utterance[rows] == utt]].astype(np.int64)
+        measured = measure_video(sources[str(utt)], normalizer, mask, bands, max_frames=int(frames.max()) + 1)
+        values.append(measured.sharpness[frames[frames < len(measured.sharpness)]])
+    return _mean(values)
 
 
 def _frame_size(frames: Iterator[np.ndarray]) -> tuple[int, int]:
@@ -199,12 +262,13 @@ def _frame_size(frames: Iterator[np.ndarray]) -> tuple[int, int]:
 class CompositeFigures:
     """The figures of one video (or several, pooled): see the module docstring. ``seam_excess``:
     the mean ΔE between each frame's inside − outside difference and the reference's mean one, per
-    sector (a recording measured against itself gives the face's natural variation). ``frames``:
-    frames with a face measured."""
+    sector, and ``skin_excess`` the same of each skin cell's colour (a recording measured against
+    itself gives the face's natural variation). ``frames``: frames with a face measured."""
 
     seam_delta_e: float
     seam_delta_l: float
     seam_excess: float
+    skin_excess: float
     seam_flicker: float
     sharpness: float
     frames: int
@@ -214,43 +278,64 @@ class CompositeFigures:
             "seam_delta_e": round(self.seam_delta_e, digits),
             "seam_delta_l": round(self.seam_delta_l, digits),
             "seam_excess": round(self.seam_excess, digits),
+            "skin_excess": round(self.skin_excess, digits),
             "seam_flicker": round(self.seam_flicker, digits),
-            "sharpness": round(self.sharpness, 1),
+            "sharpness": round(self.sharpness, 2),
             "frames": self.frames,
         }
 
 
-def seam_reference(measures: Iterable[FrameMeasures]) -> np.ndarray:
-    """(K, 3) the mean inside − outside difference per sector of a reference video (or several):
-    the face's own shading across the region's edge, where a synthesized video should show the same."""
-    seam = np.concatenate([m.seam for m in measures])
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # sectors never seen: NaN
-        return np.nanmean(seam, axis=0)
+@dataclass(frozen=True, eq=False)
+class Reference:
+    """What a face shows of its own, from a reference video (or several): the mean inside − outside
+    difference per sector ``seam`` (K, 3) (its shading across the region's edge) and the mean colour
+    of each skin cell ``skin`` (C, 3): where a synthesized video should show the same."""
+
+    seam: np.ndarray
+    skin: np.ndarray
 
 
-def summarise(measures: Iterable[FrameMeasures], reference: np.ndarray | None = None) -> CompositeFigures:
-    """Means over every measured frame (and every pair of consecutive measured frames, for the
-    flicker) of one or more videos; the seam excess against ``reference`` (:func:`seam_reference`;
-    by default the videos' own mean)."""
+def look_reference(measures: Iterable[FrameMeasures]) -> Reference:
+    """The :class:`Reference` of ``measures`` (their means; NaN where never seen)."""
     measures = list(measures)
-    ref = seam_reference(measures) if reference is None else np.asarray(reference, np.float64)
-    de, dl, ex, fl, sh = [], [], [], [], []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # sectors or cells never seen: NaN
+        return Reference(
+            seam=np.nanmean(np.concatenate([m.seam for m in measures]), axis=0),
+            skin=np.nanmean(np.concatenate([_skin(m) for m in measures]), axis=0),
+        )
+
+
+def _skin(m: FrameMeasures) -> np.ndarray:
+    return m.skin if m.skin is not None else np.full((len(m.seam), 1, 3), np.nan)
+
+
+def summarise(measures: Iterable[FrameMeasures], reference: Reference | None = None) -> CompositeFigures:
+    """Means over every measured frame (and every pair of consecutive measured frames, for the
+    flicker) of one or more videos; the excesses against ``reference`` (:func:`look_reference`;
+    by default the videos' own means)."""
+    measures = list(measures)
+    ref = look_reference(measures) if reference is None else reference
+    de, dl, ex, sk, fl, sh = [], [], [], [], [], []
     for m in measures:
+        skin = _skin(m)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN rows: frames without a face
             de.append(np.nanmean(np.linalg.norm(m.seam, axis=2), axis=1))  # ΔE per sector, per frame
             dl.append(np.nanmean(np.abs(m.seam[..., 0]), axis=1))
-            ex.append(np.nanmean(np.linalg.norm(m.seam - ref[None], axis=2), axis=1))
+            ex.append(np.nanmean(np.linalg.norm(m.seam - ref.seam[None], axis=2), axis=1))
+            if skin.shape[1] == len(ref.skin):
+                sk.append(np.nanmean(np.linalg.norm(skin - ref.skin[None], axis=2), axis=1))
             fl.append(np.nanmean(np.linalg.norm(np.diff(m.seam, axis=0), axis=2), axis=1))
         sh.append(m.sharpness)
-    frames = int(sum(np.isfinite(s).sum() for s in sh))
+    frames = int(sum((np.isfinite(m.seam).any(axis=(1, 2)) | np.isfinite(m.sharpness)).sum() for m in measures))
     if frames == 0:
         raise InputError("composite measure: no frame of the video shows a face")
     return CompositeFigures(
         seam_delta_e=_mean(de),
         seam_delta_l=_mean(dl),
         seam_excess=_mean(ex),
+        skin_excess=_mean(sk),
         seam_flicker=_mean(fl),
         sharpness=_mean(sh),
         frames=frames,
@@ -299,8 +384,8 @@ class RenderedLook:
         if not self.real:
             return None
         real = summarise(self.real)
-        synth = summarise(self.synth, seam_reference(self.real))
-        keys = ("seam_excess", "seam_flicker", "sharpness")
+        synth = summarise(self.synth, look_reference(self.real))
+        keys = ("seam_excess", "skin_excess", "seam_flicker", "sharpness")
         return {
             "real": real.as_dict(),
             "synthesized": synth.as_dict(),

@@ -27,6 +27,10 @@ AAC_RATES = frozenset({8_000, 11_025, 12_000, 16_000, 22_050, 24_000, 32_000, 44
 """Sample rates AAC encodes as they are (the TTS's 22,050 Hz is kept: no resampling, no scipy import)."""
 AAC_FRAME = 1024
 """Samples per AAC frame."""
+CRF = 18
+"""libx264's constant rate factor of the videos written: a mouth pasted from one recording is
+resampled twice and then compressed a second time, so it is encoded finer than the usual 20–23 (at
+20, HDTF's andrew lost another 5 % of the mouth's sharpness, ``benchmarks/composite.py``)."""
 QUEUE_FRAMES = 8
 """Frames (and audio pieces) waiting for the encoder thread at most: the bound on its memory."""
 
@@ -52,7 +56,7 @@ class VideoWriter:
         *,
         audio: bool = True,
         preset: str = "veryfast",
-        crf: int = 20,
+        crf: int = CRF,
     ) -> None:
         self.path = Path(path)
         if self.path.suffix.lower() not in (".mp4", ".mov", ".mkv", ".m4v"):
@@ -231,7 +235,7 @@ def write_video(
     audio: Audio | None = None,
     *,
     preset: str = "veryfast",
-    crf: int = 20,
+    crf: int = CRF,
 ) -> int:
     """Encode ``frames`` (H×W×3 uint8 RGB) at ``fps`` with ``audio`` into ``path``; returns the frame count.
 

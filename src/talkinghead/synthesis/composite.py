@@ -92,15 +92,18 @@ class Lighting:
 
     def correct(
         self, mouth: np.ndarray, reference: np.ndarray, visible: np.ndarray, work: np.ndarray
-    ) -> np.ndarray:
-        """``mouth`` (h, w, 3) uint8 lit like ``reference`` (:meth:`gain`): a new uint8 image
-        (``work``: an (h, w, 3) float32 buffer), or ``mouth`` itself when nothing is visible."""
+    ) -> tuple[np.ndarray, np.ndarray | None]:
+        """``mouth`` (h, w, 3) uint8 lit like ``reference`` (:meth:`gain`) and the gain used: a new
+        uint8 image (``work``: an (h, w, 3) float32 buffer), or ``mouth`` itself and ``None`` when
+        nothing is visible. Each frame is matched on its own: the mouth's light jumps at a junction
+        and its gain must jump with it (carrying half of the last frame's gain over raised the
+        flicker, VidTIMIT fadg0 1.05 → 1.15 ΔE)."""
         gain = self.gain(mouth, reference, visible)
         if gain is None:
-            return mouth
+            return mouth, None
         np.multiply(mouth, gain, out=work, dtype=np.float32)
         np.clip(work, 0.0, 255.0, out=work)
-        return np.rint(work).astype(np.uint8)
+        return np.rint(work).astype(np.uint8), gain
 
 
 def lighting_cost(layouts: np.ndarray, reference: np.ndarray, weight: float) -> np.ndarray:

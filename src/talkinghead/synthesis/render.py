@@ -9,7 +9,7 @@ own (:mod:`talkinghead.synthesis.composite`).
 Per background frame, everything that does not depend on the mouth is computed once and cached
 (:class:`_FrameCache`: the frame's region of interest, the fixed-point inverse maps view → frame,
 the visibility of the mask at that pose and the frame's own normalized view). The hot path of
-:meth:`Renderer.render_frame` is then a robust lighting fit on a 4× reduced grid, two ``cv2.remap``
+:meth:`Renderer.render_frame` is then the light match on a 4× reduced grid, two bicubic ``cv2.remap``
 of a 128 × 96 image into the region of interest, and one ``cv2.blendLinear``.
 :meth:`Renderer.render` reads the mouths and fills the caches of the next batch in a worker thread.
 :meth:`Renderer.frame_alpha` and :meth:`Renderer.region` expose the pasted opacity and region (for
@@ -379,8 +379,11 @@ class Renderer:
         if c is None:
             return None
         alpha = self._view_alpha(mouth_alpha).copy()
-        gain = self.lighting.gain(mouth_rgb, c.view, alpha * c.visible) if self.match_colour else None
-        relit = self.lighting.correct(mouth_rgb, c.view, alpha * c.visible, self._mouth) if gain is not None else mouth_rgb
+        relit, gain = (
+            self.lighting.correct(mouth_rgb, c.view, alpha * c.visible, self._mouth)
+            if self.match_colour
+            else (mouth_rgb, None)
+        )
         return CompositeParts(
             view=np.rint(c.view).astype(np.uint8),
             mouth=mouth_rgb.copy(),
@@ -425,7 +428,7 @@ class Renderer:
             return out
         alpha = self._view_alpha(mouth_alpha)
         if self.match_colour:
-            src_view = self.lighting.correct(mouth_rgb, c.view, alpha * c.visible, self._mouth)
+            src_view = self.lighting.correct(mouth_rgb, c.view, alpha * c.visible, self._mouth)[0]
         else:
             src_view = mouth_rgb
         np.minimum(alpha, c.limit, out=alpha)
