@@ -6,7 +6,8 @@
    viseme) and the ablation ``heard_target_only`` (target cost and audio target, no concatenation).
    Printed per method: closure match (Eq. 5.1, one-to-one, and the literal count ratio), at p/b/m,
    closure offset, R_TP, F_TP (Eq. 5.2–5.3), r_h, r_pca (Eq. 2.16), silence-open rates; and every
-   acceptance figure with its target and whether it is met.
+   acceptance figure with its target and whether it is met; ``composite``: the rendered selections'
+   look beside the recordings' (seam and skin excess, flicker, sharpness; evaluate's report).
    With ``--no-transcripts`` the same videos without their ``.align`` files: the phones are recognised,
    the audio target comes from the sound-only lip model (audio-only driving); the figures are then
    against the recognised phones where they need phones (p/b/m closures, silence).
@@ -129,6 +130,7 @@ def main() -> None:
         "evaluate_wall_seconds": round(wall, 1),
         "summary": summary,
         "acceptance": acceptance(report["summary"]),
+        "composite": report["composite"],
         "other_speakers_held_out": [held_out(p) for p in args.others],
     }
     print(json.dumps(out))

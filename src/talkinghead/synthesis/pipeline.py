@@ -77,6 +77,12 @@ class Synthesizer:
         self.junctions = junctions
         self.renderer = Renderer(speaker)
         self.index = SelectionIndex.from_speaker(speaker, weights, background=self.renderer.background_utterance)
+        if "shading" not in speaker.meta.get("models", {}):
+            log.warning(
+                "%s was built by an earlier version: its mouths are pasted without their own frames' skin "
+                "regions and chosen without regard to lighting; rebuild it with `talkinghead build` for both",
+                speaker.path,
+            )
         self.weights = weights or self.index.weights
         self._warned: set[tuple[int, int]] = set()  # viseme fallbacks already reported
 
