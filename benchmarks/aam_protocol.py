@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from talkinghead.vision import aam
+from talkinghead.vision.aam import fitting, model, scheme, training
 
 OUTER = [61, 146, 91, 181, 84, 17, 314, 405, 321, 375, 291, 409, 270, 269, 267, 0, 37, 39, 40, 185]
 INNER = [78, 95, 88, 178, 87, 14, 317, 402, 318, 324, 308, 415, 310, 311, 312, 13, 82, 81, 80, 191]
@@ -88,7 +88,7 @@ def mouth_crops(
             cv2.warpAffine(frame, affine, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         )
         mapped = pts @ affine[:, :2].T + affine[:, 2]
-        lips.append(aam.lips_from_mediapipe(mapped[OUTER], mapped[INNER]))
+        lips.append(scheme.lips_from_mediapipe(mapped[OUTER], mapped[INNER]))
     return np.stack(images), np.stack(lips)
 
 
@@ -130,7 +130,7 @@ def speaker_mouth_database(speaker: Path, limit: int = 6000) -> tuple[np.ndarray
     return np.asarray(images), init[rows].astype(float), codes
 
 
-def _stats(res: aam.Refinement) -> dict[str, object]:
+def _stats(res: training.Refinement) -> dict[str, object]:
     return {
         "iterations": len(res.corrections),
         "converged": res.converged,
@@ -147,7 +147,7 @@ def _rounded(d: dict[str, float]) -> dict[str, float]:
     return {k: round(v, 3) for k, v in d.items()}
 
 
-def plot(result: aam.ProtocolResult, images: np.ndarray, landmarks: np.ndarray, out: Path) -> list[str]:
+def plot(result: training.ProtocolResult, images: np.ndarray, landmarks: np.ndarray, out: Path) -> list[str]:
     """Fig. 2.10-style refinement plot and an overlay of test detections; returns the written files."""
     import matplotlib
 
@@ -157,15 +157,15 @@ def plot(result: aam.ProtocolResult, images: np.ndarray, landmarks: np.ndarray, 
     out.mkdir(parents=True, exist_ok=True)
     ref = result.refinement
     traj = ref.trajectories  # (iters + 1, N, 20, 2)
-    corner_move = np.linalg.norm(traj[-1, :, aam.LEFT_CORNER] - traj[0, :, aam.LEFT_CORNER], axis=-1)
+    corner_move = np.linalg.norm(traj[-1, :, scheme.LEFT_CORNER] - traj[0, :, scheme.LEFT_CORNER], axis=-1)
     k = int(np.argmax(corner_move))  # the training image whose left mouth corner moved most
     it = np.arange(len(traj))
     fig, ax = plt.subplots(1, 3, figsize=(13, 3.6))
-    ax[0].plot(it, traj[:, k, aam.LEFT_CORNER, 0], "o-")
+    ax[0].plot(it, traj[:, k, scheme.LEFT_CORNER, 0], "o-")
     ax[0].set(
         title=f"(a) x of the left mouth corner (image {result.train[k]})", xlabel="iteration", ylabel="x [px]"
     )
-    ax[1].plot(it, traj[:, k, aam.LEFT_CORNER, 1], "o-", color="C1")
+    ax[1].plot(it, traj[:, k, scheme.LEFT_CORNER, 1], "o-", color="C1")
     ax[1].set(title="(b) y of the left mouth corner", xlabel="iteration", ylabel="y [px]")
     steps = np.arange(1, len(ref.corrections) + 1)
     ax[2].plot(steps, ref.corrections[:, 1], "o-", label="|dx|")
@@ -219,22 +219,22 @@ def main() -> None:
     t_load = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    res = aam.protocol(images, landmarks, seed=args.seed, variance=args.variance)
+    res = training.protocol(images, landmarks, seed=args.seed, variance=args.variance)
     t_protocol = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    aam.build(images[res.train], res.refinement.landmarks, variance=args.variance)
+    model.build(images[res.train], res.refinement.landmarks, variance=args.variance)
     t_build = time.perf_counter() - t0
     t0 = time.perf_counter()
-    fitted = aam.fit_many(res.refinement.model, images, landmarks)
+    fitted = fitting.fit_many(res.refinement.model, images, landmarks)
     t_fit = time.perf_counter() - t0
     t0 = time.perf_counter()
-    aam.settle_inner_lips(images, fitted.landmarks, landmarks)
+    fitting.settle_inner_lips(images, fitted.landmarks, landmarks)
     t_settle = time.perf_counter() - t0
     # the build's closure step (settle_inner_lips, MediaPipe = the manual marks as reference) on both sides
     test_manual = landmarks[res.test]
-    settled = aam.settle_inner_lips(images[res.test], res.detected, test_manual)
-    truth_settled = aam.settle_inner_lips(images[res.test], res.ground_truth, test_manual)
+    settled = fitting.settle_inner_lips(images[res.test], res.detected, test_manual)
+    truth_settled = fitting.settle_inner_lips(images[res.test], res.ground_truth, test_manual)
 
     m = res.refinement.model
     report = {
@@ -250,8 +250,8 @@ def main() -> None:
         "manual_vs_ground_truth_px": _rounded(res.manual_error),
         "detection_refined_px": _rounded(res.detection_error),
         "detection_unrefined_px": _rounded(res.detection_error_unrefined),
-        "detection_refined_settled_px": _rounded(aam._error_stats(settled, truth_settled)),
-        "manual_vs_ground_truth_settled_px": _rounded(aam._error_stats(test_manual, truth_settled)),
+        "detection_refined_settled_px": _rounded(training.error_stats(settled, truth_settled)),
+        "manual_vs_ground_truth_settled_px": _rounded(training.error_stats(test_manual, truth_settled)),
         "refinement_40": _stats(res.refinement),
         "refinement_140": _stats(res.extended),
         "model": {

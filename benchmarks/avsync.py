@@ -20,8 +20,8 @@ import json
 import time
 from pathlib import Path
 
-from talkinghead.database.avsync import estimate_offset
-from talkinghead.database.recordings import discover
+from talkinghead.analysis.avsync import estimate_offset
+from talkinghead.analysis.recordings import discover
 from talkinghead.speech.audio import delayed, load_audio
 from talkinghead.vision.landmarks import LandmarkDetector, lip_opening
 from talkinghead.vision.video import probe, read_frames

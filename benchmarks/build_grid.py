@@ -21,8 +21,10 @@ from pathlib import Path
 
 import numpy as np
 
-from talkinghead.database.build import BuildSettings, build_speaker
-from talkinghead.database.store import info, open_speaker
+from talkinghead.analysis.build import build_speaker
+from talkinghead.analysis.settings import BuildSettings
+from talkinghead.database.info import info
+from talkinghead.database.store import open_speaker
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "grid_s1"
 CLOSURES = ("p", "b", "m")

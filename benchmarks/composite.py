@@ -69,10 +69,12 @@ def contact_sheet(video: Path, out: Path, count: int = 12, columns: int = 4) -> 
 def background_video(speaker: Speaker, renderer: Renderer) -> str:
     """The source video of the renderer's default background recording: the reference."""
     utt = renderer.background.utterance
-    return next(e["source"] for e in speaker.meta["sources"] if e["utterance"] == utt)
+    return next(s.source for s in speaker.meta.sources if s.utterance == utt)
 
 
-def measure(speaker: Speaker, video: Path, rows: np.ndarray, real_frames: int, region: str = "renderer") -> dict:
+def measure(
+    speaker: Speaker, video: Path, rows: np.ndarray, real_frames: int, region: str = "renderer"
+) -> dict:
     """The composite figures of ``video`` (showing the database ``rows``) against those of its
     background recording (seams, flicker) and of the recorded frames it shows (sharpness), at the edge
     of the renderer's pasting region (or of the lower-face region, ``region="lower-face"``)."""
@@ -109,7 +111,17 @@ def measure(speaker: Speaker, video: Path, rows: np.ndarray, real_frames: int, r
 def say(speaker_dir: str | None, out: Path) -> float:
     """Run ``talkinghead say`` of :data:`TEXT` into ``out`` (its timeline beside it, ``.json``); its
     wall time / audio duration."""
-    cmd = [sys.executable, "-m", "talkinghead.cli", "say", TEXT, "-o", str(out), "--timeline", str(out.with_suffix(".json"))]
+    cmd = [
+        sys.executable,
+        "-m",
+        "talkinghead.cli",
+        "say",
+        TEXT,
+        "-o",
+        str(out),
+        "--timeline",
+        str(out.with_suffix(".json")),
+    ]
     if speaker_dir is not None:
         cmd += ["--speaker", speaker_dir]
     t0 = time.perf_counter()
@@ -129,7 +141,9 @@ def main() -> None:
     ap.add_argument("speakers", nargs="+", help="NAME=DIR speaker databases, or 'default'")
     ap.add_argument("--real-frames", type=int, default=600)
     ap.add_argument("--sheets", help="folder for contact sheets and the rendered videos")
-    ap.add_argument("--videos", help="measure the videos NAME.mp4 of this folder (rendered before) instead of saying")
+    ap.add_argument(
+        "--videos", help="measure the videos NAME.mp4 of this folder (rendered before) instead of saying"
+    )
     ap.add_argument("--region", choices=["renderer", "lower-face"], default="renderer",
                     help="where the seam is measured: the renderer's pasting region (default), or the whole "
                     "lower face, where the renderer before this benchmark pasted (its sides lie on the face "

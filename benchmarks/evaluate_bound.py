@@ -4,7 +4,7 @@ The thesis' selection draws the mouth of every output frame from the database fr
 viseme (Table 2.1). This benchmark keeps that restriction and everything else of the selection
 (target cost, concatenation cost, Viterbi, the default weights) but adds to the target cost the
 distance to the *real* recording's lip heights, in the form of the audio target
-(``synthesis.mouth.audio_target``: outer and inner height in units of a tenth of the mouth width,
+(``synthesis.targets.audio_target``: outer and inner height in units of a tenth of the mouth width,
 times ``--weights``), as if the audio lip model heard them exactly. An oracle sees the answer, so
 its scores bound what better costs could reach with this database and these phone labels: a target
 the oracle misses cannot be met by any selection from the same candidates.
@@ -31,10 +31,13 @@ import numpy as np
 from talkinghead.database.store import open_speaker
 from talkinghead.evaluate import objective
 from talkinghead.evaluate.compare import shown_trajectory
+from talkinghead.evaluate.trajectories import fill_invalid
 from talkinghead.optimize.training import LeftOut, load_left_out
 from talkinghead.speech.lipmodel import lip_heights
+from talkinghead.synthesis.index import SelectionIndex
 from talkinghead.synthesis.morph import linked_rows
-from talkinghead.synthesis.mouth import SelectionIndex, audio_target, heard_target, select_mouths
+from talkinghead.synthesis.mouth import select_mouths
+from talkinghead.synthesis.targets import audio_target, heard_target
 
 DEV = Path(__file__).resolve().parents[2] / "shared" / "data" / "grid_s1" / "dev"
 FIGURES = ("closure_match_rate", "closure_offset_mean", "r_tp", "f_tp", "r_h", "r_pca",
@@ -71,9 +74,7 @@ def main() -> None:
             r = item.real
             assert r.valid is not None
             real = lip_heights(r)
-            wanted = np.column_stack(
-                [objective.fill_invalid(real[:, k], r.valid) for k in range(real.shape[1])]
-            )
+            wanted = np.column_stack([fill_invalid(real[:, k], r.valid) for k in range(real.shape[1])])
             target = audio_target(heights, wanted, mouth_width, weight, w.heard_concatenation)
         selection = select_mouths(index, list(item.phones), feature_target=target)
         traj = shown_trajectory(selection, f.inner_height, f.outer_height, f.pca, linked)

@@ -37,7 +37,6 @@ from talkinghead.database.store import open_speaker
 from talkinghead.optimize.objectives import evaluate_weights
 from talkinghead.optimize.run import training_data
 from talkinghead.optimize.training import database_sentences
-from talkinghead.synthesis.costs import Weights
 
 DEV = Path(__file__).resolve().parents[2] / "shared" / "data" / "grid_s1" / "dev"
 FIGURES = ("closure_match_rate", "closure_count_ratio", "closure_match_rate_bilabial", "closure_offset_mean",
@@ -81,7 +80,7 @@ def held_out(path: str) -> dict:
     """Every speech utterance of the database at ``path`` selected for without its own utterance."""
     speaker = open_speaker(path)
     sentences = database_sentences(speaker)
-    weights = Weights.from_meta(speaker.meta)
+    weights = speaker.meta.selection_weights()
     data = training_data(speaker, sentences, weights)
     out: dict = {"speaker": path, "utterances": len(sentences), "frames": data.frames}
     methods = (
@@ -124,7 +123,7 @@ def main() -> None:
         "benchmark": "evaluate_grid",
         "speaker": args.speaker,
         "transcripts": not args.no_transcripts,
-        "weights": Weights.from_meta(open_speaker(args.speaker).meta).to_dict(),
+        "weights": open_speaker(args.speaker).meta.selection_weights().to_dict(),
         "recordings": report["recordings"],
         "skipped": report["skipped"],
         "evaluate_wall_seconds": round(wall, 1),

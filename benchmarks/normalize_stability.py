@@ -50,8 +50,9 @@ from talkinghead.vision.landmarks import (
     LandmarkDetector,
     closed_mouth,
 )
+from talkinghead.vision.mask import build_mask
 from talkinghead.vision.normalize import Normalizer, ViewSpec
-from talkinghead.vision.pose import Poses, build_mask, estimate_poses
+from talkinghead.vision.pose import Poses, estimate_poses
 from talkinghead.vision.video import probe, read_frames
 
 RIGID_LOWER = {"nose_base": NOSE_BASE, "nostril_left": int(NOSTRILS[0]), "nostril_right": int(NOSTRILS[1])}

@@ -37,8 +37,8 @@ from pathlib import Path
 
 import numpy as np
 
+from talkinghead.models.weights import Weights
 from talkinghead.optimize.weightsfile import read_weights, write_weights
-from talkinghead.synthesis.costs import Weights
 
 DEV = Path(__file__).resolve().parents[2] / "shared" / "data" / "grid_s1" / "dev"
 FIGURES = ("r_h", "r_pca", "r_tp", "f_tp", "closure_match_rate", "pooled_closure_match_rate",

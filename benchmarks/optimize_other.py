@@ -21,11 +21,11 @@ import time
 from pathlib import Path
 
 from talkinghead.database.store import open_speaker
+from talkinghead.models.weights import Weights
 from talkinghead.optimize.objectives import evaluate_weights
 from talkinghead.optimize.run import training_data
 from talkinghead.optimize.training import database_sentences
 from talkinghead.optimize.weightsfile import read_weights
-from talkinghead.synthesis.costs import Weights
 
 
 def scores(data, weights: Weights) -> dict[str, float]:
@@ -61,7 +61,7 @@ def main() -> None:
     data = {}
     for name, path in zip(names, args.speakers, strict=True):
         speaker = open_speaker(path)
-        data[name] = training_data(speaker, database_sentences(speaker), Weights.from_meta(speaker.meta))
+        data[name] = training_data(speaker, database_sentences(speaker), speaker.meta.selection_weights())
     table = {w: {d: scores(data[d], weights) for d in names} for w, weights in chosen.items()}
     print(json.dumps({"benchmark": "optimize_other", "runs": runs, "scores_by_weights_then_database": table}))
 

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from talkinghead.database.recordings import read_grid_align
+from talkinghead.analysis.recordings import read_grid_align
 from talkinghead.speech.align import Aligner
 from talkinghead.speech.audio import load_audio
 from talkinghead.speech.phones import PHONE_VISEME

@@ -137,7 +137,7 @@ def main(argv: list[str] | None = None) -> int:
     no_match = time.perf_counter() - t0
     seam = seam_errors(renderer, frames, plain_frames, rows)
 
-    videos = [s["source"] for s in speaker.meta["sources"]]
+    videos = [s.source for s in speaker.meta.sources]
     decode, decoded = decode_seconds(videos, len(frames))
     encode = encode_seconds(frames, speaker.fps)
     n = len(frames)

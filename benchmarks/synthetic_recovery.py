@@ -2,7 +2,7 @@
 
 Renders a synthetic session (``talkinghead.studio.synthetic``; by default the built-in default
 speaker's size: 10 corpus sentences neutral, 4 smiling, 4 smiling after, one conversation take),
-runs the real analysis on it (``talkinghead.database.build.build_speaker``, 2 workers) and compares
+runs the real analysis on it (``talkinghead.analysis.build.build_speaker``, 2 workers) and compares
 (``talkinghead.studio.recovery``). Prints one JSON object (progress on stderr):
 
 * ``pose_error_deg_rms`` (target <= 1.5), ``pose_error_deg_p95``, ``pose_error_axes_rms`` (rx, ry,
@@ -40,7 +40,7 @@ def main() -> None:
     ap.add_argument("--smile-after", type=int, default=4)
     ap.add_argument("--keep", help="render and build in this (new) folder and keep it")
     args = ap.parse_args()
-    from talkinghead.database.build import build_speaker
+    from talkinghead.analysis.build import build_speaker
     from talkinghead.database.store import open_speaker
     from talkinghead.studio import recovery
     from talkinghead.studio.default import DefaultSession, session_sentences

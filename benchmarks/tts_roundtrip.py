@@ -1,7 +1,7 @@
 """Piper's own timing against forced alignment of piper's audio, and the speed of both.
 
 Twenty fixed English sentences (two with made-up names outside the CMU dictionary) are spoken by
-piper's "joe" voice; the timing piper gives (``talkinghead.speech.tts``) is compared with what
+piper's "joe" voice; the timing piper gives (``talkinghead.speech.piper_timing``) is compared with what
 pocketsphinx finds in the same audio (``align_audio``). Prints ONE JSON object to stdout, progress
 to stderr:
 
@@ -14,10 +14,10 @@ to stderr:
   (piper − aligner): positive means piper's boundaries come later than the aligner's.
 * ``tts_rtf`` / ``align_rtf``: synthesis / alignment wall time over audio duration, one-off
   loading excluded and reported as ``*_load_s``.
-* ``timing_rules``: the boundary errors for a grid of ``tts.TimingRules`` (how piper's blank ids
+* ``timing_rules``: the boundary errors for a grid of ``piper_timing.TimingRules`` (how piper's blank ids
   and word-joining spaces are shared out) on the same audio; the rules only change the timing
   conversion, so no resynthesis is needed. ``best_rules`` is the one with the lowest sum of mean
-  phone-start and word-boundary error; the top-level errors are for ``tts.DEFAULT_RULES``.
+  phone-start and word-boundary error; the top-level errors are for ``piper_timing.DEFAULT_RULES``.
 
     PYTHONPATH=src .venv/bin/python benchmarks/tts_roundtrip.py
 """
@@ -32,11 +32,13 @@ from collections.abc import Sequence
 import numpy as np
 
 from talkinghead.speech.align import align_audio
+from talkinghead.speech.engines import PiperEngine
 from talkinghead.speech.lexicon import Lexicon
 from talkinghead.speech.phones import viseme
+from talkinghead.speech.piper_chunks import assemble
+from talkinghead.speech.piper_timing import DEFAULT_RULES, TimingRules
 from talkinghead.speech.text import normalize_words
 from talkinghead.speech.timing import SILENCE, Segment, Timing
-from talkinghead.speech.tts import DEFAULT_RULES, PiperEngine, TimingRules, assemble
 
 SENTENCES = (
     "The quick brown fox jumps over the lazy dog.",

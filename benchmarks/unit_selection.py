@@ -26,10 +26,12 @@ import time
 import numpy as np
 
 from talkinghead.database.store import open_speaker
+from talkinghead.models.weights import Weights
 from talkinghead.speech.audio import delayed, load_audio
 from talkinghead.speech.lipmodel import lip_heights
-from talkinghead.synthesis.costs import Weights
-from talkinghead.synthesis.mouth import SelectionIndex, heard_target, select_mouths
+from talkinghead.synthesis.index import SelectionIndex
+from talkinghead.synthesis.mouth import select_mouths
+from talkinghead.synthesis.targets import heard_target
 
 
 def corr(a: np.ndarray, b: np.ndarray) -> float:
@@ -49,7 +51,7 @@ def main() -> None:
 
     train = open_speaker(args.speaker)
     dev = open_speaker(args.dev)
-    weights = Weights.from_meta(train.meta)
+    weights = train.meta.selection_weights()
     if args.weights:
         weights = Weights.from_dict({**weights.to_dict(), **json.loads(args.weights)})
     t0 = time.perf_counter()
@@ -89,11 +91,11 @@ def main() -> None:
     lip_model = train.lip_model()
     heights = lip_heights(tr)
     heard_r: list[float] = []
-    sources = {s["utterance"]: s for s in dev.meta["sources"]}
+    sources = {s.utterance: s for s in dev.meta.sources}
     for utt, (rows, track) in zip(dev.utterances, tracks, strict=True) if lip_model else ():
-        audio = load_audio(sources[utt]["source"])
+        audio = load_audio(sources[utt].source)
         t0 = time.perf_counter()
-        heard = delayed(audio, -sources[utt].get("av_offset_s", 0.0))
+        heard = delayed(audio, -sources[utt].av_offset_s)
         predicted = lip_model.predict(heard, dev.timing(utt), dev.fps, len(track))
         t1 = time.perf_counter()
         target = heard_target(heights, predicted, train.view_mouth_width, weights)

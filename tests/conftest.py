@@ -56,7 +56,8 @@ def grid4_speaker(tmp_path_factory) -> Path:
 
 def build_tiny_speaker(root: Path, names: list[str]) -> Path:
     """A small real speaker database from a few GRID train clips (light AAM and PCA settings)."""
-    from talkinghead.database.build import BuildSettings, build_speaker
+    from talkinghead.analysis.build import build_speaker
+    from talkinghead.analysis.settings import BuildSettings
 
     settings = BuildSettings(aam_training=20, aam_max_iter=4, pca_components=16)
     out = root / "spk"

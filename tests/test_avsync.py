@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from talkinghead.database.avsync import corrected_timing, estimate_offset, frame_log_energy, lag_correlations
+from talkinghead.analysis.avsync import corrected_timing, estimate_offset, frame_log_energy, lag_correlations
 from talkinghead.speech.audio import Audio, delayed, load_audio
 from talkinghead.speech.timing import SILENCE, Segment, Timing
 from talkinghead.vision.landmarks import LandmarkDetector, lip_opening

@@ -15,7 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from talkinghead.database.build import BuildSettings, build_speaker
+from talkinghead.analysis.build import build_speaker
+from talkinghead.analysis.settings import BuildSettings
 from talkinghead.database.store import open_speaker
 from talkinghead.export.video import write_video
 from talkinghead.speech.audio import load_audio
@@ -114,7 +115,7 @@ def test_killed_build_resumes_to_the_same_database(tmp_path, grid_train):
     build_speaker([rec], one_go, settings=SMALL, workers=1, progress=False)
     target = tmp_path / "two"
     code = (
-        "import sys; from talkinghead.database.build import build_speaker, BuildSettings;"
+        "import sys; from talkinghead.analysis.build import build_speaker; from talkinghead.analysis.settings import BuildSettings;"
         f"build_speaker([{str(rec)!r}], {str(target)!r}, settings=BuildSettings(aam_training=20, aam_max_iter=4,"
         " pca_components=16), workers=1, progress=False)"
     )
@@ -140,7 +141,7 @@ def test_killed_build_resumes_to_the_same_database(tmp_path, grid_train):
 def test_resume_after_a_finished_stage_redoes_nothing(tmp_path, grid_train, monkeypatch):
     """With the track stage finished, a resumed build never runs the tracker again."""
     rec = grid_folder(tmp_path, grid_train, names=GRID_CLIPS[:2])
-    import talkinghead.database.build as build
+    import talkinghead.analysis.build as build
 
     calls = []
     real = build.track_recording
@@ -154,7 +155,7 @@ def test_resume_after_a_finished_stage_redoes_nothing(tmp_path, grid_train, monk
     def boom(*a, **k):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(build, "_train_aam", boom)
+    monkeypatch.setattr(build, "train_aam", boom)
     with pytest.raises(KeyboardInterrupt):
         build_speaker([rec], tmp_path / "spk", settings=SMALL, workers=1, progress=False)
     assert sorted(calls) == sorted(GRID_CLIPS[:2])
@@ -215,8 +216,8 @@ def test_manifest_build_with_a_missing_video(tmp_path, grid_train):
 
 
 def test_exact_timing_sidecar_is_used_instead_of_alignment(tmp_path, grid_train):
-    from talkinghead.database.build import track_recording
-    from talkinghead.database.recordings import discover
+    from talkinghead.analysis.recordings import discover
+    from talkinghead.analysis.track import track_recording
     from talkinghead.speech.timing import Segment, Timing
 
     folder = grid_folder(tmp_path, grid_train, names=GRID_CLIPS[:1])
@@ -241,7 +242,7 @@ def test_exact_timing_sidecar_is_used_instead_of_alignment(tmp_path, grid_train)
     ],
 )
 def test_bad_timing_sidecars_are_refused(tmp_path, change, needle):
-    from talkinghead.database.recordings import discover, read_timing
+    from talkinghead.analysis.recordings import discover, read_timing
     from talkinghead.errors import InputError
 
     data = {"duration": 1.0, "words": [], "phones": [{"phone": "sil", "start": 0.0, "end": 0.5},
@@ -270,9 +271,9 @@ def test_build_corrects_a_recording_whose_sound_is_early(tmp_path, grid_train):
     report = build_speaker([rec], tmp_path / "spk", settings=SMALL, workers=1, progress=False)
     assert any(w.startswith("bbaf2n: the sound comes 200 ms before the mouth") for w in report.warnings)
     spk = open_speaker(tmp_path / "spk")
-    offsets = {s["utterance"]: s["av_offset_s"] for s in spk.meta["sources"]}
+    offsets = {s.utterance: s.av_offset_s for s in spk.meta.sources}
     assert offsets == {"bbaf2n": pytest.approx(-0.2, abs=0.041), "bbaf5a": 0.0}
-    from talkinghead.database.store import info
+    from talkinghead.database.info import info
 
     assert list(info(spk)["av_offsets"]) == ["bbaf2n"]
     f = spk.frames

@@ -94,7 +94,9 @@ def test_shading_layout_ignores_a_global_gain_and_sees_a_side_light():
 
 def test_lighting_cost_is_zero_within_one_lighting_and_grows_beyond():
     ref = np.zeros(6)
-    layouts = np.array([np.full(6, 0.5 * LIGHTING_TOLERANCE), np.full(6, LIGHTING_TOLERANCE + 0.1), [np.nan] * 6])
+    layouts = np.array(
+        [np.full(6, 0.5 * LIGHTING_TOLERANCE), np.full(6, LIGHTING_TOLERANCE + 0.1), [np.nan] * 6]
+    )
     cost = lighting_cost(layouts, ref, 10.0)
     assert cost[0] == 0.0 and cost[1] == pytest.approx(1.0) and cost[2] == 0.0
     assert (lighting_cost(layouts, ref, 0.0) == 0).all()
@@ -164,7 +166,9 @@ def test_sharpness_ignores_a_lighting_gain_and_drops_with_blur():
     rng = np.random.default_rng(3)
     region = skin_region((H, W), ellipse(64, 40, 70, 52), 20.0, np.zeros((H, W), bool), 60.0)
     bands = seam_bands(region, np.ones((H, W), bool), lips(20))
-    tex = cv2.resize(rng.integers(60, 200, (H // 2, W // 2, 3), dtype=np.uint8), (W, H), interpolation=cv2.INTER_NEAREST)
+    tex = cv2.resize(
+        rng.integers(60, 200, (H // 2, W // 2, 3), dtype=np.uint8), (W, H), interpolation=cv2.INTER_NEAREST
+    )
     vis = np.ones((H, W), np.float32)
     sharp = measure_view(tex, vis, bands)[1]
     brighter = measure_view(np.clip(tex * 1.2, 0, 255).astype(np.uint8), vis, bands)[1]
@@ -216,11 +220,16 @@ def test_a_pasted_mouth_never_covers_the_background_beyond_its_face(speaker):
             pts, _ = det.detect(bg.frames[j])
             det.reset()
             assert pts is not None
-            face = cv2.erode(polygon_mask(pts[FACE_OVAL, :2], bg.frames.shape[1:3]), np.ones((5, 5), np.uint8))
+            face = cv2.erode(
+                polygon_mask(pts[FACE_OVAL, :2], bg.frames.shape[1:3]), np.ones((5, 5), np.uint8)
+            )
             alpha = renderer.frame_alpha(j, alphas[k], bg)
             assert alpha.max() > 0.99
             out = renderer.render_frame(j, images[k], alphas[k], background=bg)
-            beyond = cv2.dilate(polygon_mask(pts[FACE_OVAL, :2], bg.frames.shape[1:3]), np.ones((3, 3), np.uint8)) == 0
+            beyond = (
+                cv2.dilate(polygon_mask(pts[FACE_OVAL, :2], bg.frames.shape[1:3]), np.ones((3, 3), np.uint8))
+                == 0
+            )
             assert (alpha[beyond] == 0).all() and (out[beyond] == bg.frames[j][beyond]).all()
             assert alpha[face == 0].max() < 0.5  # the jaw line itself stays the background's
 
@@ -238,8 +247,18 @@ def test_the_measure_on_real_footage_tells_a_darkened_mouth_from_a_matched_one(s
     bands = seam_bands(matched.paste_alpha, norm.face, f.landmarks[f.valid])
     real = measure_frames(list(bg.frames[: len(other)]), norm, mask, bands)
     ref = look_reference([real])
-    good = measure_frames([matched.render_frame(i, dark[i], alphas[i], background=bg) for i in range(len(other))], norm, mask, bands)
-    bad = measure_frames([plain.render_frame(i, dark[i], alphas[i], background=bg) for i in range(len(other))], norm, mask, bands)
+    good = measure_frames(
+        [matched.render_frame(i, dark[i], alphas[i], background=bg) for i in range(len(other))],
+        norm,
+        mask,
+        bands,
+    )
+    bad = measure_frames(
+        [plain.render_frame(i, dark[i], alphas[i], background=bg) for i in range(len(other))],
+        norm,
+        mask,
+        bands,
+    )
     own, g, b = summarise([real]), summarise([good], ref), summarise([bad], ref)
     assert b.seam_excess > 2.0 * g.seam_excess and b.skin_excess > 2.0 * g.skin_excess
     assert g.seam_excess < 1.5 * own.seam_excess + 1.0

@@ -82,12 +82,9 @@ class _Fakes:
 
 @pytest.fixture
 def fakes(monkeypatch):
-    import talkinghead.database.build as build
-    import talkinghead.studio.synthetic as synthetic
-
     f = _Fakes()
-    monkeypatch.setattr(synthetic, "render_session", f.render_session)
-    monkeypatch.setattr(build, "build_speaker", f.build_speaker)
+    monkeypatch.setattr(default, "render_session", f.render_session)
+    monkeypatch.setattr(default, "build_speaker", f.build_speaker)
     monkeypatch.setattr(default, "_usable", lambda p: (p / "speaker.json").is_file())
     return f
 

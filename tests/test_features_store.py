@@ -1,4 +1,4 @@
-"""Mouth-image features (vision.features) and the speaker database format (database.store)."""
+"""Mouth-image features (vision.pca, vision.geometry, vision.visibility), the selection models (models/) and the speaker database format (database.store)."""
 
 from __future__ import annotations
 
@@ -11,35 +11,28 @@ import pyarrow.parquet as pq
 import pytest
 import zarr
 
-from talkinghead.database.store import (
-    FORMAT_VERSION,
-    SpeakerWriter,
+from talkinghead.analysis.cache import (
     UtteranceResult,
     cache_path,
-    info,
     list_finished,
     load_utterance,
-    open_speaker,
     read_utterance,
     save_utterance,
 )
+from talkinghead.analysis.write import selection_models, utterance_rows
+from talkinghead.database.info import info
+from talkinghead.database.layout import FORMAT_VERSION
+from talkinghead.database.store import open_speaker
+from talkinghead.database.writer import SpeakerWriter
 from talkinghead.errors import InputError
+from talkinghead.models.phone_distance import gamma_weights, phone_distance_matrix
+from talkinghead.models.switching import switching_matrix
+from talkinghead.models.visual import visual_cost, visual_features
 from talkinghead.speech.phones import PHONE_INDEX, PHONE_VISEME, SAPI_PHONES
 from talkinghead.speech.timing import Segment, Timing
-from talkinghead.vision.features import (
-    LipLayout,
-    MouthPCA,
-    fit_mouth_pca,
-    gamma_weights,
-    lip_geometry,
-    load_pca,
-    phone_distance_matrix,
-    save_pca,
-    switching_matrix,
-    teeth_tongue,
-    visual_cost,
-    visual_features,
-)
+from talkinghead.vision.geometry import LipLayout, lip_geometry
+from talkinghead.vision.pca import MouthPCA, fit_mouth_pca, load_pca, save_pca
+from talkinghead.vision.visibility import teeth_tongue
 
 W, H = 128, 96
 SKIN, LIPS, CAVITY = (200, 150, 130), (170, 60, 75), (35, 20, 25)
@@ -276,19 +269,22 @@ def make_result(utt: str, n: int, expression: str = "neutral", seed: int = 0, al
 
 
 def fill_features(w: SpeakerWriter) -> None:
+    """What the analysis adds after the utterances: features and the selection's models."""
     pca = fit_mouth_pca(w.images, w.alpha, n_components=14, downsample=2)
-    w.set_pca(pca)
     n = w.rows
     lm = np.stack([lips(cx=16, cy=12, a=10, b=5, ia=7, ib=(i % 5) * 0.8) for i in range(n)])
     geo = lip_geometry(lm, LAYOUT)
     vis = teeth_tongue(w.images, lm, LAYOUT, alphas=w.alpha)
-    w.set_features(pca=pca.transform(w.images, w.alpha), geometry=geo, visibility=vis, landmarks=lm)
+    coeffs = pca.transform(w.images, w.alpha)
+    w.set_features(pca=coeffs, geometry=geo, visibility=vis, landmarks=lm)
+    valid = np.concatenate([np.asarray(u.columns["valid"]) for u in w.utterance_rows])
+    w.set_models(pca, *selection_models(w.utterance_rows, coeffs, valid))
 
 
 def build(target: Path, results: list[UtteranceResult]) -> Path:
     with SpeakerWriter(target, fps=25, mouth_size=(MW, MH), analysis={"aam": "test"}) as w:
         for r in results:
-            w.add_utterance(r)
+            w.add_utterance(utterance_rows(r))
         fill_features(w)
         return w.commit()
 
@@ -318,7 +314,7 @@ def test_store_write_open_equal(tmp_path: Path):
     images, alpha = sp.mouths(np.array([31, 2, 0]))
     np.testing.assert_array_equal(images[0], results[1].mouths[1])
     np.testing.assert_array_equal(images[1:], results[0].mouths[[2, 0]])
-    assert alpha.shape == (3, MH, MW) and sp.meta["mouths"]["alpha"] == "shared"
+    assert alpha.shape == (3, MH, MW) and sp.meta.mouths["alpha"] == "shared"
     pca = sp.pca()
     np.testing.assert_allclose(f.pca, pca.transform(sp.images, sp.alpha), atol=1e-5)
     assert f.landmarks.shape == (55, 20, 2)
@@ -340,7 +336,7 @@ def test_per_image_alpha_is_kept_when_masks_differ(tmp_path: Path):
     a2[5:, :4] = 0
     results = [make_result("u1", 12, seed=1), make_result("u2", 20, seed=2, alpha=a2)]
     sp = open_speaker(build(tmp_path / "bob", results))
-    assert sp.meta["mouths"]["alpha"] == "per_image" and sp.alpha.shape == (32, MH, MW)
+    assert sp.meta.mouths["alpha"] == "per_image" and sp.alpha.shape == (32, MH, MW)
     _, alpha = sp.mouths(np.arange(32))
     np.testing.assert_array_equal(alpha, np.concatenate([results[0].alpha, a2]))
     assert sp.switching() is None  # one expression only
@@ -349,14 +345,14 @@ def test_per_image_alpha_is_kept_when_masks_differ(tmp_path: Path):
 def test_commit_is_atomic(tmp_path: Path):
     target = tmp_path / "anna"
     with pytest.raises(RuntimeError, match="boom"), SpeakerWriter(target, fps=25, mouth_size=(MW, MH)) as w:
-        w.add_utterance(make_result("u1", 10))
+        w.add_utterance(utterance_rows(make_result("u1", 10)))
         raise RuntimeError("boom")
     assert not target.exists() and litter(tmp_path, set()) == []
 
     build(target, [make_result("u1", 10), make_result("u2", 10)])
     with SpeakerWriter(target, fps=25, mouth_size=(MW, MH)) as w:
         for u in ("v1", "v2", "v3"):
-            w.add_utterance(make_result(u, 8))
+            w.add_utterance(utterance_rows(make_result(u, 8)))
         fill_features(w)
         assert open_speaker(target).utterances == ("u1", "u2")  # the old one until commit
         w.commit()
@@ -364,7 +360,7 @@ def test_commit_is_atomic(tmp_path: Path):
     assert litter(tmp_path, {"anna"}) == []
 
     with pytest.raises(KeyError), SpeakerWriter(target, fps=25, mouth_size=(MW, MH)) as w:
-        w.add_utterance(make_result("x", 8))
+        w.add_utterance(utterance_rows(make_result("x", 8)))
         raise KeyError("crash while replacing")
     assert open_speaker(target).utterances == ("v1", "v2", "v3") and litter(tmp_path, {"anna"}) == []
 
@@ -375,10 +371,10 @@ def test_commit_is_atomic(tmp_path: Path):
 
 
 def test_replacing_without_rename_exchange(tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
-    import talkinghead.database.store as store
+    import talkinghead.database.writer as writer
 
     target = build(tmp_path / "anna", [make_result("u1", 6)])
-    monkeypatch.setattr(store, "_exchange", lambda a, b: False)  # e.g. a filesystem without renameat2
+    monkeypatch.setattr(writer, "_exchange", lambda a, b: False)  # e.g. a filesystem without renameat2
     build(target, [make_result("v1", 6), make_result("v2", 6)])
     assert open_speaker(target).utterances == ("v1", "v2") and litter(tmp_path, {"anna"}) == []
 
@@ -388,16 +384,16 @@ def test_bad_utterances_are_refused(tmp_path: Path):
         SpeakerWriter(tmp_path / "c", fps=30, mouth_size=(MW, MH)) as w,
         pytest.raises(InputError, match="fps"),
     ):
-        w.add_utterance(make_result("u1", 5))
+        w.add_utterance(utterance_rows(make_result("u1", 5)))
     with (
         SpeakerWriter(tmp_path / "c", fps=25, mouth_size=(64, 48)) as w,
         pytest.raises(InputError, match="32×24"),
     ):
-        w.add_utterance(make_result("u1", 5))
+        w.add_utterance(utterance_rows(make_result("u1", 5)))
     with SpeakerWriter(tmp_path / "c", fps=25, mouth_size=(MW, MH)) as w:
-        w.add_utterance(make_result("u1", 5))
+        w.add_utterance(utterance_rows(make_result("u1", 5)))
         with pytest.raises(InputError, match="twice"):
-            w.add_utterance(make_result("u1", 5))
+            w.add_utterance(utterance_rows(make_result("u1", 5)))
     assert litter(tmp_path, set()) == []
 
 

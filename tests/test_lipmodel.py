@@ -184,10 +184,10 @@ def speaker(tmp_path_factory):
 
 def test_build_fits_a_model_that_hears_the_lips_of_unseen_speech(speaker):
     from conftest import data_path
-    from talkinghead.database.build import analyse_recording
-    from talkinghead.database.recordings import discover
-    from talkinghead.database.store import info
-    from talkinghead.evaluate.objective import cross_correlation
+    from talkinghead.analysis.recording import analyse_recording
+    from talkinghead.analysis.recordings import discover
+    from talkinghead.database.info import info
+    from talkinghead.series import cross_correlation
 
     summary = info(speaker)["audio_lip_model"]
     assert summary is not None and summary["held_out_r"] > 0.5  # 8 utterances of GRID s1
@@ -269,8 +269,8 @@ def test_bilabials_of_real_speech_show_closed_lips(speaker):
 
     from conftest import data_path
     from talkinghead.speech.audio import load_audio
-    from talkinghead.synthesis.mouth import bilabial_holds
     from talkinghead.synthesis.pipeline import Synthesizer
+    from talkinghead.synthesis.targets import bilabial_holds
 
     with_cost = Synthesizer(speaker)
     without = Synthesizer(speaker, replace(with_cost.weights, wbc=0.0))

@@ -11,7 +11,7 @@ import pytest
 
 from talkinghead.database.store import Speaker, open_speaker
 from talkinghead.errors import InputError
-from talkinghead.synthesis.costs import Weights
+from talkinghead.models.weights import Weights
 from talkinghead.synthesis.morph import (
     MorphFrame,
     default_threshold,
@@ -289,7 +289,7 @@ def crossing(points: np.ndarray, layout) -> float:
     """How far (px) the inner lip chains of ``points`` (20, 2) cross, 0 where they do not: the
     stored inner height is clipped at 0, so lips pressed together hide this overlap. Measured by
     moving the inner lower chain (corners excepted) 5 px down, perpendicular to the mouth axis."""
-    from talkinghead.vision.features import lip_geometry
+    from talkinghead.vision.geometry import lip_geometry
 
     corners = points[layout.corners]
     axis = (corners[1] - corners[0]) / np.linalg.norm(corners[1] - corners[0])
@@ -307,8 +307,8 @@ def test_morphed_features_are_what_the_morphed_image_measures(speaker):
     outer height to 0.1 px, the appearance to within a third of the step. The inner height is a
     widest gap, at most the blend and within 6 % of the step below it; where a closed mouth's lip
     chains cross by ``c`` px (its stored height clipped at 0), up to ``t·c`` lower still."""
-    from talkinghead.database.build import lip_layout
-    from talkinghead.vision.features import lip_geometry
+    from talkinghead.vision.aam.scheme import lip_layout
+    from talkinghead.vision.geometry import lip_geometry
 
     layout = lip_layout()
     f, lm, pca = speaker.frames, speaker.frames.landmarks, speaker.pca()

@@ -8,21 +8,14 @@ import numpy as np
 import pytest
 
 from talkinghead.errors import InputError
-from talkinghead.evaluate.objective import (
-    Closures,
-    Trajectories,
-    aggregate,
-    cross_correlation,
-    find_closures,
-    find_turning_points,
-    match_closures,
-    pca_correlation,
-    score_utterance,
-    silence_open_rate,
-    tolerance_frames,
-    tp_rates,
-)
+from talkinghead.evaluate.correlation import pca_correlation
+from talkinghead.evaluate.events import Closures, find_closures, find_turning_points
+from talkinghead.evaluate.matching import match_closures, tp_rates
+from talkinghead.evaluate.objective import aggregate, score_utterance
 from talkinghead.evaluate.plots import plot_trajectories
+from talkinghead.evaluate.silence import silence_open_rate
+from talkinghead.evaluate.trajectories import Trajectories, tolerance_frames
+from talkinghead.series import cross_correlation
 
 FPS = 25.0
 WIDTH = 100.0  # mouth width in pixels: closure threshold 2.5 px, hysteresis ~1.6 px

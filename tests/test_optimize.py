@@ -17,16 +17,18 @@ import numpy as np
 import pytest
 
 from talkinghead.cli import main
+from talkinghead.database.meta import Source
 from talkinghead.errors import InputError
-from talkinghead.evaluate.objective import Trajectories
+from talkinghead.evaluate.trajectories import Trajectories
+from talkinghead.models.weights import Weights
 from talkinghead.optimize.objectives import Evaluation, TrainingData, evaluate_weights, fidm
 from talkinghead.optimize.pareto import choose, improves, non_dominated, run_nsga2
 from talkinghead.optimize.space import PARAMETERS, search_space
 from talkinghead.optimize.training import LeftOut, load_left_out
 from talkinghead.optimize.weightsfile import apply_to_speaker, read_weights, write_weights
 from talkinghead.speech.phones import PHONE_INDEX, SAPI_PHONES
-from talkinghead.synthesis.costs import Weights
-from talkinghead.synthesis.mouth import Selection, SelectionIndex
+from talkinghead.synthesis.index import SelectionIndex
+from talkinghead.synthesis.mouth import Selection
 
 # phones of the synthetic speaker and the inner lip height each opens the mouth to (pixels)
 HEIGHT = {"sil": 1.0, "m": 0.0, "aa": 18.0, "iy": 8.0, "s": 4.0, "uw": 10.0, "f": 3.0, "ae": 15.0}
@@ -289,14 +291,15 @@ def test_weights_file_round_trip_and_hand_edited_errors(tmp_path):
 def test_apply_writes_speaker_json_atomically_and_keeps_the_rest(tmp_path):
     spk = tmp_path / "spk"
     spk.mkdir()
-    meta = {"format_version": 1, "fps": 25.0, "weights": {"visual": {"teeth": 0.25}}, "sources": [1, 2]}
+    meta = {"format_version": 1, "fps": 25.0, "mouth_size": [128, 96], "frames": 0, "sources": [],
+            "models": {}, "mouths": {}, "weights": {"visual": {"teeth": 0.25}}, "note": [1, 2]}  # fmt: skip
     (spk / "speaker.json").write_text(json.dumps(meta))
     (spk / "speaker.json").chmod(0o644)
     w = Weights(wtc=3.0, wcc=0.7, wccf=0.2, wccg=0.001, context=4)
     apply_to_speaker(spk, w)
     new = json.loads((spk / "speaker.json").read_text())
-    assert new["sources"] == [1, 2] and new["weights"]["visual"] == {"teeth": 0.25}
-    got = Weights.from_meta(new)
+    assert new["note"] == [1, 2] and new["weights"]["visual"] == {"teeth": 0.25}
+    got = Weights.from_stored(new["weights"])
     assert (got.wtc, got.wcc, got.wccf, got.wccg, got.context) == (3.0, 0.7, 0.2, 0.001, 4)
     assert got.visual.teeth == 0.25  # the build's visual weights stay
     assert (spk / "speaker.json").stat().st_mode & 0o777 == 0o644
@@ -309,7 +312,8 @@ def test_apply_writes_speaker_json_atomically_and_keeps_the_rest(tmp_path):
 def test_training_set_refusals(tmp_path):
     inside = tmp_path / "db_clip.mpg"
     inside.write_bytes(b"")
-    fake = SimpleNamespace(path=tmp_path / "spk", meta={"sources": [{"source": str(inside)}]})
+    source = Source("db_clip", str(inside), "neutral", "speech", (0, 10), 0.4)
+    fake = SimpleNamespace(path=tmp_path / "spk", meta=SimpleNamespace(sources=(source,)))
     with pytest.raises(InputError, match="no training recordings"):
         load_left_out(fake, [])
     empty = tmp_path / "empty"
@@ -380,7 +384,7 @@ def test_cli_optimize_apply_and_evaluate_with_the_weights(tmp_path):
                                                            "front_similarity.png"))  # fmt: skip
     assert not (tmp_path / "weights.json.work").exists()
     meta = json.loads((spk / "speaker.json").read_text())
-    assert Weights.from_meta(meta) == chosen
+    assert Weights.from_stored(meta["weights"]) == chosen
     proc = run("evaluate", "--speaker", str(spk), *test, "--weights", str(out), "--json")
     assert proc.returncode == 0, proc.stderr
     assert json.loads(proc.stdout)["summary"]["unit_selection"]["r_h"] == pytest.approx(

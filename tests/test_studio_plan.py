@@ -6,8 +6,8 @@ import json
 
 import pytest
 
+from talkinghead.analysis.recordings import discover
 from talkinghead.cli import main
-from talkinghead.database.recordings import discover
 from talkinghead.errors import InputError
 from talkinghead.speech.phones import PHONE_VISEME, SAPI_PHONES
 from talkinghead.studio.corpus import SENTENCES, coverage

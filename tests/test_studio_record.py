@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from conftest import data_path
-from talkinghead.database.recordings import read_grid_align
+from talkinghead.analysis.recordings import read_grid_align
 from talkinghead.speech.audio import Audio, load_audio, write_wav
 from talkinghead.studio.plan import Take, write_plan
 from talkinghead.studio.record import create_app
@@ -135,7 +135,8 @@ def grid_takes(clip: Path) -> list[Take]:
 def test_three_takes_recorded_in_chromium_then_built(tmp_path, playwright):
     import pyarrow.parquet as pq
 
-    from talkinghead.database.build import BuildSettings, build_speaker
+    from talkinghead.analysis.build import build_speaker
+    from talkinghead.analysis.settings import BuildSettings
 
     clip = data_path("grid_s1", "train", f"{CLIP}.mpg")
     cam, mic = fake_devices(tmp_path, clip)

@@ -56,7 +56,7 @@ def test_lip_controls_open_the_mouth_by_exactly_their_sum(face):
 
 def test_pose_points_define_the_pose_and_rigid_points_ignore_the_mouth(face):
     from talkinghead.vision.landmarks import RIGID
-    from talkinghead.vision.pose import matrix_to_euler, similarity_fit
+    from talkinghead.vision.rigid import matrix_to_euler, similarity_fit
 
     c = np.zeros((1, len(rig.CONTROLS)))
     c[0, [rig.C["jaw"], rig.C["smile"], rig.C["round"], rig.C["spread"]]] = (0.3, 1.0, 1.0, 0.2)
@@ -201,7 +201,7 @@ def test_mouth_follows_the_phones_in_truth_and_in_the_rendered_video(take):
 
 
 def test_session_manifest_is_what_build_reads(tmp_path, face):
-    from talkinghead.database.recordings import discover
+    from talkinghead.analysis.recordings import discover
     from talkinghead.studio.synthetic import Take, render_session
 
     takes = [Take("a", "Map it.", tail=0.2, lead=0.1), Take("b", "Pay me.", "smile", lead=0.1, tail=0.2)]
@@ -238,7 +238,7 @@ def test_bad_takes_are_refused():
 
 @pytest.mark.slow
 def test_analysis_of_a_synthetic_session_recovers_its_truth(tmp_path):
-    from talkinghead.database.build import build_speaker
+    from talkinghead.analysis.build import build_speaker
     from talkinghead.database.store import open_speaker
     from talkinghead.studio import recovery
     from talkinghead.studio.synthetic import load_truth, plan_session, render_session

@@ -15,30 +15,22 @@ import pytest
 
 from talkinghead.errors import InputError
 from talkinghead.markup import parse
+from talkinghead.speech.engines import EspeakEngine
 from talkinghead.speech.phones import SAPI_PHONES
-from talkinghead.speech.text import normalize_words
-from talkinghead.speech.timing import SILENCE, Segment, Timing
-from talkinghead.speech.tts import (
-    MAX_WORDS,
-    SENTENCE_PAUSE,
-    EspeakEngine,
+from talkinghead.speech.piper_chunks import read_chunk
+from talkinghead.speech.piper_timing import (
     PhonemeSpan,
-    Speech,
     TimingRules,
-    align_sequences,
-    get_engine,
     label_words,
-    preload,
-    read_chunk,
-    silence,
     space_shares,
     spans_to_timing,
-    speak,
-    speech_parts,
-    split_sentences,
-    spoken_text,
-    synthesize_script,
 )
+from talkinghead.speech.sentences import MAX_WORDS, SENTENCE_PAUSE, split_sentences, spoken_text
+from talkinghead.speech.sequence_align import align_sequences
+from talkinghead.speech.text import normalize_words
+from talkinghead.speech.timing import SILENCE, Segment, Timing
+from talkinghead.speech.tts import Speech, get_engine, preload, speak, speech_parts, synthesize_script
+from talkinghead.speech.utterance import silence
 
 RATE = 22_050
 

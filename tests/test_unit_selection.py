@@ -10,28 +10,15 @@ import numpy as np
 import pytest
 
 from talkinghead.errors import InputError
+from talkinghead.models.visual import visual_cost
+from talkinghead.models.weights import Weights
 from talkinghead.speech.phones import PHONE_INDEX, SAPI_PHONES, closest_viseme
 from talkinghead.speech.timing import Segment, Timing
-from talkinghead.synthesis.costs import (
-    SIL_INDEX,
-    Weights,
-    context_indices,
-    skip_costs,
-    target_costs,
-    visual_costs,
-)
-from talkinghead.synthesis.mouth import (
-    FeatureTarget,
-    SelectionIndex,
-    bilabial_holds,
-    candidate_lists,
-    search,
-    select_for_timing,
-    select_mouths,
-    unclosed_bilabials,
-)
+from talkinghead.synthesis.costs import SIL_INDEX, context_indices, skip_costs, target_costs, visual_costs
+from talkinghead.synthesis.index import SelectionIndex, unclosed_bilabials
+from talkinghead.synthesis.mouth import candidate_lists, search, select_for_timing, select_mouths
+from talkinghead.synthesis.targets import FeatureTarget, bilabial_holds
 from talkinghead.synthesis.viterbi import viterbi
-from talkinghead.vision.features import visual_cost
 
 
 def phone_matrix(seed: int = 0) -> np.ndarray:
@@ -248,10 +235,10 @@ def test_bad_input_raises_input_error() -> None:
     with pytest.raises(InputError):
         Weights.from_dict({"bogus": 1})
     with pytest.raises(InputError):
-        Weights.from_meta({"weights": {"unit_selection": {"wccg": "high"}}})
-    assert Weights.from_meta(
-        {"weights": {"visual": {"pca": 2.0}, "unit_selection": {"wccg": 0.2}}}
-    ) == Weights(wccg=0.2, visual=Weights().visual.__class__(pca=2.0))
+        Weights.from_stored({"unit_selection": {"wccg": "high"}})
+    assert Weights.from_stored({"visual": {"pca": 2.0}, "unit_selection": {"wccg": 0.2}}) == Weights(
+        wccg=0.2, visual=Weights().visual.__class__(pca=2.0)
+    )
     index = make_index({"a": ["sil", "aa", "sil"]})
     with pytest.raises(InputError):
         select_mouths(index, ["sil", "xx"])

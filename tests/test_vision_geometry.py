@@ -26,16 +26,10 @@ from talkinghead.vision.landmarks import (
     LandmarkDetector,
     closed_mouth,
 )
+from talkinghead.vision.mask import build_mask
 from talkinghead.vision.normalize import Normalizer, ViewSpec
-from talkinghead.vision.pose import (
-    Poses,
-    build_mask,
-    estimate_poses,
-    euler_to_matrix,
-    matrix_to_euler,
-    motion,
-    rts_smooth,
-)
+from talkinghead.vision.pose import Poses, estimate_poses, motion, rts_smooth
+from talkinghead.vision.rigid import euler_to_matrix, matrix_to_euler
 from talkinghead.vision.video import probe, read_frames
 
 GRID_CLIP = "bbaz4n.mpg"

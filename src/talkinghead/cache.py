@@ -10,6 +10,8 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+import platformdirs
+
 ENV_CACHE = "TALKINGHEAD_CACHE"
 
 
@@ -20,6 +22,5 @@ def cache_root(cache: str | os.PathLike | None = None) -> Path:
     env = os.environ.get(ENV_CACHE)
     if env:
         return Path(env)
-    import platformdirs
 
     return Path(platformdirs.user_cache_dir("talkinghead"))

@@ -53,6 +53,7 @@ class DirectChunks:
 
     def take(self, rows: np.ndarray) -> np.ndarray:
         """The images at ``rows`` (integers in ``[-N, N)``), in that order."""
+        # heavy: the codec loads only when a mouth image is read
         from numcodecs import Zstd
 
         idx = np.asarray(rows, dtype=np.int64).reshape(-1)

@@ -1,10 +1,10 @@
 """Objective evaluation against real recordings (thesis sec. 5.1, Fig. 2.18, 5.2).
 
 For every recording left out of the speaker database: analyse its real video with the database's
-own models (:func:`~talkinghead.database.build.analyse_recording`: the same landmarks, pose,
+own models (:func:`~talkinghead.analysis.recording.analyse_recording`: the same landmarks, pose,
 normalization, AAM and PCA as the build), drive the unit selection with its *real* audio and
 alignment (and, when the database has an audio lip model, the lip heights its sound predicts:
-:func:`~talkinghead.synthesis.mouth.audio_target`, as ``say --audio`` does), and compare the
+:func:`~talkinghead.synthesis.targets.audio_target`, as ``say --audio`` does), and compare the
 trajectories of the mouths the rendered video shows
 (:func:`shown_trajectory`: the selected frames' measured features, blended where the renderer morphs
 across a junction) with the real ones (:mod:`talkinghead.evaluate.objective`). Two baselines run on
@@ -18,24 +18,28 @@ from __future__ import annotations
 import logging
 import os
 from collections.abc import Callable, Sequence
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from talkinghead.database.build import Analysed, analyse_recording
-from talkinghead.database.recordings import Recording, discover
+from talkinghead.analysis.recording import Analysed, analyse_recording
+from talkinghead.analysis.recordings import Recording, discover
 from talkinghead.database.store import Speaker
 from talkinghead.errors import InputError
 from talkinghead.evaluate.composite import RenderedLook
-from talkinghead.evaluate.objective import Trajectories
+from talkinghead.evaluate.objective import aggregate, score_utterance
+from talkinghead.evaluate.plots import plot_trajectories
+from talkinghead.evaluate.trajectories import Trajectories
+from talkinghead.models.weights import Weights
 from talkinghead.speech.lipmodel import lip_heights
 from talkinghead.speech.phones import PHONE_VISEME
-from talkinghead.synthesis.costs import Weights
+from talkinghead.synthesis.index import SelectionIndex
 from talkinghead.synthesis.morph import junction_plan, linked_rows, morphed_features
-from talkinghead.synthesis.mouth import Selection, SelectionIndex, heard_target, select_mouths
+from talkinghead.synthesis.mouth import Selection, select_mouths
 from talkinghead.synthesis.render import default_background
+from talkinghead.synthesis.targets import heard_target
 
 log = logging.getLogger(__name__)
 
@@ -103,13 +107,49 @@ def viseme_trajectory(speaker: Speaker, phones: Sequence[str], images: dict[int,
 
 def check_left_out(speaker: Speaker, recordings: Sequence[Recording]) -> None:
     """Refuse recordings that are part of the database: comparing with them would leak."""
-    sources = {os.path.realpath(s.get("source", "")) for s in speaker.meta.get("sources", [])}
+    sources = {os.path.realpath(s.source) for s in speaker.meta.sources}
     inside = [r.id for r in recordings if os.path.realpath(r.video) in sources]
     if inside:
         raise InputError(
             f"{', '.join(inside[:5])}{' …' if len(inside) > 5 else ''}: part of the speaker database "
             f"{speaker.path}; evaluate with recordings left out of it"
         )
+
+
+@dataclass(frozen=True, eq=False)
+class _Context:
+    """What every recording's comparison needs of the speaker and the weights."""
+
+    speaker: Speaker
+    index: SelectionIndex
+    weights: Weights
+    images: dict[int, int]
+    heights: np.ndarray
+    linked: np.ndarray
+
+    def shown(self, selection: Selection) -> Trajectories:
+        f = self.speaker.frames
+        return shown_trajectory(selection, f.inner_height, f.outer_height, f.pca, self.linked)
+
+    def trajectories(self, real: Analysed, look: RenderedLook | None, video: Path) -> dict[str, Trajectories]:
+        """What each method shows for the recording ``real`` (the unit selection rendered into ``look``)."""
+        phones = list(real.timing.phones_at_frames(real.fps, len(real.valid)))
+        w = self.weights
+        target_only = replace(w, wcc=0.0)
+        heard = heard_target(
+            self.heights, real.heard_lips, self.speaker.view_mouth_width, w, real.phones_recognised
+        )
+        chosen = select_mouths(self.index, phones, w, feature_target=heard)
+        if look is not None:
+            look.add(chosen, video)
+        return {
+            "unit_selection": self.shown(chosen),
+            "target_only": self.shown(select_mouths(self.index, phones, target_only)),
+            "viseme_images": viseme_trajectory(self.speaker, phones, self.images),
+            "heard_target_only": self.shown(
+                select_mouths(self.index, phones, target_only, feature_target=heard)
+            ),
+        }
 
 
 def evaluate(
@@ -124,22 +164,12 @@ def evaluate(
     """The sec. 5.1 comparison for every recording in ``inputs``; a JSON-ready report. With
     ``composite``, the unit selection is also rendered and its look measured beside the recording
     (:class:`~talkinghead.evaluate.composite.RenderedLook`: seam, flicker, sharpness)."""
-    from talkinghead.evaluate import objective
-
     recordings = discover(list(inputs))
     check_left_out(speaker, recordings)
     index = SelectionIndex.from_speaker(speaker, weights, background=default_background(speaker))
-    w = weights or index.weights
-    target_only = replace(w, wcc=0.0)
-    images = viseme_images(speaker)
+    ctx = _Context(speaker, index, weights or index.weights, viseme_images(speaker), lip_heights(speaker.frames),
+                   linked_rows(speaker))  # fmt: skip
     mouth_width = speaker.view_mouth_width
-    f = speaker.frames
-    linked = linked_rows(speaker)
-    heights = lip_heights(f)
-
-    def shown(selection: Selection) -> Trajectories:
-        return shown_trajectory(selection, f.inner_height, f.outer_height, f.pca, linked)
-
     look = RenderedLook(speaker) if composite else None
     per_method: dict[str, list[Any]] = {m: [] for m in METHODS}
     utterances: list[dict[str, Any]] = []
@@ -152,46 +182,26 @@ def evaluate(
         except InputError as exc:
             skipped.append(f"{rec.id}: {exc}")
             continue
-        n = len(real.valid)
-        phones = real.timing.phones_at_frames(real.fps, n)
-        heard = heard_target(heights, real.heard_lips, mouth_width, w, real.phones_recognised)
-        chosen = select_mouths(index, list(phones), w, feature_target=heard)
-        if look is not None:
-            look.add(chosen, rec.video)
-        synth = {
-            "unit_selection": shown(chosen),
-            "target_only": shown(select_mouths(index, list(phones), target_only)),
-            "viseme_images": viseme_trajectory(speaker, phones, images),
-            "heard_target_only": shown(select_mouths(index, list(phones), target_only, feature_target=heard)),
-        }
-        row: dict[str, Any] = {"utterance": rec.id, "frames": n}
+        phones = real.timing.phones_at_frames(real.fps, len(real.valid))
+        synth = ctx.trajectories(real, look, rec.video)
+        row: dict[str, Any] = {"utterance": rec.id, "frames": len(real.valid)}
         real_t = real_trajectory(real)
         for m, traj in synth.items():
-            scores = objective.score_utterance(traj, real_t, phones, mouth_width, real.fps)
+            scores = score_utterance(traj, real_t, phones, mouth_width, real.fps)
             per_method[m].append(scores)
             row[m] = _finite(scores.to_dict())
         utterances.append(row)
         if plots is not None:
-            from talkinghead.evaluate.plots import plot_trajectories
-
             plots.mkdir(parents=True, exist_ok=True)
-            plot_trajectories(
-                plots / f"{rec.id}.png",
-                synth["unit_selection"],
-                real_t,
-                phones=phones,
-                mouth_width=mouth_width,
-                fps=real.fps,
-                title=rec.id,
-                heard=real.heard_lips,
-            )
+            plot_trajectories(plots / f"{rec.id}.png", synth["unit_selection"], real_t, phones=phones,
+                              mouth_width=mouth_width, fps=real.fps, title=rec.id, heard=real.heard_lips)  # fmt: skip
     if not utterances:
         raise InputError("no recording could be evaluated: " + "; ".join(skipped[:5]))
     return {
         "speaker": str(speaker.path),
         "recordings": len(utterances),
         "skipped": skipped,
-        "summary": {m: _finite(objective.aggregate(per_method[m])) for m in METHODS},
+        "summary": {m: _finite(aggregate(per_method[m])) for m in METHODS},
         "composite": None if look is None else look.report(),
         "utterances": utterances,
     }

@@ -43,11 +43,16 @@ import numpy as np
 
 from talkinghead.database.store import Speaker
 from talkinghead.errors import InputError
+from talkinghead.synthesis.morph import morphed_mouths
 from talkinghead.synthesis.mouth import Selection
+from talkinghead.synthesis.render import Renderer
 from talkinghead.vision.landmarks import LandmarkDetector
+from talkinghead.vision.mask import FaceMask
 from talkinghead.vision.normalize import Normalizer
-from talkinghead.vision.pose import FaceMask, estimate_poses, rotation_angle
+from talkinghead.vision.pose import estimate_poses
 from talkinghead.vision.region import lip_zone
+from talkinghead.vision.rigid import rotation_angle
+from talkinghead.vision.video import read_frames
 
 BAND = 4
 """Width (view pixels) of the bands just inside and just outside the pasting region's edge."""
@@ -166,7 +171,9 @@ def measure_view(
     view ``rgb`` (h, w, 3) uint8 with its visibility ``alpha`` (h, w; below 0.5 hidden at this pose)."""
     lab = cv2.cvtColor(rgb.astype(np.float32) * np.float32(1.0 / 255.0), cv2.COLOR_RGB2Lab)
     seen = alpha >= 0.5
-    means = _label_means(lab, np.where(seen & (bands.sector >= 0), bands.sector * 2 + bands.outer, -1), 2 * bands.sectors)
+    means = _label_means(
+        lab, np.where(seen & (bands.sector >= 0), bands.sector * 2 + bands.outer, -1), 2 * bands.sectors
+    )
     seam = means[0::2] - means[1::2]  # NaN where either band is hidden
     skin = _label_means(lab, np.where(seen, bands.cell, -1), bands.cells)
     y0, y1, x0, x1 = bands.mouth_box
@@ -176,7 +183,11 @@ def measure_view(
     lap = cv2.Laplacian(np.log(grey + np.float32(SHARP_OFFSET)), cv2.CV_32F)
     inside = (seen & bands.opaque)[y0:y1, x0:x1].astype(np.uint8)
     shown = cv2.erode(inside, np.ones((3, 3), np.uint8)) > 0
-    sharp = float(lap[shown].var()) * 1000.0 if shown.sum() >= 0.5 * bands.opaque[y0:y1, x0:x1].sum() else float("nan")
+    sharp = (
+        float(lap[shown].var()) * 1000.0
+        if shown.sum() >= 0.5 * bands.opaque[y0:y1, x0:x1].sum()
+        else float("nan")
+    )
     return seam, sharp, skin
 
 
@@ -201,7 +212,6 @@ def measure_video(
 ) -> FrameMeasures:
     """:func:`measure_frames` of the video file ``path`` (its first ``max_frames`` frames), decoded
     twice (landmarks, then the views) so memory does not grow with its length."""
-    from talkinghead.vision.video import read_frames
 
     return _measure(lambda: islice(read_frames(path), max_frames), normalizer, mask, bands)
 
@@ -244,7 +254,7 @@ def shown_sharpness(
     would not do)."""
     f = speaker.frames
     rows = np.asarray(rows, np.int64)
-    sources = {e["utterance"]: e["source"] for e in speaker.meta["sources"]}
+    sources = {s.utterance: s.source for s in speaker.meta.sources}
     values = []
     for utt in np.unique(f.utterance[rows]):
         frames = f.frame[rows[f.utterance[rows] == utt]].astype(np.int64)
@@ -328,7 +338,9 @@ def summarise(measures: Iterable[FrameMeasures], reference: Reference | None = N
                 sk.append(np.nanmean(np.linalg.norm(skin - ref.skin[None], axis=2), axis=1))
             fl.append(np.nanmean(np.linalg.norm(np.diff(m.seam, axis=0), axis=2), axis=1))
         sh.append(m.sharpness)
-    frames = int(sum((np.isfinite(m.seam).any(axis=(1, 2)) | np.isfinite(m.sharpness)).sum() for m in measures))
+    frames = int(
+        sum((np.isfinite(m.seam).any(axis=(1, 2)) | np.isfinite(m.sharpness)).sum() for m in measures)
+    )
     if frames == 0:
         raise InputError("composite measure: no frame of the video shows a face")
     return CompositeFigures(
@@ -355,7 +367,6 @@ class RenderedLook:
     itself, whose seams are the reference (:meth:`report`)."""
 
     def __init__(self, speaker: Speaker) -> None:
-        from talkinghead.synthesis.render import Renderer
 
         self.speaker = speaker
         self.renderer = Renderer(speaker)
@@ -368,7 +379,6 @@ class RenderedLook:
 
     def add(self, selection: Selection, video: str | os.PathLike) -> None:
         """Render ``selection`` and measure it, and the real ``video`` it was selected for."""
-        from talkinghead.synthesis.morph import morphed_mouths
 
         frames = [
             self.renderer.render_frame(i, rgb, alpha)

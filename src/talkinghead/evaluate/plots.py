@@ -22,18 +22,13 @@ from matplotlib.figure import Figure
 from matplotlib.transforms import blended_transform_factory
 
 from talkinghead.errors import InputError
-from talkinghead.evaluate.objective import (
-    CLOSURE_THRESHOLD,
-    TP_HYSTERESIS,
-    Closures,
-    Trajectories,
-    cross_correlation,
-    find_closures,
-    find_turning_points,
-    pca_correlation,
-)
+from talkinghead.evaluate.correlation import pca_correlation
+from talkinghead.evaluate.events import TP_HYSTERESIS, Closures, find_closures, find_turning_points
+from talkinghead.evaluate.trajectories import Trajectories
 from talkinghead.files import atomic_path
+from talkinghead.series import cross_correlation
 from talkinghead.speech.timing import SILENCE
+from talkinghead.vision.geometry import CLOSURE_THRESHOLD
 
 REAL_COLOUR = "tab:blue"
 SYNTH_COLOUR = "tab:red"
@@ -96,6 +91,42 @@ def plot_trajectories(
     are marked. ``heard`` ``(N, 2)``: the outer and inner lip heights the audio lip model heard,
     drawn dashed in panels (a) and (b). Returns the written path.
     """
+    labels = _check_inputs(synth, real, phones, fps, heard)
+    n = synth.n_frames
+    valid = synth.mask & real.mask
+    has_pca = synth.pca is not None and real.pca is not None
+    n_panels = 3 if has_pca else 2
+
+    fig = Figure(figsize=(max(9.0, 1.5 + n / 20.0), 2.6 * n_panels), dpi=dpi)
+    FigureCanvasAgg(fig)
+    axes = list(fig.subplots(n_panels, 1, sharex=True, squeeze=False)[:, 0])
+    _draw_panels(axes, synth, real, valid, heard)
+    _title_correlations(axes, synth, real, valid)
+    if mouth_width is not None:
+        _mark_events(axes, synth, real, valid, mouth_width, closure_threshold, tp_hysteresis, tp_feature)
+    for ax in axes:
+        ax.legend(fontsize=6, loc="upper left", bbox_to_anchor=(1.005, 1.0), borderaxespad=0.0)
+    if labels is not None:
+        _mark_phones(axes, labels, silence)
+    axes[-1].set_xlabel(f"frame ({fps:g} fps)", fontsize=8, labelpad=16 if labels is not None else 4)
+    axes[-1].set_xlim(-0.5, n - 0.5)
+    if title:
+        fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    out = Path(path)
+    with atomic_path(out) as tmp:
+        fig.savefig(tmp, format="png", dpi=dpi)
+    return out
+
+
+def _check_inputs(
+    synth: Trajectories,
+    real: Trajectories,
+    phones: Sequence[str] | np.ndarray | None,
+    fps: float,
+    heard: np.ndarray | None,
+) -> np.ndarray | None:
+    """Refuse inputs :func:`plot_trajectories` cannot draw; the phone labels per frame (or None)."""
     if not isinstance(synth, Trajectories) or not isinstance(real, Trajectories):
         raise InputError("synth and real must be Trajectories")
     n = synth.n_frames
@@ -110,14 +141,14 @@ def plot_trajectories(
         raise InputError(f"fps must be positive, got {fps!r}")
     if heard is not None and np.shape(heard) != (n, 2):
         raise InputError(f"heard must be (frames, 2) = ({n}, 2), got {np.shape(heard)}")
-    valid = synth.mask & real.mask
-    frames = np.arange(n)
-    has_pca = synth.pca is not None and real.pca is not None
-    n_panels = 3 if has_pca else 2
+    return labels
 
-    fig = Figure(figsize=(max(9.0, 1.5 + n / 20.0), 2.6 * n_panels), dpi=dpi)
-    FigureCanvasAgg(fig)
-    axes = list(fig.subplots(n_panels, 1, sharex=True, squeeze=False)[:, 0])
+
+def _draw_panels(
+    axes: Sequence[Axes], synth: Trajectories, real: Trajectories, valid: np.ndarray, heard: np.ndarray | None
+) -> None:
+    """The real and synthesized curves of every panel (invalid frames left blank), and the heard lips."""
+    frames = np.arange(synth.n_frames)
 
     def masked(x: np.ndarray) -> np.ndarray:
         return np.where(valid, x, np.nan)
@@ -126,8 +157,7 @@ def plot_trajectories(
         (axes[0], "(a) outer lip height [px]", real.outer_height, synth.outer_height),
         (axes[1], "(b) inner lip height [px]", real.inner_height, synth.inner_height),
     ]
-    if has_pca:
-        assert synth.pca is not None and real.pca is not None
+    if synth.pca is not None and real.pca is not None:
         panels.append((axes[2], "(c) 1st PCA coefficient", real.pca[:, 0], synth.pca[:, 0]))
     for ax, name, y_real, y_synth in panels:
         ax.plot(frames, masked(y_real), color=REAL_COLOUR, linewidth=1.2, label="real")
@@ -146,42 +176,44 @@ def plot_trajectories(
                 label="heard (audio lip model)",
             )
 
+
+def _title_correlations(
+    axes: Sequence[Axes], synth: Trajectories, real: Trajectories, valid: np.ndarray
+) -> None:
+    """r_h over panel (a) and r_pca over panel (c) (Eq. 2.16)."""
     r_h = cross_correlation(synth.outer_height, real.outer_height, valid)
     axes[0].set_title(f"r_h = {r_h:.2f}", fontsize=8, loc="right")
-    if has_pca:
-        assert synth.pca is not None and real.pca is not None
+    if synth.pca is not None and real.pca is not None:
         r_pca = pca_correlation(synth.pca, real.pca, valid, components=1)
         axes[2].set_title(f"r_pca = {r_pca:.2f}", fontsize=8, loc="right")
 
-    if mouth_width is not None:
-        if mouth_width <= 0:
-            raise InputError(f"mouth_width must be positive, got {mouth_width!r}")
-        tp_ax = axes[0] if tp_feature == "outer" else axes[1]
-        for t, colour, marker, who in ((real, REAL_COLOUR, "o", "real"), (synth, SYNTH_COLOUR, "x", "synth")):
-            x = t.outer_height if tp_feature == "outer" else t.inner_height
-            tp = find_turning_points(x, mouth_width, hysteresis=tp_hysteresis, valid=valid)
-            tp_ax.scatter(
-                tp.index,
-                tp.value,
-                marker=marker,
-                color=colour,
-                s=22,
-                zorder=3,
-                label=f"turning points ({who})",
-            )
-            cl = find_closures(t.inner_height, mouth_width, threshold=closure_threshold, valid=valid)
-            _shade_closures(axes[1], cl, colour, f"closures ({who})")
-        axes[1].axhline(closure_threshold * mouth_width, color="0.3", linewidth=0.7, linestyle=":")
-    for ax in axes:
-        ax.legend(fontsize=6, loc="upper left", bbox_to_anchor=(1.005, 1.0), borderaxespad=0.0)
-    if labels is not None:
-        _mark_phones(axes, labels, silence)
-    axes[-1].set_xlabel(f"frame ({fps:g} fps)", fontsize=8, labelpad=16 if labels is not None else 4)
-    axes[-1].set_xlim(-0.5, n - 0.5)
-    if title:
-        fig.suptitle(title, fontsize=9)
-    fig.tight_layout()
-    out = Path(path)
-    with atomic_path(out) as tmp:
-        fig.savefig(tmp, format="png", dpi=dpi)
-    return out
+
+def _mark_events(
+    axes: Sequence[Axes],
+    synth: Trajectories,
+    real: Trajectories,
+    valid: np.ndarray,
+    mouth_width: float,
+    closure_threshold: float,
+    tp_hysteresis: float,
+    tp_feature: str,
+) -> None:
+    """The turning points of both sequences, their closures shaded and the closure threshold drawn."""
+    if mouth_width <= 0:
+        raise InputError(f"mouth_width must be positive, got {mouth_width!r}")
+    tp_ax = axes[0] if tp_feature == "outer" else axes[1]
+    for t, colour, marker, who in ((real, REAL_COLOUR, "o", "real"), (synth, SYNTH_COLOUR, "x", "synth")):
+        x = t.outer_height if tp_feature == "outer" else t.inner_height
+        tp = find_turning_points(x, mouth_width, hysteresis=tp_hysteresis, valid=valid)
+        tp_ax.scatter(
+            tp.index,
+            tp.value,
+            marker=marker,
+            color=colour,
+            s=22,
+            zorder=3,
+            label=f"turning points ({who})",
+        )
+        cl = find_closures(t.inner_height, mouth_width, threshold=closure_threshold, valid=valid)
+        _shade_closures(axes[1], cl, colour, f"closures ({who})")
+    axes[1].axhline(closure_threshold * mouth_width, color="0.3", linewidth=0.7, linestyle=":")

@@ -63,7 +63,9 @@ class CompositeDebugWriter:
         if self.folder.exists() and (not self.folder.is_dir() or any(self.folder.iterdir())):
             raise InputError(f"{self.folder}: already exists; give a new folder for --debug-composite")
         if not self.folder.parent.is_dir():
-            raise InputError(f"{self.folder}: the folder {self.folder.parent} does not exist; create it first")
+            raise InputError(
+                f"{self.folder}: the folder {self.folder.parent} does not exist; create it first"
+            )
         self.speaker = speaker
         self._tmp = self.folder.with_name(self.folder.name + ".partial")
         self._lines: list[str] = []
@@ -100,8 +102,12 @@ class CompositeDebugWriter:
             "utterance": str(f.utterance[row]),
             "source_frame": int(f.frame[row]),
             "background_frame": parts.background_frame,
-            "gain_min": None if gain is None or not inside.any() else [round(float(v), 3) for v in gain[inside].min(0)],
-            "gain_max": None if gain is None or not inside.any() else [round(float(v), 3) for v in gain[inside].max(0)],
+            "gain_min": None
+            if gain is None or not inside.any()
+            else [round(float(v), 3) for v in gain[inside].min(0)],
+            "gain_max": None
+            if gain is None or not inside.any()
+            else [round(float(v), 3) for v in gain[inside].max(0)],
         }
         self._lines.append(json.dumps(line) + "\n")
 

@@ -29,8 +29,9 @@ AAC_FRAME = 1024
 """Samples per AAC frame."""
 CRF = 18
 """libx264's constant rate factor of the videos written: a mouth pasted from one recording is
-resampled twice and then compressed a second time, so it is encoded finer than the usual 20–23 (at
-20, HDTF's andrew lost another 5 % of the mouth's sharpness, ``benchmarks/composite.py``)."""
+resampled twice and then compressed a second time, so it is encoded finer than the usual 20–23,
+which visibly soften the mouth. Chosen with ``benchmarks/composite.py`` (sharpness); figures in
+benchmarks/RESULTS.md."""
 QUEUE_FRAMES = 8
 """Frames (and audio pieces) waiting for the encoder thread at most: the bound on its memory."""
 
@@ -80,6 +81,7 @@ class VideoWriter:
         self._abort = False  # the caller failed: the queued items are dropped, not encoded
 
     def __enter__(self) -> VideoWriter:
+        # heavy: PyAV loads FFmpeg; only video input and output need it
         import av
 
         tmp = self._stack.enter_context(atomic_path(self.path))
@@ -176,6 +178,7 @@ class VideoWriter:
                 self._error = exc
 
     def _encode_frame(self, img: np.ndarray) -> None:
+        # heavy: PyAV loads FFmpeg; only video input and output need it
         import av
 
         if self._video is None:
@@ -201,6 +204,7 @@ class VideoWriter:
             self._encode_pending()
 
     def _encode_pending(self, flush: bool = False) -> None:
+        # heavy: PyAV loads FFmpeg; only video input and output need it
         import av
 
         data = np.concatenate([self._carry, *self._pending]) if self._pending else self._carry

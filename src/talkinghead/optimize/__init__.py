@@ -10,6 +10,8 @@
 * :mod:`~talkinghead.optimize.plots`: Fig. 2.16 a, b and Fig. 2.17;
 * :mod:`~talkinghead.optimize.run`: :func:`optimize_speaker`, what ``talkinghead optimize`` calls.
 
-Import the submodules themselves: nothing is imported here, so reading the defaults in
-:mod:`~talkinghead.optimize.space` (the command line parser does) stays light.
+Import rule: ``optimize`` imports ``speech``, ``vision``, ``models``, ``database``, ``analysis``,
+``synthesis`` and ``evaluate`` (it runs the selection and scores it as evaluate does), never ``studio``,
+``export``, ``app`` or ``cli``. Import the submodules themselves: nothing is imported here, so
+reading the defaults in :mod:`~talkinghead.optimize.space` (the command line parser does) stays light.
 """

@@ -39,18 +39,14 @@ import numpy as np
 
 from talkinghead.evaluate import objective
 from talkinghead.evaluate.compare import shown_trajectory
+from talkinghead.models.weights import Weights
 from talkinghead.optimize.training import LeftOut
 from talkinghead.speech.lipmodel import lip_heights
 from talkinghead.speech.phones import PHONE_INDEX
-from talkinghead.synthesis.costs import Weights, context_indices
-from talkinghead.synthesis.mouth import (
-    Candidates,
-    Selection,
-    SelectionIndex,
-    candidate_lists,
-    heard_target,
-    search,
-)
+from talkinghead.synthesis.costs import context_indices
+from talkinghead.synthesis.index import SelectionIndex
+from talkinghead.synthesis.mouth import Candidates, Selection, candidate_lists, search
+from talkinghead.synthesis.targets import heard_target
 
 OBJECTIVES = ("tc_avg", "sl_avg", "vc_avg")
 """The FIDM objectives (Eq. 2.12, 2.13, 2.14), in the order of :attr:`Evaluation.minimised`."""
@@ -113,11 +109,12 @@ class TrainingData:
 
     def candidates(self, k: int, weights: Weights) -> Candidates:
         """Sentence ``k``'s candidate lists for ``weights`` (:func:`~talkinghead.synthesis.mouth.candidate_lists`,
-        with the audio target of its sound, :func:`~talkinghead.synthesis.mouth.audio_target`, as ``evaluate``).
+        with the audio target of its sound, :func:`~talkinghead.synthesis.targets.audio_target`, as ``evaluate``).
 
         Kept while what they depend on stays (:meth:`Weights.candidate_key`): individuals that differ
         only in the path-cost weights — the default search — share them, which makes a default run
-        about four times faster (GRID: 560 s → 141 s, the same result). One set per sentence, in this process (a worker's own copy).
+        several times faster with the same result (``benchmarks/optimize_grid.py``). One set per
+        sentence, in this process (a worker's own copy).
         """
         cached = self._candidates.get(k)
         if cached is None or cached.key != weights.candidate_key(self.index.fps):

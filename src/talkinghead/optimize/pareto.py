@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 import os
 import pickle
+import shutil
 import signal
 import time
 from collections.abc import Callable, Iterator, Sequence
@@ -34,6 +35,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from talkinghead.errors import InputError
 from talkinghead.files import atomic_path
@@ -88,7 +90,7 @@ def choose(evaluations: Sequence[Evaluation], front: Sequence[int], closure_floo
     Why a bound and not a term of the mean: closures are judged by themselves in sec. 5.1 (they "may
     be the single most important criterion", sec. 2.3.2), while whole-trajectory correlations hardly see
     whether the lips close for a bilabial; ranked by a mean, the choice traded one for the other
-    and swung between them from run to run (GRID: with 120 or 240 held-out database sentences).
+    and swung between them from run to run (``benchmarks/optimize_grid.py``).
     """
     if not front:
         raise ValueError("the Pareto front is empty")
@@ -162,8 +164,6 @@ _WORKER: tuple[TrainingData, SearchSpace] | None = None
 def _init_worker(data: TrainingData, space: SearchSpace) -> None:
     global _WORKER
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles an interrupt
-    from threadpoolctl import threadpool_limits
-
     threadpool_limits(1)  # one process per core
     _WORKER = (data, space)
 
@@ -244,6 +244,7 @@ class RunResult:
 
 
 def _new_algorithm(space: SearchSpace, population: int, seed: int, fps: float) -> Any:
+    # heavy: pymoo loads only for an optimisation run
     from pymoo.algorithms.moo.nsga2 import NSGA2
     from pymoo.core.problem import Problem
 
@@ -315,6 +316,7 @@ def run_nsga2(
         raise InputError(f"--generations {generations}: give at least 1")
     if workers < 1:
         raise InputError(f"--workers {workers}: give at least 1")
+    # heavy: pymoo loads only for an optimisation run
     from pymoo.core.evaluator import Evaluator
     from pymoo.problems.static import StaticProblem
 
@@ -346,18 +348,7 @@ def run_nsga2(
             if work is not None:
                 save_checkpoint(work, state)
             if progress:
-                front = np.flatnonzero(non_dominated(np.array([e.minimised for e in state.evaluations])))
-                best = max(state.evaluations[i].similarity for i in front)
-                progress(
-                    GenerationReport(
-                        generation=state.generation,
-                        generations=generations,
-                        evaluations=len(state.evaluations),
-                        front=len(front),
-                        best_similarity=best,
-                        evaluations_per_second=len(state.evaluations) / max(state.seconds, 1e-9),
-                    )
-                )
+                progress(_report(state, generations))
     evaluations = tuple(state.evaluations)
     front_mask = non_dominated(np.array([e.minimised for e in evaluations]))
     front = front_order(evaluations, [int(i) for i in np.flatnonzero(front_mask)])
@@ -373,10 +364,22 @@ def run_nsga2(
     )
 
 
+def _report(state: RunState, generations: int) -> GenerationReport:
+    """The progress of a run after its latest generation (the front of all evaluations so far)."""
+    front = np.flatnonzero(non_dominated(np.array([e.minimised for e in state.evaluations])))
+    best = max(state.evaluations[i].similarity for i in front)
+    return GenerationReport(
+        generation=state.generation,
+        generations=generations,
+        evaluations=len(state.evaluations),
+        front=len(front),
+        best_similarity=best,
+        evaluations_per_second=len(state.evaluations) / max(state.seconds, 1e-9),
+    )
+
+
 def remove_work(work: Path) -> None:
     """Remove the work folder of a finished run (its checkpoint and analysis cache)."""
-    import shutil
-
     if work.is_dir():
         shutil.rmtree(work, ignore_errors=True)
     elif work.exists():

@@ -23,14 +23,16 @@ import os
 import shutil
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from talkinghead import __version__
-from talkinghead.database.recordings import discover
+from talkinghead.analysis.recordings import discover
 from talkinghead.database.store import Speaker, open_speaker
 from talkinghead.errors import InputError
 from talkinghead.files import check_output_path
+from talkinghead.models.weights import Weights
 from talkinghead.optimize.objectives import TrainingData, evaluate_sentences, evaluate_weights
 from talkinghead.optimize.pareto import (
     SIGNIFICANCE,
@@ -41,6 +43,7 @@ from talkinghead.optimize.pareto import (
     remove_work,
     run_nsga2,
 )
+from talkinghead.optimize.plots import plot_run
 from talkinghead.optimize.space import (
     DEFAULT_DATABASE_SENTENCES,
     DEFAULT_GENERATIONS,
@@ -51,9 +54,8 @@ from talkinghead.optimize.space import (
 )
 from talkinghead.optimize.training import LeftOut, database_sentences, load_left_out, speaker_identity
 from talkinghead.optimize.weightsfile import apply_to_speaker, write_weights
-from talkinghead.synthesis.costs import Weights
+from talkinghead.synthesis.index import SelectionIndex
 from talkinghead.synthesis.morph import linked_rows
-from talkinghead.synthesis.mouth import SelectionIndex
 from talkinghead.synthesis.render import default_background
 
 
@@ -118,6 +120,68 @@ def optimize_speaker(
     """
     t_start = time.perf_counter()
     out = check_output_path(output)
+    _check_request(train, test, plots, database)
+    if population < 4 or generations < 1 or workers < 1 or database < 0:
+        raise InputError(
+            "--population must be ≥ 4, --generations and --workers ≥ 1, --database-sentences ≥ 0"
+        )
+    speaker = open_speaker(speaker_dir)
+    base = speaker.meta.selection_weights()
+    space = search_space(search, base)
+    work = work_folder(out)
+    if not resume and work.exists():
+        shutil.rmtree(work, ignore_errors=True)
+    say = progress or (lambda msg: None)
+
+    sets = _left_out_sets(speaker, train, test, work / "analysis", workers, say)
+    t_analysis = time.perf_counter() - t_start
+    held_out = database_sentences(speaker, database)
+    data = training_data(speaker, [*sets.train, *held_out], base)
+    reference, base_similarities = evaluate_sentences(data, base)
+    fingerprint = {
+        "talkinghead": __version__,
+        "speaker": speaker_identity(speaker),
+        "training": [[s.name, len(s)] for s in sets.train],
+        "database_sentences": [s.exclude for s in held_out],
+    }
+    try:
+        result = run_nsga2(data, space, population=population, generations=generations, workers=workers,
+                           seed=seed, work=work, resume=resume, fingerprint=fingerprint,
+                           progress=generation_progress, closure_floor=reference.closure_match_rate)  # fmt: skip
+    except KeyboardInterrupt:
+        say(f"interrupted: the checkpoint of the last finished generation is in {work}; "
+            "run the same command with --resume to continue")  # fmt: skip
+        raise
+    choice = _choose(data, space, result, base, reference, base_similarities, say)
+    report = _report(speaker, space, result, base, reference, choice, sets, held_out, data)
+    report["run"] |= {"population": population, "seed": seed, "workers": workers,
+                      "analysis_seconds": round(t_analysis, 2)}  # fmt: skip
+    if sets.test:
+        test_data = dataclasses.replace(data, sentences=tuple(sets.test))
+        report["test"] = {
+            "recordings": [s.name for s in sets.test],
+            "skipped": sets.test_skipped,
+            "chosen": evaluate_weights(test_data, choice.weights).to_dict(),
+            "before": evaluate_weights(test_data, base).to_dict(),
+        }
+    if plots is not None:
+        report["plots"] = [str(p) for p in plot_run(Path(plots), result, reference, kept=choice.kept)]
+    report["run"]["seconds"] = round(time.perf_counter() - t_start, 2)
+    write_weights(out, choice.weights, report)
+    if apply:
+        report["applied"] = str(apply_to_speaker(speaker.path, choice.weights))
+    remove_work(work)
+    return report
+
+
+def _check_request(
+    train: Sequence[str | os.PathLike],
+    test: Sequence[str | os.PathLike],
+    plots: str | os.PathLike | None,
+    database: int,
+) -> None:
+    """Refuse a run that cannot be done before any work: a plots path that is a file, an empty
+    training set, missing recordings or folders without videos."""
     if plots is not None:
         plots_dir = Path(plots)
         if plots_dir.exists() and not plots_dir.is_dir():
@@ -130,56 +194,66 @@ def optimize_speaker(
             "or database sentences to hold out (--database-sentences N)"
         )
     if train:
-        discover(list(train))  # missing paths and folders without videos are refused before any work
+        discover(list(train))
     if test:
         discover(list(test))
-    speaker = open_speaker(speaker_dir)
-    base = Weights.from_meta(speaker.meta)
-    space = search_space(search, base)
-    if population < 4 or generations < 1 or workers < 1 or database < 0:
-        raise InputError(
-            "--population must be ≥ 4, --generations and --workers ≥ 1, --database-sentences ≥ 0"
-        )
-    work = work_folder(out)
-    if not resume and work.exists():
-        shutil.rmtree(work, ignore_errors=True)
-    cache = work / "analysis"
 
-    def say(msg: str) -> None:
-        if progress:
-            progress(msg)
 
-    train_set: list[LeftOut] = []
-    skipped: list[str] = []
-    if train:
-        train_set, skipped = load_left_out(speaker, train, cache=cache, workers=workers, what="training",
-                                           progress=lambda n: say(f"analysed {n}"))  # fmt: skip
-    test_set: list[LeftOut] = []
-    test_skipped: list[str] = []
-    if test:
-        test_set, test_skipped = load_left_out(speaker, test, cache=cache, workers=workers, what="test",
-                                               progress=lambda n: say(f"analysed {n}"))  # fmt: skip
-        both = sorted({s.name for s in train_set} & {s.name for s in test_set})
-        if both:
-            raise InputError(f"{', '.join(both[:5])}: in both the training and the test set; keep them apart")
-    t_analysis = time.perf_counter() - t_start
-    held_out = database_sentences(speaker, database)
-    data = training_data(speaker, [*train_set, *held_out], base)
-    reference, base_similarities = evaluate_sentences(data, base)
-    fingerprint = {
-        "talkinghead": __version__,
-        "speaker": speaker_identity(speaker),
-        "training": [[s.name, len(s)] for s in train_set],
-        "database_sentences": [s.exclude for s in held_out],
-    }
-    try:
-        result = run_nsga2(data, space, population=population, generations=generations, workers=workers,
-                           seed=seed, work=work, resume=resume, fingerprint=fingerprint,
-                           progress=generation_progress, closure_floor=reference.closure_match_rate)  # fmt: skip
-    except KeyboardInterrupt:
-        say(f"interrupted: the checkpoint of the last finished generation is in {work}; "
-            "run the same command with --resume to continue")  # fmt: skip
-        raise
+@dataclass(frozen=True)
+class _Sets:
+    """The analysed training and test recordings, and the ones skipped."""
+
+    train: list[LeftOut]
+    skipped: list[str]
+    test: list[LeftOut]
+    test_skipped: list[str]
+
+
+def _left_out_sets(
+    speaker: Speaker,
+    train: Sequence[str | os.PathLike],
+    test: Sequence[str | os.PathLike],
+    cache: Path,
+    workers: int,
+    say: Callable[[str], None],
+) -> _Sets:
+    """The training and test recordings analysed with the speaker's models (kept apart)."""
+
+    def load(paths: Sequence[str | os.PathLike], what: str) -> tuple[list[LeftOut], list[str]]:
+        if not paths:
+            return [], []
+        return load_left_out(speaker, paths, cache=cache, workers=workers, what=what,
+                             progress=lambda n: say(f"analysed {n}"))  # fmt: skip
+
+    train_set, skipped = load(train, "training")
+    test_set, test_skipped = load(test, "test")
+    both = sorted({s.name for s in train_set} & {s.name for s in test_set})
+    if both:
+        raise InputError(f"{', '.join(both[:5])}: in both the training and the test set; keep them apart")
+    return _Sets(train_set, skipped, test_set, test_skipped)
+
+
+@dataclass(frozen=True)
+class _Choice:
+    """The weights a run chose (the current ones when ``kept``), their scores, and the front's best."""
+
+    weights: Weights
+    scores: Any
+    kept: bool
+    front_best: Weights
+    gain: Any
+
+
+def _choose(
+    data: TrainingData,
+    space: SearchSpace,
+    result: RunResult,
+    base: Weights,
+    reference: Any,
+    base_similarities: Any,
+    say: Callable[[str], None],
+) -> _Choice:
+    """The front's best point, unless it is not better than the current weights, or not clearly."""
     front_best = space.decode(result.X[result.chosen])
     kept = not improves(result.evaluations[result.chosen], reference)
     gain = paired_gain(evaluate_sentences(data, front_best)[1], base_similarities)
@@ -191,16 +265,32 @@ def optimize_speaker(
         say(f"the front's best is more similar than the current weights by {gain.mean:+.4f} ± "
             f"{gain.standard_error:.4f} per sentence ({gain.sentences} sentences), within the noise "
             f"(< {SIGNIFICANCE:g} standard errors): keeping the current weights")  # fmt: skip
-    chosen, best = (base, reference) if kept else (front_best, result.evaluations[result.chosen])
-    report: dict[str, Any] = {
+    if kept:
+        return _Choice(base, reference, True, front_best, gain)
+    return _Choice(front_best, result.evaluations[result.chosen], False, front_best, gain)
+
+
+def _report(
+    speaker: Speaker,
+    space: SearchSpace,
+    result: RunResult,
+    base: Weights,
+    reference: Any,
+    choice: _Choice,
+    sets: _Sets,
+    held_out: Sequence[LeftOut],
+    data: TrainingData,
+) -> dict[str, Any]:
+    """The report a weights file holds beside its weights."""
+    return {
         "speaker": str(speaker.path),
         "searched": list(space.names),
-        "chosen": {"weights": _searched(space, chosen), **best.to_dict()},
+        "chosen": {"weights": _searched(space, choice.weights), **choice.scores.to_dict()},
         "before": {"weights": _searched(space, base), **reference.to_dict()},
-        "kept_current_weights": kept,
-        "similarity_gain": gain.to_dict(),
+        "kept_current_weights": choice.kept,
+        "similarity_gain": choice.gain.to_dict(),
         "front_best": {
-            "weights": _searched(space, front_best),
+            "weights": _searched(space, choice.front_best),
             **result.evaluations[result.chosen].to_dict(),
         },
         "selection_criterion": "max over the Pareto front of (r_pca + r_h) / 2 among the points whose "
@@ -208,38 +298,16 @@ def optimize_speaker(
         f"are kept unless that point beats them so, by more than {SIGNIFICANCE:g} standard errors of the "
         "paired per-sentence gain",
         "training": {
-            "recordings": [s.name for s in train_set],
+            "recordings": [s.name for s in sets.train],
             "database_sentences": [s.exclude for s in held_out],
             "frames": data.frames,
-            "skipped": skipped,
+            "skipped": sets.skipped,
         },
         "run": {
-            "population": population,
             "generations": result.generations,
             "evaluations": len(result.evaluations),
-            "seed": seed,
-            "workers": workers,
-            "analysis_seconds": round(t_analysis, 2),
             "evaluation_seconds": round(result.seconds, 2),
             "evaluations_per_second": round(result.evaluations_per_second, 3),
         },
         "front": _front_table(result),
     }
-    if test_set:
-        test_data = dataclasses.replace(data, sentences=tuple(test_set))
-        report["test"] = {
-            "recordings": [s.name for s in test_set],
-            "skipped": test_skipped,
-            "chosen": evaluate_weights(test_data, chosen).to_dict(),
-            "before": evaluate_weights(test_data, base).to_dict(),
-        }
-    if plots is not None:
-        from talkinghead.optimize.plots import plot_run
-
-        report["plots"] = [str(p) for p in plot_run(Path(plots), result, reference, kept=kept)]
-    report["run"]["seconds"] = round(time.perf_counter() - t_start, 2)
-    write_weights(out, chosen, report)
-    if apply:
-        report["applied"] = str(apply_to_speaker(speaker.path, chosen))
-    remove_work(work)
-    return report

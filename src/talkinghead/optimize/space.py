@@ -1,7 +1,7 @@
 """The search space of the Pareto optimisation (thesis sec. 2.3.2): unit-selection weights as genes.
 
 Each individual of the genetic algorithm is a vector ``x`` of real genes, one per searched parameter
-of :class:`~talkinghead.synthesis.costs.Weights`:
+of :class:`~talkinghead.models.weights.Weights`:
 
 * the weights of the path cost (Eq. 2.6–2.7) ``wtc``, ``wcc``, ``wccf``, ``wccg`` — searched on a
   log10 scale, since only their ratios matter for the Viterbi path and the useful ratios span
@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from talkinghead.errors import InputError
-from talkinghead.synthesis.costs import Weights
+from talkinghead.models.weights import Weights
 
 DEFAULT_POPULATION = 16
 """Defaults of ``talkinghead optimize`` (here, so the command line parser need not import the optimiser)."""
@@ -33,12 +33,12 @@ DEFAULT_GENERATIONS = 10
 DEFAULT_DATABASE_SENTENCES = 120
 """Database sentences added to the training set by default, each held out when selected for
 (:func:`~talkinghead.optimize.training.database_sentences`). Differences between good weights are
-small against their spread over sentences (mean r_h gains of ≈ 0.01, per-sentence differences with a
-standard deviation of ≈ 0.06), so the choice needs many sentences: choosing on 16 GRID recordings +
-24 database sentences, the chosen weights beat the speaker's on 120 other database sentences in r_h
-and closure match together in 41 % of random draws, on 16 + 120 in 86 % (README, optimize; choosing by
-the mean of r_pca, r_h and closure match). With 120 the default run (16 × 10 evaluations) takes about
-2.5 minutes on two cores (candidate lists reused, :meth:`~talkinghead.optimize.objectives.TrainingData.candidates`)."""
+small against their spread over sentences, so the choice needs many sentences: with few, the chosen
+weights beat the speaker's on other sentences hardly more often than not. 120 still keeps the default
+run (:data:`DEFAULT_POPULATION` × :data:`DEFAULT_GENERATIONS` evaluations) to a few minutes on two
+cores (candidate lists reused, :meth:`~talkinghead.optimize.objectives.TrainingData.candidates`).
+Chosen with ``benchmarks/optimize_grid.py`` (``--database-sentences``); figures in
+benchmarks/RESULTS.md."""
 
 
 @dataclass(frozen=True)

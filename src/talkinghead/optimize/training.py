@@ -2,7 +2,7 @@
 
 Thesis sec. 2.3.2: "the training set includes several recorded original sentences (as ground truth)
 which are not included in the database". Each recording is analysed once, up front, with the
-database's own models (:func:`talkinghead.database.build.analyse_recording`, as
+database's own models (:func:`talkinghead.analysis.recording.analyse_recording`, as
 :mod:`talkinghead.evaluate.compare` does): its phone per video frame (from its own audio and
 alignment) drives the selection, its measured trajectories are the ground truth of Eq. 2.16.
 Recordings that are part of the database are refused (:func:`compare.check_left_out`): they would
@@ -22,6 +22,7 @@ import hashlib
 import json
 import logging
 import os
+import signal
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
@@ -30,11 +31,13 @@ from pathlib import Path
 import numpy as np
 
 from talkinghead import __version__
-from talkinghead.database.recordings import Recording, discover
-from talkinghead.database.store import Speaker, cache_path, open_speaker
+from talkinghead.analysis.cache import cache_path
+from talkinghead.analysis.recording import analyse_recording
+from talkinghead.analysis.recordings import Recording, discover
+from talkinghead.database.store import Speaker, open_speaker
 from talkinghead.errors import InputError
 from talkinghead.evaluate.compare import check_left_out, real_trajectory
-from talkinghead.evaluate.objective import Trajectories
+from talkinghead.evaluate.trajectories import Trajectories
 from talkinghead.files import atomic_path
 
 log = logging.getLogger(__name__)
@@ -66,7 +69,7 @@ class LeftOut:
 
 def speaker_identity(speaker: Speaker) -> str:
     """A short stable identity of a database (path, creation time, frame count) for cache keys."""
-    text = f"{os.path.realpath(speaker.path)}|{speaker.meta.get('created')}|{speaker.meta.get('frames')}"
+    text = f"{os.path.realpath(speaker.path)}|{speaker.meta.created}|{speaker.meta.frames}"
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
@@ -114,7 +117,6 @@ def _load(path: Path) -> LeftOut | None:
 
 def analyse_left_out(rec: Recording, speaker: Speaker) -> LeftOut:
     """Analyse one recording with the database's models (raises :class:`InputError` when it cannot)."""
-    from talkinghead.database.build import analyse_recording
 
     a = analyse_recording(rec, speaker)
     n = len(a.valid)
@@ -134,7 +136,6 @@ _WORKER_SPEAKER: Speaker | None = None
 
 def _init_worker(path: str) -> None:
     global _WORKER_SPEAKER
-    import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles an interrupt
     _WORKER_SPEAKER = open_speaker(path)

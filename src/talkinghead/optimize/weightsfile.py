@@ -3,13 +3,13 @@
 Schema (format version 1)::
 
     {"format": "talkinghead-weights", "format_version": 1,
-     "unit_selection": {fields of talkinghead.synthesis.costs.Weights, "visual": {...}},
+     "unit_selection": {fields of talkinghead.models.weights.Weights, "visual": {...}},
      ...}                                  # everything else is a report, ignored when reading
 
 :func:`read_weights` checks the schema and every value's range (through :class:`Weights`), naming
 the file in the error, so a hand-edited file with a weight out of range is refused before any work.
 :func:`apply_to_speaker` writes the weights into a database's ``speaker.json`` (``weights.unit_selection``,
-which :meth:`Weights.from_meta` reads and the :class:`~talkinghead.synthesis.pipeline.Synthesizer`
+which :meth:`~talkinghead.database.meta.SpeakerMeta.selection_weights` reads and the :class:`~talkinghead.synthesis.pipeline.Synthesizer`
 uses by default), atomically and without touching anything else in it.
 """
 
@@ -21,10 +21,10 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from talkinghead.database.store import SPEAKER_JSON
+from talkinghead.database.meta import read_meta, write_meta
 from talkinghead.errors import InputError
 from talkinghead.files import atomic_path
-from talkinghead.synthesis.costs import Weights
+from talkinghead.models.weights import Weights
 
 FORMAT = "talkinghead-weights"
 FORMAT_VERSION = 1
@@ -87,27 +87,6 @@ def apply_to_speaker(speaker_dir: str | os.PathLike, weights: Weights) -> Path:
     """Store ``weights`` in ``speaker_dir/speaker.json`` as ``weights.unit_selection`` (atomically).
 
     The visual weights ``k_d`` stay where the build put them (``weights.visual``: they fix the feature
-    matrix of the selection index); every other key of ``speaker.json`` is left as it is.
+    matrix of the selection index); everything else in ``speaker.json`` is left as it is.
     """
-    path = Path(speaker_dir) / SPEAKER_JSON
-    try:
-        meta = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise InputError(f"{path}: cannot read it to apply the weights ({exc})") from None
-    if not isinstance(meta, dict):
-        raise InputError(f"{path}: not a speaker database's speaker.json")
-    stored = meta.get("weights")
-    stored = dict(stored) if isinstance(stored, Mapping) else {}
-    us = {k: v for k, v in weights.to_dict().items() if k != "visual"}
-    stored["unit_selection"] = us
-    meta["weights"] = stored
-    Weights.from_meta(meta)  # what readers will get must be valid
-    mode = path.stat().st_mode & 0o777
-    with atomic_path(path) as tmp:
-        with open(tmp, "w", encoding="utf-8") as f:
-            json.dump(meta, f, indent=1, default=str)
-            f.write("\n")
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, mode)
-    return path
+    return write_meta(speaker_dir, read_meta(speaker_dir).with_selection_weights(weights))

@@ -38,18 +38,16 @@ SILENT_DBFS = -50.0
 
 PHONE_PRIMING_PASSES = 4
 """Decodes of phone recognition that only adapt the live cepstral means to the recording before the
-one that counts, each recognition with a new decoder (:meth:`Aligner._recogniser`). Measured against
-the transcripts' alignment (frames with the right viseme / speech frames with the right viseme /
-p/b/m frames labelled p/b/m): GRID s1 dev 0.735 / 0.556 / 0.508 (``benchmarks/recognize.py``; with
-0, 1, 2 passes 0.633 / 0.493 / 0.308, 0.682 / 0.510 / 0.408, 0.720 / 0.532 / 0.433). VidTIMIT sa1 and
-sa2 (9 s of speech) 0.469 / 0.247, before 0.469 / 0.285. One decode of the whole utterance
-(utterance-level means) did as well on GRID (0.741 / 0.555 / 0.517) but labelled only 122 of
-VidTIMIT's 156 speech frames speech (4 passes: 133), and it cannot keep a deadline."""
+one that counts, each recognition with a new decoder (:meth:`Aligner._recogniser`): every pass more
+(up to this many) brings the recognised visemes and p/b/m closures nearer the transcript's
+alignment. One decode of the whole utterance (utterance-level means) does as well on GRID but
+labels less of short recordings as speech, and it cannot keep a deadline. Chosen with
+``benchmarks/recognize.py``; figures in benchmarks/RESULTS.md."""
 
 CMN_PRIMING_PASSES = 2
-"""Decodes of the word pass that only adapt the live cepstral means to the recording. Measured on
-GRID s1 dev (word boundary error mean / p95): 0 passes 28.5 / 80 ms, 1 pass 25.5 / 68.5 ms,
-2 passes 24.7 / 60 ms, 3 passes the same as 2."""
+"""Decodes of the word pass that only adapt the live cepstral means to the recording: the word
+boundaries improve up to two passes, not beyond. Chosen with ``benchmarks/align_grid.py``; figures in
+benchmarks/RESULTS.md."""
 
 _BLOCK = ALIGN_RATE // 2  # samples per decode block (0.5 s)
 _SKIP = {"<s>", "</s>", "(NULL)", "<sil>", "[NOISE]", "++NOISE++"}
@@ -90,6 +88,7 @@ class Aligner:
 
     def _aligner(self):
         if self._align_decoder is None:
+            # heavy: pocketsphinx loads its models only for alignment or recognition
             from pocketsphinx import Decoder
 
             # bestpath=False: pocketsphinx' alignment test needs it for long utterances.
@@ -103,8 +102,9 @@ class Aligner:
     def _recogniser():
         """A new phone-loop decoder (~0.1 s to make). One per utterance: pocketsphinx carries state
         from one utterance to the next that resetting the cepstral means does not clear (the same
-        clip gave 9 phones first, 13 after itself, 8 after another), so a reused decoder would make
-        the phones depend on what was recognised before."""
+        clip gives different phones after itself or after another clip), so a reused decoder would
+        make the phones depend on what was recognised before."""
+        # heavy: pocketsphinx loads its models only for alignment or recognition
         from pocketsphinx import Decoder, get_model_path
 
         return Decoder(

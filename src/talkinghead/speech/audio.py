@@ -8,6 +8,7 @@ from __future__ import annotations
 import os
 import wave
 from dataclasses import dataclass
+from math import gcd
 from pathlib import Path
 
 import numpy as np
@@ -56,7 +57,8 @@ def load_audio(path: str | os.PathLike, rate: int | None = ALIGN_RATE) -> Audio:
 def load_timed_audio(path: str | os.PathLike, rate: int | None = ALIGN_RATE) -> tuple[Audio, float]:
     """:func:`load_audio` (an empty track allowed) and the time in seconds its first sample plays at
     (not 0 in browser recordings, whose sound and picture start apart)."""
-    import av  # local: PyAV is heavy to import and not needed by every command
+    # heavy: PyAV loads FFmpeg; only video input and output need it
+    import av
 
     p = Path(path)
     if not p.exists():
@@ -97,8 +99,8 @@ def resample(audio: Audio, rate: int) -> Audio:
     """Band-limited resampling (polyphase) to ``rate`` Hz."""
     if audio.rate == rate:
         return audio
-    from math import gcd
 
+    # heavy: SciPy loads only where this is computed
     from scipy.signal import resample_poly
 
     g = gcd(audio.rate, rate)

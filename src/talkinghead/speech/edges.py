@@ -12,19 +12,16 @@ talking head, whose lips part at the smack and stay closed until the burst. Two 
    from the pause when the aligner gave it less (a post-pausal closure is silent, so the aligner
    cannot see where it begins) and given back to the pause when it gave it more. Measuring the
    closure back from the segment's end instead (the vowel onset) leaves the aspiration of a /p/ —
-   lips already apart — in the middle of a short segment: on GRID s1 (lip closure at the middle
-   frame of p/b/m, ``benchmarks/build_grid.py``) train 91.8 % → 95.9 %, phrase-initial 85.2 % → 96.1 %.
+   lips already apart — in the middle of a short segment, so fewer p/b/m middle frames show closed
+   lips (``benchmarks/build_grid.py``).
 2. A word edge next to silence moves into the silence over contiguous acoustic activity: frames
    where any of three bands (80–1000, 1000–4000, 4000–8000 Hz) is ``margin_db`` above that band's
    background level (its 20th percentile over the recording), within ``reach`` seconds, bridging
    gaps of up to ``max_gap`` seconds. Not for a phrase-initial stop: noise before its closure
    (breath, a smack as the lips part for it) is not the stop, whose lips are closed.
 
-Measured against the GRID s1 corpus' own word alignments (which put phrase onsets at the first
-articulation noise), with the aligner's CMN priming (``benchmarks/align_grid.py``): on the 32 dev
-clips the mean word boundary error is 22.4 ms and the 95th percentile 60 ms; on the 300 train clips
-24.4 / 60 ms (before rule 1 was measured from the burst and the letter z had its British variant,
-:data:`~talkinghead.speech.lexicon.EXTRA_VARIANTS`: 22.2 / 60 and 25.5 / 70 ms).
+The rules are measured against the GRID s1 corpus' own word alignments, which put phrase onsets at
+the first articulation noise (``benchmarks/align_grid.py``; figures in benchmarks/RESULTS.md).
 """
 
 from __future__ import annotations
@@ -150,9 +147,10 @@ def _moved(timing: Timing, phones: list[Segment], moves: dict[float, float]) -> 
 def anchor_stops(timing: Timing, audio: Audio, settings: EdgeSettings | None = None) -> Timing:
     """Rule 1 alone: phrase-initial stops get ``max_stop_closure`` of closure before their burst.
 
-    For timings that are exact otherwise: piper gives a phrase-initial stop ~35 ms and leaves its
-    closure in the pause, so at 25 fps no video frame may show the closed lips; anchored, text to
-    speech follows the convention of aligned recordings. Applying it twice changes nothing more.
+    For timings that are exact otherwise: piper gives a phrase-initial stop less than one video frame
+    at 25 fps and leaves its closure in the pause, so no video frame may show the closed lips;
+    anchored, text to speech follows the convention of aligned recordings. Applying it twice changes
+    nothing more.
     """
     s = settings or EdgeSettings()
     phones = list(timing.phones)

@@ -28,6 +28,7 @@ def _espeak_lock() -> threading.Lock:
     Our G2P calls the same library, so it must take the same lock (piper 1.8 keeps it in
     ``piper.voice``); a private lock would let a synthesis and a G2P lookup interleave.
     """
+    # heavy: piper loads onnxruntime and its voice only for speaking
     import piper.voice
 
     return getattr(piper.voice, "_ESPEAK_PHONEMIZER_LOCK", _FALLBACK_LOCK)
@@ -38,6 +39,7 @@ _FALLBACK_LOCK = threading.Lock()
 
 def cmudict_path() -> Path:
     """The CMU pronouncing dictionary bundled with pocketsphinx."""
+    # heavy: pocketsphinx loads its models only for alignment or recognition
     from pocketsphinx import get_model_path
 
     return Path(get_model_path()) / "en-us" / "cmudict-en-us.dict"
@@ -48,7 +50,7 @@ EXTRA_VARIANTS: dict[str, tuple[tuple[str, ...], ...]] = {
 }
 """Pronunciations the (American) CMU dictionary lacks, added as alternates after its own: the letter
 z is "zed" in British and Commonwealth English. The aligner is offered every variant and takes the
-one the speaker said (a GRID speaker saying "zed" was aligned as "z iy", two phones for three); text
+one the speaker said (without the variant, a GRID speaker's "zed" aligns as "z iy"); text
 to speech keeps the first, the dictionary's."""
 
 
@@ -158,6 +160,7 @@ def check_pronounceable(word: str) -> None:
 
 @functools.lru_cache(maxsize=1)
 def _espeak():
+    # heavy: piper loads onnxruntime and its voice only for speaking
     from piper.phonemize_espeak import EspeakPhonemizer
 
     return EspeakPhonemizer()

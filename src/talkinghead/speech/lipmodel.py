@@ -9,24 +9,22 @@ lips, from the silence of a /k/, open ones). A small neural network from the log
 frames around a video frame (``±context`` frames) to that frame's outer and inner lip height
 (:data:`OUTPUTS`) is fitted on the speaker's own recordings when the database is built, and adds a
 cost in feature space to the target cost of a selection driven by recorded speech
-(:func:`talkinghead.synthesis.mouth.audio_target`). A second model hears the sound alone, for speech
+(:func:`talkinghead.synthesis.targets.audio_target`). A second model hears the sound alone, for speech
 whose phones were recognised rather than aligned to a transcript: recognised visemes are often wrong
-(GRID s1 dev: a third of the frames), and a model that trusts them passes their errors on.
+(``benchmarks/recognize.py``), and a model that trusts them passes their errors on.
 
 The network has one hidden layer of ReLU units (:class:`Training`), on inputs standardised with the
 mean and deviation of the training rows, trained by least squares with Adam and dropout. The model
 is an ensemble of ``folds`` networks, each trained without one fold of whole utterances, so the
 same fit gives held-out predictions of the database's own frames (each utterance by the member
 that never saw it), for scoring on database sentences without letting a sentence predict itself.
-The build also fits the ridge regression of the previous version on the same folds (in no time) and
-keeps whichever predicts the held-out folds better: a few minutes of speech are too little for the
-networks (HDTF Obama, 3 clips, 2,104 frames: held-out r 0.61 against the ridge's 0.66), while GRID's
-300 utterances are plenty (0.913 against 0.883). A ridge model is held as a network that computes
-it exactly, and databases built before load their ridge model so.
-
-Chosen on GRID s1 (model fitted on the 300 train utterances), against the ridge regression on the
-same inputs: its predictions of the 32 dev recordings correlate with their measured outer lip height
-by r = 0.925 (ridge 0.889), the inner by 0.9155 (0.864), with mean errors of 1.28 and 1.29 px (1.53, 1.63).
+The build also fits a ridge regression on the same folds (in no time) and keeps whichever predicts
+the held-out folds better: a few minutes of speech (a handful of HDTF clips) are too little for the
+networks, while a corpus of hundreds of utterances (GRID s1) is plenty for them to beat the ridge. A
+ridge model is held as a network that computes it exactly, and databases built before the networks
+load their ridge model so. ``talkinghead info SPEAKER --json`` prints the held-out correlation of
+the model kept (``audio_lip_model``); the comparison of networks and ridge is in
+benchmarks/RESULTS.md.
 """
 
 from __future__ import annotations
@@ -56,13 +54,13 @@ MIN_ROWS = 500
 FOLDS = 5
 MIN_HELD_OUT_R = 0.3
 """A model whose held-out outer-height predictions correlate less with the measured heights is not
-kept: it would add noise to the target cost (GRID s1, 300 utterances: 0.91)."""
+kept: it would add noise to the target cost (a model fitted on a corpus like GRID s1 lies far above it)."""
 _VISEMES = max(VISEME_PHONES) + 1
 
 
 def lip_heights(source: object) -> np.ndarray:
     """``(N, len(OUTPUTS))`` the measured lip heights of ``source`` (anything with ``outer_height`` and
-    ``inner_height`` arrays: a database's frames, a :class:`~talkinghead.vision.features.LipGeometry`)
+    ``inner_height`` arrays: a database's frames, a :class:`~talkinghead.vision.geometry.LipGeometry`)
     as columns in the model's :data:`OUTPUTS` order: what it learns from and what it is compared with."""
     return np.column_stack([np.asarray(getattr(source, name), dtype=np.float64) for name in OUTPUTS])
 

@@ -55,8 +55,9 @@ class Timing:
 
         ``n`` frames (default :meth:`frame_count`); frames past the timing are silence. A p, b or m
         (:data:`BILABIALS`) too short to hold a frame centre takes the frame holding its middle: at
-        25 fps a closure under 40 ms may fall between two centres (piper's m in "I am" lasts 38–56 ms
-        from run to run), and a lip closure lost to the sampling is one the video never shows."""
+        25 fps a closure under 40 ms may fall between two centres (piper's m in "I am" can be that
+        short, and its length varies from run to run), and a lip closure lost to the sampling is one the
+        video never shows."""
         out = _labels_at(self.phones, self._centres(fps, n), SILENCE)
         for p in self.phones:
             if p.label not in BILABIALS:

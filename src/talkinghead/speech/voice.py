@@ -1,8 +1,8 @@
 """Loading the piper voice quickly: its alignment-patched, optimised ONNX graph cached on disk.
 
 ``PiperVoice.load(..., include_alignments=True)`` reads the 63 MB model, patches it in memory so
-the graph also outputs each phoneme's sample count (the timing :mod:`talkinghead.speech.tts`
-needs), and hands the bytes to onnxruntime, which optimises the graph. That is about a second of
+the graph also outputs each phoneme's sample count (the timing :mod:`talkinghead.speech.piper_chunks`
+reads), and hands the bytes to onnxruntime, which optimises the graph. That is about a second of
 every ``say``, more than the speech itself takes to synthesise. The patched graph, optimised at
 onnxruntime's *extended* level (the level whose result does not depend on the processor), is
 written once to the cache (``voices/`` under :func:`talkinghead.cache.cache_root`) and later
@@ -25,8 +25,11 @@ import json
 import logging
 import os
 import platform
+from importlib.metadata import version
 from pathlib import Path
 from typing import Any
+
+from talkinghead.cache import cache_root
 
 log = logging.getLogger(__name__)
 
@@ -43,6 +46,7 @@ def _options(optimised: Path | None = None) -> Any:
     """onnxruntime session options: no busy-waiting worker threads (on two cores they would take
     the processor from rendering, which runs beside the speech), and with ``optimised`` the file
     the extended-level optimised graph is written to."""
+    # heavy: loads the ONNX runtime only when a voice is used
     import onnxruntime
 
     opts = onnxruntime.SessionOptions()
@@ -56,8 +60,7 @@ def _options(optimised: Path | None = None) -> Any:
 
 def cached_graph(model: Path, cache: Path) -> Path:
     """Where the optimised, alignment-patched graph of ``model`` is kept under ``cache``."""
-    from importlib.metadata import version
-
+    # heavy: loads the ONNX runtime only when a voice is used
     import onnxruntime
 
     st = model.stat()
@@ -75,7 +78,10 @@ def cached_graph(model: Path, cache: Path) -> Path:
 
 def _patched(model: Path) -> bytes:
     """``model`` with the alignment output added (piper's own patch), serialised."""
+    # heavy: the ONNX protobuf library, needed only to patch a voice graph
     import onnx
+
+    # heavy: imports piper and onnx
     from piper.patch_voice_with_alignment import add_alignment_output
 
     graph = onnx.load(str(model))
@@ -89,6 +95,7 @@ def _patched(model: Path) -> bytes:
 def _write_graph(model: Path, target: Path) -> None:
     """Optimise the patched ``model`` and write it to ``target`` atomically (a temporary name in the
     same folder, then renamed: concurrent writers each finish their own file)."""
+    # heavy: loads the ONNX runtime only when a voice is used
     import onnxruntime
 
     target.parent.mkdir(parents=True, exist_ok=True)
@@ -107,11 +114,14 @@ def load_voice(model: str | os.PathLike, config: str | os.PathLike, cache: Path 
     """A :class:`piper.PiperVoice` of ``model`` and ``config`` whose session also returns phoneme
     alignments, loaded from the cached optimised graph (written first when missing). ``cache``
     defaults to :func:`talkinghead.cache.cache_root`."""
+    # heavy: loads the ONNX runtime only when a voice is used
     import onnxruntime
-    from piper import PiperVoice
-    from piper.config import PiperConfig
 
-    from talkinghead.cache import cache_root
+    # heavy: piper imports onnxruntime and its espeak-ng phonemiser
+    from piper import PiperVoice
+
+    # heavy: part of piper, imported with it
+    from piper.config import PiperConfig
 
     model = Path(model)
     with open(config, encoding="utf-8") as fh:

@@ -45,6 +45,7 @@ class SavedTake:
 
 
 def _open(src: Path):
+    # heavy: PyAV loads FFmpeg; only video input and output need it
     import av
 
     try:

@@ -19,7 +19,7 @@ from collections import Counter
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
-from talkinghead.speech.lexicon import Lexicon
+from talkinghead.speech.lexicon import Lexicon, cmudict_path
 from talkinghead.speech.phones import (
     ARPABET_TO_SAPI,
     PHONE_VISEME,
@@ -132,9 +132,8 @@ def word_frequencies(words: Iterable[str]) -> dict[str, float]:
     Words the model does not know (mostly rare names of the dictionary) are left out: they are
     not what a talking head is asked to say.
     """
+    # heavy: pocketsphinx loads its models only for alignment or recognition
     from pocketsphinx import NGramModel
-
-    from talkinghead.speech.lexicon import cmudict_path
 
     lm = NGramModel.readfile(str(cmudict_path().parent / "en-us.lm.bin"))
     scale = math.log(1.0001)  # pocketsphinx's default log base

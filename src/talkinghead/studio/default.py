@@ -3,7 +3,7 @@
 ``talkinghead say`` without ``--speaker`` speaks with this database, so a fresh install works
 without any recordings. The first call renders the synthetic session
 (:mod:`talkinghead.studio.synthetic`) and runs the real analysis on it
-(:func:`talkinghead.database.build.build_speaker`, exactly as for recordings); later calls find it
+(:func:`talkinghead.analysis.build.build_speaker`, exactly as for recordings); later calls find it
 in the cache and return at once.
 
 Cache: ``$TALKINGHEAD_CACHE`` if set, else the user cache folder (``platformdirs``, e.g.
@@ -20,6 +20,7 @@ after a successful build.
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import hashlib
 import json
 import math
@@ -30,8 +31,16 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import talkinghead
+from talkinghead import __version__
+from talkinghead.analysis.build import build_speaker
 from talkinghead.cache import ENV_CACHE, cache_root
-from talkinghead.errors import InputError
+from talkinghead.database.store import open_speaker
+from talkinghead.errors import InputError, TalkingHeadError
+from talkinghead.studio import corpus
+from talkinghead.studio.corpus import SENTENCES
+from talkinghead.studio.plan import choose_sentences
+from talkinghead.studio.synthetic import MANIFEST, TIMED_MANIFEST, plan_session, render_session
 
 if TYPE_CHECKING:
     from talkinghead.database.store import Speaker
@@ -41,7 +50,7 @@ DEFAULT_VERSION = "1"
 ENV_SENTENCES = "TALKINGHEAD_DEFAULT_SENTENCES"
 """Overrides the number of sentences of the default session (for tests and quick trials)."""
 FOLDER = "default-speaker"
-SOURCES = ("speech", "vision", "database")
+SOURCES = ("markup", "speech", "vision", "models", "database", "analysis")
 """Subpackages whose source code is part of the cache key."""
 STUDIO_SOURCES = ("rig", "warp", "inner_mouth", "trajectories", "synthetic", "default", "corpus", "plan")
 """The studio modules that make the default speaker (the actor and the sentences it reads)."""
@@ -55,7 +64,8 @@ class DefaultSession:
     ``smile`` of them also smiling while speaking and ``smile_after`` smiling after, and one
     conversation take. The default (10 + 4 + 4 + 1 takes, ≈ 75 s of video) is enough for every
     viseme with context and smooth selection, and small enough to render and analyse within a few
-    minutes on two cores."""
+    minutes on two cores (``benchmarks/default_speaker.py`` times the first run and checks the
+    lip sync; figures in benchmarks/RESULTS.md)."""
 
     sentences: int = 10
     smile: int = 4
@@ -86,20 +96,13 @@ class DefaultSession:
 
 def session_sentences(session: DefaultSession) -> list[str]:
     """The session's sentences: the corpus' best-covering ones (its planner's choice)."""
-    from talkinghead.studio import corpus
-
     sentences = list(corpus.SENTENCES)
-    try:
-        from talkinghead.studio.plan import choose_sentences
-    except ImportError:
-        return sentences[: session.sentences]
     return [sentences[i] for i in choose_sentences(session.sentences, sentences)]
 
 
 def _source_digest() -> str:
     """Digest of the source of :data:`SOURCES` and :data:`STUDIO_SOURCES` (a code change there
     gives a new cache key)."""
-    import talkinghead
 
     root = Path(talkinghead.__file__).parent
     files = [p for sub in SOURCES for p in sorted((root / sub).rglob("*.py"))]
@@ -113,7 +116,6 @@ def _source_digest() -> str:
 
 def cache_key(session: DefaultSession, sentences: list[str]) -> str:
     """The key of a default speaker: version, code, settings and the corpus it chooses from."""
-    from talkinghead import __version__
 
     payload = [DEFAULT_VERSION, __version__, _source_digest(), asdict(session), sentences]
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:16]
@@ -122,7 +124,6 @@ def cache_key(session: DefaultSession, sentences: list[str]) -> str:
 @contextlib.contextmanager
 def _locked(path: Path) -> Iterator[None]:
     """An exclusive advisory lock on ``path`` (created), held for the block."""
-    import fcntl
 
     with open(path, "a+") as fh:
         fcntl.flock(fh, fcntl.LOCK_EX)
@@ -136,8 +137,6 @@ def _usable(speaker: Path) -> Speaker | None:
     """The committed database at ``speaker``, opened, or None when there is none that opens."""
     if not (speaker / "speaker.json").is_file():
         return None
-    from talkinghead.database.store import open_speaker
-    from talkinghead.errors import TalkingHeadError
 
     try:
         return open_speaker(speaker)
@@ -148,7 +147,6 @@ def _usable(speaker: Path) -> Speaker | None:
 def open_default_speaker(**kwargs: Any) -> Speaker:
     """The default speaker, opened (built first if it is not cached; see :func:`default_speaker` for
     the arguments). The database a cache check opened is the one returned: it is read once."""
-    from talkinghead.database.store import open_speaker
 
     path, opened = _default_speaker(**kwargs)
     return opened if opened is not None else open_speaker(path)
@@ -191,7 +189,6 @@ def _default_speaker(
         ) from None
     if not os.access(root, os.W_OK):
         raise InputError(f"the speaker cache {root} is not writable; set {ENV_CACHE} to a writable folder")
-    from talkinghead.studio.corpus import SENTENCES
 
     # the choice of sentences is a function of the corpus and the code, both in the key: choosing
     # them (seconds) is left to a build
@@ -208,7 +205,6 @@ def _default_speaker(
             notify(f"building the default speaker once (cached in {final}); this takes a few minutes")
         final.mkdir(parents=True, exist_ok=True)
         manifest = _session(final, session, progress)
-        from talkinghead.database.build import build_speaker
 
         if speaker.exists():  # a database that does not open: build it again
             shutil.rmtree(speaker)
@@ -222,7 +218,6 @@ def _default_speaker(
 def _session(final: Path, session: DefaultSession, progress: bool) -> Path:
     """The manifest with exact timing of the rendered session in ``final/session`` (rendered now
     unless complete): the default database takes every frame's phone from the actor's own timing."""
-    from talkinghead.studio.synthetic import MANIFEST, TIMED_MANIFEST, plan_session, render_session
 
     folder = final / "session"
     manifest = folder / TIMED_MANIFEST

@@ -6,7 +6,7 @@ the transitions between them. Sec. 4.1: a conversation with natural head motion 
 head-motion patterns — speaking, listening and idle stretches, plus nods and shakes.
 
 A plan is a ``.jsonl`` file, one take per line, in the manifest format of
-:mod:`talkinghead.database.recordings` plus two fields for the speaker (``instruction``, and
+:mod:`talkinghead.analysis.recordings` plus two fields for the speaker (``instruction``, and
 ``seconds``: how long the page records). Video paths are file names inside the session folder, so
 the session folder's own manifest can be built as soon as takes exist.
 """
@@ -19,7 +19,7 @@ from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from talkinghead.database.recordings import EXPRESSIONS, KINDS, MANIFEST_FIELDS, STUDIO_FIELDS
+from talkinghead.analysis.recordings import EXPRESSIONS, KINDS, MANIFEST_FIELDS, STUDIO_FIELDS
 from talkinghead.errors import InputError
 from talkinghead.files import check_output_path, jsonl_rows, write_text_atomic
 from talkinghead.speech.text import normalize_words

@@ -106,6 +106,7 @@ def serve(
     log=print,
 ) -> None:
     """Serve the recording page for ``plan`` into ``folder`` until interrupted."""
+    # heavy: the web server loads only to serve
     import uvicorn
 
     session = Session(plan, folder)

@@ -10,7 +10,7 @@ its videos (:class:`~talkinghead.studio.synthetic.Truth`):
   canonical frontal frame of the speaker's 3D mask (the mask is made frontal by its symmetry plane,
   the photo is not quite frontal), the only thing the analysis cannot know.
 * :func:`boundary_errors`: |start time difference| of the aligner's phones and the TTS's phones that
-  an edit alignment pairs with the same label (:func:`talkinghead.speech.tts.align_sequences`).
+  an edit alignment pairs with the same label (:func:`talkinghead.speech.sequence_align.align_sequences`).
 * :func:`smile_recall`: the share of truly smiling frames the database labels ``smile``.
 * :func:`closures`: inner-lip height of the database at the middle frame of every p/b/m and of every
   open vowel.
@@ -25,9 +25,14 @@ import numpy as np
 
 from talkinghead.database.store import Speaker
 from talkinghead.errors import InputError
+from talkinghead.speech.align import align_file
+from talkinghead.speech.audio import load_audio
+from talkinghead.speech.sequence_align import align_sequences
 from talkinghead.speech.timing import BILABIALS, SILENCE, Timing
 from talkinghead.studio.synthetic import Truth
-from talkinghead.vision.pose import euler_to_matrix, rotation_angle
+from talkinghead.vision.landmarks import CLOSED_GAP, EYE_OUTER, track_video
+from talkinghead.vision.rigid import euler_to_matrix, matrix_to_euler, rotation_angle
+from talkinghead.vision.video import probe
 
 OPEN_VOWELS = ("aa", "ae", "ay", "aw", "ao")
 
@@ -85,7 +90,6 @@ def pose_errors(speaker: Speaker, truths: Mapping[str, Truth]) -> PoseErrors:
     r0 = mean_rotation(np.einsum("nji,njk->nik", r_true, r_est))
     pred = r_true @ r0
     diff = np.einsum("nij,nkj->nik", r_est, pred)
-    from talkinghead.vision.pose import matrix_to_euler
 
     axes = np.degrees(matrix_to_euler(r_est)) - np.degrees(matrix_to_euler(pred))
     return PoseErrors(
@@ -97,7 +101,6 @@ def pose_errors(speaker: Speaker, truths: Mapping[str, Truth]) -> PoseErrors:
 
 def boundary_errors(found: Timing, truth: Timing) -> np.ndarray:
     """|start difference| (s) of phones of ``found`` and ``truth`` paired with the same label."""
-    from talkinghead.speech.tts import align_sequences
 
     hyp = [p for p in found.phones if p.label != SILENCE]
     ref = [p for p in truth.phones if p.label != SILENCE]
@@ -187,10 +190,6 @@ def measure_lipsync(video: str, text: str, frame_phones: list[str] | None = None
     """Measure ``video`` (which says ``text``) with the project's own analysis: MediaPipe landmarks
     of every decoded frame; the p/b/m middles from ``frame_phones`` (the phone of every frame the
     video was made from, e.g. ``say --timeline``) or else from forced alignment of its audio."""
-    from talkinghead.speech.align import align_file
-    from talkinghead.speech.audio import load_audio
-    from talkinghead.vision.landmarks import CLOSED_GAP, EYE_OUTER, track_video
-    from talkinghead.vision.video import probe
 
     fps = float(probe(video).fps)
     track = track_video(video)

@@ -22,7 +22,7 @@ mouth width ``W``):
 
 The photo smiles with parted lips; the *rest* shape is the photo with its smile taken away and the
 lips closed, so a neutral closed mouth is the rig's zero. Head pose rotates every point about a
-pivot behind the face (``R = Rz·Ry·Rx``, :func:`talkinghead.vision.pose.euler_to_matrix`, the
+pivot behind the face (``R = Rz·Ry·Rx``, :func:`talkinghead.vision.rigid.euler_to_matrix`, the
 convention of the build's pose estimate) and translates it; anchors follow the head by their weight
 (hair 1, neck and border less), so the hair moves with the head and the frame edges stay put.
 """
@@ -43,9 +43,10 @@ from talkinghead.vision.landmarks import (
     N_LANDMARKS,
     N_MESH,
     RIGID,
+    LandmarkDetector,
     mesh_triangles,
 )
-from talkinghead.vision.pose import euler_to_matrix
+from talkinghead.vision.rigid import euler_to_matrix
 
 CONTROLS = ("upper", "lower", "jaw", "spread", "round", "smile", "blink", "tongue")
 """Names of the rig's linear controls, in the column order of a controls array."""
@@ -118,6 +119,7 @@ class Face:
 
 def source_image() -> np.ndarray:
     """The actor's texture: :data:`SOURCE_CROP` of ``astronaut()`` enlarged :data:`SOURCE_SCALE` times."""
+    # heavy: scikit-image loads only for the synthetic actor's photo
     from skimage import data
 
     x0, y0, x1, y1 = SOURCE_CROP
@@ -127,7 +129,6 @@ def source_image() -> np.ndarray:
 
 def detect_photo(image: np.ndarray) -> np.ndarray:
     """MediaPipe's 478 landmarks of the one face in ``image`` (InputError if none is found)."""
-    from talkinghead.vision.landmarks import LandmarkDetector
 
     with LandmarkDetector() as detector:
         points, _ = detector.detect(image)
@@ -408,6 +409,7 @@ def _inside(poly: np.ndarray, pts: np.ndarray) -> np.ndarray:
 def _fill(points: np.ndarray, ring: np.ndarray, keep_inside: bool) -> np.ndarray:
     """Delaunay triangles of ``points[ring]`` (plus, outside, all other ``points``) that lie inside
     (or outside) the polygon ``points[ring]``; indices into ``points``."""
+    # heavy: SciPy loads only where this is computed
     from scipy.spatial import Delaunay
 
     idx = np.asarray(ring) if keep_inside else np.arange(len(points))

@@ -26,11 +26,19 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
-from talkinghead.database.recordings import TIMING_SUFFIX
+from talkinghead.analysis.recordings import TIMING_SUFFIX
 from talkinghead.errors import InputError
+from talkinghead.export.video import write_video
+from talkinghead.files import atomic_path, write_text_atomic
+from talkinghead.markup import strip_tags
+from talkinghead.speech.audio import Audio
 from talkinghead.speech.timing import Timing
+from talkinghead.speech.tts import Speech, speak
+from talkinghead.speech.utterance import concatenate, silence
 from talkinghead.studio import rig
+from talkinghead.studio.inner_mouth import MouthPoints, draw_inner_mouth
 from talkinghead.studio.trajectories import (
     SMILE_SIZES,
     Gesture,
@@ -39,6 +47,8 @@ from talkinghead.studio.trajectories import (
     head_motion,
     smile_track,
 )
+from talkinghead.studio.warp import Warper
+from talkinghead.vision.landmarks import CHIN, LIPS_INNER, LOWER_LIP_INNER, N_MESH, UPPER_LIP_INNER
 
 FPS = 25.0
 MANIFEST = "session.jsonl"
@@ -113,7 +123,6 @@ class Truth:
 
     def save(self, path: str | os.PathLike) -> None:
         """Write as a compressed ``.npz`` (atomically)."""
-        from talkinghead.files import atomic_path
 
         meta = {"fps": self.fps, "timing": self.timing.to_dict(), "controls": list(rig.CONTROLS), **self.meta}
         with atomic_path(path) as tmp, open(tmp, "wb") as fh:
@@ -152,8 +161,6 @@ class Truth:
 
 def _speech(take: Take, rng: np.random.Generator):
     """The take's audio and exact timing: TTS speech with ``lead``/``tail`` pauses and room tone."""
-    from talkinghead.speech.audio import Audio
-    from talkinghead.speech.tts import Speech, concatenate, silence, speak
 
     spoken = speak(take.text)
     rate = spoken.audio.rate
@@ -203,9 +210,6 @@ def render_frames(
     face: rig.Face, points: np.ndarray, angles_deg: np.ndarray, translation: np.ndarray
 ) -> Iterator[np.ndarray]:
     """The frames (H, W, 3) uint8 of posed rig points (N, P, 3), one at a time."""
-    from talkinghead.studio.inner_mouth import MouthPoints, draw_inner_mouth
-    from talkinghead.studio.warp import Warper
-    from talkinghead.vision.landmarks import LIPS_INNER, N_MESH
 
     warper = Warper(face.image, face.source_vertices, face.triangles)
     anchors = rig.posed_anchors(face, np.radians(angles_deg), translation)
@@ -228,7 +232,6 @@ def render_frames(
 def inner_gap(landmarks: np.ndarray) -> np.ndarray:
     """(N,) inner-lip gap (px) at the lip centre of rig landmarks (N, 478, ≥2): the lower inner lip's
     distance below the upper one along the face's vertical (0 where the lips touch or press)."""
-    from talkinghead.vision.landmarks import CHIN, LOWER_LIP_INNER, UPPER_LIP_INNER
 
     p = np.asarray(landmarks, np.float64)[..., :2]
     down = p[:, CHIN] - p[:, 10]
@@ -240,9 +243,6 @@ def render_take(
     take: Take, folder: str | os.PathLike, fps: float = FPS, seed: int = 0, face: rig.Face | None = None
 ) -> Truth:
     """Render ``take`` into ``folder``: ``NAME.mp4``, ``NAME.txt``, ``NAME.truth.npz``; its truth."""
-    from talkinghead.export.video import write_video
-    from talkinghead.files import write_text_atomic
-    from talkinghead.markup import strip_tags
 
     if fps <= 0:
         raise InputError(f"fps must be > 0, not {fps}")
@@ -356,8 +356,6 @@ def render_session(
     face = rig.load_face()
     bar = None
     if progress is True:
-        from tqdm import tqdm
-
         bar = tqdm(total=len(takes), desc="render", unit="take", dynamic_ncols=True)
     lines, timed = [], []
     for k, take in enumerate(takes):
@@ -372,7 +370,6 @@ def render_session(
             progress(k + 1, len(takes))
     if bar is not None:
         bar.close()
-    from talkinghead.files import write_text_atomic
 
     write_text_atomic(out / TIMED_MANIFEST, "\n".join(timed) + "\n")
     manifest = out / MANIFEST
@@ -381,7 +378,6 @@ def render_session(
 
 
 def _plain(text: str) -> str:
-    from talkinghead.markup import strip_tags
 
     return " ".join(strip_tags(text).split())
 

@@ -77,13 +77,13 @@ TARGETS: dict[str, Target] = {
 
 CLOSURE_MARGIN = 0.04
 """Seconds before and after a bilabial over which the lips are held closed as well: one video
-frame, anticipation and release of the closure, and the size of a forced aligner's larger boundary
-errors (its p95 is ~60 ms), so every frame the analysis labels p/b/m shows closed lips."""
+frame, anticipation and release of the closure, and about a forced aligner's larger boundary errors
+(``benchmarks/align_grid.py``), so every frame the analysis labels p/b/m shows closed lips."""
 JAW_SCALE = 0.6
 """The jaw drops this fraction of :data:`TARGETS`' ``jaw`` values (the lips part by their full
-``gap``). Measured with ``benchmarks/synthetic_recovery.py``: MediaPipe's rigid points (nose, eye
-corners, forehead) shift with a large jaw drop, biasing the estimated head pitch by about −13° per
-mouth width of jaw; at full scale the pose error was 1.59° RMS, mostly pitch."""
+``gap``): MediaPipe's rigid points (nose, eye corners, forehead) shift with a large jaw drop and bias
+the estimated head pitch, so the full jaw drop misses the pose target of
+``benchmarks/synthetic_recovery.py``; figures in benchmarks/RESULTS.md."""
 HOLD = 0.6
 """Share of a phone's duration, around its centre, over which its dominance is full."""
 SMILE_GAP = 0.04

@@ -11,9 +11,10 @@ inside the face outline, at every pose):
   smooth per-channel gain, the ratio of the two images' local means over the *whole* overlap
   (normalized convolution), multiplies the mouth image: the pasted skin takes the background's
   light at the scale of the gain's blur, while the lips and everything finer keep the mouth's own.
-  A ring at the region's edge alone extrapolates into the cheeks (the smears of an earlier version);
-  a quadratic field fitted over the overlap and blurs of 4–16 view pixels measured alike
-  (``benchmarks/composite.py``), the finest a little better.
+  A gain from a ring at the region's edge alone would extrapolate into the cheeks and smear them.
+  The blur is the finest one tried (:data:`SIGMA` coarse pixels); coarser blurs and a quadratic field
+  fitted over the overlap were no better (``benchmarks/composite.py``; figures in
+  benchmarks/RESULTS.md).
 * **Mouths are chosen from recordings lit like the background** (:func:`lighting_costs`): a smooth
   gain cannot move a highlight or a shadow edge (a side light on the cheek). Each utterance's
   shading layout (:func:`~talkinghead.vision.region.shading_layout`) is compared with the
@@ -38,8 +39,8 @@ GAIN_LIMITS = (0.5, 2.0)
 """The light match never darkens or brightens a mouth image by more than this."""
 LIGHTING_TOLERANCE = 0.06
 """Shading layouts of two recordings closer than this (mean absolute difference of log colour)
-count as one lighting: the utterances of one session differ by up to 0.04 on GRID s1 (300
-utterances) and 0.08 on VidTIMIT fadg0, where separate sessions of HDTF's Obama differ by 0.15."""
+count as one lighting: about the spread among the utterances of one recording session (GRID s1,
+VidTIMIT fadg0), well below the difference between separate sessions (HDTF's Obama)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -96,8 +97,8 @@ class Lighting:
         """``mouth`` (h, w, 3) uint8 lit like ``reference`` (:meth:`gain`) and the gain used: a new
         uint8 image (``work``: an (h, w, 3) float32 buffer), or ``mouth`` itself and ``None`` when
         nothing is visible. Each frame is matched on its own: the mouth's light jumps at a junction
-        and its gain must jump with it (carrying half of the last frame's gain over raised the
-        flicker, VidTIMIT fadg0 1.05 → 1.15 ΔE)."""
+        and its gain must jump with it (carrying part of the last frame's gain over raises the
+        flicker, ``benchmarks/composite.py``)."""
         gain = self.gain(mouth, reference, visible)
         if gain is None:
             return mouth, None
@@ -113,7 +114,9 @@ def lighting_cost(layouts: np.ndarray, reference: np.ndarray, weight: float) -> 
     lay = np.asarray(layouts, np.float64)
     ref = np.asarray(reference, np.float64)
     if lay.ndim != 2 or ref.shape != (lay.shape[1],):
-        raise InputError(f"lighting cost: layouts {lay.shape} and reference {ref.shape} must be (U, D) and (D,)")
+        raise InputError(
+            f"lighting cost: layouts {lay.shape} and reference {ref.shape} must be (U, D) and (D,)"
+        )
     both = np.isfinite(lay) & np.isfinite(ref)[None]
     diff = np.where(both, np.abs(lay - ref[None]), 0.0).sum(axis=1) / np.maximum(both.sum(axis=1), 1)
     return weight * np.maximum(diff - LIGHTING_TOLERANCE, 0.0)
@@ -124,7 +127,7 @@ def lighting_costs(speaker: Speaker, background: str, weight: float) -> np.ndarr
     recording ``background``: the :func:`lighting_cost` of the row's utterance against the
     background's. ``None`` when the database has no shading model (built before it existed) or
     ``weight`` is 0."""
-    if weight == 0 or "shading" not in speaker.meta.get("models", {}):
+    if weight == 0 or not speaker.has_model("shading"):
         return None
     model = speaker.model("shading")
     names = [str(u) for u in model["utterances"]]

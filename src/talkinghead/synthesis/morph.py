@@ -4,13 +4,12 @@ Where two selected segments join with a large visual difference, a plain cross-d
 half-transparent mouths at once. The thesis morphs instead: both mouth images are warped to the
 interpolated lip shape ``(1 − t)·a_pts + t·b_pts`` (feature points from the lip AAM) and then
 cross-dissolved with weight ``t``. Small junctions are cut directly. The thesis morphs only the largest
-quarter of the transitions; we morph all but the smallest quarter, over two frames. Scored on the
-rendered mouths on GRID s1 dev (``talkinghead evaluate``, closure match / R_TP / F_TP): 0.925 / 0.808 /
-0.319, against 0.920 / 0.775 / 0.408 for the thesis' quarter over four frames (which blurs the timing of
-the turning points) and 0.906 / 0.796 / 0.390 for hard cuts everywhere.
+quarter of the transitions; we morph all but the smallest quarter, over two frames: the thesis' quarter
+over four frames blurs the timing of the turning points, and hard cuts everywhere lose closures. Chosen
+on the rendered mouths with ``benchmarks/evaluate_grid.py``; figures in benchmarks/RESULTS.md.
 
 :func:`feature_warp` is a piecewise-affine warp over a triangulation of the 20 lip landmarks (the lip
-bands of :func:`talkinghead.vision.aam.lip_triangles`) and fixed points on the image border (joined
+bands of :func:`talkinghead.vision.aam.scheme.lip_triangles`) and fixed points on the image border (joined
 to the outer lip contour by angle around its centroid), built into one ``cv2.remap``.
 :func:`morph` is the morph of two images, :func:`junction_plan` says which output frames get a morph
 of which rows, :func:`morphed_mouths` yields the mouth images of a selection with morphs applied and
@@ -29,7 +28,7 @@ import numpy as np
 from talkinghead.database.store import Speaker
 from talkinghead.errors import InputError
 from talkinghead.synthesis.mouth import Selection
-from talkinghead.vision.aam import INNER, N_POINTS, OUTER, lip_triangles, zipper
+from talkinghead.vision.aam.scheme import INNER, N_POINTS, OUTER, lip_triangles, zipper
 
 THRESHOLD_PERCENTILE = 25.0
 """Default threshold: this percentile of the selection's junction distances ``f`` (Eq. 2.4), so that

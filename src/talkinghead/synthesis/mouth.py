@@ -2,248 +2,45 @@
 
 For every output frame (one SAPI phone each, the phone track at the video frame rate) the candidates
 are the valid database frames of the phone's viseme (Table 2.1) — of the requested expression when
-one is given. They are ranked by the target cost (Eq. 2.1) and the ``K`` best kept; a Viterbi search
-(:func:`talkinghead.synthesis.viterbi.viterbi`) then minimises the path cost (Eq. 2.6–2.7) with the
-concatenation cost (Eq. 2.3) of the visual cost (Eq. 2.4) and the skip cost (Eq. 2.5).
-
-Not in the thesis, the target cost has two more terms: the audio target of recorded speech
-(:class:`FeatureTarget`, :func:`audio_target`) and the bilabial closure (:attr:`Weights.wbc`,
-:func:`bilabial_holds`): a p, b or m frame that must show closed lips costs more with a candidate
-whose lips are apart.
+one is given. They are ranked by the target cost (Eq. 2.1, with the extra terms of
+:mod:`talkinghead.synthesis.targets`) and the ``K`` best kept (:func:`candidate_lists`); a Viterbi
+search (:func:`talkinghead.synthesis.viterbi.viterbi`, :func:`search`) then minimises the path cost
+(Eq. 2.6–2.7) with the concatenation cost (Eq. 2.3) of the visual cost (Eq. 2.4) and the skip cost
+(Eq. 2.5).
 
 Between a frame and the next recorded frame of the same utterance the concatenation cost is 0
 (``g_s = 0`` by Eq. 2.5, and ``f`` is taken as 0 too: the transition is the recording itself, "there
 are no concatenation costs in the mouth image segment", sec. 2.3.2); elsewhere ``f`` is Eq. 2.4.
 
-:class:`SelectionIndex` holds everything per speaker that selection needs (context phones, feature
-matrix, candidate rows per viseme), built once with :meth:`SelectionIndex.from_speaker` or from plain
-arrays with :meth:`SelectionIndex.from_arrays`; :func:`select_mouths` and :func:`select_for_timing`
-then select per utterance.
+:func:`select_mouths` and :func:`select_for_timing` select per utterance from a
+:class:`~talkinghead.synthesis.index.SelectionIndex` (built once per speaker) or a speaker database.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
 from talkinghead.database.store import Speaker
 from talkinghead.errors import InputError
-from talkinghead.speech.phones import PHONE_INDEX, PHONE_VISEME, SAPI_PHONES, VISEME_PHONES, closest_viseme
-from talkinghead.speech.timing import BILABIALS, Timing
-from talkinghead.synthesis.composite import lighting_costs
+from talkinghead.models.weights import Weights
+from talkinghead.speech.phones import closest_viseme
+from talkinghead.speech.timing import Timing
 from talkinghead.synthesis.costs import (
-    Weights,
     context_indices,
     pair_target_costs,
     skip_costs,
     target_costs,
     visual_costs,
 )
+from talkinghead.synthesis.index import PHONE_VISEME_CODES, SelectionIndex, phone_indices
+from talkinghead.synthesis.targets import FeatureTarget, TargetTerms, bilabial_holds
 from talkinghead.synthesis.viterbi import viterbi
-from talkinghead.vision.features import CLOSURE_THRESHOLD, visual_features
 
 log = logging.getLogger(__name__)
-
-_PHONE_VISEME_ARR = np.array([PHONE_VISEME[p] for p in SAPI_PHONES], dtype=np.int8)
-_BILABIAL_ARR = np.isin(np.array(SAPI_PHONES), BILABIALS)
-
-
-@dataclass(frozen=True, eq=False)
-class SelectionIndex:
-    """Per-speaker precomputation of the unit selection (one row per database frame, ``N`` rows).
-
-    ``phone`` ``(N,)`` rows of ``M``; ``utterance`` ``(N,)`` integer codes (names in
-    ``utterance_names``); ``frame`` ``(N,)`` frame numbers in the recordings; ``valid`` ``(N,)``;
-    ``expression`` ``(N,)`` codes into ``expression_names``; ``context`` ``(N, 2n+1)`` context phone
-    indices (Eq. 2.1, ``sil`` beyond the utterance ends); ``features`` ``(N, D)`` visual feature
-    vectors ``U`` with weights ``kd`` ``(D,)`` (Eq. 2.4); ``matrix`` ``M`` (43×43, Eq. 2.2);
-    ``candidates[v]`` the valid rows of viseme ``v`` (1–22; missing when the database has none);
-    ``weights`` the speaker's default :class:`Weights`; ``lips_apart`` ``(N,)`` whether a row's inner
-    lips are apart (at or above the closure threshold; all false when not known), for the bilabial
-    closure (:attr:`Weights.wbc`).
-    """
-
-    fps: float
-    n: int
-    phone: np.ndarray
-    utterance: np.ndarray
-    utterance_names: tuple[str, ...]
-    frame: np.ndarray
-    valid: np.ndarray
-    expression: np.ndarray
-    expression_names: tuple[str, ...]
-    context: np.ndarray
-    features: np.ndarray
-    kd: np.ndarray
-    matrix: np.ndarray
-    candidates: dict[int, np.ndarray]
-    weights: Weights
-    lips_apart: np.ndarray
-    row_cost: np.ndarray | None = None
-    """``(N,)`` a cost added to the target cost of every row (the lighting match), or ``None``."""
-
-    def __len__(self) -> int:
-        return len(self.phone)
-
-    @staticmethod
-    def from_arrays(
-        phones: Sequence[str] | np.ndarray,
-        utterance: Sequence[str] | np.ndarray,
-        frame: Sequence[int] | np.ndarray,
-        features: np.ndarray,
-        kd: np.ndarray,
-        matrix: np.ndarray,
-        fps: float,
-        *,
-        valid: np.ndarray | None = None,
-        expression: Sequence[str] | np.ndarray | None = None,
-        weights: Weights | None = None,
-        lips_apart: np.ndarray | None = None,
-    ) -> SelectionIndex:
-        """An index from per-frame arrays (rows of one utterance contiguous, in frame order).
-
-        ``phones`` SAPI labels (or ``M`` row indices), ``features`` ``(N, D)``, ``kd`` ``(D,)``,
-        ``matrix`` the 43×43 ``M`` in ``SAPI_PHONES`` order. ``expression`` defaults to ``"neutral"``,
-        ``lips_apart`` to all false (no bilabial closure cost).
-        """
-        w = weights or Weights()
-        ph = _phone_indices(phones, "database phones")
-        count = len(ph)
-        utt_labels = np.asarray(utterance).astype(str)
-        fr = np.asarray(frame, dtype=np.int32)
-        feats = np.ascontiguousarray(features, dtype=np.float32)
-        kd_arr = np.asarray(kd, dtype=np.float32)
-        m = np.asarray(matrix, dtype=np.float64)
-        ok = np.ones(count, dtype=bool) if valid is None else np.asarray(valid, dtype=bool)
-        expr = np.full(count, "neutral") if expression is None else np.asarray(expression).astype(str)
-        apart = np.zeros(count, dtype=bool) if lips_apart is None else np.asarray(lips_apart, dtype=bool)
-        if not (len(utt_labels) == len(fr) == len(feats) == len(ok) == len(expr) == len(apart) == count):
-            raise InputError(
-                f"SelectionIndex: per-frame arrays differ in length: phones {count}, utterance "
-                f"{len(utt_labels)}, frame {len(fr)}, features {len(feats)}, valid {len(ok)}, "
-                f"expression {len(expr)}, lips_apart {len(apart)}"
-            )
-        if feats.ndim != 2 or kd_arr.shape != (feats.shape[1],):
-            raise InputError(f"SelectionIndex: features {feats.shape} and weights kd {kd_arr.shape} disagree")
-        if m.shape != (len(SAPI_PHONES), len(SAPI_PHONES)):
-            raise InputError(
-                f"SelectionIndex: M must be {len(SAPI_PHONES)}×{len(SAPI_PHONES)}, got {m.shape}"
-            )
-        if not np.all(np.isfinite(feats)):
-            raise InputError("SelectionIndex: the feature matrix holds NaN or infinite values")
-        names, codes = np.unique(utt_labels, return_inverse=True)
-        enames, ecodes = np.unique(expr, return_inverse=True)
-        n = w.context_length(fps)
-        visemes = _PHONE_VISEME_ARR[ph]
-        cands = {int(v): np.flatnonzero(ok & (visemes == v)) for v in range(1, len(VISEME_PHONES) + 1)}
-        return SelectionIndex(
-            fps=float(fps),
-            n=n,
-            phone=ph,
-            utterance=codes.astype(np.int32),
-            utterance_names=tuple(str(x) for x in names),
-            frame=fr,
-            valid=ok,
-            expression=ecodes.astype(np.int16),
-            expression_names=tuple(str(x) for x in enames),
-            context=context_indices(ph, codes, n),
-            features=feats,
-            kd=kd_arr,
-            matrix=m,
-            candidates={v: r for v, r in cands.items() if r.size},
-            weights=w,
-            lips_apart=apart,
-        )
-
-    @staticmethod
-    def from_speaker(
-        speaker: Speaker, weights: Weights | None = None, *, background: str | None = None
-    ) -> SelectionIndex:
-        """The index of an opened speaker database; ``weights`` default to its ``speaker.json``'s.
-
-        Candidates are its valid frames, less the frames of p/b/m segments in which the lips never
-        close (:func:`unclosed_bilabials`). ``background``: the utterance whose recording the mouths
-        will be pasted onto; rows of recordings lit otherwise then cost more
-        (:func:`~talkinghead.synthesis.composite.lighting_costs`, :attr:`Weights.wlc`)."""
-        w = weights or Weights.from_meta(speaker.meta)
-        f = speaker.frames
-        vf = visual_features(f.pca, speaker.pca().eigenvalues, f.geometry, f.visibility, w.visual)
-        closed = f.inner_height < CLOSURE_THRESHOLD * speaker.view_mouth_width
-        usable = f.valid & ~unclosed_bilabials(f.phone, f.utterance, f.valid & closed, f.phone_seg)
-        return SelectionIndex.from_arrays(
-            f.phone,
-            f.utterance,
-            f.frame,
-            vf.matrix,
-            vf.weights,
-            speaker.phone_distance().matrix,
-            speaker.fps,
-            valid=usable,
-            expression=f.expression,
-            weights=w,
-            lips_apart=~closed,
-        ).with_row_cost(None if background is None else lighting_costs(speaker, background, w.wlc))
-
-    def with_row_cost(self, cost: np.ndarray | None) -> SelectionIndex:
-        """The same index with ``cost`` ``(N,)`` (finite, ≥ 0) added to every row's target cost."""
-        if cost is None:
-            return self if self.row_cost is None else dataclasses.replace(self, row_cost=None)
-        c = np.asarray(cost, dtype=np.float64)
-        if c.shape != (len(self),) or not np.isfinite(c).all() or (c < 0).any():
-            raise InputError(f"row cost: expected {len(self)} finite costs >= 0, got shape {c.shape}")
-        return dataclasses.replace(self, row_cost=c if c.any() else None)
-
-    def with_context(self, n: int) -> SelectionIndex:
-        """The same index with context length ``n`` (recomputes the ``(N, 2n+1)`` contexts)."""
-        if n == self.n:
-            return self
-        return dataclasses.replace(self, n=n, context=context_indices(self.phone, self.utterance, n))
-
-
-def unclosed_bilabials(
-    phones: np.ndarray, utterance: np.ndarray, closed: np.ndarray, segment: np.ndarray | None = None
-) -> np.ndarray:
-    """Frames of p/b/m segments none of whose frames is ``closed``. A segment is one phone of an
-    utterance's timing: ``segment`` its index there (``frames.phone_seg``), so that "bob bought"
-    has two b's; without it, runs of one label in one utterance.
-
-    A bilabial is made by closing the lips; a segment that never shows them closed is a timing or
-    tracking error (on GRID s1 train 11 of 414, e.g. a phrase-initial b over a breath with the mouth
-    open), and selected for a p/b/m it would show an open mouth. They are left out of the candidates,
-    unless every bilabial segment of the database is like that (then the measurement is at fault, not
-    a few segments, and nothing is left out).
-    """
-    ph = np.asarray(phones).astype(str)
-    utt = np.asarray(utterance)
-    ok = np.asarray(closed, dtype=bool)
-    if ph.size == 0:
-        return np.zeros(0, dtype=bool)
-    new = (ph[1:] != ph[:-1]) | (utt[1:] != utt[:-1])
-    if segment is not None:
-        new |= np.asarray(segment)[1:] != np.asarray(segment)[:-1]
-    seg = np.cumsum(np.r_[True, new]) - 1
-    seg_closed = np.zeros(int(seg[-1]) + 1, dtype=bool)
-    np.logical_or.at(seg_closed, seg, ok)
-    bilabial = np.isin(ph, BILABIALS)
-    out = bilabial & ~seg_closed[seg]
-    return out if (bilabial & ~out).any() else np.zeros_like(out)
-
-
-def bilabial_holds(phone_track: Sequence[str] | np.ndarray) -> np.ndarray:
-    """``(T,)`` bool: the output frames of ``phone_track`` (SAPI labels or phone indices) that must show
-    the lips closed: every p, b or m frame but the release, the last frame of a run of two or more
-    bilabial frames (where the lips part for the next sound). A bilabial of one frame is held: at 25
-    fps it is the only frame that can show the closure. See :attr:`Weights.wbc`."""
-    track = _phone_indices(phone_track, "phone track")
-    bilabial = _BILABIAL_ARR[track]
-    after = np.r_[bilabial[1:], False]
-    before = np.r_[False, bilabial[:-1]]
-    return bilabial & (after | ~before)
 
 
 @dataclass(frozen=True, eq=False)
@@ -281,99 +78,6 @@ class Selection:
     def mean_segment_length(self) -> float:
         """``SL_avg = (1/L) Σ_l SL_l`` (Eq. 2.13)."""
         return float(np.mean(self.segment_lengths))
-
-
-@dataclass(frozen=True, eq=False)
-class FeatureTarget:
-    """A target in feature space, added to the target cost (not in the thesis).
-
-    ``database`` ``(N, D)`` one feature vector per database row, ``target`` ``(T, D)`` the wanted
-    vector of every output frame, ``weight`` the factor of their mean absolute difference
-    ``w · (1/D) Σ_d |target_t^d − database_u^d|``, added to ``TC(t, u)`` (Eq. 2.1) before the
-    candidates are pruned. With the real trajectories of a recording as the target it gives the
-    oracle bound of an evaluation: how close any selection from the same viseme classes can come.
-    ``concatenation`` multiplies ``wcc`` in the search of a selection with this target
-    (:attr:`Weights.heard_concatenation` for the heard lips of transcribed speech).
-    """
-
-    database: np.ndarray
-    target: np.ndarray
-    weight: float
-    concatenation: float = 1.0
-
-    def __post_init__(self) -> None:
-        db = np.asarray(self.database, dtype=np.float64)
-        tg = np.asarray(self.target, dtype=np.float64)
-        if db.ndim != 2 or tg.ndim != 2 or db.shape[1] != tg.shape[1]:
-            raise InputError(
-                f"FeatureTarget: database {db.shape} and target {tg.shape} must be (N, D) and (T, D)"
-            )
-        if not (np.isfinite(db).all() and np.isfinite(tg).all()):
-            raise InputError("FeatureTarget: features must be finite (fill invalid frames first)")
-        if not np.isfinite(self.weight) or self.weight < 0:
-            raise InputError(f"FeatureTarget: weight={self.weight!r}: give a number >= 0")
-        if not np.isfinite(self.concatenation) or self.concatenation < 0:
-            raise InputError(f"FeatureTarget: concatenation={self.concatenation!r}: give a number >= 0")
-        object.__setattr__(self, "database", db)
-        object.__setattr__(self, "target", tg)
-
-    def costs(self, frames: np.ndarray, rows: np.ndarray, chunk: int = 64) -> np.ndarray:
-        """``(len(frames), len(rows))`` extra target costs of those output frames × database rows."""
-        out = np.empty((len(frames), len(rows)))
-        db = self.database[rows]
-        for i in range(0, len(frames), chunk):  # bounded (chunk, C, D) temporaries
-            tg = self.target[frames[i : i + chunk]]
-            out[i : i + chunk] = np.abs(tg[:, None, :] - db[None, :, :]).mean(axis=2)
-        return self.weight * out
-
-
-AUDIO_TARGET_SCALE = 0.1
-"""The audio target's unit: this fraction of the view's mouth width (6 px of lip height at the default 60 px)."""
-
-
-def audio_target(
-    heights: np.ndarray,
-    predicted: np.ndarray | None,
-    mouth_width: float,
-    weight: float,
-    concatenation: float = 1.0,
-) -> FeatureTarget | None:
-    """The audio target of a selection (not in the thesis): ``wat · ½ Σ_k |ĥ_t^k − h_u^k| / (0.1 ·
-    mouth width)`` added to ``TC(t, u)``, ``ĥ_t`` the outer and inner lip height of output frame
-    ``t`` predicted from its sound and phones (:meth:`talkinghead.speech.lipmodel.LipModel.predict`),
-    ``h_u`` database row ``u``'s measured ones (``heights`` ``(N, 2)``; rows without lips count as 0:
-    they are no candidates). None when there is no prediction or ``weight`` is 0: the selection then
-    sees the phones only. ``concatenation``: the factor of ``wcc`` while following the heard lips
-    (:meth:`Weights.concatenation_factor`)."""
-    if predicted is None or weight == 0:
-        return None
-    scale = AUDIO_TARGET_SCALE * float(mouth_width)
-    if not np.isfinite(scale) or scale <= 0:
-        raise InputError(f"audio target: mouth width {mouth_width!r} must be > 0")
-    db = np.where(np.isfinite(heights), heights, 0.0) / scale
-    wanted = np.asarray(predicted, dtype=np.float64) / scale
-    if not np.isfinite(wanted).all():
-        raise InputError("audio target: the predicted lip heights must be finite")
-    return FeatureTarget(db, wanted, weight, concatenation)
-
-
-def heard_target(
-    heights: np.ndarray,
-    predicted: np.ndarray | None,
-    mouth_width: float,
-    weights: Weights,
-    recognised: bool = False,
-) -> FeatureTarget | None:
-    """:func:`audio_target` with the weight and concatenation factor ``weights`` give recorded
-    speech: transcribed (:attr:`Weights.wat`, :attr:`Weights.heard_concatenation`) or with
-    ``recognised`` phones (:attr:`Weights.wat_recognised`, factor 1)."""
-    return audio_target(
-        heights,
-        predicted,
-        mouth_width,
-        weights.audio_weight(recognised),
-        weights.concatenation_factor(recognised),
-    )
 
 
 def select_mouths(
@@ -437,7 +141,7 @@ def candidate_lists(
         raise InputError(f"weights must be a Weights, got {type(w).__name__}")
     if not index.candidates:
         raise InputError("the speaker database has no valid frames to select mouths from; rebuild it")
-    track = _phone_indices(phone_track, "phone track")
+    track = phone_indices(phone_track, "phone track")
     t_count = len(track)
     if t_count == 0:
         raise InputError("the phone track is empty: give at least one phone per output frame")
@@ -452,10 +156,10 @@ def candidate_lists(
     index = index.with_context(w.context_length(index.fps))
     tctx = context_indices(track, np.zeros(t_count, np.int8), index.n)
     v = w.context_weights(index.n)
-    extra = _TargetTerms(feature_target, bilabial_holds(track), index.lips_apart, w.wbc, index.row_cost)
+    extra = TargetTerms(feature_target, bilabial_holds(track), index.lips_apart, w.wbc, index.row_cost)
 
     # candidate lists: group output frames by (viseme, expression), score each group at once (Eq. 2.1)
-    visemes = _PHONE_VISEME_ARR[track]
+    visemes = PHONE_VISEME_CODES[track]
     keys = visemes.astype(np.int64) * 1000 + expr_codes
     cand_rows: list[np.ndarray] = [np.empty(0, np.int64)] * t_count
     cand_cost: list[np.ndarray] = [np.empty(0)] * t_count
@@ -569,22 +273,6 @@ def select_for_timing(
 # --------------------------------------------------------------------------------------------------
 
 
-def _phone_indices(phones: Any, what: str) -> np.ndarray:
-    arr = np.asarray(phones)
-    if arr.ndim != 1:
-        raise InputError(f"{what} must be a flat sequence of phones, got shape {arr.shape}")
-    if arr.size and np.issubdtype(arr.dtype, np.integer):
-        if arr.min() < 0 or arr.max() >= len(SAPI_PHONES):
-            raise InputError(f"{what}: phone indices must be in [0, {len(SAPI_PHONES)})")
-        return arr.astype(np.int16)
-    labels = arr.astype(str)
-    uniq, inv = np.unique(labels, return_inverse=True)
-    unknown = [str(u) for u in uniq if u not in PHONE_INDEX]
-    if unknown:
-        raise InputError(f"{what}: unknown phones {unknown}; the SAPI phone set is: {' '.join(SAPI_PHONES)}")
-    return np.array([PHONE_INDEX[u] for u in uniq], dtype=np.int16)[inv].reshape(-1)
-
-
 def _expression_codes(index: SelectionIndex, expression: Sequence[str] | None, count: int) -> np.ndarray:
     """Per output frame the expression code, ``999`` for "any"."""
     if expression is None:
@@ -632,13 +320,13 @@ def _add_successors(
     expr_codes: np.ndarray,
     v: np.ndarray,
     limit: int,
-    extra: _TargetTerms,
+    extra: TargetTerms,
 ) -> None:
     """Extend each frame's candidates (in place) by the next recorded frames of the previous frame's
     candidates that are valid, of the frame's viseme (and expression), and not yet listed; at most
     ``limit`` per frame, lowest target cost (Eq. 2.1 with the ``extra`` terms) first."""
     count = len(index)
-    vis_of = _PHONE_VISEME_ARR[index.phone]
+    vis_of = PHONE_VISEME_CODES[index.phone]
     for t in range(1, len(cand_rows)):
         succ = cand_rows[t - 1] + 1
         succ = succ[succ < count]
@@ -657,33 +345,6 @@ def _add_successors(
             succ, tc = succ[best], tc[best]
         cand_rows[t] = np.concatenate([cand_rows[t], succ])
         cand_cost[t] = np.concatenate([cand_cost[t], tc])
-
-
-@dataclass(frozen=True)
-class _TargetTerms:
-    """The terms added to the target cost of Eq. 2.1 (not in the thesis): a feature target (the audio
-    target), the bilabial closure, ``wbc`` for a candidate whose lips are apart (``lips_apart``
-    per database row) in an output frame that ``holds`` one (:func:`bilabial_holds`), and the index's
-    cost per row (the lighting match)."""
-
-    feature_target: FeatureTarget | None
-    holds: np.ndarray
-    lips_apart: np.ndarray
-    wbc: float
-    row_cost: np.ndarray | None = None
-
-    def add(self, tc: np.ndarray, frames: np.ndarray, rows: np.ndarray) -> None:
-        """Add the terms (in place) to ``tc`` ``(len(frames), len(rows))``, the target costs of those
-        output frames × database rows."""
-        if self.feature_target is not None:
-            tc += self.feature_target.costs(frames, rows)
-        if self.row_cost is not None:
-            tc += self.row_cost[rows][None, :]
-        held = self.holds[frames]
-        if self.wbc and held.any():
-            apart = self.lips_apart[rows]
-            if apart.any():
-                tc[np.ix_(held, apart)] += self.wbc
 
 
 def _segments(consecutive: np.ndarray) -> np.ndarray:

@@ -16,6 +16,7 @@ from __future__ import annotations
 import functools
 import logging
 from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -23,14 +24,19 @@ import numpy as np
 from talkinghead.database.store import Speaker
 from talkinghead.errors import InputError
 from talkinghead.markup import NEUTRAL, Script, parse
+from talkinghead.models.weights import Weights
+from talkinghead.speech.align import align_audio, recognize_phones
 from talkinghead.speech.audio import Audio
 from talkinghead.speech.lipmodel import LipModel, lip_heights
 from talkinghead.speech.phones import VISEME_PHONES
 from talkinghead.speech.text import normalize_words
 from talkinghead.speech.timing import Timing
-from talkinghead.synthesis.costs import Weights
-from talkinghead.synthesis.mouth import Selection, SelectionIndex, heard_target, select_mouths
+from talkinghead.speech.tts import check_script, get_engine, speech_parts
+from talkinghead.synthesis.index import SelectionIndex
+from talkinghead.synthesis.morph import morphed_mouths
+from talkinghead.synthesis.mouth import Selection, select_mouths
 from talkinghead.synthesis.render import CompositeParts, Renderer
+from talkinghead.synthesis.targets import heard_target
 
 log = logging.getLogger(__name__)
 
@@ -76,8 +82,10 @@ class Synthesizer:
         self.speaker = speaker
         self.junctions = junctions
         self.renderer = Renderer(speaker)
-        self.index = SelectionIndex.from_speaker(speaker, weights, background=self.renderer.background_utterance)
-        if "shading" not in speaker.meta.get("models", {}):
+        self.index = SelectionIndex.from_speaker(
+            speaker, weights, background=self.renderer.background_utterance
+        )
+        if not speaker.has_model("shading"):
             log.warning(
                 "%s was built by an earlier version: its mouths are pasted without their own frames' skin "
                 "regions and chosen without regard to lighting; rebuild it with `talkinghead build` for both",
@@ -117,9 +125,6 @@ class Synthesizer:
         free). Each part's audio is padded with silence to a whole number of frames, so parts played
         one after another keep audio and video in sync. ``progress(done, total)`` is called with
         the spoken words before each part."""
-        from concurrent.futures import ThreadPoolExecutor
-
-        from talkinghead.speech.tts import check_script, get_engine, speech_parts
 
         script = parse(source)
         _log_inert_tags(script)
@@ -148,7 +153,6 @@ class Synthesizer:
 
     def plan_audio(self, audio: Audio, transcript: str | None, fps: float | None = None) -> Plan:
         """Drive the head with recorded speech: align ``transcript`` (or recognise phones)."""
-        from talkinghead.speech.align import align_audio, recognize_phones
 
         if transcript is not None:
             script = parse(transcript)
@@ -207,7 +211,6 @@ class Synthesizer:
         if self.junctions == "cut" and debug is None:
             yield from self.renderer.render(plan.selection.rows, start=start)
             return
-        from talkinghead.synthesis.morph import morphed_mouths
 
         cut = self.junctions == "cut"  # with debug: every junction cut, the mouths read one by one
         mouths = morphed_mouths(

@@ -29,8 +29,10 @@ from talkinghead.database.store import Speaker
 from talkinghead.errors import InputError
 from talkinghead.synthesis.composite import Lighting
 from talkinghead.vision.normalize import Normalizer, ViewSpec
-from talkinghead.vision.pose import Pose, euler_to_matrix, focal_length
+from talkinghead.vision.pose import Pose, focal_length
 from talkinghead.vision.region import lip_zone, paste_region
+from talkinghead.vision.rigid import euler_to_matrix
+from talkinghead.vision.video import read_frames
 
 BATCH = 32
 """Mouth images read from the database at a time by :meth:`Renderer.render`."""
@@ -70,7 +72,9 @@ class Background:
                 f"background {self.utterance!r}: expected poses ({len(f)}, 6) and valid ({len(f)},), "
                 f"got {self.poses.shape} and {self.valid.shape}"
             )
-        if self.skin is not None and (self.skin.ndim != 3 or len(self.skin) != len(f) or self.skin.dtype != np.uint8):
+        if self.skin is not None and (
+            self.skin.ndim != 3 or len(self.skin) != len(f) or self.skin.dtype != np.uint8
+        ):
             raise InputError(
                 f"background {self.utterance!r}: expected skin ({len(f)}, h, w) uint8, got {self.skin.shape} {self.skin.dtype}"
             )
@@ -143,7 +147,6 @@ def load_background(speaker: Speaker, utterance: str | None = None) -> Backgroun
     """The background sequence of ``utterance`` (decoded from its source video), or by default the
     longest valid one: the utterance with a face in every frame and the most frames (else the one
     with the most frames with a face)."""
-    from talkinghead.vision.video import read_frames
 
     rows = _background_rows(speaker)
     if utterance is None:
@@ -152,10 +155,9 @@ def load_background(speaker: Speaker, utterance: str | None = None) -> Backgroun
         raise InputError(
             f"{speaker.path}: no background sequence {utterance!r}; see `talkinghead info {speaker.path}`"
         )
-    entries = speaker.meta.get("backgrounds", []) + speaker.meta.get("sources", [])
-    video = next(
-        (e.get("video") or e.get("source") for e in entries if e.get("utterance") == utterance), None
-    )
+    video = next((b.get("video") for b in speaker.meta.backgrounds if b.get("utterance") == utterance), None)
+    source = speaker.meta.source(utterance)
+    video = video or (source.source if source is not None else None)
     if video is None:
         raise InputError(
             f"{speaker.path}: speaker.json names no video for utterance {utterance!r}; rebuild it"
@@ -282,7 +284,9 @@ class Renderer:
     @property
     def background_utterance(self) -> str:
         """The utterance of the default background sequence (without decoding it)."""
-        return self._background.utterance if self._background is not None else default_background(self.speaker)
+        return (
+            self._background.utterance if self._background is not None else default_background(self.speaker)
+        )
 
     @property
     def background(self) -> Background:
@@ -369,7 +373,11 @@ class Renderer:
         return full
 
     def composite_parts(
-        self, out_index: int, mouth_rgb: np.ndarray, mouth_alpha: np.ndarray, background: Background | None = None
+        self,
+        out_index: int,
+        mouth_rgb: np.ndarray,
+        mouth_alpha: np.ndarray,
+        background: Background | None = None,
     ) -> CompositeParts | None:
         """The :class:`CompositeParts` of output frame ``out_index`` with this mouth (as
         :meth:`render_frame` pastes it), ``None`` where its background frame shows no face."""

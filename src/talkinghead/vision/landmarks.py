@@ -12,6 +12,7 @@ points are a (weak-perspective) 3D shape that can be rigidly aligned.
 from __future__ import annotations
 
 import contextlib
+import importlib.util
 import os
 import sys
 from collections.abc import Iterable, Iterator
@@ -22,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from talkinghead.errors import InputError
+from talkinghead.vision.video import read_frames
 
 N_LANDMARKS = 478
 """FaceMesh with ``refine_landmarks=True``: 468 mesh points + 2 × 5 iris points."""
@@ -86,16 +88,16 @@ RIGID = np.concatenate([NOSE_RIGID, EYE_OUTER, EYE_INNER, FOREHEAD])
 """Points that do not move with speech or expression (no jaw, lips, cheeks, brows or eyelids):
 they define the head pose and align the 3D mask — nose, eye corners, forehead.
 
-Measured on the VidTIMIT fadg0 head turns (``benchmarks/normalize_stability.py``): adding the
-:data:`TEMPLES` or the :data:`FACE_OUTLINE_EYE_LEVEL` points biases the poses with the turn — they
-lie on or near the face's silhouette, where MediaPipe's points slide along the contour — the nose
-base then wanders 2.4 px (temples) or 3.0 px (and outline) in the normalized view instead of
-1.7 px; frame-to-frame jitter and GRID's frontal figures hardly change."""
+The :data:`TEMPLES` and :data:`FACE_OUTLINE_EYE_LEVEL` points are left out: they lie on or near the
+face's silhouette, where MediaPipe's points slide along the contour, so they bias the poses with a
+head turn and the nose base wanders in the normalized view. Measured on the VidTIMIT fadg0 head turns
+with ``benchmarks/normalize_stability.py``; figures in benchmarks/RESULTS.md."""
 
 
 CLOSED_GAP = 0.01
 """Inner-lip gap (13–14) below this fraction of the outer eye-corner distance counts as closed lips
-(MediaPipe's gap is ≈ 0.003 at a bilabial closure and ≥ 0.045 at open vowels on GRID s1)."""
+(on GRID s1, MediaPipe's gap at a bilabial closure lies well below it, at open vowels several times
+above it)."""
 
 
 def closed_mouth(points: np.ndarray) -> np.ndarray:
@@ -124,7 +126,6 @@ def _per_eye_distance(p: np.ndarray, a: int, b: int) -> np.ndarray:
 def _tesselation() -> frozenset[tuple[int, int]]:
     """MediaPipe's ``FACEMESH_TESSELATION`` edges, read from its plain-data module by path: importing
     ``mediapipe`` itself takes over a second, which rendering (no face tracking) need not pay."""
-    import importlib.util
 
     spec = importlib.util.find_spec("mediapipe")
     if spec is None or not spec.submodule_search_locations:
@@ -254,6 +255,7 @@ class LandmarkDetector:
         os.environ.setdefault("GLOG_minloglevel", "2")
         os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "3")
         with _quiet_stderr():
+            # heavy: MediaPipe (TensorFlow Lite) takes a second to load; only landmarks need it
             import mediapipe as mp
 
             self._mesh = mp.solutions.face_mesh.FaceMesh(
@@ -333,7 +335,6 @@ class LandmarkDetector:
 
 def track_video(path: str | os.PathLike) -> FaceTrack:
     """Landmarks of every frame of the video file ``path`` (InputError if it is unreadable)."""
-    from talkinghead.vision.video import read_frames
 
     with LandmarkDetector() as detector:
         return detector.track(read_frames(path))

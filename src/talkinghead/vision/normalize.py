@@ -23,7 +23,8 @@ import numpy as np
 
 from talkinghead.errors import InputError
 from talkinghead.vision.landmarks import CHIN, MOUTH_CORNERS, NOSE_BASE, NOSTRILS, mesh_triangles
-from talkinghead.vision.pose import FaceMask, Pose
+from talkinghead.vision.mask import FaceMask
+from talkinghead.vision.pose import Pose
 
 PASTE_STRIDE = 2
 """Pixel spacing of the rays cast by :meth:`Normalizer.paste` (interpolated in between)."""
@@ -144,7 +145,8 @@ class Normalizer:
         margin = max(w, h) // 2
         uv = mesh[:, :2] * scale + origin + margin
         raw = _rasterize_depth(uv, mesh[:, 2], mesh_triangles(), w + 2 * margin, h + 2 * margin)
-        from scipy.ndimage import binary_fill_holes  # local: rendering never needs scipy
+        # heavy: SciPy loads only where this is computed; local: rendering never needs scipy
+        from scipy.ndimage import binary_fill_holes
 
         coverage = binary_fill_holes(np.isfinite(raw))
         covered = coverage[margin : margin + h, margin : margin + w]
@@ -154,7 +156,9 @@ class Normalizer:
         surface = np.stack([(gx - origin[0]) / scale, (gy - origin[1]) / scale, depth], axis=-1)
         # the surface's turn from a smoothed depth: visibility is about the face turning away, not
         # about the mesh's small steps (under the nose they left see-through dots in the upper lip)
-        smooth = cv2.GaussianBlur(depth_ext, (0, 0), NORMAL_SMOOTHING)[margin : margin + h, margin : margin + w]
+        smooth = cv2.GaussianBlur(depth_ext, (0, 0), NORMAL_SMOOTHING)[
+            margin : margin + h, margin : margin + w
+        ]
         dzdy, dzdx = np.gradient(smooth * scale)  # z per view pixel → slope per mask unit
         normals = np.stack([dzdx, dzdy, -np.ones_like(depth)], axis=-1)
         normals /= np.linalg.norm(normals, axis=-1, keepdims=True)

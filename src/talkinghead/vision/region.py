@@ -84,7 +84,9 @@ LIP_SHARE = 0.005
 """A pixel belongs to the lip zone when this share of the database's mouths have lips there."""
 
 
-def lip_zone(lips: np.ndarray, shape: tuple[int, int], share: float = LIP_SHARE, sample: int = 4000) -> np.ndarray:
+def lip_zone(
+    lips: np.ndarray, shape: tuple[int, int], share: float = LIP_SHARE, sample: int = 4000
+) -> np.ndarray:
     """(h, w) bool: where at least ``share`` of the mouths ``lips`` (N, 20, 2 view pixels; rows with
     NaN are skipped, at most ``sample`` rows are drawn, evenly) have their lips (the outer contour)."""
     pts = np.asarray(lips, np.float64)
@@ -109,16 +111,13 @@ def paste_region(normalizer: Normalizer, zone: np.ndarray) -> np.ndarray:
     frame's region on top (their alpha)."""
     spec = normalizer.spec
     pts = normalizer.mask_to_view(normalizer.mask.points)
-    region = skin_region(
-        (spec.height, spec.width), pts[FACE_OVAL], normalizer.nose_y, zone, spec.mouth_width
-    )
+    region = skin_region((spec.height, spec.width), pts[FACE_OVAL], normalizer.nose_y, zone, spec.mouth_width)
     if not (region >= 1.0).any():
         raise InputError(
             f"mouth view {spec.width}×{spec.height}: no room for a pasting region between the face "
             "outline and the nose; rebuild the database with a larger --mouth-size"
         )
     return region
-
 
 
 SHADING_GRID = (4, 3)
@@ -140,7 +139,9 @@ def shading_layout(
     imgs = np.asarray(images)
     alp = np.asarray(alphas)
     if imgs.ndim != 4 or alp.shape != imgs.shape[:3]:
-        raise InputError(f"shading layout: images {imgs.shape} and alphas {alp.shape} must be (N, h, w, 3) and (N, h, w)")
+        raise InputError(
+            f"shading layout: images {imgs.shape} and alphas {alp.shape} must be (N, h, w, 3) and (N, h, w)"
+        )
     h, w = weight.shape
     gx, gy = grid
     cell = ((np.arange(h)[:, None] * gy // h) * gx + (np.arange(w)[None] * gx // w)).ravel()

@@ -49,6 +49,7 @@ def _checked_path(path: str | os.PathLike) -> Path:
 
 
 def _open(p: Path):  # -> av.container.InputContainer (PyAV is imported lazily)
+    # heavy: PyAV loads FFmpeg; only video input and output need it
     import av
 
     try:
@@ -125,6 +126,7 @@ def read_timed_frames(path: str | os.PathLike) -> Iterator[tuple[float, np.ndarr
 
 def _decoded(p: Path, strict: bool) -> Iterator[Any]:
     """PyAV's decoded frames of the first video stream of ``p`` (threaded; closed at the end)."""
+    # heavy: PyAV loads FFmpeg; only video input and output need it
     import av
 
     container = _open(p)

@@ -1,10 +1,10 @@
 """Audio–video offset of a recording: found from the mouth and the speech envelope, then corrected.
 
 Footage from the wild is often out of sync: a re-encoded or re-muxed clip, a sidecar ``.wav`` cut
-from another copy (HDTF's Obama clips: the sound 3–6 frames after the mouth; VidTIMIT fadg0: up to
-11 frames). Phone labels taken from the audio then sit on the wrong mouths, and a database built from
-them cannot lip-sync. The mouth opening follows the loudness of the speech closely (syllable nuclei are
-open, closures are quiet), so the lag that best correlates the two is the recording's offset.
+from another copy (some of the shared HDTF and VidTIMIT clips are several frames off). Phone labels
+taken from the audio then sit on the wrong mouths, and a database built from them cannot lip-sync.
+The mouth opening follows the loudness of the speech closely (syllable nuclei are open, closures are
+quiet), so the lag that best correlates the two is the recording's offset.
 
 :func:`estimate_offset` correlates the outer lip opening per video frame with the log energy of the
 speech band (300–3000 Hz, where the vowels' formants are) over the same frame, at every lag within
@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from talkinghead.evaluate.objective import cross_correlation
+from talkinghead.series import cross_correlation
 from talkinghead.speech.audio import ALIGN_RATE, Audio, resample
 from talkinghead.speech.timing import SILENCE, Segment, Timing
 
@@ -30,22 +30,18 @@ class SyncSettings:
     """When a lag counts as an offset to correct.
 
     Speech has a rhythm (a syllable every 5–7 frames), so the correlation of a well-synchronised
-    3 s clip has side peaks at about ± a syllable that can top the one at no lag (21 of the 300
-    GRID s1 train clips, all studio-synchronised, peak at 5–15 frames). A recording therefore counts
-    as in sync when its correlation has a local peak within ±1 frame of no lag that reaches
+    3 s clip has side peaks at about ± a syllable that can top the one at no lag (some of GRID's
+    studio-synchronised clips peak there). A recording therefore counts as in sync when its
+    correlation has a local peak within ±1 frame of no lag that reaches
     ``in_sync_correlation`` and ``in_sync_ratio`` of the best lag's; otherwise the best lag is its
     offset if it correlates at least ``min_correlation``, ``min_gain`` better than no lag, is at least
     ``min_offset_s`` (smaller ones are the mouth's natural lead over the sound) and lies inside the
-    search range ``max_offset_s`` (a peak on its edge is no peak). The values were chosen on GRID s1
-    train with its sound moved by hand (the ratio 0.7: 0.8 corrected 11 of the 300 clips as recorded,
-    none 1, but found only 109 of the offsets of 240 ms that 0.7 finds 222 of).
+    search range ``max_offset_s`` (a peak on its edge is no peak). ``in_sync_ratio`` balances the two
+    errors: correcting clips that were in sync, and missing real offsets.
 
-    Measured with the lip landmarks (``benchmarks/avsync.py``, 107 GRID s1 clips): as recorded none
-    corrected; the sound 160 ms late 84 corrected to within a frame, 8 to another offset, 15 left
-    alone; 160 ms early 57 / 10 / 40; 240 ms late 61 / 5 / 41; 240 ms early 32 / 4 / 71. A build of
-    all 300 GRID s1 train clips corrects one (sgib8n, 80 ms early). In the shared footage: HDTF's
-    Obama clips 100–240 ms late (lip–loudness correlation 0.56–0.67 at the offset, 0.27–0.29 as
-    recorded), VidTIMIT fadg0 si1279 and sx19 360 and 440 ms late.
+    The values were chosen with ``benchmarks/avsync.py`` on GRID s1 with its sound moved by hand (as
+    recorded, nothing may be corrected), and checked on the shared footage with sound (HDTF,
+    VidTIMIT fadg0); figures in benchmarks/RESULTS.md.
     """
 
     max_offset_s: float = 0.6
@@ -90,13 +86,13 @@ def frame_log_energy(audio: Audio, fps: float, n: int) -> np.ndarray:
 
 
 SPEECH_BAND = (300.0, 3000.0)
-"""Band of the envelope (Hz). Against the plain log energy, on the lip heights of a GRID s1 train
-database (150 clips, the sound moved 160 ms later, earlier, 240 ms later): 125 / 98 / 88 corrected
-right, 5 / 7 / 3 wrongly, against 120 / 113 / 111 and 19 / 16 / 15: fewer right, far fewer wrong."""
+"""Band of the envelope (Hz), where the vowels' formants are. Against the plain log energy it finds
+slightly fewer offsets right but far fewer wrongly (``benchmarks/avsync.py``)."""
 
 
 def speech_envelope(audio: Audio, fps: float, n: int) -> np.ndarray:
     """:func:`frame_log_energy` of the audio band-passed to :data:`SPEECH_BAND` (zero phase)."""
+    # heavy: SciPy loads only where this is computed
     from scipy.signal import butter, sosfiltfilt
 
     a = resample(audio, ALIGN_RATE)

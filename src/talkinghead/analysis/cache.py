@@ -1,0 +1,211 @@
+"""The build's per-utterance cache: each analysed utterance as one ``.npz`` (:class:`UtteranceResult`),
+named by a stable hash of its source path and the analysis settings, so an interrupted build resumes
+where it stopped."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import re
+import zipfile
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from talkinghead.errors import InputError
+from talkinghead.files import atomic_path
+from talkinghead.speech.timing import Timing
+
+CACHE_VERSION = 1
+"""Version of the per-utterance cache; part of every cache key, so a new version re-analyses."""
+
+
+@dataclass(frozen=True, eq=False)
+class UtteranceResult:
+    """Everything the per-utterance analysis found in one recording (the build's resumable unit).
+
+    Per frame (``N`` rows): ``time`` (s, float64), ``phone`` (SAPI), ``word`` (``""`` in pauses),
+    ``valid`` (face found), ``pose`` ``(N, 6)`` (``rx ry rz tx ty tz``), ``landmarks`` ``(N, L, D)``
+    float32 (the 478×3 face mesh or lip points only), ``mouths`` ``(N, H, W, 3)`` uint8 normalized
+    mouth images with ``alpha`` ``(N, H, W)`` uint8, ``frame`` (index in the recording; default
+    ``0 … N−1``). ``timing`` is ``Timing.to_dict()`` of the utterance, on the video's clock;
+    ``av_offset`` how much later the recording's sound came than its mouth (s; the build moved the
+    timing by it, :mod:`talkinghead.analysis.avsync`; 0 when in sync).
+    """
+
+    utterance: str
+    source: str
+    expression: str
+    kind: str
+    fps: float
+    time: np.ndarray
+    phone: np.ndarray
+    word: np.ndarray
+    valid: np.ndarray
+    pose: np.ndarray
+    landmarks: np.ndarray
+    mouths: np.ndarray
+    alpha: np.ndarray
+    timing: dict
+    frame: np.ndarray | None = None
+    av_offset: float = 0.0
+
+    def __post_init__(self) -> None:
+        n = len(np.asarray(self.time))
+        conv = {
+            "time": np.asarray(self.time, dtype=np.float64),
+            "phone": np.asarray(self.phone).astype(str),
+            "word": np.asarray(self.word).astype(str),
+            "valid": np.asarray(self.valid, dtype=bool),
+            "pose": np.asarray(self.pose, dtype=np.float64),
+            "landmarks": np.asarray(self.landmarks, dtype=np.float32),
+            "mouths": np.asarray(self.mouths),
+            "alpha": np.asarray(self.alpha),
+            "frame": np.arange(n, dtype=np.int32)
+            if self.frame is None
+            else np.asarray(self.frame, dtype=np.int32),
+        }
+        for name, value in conv.items():
+            if len(value) != n:
+                raise ValueError(
+                    f"UtteranceResult {self.utterance!r}: {name} has {len(value)} rows, time has {n}"
+                )
+            object.__setattr__(self, name, value)
+        if self.pose.shape != (n, 6):
+            raise ValueError(
+                f"UtteranceResult {self.utterance!r}: pose must be (N, 6), got {self.pose.shape}"
+            )
+        if self.mouths.ndim != 4 or self.mouths.shape[3] != 3 or self.mouths.dtype != np.uint8:
+            raise ValueError(f"UtteranceResult {self.utterance!r}: mouths must be (N, H, W, 3) uint8")
+        if self.alpha.shape != self.mouths.shape[:3] or self.alpha.dtype != np.uint8:
+            raise ValueError(f"UtteranceResult {self.utterance!r}: alpha must be (N, H, W) uint8")
+        if self.landmarks.ndim != 3:
+            raise ValueError(f"UtteranceResult {self.utterance!r}: landmarks must be (N, L, D)")
+        object.__setattr__(self, "fps", float(self.fps))
+        object.__setattr__(self, "timing", dict(self.timing))
+
+    def __len__(self) -> int:
+        return len(self.time)
+
+    def timing_value(self) -> Timing:
+        return Timing.from_dict(self.timing)
+
+
+@dataclass(frozen=True)
+class CacheEntry:
+    """A finished utterance in a build cache (:func:`list_finished`)."""
+
+    key: str
+    path: Path
+    utterance: str
+    source: str
+    frames: int
+
+
+_ARRAYS = ("time", "phone", "word", "valid", "pose", "landmarks", "mouths", "alpha", "frame")
+
+
+def cache_key(source: str | os.PathLike, settings: Mapping[str, Any]) -> str:
+    """Stable hash of the absolute source path, the analysis settings and :data:`CACHE_VERSION`."""
+    text = json.dumps(
+        {"cache_version": CACHE_VERSION, "source": os.path.abspath(source), "settings": settings},
+        sort_keys=True,
+        default=str,
+    )
+    return hashlib.sha256(text.encode()).hexdigest()[:20]
+
+
+def cache_path(directory: str | os.PathLike, source: str | os.PathLike, settings: Mapping[str, Any]) -> Path:
+    """``DIR/<source stem>-<cache_key>.npz`` (the stem only makes the folder readable)."""
+    stem = re.sub(r"[^A-Za-z0-9_.-]+", "_", Path(source).stem)[:40] or "utterance"
+    return Path(directory) / f"{stem}-{cache_key(source, settings)}.npz"
+
+
+def save_utterance(
+    directory: str | os.PathLike, result: UtteranceResult, settings: Mapping[str, Any]
+) -> Path:
+    """Write ``result`` to the cache folder atomically (compressed ``.npz``); returns its path."""
+    d = Path(directory)
+    d.mkdir(parents=True, exist_ok=True)
+    path = cache_path(d, result.source, settings)
+    meta = {
+        "cache_version": CACHE_VERSION,
+        "key": cache_key(result.source, settings),
+        "utterance": result.utterance,
+        "source": os.path.abspath(result.source),
+        "expression": result.expression,
+        "kind": result.kind,
+        "fps": result.fps,
+        "frames": len(result),
+        "timing": result.timing,
+        "av_offset": result.av_offset,
+        "settings": settings,
+    }
+    arrays = {name: getattr(result, name) for name in _ARRAYS}
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        np.savez_compressed(f, meta=np.array(json.dumps(meta, default=str)), **arrays)
+    return path
+
+
+def _read_meta(z: Any) -> dict:
+    meta = json.loads(str(z["meta"]))
+    if not isinstance(meta, dict):
+        raise ValueError("meta is not an object")
+    return meta
+
+
+def read_utterance(path: str | os.PathLike) -> UtteranceResult:
+    """Read one cache file; a damaged one raises :class:`InputError` (delete it and build again)."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            meta = _read_meta(z)
+            arrays = {name: z[name] for name in _ARRAYS}
+        return UtteranceResult(
+            utterance=meta["utterance"],
+            source=meta["source"],
+            expression=meta["expression"],
+            kind=meta["kind"],
+            fps=meta["fps"],
+            timing=meta["timing"],
+            av_offset=float(meta.get("av_offset", 0.0)),
+            **arrays,
+        )
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as e:
+        raise InputError(
+            f"{path}: the cached analysis is damaged ({type(e).__name__}: {e}); delete it and run the build again"
+        ) from None
+
+
+def load_utterance(
+    directory: str | os.PathLike, source: str | os.PathLike, settings: Mapping[str, Any]
+) -> UtteranceResult | None:
+    """The cached analysis of ``source`` under ``settings``, or ``None`` when it was not finished."""
+    path = cache_path(directory, source, settings)
+    if not path.is_file():
+        return None
+    return read_utterance(path)
+
+
+def list_finished(directory: str | os.PathLike) -> tuple[CacheEntry, ...]:
+    """Finished utterances in a cache folder (only their headers are read), by utterance id.
+    Unreadable files and files of another cache version are skipped: they will be analysed again."""
+    d = Path(directory)
+    if not d.is_dir():
+        return ()
+    out = []
+    for path in sorted(d.glob("*.npz")):
+        if path.name.startswith("."):
+            continue
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                meta = _read_meta(z)
+            if meta.get("cache_version") != CACHE_VERSION:
+                continue
+            out.append(CacheEntry(meta["key"], path, meta["utterance"], meta["source"], int(meta["frames"])))
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
+            continue
+    return tuple(sorted(out, key=lambda e: (e.utterance, e.key)))

@@ -1,0 +1,65 @@
+"""Stages 4 and 5 of the build: the lip AAM trained on mouths chosen from the whole database (its
+training landmarks refined iteratively, thesis sec. 2.3.1), then fitted to every mouth image."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from talkinghead.analysis.cache import read_utterance
+from talkinghead.analysis.settings import BuildSettings, digest
+from talkinghead.errors import InputError
+from talkinghead.vision.aam.fitting import fit_lips
+from talkinghead.vision.aam.model import AAM
+from talkinghead.vision.aam.training import refine, select_training_images, selection_features
+
+
+def train_aam(
+    order: list[str], utt_paths: dict[str, Path], settings: BuildSettings, work: Path, mask_digest: str
+) -> tuple[Path, dict[str, Any]]:
+    """Stage 4: choose the training mouths from an even sample of all valid frames and refine the
+    AAM (kept in the work folder: ``aam-KEY.npz`` and its report ``aam-KEY.json``)."""
+    aam_path = work / f"aam-{digest(mask_digest, settings.as_dict(), order)}.npz"
+    info_path = aam_path.with_suffix(".json")
+    if aam_path.is_file() and info_path.is_file():
+        return aam_path, json.loads(info_path.read_text())
+    counts = []
+    for uid in order:
+        with np.load(utt_paths[uid], allow_pickle=False) as z:
+            v = z["valid"] & np.isfinite(z["landmarks"]).all(axis=(1, 2))
+            counts.append(np.flatnonzero(v))
+    total = sum(len(c) for c in counts)
+    if total < 3:
+        raise InputError("too few frames with a face to train the lip model (AAM); check the recordings")
+    step = max(1, total // settings.aam_candidates)
+    images, shapes = [], []
+    k = 0
+    for uid, idx in zip(order, counts, strict=True):
+        take = [i for j, i in enumerate(idx) if (k + j) % step == 0]
+        k += len(idx)
+        if take:
+            with np.load(utt_paths[uid], allow_pickle=False) as z:
+                images.append(z["mouths"][take])
+                shapes.append(z["landmarks"][take])
+    images_a = np.concatenate(images)
+    shapes_a = np.concatenate(shapes)
+    chosen = select_training_images(selection_features(images_a, shapes_a), k=settings.aam_training)
+    ref = refine(images_a[chosen], shapes_a[chosen], max_iter=settings.aam_max_iter)
+    ref.model.save(aam_path)
+    info = {
+        "training_images": len(chosen),
+        "iterations": len(ref.corrections),
+        "converged": bool(ref.converged),
+        "corrections": np.asarray(ref.corrections).round(4).tolist(),
+    }
+    info_path.write_text(json.dumps(info))
+    return aam_path, info
+
+
+def fit_recording(path: Path, aam_path: Path) -> np.ndarray:
+    """AAM lip landmarks (N, 20, 2) of every valid frame of a cached utterance (runs in a worker)."""
+    result = read_utterance(path)
+    return fit_lips(AAM.load(aam_path), result.mouths, result.landmarks, result.valid)

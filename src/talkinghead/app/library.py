@@ -1,0 +1,47 @@
+"""``build`` and ``info``: recordings analysed into a speaker database, and what a database holds."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from typing import Any
+
+from talkinghead.analysis.build import build_speaker
+from talkinghead.analysis.settings import BuildReport, BuildSettings
+from talkinghead.database.info import info
+from talkinghead.database.store import open_speaker
+
+SMALL_DATABASE_FRAMES = 10_000
+"""Below this many frames ``build`` suggests ``optimize``: the default weights were chosen on a large
+database (GRID s1 train), and small databases select better with weights optimised on their own
+sentences (``benchmarks/optimize_other.py``; figures in benchmarks/RESULTS.md)."""
+
+
+def build(
+    recordings: Sequence[str | os.PathLike],
+    output: str | os.PathLike,
+    *,
+    mouth_size: tuple[int, int] = BuildSettings.mouth_size,
+    av_sync: bool = True,
+    workers: int = 2,
+    resume: bool = False,
+    progress: bool = True,
+) -> BuildReport:
+    """Analyse ``recordings`` (folders, manifests, videos) into the speaker database ``output`` with
+    mouth images of ``mouth_size`` (w, h), correcting audio–video offsets unless ``av_sync`` is off."""
+    settings = BuildSettings(mouth_size=mouth_size, av_sync=av_sync)
+    return build_speaker(
+        recordings, output, settings=settings, workers=workers, resume=resume, progress=progress
+    )
+
+
+def optimize_hint(report: BuildReport) -> str | None:
+    """The command that tunes the weights of a database too small for the defaults, or None."""
+    if report.utterances > 1 and report.frames < SMALL_DATABASE_FRAMES:
+        return f"talkinghead optimize --speaker {report.path} -o {report.path}/weights.json --apply"
+    return None
+
+
+def speaker_info(path: str | os.PathLike) -> dict[str, Any]:
+    """The summary of the speaker database at ``path`` (``talkinghead info``)."""
+    return info(open_speaker(path))

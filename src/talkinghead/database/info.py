@@ -1,0 +1,66 @@
+"""What a speaker database holds, summarised (``talkinghead info``)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from talkinghead.database.layout import LIP_MODEL, LIP_SOUND_MODEL
+from talkinghead.database.store import Speaker
+from talkinghead.speech.lipmodel import LipModel
+from talkinghead.speech.phones import SAPI_PHONES
+
+
+def info(speaker: Speaker) -> dict[str, Any]:
+    """Summary for ``talkinghead info DIR --json``.
+
+    ``phones`` and ``visemes`` count the *valid* frames (face found) per SAPI phone (all 43, in
+    ``SAPI_PHONES`` order) and per viseme 1–22; ``missing_phones`` have none (their row of ``M``
+    is filled from their viseme, see :class:`~talkinghead.models.phone_distance.PhoneDistances`).
+    ``av_offsets``: the recordings whose audio–video offset the build corrected, in seconds (the
+    sound after the mouth: positive).
+    """
+    f = speaker.frames
+    ok = f.valid
+    counts = np.bincount(f.phone_index[ok], minlength=len(SAPI_PHONES))
+    vis = np.bincount(f.viseme[ok].astype(np.int64), minlength=23)
+    expr, expr_n = np.unique(f.expression, return_counts=True)
+    pca = speaker.pca()
+    meta = speaker.meta
+    return {
+        "path": str(speaker.path),
+        "format_version": speaker.format_version,
+        "frames": len(f),
+        "valid_frames": int(ok.sum()),
+        "utterances": len(speaker.utterances),
+        "fps": speaker.fps,
+        "mouth_size": list(speaker.mouth_size),
+        "duration": round(float(sum(s.duration for s in meta.sources)), 3),
+        "expressions": {str(e): int(c) for e, c in zip(expr, expr_n, strict=True)},
+        "phones": {p: int(c) for p, c in zip(SAPI_PHONES, counts, strict=True)},
+        "visemes": {v: int(vis[v]) for v in range(1, 23)},
+        "missing_phones": [p for p, c in zip(SAPI_PHONES, counts, strict=True) if c == 0],
+        "pca_components": pca.n_components,
+        "pca_explained_variance": [round(float(r), 6) for r in pca.explained_variance_ratio],
+        "models": sorted(meta.models),
+        "audio_lip_model": _lip_model_info(speaker),
+        "alpha": meta.mouths.get("alpha"),
+        "av_offsets": {s.utterance: s.av_offset_s for s in meta.sources if s.av_offset_s},
+    }
+
+
+def _lip_model_info(speaker: Speaker) -> dict[str, Any] | None:
+    """The audio lip models' context, held-out r and kind (``kind``, ``sound_only_kind``: "network" or
+    "ridge"; None for a model the database lacks)."""
+    arrays = {
+        n: speaker.model(n) for n in (LIP_MODEL, LIP_SOUND_MODEL) if speaker.has_model(n)
+    }  # each read once
+    if not arrays:
+        return None
+    out: dict[str, Any] = {"context_frames": int(next(iter(arrays.values()))["context"])}
+    for prefix, name in (("", LIP_MODEL), ("sound_only_", LIP_SOUND_MODEL)):
+        a = arrays.get(name)
+        out[prefix + "held_out_r"] = None if a is None else round(float(a["held_out_r"]), 4)
+        out[prefix + "kind"] = None if a is None else LipModel.from_arrays(a).kind
+    return out

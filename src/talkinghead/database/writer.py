@@ -1,0 +1,477 @@
+"""Writing a speaker database: :class:`SpeakerWriter` stores what it is given, atomically.
+
+A database is built in a hidden temporary directory beside the target and renamed into place at
+:meth:`SpeakerWriter.commit` (an existing database is swapped out in one step; until then it stays
+untouched, and an error or a crash leaves it intact). The writer computes nothing: the analysis
+(:mod:`talkinghead.analysis`) hands it every column, feature and model.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import datetime as _dt
+import os
+import shutil
+import tempfile
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from talkinghead import __version__
+from talkinghead.database.frames import list_array
+from talkinghead.database.layout import (
+    BACKGROUND_POSES,
+    BACKGROUND_SCHEMA,
+    FORMAT_VERSION,
+    FRAME_SCHEMA,
+    FRAMES,
+    MODEL_NAME,
+    MODELS,
+    MOUTHS,
+    PATTERN_SCHEMA,
+    PATTERNS,
+    PHONE_SET,
+    POSE_COLUMNS,
+    SPEAKER_JSON,
+    TIMING_SCHEMA,
+    TIMINGS,
+)
+from talkinghead.database.meta import Source, SpeakerMeta, write_meta
+from talkinghead.errors import InputError
+from talkinghead.files import umask
+from talkinghead.models.phone_distance import PhoneDistances
+from talkinghead.models.switching import SwitchingMatrix
+from talkinghead.speech.phones import SAPI_PHONES, VISEME_PHONES
+from talkinghead.speech.timing import Timing
+from talkinghead.vision.geometry import LipGeometry
+from talkinghead.vision.pca import MouthPCA
+from talkinghead.vision.visibility import Visibility
+
+FRAME_COLUMNS = ("frame", "time", "phone", "phone_seg", "phone_prev", "phone_next", "viseme", "word",
+                 "expression", "valid", "pose")  # fmt: skip
+"""The per-frame columns of an utterance the writer is given (:class:`UtteranceRows`)."""
+
+
+@dataclass(frozen=True, eq=False)
+class UtteranceRows:
+    """One analysed utterance as the database stores it: its :class:`~talkinghead.database.meta.Source`
+    facts, its ``timing`` (on the video's clock), its mouth images ``(N, H, W, 3)`` uint8 with
+    ``alpha`` ``(N, H, W)`` uint8, and ``columns``: every name of :data:`FRAME_COLUMNS` → an
+    ``(N,)`` array (``pose`` ``(N, 6)``)."""
+
+    utterance: str
+    source: str
+    expression: str
+    kind: str
+    fps: float
+    timing: Timing
+    av_offset: float
+    mouths: np.ndarray
+    alpha: np.ndarray
+    columns: Mapping[str, np.ndarray]
+
+    def __len__(self) -> int:
+        return len(self.mouths)
+
+
+def check_target(target: str | os.PathLike) -> Path:
+    """Refuse an output that cannot become a speaker database (before any work is done): a missing
+    or read-only parent folder, a file, or a folder with other contents (nothing is overwritten but
+    an existing database, and that only at commit)."""
+    t = Path(target).absolute()
+    parent = t.parent
+    if not parent.is_dir():
+        raise InputError(f"{t}: the folder {parent} does not exist; create it first")
+    if not os.access(parent, os.W_OK):
+        raise InputError(f"{t}: the folder {parent} is not writable; choose another output")
+    if t.exists():
+        if not t.is_dir():
+            raise InputError(f"{t}: is a file; give a folder name for the speaker database")
+        if any(t.iterdir()) and not (t / SPEAKER_JSON).is_file():
+            raise InputError(
+                f"{t}: is a folder that is not a speaker database; choose another output folder or empty it first"
+            )
+    return t
+
+
+class SpeakerWriter:
+    """Builds a speaker database in a temporary directory and moves it into place at :meth:`commit`.
+
+    Use it as a context manager; leaving the block without :meth:`commit` (by an error or
+    otherwise) removes the temporary directory and leaves ``target`` as it was::
+
+        with SpeakerWriter("speakers/anna", fps=25) as w:
+            for rows in utterances:
+                w.add_utterance(rows)
+            w.set_features(pca=…, geometry=…, visibility=…, landmarks=…)
+            w.set_models(pca, phone_distance, switching)
+            w.commit()
+
+    Rows are numbered in the order of :meth:`add_utterance`; row ``i`` is image ``i``. A writer that
+    is killed leaves its hidden temporary folder (``.NAME.building-*``) beside the target.
+    """
+
+    def __init__(
+        self,
+        target: str | os.PathLike,
+        *,
+        fps: float,
+        mouth_size: tuple[int, int] = (128, 96),
+        analysis: Mapping[str, Any] | None = None,
+        weights: Mapping[str, Any] | None = None,
+        compression_level: int = 3,
+    ) -> None:
+        import zarr  # heavy: only a build writes the image store
+        from zarr.codecs import ZstdCodec
+
+        self.target = check_target(target)
+        if fps <= 0:
+            raise InputError(f"fps must be positive, got {fps}")
+        self.fps = float(fps)
+        self.mouth_size = (int(mouth_size[0]), int(mouth_size[1]))
+        self.analysis = dict(analysis or {})
+        self.weights = dict(weights or {})
+        self._tmp = Path(tempfile.mkdtemp(prefix=f".{self.target.name}.building-", dir=self.target.parent))
+        self._tmp.chmod(0o777 & ~umask())  # mkdtemp makes it private; the database is an ordinary folder
+        self._state = "open"
+        w, h = self.mouth_size
+        self._codec = ZstdCodec(level=compression_level)
+        self._group = zarr.open_group(self._tmp / MOUTHS, mode="w")
+        self._images = self._group.create_array(
+            "images", shape=(0, h, w, 3), chunks=(1, h, w, 3), dtype="uint8", compressors=self._codec
+        )
+        self._alpha_shared: np.ndarray | None = None
+        self._alpha_images: Any = None
+        self._utts: list[UtteranceRows] = []
+        self._spans: list[tuple[int, int]] = []
+        self._rows = 0
+        self._features: dict[str, np.ndarray] | None = None
+        self._models: dict[str, dict[str, np.ndarray]] = {}
+        self._patterns: pa.Table = PATTERN_SCHEMA.empty_table()
+
+    # context manager ---------------------------------------------------------------------------
+
+    def __enter__(self) -> SpeakerWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._state == "open":
+            self.abort()
+
+    def abort(self) -> None:
+        """Throw the temporary directory away; the target is untouched."""
+        if self._state == "open":
+            self._state = "aborted"
+            shutil.rmtree(self._tmp, ignore_errors=True)
+
+    def _check_open(self) -> None:
+        if self._state != "open":
+            raise RuntimeError(f"SpeakerWriter for {self.target} is {self._state}")
+
+    # content -----------------------------------------------------------------------------------
+
+    @property
+    def rows(self) -> int:
+        """Frames added so far."""
+        return self._rows
+
+    @property
+    def utterance_rows(self) -> tuple[UtteranceRows, ...]:
+        """The utterances added so far, in order."""
+        return tuple(self._utts)
+
+    @property
+    def images(self) -> Any:
+        """The mouth images written so far: a zarr array ``(rows, H, W, 3)`` (valid until commit)."""
+        return self._images
+
+    @property
+    def alpha(self) -> Any:
+        """Their alpha: one shared ``(H, W)`` numpy mask, or a zarr array ``(rows, H, W)``."""
+        if self._alpha_images is not None:
+            return self._alpha_images
+        w, h = self.mouth_size
+        return self._alpha_shared if self._alpha_shared is not None else np.full((h, w), 255, np.uint8)
+
+    def add_utterance(self, rows: UtteranceRows) -> slice:
+        """Append one analysed utterance: its images, alpha and per-frame columns. Returns its rows."""
+        self._check_open()
+        if any(u.utterance == rows.utterance for u in self._utts):
+            raise InputError(
+                f"utterance id {rows.utterance!r} ({rows.source}) is used twice; ids must be unique"
+            )
+        if abs(rows.fps - self.fps) > 1e-6:
+            raise InputError(
+                f"{rows.source}: recorded at {rows.fps:g} fps, the database is {self.fps:g} fps; "
+                "convert the recordings to one frame rate"
+            )
+        w, h = self.mouth_size
+        if rows.mouths.shape[1:3] != (h, w):
+            got = rows.mouths.shape
+            raise InputError(f"{rows.source}: mouth images are {got[2]}×{got[1]}, the database's are {w}×{h}")
+        missing = [c for c in FRAME_COLUMNS if c not in rows.columns]
+        if missing:
+            raise ValueError(f"add_utterance: {rows.utterance!r} lacks the columns {missing}")
+        n = len(rows)
+        if n:
+            self._images.append(rows.mouths, axis=0)
+            self._add_alpha(rows.alpha)
+        self._utts.append(rows)
+        self._spans.append((self._rows, self._rows + n))
+        self._rows += n
+        return slice(self._rows - n, self._rows)
+
+    def _add_alpha(self, alpha: np.ndarray) -> None:
+        if self._alpha_images is None:
+            if self._alpha_shared is None:
+                self._alpha_shared = alpha[0].copy()
+            if np.all(alpha == self._alpha_shared):
+                return
+            w, h = self.mouth_size
+            self._alpha_images = self._group.create_array(
+                "alpha", shape=(0, h, w), chunks=(1, h, w), dtype="uint8", compressors=self._codec
+            )
+            for s in range(0, self._rows, 256):
+                k = min(256, self._rows - s)
+                self._alpha_images.append(np.broadcast_to(self._alpha_shared, (k, h, w)), axis=0)
+        self._alpha_images.append(alpha, axis=0)
+
+    def set_features(
+        self, *, pca: np.ndarray, geometry: LipGeometry, visibility: Visibility, landmarks: np.ndarray
+    ) -> None:
+        """Per-frame features of all rows: PCA coefficients ``(N, C)``, geometry, teeth/tongue, and
+        the lip landmarks ``(N, L, 2)`` they were measured on."""
+        self._check_open()
+        n = self._rows
+        cols = {
+            "pca": np.asarray(pca, dtype=np.float32),
+            "landmarks": np.asarray(landmarks, dtype=np.float32)[..., :2],
+            "mouth_width": np.asarray(geometry.mouth_width, np.float32),
+            "outer_height": np.asarray(geometry.outer_height, np.float32),
+            "inner_height": np.asarray(geometry.inner_height, np.float32),
+            "teeth": np.asarray(visibility.teeth, np.float32),
+            "tongue": np.asarray(visibility.tongue, np.float32),
+        }
+        for name, v in cols.items():
+            if len(v) != n:
+                raise ValueError(f"set_features: {name} has {len(v)} rows, the database has {n}")
+        if cols["pca"].ndim != 2 or cols["landmarks"].ndim != 3:
+            raise ValueError("set_features: pca must be (N, C) and landmarks (N, L, 2)")
+        self._features = cols
+
+    def set_models(
+        self, pca: MouthPCA, phone_distance: PhoneDistances, switching: SwitchingMatrix | None = None
+    ) -> None:
+        """The selection's models: the mouth PCA, the phone distances ``M`` (Eq. 2.2, rows in
+        ``SAPI_PHONES`` order) and, when the database holds two expressions, the switching matrix
+        (Eq. 3.1–3.2)."""
+        self._check_open()
+        if phone_distance.phones != SAPI_PHONES:
+            raise ValueError("the phone distance matrix must be in SAPI_PHONES order")
+        self._models.update({"pca": pca.to_arrays(), "phone_distance": phone_distance.to_arrays()})
+        if switching is not None:
+            self._models["switching"] = switching.to_arrays()
+
+    def add_model(self, name: str, arrays: Mapping[str, np.ndarray]) -> None:
+        """Store ``models/NAME.npz`` (e.g. ``aam``, ``mask3d``) as given."""
+        self._check_open()
+        if not MODEL_NAME.match(name) or name in {"pca", "phone_distance", "switching"}:
+            raise ValueError(
+                f"model name {name!r}: use lower-case letters, digits and _, not a built-in model"
+            )
+        self._models[name] = {k: np.asarray(v) for k, v in arrays.items()}
+
+    def set_patterns(self, columns: Mapping[str, Any]) -> None:
+        """Head-motion patterns as columns of :data:`PATTERN_SCHEMA` (all of them)."""
+        self._check_open()
+        missing = [c for c in PATTERN_SCHEMA.names if c not in columns]
+        if missing:
+            raise ValueError(f"set_patterns: missing columns {missing}")
+        self._patterns = pa.table({c: columns[c] for c in PATTERN_SCHEMA.names}).cast(PATTERN_SCHEMA)
+
+    # commit ------------------------------------------------------------------------------------
+
+    def commit(self) -> Path:
+        """Write the tables, models and ``speaker.json``, then move the database into place
+        (replacing an old one)."""
+        self._check_open()
+        if self._rows == 0:
+            raise InputError(
+                f"{self.target}: no frames to build a speaker database from; check the recordings"
+            )
+        if self._features is None or "pca" not in self._models or "phone_distance" not in self._models:
+            raise RuntimeError("SpeakerWriter.commit: call set_features() and set_models() first")
+        alpha_mode = self._finish_mouths()
+        self._write_tables()
+        (self._tmp / MODELS).mkdir()
+        for name, arrays in self._models.items():
+            with open(self._tmp / MODELS / f"{name}.npz", "wb") as f:
+                np.savez(f, **arrays)
+        write_meta(self._tmp, self._meta(alpha_mode))  # last: a folder without it is not a database
+        _fsync_dir(self._tmp)
+        _install(self.target, self._tmp)
+        self._state = "committed"
+        return self.target
+
+    def _finish_mouths(self) -> str:
+        """The shared alpha (when every frame has one) and the image store's attributes; the mode."""
+        w, h = self.mouth_size
+        if self._alpha_images is None:
+            shared = self._group.create_array(
+                "alpha", shape=(h, w), chunks=(h, w), dtype="uint8", compressors=self._codec
+            )
+            shared[...] = self.alpha
+        mode = "shared" if self._alpha_images is None else "per_image"
+        self._group.attrs.update({"talkinghead": "mouths", "alpha": mode, "mouth_size": [w, h]})
+        return mode
+
+    def _column(self, name: str) -> np.ndarray:
+        return np.concatenate([np.asarray(u.columns[name]) for u in self._utts])
+
+    def _per_row(self, value: str) -> np.ndarray:
+        """An utterance-level attribute (``utterance``, ``kind``) repeated over its rows."""
+        return np.concatenate([np.full(len(u), getattr(u, value)) for u in self._utts])
+
+    def _write_tables(self) -> None:
+        feats = self._features
+        assert feats is not None
+        pose = self._column("pose")
+        utt = self._per_row("utterance")
+        scalar = ("frame", "time", "phone", "phone_seg", "phone_prev", "phone_next", "viseme", "word")
+        columns: dict[str, Any] = {
+            "utterance": utt,
+            **{c: self._column(c) for c in scalar},
+            "expression": self._column("expression"),
+            "kind": self._per_row("kind"),
+            "valid": self._column("valid"),
+            **{c: pose[:, i] for i, c in enumerate(POSE_COLUMNS)},
+            **{k: feats[k] for k in ("mouth_width", "outer_height", "inner_height", "teeth", "tongue")},
+            "pca": list_array(feats["pca"]),
+            "landmarks": list_array(feats["landmarks"]),
+            "image": np.arange(self._rows, dtype=np.int32),
+        }
+        arrays = [
+            v if isinstance(v, pa.Array) else pa.array(v, type=FRAME_SCHEMA.field(k).type)
+            for k, v in columns.items()
+        ]
+        tmp = self._tmp
+        pq.write_table(pa.Table.from_arrays(arrays, schema=FRAME_SCHEMA), tmp / FRAMES, compression="zstd")
+        pq.write_table(self._timings_table(), tmp / TIMINGS, compression="zstd")
+        bg = {
+            "utterance": utt,
+            "frame": columns["frame"],
+            "time": columns["time"],
+            "valid": columns["valid"],
+            **{c: pose[:, i] for i, c in enumerate(POSE_COLUMNS)},
+        }
+        (tmp / BACKGROUND_POSES).parent.mkdir()
+        pq.write_table(pa.table(bg).cast(BACKGROUND_SCHEMA), tmp / BACKGROUND_POSES, compression="zstd")
+        pq.write_table(self._patterns, tmp / PATTERNS, compression="zstd")
+
+    def _timings_table(self) -> pa.Table:
+        rows: dict[str, list] = {name: [] for name in TIMING_SCHEMA.names}
+        for u in self._utts:
+            for tier, segs in (("phones", u.timing.phones), ("words", u.timing.words)):
+                for i, s in enumerate(segs):
+                    for k, v in zip(
+                        TIMING_SCHEMA.names, (u.utterance, tier, i, s.label, s.start, s.end), strict=True
+                    ):
+                        rows[k].append(v)
+        return pa.table(rows, schema=TIMING_SCHEMA)
+
+    def _meta(self, alpha_mode: str) -> SpeakerMeta:
+        w, h = self.mouth_size
+        sources = tuple(
+            Source(
+                u.utterance,
+                os.path.abspath(u.source),
+                u.expression,
+                u.kind,
+                span,
+                u.timing.duration,
+                round(float(u.av_offset), 4),
+            )
+            for u, span in zip(self._utts, self._spans, strict=True)
+        )
+        return SpeakerMeta(
+            format_version=FORMAT_VERSION,
+            talkinghead_version=__version__,
+            created=_dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+            fps=self.fps,
+            mouth_size=(w, h),
+            frames=self._rows,
+            utterances=len(self._utts),
+            phone_set={
+                "name": PHONE_SET,
+                "phones": list(SAPI_PHONES),
+                "visemes": {str(v): list(p) for v, p in VISEME_PHONES.items()},
+            },
+            sources=sources,
+            backgrounds=tuple(
+                {"utterance": s.utterance, "video": s.source, "frames": s.rows[1] - s.rows[0]}
+                for s in sources
+            ),
+            analysis=self.analysis,
+            weights=self.weights,
+            mouths={
+                "path": MOUTHS,
+                "images": "images",
+                "alpha": alpha_mode,
+                "dtype": "uint8",
+                "chunks": [1, h, w, 3],
+                "codec": f"zstd level {self._codec.level}",
+            },
+            models={name: f"{MODELS}/{name}.npz" for name in self._models},
+            tables={
+                "frames": FRAMES,
+                "timings": TIMINGS,
+                "backgrounds": BACKGROUND_POSES,
+                "patterns": PATTERNS,
+            },
+            columns=tuple(FRAME_SCHEMA.names),
+        )
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap two directory entries atomically (Linux ``renameat2(RENAME_EXCHANGE)``); False if unsupported."""
+    try:
+        fn = ctypes.CDLL(None, use_errno=True).renameat2
+    except (OSError, AttributeError):
+        return False
+    fn.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    fn.restype = ctypes.c_int
+    at_fdcwd, rename_exchange = -100, 2
+    return fn(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), rename_exchange) == 0
+
+
+def _fsync_dir(path: Path) -> None:
+    with contextlib.suppress(OSError):
+        fd = os.open(path, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+
+def _install(target: Path, tmp: Path) -> None:
+    """Move the finished database ``tmp`` to ``target``, swapping out an old one in one step."""
+    if not target.exists():
+        os.rename(tmp, target)
+    elif _exchange(tmp, target):
+        shutil.rmtree(tmp, ignore_errors=True)  # now the old database
+    else:
+        old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old-", dir=target.parent))
+        os.rename(target, old / "db")
+        try:
+            os.rename(tmp, target)
+        except OSError:
+            os.rename(old / "db", target)
+            raise
+        shutil.rmtree(old, ignore_errors=True)
+    _fsync_dir(target.parent)
