@@ -111,17 +111,7 @@ def measure(
 def say(speaker_dir: str | None, out: Path) -> float:
     """Run ``talkinghead say`` of :data:`TEXT` into ``out`` (its timeline beside it, ``.json``); its
     wall time / audio duration."""
-    cmd = [
-        sys.executable,
-        "-m",
-        "talkinghead.cli",
-        "say",
-        TEXT,
-        "-o",
-        str(out),
-        "--timeline",
-        str(out.with_suffix(".json")),
-    ]
+    cmd = [sys.executable, "-m", "talkinghead.cli", "say", TEXT, "-o", str(out), "--timeline", str(out.with_suffix(".json"))]  # fmt: skip
     if speaker_dir is not None:
         cmd += ["--speaker", speaker_dir]
     t0 = time.perf_counter()
