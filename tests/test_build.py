@@ -70,7 +70,7 @@ def test_build_grid_slice_and_info(tmp_path, grid_train):
     assert "pca_explained_variance" in data
 
 
-def test_bad_recordings_are_skipped_with_reasons(tmp_path, grid_train, hdtf):
+def test_bad_recordings_are_skipped_with_reasons(tmp_path, grid_train):
     rec = grid_folder(tmp_path, grid_train, names=GRID_CLIPS[:2])
     src = grid_train / "bbaf2n.mpg"
     frames = list(itertools.islice(read_frames(src), 50))
@@ -86,16 +86,12 @@ def test_bad_recordings_are_skipped_with_reasons(tmp_path, grid_train, hdtf):
     # two faces side by side
     write_video(rec / "twofaces.mp4", [np.hstack([f, f]) for f in frames], 25, audio)
     (rec / "twofaces.txt").write_text("bin blue at f two now")
-    # another frame rate (HDTF is 30 fps)
-    (rec / "Obama_clip1.mp4").symlink_to(hdtf / "Obama_clip1.mp4")
-    (rec / "Obama_clip1.wav").symlink_to(hdtf / "Obama_clip1.wav")
     report = build_speaker([rec], tmp_path / "spk", settings=SMALL, workers=2, progress=False)
     reasons = {s.utterance: s.reason for s in report.skipped}
-    assert set(reasons) == {"noface", "mismatch", "corrupt", "Obama_clip1"}, reasons
+    assert set(reasons) == {"noface", "mismatch", "corrupt"}, reasons  # another frame rate: test_footage
     assert "no face" in reasons["noface"]
     assert "does not match" in reasons["mismatch"] or "too short" in reasons["mismatch"]
     assert "corrupt.mp4" in reasons["corrupt"]
-    assert "frame rate" in reasons["Obama_clip1"]
     assert any("twofaces" in w and "two faces" in w for w in report.warnings)
     assert report.utterances == 3  # two GRID clips and the two-face clip
     assert open_speaker(tmp_path / "spk").frames.valid.sum() > 0

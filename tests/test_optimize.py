@@ -385,7 +385,10 @@ def test_cli_optimize_apply_and_evaluate_with_the_weights(tmp_path):
     assert not (tmp_path / "weights.json.work").exists()
     meta = json.loads((spk / "speaker.json").read_text())
     assert Weights.from_stored(meta["weights"]) == chosen
-    proc = run("evaluate", "--speaker", str(spk), *test, "--weights", str(out), "--json")
+    # optimize scores the selections as selected: evaluate gives its figure without the shape correction
+    proc = run(
+        "evaluate", "--speaker", str(spk), *test, "--weights", str(out), "--json", "--no-shape-correction"
+    )
     assert proc.returncode == 0, proc.stderr
     assert json.loads(proc.stdout)["summary"]["unit_selection"]["r_h"] == pytest.approx(
         doc["test"]["chosen"]["r_h"]

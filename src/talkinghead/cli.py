@@ -93,8 +93,9 @@ def cmd_align(args: argparse.Namespace) -> int:
 
 def cmd_build(args: argparse.Namespace) -> int:
     library = app("library")
+    prior = None if args.no_lip_prior else args.lip_prior
     report = library.build(args.recordings, args.output, mouth_size=args.mouth_size, av_sync=not args.no_av_sync,
-                           workers=args.workers, resume=args.resume, progress=True)  # fmt: skip
+                           workers=args.workers, resume=args.resume, progress=True, lip_prior=prior)  # fmt: skip
     _err(f"{report.path}: {report.utterances} utterances, {report.frames} frames in {report.seconds:.0f} s "
          f"({report.frames_per_second:.1f} frames/s; {report.reused} utterances reused)")  # fmt: skip
     for w in report.warnings:
@@ -153,6 +154,7 @@ def cmd_say(args: argparse.Namespace) -> int:
         text=text, audio=Path(args.audio) if args.audio else None, transcript=args.transcript,
         speaker=Path(args.speaker) if args.speaker else None, rebuild_default=args.rebuild_default,
         voice=args.voice, fps=args.fps, weights=app("options").weights_file(args.weights), junctions=args.junctions,
+        shape_corrected=not args.no_shape_correction,
     )  # fmt: skip
     files = say.SayFiles(
         *(Path(p) if p else None for p in (args.output, args.timeline, args.cues, args.debug_composite))
@@ -185,6 +187,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     report = app("evaluation").evaluate_speaker(
         args.speaker, args.recordings, weights=weights, plots=Path(args.plots) if args.plots else None,
         composite=not args.no_composite, progress=lambda name: _err(f"evaluating {name}"),
+        shape_corrected=not args.no_shape_correction,
     )  # fmt: skip
     if args.json:
         print(json.dumps(report, indent=1))
@@ -299,6 +302,12 @@ def _database_parsers(sub: Any) -> None:
     p.add_argument("--no-av-sync", action="store_true",
                    help="keep every recording's audio timing as it is (by default a clear audio–video offset, "
                    "found from the lips and the loudness, is corrected and reported)")  # fmt: skip
+    p.add_argument("--lip-prior", default="package", metavar="PATH",
+                   help="speaker-independent lip model the audio lip models may adapt (default: the one "
+                   "shipped with the package; benchmarks/lip_prior.py --write makes others)")  # fmt: skip
+    p.add_argument(
+        "--no-lip-prior", action="store_true", help="fit the audio lip models on the speaker alone"
+    )
     p.set_defaults(func=cmd_build)
     p = sub.add_parser("info", help="describe a speaker database")
     p.add_argument("speaker", help="speaker database folder")
@@ -331,6 +340,9 @@ def _say_parser(sub: Any) -> None:
     p.add_argument("--debug-composite", metavar="DIR",
                    help="write per frame the background view, the selected and relit mouth, the light gain and "
                    "the pasting masks into this new folder (PNG, frames.jsonl)")  # fmt: skip
+    p.add_argument("--no-shape-correction", action="store_true",
+                   help="paste the selected mouths as recorded (by default nearly closed mouths are closed where "
+                   "a p, b or m must show closed lips, and recorded speech's heard lip heights are followed a little)")  # fmt: skip
     p.set_defaults(func=cmd_say)
 
 
@@ -343,6 +355,8 @@ def _evaluate_parser(sub: Any) -> None:
     p.add_argument("--weights", help="unit-selection weights file (from talkinghead optimize) to use")
     p.add_argument("--no-composite", action="store_true",
                    help="score the lip sync only: do not render the selections and measure their seams and sharpness")  # fmt: skip
+    p.add_argument("--no-shape-correction", action="store_true",
+                   help="score the mouths as selected, without the shape correction say applies")  # fmt: skip
     p.set_defaults(func=cmd_evaluate)
 
 

@@ -4,6 +4,9 @@ Stages (DESIGN.md "Data flow"); the per-utterance ones run in a process pool
 (:mod:`talkinghead.analysis.stages`), and every stage's result is cached in a work folder beside the
 output, so an interrupted build resumes (``resume=True``) without analysing a finished utterance again:
 
+0. **plan** (once, :mod:`.footage`): the database's frame rate, which every stage reads every
+   recording at (converting the others), and long recordings cut at their pauses into utterances,
+   each a span of its file.
 1. **track** (per utterance, :mod:`.track`): decode the video, MediaPipe face landmarks per frame, and
    the timing of the speech (forced alignment of the transcript, or phone recognition without one).
 2. **mask** (once): the speaker's 3D mask from the landmarks of all utterances.
@@ -25,13 +28,13 @@ import contextlib
 import os
 import shutil
 import time
-from collections import Counter
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 import numpy as np
 
 from talkinghead.analysis.cache import cache_path, save_utterance
+from talkinghead.analysis.footage import plan_utterances
 from talkinghead.analysis.lips import fit_recording, train_aam
 from talkinghead.analysis.normalize import normalize_recording
 from talkinghead.analysis.recordings import Recording, discover
@@ -41,6 +44,7 @@ from talkinghead.analysis.track import Track, load_track, save_track, track_path
 from talkinghead.analysis.write import write_database
 from talkinghead.database.writer import check_target
 from talkinghead.errors import InputError
+from talkinghead.speech.lipprior import PACKAGE_PRIOR, load_lip_prior
 from talkinghead.vision.landmarks import FaceTrack
 from talkinghead.vision.mask import FaceMask, build_mask
 
@@ -56,9 +60,15 @@ def build_speaker(
     workers: int = 2,
     resume: bool = False,
     progress: bool = True,
+    lip_prior: str | os.PathLike | None = PACKAGE_PRIOR,
 ) -> BuildReport:
-    """Analyse ``inputs`` (folders, manifests, videos) into the speaker database ``out``."""
+    """Analyse ``inputs`` (folders, manifests, videos) into the speaker database ``out``.
+
+    ``lip_prior``: the speaker-independent lip model the audio lip models may adapt
+    (:mod:`talkinghead.speech.lipprior`): ``"package"`` the one shipped with the package, a path
+    another one (``benchmarks/lip_prior.py --write``), None none."""
     settings = settings or BuildSettings()
+    prior = None if lip_prior is None else load_lip_prior(None if lip_prior == PACKAGE_PRIOR else lip_prior)
     t_start = time.perf_counter()
     inputs = list(inputs)
     recordings = discover(inputs)
@@ -67,12 +77,15 @@ def build_speaker(
     skipped: list[Skip] = []
     warnings: list[str] = []
     seconds: dict[str, float] = {}
-    by_id = {r.id: r for r in _existing(recordings, skipped)}
+    plan = plan_utterances(_existing(recordings, skipped))
+    skipped += plan.skipped
+    warnings += plan.notes
+    by_id = {r.id: r for r in plan.utterances}
     with worker_pool(workers) or contextlib.nullcontext() as pool:
         run = StageRun(pool, resume, progress, skipped, source=lambda uid: str(by_id[uid].video))
         with _timed(seconds, "track"):
-            tracks, reused = run(_track_stage(work, by_id, settings), list(by_id))
-        fps = _one_frame_rate(tracks, by_id, skipped, inputs)
+            tracks, reused = run(_track_stage(work, by_id, settings, plan.fps), list(by_id))
+        fps = _tracked_rate(tracks, skipped, inputs)
         warnings += _track_warnings(tracks)
         with _timed(seconds, "mask"):
             order = sorted(tracks)
@@ -94,7 +107,7 @@ def build_speaker(
     with _timed(seconds, "store"):
         spectra = {u: tracks[u].spectra for u in order if tracks[u].spectra is not None}
         frames = write_database(
-            out, order, paths, lips, mask, aam, settings, fps, spectra, progress, warnings
+            out, order, paths, lips, mask, aam, settings, fps, spectra, prior, progress, warnings
         )
     shutil.rmtree(work, ignore_errors=True)
     return BuildReport(
@@ -144,9 +157,9 @@ def _existing(recordings: list[Recording], skipped: list[Skip]) -> list[Recordin
     return out
 
 
-def _track_stage(work: Path, by_id: dict[str, Recording], settings: BuildSettings) -> Stage:
+def _track_stage(work: Path, by_id: dict[str, Recording], settings: BuildSettings, fps: float) -> Stage:
     def path(uid: str) -> Path:
-        return track_path(work, by_id[uid], settings.av_sync)
+        return track_path(work, by_id[uid], settings.av_sync, fps)
 
     def save(uid: str, t: Track) -> Track:
         save_track(path(uid), t)
@@ -155,30 +168,22 @@ def _track_stage(work: Path, by_id: dict[str, Recording], settings: BuildSetting
     return Stage(
         name="track",
         work=track_recording,
-        job=lambda uid: (by_id[uid], settings.av_sync),
+        job=lambda uid: (by_id[uid], settings.av_sync, fps),
         load=lambda uid: load_track(path(uid)),
         save=save,
         frames=lambda uid, t: len(t.valid),
     )
 
 
-def _one_frame_rate(
-    tracks: dict[str, Track], by_id: dict[str, Recording], skipped: list[Skip], inputs: list
-) -> float:
-    """The database's frame rate: the most common one among recordings with speech (all, when none
-    has speech); recordings at another rate are dropped from ``tracks`` and skipped."""
+def _tracked_rate(tracks: dict[str, Track], skipped: list[Skip], inputs: list) -> float:
+    """The database's frame rate, which every track was read at (:mod:`.footage`); an error naming
+    the inputs and the first skips when no recording could be tracked."""
     if not tracks:
         raise InputError(f"no usable recordings in {', '.join(map(str, inputs))}: " + _skips_text(skipped))
-    rates = Counter(round(t.fps, 3) for t in tracks.values() if t.has_speech) or Counter(
-        round(t.fps, 3) for t in tracks.values()
-    )
-    fps = rates.most_common(1)[0][0]
-    for uid in sorted(tracks):
-        if abs(tracks[uid].fps - fps) > 1e-3:
-            reason = f"recorded at {tracks[uid].fps:g} fps, the database is {fps:g} fps (mixed frame rates); convert it"
-            skipped.append(Skip(uid, str(by_id[uid].video), reason))
-            del tracks[uid]
-    return fps
+    rates = {round(t.fps, 6) for t in tracks.values()}
+    if len(rates) != 1:
+        raise RuntimeError(f"tracks read at several frame rates {sorted(rates)}")
+    return next(iter(tracks.values())).fps
 
 
 def _track_warnings(tracks: dict[str, Track]) -> list[str]:

@@ -18,11 +18,15 @@ from talkinghead.vision.mask import FaceMask
 from talkinghead.vision.normalize import Normalizer, ViewSpec
 from talkinghead.vision.pose import estimate_poses
 from talkinghead.vision.region import polygon_mask, skin_region
-from talkinghead.vision.video import read_frames
+from talkinghead.vision.video import read_frames_at
 
 
 def normalize_recording(rec: Recording, t: Track, mask: FaceMask, settings: BuildSettings) -> UtteranceResult:
-    """Pose per frame, normalized mouth images and MediaPipe's lips in the view (runs in a worker)."""
+    """Pose per frame, normalized mouth images and MediaPipe's lips in the view (runs in a worker).
+
+    The frames are read again as the track stage read them (the recording's span on the database's
+    clock ``t.fps``), so frame ``i`` here is the track's frame ``i``; ``frame`` numbers them on that
+    clock from the file's start (a part of a long recording starts at its span's first frame)."""
     w, h = settings.mouth_size
     normalizer = Normalizer(mask, ViewSpec(width=w, height=h, mouth_width=settings.mouth_width))
     track = FaceTrack(points=t.points, valid=t.valid, faces=t.faces)
@@ -32,7 +36,7 @@ def normalize_recording(rec: Recording, t: Track, mask: FaceMask, settings: Buil
     alpha = np.zeros((n, h, w), np.uint8)
     lips = np.full((n, 20, 2), np.nan, np.float32)
     valid = poses.valid & t.valid
-    for i, frame in enumerate(read_frames(rec.video)):
+    for i, frame in enumerate(read_frames_at(rec.video, t.fps, rec.start, rec.end)):
         if i >= n:
             break
         if not valid[i]:
@@ -56,6 +60,7 @@ def normalize_recording(rec: Recording, t: Track, mask: FaceMask, settings: Buil
         kind=rec.kind if t.has_speech else "conversation",
         fps=t.fps,
         time=np.arange(n) / t.fps,
+        frame=round(rec.start * t.fps) + np.arange(n),
         phone=phones,
         word=words,
         valid=valid,

@@ -14,8 +14,6 @@ from talkinghead.analysis.settings import BuildSettings
 from talkinghead.analysis.track import Track, track_recording
 from talkinghead.database.layout import MODELS
 from talkinghead.database.store import Speaker
-from talkinghead.errors import InputError
-from talkinghead.speech.lipmodel import frame_inputs
 from talkinghead.speech.timing import Timing
 from talkinghead.vision.aam.fitting import fit_lips
 from talkinghead.vision.aam.model import AAM
@@ -44,12 +42,9 @@ class Analysed:
 
 def analyse_recording(rec: Recording, speaker: Speaker) -> Analysed:
     """Run ``rec`` through the same analysis as the build, with ``speaker``'s mask, AAM, PCA and
-    audio lip model (and its audio–video offset correction on or off as the build had it)."""
-    t = track_recording(rec, av_sync=bool(speaker.analysis_settings.get("av_sync", True)))
-    if abs(t.fps - speaker.fps) > 1e-3:
-        raise InputError(
-            f"{rec.video}: recorded at {t.fps:g} fps, the speaker database is {speaker.fps:g} fps"
-        )
+    audio lip model (and its audio–video offset correction on or off as the build had it), its
+    frames read at the database's frame rate as the build reads a recording at another rate."""
+    t = track_recording(rec, bool(speaker.analysis_settings.get("av_sync", True)), speaker.fps)
     w, h = speaker.mouth_size
     settings = BuildSettings(mouth_size=(w, h), mouth_width=speaker.view_mouth_width)
     res = normalize_recording(rec, t, speaker.mask(), settings)
@@ -89,4 +84,4 @@ def predicted_lip_heights(rec: Recording, t: Track, speaker: Speaker) -> np.ndar
     if model is None or t.spectra is None:
         return None
     phones = Timing.from_dict(t.timing).phones_at_frames(t.fps, len(t.valid)) if model.uses_phones else None
-    return model.predict_inputs(frame_inputs(t.spectra, phones))
+    return model.predict_inputs(model.inputs(t.spectra, phones))

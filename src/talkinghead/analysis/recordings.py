@@ -1,10 +1,21 @@
 """What ``talkinghead build`` reads: recordings as folders or ``.jsonl`` manifests (DESIGN.md).
 
-A folder holds videos, each with an optional sidecar transcript (``NAME.txt`` plain text,
-``NAME.align`` GRID word timings, ``NAME.TextGrid`` Praat) and optional sidecar audio
+A folder holds videos, each with an optional sidecar transcript and optional sidecar audio
 (``NAME.wav``, preferred over the video's own track). A manifest has one JSON object per line:
 ``{"video": "a/01.mp4", "audio": null, "text": "…", "expression": "neutral", "kind": "speech"}``
-with paths relative to the manifest. Without any transcript the build recognises phones.
+with paths relative to the manifest; without ``"text"`` its video's sidecar transcript is used.
+Without any transcript the build recognises phones.
+
+Sidecar transcripts, the first found counts (:func:`sidecar_transcript`): ``NAME.txt`` plain text,
+``NAME.align`` GRID word timings, ``NAME.TextGrid`` Praat, then subtitles ``NAME.srt`` (SubRip) and
+``NAME.vtt`` (WebVTT), read by :mod:`talkinghead.analysis.subtitles`, and last subtitles named in
+upper case or with an English language tag as downloaders write them (``NAME.en.vtt``,
+``NAME.en-US.srt``: the aligner hears English). A transcript written for the build comes first;
+subtitles come with footage, and may shorten what is said or describe sounds.
+
+A separate sound file (sidecar ``NAME.wav`` or a manifest's ``"audio"``) is fitted to its video's
+length when they differ by at most :data:`SOUND_TOLERANCE_S` (:func:`sound_for_video`); a larger
+difference makes the recording unusable.
 
 Where the exact timing is known (hand-labelled phones, or a synthetic session whose TTS gives its
 phone durations), a sidecar ``NAME.timing.json`` (or a manifest's ``"timing"`` field) holds it in
@@ -13,16 +24,20 @@ the JSON form of ``talkinghead tts --timing``: the build then uses it instead of
 
 from __future__ import annotations
 
+import glob
 import hashlib
 import json
 import re
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
+from talkinghead.analysis.subtitles import SUBTITLE_SUFFIXES, read_subtitles, transcript
 from talkinghead.errors import InputError
 from talkinghead.files import jsonl_rows
+from talkinghead.speech.audio import Audio, lasting
 from talkinghead.speech.phones import SAPI_PHONES
 from talkinghead.speech.timing import Timing
 
@@ -32,6 +47,18 @@ KINDS = ("speech", "conversation")
 MANIFEST_FIELDS = frozenset({"video", "audio", "text", "timing", "expression", "kind", "id"})
 TIMING_SUFFIX = ".timing.json"
 """Sidecar with the exact word and phone timing of a video (the JSON of ``talkinghead tts --timing``)."""
+TRANSCRIPT_SUFFIXES = (".txt", ".align", ".TextGrid", *SUBTITLE_SUFFIXES)
+"""Sidecar transcripts of a video, in order of precedence (the first found is read)."""
+SOUND_TOLERANCE_S = 0.5
+"""How much longer or shorter than its video a separate sound file may be, in seconds, and still be
+fitted to it (its end cut or padded with silence). Encoding alone makes the two differ by a few
+frames: AAC's priming samples (1024–2112, under 50 ms), the last audio frame filled up (at most
+1152 samples, 26 ms), the video's last frame (1/fps, 33–42 ms); the shared HDTF sound files differ
+from their videos by 16–66 ms. Half a second leaves room for that and stays inside the ±0.6 s the
+audio–video offset is searched in (:mod:`talkinghead.analysis.avsync`), so a start cut of that size
+is still found; more is another take or an edited one, whose phones would land on other mouths. A
+fixed bound, not a share of the length: a share would let a long video's sound be off by more than
+the offset search reaches."""
 STUDIO_FIELDS = frozenset({"instruction", "seconds"})
 """Fields of a recording plan (``talkinghead studio plan``) for the speaker, not for the analysis:
 accepted in a manifest so that a plan can be built as it is, and otherwise ignored."""
@@ -39,7 +66,10 @@ accepted in a manifest so that a plan can be built as it is, and otherwise ignor
 
 @dataclass(frozen=True)
 class Recording:
-    """One utterance to analyse: a video, where its audio comes from, and what is said."""
+    """One utterance to analyse: a video, where its audio comes from, and what is said; ``start``
+    and ``end`` its span of the files in seconds on their clock (0 at the video's first frame and
+    the sound's first sample), the whole of them by default (a part of a long recording,
+    :mod:`talkinghead.analysis.footage`, has its own)."""
 
     id: str
     video: Path
@@ -48,15 +78,24 @@ class Recording:
     expression: str = "neutral"
     kind: str = "speech"
     timing: Path | None = None  # exact word/phone timing (JSON): used instead of aligning the audio
+    start: float = 0.0
+    end: float | None = None  # None: to the end of the recording
+
+    @property
+    def whole(self) -> bool:
+        """Whether the utterance is the whole recording (not a span of it)."""
+        return self.start == 0.0 and self.end is None
 
     def key(self) -> str:
-        """A stable identity of the inputs (paths, sizes, times, text) for resumable caching."""
+        """A stable identity of the inputs (paths, sizes, times, text, span) for resumable caching."""
         h = hashlib.sha1()
         for p in (self.video, self.audio, self.timing):
             if p is not None:
                 st = p.stat()
                 h.update(f"{p.resolve()}|{st.st_size}|{st.st_mtime_ns}".encode())
         h.update(f"|{self.text}|{self.expression}|{self.kind}".encode())
+        if not self.whole:
+            h.update(f"|{self.start!r}|{self.end!r}".encode())
         return h.hexdigest()[:16]
 
 
@@ -118,12 +157,64 @@ def read_timing(path: Path, duration: float) -> Timing:
     return timing
 
 
-def _sidecar_text(video: Path) -> str | None:
-    for suffix, reader in ((".txt", None), (".align", read_grid_align), (".TextGrid", read_textgrid_words)):
-        side = video.with_suffix(suffix)
-        if side.is_file():
-            return side.read_text(encoding="utf-8").strip() if reader is None else reader(side)
+def read_plain_text(path: Path) -> str:
+    """A plain-text transcript (UTF-8, a BOM allowed)."""
+    try:
+        return path.read_text(encoding="utf-8-sig").strip()
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{path}: not UTF-8 text ({exc.reason}); save the transcript as UTF-8") from None
+
+
+def read_subtitle_text(path: Path) -> str:
+    """The spoken text of a subtitle file, its cues in order."""
+    return transcript(read_subtitles(path))
+
+
+_READERS: dict[str, Callable[[Path], str]] = {  # by the suffix in lower case
+    ".txt": read_plain_text,
+    ".align": read_grid_align,
+    ".textgrid": read_textgrid_words,
+    ".srt": read_subtitle_text,
+    ".vtt": read_subtitle_text,
+}
+_ENGLISH_TAG = re.compile(r"en(?:[-_][A-Za-z0-9]+)*", re.IGNORECASE)
+"""The language tag of English subtitles as downloaders name them (``NAME.en.vtt``, ``NAME.en-GB.srt``)."""
+
+
+def sidecar_transcript(video: Path) -> Path | None:
+    """The transcript file of ``video``, ``None`` when there is none: the first of
+    :data:`TRANSCRIPT_SUFFIXES` found, then subtitles named otherwise (in upper case, ``NAME.SRT``;
+    with an English language tag, ``NAME.en.vtt``)."""
+    named = [video.with_suffix(s) for s in TRANSCRIPT_SUFFIXES]
+    named += [video.with_suffix(s.upper()) for s in SUBTITLE_SUFFIXES]
+    found = next((p for p in named if p.is_file()), None)
+    if found is not None:
+        return found
+    for suffix in SUBTITLE_SUFFIXES:
+        tagged = sorted(
+            p
+            for p in video.parent.glob(glob.escape(video.stem) + ".*" + suffix)
+            if _ENGLISH_TAG.fullmatch(p.name[len(video.stem) + 1 : -len(suffix)]) and p.is_file()
+        )
+        if tagged:
+            return tagged[0]
     return None
+
+
+def _sidecar_text(video: Path) -> str | None:
+    side = sidecar_transcript(video)
+    return None if side is None else _READERS[side.suffix.lower()](side)
+
+
+def sound_for_video(audio: Audio, video_seconds: float, sound: Path, video: Path) -> Audio:
+    """A separate sound file's ``audio`` at its video's length (:data:`SOUND_TOLERANCE_S`), or an
+    :class:`InputError` naming both files and their lengths when they differ by more."""
+    if abs(audio.duration - video_seconds) > SOUND_TOLERANCE_S:
+        raise InputError(
+            f"{sound}: the sound lasts {audio.duration:.2f} s but its video {video} {video_seconds:.2f} s "
+            f"(more than {SOUND_TOLERANCE_S} s apart); give the sound of the same take, or trim it to the video"
+        )
+    return lasting(audio, video_seconds)
 
 
 def _from_folder(folder: Path) -> list[Recording]:

@@ -12,21 +12,22 @@ import numpy as np
 
 from talkinghead import __version__
 from talkinghead.analysis.avsync import corrected_timing, estimate_offset
-from talkinghead.analysis.recordings import Recording, read_timing
+from talkinghead.analysis.recordings import Recording, read_timing, sound_for_video
 from talkinghead.analysis.settings import digest
 from talkinghead.errors import InputError
 from talkinghead.files import atomic_path
 from talkinghead.speech.align import align_audio, recognize_phones
-from talkinghead.speech.audio import delayed, load_audio
+from talkinghead.speech.audio import delayed, load_audio_span
 from talkinghead.speech.spectrum import frame_spectra
 from talkinghead.speech.timing import SILENCE, Segment, Timing
 from talkinghead.vision.landmarks import LandmarkDetector, lip_opening
-from talkinghead.vision.video import probe, read_frames
+from talkinghead.vision.video import probe, read_frames_at
 
 
 @dataclass(frozen=True, eq=False)
 class Track:
-    """Stage 1 result of one recording."""
+    """Stage 1 result of one recording: its span's frames at ``fps`` (the database's rate), and its
+    timing on the video's clock from the span's start (0 at its first frame)."""
 
     utterance: str
     fps: float
@@ -43,28 +44,33 @@ class Track:
     )
 
 
-def track_recording(rec: Recording, av_sync: bool = True) -> Track:
-    """Landmarks of every frame and the timing of the speech of one recording (runs in a worker).
+def track_recording(rec: Recording, av_sync: bool = True, fps: float | None = None) -> Track:
+    """Landmarks of every frame and the timing of the speech of one recording (runs in a worker),
+    over its span, at the database's frame rate ``fps`` (None: the video's own; frames by
+    presentation time, :func:`~talkinghead.vision.video.read_frames_at`).
 
     With ``av_sync``, a recording whose sound is clearly offset from its mouth (:mod:`talkinghead.analysis.avsync`) gets
     its timing moved onto the video's clock; exact timing files (``rec.timing``) are trusted as they are.
     """
     info = probe(rec.video)
+    rate = float(fps or info.fps)
     with LandmarkDetector() as detector:
-        track = detector.track(read_frames(rec.video))
+        track = detector.track(read_frames_at(rec.video, rate, rec.start, rec.end))
     n = len(track)
     if n == 0:
         raise InputError(f"{rec.video}: no video frames could be decoded")
     if not track.valid.any():
         raise InputError(f"{rec.video}: no face found in any of its {n} frames")
-    duration = n / info.fps
+    duration = n / rate
     offset, sync = 0.0, (float("nan"), float("nan"))
     spectra = None
     has_audio = rec.audio is not None or info.has_audio
     if not has_audio:
         timing = Timing(duration, (), (Segment(SILENCE, 0.0, duration),))
     else:
-        audio = load_audio(rec.audio or rec.video)
+        audio = load_audio_span(rec.audio or rec.video, rec.start, rec.end)
+        if rec.audio is not None:  # a separate sound file: fitted to the video's length, or skipped
+            audio = sound_for_video(audio, duration, rec.audio, rec.video)
         name = Path(rec.audio or rec.video).name
         if rec.timing is not None:  # exact timing given: no alignment
             timing = read_timing(rec.timing, audio.duration)
@@ -73,16 +79,16 @@ def track_recording(rec: Recording, av_sync: bool = True) -> Track:
         else:
             timing = align_audio(audio, rec.text, name)
         if av_sync and rec.timing is None:
-            off = estimate_offset(lip_opening(track.points), track.valid, audio, float(info.fps))
+            off = estimate_offset(lip_opening(track.points), track.valid, audio, rate)
             sync = (off.r_zero, off.r_best)
             if off.found:
                 timing = corrected_timing(timing, off.seconds, timing.duration)
                 offset = off.seconds
         # what the audio lip model hears, on the video's clock as the timing is
-        spectra = frame_spectra(delayed(audio, -offset), float(info.fps), n).astype(np.float32)
+        spectra = frame_spectra(delayed(audio, -offset), rate, n).astype(np.float32)
     return Track(
         utterance=rec.id,
-        fps=float(info.fps),
+        fps=rate,
         size=(info.width, info.height),
         points=track.points.astype(np.float32),
         valid=track.valid,
@@ -95,9 +101,10 @@ def track_recording(rec: Recording, av_sync: bool = True) -> Track:
     )
 
 
-def track_path(work: Path, rec: Recording, av_sync: bool) -> Path:
-    """Cache file of a recording's stage-1 result: keyed by its inputs and the code's version."""
-    return work / "tracks" / f"{digest(rec.key(), __version__, av_sync)}.npz"
+def track_path(work: Path, rec: Recording, av_sync: bool, fps: float) -> Path:
+    """Cache file of a recording's stage-1 result: keyed by its inputs, the frame rate it is read
+    at and the code's version."""
+    return work / "tracks" / f"{digest(rec.key(), __version__, av_sync, round(fps, 6))}.npz"
 
 
 def save_track(path: Path, t: Track) -> None:

@@ -25,7 +25,7 @@ from talkinghead.errors import InputError
 from talkinghead.models.phone_distance import PhoneDistances, phone_distance_matrix
 from talkinghead.models.switching import SwitchingMatrix, switching_matrix
 from talkinghead.models.visual import VisualWeights
-from talkinghead.speech.lipmodel import FOLDS, lip_heights
+from talkinghead.speech.lipmodel import FOLDS, LipModel, lip_heights
 from talkinghead.speech.phones import PHONE_VISEME, SAPI_PHONES
 from talkinghead.speech.timing import SILENCE, Timing
 from talkinghead.vision.aam.scheme import lip_layout
@@ -263,11 +263,13 @@ def _add_lip_models(
     geometry: LipGeometry,
     spectra: dict[str, np.ndarray],
     fps: float,
+    prior: LipModel | None,
     progress: bool,
     warnings_out: list[str],
 ) -> None:
     """The audio lip models, or the warnings saying why there are none."""
-    bar = Progress(progress and bool(spectra), 2 * FOLDS, "lip models", unit="net")
+    fits = 2 if prior is None else 4
+    bar = Progress(progress and bool(spectra), fits * FOLDS, "lip models", unit="net")
     models = fit_audio_lip_model(
         list(order),
         added.phones,
@@ -275,6 +277,7 @@ def _add_lip_models(
         lip_heights(geometry),
         added.valid,
         fps,
+        prior,
         progress=lambda: bar.update(0),
     )
     bar.close()
@@ -295,11 +298,13 @@ def write_database(
     settings: BuildSettings,
     fps: float,
     spectra: dict[str, np.ndarray],
+    lip_prior: LipModel | None,
     progress: bool,
     warnings_out: list[str],
 ) -> int:
     """Stage 6: the utterances ``order`` (cached at ``paths``, their AAM ``lips``), their features
-    and every model into the database ``out``, atomically; returns its frame count."""
+    and every model into the database ``out``, atomically; returns its frame count. ``lip_prior``:
+    the speaker-independent lip model the audio lip models may adapt (None: none)."""
     aam_path, refinement = aam
     analysis = {"talkinghead_version": __version__, "settings": settings.as_dict(), "aam": refinement}
     weights = {"visual": dataclasses.asdict(VisualWeights())}
@@ -315,7 +320,7 @@ def write_database(
         writer.add_model(
             "shading", shading_model(writer, added.spans, added.valid, added.landmarks, mask, settings)
         )
-        _add_lip_models(writer, order, added, geometry, spectra, fps, progress, warnings_out)
+        _add_lip_models(writer, order, added, geometry, spectra, fps, lip_prior, progress, warnings_out)
         with np.load(aam_path, allow_pickle=False) as z:
             writer.add_model("aam", {k: z[k] for k in z.files})
         # MediaPipe's lips in the view: the "manual" landmarks of the AAM study (sec. 2.3.1)

@@ -12,6 +12,7 @@ from talkinghead.database.store import open_speaker
 from talkinghead.evaluate.compare import evaluate
 from talkinghead.models.weights import Weights
 from talkinghead.optimize.run import optimize_speaker
+from talkinghead.synthesis.shape import DEFAULT_BOUNDS
 
 
 def evaluate_speaker(
@@ -22,8 +23,11 @@ def evaluate_speaker(
     plots: Path | None = None,
     composite: bool = True,
     progress: Callable[[str], None] | None = None,
+    shape_corrected: bool = True,
 ) -> dict[str, Any]:
-    """The sec. 5.1 comparison of the database at ``speaker`` with ``recordings`` left out of it."""
+    """The sec. 5.1 comparison of the database at ``speaker`` with ``recordings`` left out of it
+    (the unit selection's mouths shape-corrected as ``say`` corrects them, unless
+    ``shape_corrected`` is off)."""
     return evaluate(
         open_speaker(speaker),
         recordings,
@@ -31,6 +35,7 @@ def evaluate_speaker(
         plots=plots,
         progress=progress,
         composite=composite,
+        shape=DEFAULT_BOUNDS if shape_corrected else None,
     )
 
 

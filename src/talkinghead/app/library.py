@@ -10,6 +10,7 @@ from talkinghead.analysis.build import build_speaker
 from talkinghead.analysis.settings import BuildReport, BuildSettings
 from talkinghead.database.info import info
 from talkinghead.database.store import open_speaker
+from talkinghead.speech.lipprior import PACKAGE_PRIOR
 
 SMALL_DATABASE_FRAMES = 10_000
 """Below this many frames ``build`` suggests ``optimize``: the default weights were chosen on a large
@@ -26,12 +27,20 @@ def build(
     workers: int = 2,
     resume: bool = False,
     progress: bool = True,
+    lip_prior: str | os.PathLike | None = PACKAGE_PRIOR,
 ) -> BuildReport:
     """Analyse ``recordings`` (folders, manifests, videos) into the speaker database ``output`` with
-    mouth images of ``mouth_size`` (w, h), correcting audio–video offsets unless ``av_sync`` is off."""
+    mouth images of ``mouth_size`` (w, h), correcting audio–video offsets unless ``av_sync`` is off;
+    ``lip_prior`` as :func:`~talkinghead.analysis.build.build_speaker` takes it."""
     settings = BuildSettings(mouth_size=mouth_size, av_sync=av_sync)
     return build_speaker(
-        recordings, output, settings=settings, workers=workers, resume=resume, progress=progress
+        recordings,
+        output,
+        settings=settings,
+        workers=workers,
+        resume=resume,
+        progress=progress,
+        lip_prior=lip_prior,
     )
 
 

@@ -20,6 +20,7 @@ from talkinghead.speech.audio import load_audio
 from talkinghead.speech.tts import preload
 from talkinghead.studio.default import open_default_speaker
 from talkinghead.synthesis.pipeline import Plan, Synthesizer
+from talkinghead.synthesis.shape import DEFAULT_BOUNDS
 
 
 @dataclass(frozen=True)
@@ -27,7 +28,8 @@ class SayRequest:
     """What to say and how: ``text`` (with tags; spoken by the TTS ``voice``) or recorded ``audio``
     (with its ``transcript``, else its phones are recognised); by the database at ``speaker`` (None:
     the built-in default speaker, rendered anew with ``rebuild_default``); at ``fps`` (None: the
-    speaker's), with ``weights`` (None: the speaker's) and ``junctions`` morphed, blended or cut."""
+    speaker's), with ``weights`` (None: the speaker's), ``junctions`` morphed, blended or cut, and the
+    selected mouths ``shape_corrected`` (:mod:`talkinghead.synthesis.shape`)."""
 
     text: str | None = None
     audio: Path | None = None
@@ -38,6 +40,7 @@ class SayRequest:
     fps: float | None = None
     weights: Weights | None = None
     junctions: str = "morph"
+    shape_corrected: bool = True
 
 
 @dataclass(frozen=True)
@@ -94,7 +97,8 @@ def say_to_files(
     check_say(request, files)
     voice_ready = preload(request.voice) if request.audio is None else None  # loads while the speaker opens
     speaker = _speaker(request, notify)
-    synth = Synthesizer(speaker, request.weights, junctions=request.junctions)
+    shape = DEFAULT_BOUNDS if request.shape_corrected else None
+    synth = Synthesizer(speaker, request.weights, junctions=request.junctions, shape=shape)
     if voice_ready is not None:
         voice_ready.result()
     plans: Iterable[Plan]

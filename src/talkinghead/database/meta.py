@@ -31,8 +31,10 @@ DEFAULT_MOUTH_WIDTH = 60.0
 @dataclass(frozen=True)
 class Source:
     """One recorded utterance of the database: its id, video, expression, kind (``speech`` or
-    ``conversation``), database rows ``[start, stop)``, duration (s) and the audio–video offset the
-    build corrected (s, the sound after the mouth: positive). ``extra``: keys this version does not know."""
+    ``conversation``), database rows ``[start, stop)``, duration (s), the audio–video offset the
+    build corrected (s, the sound after the mouth: positive) and ``start``, where in its video it
+    begins (s on the video's clock: 0 unless it is a part of a long recording; its frame ``j`` is
+    the video's at ``j / fps``). ``extra``: keys this version does not know."""
 
     utterance: str
     source: str
@@ -41,11 +43,17 @@ class Source:
     rows: tuple[int, int]
     duration: float
     av_offset_s: float = 0.0
+    start: float = 0.0
     extra: Mapping[str, Any] = field(default_factory=dict)
+
+    @property
+    def end(self) -> float:
+        """Where in its video the utterance ends (s)."""
+        return self.start + self.duration
 
     @staticmethod
     def from_dict(d: Mapping[str, Any]) -> Source:
-        known = {"utterance", "source", "expression", "kind", "rows", "duration", "av_offset_s"}
+        known = ({f.name for f in dataclasses.fields(Source)} - {"extra"}) | {"end"}  # end: derived
         a, b = d["rows"]
         return Source(
             utterance=str(d["utterance"]),
@@ -55,6 +63,7 @@ class Source:
             rows=(int(a), int(b)),
             duration=float(d.get("duration", 0.0)),
             av_offset_s=float(d.get("av_offset_s", 0.0)),
+            start=float(d.get("start", 0.0)),
             extra={k: v for k, v in d.items() if k not in known},
         )
 
@@ -67,6 +76,8 @@ class Source:
             "rows": list(self.rows),
             "duration": self.duration,
             "av_offset_s": self.av_offset_s,
+            "start": self.start,
+            "end": round(self.end, 6),
             **self.extra,
         }
 

@@ -396,6 +396,7 @@ class SpeakerWriter:
                 span,
                 u.timing.duration,
                 round(float(u.av_offset), 4),
+                _start(u, self.fps),
             )
             for u, span in zip(self._utts, self._spans, strict=True)
         )
@@ -414,7 +415,12 @@ class SpeakerWriter:
             },
             sources=sources,
             backgrounds=tuple(
-                {"utterance": s.utterance, "video": s.source, "frames": s.rows[1] - s.rows[0]}
+                {
+                    "utterance": s.utterance,
+                    "video": s.source,
+                    "frames": s.rows[1] - s.rows[0],
+                    "start": s.start,
+                }
                 for s in sources
             ),
             analysis=self.analysis,
@@ -436,6 +442,12 @@ class SpeakerWriter:
             },
             columns=tuple(FRAME_SCHEMA.names),
         )
+
+
+def _start(rows: UtteranceRows, fps: float) -> float:
+    """Where in its video an utterance begins (s): its first frame's index on the database's clock."""
+    frames = np.asarray(rows.columns["frame"])
+    return round(float(frames[0]) / fps, 6) if len(frames) else 0.0
 
 
 def _exchange(a: Path, b: Path) -> bool:

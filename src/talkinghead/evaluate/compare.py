@@ -31,6 +31,7 @@ from talkinghead.errors import InputError
 from talkinghead.evaluate.composite import RenderedLook
 from talkinghead.evaluate.objective import aggregate, score_utterance
 from talkinghead.evaluate.plots import plot_trajectories
+from talkinghead.evaluate.reanalysis import remeasured
 from talkinghead.evaluate.trajectories import Trajectories
 from talkinghead.models.weights import Weights
 from talkinghead.speech.lipmodel import lip_heights
@@ -39,6 +40,7 @@ from talkinghead.synthesis.index import SelectionIndex
 from talkinghead.synthesis.morph import junction_plan, linked_rows, morphed_features
 from talkinghead.synthesis.mouth import Selection, select_mouths
 from talkinghead.synthesis.render import default_background
+from talkinghead.synthesis.shape import DEFAULT_BOUNDS, ShapeBounds, ShapePlan, selection_shape_plan
 from talkinghead.synthesis.targets import heard_target
 
 log = logging.getLogger(__name__)
@@ -126,10 +128,19 @@ class _Context:
     images: dict[int, int]
     heights: np.ndarray
     linked: np.ndarray
+    shape: ShapeBounds | None = DEFAULT_BOUNDS
 
     def shown(self, selection: Selection) -> Trajectories:
         f = self.speaker.frames
         return shown_trajectory(selection, f.inner_height, f.outer_height, f.pca, self.linked)
+
+    def shape_plan(
+        self, selection: Selection, phones: Sequence[str], heard_inner: np.ndarray | None
+    ) -> ShapePlan | None:
+        """The shape corrections ``say`` would apply to ``selection`` (None when they are off)."""
+        if self.shape is None:
+            return None
+        return selection_shape_plan(self.speaker, selection, phones, heard_inner, self.shape)
 
     def trajectories(self, real: Analysed, look: RenderedLook | None, video: Path) -> dict[str, Trajectories]:
         """What each method shows for the recording ``real`` (the unit selection rendered into ``look``)."""
@@ -140,10 +151,15 @@ class _Context:
             self.heights, real.heard_lips, self.speaker.view_mouth_width, w, real.phones_recognised
         )
         chosen = select_mouths(self.index, phones, w, feature_target=heard)
+        heard_inner = None if heard is None or real.heard_lips is None else real.heard_lips[:, 1]
+        plan = self.shape_plan(chosen, phones, heard_inner)
         if look is not None:
-            look.add(chosen, video)
+            look.add(chosen, video, plan)
+        shown = (
+            self.shown(chosen) if plan is None else remeasured(self.speaker, chosen, plan, self.shown(chosen))
+        )
         return {
-            "unit_selection": self.shown(chosen),
+            "unit_selection": shown,
             "target_only": self.shown(select_mouths(self.index, phones, target_only)),
             "viseme_images": viseme_trajectory(self.speaker, phones, self.images),
             "heard_target_only": self.shown(
@@ -160,15 +176,18 @@ def evaluate(
     plots: Path | None = None,
     progress: Callable[[str], None] | None = None,
     composite: bool = True,
+    shape: ShapeBounds | None = DEFAULT_BOUNDS,
 ) -> dict[str, Any]:
     """The sec. 5.1 comparison for every recording in ``inputs``; a JSON-ready report. With
     ``composite``, the unit selection is also rendered and its look measured beside the recording
-    (:class:`~talkinghead.evaluate.composite.RenderedLook`: seam, flicker, sharpness)."""
+    (:class:`~talkinghead.evaluate.composite.RenderedLook`: seam, flicker, sharpness). The unit
+    selection's mouths are shape-corrected within ``shape`` as ``say`` corrects them (None: not),
+    and the corrected ones measured again (:mod:`talkinghead.evaluate.reanalysis`)."""
     recordings = discover(list(inputs))
     check_left_out(speaker, recordings)
     index = SelectionIndex.from_speaker(speaker, weights, background=default_background(speaker))
     ctx = _Context(speaker, index, weights or index.weights, viseme_images(speaker), lip_heights(speaker.frames),
-                   linked_rows(speaker))  # fmt: skip
+                   linked_rows(speaker), shape)  # fmt: skip
     mouth_width = speaker.view_mouth_width
     look = RenderedLook(speaker) if composite else None
     per_method: dict[str, list[Any]] = {m: [] for m in METHODS}

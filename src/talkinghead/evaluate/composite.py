@@ -46,13 +46,14 @@ from talkinghead.errors import InputError
 from talkinghead.synthesis.morph import morphed_mouths
 from talkinghead.synthesis.mouth import Selection
 from talkinghead.synthesis.render import Renderer
+from talkinghead.synthesis.shape import ShapePlan, reshaped_mouths
 from talkinghead.vision.landmarks import LandmarkDetector
 from talkinghead.vision.mask import FaceMask
 from talkinghead.vision.normalize import Normalizer
 from talkinghead.vision.pose import estimate_poses
 from talkinghead.vision.region import lip_zone
 from talkinghead.vision.rigid import rotation_angle
-from talkinghead.vision.video import read_frames
+from talkinghead.vision.video import read_frames, read_frames_at
 
 BAND = 4
 """Width (view pixels) of the bands just inside and just outside the pasting region's edge."""
@@ -209,11 +210,19 @@ def measure_video(
     bands: SeamBands,
     *,
     max_frames: int | None = None,
+    fps: float | None = None,
+    start: float = 0.0,
 ) -> FrameMeasures:
     """:func:`measure_frames` of the video file ``path`` (its first ``max_frames`` frames), decoded
-    twice (landmarks, then the views) so memory does not grow with its length."""
+    twice (landmarks, then the views) so memory does not grow with its length. With ``fps``, its
+    frames from ``start`` (s) on that clock, as the build reads a database's recordings
+    (:func:`read_frames_at`); else every decoded frame."""
 
-    return _measure(lambda: islice(read_frames(path), max_frames), normalizer, mask, bands)
+    def frames() -> Iterator[np.ndarray]:
+        decoded = read_frames(path) if fps is None else read_frames_at(path, fps, start)
+        return islice(decoded, max_frames)
+
+    return _measure(frames, normalizer, mask, bands)
 
 
 def _measure(
@@ -258,8 +267,11 @@ def shown_sharpness(
     values = []
     for utt in np.unique(f.utterance[rows]):
         frames = f.frame[rows[f.utterance[rows] == utt]].astype(np.int64)
-        measured = measure_video(sources[str(utt)], normalizer, mask, bands, max_frames=int(frames.max()) + 1)
-        values.append(measured.sharpness[frames[frames < len(measured.sharpness)]])
+        first = int(f.frame[f.utterance == utt].min())  # its first frame: read as the build read it
+        measured = measure_video(sources[str(utt)], normalizer, mask, bands, max_frames=int(frames.max()) - first + 1,
+                                 fps=speaker.fps, start=first / speaker.fps)  # fmt: skip
+        seen = frames - first
+        values.append(measured.sharpness[seen[seen < len(measured.sharpness)]])
     return _mean(values)
 
 
@@ -377,13 +389,12 @@ class RenderedLook:
         self.real: list[FrameMeasures] = []
         self.synth: list[FrameMeasures] = []
 
-    def add(self, selection: Selection, video: str | os.PathLike) -> None:
-        """Render ``selection`` and measure it, and the real ``video`` it was selected for."""
+    def add(self, selection: Selection, video: str | os.PathLike, shape: ShapePlan | None = None) -> None:
+        """Render ``selection`` (its mouths corrected as ``shape`` says) and measure it, and the real
+        ``video`` it was selected for."""
 
-        frames = [
-            self.renderer.render_frame(i, rgb, alpha)
-            for i, (rgb, alpha) in enumerate(morphed_mouths(self.speaker, selection))
-        ]
+        mouths = reshaped_mouths(morphed_mouths(self.speaker, selection), shape)
+        frames = [self.renderer.render_frame(i, rgb, alpha) for i, (rgb, alpha) in enumerate(mouths)]
         norm = self.renderer.normalizer
         self.synth.append(measure_frames(frames, norm, self.mask, self.bands))
         self.real.append(measure_video(video, norm, self.mask, self.bands))

@@ -5,11 +5,14 @@ Everything inside the library works on mono float32 arrays in [-1, 1] with an ex
 
 from __future__ import annotations
 
+import itertools
 import os
 import wave
+from collections.abc import Iterator
 from dataclasses import dataclass
 from math import gcd
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -61,20 +64,9 @@ def load_timed_audio(path: str | os.PathLike, rate: int | None = ALIGN_RATE) -> 
     import av
 
     p = Path(path)
-    if not p.exists():
-        raise InputError(f"{p}: no such file; check the path")
-    if p.is_dir():
-        raise InputError(f"{p}: is a folder, not an audio or video file")
-    try:
-        container = av.open(str(p))
-    except (av.error.FFmpegError, UnicodeDecodeError, ValueError) as exc:
-        raise InputError(
-            f"{p}: not a readable audio or video file ({exc}); convert it to WAV or MP4"
-        ) from exc
+    container = _open_audio(p)
     start = None
     try:
-        if not container.streams.audio:
-            raise InputError(f"{p}: has no audio track; give a file with speech (or a sidecar .wav)")
         stream = container.streams.audio[0]
         out_rate = rate or stream.rate or stream.codec_context.sample_rate
         resampler = av.AudioResampler(format="flt", layout="mono", rate=out_rate)
@@ -93,6 +85,114 @@ def load_timed_audio(path: str | os.PathLike, rate: int | None = ALIGN_RATE) -> 
         container.close()
     samples = np.concatenate(parts).astype(np.float32) if parts else np.zeros(0, np.float32)
     return Audio(samples=samples, rate=int(out_rate)), start or 0.0
+
+
+def _open_audio(p: Path) -> Any:  # -> av.container.InputContainer with an audio stream
+    """``p`` opened by PyAV, checked to hold an audio track (:class:`InputError` naming it if not)."""
+    # heavy: PyAV loads FFmpeg; only video input and output need it
+    import av
+
+    if not p.exists():
+        raise InputError(f"{p}: no such file; check the path")
+    if p.is_dir():
+        raise InputError(f"{p}: is a folder, not an audio or video file")
+    try:
+        container = av.open(str(p))
+    except (av.error.FFmpegError, UnicodeDecodeError, ValueError) as exc:
+        raise InputError(
+            f"{p}: not a readable audio or video file ({exc}); convert it to WAV or MP4"
+        ) from exc
+    if not container.streams.audio:
+        container.close()
+        raise InputError(f"{p}: has no audio track; give a file with speech (or a sidecar .wav)")
+    return container
+
+
+SEEK_MARGIN_S = 1.0
+"""Seconds before a span's start that :func:`load_audio_span` seeks to: the decoder's first frames
+after a seek (a codec's overlap and priming) fall before the span."""
+
+
+def load_audio_span(
+    path: str | os.PathLike, start: float, end: float | None = None, rate: int | None = ALIGN_RATE
+) -> Audio:
+    """The sound of ``path`` from ``start`` to ``end`` seconds (``None``: to its end) on the clock of
+    :func:`load_audio` (0 at its first sample): a part of a long recording, decoded from a seek
+    :data:`SEEK_MARGIN_S` before it rather than from the file's start (which, part after part,
+    would decode a long file once per part). The whole recording (0 to None) is :func:`load_audio`
+    itself; where seeking fails (a demuxer that overshoots, a stream that does not decode from
+    the middle, frames without times) the whole track is decoded and cut. A seek finds its place
+    by the frames' timestamps, so it is sample-exact where they count the samples (PCM) and within
+    the timestamps' own rounding otherwise (a sample of an AAC track, tens of µs). An empty span is
+    an :class:`InputError` naming the file."""
+    clip = _seeked_span(Path(path), start, end, rate) if start > SEEK_MARGIN_S else None
+    if clip is None:
+        whole = load_audio(path, rate)
+        clip = whole if start == 0 and end is None else excerpt(whole, start, end)
+    if len(clip.samples) == 0:
+        raise InputError(f"{Path(path)}: no sound from {start:.2f} s on; check the recording's span")
+    return clip
+
+
+def _seeked_span(p: Path, start: float, end: float | None, rate: int | None) -> Audio | None:
+    """The span of :func:`load_audio_span` decoded from a seek before it; ``None`` where that fails."""
+    # heavy: PyAV loads FFmpeg; only video input and output need it
+    import av
+
+    container = _open_audio(p)
+    try:
+        stream = container.streams.audio[0]
+        out_rate = int(rate or stream.rate or stream.codec_context.sample_rate)
+        first = next(container.decode(stream), None)
+        if first is None or first.time is None or stream.time_base is None:
+            return None
+        origin = float(first.time)
+        container.seek(int((origin + start - SEEK_MARGIN_S) / stream.time_base), stream=stream, backward=True)
+        frames = container.decode(stream)
+        head = next(frames, None)
+        if head is None or head.time is None or float(head.time) - origin > start:
+            return None
+        samples, at = _resampled(itertools.chain([head], frames), out_rate, end, float(head.time) - origin)
+    except av.error.FFmpegError:
+        return None
+    finally:
+        container.close()
+    return excerpt(Audio(samples, out_rate), start - at, None if end is None else end - at)
+
+
+def _resampled(frames: Iterator[Any], rate: int, end: float | None, at: float) -> tuple[np.ndarray, float]:
+    """Mono float32 samples at ``rate`` of decoded audio ``frames`` whose first plays at ``at`` s,
+    up to ``end`` s (None: all), and the time their first sample plays at. The first input samples
+    are dropped up to a time on the output's sample grid (0, 1/rate, …), so resampling from here
+    lands on the same instants as resampling the whole track (no fraction of a sample apart)."""
+    # heavy: PyAV loads FFmpeg; only video input and output need it
+    import av
+
+    downmix: Any = None
+    native: list[np.ndarray] = []
+    count, source = 0, 0
+    for frame in frames:
+        if downmix is None:
+            source = int(frame.sample_rate)
+            downmix = av.AudioResampler(format="flt", layout="mono", rate=source)
+        for res in downmix.resample(frame):
+            native.append(res.to_ndarray().reshape(-1))
+            count += native[-1].size
+        if end is not None and count >= (end - at + 0.1) * source:
+            break
+    if not native:
+        return np.zeros(0, np.float32), at
+    first = round(at * source)
+    skip = -first % (source // gcd(source, rate))
+    x = np.concatenate(native)[skip:].astype(np.float32)
+    start = (first + skip) / source
+    if source == rate or x.size == 0:
+        return x, start
+    resampler = av.AudioResampler(format="flt", layout="mono", rate=rate)
+    whole = av.AudioFrame.from_ndarray(x[None, :], format="flt", layout="mono")
+    whole.sample_rate = source
+    out = [r.to_ndarray().reshape(-1) for f in (whole, None) for r in resampler.resample(f)]
+    return np.concatenate(out).astype(np.float32) if out else np.zeros(0, np.float32), start
 
 
 def resample(audio: Audio, rate: int) -> Audio:
@@ -118,6 +218,29 @@ def delayed(audio: Audio, seconds: float) -> Audio:
     pad = np.zeros(k, x.dtype)
     y = np.concatenate([pad, x[: x.size - k]]) if seconds > 0 else np.concatenate([x[k:], pad])
     return Audio(y, audio.rate)
+
+
+def lasting(audio: Audio, seconds: float) -> Audio:
+    """The same sound lasting ``seconds``: its end cut, or silence added after it. The start stays
+    where it is, so a sound that starts with its picture stays in sync with it."""
+    n = max(0, round(seconds * audio.rate))
+    x = audio.samples
+    if n == x.size:
+        return audio
+    y = x[:n] if n < x.size else np.concatenate([x, np.zeros(n - x.size, x.dtype)])
+    return Audio(y, audio.rate)
+
+
+def excerpt(audio: Audio, start: float, end: float | None = None) -> Audio:
+    """The sound from ``start`` to ``end`` seconds (``None``: to its end), on the audio's clock: one
+    utterance's part of a long recording. Samples are cut at the nearest sample boundary."""
+    if start < 0 or (end is not None and end < start):
+        raise InputError(f"audio excerpt {start}–{end} s: give 0 <= start <= end")
+    a = min(round(start * audio.rate), len(audio.samples))
+    b = len(audio.samples) if end is None else min(round(end * audio.rate), len(audio.samples))
+    if a == 0 and b == len(audio.samples):
+        return audio
+    return Audio(audio.samples[a:b], audio.rate)
 
 
 def write_wav(audio: Audio, path: str | os.PathLike) -> None:

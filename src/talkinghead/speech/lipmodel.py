@@ -38,7 +38,7 @@ import numpy as np
 from talkinghead.errors import InputError
 from talkinghead.speech.audio import Audio
 from talkinghead.speech.phones import PHONE_VISEME, VISEME_PHONES
-from talkinghead.speech.spectrum import frame_spectra
+from talkinghead.speech.spectrum import frame_spectra, utterance_normalised
 from talkinghead.speech.timing import Timing
 
 OUTPUTS = ("outer_height", "inner_height")
@@ -55,6 +55,8 @@ FOLDS = 5
 MIN_HELD_OUT_R = 0.3
 """A model whose held-out outer-height predictions correlate less with the measured heights is not
 kept: it would add noise to the target cost (a model fitted on a corpus like GRID s1 lies far above it)."""
+PRIOR_KEY = "prior."
+"""Prefix of the arrays of a model's :attr:`LipModel.prior` in its stored arrays."""
 _VISEMES = max(VISEME_PHONES) + 1
 
 
@@ -93,6 +95,23 @@ def frame_inputs(spectra: np.ndarray, phones: Sequence[str] | None) -> np.ndarra
     return np.concatenate([spectra, onehot], axis=1)
 
 
+def model_inputs(
+    spectra: np.ndarray,
+    phones: Sequence[str] | None = None,
+    *,
+    normalised: bool = False,
+    prior: LipModel | None = None,
+) -> np.ndarray:
+    """The inputs of a model of one utterance: :func:`frame_inputs` of its ``spectra`` (each
+    utterance's normalised, :func:`~talkinghead.speech.spectrum.utterance_normalised`, when
+    ``normalised``) and ``phones``, then the ``prior``'s predictions (two columns) when one is given."""
+    heard = utterance_normalised(spectra) if normalised else spectra
+    x = frame_inputs(heard, phones)
+    if prior is None:
+        return x
+    return np.concatenate([x, prior.predict_inputs(prior.inputs(spectra))], axis=1)
+
+
 @dataclass(frozen=True, eq=False)
 class LipModel:
     """An ensemble of one-hidden-layer networks over the stacked frame inputs ``x``
@@ -101,7 +120,10 @@ class LipModel:
     mean times ``y_scale`` plus ``y_mean``. ``w1`` ``(K, D, H)``, ``b1`` ``(K, H)``, ``w2``
     ``(K, H, len(OUTPUTS))``, ``b2`` ``(K, len(OUTPUTS))``; ``uses_phones``: the inputs hold the
     visemes (else the sound alone); ``kind``: ``"network"``, or ``"ridge"`` for a linear model held
-    as a network that computes it exactly (:func:`_linear_as_network`)."""
+    as a network that computes it exactly (:func:`_linear_as_network`); ``normalised``: it hears
+    each utterance's spectra normalised (:func:`~talkinghead.speech.spectrum.utterance_normalised`;
+    the speaker-independent prior does); ``prior``: a model whose predictions are inputs too
+    (:meth:`inputs`), the speaker-independent prior a speaker's model adapts."""
 
     fps: float
     context: int
@@ -115,6 +137,15 @@ class LipModel:
     y_scale: np.ndarray
     uses_phones: bool = True
     kind: str = "network"
+    normalised: bool = False
+    prior: LipModel | None = None
+
+    def inputs(self, spectra: np.ndarray, phones: Sequence[str] | None = None) -> np.ndarray:
+        """What this model hears of one utterance (:func:`model_inputs`; ``phones`` are used when it
+        hears them)."""
+        return model_inputs(
+            spectra, phones if self.uses_phones else None, normalised=self.normalised, prior=self.prior
+        )
 
     @property
     def members(self) -> int:
@@ -152,7 +183,7 @@ class LipModel:
 
         def own_rate(m: int) -> np.ndarray:
             phones = timing.phones_at_frames(self.fps, m) if self.uses_phones and timing is not None else None
-            return self.predict_inputs(frame_inputs(frame_spectra(audio, self.fps, m), phones))
+            return self.predict_inputs(self.inputs(frame_spectra(audio, self.fps, m), phones))
 
         if abs(fps - self.fps) < 1e-6:
             return own_rate(n)
@@ -162,7 +193,10 @@ class LipModel:
         return np.column_stack([np.interp(t, t_own, own[:, k]) for k in range(own.shape[1])])
 
     def to_arrays(self) -> dict[str, np.ndarray]:
+        prior = {} if self.prior is None else {PRIOR_KEY + k: v for k, v in self.prior.to_arrays().items()}
         return {
+            **prior,
+            "normalised": np.array(self.normalised),
             "fps": np.array(self.fps),
             "context": np.array(self.context),
             "mean": self.mean,
@@ -183,6 +217,8 @@ class LipModel:
         """The model stored by :meth:`to_arrays`; also the linear (ridge) model of databases built
         before the networks, as a network that computes it exactly: a hidden layer of
         ``[a, −a]`` (``a`` the linear prediction) and ``relu(a) − relu(−a) = a``."""
+        prior_arrays = {k[len(PRIOR_KEY) :]: v for k, v in a.items() if k.startswith(PRIOR_KEY)}
+        prior = LipModel.from_arrays(prior_arrays) if prior_arrays else None
         if tuple(str(x) for x in a.get("outputs", ())) != OUTPUTS:
             raise InputError(
                 "the speaker database's lip model is of an older kind; rebuild the speaker database"
@@ -210,6 +246,8 @@ class LipModel:
             y_scale=y_scale,
             uses_phones=bool(a["uses_phones"]) if "uses_phones" in a else True,
             kind=kind,
+            normalised=bool(a["normalised"]) if "normalised" in a else False,
+            prior=prior,
         )
 
 

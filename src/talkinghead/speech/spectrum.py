@@ -75,3 +75,16 @@ def frame_spectra(audio: Audio, fps: float, n: int) -> np.ndarray:
         power = np.abs(np.fft.rfft(seg, FFT_SIZE, axis=1)) ** 2
         out[i : i + CHUNK] = np.log(power @ _FILTERS.T + 1e-8)
     return out.reshape(n, SUBFRAMES * BANDS)
+
+
+def utterance_normalised(spectra: np.ndarray) -> np.ndarray:
+    """``(n, D)`` the spectra of one utterance with each column at zero mean and unit deviation over
+    its frames (a column that never varies becomes 0): what differs between microphones, rooms and
+    voices more than between sounds is taken out, for models that must hear anyone."""
+    s = np.asarray(spectra, dtype=np.float64)
+    if s.ndim != 2:
+        raise InputError(f"spectra of shape {s.shape}; give (frames, bands)")
+    if len(s) == 0:
+        return s.copy()
+    sd = s.std(axis=0)
+    return (s - s.mean(axis=0)) / np.where(sd > 1e-6, sd, 1.0)

@@ -1,10 +1,11 @@
 """A browser take (MediaRecorder WebM or MP4, variable frame rate) to the MP4 that ``build`` expects.
 
-Browsers record at whatever rate the camera delivers, with timestamps that wander; a speaker
-database needs one constant frame rate for every recording (``build`` skips recordings whose rate
-differs from the rest). The take is resampled in time — each output frame shows the last camera
-frame at or before its time — and written as H.264 + AAC at a fixed rate, with the sound trimmed
-or padded to exactly the video's length, atomically (:func:`~talkinghead.export.video.write_video`).
+Browsers record at whatever rate the camera delivers, with timestamps that wander; a session's
+takes are saved at one constant rate, so a database built from them needs no conversion (``build``
+would read another rate by presentation time, :mod:`talkinghead.analysis.footage`). The take is
+resampled in time — each output frame shows the last camera frame at or before its time — and
+written as H.264 + AAC at a fixed rate, with the sound trimmed or padded to exactly the video's
+length, atomically (:func:`~talkinghead.export.video.write_video`).
 """
 
 from __future__ import annotations

@@ -115,23 +115,56 @@ def _pixel_grid(height: int, width: int) -> tuple[np.ndarray, np.ndarray]:
     return xs, ys
 
 
-def warp_maps(
+def warp_triangles(
     height: int, width: int, src_pts: np.ndarray, dst_pts: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """``cv2.remap`` maps ``(H, W)`` float32 of the piecewise-affine warp moving ``src_pts`` to
-    ``dst_pts`` (lip landmarks ``(20, 2)``; the image border stays fixed). Each output pixel is mapped
-    through the affine map of the triangle of the destination shape that holds it."""
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The triangles ``(n, 3, 2)`` of the piecewise-affine warp moving ``src_pts`` to ``dst_pts``
+    (lip landmarks ``(20, 2)`` and the fixed border of an ``height`` × ``width`` image), in the source
+    and in the destination, and their vertices ``(n, 3)`` (landmark indices; the border's follow
+    from ``20``); triangles without area in the destination are left out."""
     src = _check_points("feature_warp: src_pts", src_pts)
     dst = _check_points("feature_warp: dst_pts", dst_pts)
     border = border_points(height, width)
     s_all = np.concatenate([src, border])
     d_all = np.concatenate([dst, border])
     tris = np.concatenate([_LIP_TRIANGLES, _ring_triangles(d_all, len(border))])
-    d_tri = d_all[tris]  # (n, 3, 2)
+    d_tri = d_all[tris]
     s_tri = s_all[tris]
     e1, e2 = d_tri[:, 1] - d_tri[:, 0], d_tri[:, 2] - d_tri[:, 0]
     keep = np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]) > _MIN_AREA
-    d_tri, s_tri = d_tri[keep], s_tri[keep]
+    return s_tri[keep], d_tri[keep], tris[keep]
+
+
+def warp_points(
+    points: np.ndarray, height: int, width: int, src_pts: np.ndarray, dst_pts: np.ndarray
+) -> np.ndarray:
+    """``points`` ``(P, 2)`` of an image moved as :func:`feature_warp` moves its pixels (lip landmarks
+    ``src_pts`` → ``dst_pts``): each through the affine map of the source triangle holding it (the
+    nearest one when none does); e.g. another detector's landmarks of the warped image."""
+    s_tri, d_tri, _ = warp_triangles(height, width, src_pts, dst_pts)
+    p = np.asarray(points, dtype=np.float64)
+    e1, e2 = s_tri[:, 1] - s_tri[:, 0], s_tri[:, 2] - s_tri[:, 0]  # (n, 2)
+    det = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+    ok = np.abs(det) > _MIN_AREA
+    s_tri, d_tri, e1, e2, det = s_tri[ok], d_tri[ok], e1[ok], e2[ok], det[ok]
+    rel = p[:, None, :] - s_tri[None, :, 0]  # (P, n, 2)
+    u = (rel[..., 0] * e2[:, 1] - rel[..., 1] * e2[:, 0]) / det
+    v = (e1[:, 0] * rel[..., 1] - e1[:, 1] * rel[..., 0]) / det
+    outside = np.maximum.reduce([-u, -v, u + v - 1.0, np.zeros_like(u)])  # 0 inside a triangle
+    best = np.argmin(outside, axis=1)
+    i = np.arange(len(p))
+    ub, vb = u[i, best], v[i, best]
+    d0 = d_tri[best, 0]
+    return d0 + ub[:, None] * (d_tri[best, 1] - d0) + vb[:, None] * (d_tri[best, 2] - d0)
+
+
+def warp_maps(
+    height: int, width: int, src_pts: np.ndarray, dst_pts: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """``cv2.remap`` maps ``(H, W)`` float32 of the piecewise-affine warp moving ``src_pts`` to
+    ``dst_pts`` (lip landmarks ``(20, 2)``; the image border stays fixed). Each output pixel is mapped
+    through the affine map of the triangle of the destination shape that holds it."""
+    s_tri, d_tri, _ = warp_triangles(height, width, src_pts, dst_pts)
     # affine dst → src per triangle: M (2×3) with M·[x y 1]ᵀ = src
     d_h = np.concatenate([d_tri, np.ones((len(d_tri), 3, 1))], axis=2)  # (n, 3, 3) rows [x y 1]
     m = np.linalg.solve(d_h, s_tri).transpose(0, 2, 1)  # (n, 2, 3)

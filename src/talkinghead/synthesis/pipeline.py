@@ -27,7 +27,7 @@ from talkinghead.markup import NEUTRAL, Script, parse
 from talkinghead.models.weights import Weights
 from talkinghead.speech.align import align_audio, recognize_phones
 from talkinghead.speech.audio import Audio
-from talkinghead.speech.lipmodel import LipModel, lip_heights
+from talkinghead.speech.lipmodel import OUTPUTS, LipModel, lip_heights
 from talkinghead.speech.phones import VISEME_PHONES
 from talkinghead.speech.text import normalize_words
 from talkinghead.speech.timing import Timing
@@ -36,6 +36,13 @@ from talkinghead.synthesis.index import SelectionIndex
 from talkinghead.synthesis.morph import morphed_mouths
 from talkinghead.synthesis.mouth import Selection, select_mouths
 from talkinghead.synthesis.render import CompositeParts, Renderer
+from talkinghead.synthesis.shape import (
+    DEFAULT_BOUNDS,
+    ShapeBounds,
+    ShapePlan,
+    reshaped_mouths,
+    selection_shape_plan,
+)
 from talkinghead.synthesis.targets import heard_target
 
 log = logging.getLogger(__name__)
@@ -54,6 +61,7 @@ class Plan:
     phones: tuple[str, ...]  # one SAPI phone per output frame
     expression: tuple[str, ...]  # one label per output frame
     selection: Selection
+    shape: ShapePlan | None = None  # the selected mouths' shape corrections (synthesis.shape); None: none
 
     @property
     def frame_count(self) -> int:
@@ -76,11 +84,22 @@ next part is spoken, so a short first one starts the video early."""
 class Synthesizer:
     """One speaker, ready to speak: its selection index and renderer are built once."""
 
-    def __init__(self, speaker: Speaker, weights: Weights | None = None, *, junctions: str = "morph"):
+    def __init__(
+        self,
+        speaker: Speaker,
+        weights: Weights | None = None,
+        *,
+        junctions: str = "morph",
+        shape: ShapeBounds | None = DEFAULT_BOUNDS,
+    ):
+        """``junctions``: how large junctions are crossed (:data:`JUNCTIONS`); ``shape``: the bounds of
+        the shape correction of the selected mouths (:mod:`talkinghead.synthesis.shape`), None for
+        none."""
         if junctions not in JUNCTIONS:
             raise InputError(f"junctions must be one of {', '.join(JUNCTIONS)}, got {junctions!r}")
         self.speaker = speaker
         self.junctions = junctions
+        self.shape = shape
         self.renderer = Renderer(speaker)
         self.index = SelectionIndex.from_speaker(
             speaker, weights, background=self.renderer.background_utterance
@@ -186,7 +205,7 @@ class Synthesizer:
             )
         phones = timing.phones_at_frames(rate)
         expression = frame_expressions(timing, word_expr, n, rate)
-        target = None
+        target = predicted = None
         model = self.sound_lip_model if recognised else self.lip_model
         if heard and model is not None and self.weights.audio_weight(recognised) > 0:
             predicted = model.predict(audio, timing, rate, n)
@@ -194,7 +213,11 @@ class Synthesizer:
             target = heard_target(heights, predicted, self.speaker.view_mouth_width, self.weights, recognised)
         selection = select_mouths(self.index, phones, self.weights, expression, target)
         warn_fallbacks(selection, self._warned)
-        return Plan(audio, timing, rate, tuple(phones), tuple(expression), selection)
+        shape = None
+        if self.shape is not None:
+            heard_inner = None if predicted is None else predicted[:, OUTPUTS.index("inner_height")]
+            shape = selection_shape_plan(self.speaker, selection, phones, heard_inner, self.shape)
+        return Plan(audio, timing, rate, tuple(phones), tuple(expression), selection, shape)
 
     # -- rendering ------------------------------------------------------------------------------
 
@@ -208,7 +231,8 @@ class Synthesizer:
         sec. 2.3.1) or cross-dissolved, as :attr:`junctions` says; ``cut`` cuts every junction.
         ``debug(frame, row, parts)`` is called with what went into every frame
         (:class:`~talkinghead.synthesis.render.CompositeParts`; ``row`` the selected database row)."""
-        if self.junctions == "cut" and debug is None:
+        reshaped = plan.shape is not None and bool(plan.shape.corrected.any())
+        if self.junctions == "cut" and debug is None and not reshaped:
             yield from self.renderer.render(plan.selection.rows, start=start)
             return
 
@@ -219,7 +243,7 @@ class Synthesizer:
             float("inf") if cut else None,
             transition="morph" if cut else self.junctions,
         )
-        for i, (rgb, alpha) in enumerate(mouths):
+        for i, (rgb, alpha) in enumerate(reshaped_mouths(mouths, plan.shape)):
             if debug is not None:
                 parts = self.renderer.composite_parts(start + i, rgb, alpha)
                 if parts is not None:

@@ -32,7 +32,7 @@ from talkinghead.vision.normalize import Normalizer, ViewSpec
 from talkinghead.vision.pose import Pose, focal_length
 from talkinghead.vision.region import lip_zone, paste_region
 from talkinghead.vision.rigid import euler_to_matrix
-from talkinghead.vision.video import read_frames
+from talkinghead.vision.video import read_frames_at
 
 BATCH = 32
 """Mouth images read from the database at a time by :meth:`Renderer.render`."""
@@ -113,8 +113,9 @@ def background_frame_index(i: int, count: int) -> int:
     return k if k < count else 2 * count - 2 - k
 
 
-def _background_rows(speaker: Speaker) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """Per utterance: frame indices (sorted), poses (F, 6) and valid flags of ``backgrounds/``."""
+def _background_rows(speaker: Speaker) -> dict[str, tuple[np.ndarray, np.ndarray, int]]:
+    """Per utterance: poses (F, 6) and valid flags of ``backgrounds/`` in frame order, and the index
+    of its first frame in its video (on the database's clock)."""
     t = speaker.backgrounds()
     utt = np.asarray(t.column("utterance").to_numpy(zero_copy_only=False)).astype(str)
     frame = np.asarray(t.column("frame").to_numpy(), np.int64)
@@ -127,11 +128,11 @@ def _background_rows(speaker: Speaker) -> dict[str, tuple[np.ndarray, np.ndarray
         sel = np.flatnonzero(utt == u)
         sel = sel[np.argsort(frame[sel], kind="stable")]
         ok = valid[sel] & np.isfinite(poses[sel]).all(axis=1)
-        out[str(u)] = (poses[sel], ok)
+        out[str(u)] = (poses[sel], ok, int(frame[sel[0]]))
     return out
 
 
-def _longest_valid(speaker: Speaker, rows: dict[str, tuple[np.ndarray, np.ndarray]]) -> str:
+def _longest_valid(speaker: Speaker, rows: dict[str, tuple[np.ndarray, np.ndarray, int]]) -> str:
     if not rows:
         raise InputError(f"{speaker.path}: the speaker database has no background sequences; rebuild it")
     return max(rows, key=lambda u: (bool(rows[u][1].all()), int(rows[u][1].sum()), len(rows[u][1])))
@@ -146,7 +147,9 @@ def default_background(speaker: Speaker) -> str:
 def load_background(speaker: Speaker, utterance: str | None = None) -> Background:
     """The background sequence of ``utterance`` (decoded from its source video), or by default the
     longest valid one: the utterance with a face in every frame and the most frames (else the one
-    with the most frames with a face)."""
+    with the most frames with a face). Its frames are read as the build read them (at the
+    database's frame rate from the utterance's first frame, :func:`read_frames_at`), so each shows
+    the picture its pose was measured on, whatever the video's own rate."""
 
     rows = _background_rows(speaker)
     if utterance is None:
@@ -162,11 +165,11 @@ def load_background(speaker: Speaker, utterance: str | None = None) -> Backgroun
         raise InputError(
             f"{speaker.path}: speaker.json names no video for utterance {utterance!r}; rebuild it"
         )
-    poses, valid = rows[utterance]
+    poses, valid, first = rows[utterance]
     n = len(poses)
     frames: np.ndarray | None = None
     count = 0
-    for frame in read_frames(video):
+    for frame in read_frames_at(video, speaker.fps, first / speaker.fps):
         if count >= n:
             break
         if frames is None:
@@ -183,17 +186,17 @@ def load_background(speaker: Speaker, utterance: str | None = None) -> Backgroun
         valid=valid[:count],
         focal=focal_length((w, h)),
         center=np.array([w / 2.0, h / 2.0]),
-        skin=_background_skin(speaker, utterance, count),
+        skin=_background_skin(speaker, utterance, count, first),
     )
 
 
-def _background_skin(speaker: Speaker, utterance: str, count: int) -> np.ndarray | None:
-    """The mouth-view alpha of the first ``count`` frames of ``utterance`` (their rows of the
-    database), ``None`` when the database does not hold all of them."""
+def _background_skin(speaker: Speaker, utterance: str, count: int, first: int = 0) -> np.ndarray | None:
+    """The mouth-view alpha of the ``count`` frames of ``utterance`` from its video's frame
+    ``first`` on (their rows of the database), ``None`` when the database does not hold all of them."""
     f = speaker.frames
     rows = np.flatnonzero(f.utterance == utterance)
     rows = rows[np.argsort(f.frame[rows], kind="stable")]
-    if len(rows) < count or not np.array_equal(f.frame[rows[:count]], np.arange(count)):
+    if len(rows) < count or not np.array_equal(f.frame[rows[:count]], np.arange(first, first + count)):
         return None
     return speaker.alphas(rows[:count])
 

@@ -114,6 +114,29 @@ def lip_opening(points: np.ndarray) -> np.ndarray:
     return np.where(np.isfinite(ratio), ratio, np.nan)
 
 
+def lip_heights_by_width(points: np.ndarray, valid: np.ndarray | None = None) -> np.ndarray:
+    """(N, 478, 3) landmarks → (N, 2) outer (0–17) and inner (13–14) lip height in units of the
+    recording's typical mouth width: comparable across people, cameras and face sizes.
+
+    Each frame's heights are 3D distances per eye-corner distance (free of the face's size and mostly
+    of its pose), divided by the median over the ``valid`` frames of the mouth width (61–291) per
+    eye-corner distance. The width is a median, not the frame's own: a rounded /uw/ narrows the mouth,
+    and dividing by its own width would call it more open. NaN where undefined."""
+    p = np.asarray(points, np.float64)
+    keep = np.ones(len(p), bool) if valid is None else np.asarray(valid, bool)
+    width = _per_eye_distance(p, MOUTH_CORNERS[0], MOUTH_CORNERS[1])
+    good = keep & np.isfinite(width) & (width > 0)
+    if not good.any():
+        return np.full((len(p), 2), np.nan)
+    typical = float(np.median(width[good]))
+    out = np.column_stack(
+        [_per_eye_distance(p, a, b) / typical for a, b in
+         ((UPPER_LIP_OUTER, LOWER_LIP_OUTER), (UPPER_LIP_INNER, LOWER_LIP_INNER))]
+    )  # fmt: skip
+    out[~keep] = np.nan
+    return np.where(np.isfinite(out), out, np.nan)
+
+
 def _per_eye_distance(p: np.ndarray, a: int, b: int) -> np.ndarray:
     """(N,) distance of points ``a`` and ``b`` in units of the outer eye-corner distance (scale
     free; inf or NaN where the eye corners coincide)."""

@@ -3,15 +3,20 @@
 Everything downstream works on ``H×W×3`` ``uint8`` RGB frames; this module is the only place that
 knows about containers and codecs. Every failure caused by the file itself (missing, not a video,
 no video stream, damaged stream) is an :class:`~talkinghead.errors.InputError` naming the file.
+
+A recording's frames are read on a clock of the reader's choosing (:func:`read_frames_at`): by
+presentation time, so footage at 25 or 30 fps, or at a variable rate, becomes frames at one rate.
 """
 
 from __future__ import annotations
 
+import itertools
+import math
 import os
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -63,7 +68,11 @@ def _open(p: Path):  # -> av.container.InputContainer (PyAV is imported lazily)
 
 
 def probe(path: str | os.PathLike) -> VideoInfo:
-    """Read the headers of ``path``: frame rate, size, a frame count estimate, audio presence."""
+    """Read the headers of ``path``: frame rate, size, a frame count estimate, audio presence.
+
+    ``fps`` is the stream's average rate (frames over duration): for a variable-rate recording
+    (a browser's or a phone's), its mean rate, not a clock its frames sit on; read its frames by
+    presentation time (:func:`read_frames_at`)."""
     p = _checked_path(path)
     container = _open(p)
     try:
@@ -114,6 +123,130 @@ def read_frames(path: str | os.PathLike, *, strict: bool = False) -> Iterator[np
         yield frame.to_ndarray(format="rgb24")
     if n == 0:
         raise InputError(f"{p}: the video stream holds no decodable frame; the file is damaged")
+
+
+def read_frames_at(
+    path: str | os.PathLike, fps: float, start: float = 0.0, end: float | None = None
+) -> Iterator[np.ndarray]:
+    """The frames of ``path`` on the clock ``start + k / fps`` (seconds on the file's clock, whose 0
+    is its first frame), up to ``end`` (``None``: the end of the video), as ``H×W×3`` uint8 RGB.
+
+    Frame ``k`` is the decoded frame presented nearest to its time (:func:`nearest_in_time`), so a
+    recording at another frame rate, or at a variable one, comes out at ``fps``, and one at ``fps``
+    comes out as it was recorded, frame for frame. Nearest, not the last frame before: it puts the
+    picture at most half a recorded frame from its time and does not delay it against the sound.
+    Every reader of a recording's frames (analysis, backgrounds at render time) goes through here,
+    so the same ``(fps, start)`` always gives the same frames. A span that starts late is decoded
+    from the keyframe before ``start − SEEK_MARGIN`` (from the first frame when seeking overshoots).
+    No frame in the span raises :class:`InputError`.
+    """
+    p = _checked_path(path)
+    if not fps > 0:
+        raise InputError(f"{p}: cannot read frames at {fps} fps; give a positive frame rate")
+    n = 0
+    shown: tuple[Any, np.ndarray] | None = None
+    for frame in nearest_in_time(_presented(p, start), fps, start, end):
+        again = shown is not None and shown[0] is frame  # the same recorded frame (a lower rate)
+        rgb = shown[1].copy() if again and shown is not None else frame.to_ndarray(format="rgb24")
+        shown = (frame, rgb)
+        n += 1
+        yield rgb
+    if n == 0 and start <= 0 and end is None:
+        raise InputError(f"{p}: the video stream holds no decodable frame; the file is damaged")
+    if n == 0:
+        until = "its end" if end is None else f"{end:.2f} s"
+        raise InputError(f"{p}: no video frame from {start:.2f} s to {until}; check the recording's span")
+
+
+T = TypeVar("T")
+TIE_SECONDS = 1e-6
+"""Presentation times this close count as equal (rounding of time bases), e.g. a sample time
+exactly between two recorded frames."""
+SEEK_MARGIN = 1.0
+"""Seconds before a span's start that its decoding seeks to (then decodes from the keyframe there)."""
+
+
+def nearest_in_time(
+    timed: Iterable[tuple[float, T]], fps: float, start: float = 0.0, end: float | None = None
+) -> Iterator[T]:
+    """Items with increasing presentation times (s) resampled to the clock ``start + k / fps``:
+    each sample time takes the item presented nearest to it (of two equally near, the earlier one).
+
+    The video an item stream shows lasts from its first time to its last time plus the interval
+    before that (a single item: one output frame); an output frame ``[x, x + 1/fps)`` is made while
+    more than half of it lies within the video and before ``end``. So a stream at ``fps`` whose
+    times sit on the clock yields every item once, whatever the rounding of its time base, and a
+    span ``[start, end)`` on the clock yields ``round((end − start) · fps)`` items.
+    """
+    step = 1.0 / fps
+    limit = math.inf if end is None else end
+    k = 0
+    prev: tuple[float, T] | None = None
+    interval = step
+    for t, item in timed:
+        if prev is not None:
+            interval = t - prev[0]
+            middle = (prev[0] + t) / 2.0
+            while (x := start + k * step) <= middle + TIE_SECONDS and x + step / 2 < limit:
+                yield prev[1]
+                k += 1
+            if start + k * step + step / 2 >= limit:
+                return
+        prev = (t, item)
+    if prev is not None:
+        stop = min(limit, prev[0] + interval)
+        while start + k * step + step / 2 < stop:
+            yield prev[1]
+            k += 1
+
+
+def _presented(p: Path, start: float) -> Iterator[tuple[float, Any]]:
+    """PyAV's decoded frames of ``p`` with their presentation times on the file's clock (0 at its
+    first frame), from the keyframe before ``start − SEEK_MARGIN``. A frame without a timestamp is
+    put one nominal frame after the previous one; one not after its predecessor is dropped (it
+    could never be shown)."""
+    # heavy: PyAV loads FFmpeg; only video input and output need it
+    import av
+
+    container = _open(p)
+    last = -math.inf
+    try:
+        stream = container.streams.video[0]
+        stream.thread_type = "AUTO"
+        rate = stream.average_rate or stream.guessed_rate or stream.base_rate
+        step = 1.0 / float(rate) if rate else 0.04
+        first = next(container.decode(stream), None)
+        if first is None:
+            return
+        origin = float(first.time) if first.time is not None else 0.0
+        frames = _seeked(container, stream, origin, start - SEEK_MARGIN)
+        if frames is None:
+            frames = itertools.chain([first], container.decode(stream))
+        for frame in frames:
+            t = float(frame.time) - origin if frame.time is not None else last + step
+            if t > last:
+                last = t
+                yield t, frame
+    except av.error.FFmpegError as exc:
+        raise InputError(
+            f"{p}: the video stream is corrupt after {max(last, 0.0):.2f} s ({exc}); re-encode or re-record it"
+        ) from exc
+    finally:
+        container.close()
+
+
+def _seeked(container: Any, stream: Any, origin: float, seconds: float) -> Iterator[Any] | None:
+    """Decoded frames from the keyframe at or before ``seconds`` on the file's clock (from the
+    first frame again when the demuxer overshoots), ``None`` when there is nothing to skip."""
+    if seconds <= 0 or stream.time_base is None:
+        return None
+    container.seek(int((origin + seconds) / stream.time_base), stream=stream, backward=True)
+    frames = container.decode(stream)
+    head = next(frames, None)
+    if head is None or head.time is None or float(head.time) - origin > seconds:
+        container.seek(0, stream=stream, backward=True)
+        return container.decode(stream)
+    return itertools.chain([head], frames)
 
 
 def read_timed_frames(path: str | os.PathLike) -> Iterator[tuple[float, np.ndarray]]:
