@@ -29,6 +29,7 @@ TEXT = (
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--speaker", default="/tmp/talkinghead-bench/grid_train")
+    ap.add_argument("--no-shape-correction", action="store_true", help="say's option of that name")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as d:
         out = Path(d) / "say.mp4"
@@ -42,6 +43,7 @@ def main() -> None:
             args.speaker,
             "-o",
             str(out),
+            *(["--no-shape-correction"] if args.no_shape_correction else []),
         ]
         t0 = time.perf_counter()
         proc = subprocess.run(cmd, capture_output=True, text=True)

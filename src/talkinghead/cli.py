@@ -107,7 +107,30 @@ def cmd_build(args: argparse.Namespace) -> int:
     hint = library.optimize_hint(report)
     if hint:
         _err(f"hint: a database this small selects better with weights tuned for it: {hint}")
+    for line in _capability_lines(library.report_capability(report.path)):
+        _err(line)
     return 0
+
+
+def _capability_lines(cap: dict[str, Any] | None) -> list[str]:
+    """What a database can do, as ``build`` and ``info`` print it."""
+    if not cap:
+        return []
+    out = []
+    h = cap.get("held_out")
+    if h:
+        out.append(f"  its own sentences, each held out ({h['sentences']}): closure match {h['closure_match_rate']:.3f}, "
+                   f"r_h {h['r_h']:.3f}, r_pca {h['r_pca']:.3f}, mean segment {h['mean_segment_frames']:.1f} frames")  # fmt: skip
+    gaps = [*cap["visemes_missing"], *(f"{v} ({n} frames)" for v, n in cap["visemes_thin"].items())]
+    if gaps:
+        out.append("  visemes missing or thin: " + ", ".join(gaps))
+    out.append(
+        f"  viseme pairs of English covered: {cap['viseme_pairs_covered']} of {cap['viseme_pairs_in_english']}"
+    )
+    if cap["record_next"]:
+        out.append("  to fill the gaps, record next:")
+        out += [f"    {i}. {s}" for i, s in enumerate(cap["record_next"], 1)]
+    return out
 
 
 def cmd_info(args: argparse.Namespace) -> int:
@@ -132,6 +155,8 @@ def cmd_info(args: argparse.Namespace) -> int:
         shown = ", ".join(f"{u} {1000 * s:+.0f} ms" for u, s in data["av_offsets"].items())
         print(f"  audio–video offsets corrected (sound after the mouth +): {shown}")
     print("  audio lip model: " + _lip_model_line(data["audio_lip_model"]))
+    for line in _capability_lines(data.get("capability")):
+        print(line)
     return 0
 
 

@@ -13,10 +13,14 @@ from talkinghead.errors import InputError
 from talkinghead.speech.lipmodel import (
     MIN_HELD_OUT_R,
     LipModel,
+    Training,
     fit_lip_model,
     held_out_correlations,
     model_inputs,
 )
+
+DEFAULT_TRAINING = Training()
+"""How the build trains the networks."""
 
 
 def fit_audio_lip_model(
@@ -28,6 +32,7 @@ def fit_audio_lip_model(
     fps: float,
     prior: LipModel | None = None,
     progress: Callable[[], None] | None = None,
+    training: Training = DEFAULT_TRAINING,
 ) -> dict[str, dict[str, np.ndarray]] | list[str]:
     """The audio lip models (:mod:`talkinghead.speech.lipmodel`) of a database whose rows are the
     utterances ``order`` (``phones[i]`` the phone of each of its frames, in order), fitted on the
@@ -41,7 +46,8 @@ def fit_audio_lip_model(
     predicted without its fold (NaN for utterances without speech) and ``held_out_r``, the
     correlation of the held-out outer heights with the measured ones on the rows it learnt from; or
     the warnings saying why there is none. ``progress()`` is called after each network is trained
-    (:data:`~talkinghead.speech.lipmodel.FOLDS` per fit)."""
+    (:data:`~talkinghead.speech.lipmodel.FOLDS` per fit); ``training``: how the networks are trained
+    (another ``seed`` measures how much a random start moves the figures)."""
     lengths = [len(p) for p in phones]
     starts = np.concatenate([[0], np.cumsum(lengths)]).astype(int)
     spoken = [i for i, uid in enumerate(order) if uid in spectra]
@@ -63,7 +69,7 @@ def fit_audio_lip_model(
                     for x, ph in zip(sounds, heard, strict=True)
                 ]
                 model, held_out = fit_lip_model(
-                    data, targets, masks, fps, uses_phones=uses_phones, progress=progress
+                    data, targets, masks, fps, uses_phones=uses_phones, training=training, progress=progress
                 )
                 r = float(held_out_correlations(held_out, targets, masks)[0])  # outer height
                 fits.append((r if np.isfinite(r) else -np.inf, dataclasses.replace(model, prior=p), held_out))

@@ -8,6 +8,7 @@ from typing import Any
 
 from talkinghead.analysis.build import build_speaker
 from talkinghead.analysis.settings import BuildReport, BuildSettings
+from talkinghead.app.capability import read_report, write_report
 from talkinghead.database.info import info
 from talkinghead.database.store import open_speaker
 from talkinghead.speech.lipprior import PACKAGE_PRIOR
@@ -52,5 +53,12 @@ def optimize_hint(report: BuildReport) -> str | None:
 
 
 def speaker_info(path: str | os.PathLike) -> dict[str, Any]:
-    """The summary of the speaker database at ``path`` (``talkinghead info``)."""
-    return info(open_speaker(path))
+    """The summary of the speaker database at ``path`` (``talkinghead info``), with what it can do
+    (:mod:`talkinghead.app.capability`) when its build reported it."""
+    return {**info(open_speaker(path)), "capability": read_report(path)}
+
+
+def report_capability(path: str | os.PathLike) -> dict[str, Any]:
+    """What the database at ``path`` can do (held-out lip sync, gaps, sentences to record next),
+    computed and kept beside it for ``info``."""
+    return write_report(path)

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -114,20 +114,28 @@ def _gain(phones: set[str], pairs: list[tuple[int, int]], have_phones: set[str],
     return score
 
 
-def choose_sentences(n: int, sentences: Sequence[str] = SENTENCES) -> list[int]:
+def choose_sentences(
+    n: int,
+    sentences: Sequence[str] = SENTENCES,
+    *,
+    have_phones: Iterable[str] = (),
+    have_pairs: Mapping[tuple[int, int], int] | None = None,
+) -> list[int]:
     """Indices of ``n`` sentences chosen greedily for coverage, in the order chosen.
 
     Each step takes the sentence that adds the most: a new phone counts 10, a viseme pair's first
     occurrence 1, its second 0.1 and third 0.01 (more examples of a transition give the unit
-    selection a choice); ties go to the shorter sentence, then to the earlier one.
+    selection a choice); ties go to the shorter sentence, then to the earlier one. ``have_phones``
+    and ``have_pairs`` (pair → count) are what is recorded already (a speaker database's), so the
+    sentences chosen fill its gaps.
     """
     if not 1 <= n <= len(sentences):
         raise InputError(f"-n {n}: choose between 1 and {len(sentences)} sentences (the corpus size)")
     seqs = [sentence_phones(s) for s in sentences]
     phone_sets = [set(q) for q in seqs]
     pair_lists = [viseme_pairs(q) for q in seqs]
-    have_phones: set[str] = set()
-    have_pairs: dict[tuple[int, int], int] = {}
+    have_phones = set(have_phones)
+    have_pairs = dict(have_pairs or {})
     left = set(range(len(sentences)))
     chosen: list[int] = []
     for _ in range(n):

@@ -216,7 +216,9 @@ class Synthesizer:
         shape = None
         if self.shape is not None:
             heard_inner = None if predicted is None else predicted[:, OUTPUTS.index("inner_height")]
-            shape = selection_shape_plan(self.speaker, selection, phones, heard_inner, self.shape)
+            shape = selection_shape_plan(
+                self.speaker, selection, phones, heard_inner, self.shape, morphed=self.junctions != "cut"
+            )
         return Plan(audio, timing, rate, tuple(phones), tuple(expression), selection, shape)
 
     # -- rendering ------------------------------------------------------------------------------

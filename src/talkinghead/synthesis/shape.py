@@ -94,12 +94,14 @@ class ShapePlan:
         return len(self.corrected)
 
 
-def shown_landmarks(landmarks: np.ndarray, selection: Selection, linked: np.ndarray | None) -> np.ndarray:
+def shown_landmarks(
+    landmarks: np.ndarray, selection: Selection, linked: np.ndarray | None, morphed: bool = True
+) -> np.ndarray:
     """``(T, 20, 2)`` the lip landmarks of what each output frame of ``selection`` shows: the selected
-    row's, or at a morphed junction (:func:`~talkinghead.synthesis.morph.junction_plan`) their blend,
-    which is the shape the morph warps both images to."""
+    row's, or at a morphed junction (:func:`~talkinghead.synthesis.morph.junction_plan`; none when not
+    ``morphed``: every junction cut) their blend, which is the shape the morph warps both images to."""
     lm = np.asarray(landmarks, dtype=np.float64)[:, :N_POINTS]
-    plan = junction_plan(selection, linked=linked)
+    plan = junction_plan(selection, linked=linked) if morphed else []
     flat = morphed_features(lm.reshape(len(lm), -1), selection.rows, plan)
     return flat.reshape(len(flat), N_POINTS, 2)
 
@@ -169,11 +171,13 @@ def selection_shape_plan(
     phones: Sequence[str],
     heard_inner: np.ndarray | None,
     bounds: ShapeBounds = DEFAULT_BOUNDS,
+    morphed: bool = True,
 ) -> ShapePlan:
     """The :func:`shape_plan` of ``selection`` of ``speaker``'s mouths for the phone track ``phones``
     (its bilabial holds) and the inner lip heights heard in recorded speech (None for text): what the
-    renderer applies and the evaluation re-measures."""
-    shown = shown_landmarks(speaker.frames.landmarks, selection, linked_rows(speaker))
+    renderer applies and the evaluation re-measures (``morphed``: large junctions are morphed, as by
+    default; else cut)."""
+    shown = shown_landmarks(speaker.frames.landmarks, selection, linked_rows(speaker), morphed)
     return shape_plan(shown, bilabial_holds(list(phones)), heard_inner, speaker.view_mouth_width, bounds)
 
 
