@@ -1,7 +1,7 @@
 """The speaker-independent audio lip model: its held-out r on every speaker it was not trained on.
 
 Reads the shared recordings of several people (GRID s1 train, HDTF Obama and andrew, VidTIMIT fadg0,
-and the clips of ``multi/``), measures every frame's lip heights by mouth width from MediaPipe's
+and the clips of ``multi/``) and the synthetic actor's takes (``--synthetic`` sentences, rendered once), measures every frame's lip heights by mouth width from MediaPipe's
 landmarks (:func:`talkinghead.vision.landmarks.lip_heights_by_width`), corrects each clip's
 audio–video offset as the build does, and pairs them with the sound's log-mel spectra
 (:func:`talkinghead.speech.lipprior.prior_inputs`). Then, leaving one speaker group out at a time,
@@ -18,7 +18,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing
 import os
+import shutil
 import sys
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -28,8 +30,23 @@ import numpy as np
 from talkinghead.analysis.lipdata import ClipRows, clip_rows, load_rows, save_rows
 from talkinghead.speech.lipmodel import LipModel, fit_lip_model, held_out_correlations, model_inputs
 from talkinghead.speech.lipprior import fit_lip_prior, save_lip_prior
+from talkinghead.studio.default import DefaultSession, session_sentences
+from talkinghead.studio.synthetic import plan_session, render_session
 
 DATA = Path(os.environ.get("TALKINGHEAD_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
+
+
+def synthetic_takes(folder: Path, sentences: int) -> list[Path]:
+    """The synthetic actor's neutral takes of the first ``sentences`` of the default speaker's session,
+    rendered into ``folder`` once (the actor and the voice ship with the package)."""
+    manifest = folder / "manifest.jsonl"
+    if not manifest.is_file():
+        if folder.exists():
+            shutil.rmtree(folder)
+        takes = plan_session(session_sentences(DefaultSession())[:sentences], smile=0, smile_after=0,
+                             conversation=False)  # fmt: skip
+        render_session(takes, folder, progress=True)
+    return sorted(folder.glob("*.mp4"))
 
 
 def corpus(data: Path, grid_clips: int) -> list[tuple[str, Path, Path | None]]:
@@ -52,7 +69,7 @@ def corpus(data: Path, grid_clips: int) -> list[tuple[str, Path, Path | None]]:
     return out
 
 
-SPEAKERS = ("grid_s1", "obama", "andrew", "fadg0")
+SPEAKERS = ("grid_s1", "obama", "andrew", "fadg0", "synthetic")
 """Groups of one person with enough clips for a speaker's own model (five folds of whole clips)."""
 
 
@@ -102,6 +119,9 @@ def main() -> None:
     ap.add_argument("--grid-clips", type=int, default=60, help="GRID s1 train clips used (of 300)")
     ap.add_argument("--work", default="/tmp/talkinghead-bench/lip_prior", help="cache of the measured clips")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument(
+        "--synthetic", type=int, default=10, help="sentences the synthetic actor speaks (0: none)"
+    )
     ap.add_argument("--write", help="fit on every group and write the model here")
     ap.add_argument("--exclude", default=[], action="append", metavar="GROUP",
                     help="with --write: leave this group out (a prior for measuring a database of it)")  # fmt: skip
@@ -111,8 +131,11 @@ def main() -> None:
     work = Path(args.work)
     work.mkdir(parents=True, exist_ok=True)
     clips = corpus(DATA, args.grid_clips)
+    if args.synthetic > 0:
+        clips += [("synthetic", v, None) for v in synthetic_takes(work / "synthetic", args.synthetic)]
     jobs = [(v, a, work / f"{v.parent.name}__{v.stem}.npz") for _, v, a in clips]
-    with ProcessPoolExecutor(args.workers) as pool:
+    # spawned, not forked: the synthetic takes were rendered in this process (MediaPipe and ONNX threads)
+    with ProcessPoolExecutor(args.workers, mp_context=multiprocessing.get_context("spawn")) as pool:
         results = list(pool.map(_rows, jobs))
     skipped = [r for r in results if isinstance(r, str)]
     data = [(g, r) for (g, _, _), r in zip(clips, results, strict=True) if not isinstance(r, str)]
