@@ -12,6 +12,7 @@ from talkinghead.database.store import open_speaker
 from talkinghead.errors import InputError
 from talkinghead.evaluate.compare import shown_trajectory
 from talkinghead.evaluate.reanalysis import remeasured
+from talkinghead.export.timeline import TimelineBuilder
 from talkinghead.synthesis.morph import linked_rows, warp_maps, warp_points
 from talkinghead.synthesis.mouth import select_mouths
 from talkinghead.synthesis.pipeline import Synthesizer
@@ -144,5 +145,10 @@ def test_say_closes_the_held_bilabials_and_evaluate_measures_them_closed(grid4_s
     again = remeasured(speaker, plan.selection, shape, shown)
     assert np.all(again.inner_height[shape.corrected] < 1.5), again.inner_height[shape.corrected]
     assert np.array_equal(again.inner_height[~shape.corrected], shown.inner_height[~shape.corrected])
+    timeline = TimelineBuilder(speaker, plan.fps)
+    timeline.add(plan)
+    reshaped_frames = [e for e in timeline.report()["frames"] if "reshaped_inner_height" in e]
+    assert len(reshaped_frames) == int(shape.corrected.sum())
+    assert all(e["reshaped_inner_height"][1] == 0.0 for e in reshaped_frames)  # text: holds closed
     same = selection_shape_plan(speaker, select_mouths(synth.index, list(plan.phones)), plan.phones, None)
     assert len(same) == len(plan.phones)

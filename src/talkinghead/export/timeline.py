@@ -1,6 +1,7 @@
 """The ``say --timeline`` report: which database frame every output frame shows, and why.
 
-Per output frame the selected database row (its utterance and recorded frame) and target cost;
+Per output frame the selected database row (its utterance and recorded frame), its target cost and
+its shape correction (the inner lip height shown before and after, view pixels, when reshaped);
 the segments of consecutive recorded frames; every junction with its visual, skip and
 concatenation cost (Eq. 2.3–2.5); the path's cost terms (Eq. 2.6–2.7). A video synthesized in
 parts (long texts) gets one report: :class:`TimelineBuilder` takes the parts one by one, so only
@@ -42,6 +43,7 @@ class TimelineBuilder:
                     "utterance": str(f.utterance[row]),
                     "source_frame": int(f.frame[row]),
                     "target_cost": round(float(sel.target_cost[i]), 5),
+                    **_shape_entry(plan.shape, i),
                 }
             )
         self.segments += [[int(a) + start, int(b) + start] for a, b in sel.segments.tolist()]  # [start, stop)
@@ -69,3 +71,11 @@ class TimelineBuilder:
             "costs": self.costs,
             "mean_segment_length": sum(lengths) / len(lengths) if lengths else 0.0,
         }
+
+
+def _shape_entry(shape: Any, i: int) -> dict[str, Any]:
+    """The shape correction of output frame ``i`` of a part (none when it was shown as selected)."""
+    if shape is None or not shape.corrected[i]:
+        return {}
+    before, after = shape.inner[i]
+    return {"reshaped_inner_height": [round(float(before), 2), round(float(after), 2)]}
