@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from itertools import islice
 from pathlib import Path
 
 import cv2
@@ -33,7 +34,7 @@ from talkinghead.evaluate.compare import evaluate
 from talkinghead.speech.audio import load_audio
 from talkinghead.synthesis.morph import morphed_mouths
 from talkinghead.synthesis.pipeline import Synthesizer
-from talkinghead.synthesis.shape import DEFAULT_BOUNDS, largest_stretch, reshaped_mouths
+from talkinghead.synthesis.shape import DEFAULT_BOUNDS, corrected_mouth, largest_stretch
 
 DEV = Path(__file__).resolve().parents[2] / "shared" / "data" / "grid_s1" / "dev"
 FIGURES = ("closure_match_rate", "closure_match_rate_bilabial", "r_tp", "f_tp", "r_h", "r_inner", "r_pca")
@@ -99,10 +100,9 @@ def write_sheet(speaker, worst: list, path: Path) -> None:
     """The selected mouth beside the corrected one, one row per frame, magnified three times."""
     rows = []
     for _, _, k, plan in worst:
-        mouths = list(morphed_mouths(speaker, plan.selection))
-        before = mouths[k][0]
-        after = list(reshaped_mouths(mouths, plan.shape))[k][0]
-        rows.append(np.concatenate([before, after], axis=1))
+        rgb, alpha = next(islice(morphed_mouths(speaker, plan.selection), k, None))
+        after = corrected_mouth(np.dstack([rgb, alpha]), plan.shape, k)[..., :3]
+        rows.append(np.concatenate([rgb, after], axis=1))
     img = np.concatenate(rows, axis=0)[:, :, ::-1]
     cv2.imwrite(str(path), cv2.resize(img, None, fx=3, fy=3, interpolation=cv2.INTER_CUBIC))
 

@@ -18,7 +18,6 @@ from talkinghead.speech.lipmodel import LipModel, fit_lip_model, held_out_correl
 from talkinghead.speech.lipprior import (
     fit_lip_prior,
     load_lip_prior,
-    prior_heights,
     save_lip_prior,
     standardised,
 )
@@ -183,6 +182,6 @@ def test_the_shipped_prior_hears_the_lips_of_a_real_clip(tmp_path):
     save_rows(tmp_path / "rows.npz", rows)
     again = load_rows(tmp_path / "rows.npz")
     assert again.fps == rows.fps and np.array_equal(again.valid, rows.valid)
-    predicted = prior_heights(load_lip_prior(), load_audio(video), rows.fps, len(rows.valid))
+    predicted = load_lip_prior().predict(load_audio(video), None, rows.fps, len(rows.valid))
     r = held_out_correlations([predicted], [rows.heights], [rows.valid])
     assert r[0] > 0.4, r  # a GRID s1 dev clip; the benchmark measures every speaker held out

@@ -68,7 +68,7 @@ def build_speaker(
     (:mod:`talkinghead.speech.lipprior`): ``"package"`` the one shipped with the package, a path
     another one (``benchmarks/lip_prior.py --write``), None none."""
     settings = settings or BuildSettings()
-    prior = None if lip_prior is None else load_lip_prior(None if lip_prior == PACKAGE_PRIOR else lip_prior)
+    prior = None if lip_prior is None else load_lip_prior(lip_prior)
     t_start = time.perf_counter()
     inputs = list(inputs)
     recordings = discover(inputs)

@@ -47,9 +47,9 @@ def phone_runs(speaker: Speaker) -> list[list[str]]:
     """Each utterance's phones as spoken (one entry per run of equal frame labels), in frame order."""
     f = speaker.frames
     out = []
-    for u in speaker.utterances:
-        rows = np.flatnonzero(f.utterance == u)
-        rows = rows[np.argsort(f.frame[rows], kind="stable")]
+    for s in speaker.meta.sources:  # an utterance's rows are one block
+        lo, hi = s.rows
+        rows = lo + np.argsort(f.frame[lo:hi], kind="stable")
         out.append([str(p) for p, _ in itertools.groupby(f.phone[rows].tolist())])
     return out
 

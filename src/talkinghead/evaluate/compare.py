@@ -31,16 +31,22 @@ from talkinghead.errors import InputError
 from talkinghead.evaluate.composite import RenderedLook
 from talkinghead.evaluate.objective import aggregate, score_utterance
 from talkinghead.evaluate.plots import plot_trajectories
-from talkinghead.evaluate.reanalysis import remeasured
+from talkinghead.evaluate.reanalysis import Remeasure
 from talkinghead.evaluate.trajectories import Trajectories
 from talkinghead.models.weights import Weights
 from talkinghead.speech.lipmodel import lip_heights
 from talkinghead.speech.phones import PHONE_VISEME
 from talkinghead.synthesis.index import SelectionIndex
-from talkinghead.synthesis.morph import junction_plan, linked_rows, morphed_features
+from talkinghead.synthesis.morph import junction_plan, linked_rows, morphed_features, morphed_mouths
 from talkinghead.synthesis.mouth import Selection, select_mouths
 from talkinghead.synthesis.render import default_background
-from talkinghead.synthesis.shape import DEFAULT_BOUNDS, ShapeBounds, ShapePlan, selection_shape_plan
+from talkinghead.synthesis.shape import (
+    DEFAULT_BOUNDS,
+    ShapeBounds,
+    ShapePlan,
+    reshaped_mouths,
+    selection_shape_plan,
+)
 from talkinghead.synthesis.targets import heard_target
 
 log = logging.getLogger(__name__)
@@ -129,6 +135,7 @@ class _Context:
     heights: np.ndarray
     linked: np.ndarray
     shape: ShapeBounds | None = DEFAULT_BOUNDS
+    remeasure: Remeasure | None = None  # with ``shape``: the corrected mouths measured again
 
     def shown(self, selection: Selection) -> Trajectories:
         f = self.speaker.frames
@@ -153,11 +160,13 @@ class _Context:
         chosen = select_mouths(self.index, phones, w, feature_target=heard)
         heard_inner = None if heard is None or real.heard_lips is None else real.heard_lips[:, 1]
         plan = self.shape_plan(chosen, phones, heard_inner)
-        if look is not None:
-            look.add(chosen, video, plan)
-        shown = (
-            self.shown(chosen) if plan is None else remeasured(self.speaker, chosen, plan, self.shown(chosen))
-        )
+        shown = self.shown(chosen)
+        if look is not None or plan is not None:  # rendered once, for the look and the measurement
+            mouths = list(reshaped_mouths(morphed_mouths(self.speaker, chosen), plan))
+            if look is not None:
+                look.add(mouths, video)
+            if plan is not None and self.remeasure is not None:
+                shown = self.remeasure(chosen, plan, shown, mouths)
         return {
             "unit_selection": shown,
             "target_only": self.shown(select_mouths(self.index, phones, target_only)),
@@ -187,7 +196,7 @@ def evaluate(
     check_left_out(speaker, recordings)
     index = SelectionIndex.from_speaker(speaker, weights, background=default_background(speaker))
     ctx = _Context(speaker, index, weights or index.weights, viseme_images(speaker), lip_heights(speaker.frames),
-                   linked_rows(speaker), shape)  # fmt: skip
+                   linked_rows(speaker), shape, None if shape is None else Remeasure.of(speaker))  # fmt: skip
     mouth_width = speaker.view_mouth_width
     look = RenderedLook(speaker) if composite else None
     per_method: dict[str, list[Any]] = {m: [] for m in METHODS}

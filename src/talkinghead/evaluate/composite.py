@@ -43,10 +43,7 @@ import numpy as np
 
 from talkinghead.database.store import Speaker
 from talkinghead.errors import InputError
-from talkinghead.synthesis.morph import morphed_mouths
-from talkinghead.synthesis.mouth import Selection
 from talkinghead.synthesis.render import Renderer
-from talkinghead.synthesis.shape import ShapePlan, reshaped_mouths
 from talkinghead.vision.landmarks import LandmarkDetector
 from talkinghead.vision.mask import FaceMask
 from talkinghead.vision.normalize import Normalizer
@@ -389,11 +386,10 @@ class RenderedLook:
         self.real: list[FrameMeasures] = []
         self.synth: list[FrameMeasures] = []
 
-    def add(self, selection: Selection, video: str | os.PathLike, shape: ShapePlan | None = None) -> None:
-        """Render ``selection`` (its mouths corrected as ``shape`` says) and measure it, and the real
-        ``video`` it was selected for."""
+    def add(self, mouths: Iterable[tuple[np.ndarray, np.ndarray]], video: str | os.PathLike) -> None:
+        """Paste ``mouths`` (the ``(rgb, alpha)`` of every output frame of a selection, as ``say``
+        renders them) and measure the result, and the real ``video`` it was selected for."""
 
-        mouths = reshaped_mouths(morphed_mouths(self.speaker, selection), shape)
         frames = [self.renderer.render_frame(i, rgb, alpha) for i, (rgb, alpha) in enumerate(mouths)]
         norm = self.renderer.normalizer
         self.synth.append(measure_frames(frames, norm, self.mask, self.bands))

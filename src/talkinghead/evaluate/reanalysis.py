@@ -10,6 +10,9 @@ left as selected keep the database's features, which are the measurements of tho
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from dataclasses import dataclass
+
 import numpy as np
 
 from talkinghead.database.layout import MODELS
@@ -28,39 +31,61 @@ from talkinghead.vision.aam.fitting import fit_many, settle_inner_lips
 from talkinghead.vision.aam.model import AAM
 from talkinghead.vision.aam.scheme import N_POINTS, lip_layout
 from talkinghead.vision.geometry import lip_geometry
+from talkinghead.vision.pca import MouthPCA
+
+Mouths = Sequence[tuple[np.ndarray, np.ndarray]]
+"""The ``(rgb, alpha)`` mouths of every output frame, as rendered."""
+
+
+@dataclass(frozen=True, eq=False)
+class Remeasure:
+    """What measuring corrected mouths again needs of a speaker (its AAM, PCA, MediaPipe lips and
+    linked rows), read once for every recording of an evaluation (:meth:`of`)."""
+
+    speaker: Speaker
+    aam: AAM
+    pca: MouthPCA
+    mediapipe: np.ndarray  # (N, 40) float64: each row's MediaPipe lips in the view, flat
+    linked: np.ndarray
+
+    @staticmethod
+    def of(speaker: Speaker) -> Remeasure:
+        lips = speaker.model("lips_mediapipe")["landmarks"].astype(np.float64)
+        return Remeasure(speaker, AAM.load(speaker.path / MODELS / "aam.npz"), speaker.pca(),
+                         lips.reshape(len(lips), -1), linked_rows(speaker))  # fmt: skip
+
+    def __call__(
+        self, selection: Selection, plan: ShapePlan, shown: Trajectories, mouths: Mouths
+    ) -> Trajectories:
+        """``shown`` (the trajectories of ``selection`` as selected) with every frame that ``plan``
+        corrects measured again on its corrected image (``mouths``: every output frame's, as rendered
+        with ``plan``)."""
+        frames = np.flatnonzero(plan.corrected)
+        if frames.size == 0:
+            return shown
+        images = np.stack([mouths[k][0] for k in frames])
+        alphas = np.stack([mouths[k][1] for k in frames])
+        w, h = self.speaker.mouth_size
+        jplan = junction_plan(selection, linked=self.linked)
+        seen = morphed_features(self.mediapipe, selection.rows, jplan).reshape(-1, N_POINTS, 2)[frames]
+        moved = np.stack(
+            [warp_points(seen[i], h, w, plan.source[k], plan.target[k]) for i, k in enumerate(frames)]
+        )
+        fitted = fit_many(self.aam, images, plan.target[frames]).landmarks
+        geometry = lip_geometry(settle_inner_lips(images, fitted, moved), lip_layout())
+        inner = np.array(shown.inner_height, dtype=np.float64)
+        outer = np.array(shown.outer_height, dtype=np.float64)
+        inner[frames] = geometry.inner_height
+        outer[frames] = geometry.outer_height
+        pca = None
+        if shown.pca is not None:
+            pca = np.array(shown.pca, dtype=np.float64)
+            pca[frames] = self.pca.transform(images, alphas)[:, : pca.shape[1]]
+        return Trajectories(inner, outer, pca, shown.valid)
 
 
 def remeasured(speaker: Speaker, selection: Selection, plan: ShapePlan, shown: Trajectories) -> Trajectories:
-    """``shown`` (the trajectories of ``selection`` as selected) with every frame that ``plan``
-    corrects measured again on its corrected image."""
-    frames = np.flatnonzero(plan.corrected)
-    if frames.size == 0:
-        return shown
-    wanted = set(frames.tolist())
-    images, alphas = [], []
-    for k, (rgb, alpha) in enumerate(reshaped_mouths(morphed_mouths(speaker, selection), plan)):
-        if k in wanted:
-            images.append(rgb)
-            alphas.append(alpha)
-    images_a, alphas_a = np.stack(images), np.stack(alphas)
-    w, h = speaker.mouth_size
-    mediapipe = speaker.model("lips_mediapipe")["landmarks"].astype(np.float64)
-    jplan = junction_plan(selection, linked=linked_rows(speaker))
-    seen = morphed_features(mediapipe.reshape(len(mediapipe), -1), selection.rows, jplan)
-    seen = seen.reshape(len(seen), N_POINTS, 2)[frames]
-    moved = np.stack(
-        [warp_points(seen[i], h, w, plan.source[k], plan.target[k]) for i, k in enumerate(frames)]
-    )
-    aam = AAM.load(speaker.path / MODELS / "aam.npz")
-    fitted = fit_many(aam, images_a, plan.target[frames]).landmarks
-    lips = settle_inner_lips(images_a, fitted, moved)
-    geometry = lip_geometry(lips, lip_layout())
-    inner = np.array(shown.inner_height, dtype=np.float64)
-    outer = np.array(shown.outer_height, dtype=np.float64)
-    inner[frames] = geometry.inner_height
-    outer[frames] = geometry.outer_height
-    pca = None
-    if shown.pca is not None:
-        pca = np.array(shown.pca, dtype=np.float64)
-        pca[frames] = speaker.pca().transform(images_a, alphas_a)[:, : pca.shape[1]]
-    return Trajectories(inner, outer, pca, shown.valid)
+    """:class:`Remeasure` of one selection: its mouths rendered with ``plan`` and the corrected ones
+    measured again (an evaluation of many recordings builds one :class:`Remeasure` for all)."""
+    mouths = list(reshaped_mouths(morphed_mouths(speaker, selection), plan))
+    return Remeasure.of(speaker)(selection, plan, shown, mouths)

@@ -31,9 +31,7 @@ import numpy as np
 
 from talkinghead.errors import InputError
 from talkinghead.files import atomic_path
-from talkinghead.speech.audio import Audio
 from talkinghead.speech.lipmodel import LipModel, fit_lip_model, model_inputs
-from talkinghead.speech.spectrum import frame_spectra
 
 PRIOR_FILE = "lip_prior.npz"
 """The shipped model, beside this module."""
@@ -84,23 +82,18 @@ def fit_lip_prior(clips: Sequence[PriorRows]) -> LipModel:
     return dataclasses.replace(model, normalised=True)
 
 
-def prior_heights(model: LipModel, audio: Audio, fps: float, n: int) -> np.ndarray:
-    """``(n, 2)`` the prior's standardised outer and inner lip heights of the video frames
-    ``0 … n − 1`` at ``fps`` of ``audio``."""
-    return model.predict_inputs(model.inputs(frame_spectra(audio, fps, n)))
-
-
 def save_lip_prior(path: str | os.PathLike, model: LipModel) -> None:
     """Write ``model`` to ``path`` (``.npz``, atomically)."""
     with atomic_path(Path(path)) as tmp, open(tmp, "wb") as f:
         np.savez_compressed(f, **model.to_arrays())
 
 
-def load_lip_prior(path: str | os.PathLike | None = None) -> LipModel:
-    """The prior in ``path``, or the one shipped with the package (``None``)."""
-    where = str(path) if path is not None else f"the package's {PRIOR_FILE}"
+def load_lip_prior(path: str | os.PathLike = PACKAGE_PRIOR) -> LipModel:
+    """The prior in ``path``, or the one shipped with the package (:data:`PACKAGE_PRIOR`)."""
+    shipped = str(path) == PACKAGE_PRIOR
+    where = f"the package's {PRIOR_FILE}" if shipped else str(path)
     try:
-        if path is None:
+        if shipped:
             with resources.files("talkinghead.speech").joinpath(PRIOR_FILE).open("rb") as f, np.load(f) as a:
                 model = LipModel.from_arrays(dict(a))
         else:
