@@ -15,6 +15,7 @@ from talkinghead.models.weights import Weights
 from talkinghead.synthesis.morph import (
     MorphFrame,
     default_threshold,
+    detail_preserving_blend,
     feature_warp,
     junction_plan,
     linked_rows,
@@ -136,6 +137,40 @@ def test_morph_endpoints_and_shape():
     assert mid.shape == a.shape and mid.dtype == a.dtype
     four = np.dstack([a, a[..., 0]])
     assert morph(four, pa, np.dstack([b, b[..., 0]]), pb, 0.3)[0].shape == (H, W, 4)
+
+
+def _detail_energy(img: np.ndarray) -> float:
+    """Mean square of the log grey's fine band (what a morph's blend loses), away from the border."""
+    g = np.log(cv2.cvtColor(img, cv2.COLOR_RGB2GRAY).astype(np.float32) + 8.0)
+    hi = g - cv2.GaussianBlur(g, (0, 0), 1.5)
+    return float((hi[8:-8, 8:-8] ** 2).mean())
+
+
+def test_detail_preserving_blend_keeps_the_texture_of_unrelated_images():
+    rng = np.random.default_rng(0)
+    shade = np.linspace(90, 160, W, dtype=np.float32)[None, :, None]
+    a = np.clip(shade + rng.normal(0, 12, (H, W, 3)), 0, 255).astype(np.uint8)
+    b = np.clip(shade + rng.normal(0, 12, (H, W, 3)), 0, 255).astype(np.uint8)
+    plain = cross_dissolve(a, b, 0.5)
+    kept = detail_preserving_blend(a, b, 0.5)
+    own = 0.5 * (_detail_energy(a) + _detail_energy(b))
+    assert _detail_energy(plain) < 0.6 * own  # the loss the blend is there to undo
+    assert 0.85 * own < _detail_energy(kept) < 1.15 * own
+    # never a value neither image has, and the coarse image is the plain blend's
+    assert np.all(kept >= np.minimum(a, b)) and np.all(kept <= np.maximum(a, b))
+    coarse = [cv2.GaussianBlur(x.astype(np.float32), (0, 0), 4.0)[8:-8, 8:-8] for x in (kept, plain)]
+    assert np.abs(coarse[0] - coarse[1]).mean() < 1.0
+
+
+def test_detail_preserving_blend_changes_nothing_where_the_images_agree():
+    rng = np.random.default_rng(1)
+    a = rng.integers(60, 200, (H, W, 3), dtype=np.uint8)
+    assert np.array_equal(detail_preserving_blend(a, a.copy(), 0.3), a)
+    # a fourth channel (the alpha) is the plain blend
+    alpha_a, alpha_b = np.full((H, W, 1), 255, np.uint8), np.zeros((H, W, 1), np.uint8)
+    b = rng.integers(60, 200, (H, W, 3), dtype=np.uint8)
+    out = detail_preserving_blend(np.concatenate([a, alpha_a], 2), np.concatenate([b, alpha_b], 2), 0.25)
+    assert np.all(np.abs(out[..., 3].astype(int) - 191) <= 1)
 
 
 def test_bad_input_raises():

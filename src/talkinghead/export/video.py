@@ -32,6 +32,11 @@ CRF = 18
 resampled twice and then compressed a second time, so it is encoded finer than the usual 20–23,
 which visibly soften the mouth. Chosen with ``benchmarks/composite.py`` (sharpness); figures in
 benchmarks/RESULTS.md."""
+PRESET = "faster"
+"""libx264's preset: ``faster`` keeps more of the pasted mouth's fine detail through the second
+generation than ``veryfast`` (andrew: 97 % of the sharpness of the frames written, against 94 %;
+``medium`` 97 % at twice the cost) for about 1.4 ms more CPU per 360 × 288 frame, in the encoder's
+own thread. Figures in benchmarks/RESULTS.md."""
 QUEUE_FRAMES = 8
 """Frames (and audio pieces) waiting for the encoder thread at most: the bound on its memory."""
 
@@ -56,7 +61,7 @@ class VideoWriter:
         fps: float,
         *,
         audio: bool = True,
-        preset: str = "veryfast",
+        preset: str = PRESET,
         crf: int = CRF,
     ) -> None:
         self.path = Path(path)
@@ -238,7 +243,7 @@ def write_video(
     fps: float,
     audio: Audio | None = None,
     *,
-    preset: str = "veryfast",
+    preset: str = PRESET,
     crf: int = CRF,
 ) -> int:
     """Encode ``frames`` (H×W×3 uint8 RGB) at ``fps`` with ``audio`` into ``path``; returns the frame count.

@@ -49,6 +49,18 @@ _LIP_TRIANGLES = np.array(
 """The lip bands of the AAM triangulation, the mouth opening (inner points only) first: where a closed
 mouth's inner contours cross and fold the opening, the lips drawn after it win."""
 _MIN_AREA = 1e-3
+DETAIL_SIGMA = 1.5
+"""Pixels: the Gaussian blur that separates a morph's fine detail (kept at full strength) from its
+coarse image (blended plainly); see :func:`detail_preserving_blend`."""
+DETAIL_WINDOW = 7
+"""Pixels: the side of the window over which the detail's energy is matched."""
+DETAIL_OFFSET = 8.0
+"""Grey levels added before the logarithm the detail is matched in (contrast as the eye sees it, and
+as the composite measure's sharpness counts it: a dark cavity's edge is not noise)."""
+DETAIL_MAX_GAIN = 2.5
+"""The most a morph's fine detail is amplified: where one image is nearly flat (a closed mouth) and the
+other holds teeth, the plain blend keeps little of the teeth's contrast in log terms."""
+"""Pixels: the side of the window over which the detail's energy is matched."""
 
 
 class MorphFrame(NamedTuple):
@@ -202,13 +214,20 @@ def _remap(img: np.ndarray, map_x: np.ndarray, map_y: np.ndarray) -> np.ndarray:
 
 
 def morph(
-    a: np.ndarray, a_pts: np.ndarray, b: np.ndarray, b_pts: np.ndarray, t: float
+    a: np.ndarray,
+    a_pts: np.ndarray,
+    b: np.ndarray,
+    b_pts: np.ndarray,
+    t: float,
+    *,
+    keep_detail: bool = True,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The morph of image ``a`` (landmarks ``a_pts``) into ``b`` (``b_pts``) at ``t`` ∈ [0, 1]: both
-    warped to the shape ``(1 − t)·a_pts + t·b_pts`` and cross-dissolved with weight ``t``. Images
-    ``(H, W)`` or ``(H, W, C)`` of one shape and dtype (stack the alpha as a last channel to morph it
-    too). Returns the image and the interpolated landmarks ``(20, 2)``; ``t = 0`` gives ``a``, ``t = 1``
-    gives ``b``."""
+    warped to the shape ``(1 − t)·a_pts + t·b_pts`` and cross-dissolved with weight ``t``; uint8
+    images keep their fine detail (:func:`detail_preserving_blend`; ``keep_detail=False``: the plain
+    dissolve). Images ``(H, W)`` or ``(H, W, C)`` of one shape and dtype (stack the alpha as a last
+    channel to morph it too). Returns the image and the interpolated landmarks ``(20, 2)``; ``t = 0``
+    gives ``a``, ``t = 1`` gives ``b``."""
     ia, ib = _check_image("morph: a", a), _check_image("morph: b", b)
     if ia.shape != ib.shape or ia.dtype != ib.dtype:
         raise InputError(f"morph: images differ: {ia.shape} {ia.dtype} and {ib.shape} {ib.dtype}")
@@ -223,8 +242,57 @@ def morph(
         return ib.copy(), pts
     wa = feature_warp(ia, pa, pts)
     wb = feature_warp(ib, pb, pts)
+    if keep_detail and ia.dtype == np.uint8:
+        return detail_preserving_blend(wa, wb, t), pts
     out = cv2.addWeighted(wa, 1.0 - t, wb, t, 0.0)
     return out.reshape(ia.shape).astype(ia.dtype, copy=False), pts
+
+
+def _high_pass(img: np.ndarray) -> np.ndarray:
+    """``img`` (H, W, C) float32 minus its Gaussian blur of :data:`DETAIL_SIGMA` pixels."""
+    return img - cv2.GaussianBlur(img, (0, 0), DETAIL_SIGMA).reshape(img.shape)
+
+
+def _local_energy(high: np.ndarray) -> np.ndarray:
+    """(H, W) float32 mean square of ``high`` (H, W, C) over channels and a square window of
+    :data:`DETAIL_WINDOW` pixels."""
+    energy = np.einsum("hwc,hwc->hw", high, high, dtype=np.float32)
+    return cv2.blur(energy, (DETAIL_WINDOW, DETAIL_WINDOW), borderType=cv2.BORDER_REFLECT)
+
+
+def detail_preserving_blend(a: np.ndarray, b: np.ndarray, t: float) -> np.ndarray:
+    """The cross-dissolve ``(1 − t)·a + t·b`` of two aligned images (H, W, C) uint8 with their fine
+    detail kept at the strength each image has on its own.
+
+    A cross-dissolve averages the fine texture of two images (teeth edges, skin grain, lip creases)
+    that does not line up after the warp, and the average of two such textures has less contrast than
+    either (at ``t = ½`` half their energy), so a morphed frame looks softer than the recorded ones
+    around it: the mouth blurs at every junction. Here the blend's high band (its log intensity minus
+    a Gaussian blur of :data:`DETAIL_SIGMA` px) is amplified, per pixel, so that its local energy is
+    the interpolation ``(1 − t)·E_a + t·E_b`` of the two images' own (windows of :data:`DETAIL_WINDOW`
+    px), the variance-preserving blend of texture synthesis. The gain is at least 1 (where the
+    textures agree, e.g. neighbouring frames, nothing changes) and at most :data:`DETAIL_MAX_GAIN`,
+    and every pixel stays between the two images' values there: nothing is made brighter or darker
+    than either image shows (no halo where a dark cavity meets teeth). The coarse image (shape,
+    shading, the lip heights) is the plain blend. The colour channels (the first three) share one
+    gain; further channels (an alpha) are blended plainly."""
+    fa, fb = a.astype(np.float32), b.astype(np.float32)
+    out = (1.0 - t) * fa + t * fb
+    colour = slice(0, min(3, out.shape[2])) if out.ndim == 3 else slice(None)
+    off = np.float32(DETAIL_OFFSET)
+    ca, cb, cm = (np.log(x[..., colour].reshape(x.shape[0], x.shape[1], -1) + off) for x in (fa, fb, out))
+    ha, hb, hm = _high_pass(ca), _high_pass(cb), _high_pass(cm)
+    wanted = (1.0 - t) * _local_energy(ha) + t * _local_energy(hb)
+    gain = np.sqrt(wanted / np.maximum(_local_energy(hm), np.float32(1e-9)))
+    np.clip(gain, 1.0, DETAIL_MAX_GAIN, out=gain)
+    restored = np.exp(cm + (gain[..., None] - 1.0) * hm) - off
+    lo = np.minimum(fa, fb)[..., colour].reshape(restored.shape)
+    np.clip(restored, lo, np.maximum(fa, fb)[..., colour].reshape(restored.shape), out=restored)
+    if out.ndim == 3:
+        out[..., colour] = restored
+    else:
+        out = restored[..., 0]
+    return np.clip(np.rint(out), 0, 255).astype(a.dtype)
 
 
 def default_threshold(selection: Selection, percentile: float = THRESHOLD_PERCENTILE) -> float:
