@@ -11,12 +11,14 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1] / "src" / "talkinghead"
 
-BASE = {"talkinghead", "errors", "files", "series"}
-"""Imported by anything: the version, the error type, safe file writing, per-frame series helpers."""
+BASE = {"talkinghead", "errors", "files", "series", "npz"}
+"""Imported by anything: the version, the error type, safe file writing, per-frame series helpers,
+reading .npz files."""
 ALLOWED: dict[str, set[str]] = {
     "errors": set(),
     "files": {"errors"},
     "series": {"errors"},
+    "npz": {"errors"},
     "cache": set(),
     "markup": {"markup"},
     "speech": {"cache", "markup", "speech"},

@@ -28,12 +28,12 @@ import contextlib
 import os
 import shutil
 import time
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 
 import numpy as np
 
-from talkinghead.analysis.cache import cache_path, save_utterance
+from talkinghead.analysis.cache import cache_path, check_utterance, reuse, save_utterance
 from talkinghead.analysis.footage import plan_utterances
 from talkinghead.analysis.lips import fit_recording, train_aam
 from talkinghead.analysis.normalize import normalize_recording
@@ -44,6 +44,7 @@ from talkinghead.analysis.track import Track, load_track, save_track, track_path
 from talkinghead.analysis.write import write_database
 from talkinghead.database.writer import check_target
 from talkinghead.errors import InputError
+from talkinghead.npz import read_npy
 from talkinghead.speech.lipprior import PACKAGE_PRIOR, load_lip_prior
 from talkinghead.vision.landmarks import FaceTrack
 from talkinghead.vision.mask import FaceMask, build_mask
@@ -84,7 +85,7 @@ def build_speaker(
     with worker_pool(workers) or contextlib.nullcontext() as pool:
         run = StageRun(pool, resume, progress, skipped, source=lambda uid: str(by_id[uid].video))
         with _timed(seconds, "track"):
-            tracks, reused = run(_track_stage(work, by_id, settings, plan.fps), list(by_id))
+            tracks, reused = run(_track_stage(work, by_id, settings, plan.fps, warnings.append), list(by_id))
         fps = _tracked_rate(tracks, skipped, inputs)
         warnings += _track_warnings(tracks)
         with _timed(seconds, "mask"):
@@ -97,12 +98,14 @@ def build_speaker(
             )
             mask_key = digest(np.asarray(mask.points).round(3).tolist())
         with _timed(seconds, "normalize"):
-            paths = run(_normalize_stage(work, by_id, tracks, mask, mask_key, settings), order)[0]
+            paths = run(
+                _normalize_stage(work, by_id, tracks, mask, mask_key, settings, warnings.append), order
+            )[0]
             order = [u for u in order if u in paths]
         with _timed(seconds, "aam"):
-            aam = train_aam(order, paths, settings, work, mask_key)
+            aam = train_aam(order, paths, settings, work, mask_key, warnings.append)
         with _timed(seconds, "fit"):
-            lips = run(_fit_stage(work, paths, aam[0], mask_key, settings), order)[0]
+            lips = run(_fit_stage(work, paths, aam[0], mask_key, settings, warnings.append), order)[0]
             order = [u for u in order if u in lips]
     with _timed(seconds, "store"):
         spectra = {u: tracks[u].spectra for u in order if tracks[u].spectra is not None}
@@ -157,7 +160,9 @@ def _existing(recordings: list[Recording], skipped: list[Skip]) -> list[Recordin
     return out
 
 
-def _track_stage(work: Path, by_id: dict[str, Recording], settings: BuildSettings, fps: float) -> Stage:
+def _track_stage(
+    work: Path, by_id: dict[str, Recording], settings: BuildSettings, fps: float, warn: Callable[[str], None]
+) -> Stage:
     def path(uid: str) -> Path:
         return track_path(work, by_id[uid], settings.av_sync, fps)
 
@@ -169,7 +174,7 @@ def _track_stage(work: Path, by_id: dict[str, Recording], settings: BuildSetting
         name="track",
         work=track_recording,
         job=lambda uid: (by_id[uid], settings.av_sync, fps),
-        load=lambda uid: load_track(path(uid)),
+        load=lambda uid: reuse(path(uid), load_track, warn),
         save=save,
         frames=lambda uid, t: len(t.valid),
     )
@@ -212,28 +217,30 @@ def _normalize_stage(
     mask: FaceMask,
     mask_key: str,
     settings: BuildSettings,
+    warn: Callable[[str], None],
 ) -> Stage:
     folder = work / "utterances"
 
     def key(uid: str) -> dict:
         return {**settings.as_dict(), "mask": mask_key, "key": by_id[uid].key()}
 
-    def load(uid: str) -> Path | None:
-        p = cache_path(folder, by_id[uid].video, key(uid))
-        return p if p.is_file() else None
-
     return Stage(
         name="normalize",
         work=normalize_recording,
         job=lambda uid: (by_id[uid], tracks[uid], mask, settings),
-        load=load,
+        load=lambda uid: reuse(cache_path(folder, by_id[uid].video, key(uid)), check_utterance, warn),
         save=lambda uid, res: save_utterance(folder, res, key(uid)),
         frames=lambda uid, p: len(tracks[uid].valid),
     )
 
 
 def _fit_stage(
-    work: Path, paths: dict[str, Path], aam_path: Path, mask_key: str, settings: BuildSettings
+    work: Path,
+    paths: dict[str, Path],
+    aam_path: Path,
+    mask_key: str,
+    settings: BuildSettings,
+    warn: Callable[[str], None],
 ) -> Stage:
     aam_key = digest(mask_key, settings.as_dict(), Path(aam_path).stat().st_size)
 
@@ -248,7 +255,7 @@ def _fit_stage(
         name="fit",
         work=fit_recording,
         job=lambda uid: (paths[uid], aam_path),
-        load=lambda uid: np.load(path(uid)) if path(uid).is_file() else None,
+        load=lambda uid: reuse(path(uid), read_npy, warn),
         save=save,
         frames=lambda uid, lips: len(lips),
         failure="AAM fit failed: ",

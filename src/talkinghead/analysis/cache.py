@@ -8,20 +8,36 @@ import hashlib
 import json
 import os
 import re
-import zipfile
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
 from talkinghead.errors import InputError
 from talkinghead.files import atomic_path
+from talkinghead.npz import DamagedFile, check_npz, read_npz
 from talkinghead.speech.timing import Timing
 
 CACHE_VERSION = 1
 """Version of the per-utterance cache; part of every cache key, so a new version re-analyses."""
+T = TypeVar("T")
+
+
+def reuse(path: Path, read: Callable[[Path], T], warn: Callable[[str], None]) -> T | None:
+    """What ``read(path)`` makes of the work-folder entry an earlier build left at ``path``, or
+    ``None`` when there is none. A damaged entry (``read`` raising
+    :class:`~talkinghead.npz.DamagedFile`: a disk filled up, a copy cut short) is no reason to stop a
+    build that can make it again: it is removed, ``warn`` is told, and ``None`` makes it anew."""
+    if not path.is_file():
+        return None
+    try:
+        return read(path)
+    except DamagedFile as e:
+        warn(f"{path}: a damaged entry of the build's work folder ({e.reason}); analysed again")
+        path.unlink(missing_ok=True)
+        return None
 
 
 @dataclass(frozen=True, eq=False)
@@ -151,19 +167,36 @@ def save_utterance(
     return path
 
 
-def _read_meta(z: Any) -> dict:
-    meta = json.loads(str(z["meta"]))
+def _read_meta(value: Any) -> dict:
+    meta = json.loads(str(value))
     if not isinstance(meta, dict):
         raise ValueError("meta is not an object")
     return meta
 
 
+def check_utterance(path: Path) -> Path:
+    """``path`` when the cache file there holds every array of an utterance (the cheap check:
+    its zip directory), else :class:`~talkinghead.npz.DamagedFile`."""
+    check_npz(path, ("meta", *_ARRAYS))
+    return path
+
+
+def read_cached(path: Path, names: tuple[str, ...]) -> dict[str, np.ndarray]:
+    """Some arrays of an utterance's cache file; :class:`InputError` (delete it and build again)
+    when they cannot be read."""
+    try:
+        return read_npz(path, names)
+    except DamagedFile as e:
+        raise InputError(
+            f"{path}: the cached analysis is damaged ({e.reason}); delete it and run the build again"
+        ) from None
+
+
 def read_utterance(path: str | os.PathLike) -> UtteranceResult:
     """Read one cache file; a damaged one raises :class:`InputError` (delete it and build again)."""
     try:
-        with np.load(path, allow_pickle=False) as z:
-            meta = _read_meta(z)
-            arrays = {name: z[name] for name in _ARRAYS}
+        arrays = read_npz(path, ("meta", *_ARRAYS))
+        meta = _read_meta(arrays.pop("meta"))
         return UtteranceResult(
             utterance=meta["utterance"],
             source=meta["source"],
@@ -174,7 +207,11 @@ def read_utterance(path: str | os.PathLike) -> UtteranceResult:
             av_offset=float(meta.get("av_offset", 0.0)),
             **arrays,
         )
-    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as e:
+    except DamagedFile as e:
+        raise InputError(
+            f"{path}: the cached analysis is damaged ({e.reason}); delete it and run the build again"
+        ) from None
+    except (ValueError, KeyError, TypeError) as e:
         raise InputError(
             f"{path}: the cached analysis is damaged ({type(e).__name__}: {e}); delete it and run the build again"
         ) from None
@@ -201,11 +238,10 @@ def list_finished(directory: str | os.PathLike) -> tuple[CacheEntry, ...]:
         if path.name.startswith("."):
             continue
         try:
-            with np.load(path, allow_pickle=False) as z:
-                meta = _read_meta(z)
+            meta = _read_meta(read_npz(path, ("meta",))["meta"])
             if meta.get("cache_version") != CACHE_VERSION:
                 continue
             out.append(CacheEntry(meta["key"], path, meta["utterance"], meta["source"], int(meta["frames"])))
-        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
+        except (DamagedFile, ValueError, KeyError, TypeError):
             continue
     return tuple(sorted(out, key=lambda e: (e.utterance, e.key)))

@@ -4,33 +4,41 @@ training landmarks refined iteratively, thesis sec. 2.3.1), then fitted to every
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from talkinghead.analysis.cache import read_utterance
+from talkinghead.analysis.cache import read_cached, read_utterance, reuse
 from talkinghead.analysis.settings import BuildSettings, digest
 from talkinghead.errors import InputError
+from talkinghead.npz import DamagedFile
 from talkinghead.vision.aam.fitting import fit_lips
 from talkinghead.vision.aam.model import AAM
 from talkinghead.vision.aam.training import refine, select_training_images, selection_features
 
 
 def train_aam(
-    order: list[str], utt_paths: dict[str, Path], settings: BuildSettings, work: Path, mask_digest: str
+    order: list[str],
+    utt_paths: dict[str, Path],
+    settings: BuildSettings,
+    work: Path,
+    mask_digest: str,
+    warn: Callable[[str], None],
 ) -> tuple[Path, dict[str, Any]]:
     """Stage 4: choose the training mouths from an even sample of all valid frames and refine the
-    AAM (kept in the work folder: ``aam-KEY.npz`` and its report ``aam-KEY.json``)."""
+    AAM (kept in the work folder: ``aam-KEY.npz`` and its report ``aam-KEY.json``; a damaged one is
+    trained again)."""
     aam_path = work / f"aam-{digest(mask_digest, settings.as_dict(), order)}.npz"
     info_path = aam_path.with_suffix(".json")
-    if aam_path.is_file() and info_path.is_file():
-        return aam_path, json.loads(info_path.read_text())
+    kept = reuse(info_path, _read_info, warn) if reuse(aam_path, AAM.load, warn) else None
+    if kept is not None:
+        return aam_path, kept
     counts = []
     for uid in order:
-        with np.load(utt_paths[uid], allow_pickle=False) as z:
-            v = z["valid"] & np.isfinite(z["landmarks"]).all(axis=(1, 2))
-            counts.append(np.flatnonzero(v))
+        z = read_cached(utt_paths[uid], ("valid", "landmarks"))
+        counts.append(np.flatnonzero(z["valid"] & np.isfinite(z["landmarks"]).all(axis=(1, 2))))
     total = sum(len(c) for c in counts)
     if total < 3:
         raise InputError("too few frames with a face to train the lip model (AAM); check the recordings")
@@ -41,9 +49,9 @@ def train_aam(
         take = [i for j, i in enumerate(idx) if (k + j) % step == 0]
         k += len(idx)
         if take:
-            with np.load(utt_paths[uid], allow_pickle=False) as z:
-                images.append(z["mouths"][take])
-                shapes.append(z["landmarks"][take])
+            z = read_cached(utt_paths[uid], ("mouths", "landmarks"))
+            images.append(z["mouths"][take])
+            shapes.append(z["landmarks"][take])
     images_a = np.concatenate(images)
     shapes_a = np.concatenate(shapes)
     chosen = select_training_images(selection_features(images_a, shapes_a), k=settings.aam_training)
@@ -57,6 +65,17 @@ def train_aam(
     }
     info_path.write_text(json.dumps(info))
     return aam_path, info
+
+
+def _read_info(path: Path) -> dict[str, Any]:
+    """The training report beside a kept AAM; :class:`DamagedFile` when it does not parse."""
+    try:
+        info = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as e:
+        raise DamagedFile(path, f"{type(e).__name__}: {e}") from None
+    if not isinstance(info, dict):
+        raise DamagedFile(path, "not a JSON object")
+    return info
 
 
 def fit_recording(path: Path, aam_path: Path) -> np.ndarray:

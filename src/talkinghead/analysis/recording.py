@@ -12,11 +12,9 @@ from talkinghead.analysis.normalize import normalize_recording
 from talkinghead.analysis.recordings import Recording
 from talkinghead.analysis.settings import BuildSettings
 from talkinghead.analysis.track import Track, track_recording
-from talkinghead.database.layout import MODELS
 from talkinghead.database.store import Speaker
 from talkinghead.speech.timing import Timing
 from talkinghead.vision.aam.fitting import fit_lips
-from talkinghead.vision.aam.model import AAM
 from talkinghead.vision.aam.scheme import lip_layout
 from talkinghead.vision.geometry import lip_geometry
 
@@ -48,7 +46,7 @@ def analyse_recording(rec: Recording, speaker: Speaker) -> Analysed:
     w, h = speaker.mouth_size
     settings = BuildSettings(mouth_size=(w, h), mouth_width=speaker.view_mouth_width)
     res = normalize_recording(rec, t, speaker.mask(), settings)
-    model = AAM.load(speaker.path / MODELS / "aam.npz")
+    model = speaker.aam()
     lips = fit_lips(model, res.mouths, res.landmarks, res.valid)
     valid = np.isfinite(lips).all(axis=(1, 2))
     lm = np.nan_to_num(lips)

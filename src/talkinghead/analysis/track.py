@@ -16,6 +16,7 @@ from talkinghead.analysis.recordings import Recording, read_timing, sound_for_vi
 from talkinghead.analysis.settings import digest
 from talkinghead.errors import InputError
 from talkinghead.files import atomic_path
+from talkinghead.npz import DamagedFile, read_npz
 from talkinghead.speech.align import align_audio, recognize_phones
 from talkinghead.speech.audio import delayed, load_audio_span
 from talkinghead.speech.spectrum import frame_spectra
@@ -124,23 +125,24 @@ def save_track(path: Path, t: Track) -> None:
                             spectra=spectra)  # fmt: skip
 
 
-def load_track(path: Path) -> Track | None:
-    """A stage-1 result an earlier build kept, ``None`` when there is none or it is damaged."""
+def load_track(path: Path) -> Track:
+    """A stage-1 result an earlier build kept; :class:`~talkinghead.npz.DamagedFile` when it is
+    damaged (the build analyses the recording again)."""
+    z = read_npz(path, ("meta", "points", "valid", "faces", "spectra"))
     try:
-        with np.load(path, allow_pickle=False) as z:
-            meta = json.loads(str(z["meta"]))
-            return Track(
-                utterance=meta["utterance"],
-                fps=meta["fps"],
-                size=tuple(meta["size"]),
-                points=z["points"],
-                valid=z["valid"],
-                faces=z["faces"],
-                timing=meta["timing"],
-                has_speech=meta["has_speech"],
-                av_offset=float(meta["av_offset"]),
-                av_sync=tuple(float("nan") if v is None else float(v) for v in meta["av_sync"]),
-                spectra=z["spectra"] if z["spectra"].size else None,
-            )
-    except (OSError, ValueError, KeyError, EOFError):
-        return None  # damaged cache: analyse again
+        meta = json.loads(str(z["meta"]))
+        return Track(
+            utterance=meta["utterance"],
+            fps=meta["fps"],
+            size=tuple(meta["size"]),
+            points=z["points"],
+            valid=z["valid"],
+            faces=z["faces"],
+            timing=meta["timing"],
+            has_speech=meta["has_speech"],
+            av_offset=float(meta["av_offset"]),
+            av_sync=tuple(float("nan") if v is None else float(v) for v in meta["av_sync"]),
+            spectra=z["spectra"] if z["spectra"].size else None,
+        )
+    except (ValueError, KeyError, TypeError) as e:
+        raise DamagedFile(path, f"its header is damaged ({type(e).__name__}: {e})") from None

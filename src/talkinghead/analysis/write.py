@@ -25,6 +25,7 @@ from talkinghead.errors import InputError
 from talkinghead.models.phone_distance import PhoneDistances, phone_distance_matrix
 from talkinghead.models.switching import SwitchingMatrix, switching_matrix
 from talkinghead.models.visual import VisualWeights
+from talkinghead.npz import read_npz
 from talkinghead.speech.lipmodel import FOLDS, LipModel, lip_heights
 from talkinghead.speech.phones import PHONE_VISEME, SAPI_PHONES
 from talkinghead.speech.timing import SILENCE, Timing
@@ -321,8 +322,7 @@ def write_database(
             "shading", shading_model(writer, added.spans, added.valid, added.landmarks, mask, settings)
         )
         _add_lip_models(writer, order, added, geometry, spectra, fps, lip_prior, progress, warnings_out)
-        with np.load(aam_path, allow_pickle=False) as z:
-            writer.add_model("aam", {k: z[k] for k in z.files})
+        writer.add_model("aam", read_npz(aam_path))
         # MediaPipe's lips in the view: the "manual" landmarks of the AAM study (sec. 2.3.1)
         writer.add_model("lips_mediapipe", {"landmarks": added.mediapipe.astype(np.float32)})
         writer.add_model("mask3d", {"points": np.asarray(mask.points), "rigid": np.asarray(mask.rigid),

@@ -53,14 +53,19 @@ def info(speaker: Speaker) -> dict[str, Any]:
 def _lip_model_info(speaker: Speaker) -> dict[str, Any] | None:
     """The audio lip models' context, held-out r and kind (``kind``, ``sound_only_kind``: "network" or
     "ridge"; None for a model the database lacks)."""
-    arrays = {
-        n: speaker.model(n) for n in (LIP_MODEL, LIP_SOUND_MODEL) if speaker.has_model(n)
-    }  # each read once
-    if not arrays:
+    models = {  # each read once
+        n: speaker.typed_model(n, _summary) for n in (LIP_MODEL, LIP_SOUND_MODEL) if speaker.has_model(n)
+    }
+    if not models:
         return None
-    out: dict[str, Any] = {"context_frames": int(next(iter(arrays.values()))["context"])}
+    out: dict[str, Any] = {"context_frames": next(iter(models.values()))[0]}
     for prefix, name in (("", LIP_MODEL), ("sound_only_", LIP_SOUND_MODEL)):
-        a = arrays.get(name)
-        out[prefix + "held_out_r"] = None if a is None else round(float(a["held_out_r"]), 4)
-        out[prefix + "kind"] = None if a is None else LipModel.from_arrays(a).kind
+        m = models.get(name)
+        out[prefix + "held_out_r"] = None if m is None else m[1]
+        out[prefix + "kind"] = None if m is None else m[2]
     return out
+
+
+def _summary(arrays: dict[str, np.ndarray]) -> tuple[int, float, str]:
+    """An audio lip model's context frames, held-out r (rounded) and kind."""
+    return int(arrays["context"]), round(float(arrays["held_out_r"]), 4), LipModel.from_arrays(arrays).kind

@@ -8,11 +8,10 @@ from their chunk files (:mod:`talkinghead.database.chunks`).
 from __future__ import annotations
 
 import os
-import zipfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 import pyarrow as pa
@@ -40,10 +39,14 @@ from talkinghead.database.meta import SpeakerMeta, read_meta
 from talkinghead.errors import InputError
 from talkinghead.models.phone_distance import PhoneDistances
 from talkinghead.models.switching import SwitchingMatrix
+from talkinghead.npz import DamagedFile, read_npz
 from talkinghead.speech.lipmodel import LipModel
 from talkinghead.speech.timing import Segment, Timing
+from talkinghead.vision.aam.model import AAM
 from talkinghead.vision.mask import FaceMask
 from talkinghead.vision.pca import MouthPCA
+
+T = TypeVar("T")
 
 
 @dataclass(frozen=True, eq=False)
@@ -97,20 +100,7 @@ class Speaker:
     def mask(self) -> FaceMask:
         """The speaker's 3D mask as the build made it. Databases built before ``mask3d`` stored
         ``mouth_width`` fall back to the mean mesh's frontal mouth-corner distance."""
-        arrays = self.model("mask3d")
-        points = np.asarray(arrays["points"], np.float32)
-        if points.shape != (478, 3) or "rigid" not in arrays:
-            raise InputError(f"{self.path}: the mask3d model is damaged; rebuild the speaker database")
-        if "mouth_width" in arrays:
-            corners = float(arrays["mouth_width"])
-        else:
-            corners = float(np.linalg.norm(points[291, :2] - points[61, :2]))
-        return FaceMask(
-            points=points,
-            rigid=np.asarray(arrays["rigid"], np.int64),
-            frames=int(arrays.get("frames", 0)),
-            mouth_width=corners,
-        )
+        return self.typed_model("mask3d", _face_mask)
 
     def mouths(self, index: Any) -> tuple[np.ndarray, np.ndarray]:
         """Images ``(n, H, W, 3)`` and alpha ``(n, H, W)`` of frame rows ``index`` (int, slice, ints)."""
@@ -130,7 +120,7 @@ class Speaker:
         return np.asarray(self.alpha.oindex[uniq])[inv]
 
     def model(self, name: str) -> dict[str, np.ndarray]:
-        """The arrays of ``models/NAME.npz``."""
+        """The arrays of ``models/NAME.npz``, read whole (a damaged file names the database)."""
         rel = self.meta.models.get(name)
         if rel is None:
             raise InputError(
@@ -138,23 +128,35 @@ class Speaker:
                 f"(it has: {', '.join(self.meta.models) or 'none'}); {rebuild_hint(self.path)}"
             )
         try:
-            with np.load(self.path / rel, allow_pickle=False) as z:
-                return {k: z[k] for k in z.files}
-        except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
-            raise damaged(self.path, f"{rel} is unreadable ({e})") from None
+            return read_npz(self.path / rel)
+        except DamagedFile as e:
+            raise damaged(self.path, f"{rel} is unreadable ({e.reason})") from None
+
+    def typed_model(self, name: str, make: Callable[[dict[str, np.ndarray]], T]) -> T:
+        """``make(arrays)`` of ``models/NAME.npz``: the one path from a model file to a model. Arrays
+        that are missing or do not fit (``make`` raising) are damage, named with the file."""
+        arrays = self.model(name)
+        try:
+            return make(arrays)
+        except (KeyError, ValueError, TypeError, IndexError, InputError) as e:
+            raise damaged(self.path, f"{self.meta.models[name]} is not a usable {name} model ({e})") from None
 
     def pca(self) -> MouthPCA:
-        return MouthPCA.from_arrays(self.model("pca"))
+        return self.typed_model("pca", MouthPCA.from_arrays)
 
     def phone_distance(self) -> PhoneDistances:
-        return PhoneDistances.from_arrays(self.model("phone_distance"))
+        return self.typed_model("phone_distance", PhoneDistances.from_arrays)
+
+    def aam(self) -> AAM:
+        """The lip AAM the build trained (``models/aam.npz``)."""
+        return self.typed_model("aam", AAM.from_arrays)
 
     def lip_model(self, recognised: bool = False) -> LipModel | None:
         """The audio lip model (:mod:`talkinghead.speech.lipmodel`) for speech with aligned phones,
         or with ``recognised`` the sound-only one for speech whose phones were recognised; ``None``
         when the database has none (built before it existed, or from too little speech)."""
         name = LIP_SOUND_MODEL if recognised else LIP_MODEL
-        return LipModel.from_arrays(self.model(name)) if self.has_model(name) else None
+        return self.typed_model(name, LipModel.from_arrays) if self.has_model(name) else None
 
     def held_out_lip_heights(self) -> np.ndarray | None:
         """``(N, 2)`` each row's outer and inner lip height predicted from its sound and phones by the
@@ -162,11 +164,13 @@ class Speaker:
         ``None`` without a model."""
         if not self.has_model(LIP_MODEL):
             return None
-        return np.asarray(self.model(LIP_MODEL)["held_out"], dtype=np.float64)
+        return self.typed_model(LIP_MODEL, lambda a: np.asarray(a["held_out"], dtype=np.float64))
 
     def switching(self) -> SwitchingMatrix | None:
         """The switching matrix (Eq. 3.1–3.2), or ``None`` when the database has one expression."""
-        return SwitchingMatrix.from_arrays(self.model("switching")) if self.has_model("switching") else None
+        if not self.has_model("switching"):
+            return None
+        return self.typed_model("switching", SwitchingMatrix.from_arrays)
 
     def _table(self, rel: str, schema: pa.Schema) -> pa.Table:
         try:
@@ -204,6 +208,22 @@ class Speaker:
         """``(utterance, rows)`` of every utterance, in database order."""
         for s in self.meta.sources:
             yield s.utterance, slice(*s.rows)
+
+
+def _face_mask(arrays: dict[str, np.ndarray]) -> FaceMask:
+    points = np.asarray(arrays["points"], np.float32)
+    if points.shape != (478, 3):
+        raise ValueError(f"points of shape {points.shape}, expected (478, 3)")
+    if "mouth_width" in arrays:
+        corners = float(arrays["mouth_width"])
+    else:
+        corners = float(np.linalg.norm(points[291, :2] - points[61, :2]))
+    return FaceMask(
+        points=points,
+        rigid=np.asarray(arrays["rigid"], np.int64),
+        frames=int(arrays.get("frames", 0)),
+        mouth_width=corners,
+    )
 
 
 def open_speaker(path: str | os.PathLike) -> Speaker:

@@ -15,7 +15,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from talkinghead.database.layout import MODELS
 from talkinghead.database.store import Speaker
 from talkinghead.evaluate.trajectories import Trajectories
 from talkinghead.synthesis.morph import (
@@ -50,8 +49,8 @@ class Remeasure:
 
     @staticmethod
     def of(speaker: Speaker) -> Remeasure:
-        lips = speaker.model("lips_mediapipe")["landmarks"].astype(np.float64)
-        return Remeasure(speaker, AAM.load(speaker.path / MODELS / "aam.npz"), speaker.pca(),
+        lips = speaker.typed_model("lips_mediapipe", lambda a: np.asarray(a["landmarks"], np.float64))
+        return Remeasure(speaker, speaker.aam(), speaker.pca(),
                          lips.reshape(len(lips), -1), linked_rows(speaker))  # fmt: skip
 
     def __call__(

@@ -8,7 +8,6 @@ down. Array-likes of images may be numpy or zarr arrays: they are read in batche
 from __future__ import annotations
 
 import os
-import zipfile
 from dataclasses import dataclass
 from typing import Any
 
@@ -16,6 +15,7 @@ import numpy as np
 
 from talkinghead.errors import InputError
 from talkinghead.files import atomic_path
+from talkinghead.npz import DamagedFile, read_npz
 from talkinghead.vision.images import alpha_rows, check_images, take_rows
 
 DEFAULT_COMPONENTS = 32
@@ -274,10 +274,9 @@ def save_pca(path: str | os.PathLike, pca: MouthPCA) -> None:
 def load_pca(path: str | os.PathLike) -> MouthPCA:
     """Read a :class:`MouthPCA` written by :func:`save_pca`."""
     try:
-        with np.load(path, allow_pickle=False) as z:
-            return MouthPCA.from_arrays({k: z[k] for k in z.files})
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
-        raise InputError(f"{path}: cannot read the mouth PCA ({e}); rebuild the speaker database") from None
+        return MouthPCA.from_arrays(read_npz(path))
+    except DamagedFile as e:
+        raise InputError(f"{path}: cannot read the mouth PCA ({e.reason}); make it again") from None
 
 
 # --------------------------------------------------------------------------------------------------

@@ -18,6 +18,7 @@ complex number) lands at ``w z + t`` in the image.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -25,6 +26,7 @@ import cv2
 import numpy as np
 
 from talkinghead.errors import InputError
+from talkinghead.npz import DamagedFile, read_npz
 from talkinghead.vision.aam.scheme import LEFT_CORNER, N_POINTS, OUTER, RIGHT_CORNER, ROT90, lip_triangles
 
 N_POSE = 4
@@ -92,22 +94,27 @@ class AAM:
 
     @classmethod
     def load(cls, path: str | Path) -> AAM:
-        """Read a model written by :meth:`save`."""
+        """Read a model written by :meth:`save` (:class:`~talkinghead.npz.DamagedFile` when the file
+        is unreadable, :class:`InputError` when it is of another format or incomplete)."""
         try:
-            data = np.load(path, allow_pickle=False)
-        except (OSError, ValueError) as exc:
-            raise InputError(f"{path}: not a readable AAM file ({exc}); rebuild the model") from exc
-        with data:
-            version = int(data["format_version"]) if "format_version" in data else -1
-            if version != FORMAT_VERSION:
-                raise InputError(
-                    f"{path}: AAM format {version}, expected {FORMAT_VERSION}; rebuild the model"
-                )
-            names = [f.name for f in dataclasses.fields(cls)]
-            missing = [n for n in names if n not in data]
-            if missing:
-                raise InputError(f"{path}: damaged AAM file, missing {missing}; rebuild the model")
-            return cls(**{n: data[n] for n in names})
+            return cls.from_arrays(read_npz(path))
+        except InputError as exc:
+            if isinstance(exc, DamagedFile):
+                raise
+            raise InputError(f"{path}: {exc}; rebuild the model") from None
+
+    @classmethod
+    def from_arrays(cls, data: Mapping[str, np.ndarray]) -> AAM:
+        """The model of the arrays :meth:`save` writes; :class:`InputError` saying what is wrong
+        when they are of another format version or incomplete."""
+        version = int(data["format_version"]) if "format_version" in data else -1
+        if version != FORMAT_VERSION:
+            raise InputError(f"AAM format {version}, expected {FORMAT_VERSION}")
+        names = [f.name for f in dataclasses.fields(cls)]
+        missing = [n for n in names if n not in data]
+        if missing:
+            raise InputError(f"a damaged AAM, missing {missing}")
+        return cls(**{n: np.asarray(data[n]) for n in names})
 
 
 @dataclass(frozen=True, eq=False)
