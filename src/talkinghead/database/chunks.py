@@ -8,10 +8,17 @@ chunks of one image along the first axis, the default ``c/…`` chunk keys with 
 ``bytes`` then ``zstd``, no sharding) itself and decodes them straight into the output array.
 :func:`direct_chunks` gives ``None`` for any other layout, and the caller reads through zarr; the
 files stay a plain zarr store either way.
+
+Both read with one rule (:class:`DirectChunks`, :class:`CheckedZarr`): zarr takes a chunk file that
+is not there for an image of its fill value, which drew a black mouth without a word when a
+database lost files. Here a missing chunk is damage wherever the database says the image is
+there (``required``: every row when the build wrote every chunk, else the rows of frames with a
+face), and so is a chunk that does not decode to its image; both name the database and the file.
 """
 
 from __future__ import annotations
 
+import itertools
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,21 +26,38 @@ from typing import Any
 
 import numpy as np
 
-from talkinghead.errors import InputError
+from talkinghead.database.layout import damaged
 
 
-@dataclass(frozen=True)
+def _rows(index: Any, n: int) -> np.ndarray:
+    """The rows ``index`` (an int, a slice, integer rows or ``...``) means, in ``[0, n)``."""
+    if index is Ellipsis:
+        return np.arange(n)
+    if isinstance(index, slice):
+        return np.arange(*index.indices(n))
+    idx = np.asarray(index, dtype=np.int64).reshape(-1)
+    if idx.size and (idx.min() < -n or idx.max() >= n):
+        raise IndexError(f"rows outside 0…{n - 1}")
+    return np.where(idx < 0, idx + n, idx)
+
+
+@dataclass(frozen=True, eq=False)
 class DirectChunks:
     """A read-only zarr 3 array of one chunk per leading index, read without zarr.
 
     ``self[rows]`` (an int, a slice or integer rows) and ``self.oindex[rows]`` return a new
     ``(n, *shape[1:])`` array (or ``shape[1:]`` for an int), like the zarr array they stand for. A
-    chunk file that is absent holds the fill value (zarr does not write chunks equal to it)."""
+    chunk file that is absent holds the fill value (zarr does not write chunks equal to it) unless
+    its row is ``required``: then, like a chunk that does not decode, it is an :class:`InputError`
+    naming ``database``."""
 
     path: Path
     shape: tuple[int, ...]
     dtype: np.dtype
     fill_value: int
+    database: Path
+    required: np.ndarray
+    """``(N,)`` bool: rows whose chunk must be there."""
 
     @property
     def ndim(self) -> int:
@@ -47,20 +71,14 @@ class DirectChunks:
     def __getitem__(self, index: Any) -> np.ndarray:
         if isinstance(index, (int, np.integer)):
             return self.take(np.array([int(index)]))[0]
-        if isinstance(index, slice):
-            return self.take(np.arange(*index.indices(self.shape[0])))
-        return self.take(np.asarray(index))
+        return self.take(_rows(index, self.shape[0]))
 
     def take(self, rows: np.ndarray) -> np.ndarray:
         """The images at ``rows`` (integers in ``[-N, N)``), in that order."""
         # heavy: the codec loads only when a mouth image is read
         from numcodecs import Zstd
 
-        idx = np.asarray(rows, dtype=np.int64).reshape(-1)
-        n = self.shape[0]
-        if idx.size and (idx.min() < -n or idx.max() >= n):
-            raise IndexError(f"{self.path}: rows outside 0…{n - 1}")
-        idx = np.where(idx < 0, idx + n, idx)
+        idx = _rows(rows, self.shape[0])
         out = np.empty((idx.size, *self.shape[1:]), self.dtype)
         codec = Zstd()
         tail = "/".join("0" * (self.ndim - 1))
@@ -69,20 +87,87 @@ class DirectChunks:
             try:
                 data = chunk.read_bytes()
             except FileNotFoundError:
+                if self.required[r]:
+                    raise damaged(
+                        self.database, f"{self._name(chunk)} (mouth image {r}) is missing"
+                    ) from None
                 out[k] = self.fill_value
                 continue
+            except OSError as e:
+                raise damaged(self.database, f"{self._name(chunk)} is unreadable ({e.strerror})") from None
             try:
                 codec.decode(data, out=out[k])
             except Exception as e:  # numcodecs raises RuntimeError/ValueError for bad frames
-                raise InputError(
-                    f"{chunk}: a damaged mouth image ({e}); rebuild the speaker database"
+                raise damaged(
+                    self.database, f"{self._name(chunk)} (mouth image {r}) does not decode ({e})"
                 ) from None
         return out
 
+    def _name(self, chunk: Path) -> str:
+        return chunk.relative_to(self.database).as_posix()
 
-def direct_chunks(path: str | Path) -> DirectChunks | None:
-    """A :class:`DirectChunks` of the zarr 3 array at ``path``, or ``None`` when its metadata is not
-    the store's own layout (then read it through zarr)."""
+
+@dataclass(frozen=True, eq=False)
+class CheckedZarr:
+    """A zarr array of another layout than the build's, read through zarr with the rule of
+    :class:`DirectChunks`: the chunks of ``required`` rows must be there, and must decode."""
+
+    array: Any
+    name: str
+    """The array's path in the database, e.g. ``mouths.zarr/alpha``."""
+    database: Path
+    required: np.ndarray
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        return tuple(self.array.shape)
+
+    @property
+    def ndim(self) -> int:
+        return len(self.shape)
+
+    @property
+    def dtype(self) -> np.dtype:
+        return np.dtype(self.array.dtype)
+
+    @property
+    def oindex(self) -> CheckedZarr:
+        return self
+
+    def __getitem__(self, index: Any) -> np.ndarray:
+        if isinstance(index, (int, np.integer)):
+            return self.take(np.array([int(index)]))[0]
+        return self.take(_rows(index, self.shape[0]))
+
+    def take(self, rows: np.ndarray) -> np.ndarray:
+        """The rows ``rows`` along the first axis, in that order."""
+        idx = _rows(rows, self.shape[0])
+        self._check_present(idx[self.required[idx]])
+        try:
+            return np.asarray(self.array.oindex[idx])
+        except Exception as e:  # zarr's codecs raise their own types for a chunk they cannot decode
+            raise damaged(self.database, f"{self.name} does not decode ({type(e).__name__}: {e})") from None
+
+    def _check_present(self, rows: np.ndarray) -> None:
+        # heavy: only a store in another layout than the build's is read through zarr
+        from zarr.core.sync import sync
+
+        meta = self.array.metadata
+        chunk = meta.chunk_grid.chunk_shape
+        rest = [range(-(-n // c)) for n, c in zip(self.shape[1:], chunk[1:], strict=True)]
+        for c0 in np.unique(rows // chunk[0]).tolist():
+            for coords in itertools.product([c0], *rest):
+                key = meta.encode_chunk_key(coords)
+                if not sync((self.array.store_path / key).exists()):
+                    raise damaged(self.database, f"{self.name}/{key} is missing")
+
+
+def direct_chunks(
+    path: str | Path, database: Path | None = None, required: np.ndarray | None = None
+) -> DirectChunks | None:
+    """A :class:`DirectChunks` of the zarr 3 array at ``path`` (in ``database``, by default two
+    folders up; ``required`` rows, by default none: zarr's own reading), or ``None`` when its
+    metadata is not the store's own layout (then read it through zarr)."""
     p = Path(path)
     try:
         meta = json.loads((p / "zarr.json").read_text(encoding="utf-8"))
@@ -108,4 +193,8 @@ def direct_chunks(path: str | Path) -> DirectChunks | None:
         or chunks != (1, *shape[1:])
     ):
         return None
-    return DirectChunks(p, shape, dtype, fill)
+    if required is None:
+        required = np.zeros(shape[0], bool)
+    elif len(required) != shape[0]:  # a shared alpha: its rows are not images
+        required = np.ones(shape[0], bool)
+    return DirectChunks(p, shape, dtype, fill, p.parent.parent if database is None else database, required)

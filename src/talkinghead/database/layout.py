@@ -114,7 +114,7 @@ MODEL_NAME = re.compile(r"^[a-z][a-z0-9_]*$")
 
 def rebuild_hint(path: Path | str) -> str:
     """What to tell a user whose database at ``path`` cannot be read."""
-    return f"rebuild it with `talkinghead build RECORDINGS -o {path}`"
+    return f"restore it from a copy, or rebuild it with `talkinghead build RECORDINGS -o {path}`"
 
 
 def damaged(path: Path, what: str) -> InputError:

@@ -7,6 +7,7 @@ from their chunk files (:mod:`talkinghead.database.chunks`).
 
 from __future__ import annotations
 
+import json
 import os
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -18,7 +19,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
-from talkinghead.database.chunks import direct_chunks
+from talkinghead.database.chunks import CheckedZarr, direct_chunks
 from talkinghead.database.frames import Frames, frames_from_table
 from talkinghead.database.layout import (
     BACKGROUND_POSES,
@@ -39,7 +40,7 @@ from talkinghead.database.meta import SpeakerMeta, read_meta
 from talkinghead.errors import InputError
 from talkinghead.models.phone_distance import PhoneDistances
 from talkinghead.models.switching import SwitchingMatrix
-from talkinghead.npz import DamagedFile, read_npz
+from talkinghead.npz import DamagedFile, check_npz, read_npz
 from talkinghead.speech.lipmodel import LipModel
 from talkinghead.speech.timing import Segment, Timing
 from talkinghead.vision.aam.model import AAM
@@ -247,7 +248,7 @@ def open_speaker(path: str | os.PathLike) -> Speaker:
     frames = frames_from_table(table, p)
     if not (p / MOUTHS).is_dir():
         raise damaged(p, f"{MOUTHS} is missing")
-    images, alpha = _open_mouths(p)
+    images, alpha = _open_mouths(p, required_images(meta, frames))
     if images.shape != (n, h, w, 3):
         raise damaged(
             p,
@@ -259,24 +260,66 @@ def open_speaker(path: str | os.PathLike) -> Speaker:
         raise damaged(p, f"{MOUTHS} alpha has shape {alpha.shape}, expected {(n, h, w)} or {(h, w)}")
     if n and (frames.image.min() < 0 or frames.image.max() >= n):
         raise damaged(p, f"{FRAMES} refers to images outside {MOUTHS}")
-    for name, rel in meta.models.items():
-        if not (p / rel).is_file():
-            raise damaged(p, f"the {name} model ({rel}) is missing")
+    _check_files(p, meta)
     return Speaker(p, meta, frames, table, images, alpha)
 
 
-def _open_mouths(p: Path) -> tuple[Any, Any]:
+def _check_files(p: Path, meta: SpeakerMeta) -> None:
+    """The cheap check of the files read later (a truncation loses a Parquet footer and a zip
+    directory, both at the end): a damaged database fails when it is opened, not in the middle of
+    a render or after a model was half used."""
+    for rel in (TIMINGS, BACKGROUND_POSES, PATTERNS):
+        if not (p / rel).is_file():
+            raise damaged(p, f"{rel} is missing")
+        try:
+            pq.read_metadata(p / rel)
+        except (OSError, pa.ArrowException) as e:
+            raise damaged(p, f"{rel} is unreadable ({e})") from None
+    try:
+        json.loads((p / MOUTHS / "zarr.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError) as e:
+        raise damaged(p, f"{MOUTHS}/zarr.json is missing or unreadable ({e})") from None
+    for name, rel in meta.models.items():
+        if not (p / rel).is_file():
+            raise damaged(p, f"the {name} model ({rel}) is missing")
+        try:
+            check_npz(p / rel)
+        except DamagedFile as e:
+            raise damaged(p, f"the {name} model ({rel}) is unreadable ({e.reason})") from None
+
+
+def required_images(meta: SpeakerMeta, frames: Frames) -> np.ndarray:
+    """``(N,)`` bool: the images whose chunk files must be there. A build that wrote every chunk
+    (``speaker.json`` ``mouths.every_chunk``) requires all; older ones left out the chunks of
+    frames without a face (zarr skips chunks of its fill value), so there only the images of frames
+    with a face are required."""
+    if meta.mouths.get("every_chunk") is True:
+        return np.ones(meta.frames, bool)
+    required = np.zeros(meta.frames, bool)
+    used = frames.image[frames.valid]
+    required[used[(used >= 0) & (used < meta.frames)]] = True
+    return required
+
+
+def _open_mouths(p: Path, required: np.ndarray) -> tuple[Any, Any]:
     """The ``images`` and ``alpha`` arrays of the mouth store: read directly when they have the
     store's own layout (:mod:`talkinghead.database.chunks`, without even importing zarr), else
-    through zarr."""
-    images = direct_chunks(p / MOUTHS / "images")
-    alpha = direct_chunks(p / MOUTHS / "alpha")
+    through zarr; either way a missing or damaged chunk of a ``required`` image is an error."""
+    images = direct_chunks(p / MOUTHS / "images", p, required)
+    alpha = direct_chunks(p / MOUTHS / "alpha", p, required)
     if images is not None and alpha is not None:
         return images, alpha
     import zarr  # heavy: only a store in another layout than the build's needs it
 
     try:
         group = zarr.open_group(p / MOUTHS, mode="r")
-        return images or group["images"], alpha or group["alpha"]
+        if images is None:
+            images = CheckedZarr(group["images"], f"{MOUTHS}/images", p, required)
+        if alpha is None:
+            a = group["alpha"]
+            alpha = CheckedZarr(
+                a, f"{MOUTHS}/alpha", p, required if a.ndim == 3 else np.ones(a.shape[0], bool)
+            )
+        return images, alpha
     except (OSError, KeyError, ValueError, zarr.errors.BaseZarrError) as e:
         raise damaged(p, f"{MOUTHS} is unreadable ({type(e).__name__}: {e})") from None

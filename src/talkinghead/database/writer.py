@@ -53,6 +53,9 @@ from talkinghead.vision.geometry import LipGeometry
 from talkinghead.vision.pca import MouthPCA
 from talkinghead.vision.visibility import Visibility
 
+EVERY_CHUNK = {"write_empty_chunks": True}
+"""Every image's chunk is written, even an empty one (a frame without a face): zarr would leave
+it out, and a reader could not tell a lost chunk from an empty one (``mouths.every_chunk``)."""
 FRAME_COLUMNS = ("frame", "time", "phone", "phone_seg", "phone_prev", "phone_next", "viseme", "word",
                  "expression", "valid", "pose")  # fmt: skip
 """The per-frame columns of an utterance the writer is given (:class:`UtteranceRows`)."""
@@ -144,7 +147,12 @@ class SpeakerWriter:
         self._codec = ZstdCodec(level=compression_level)
         self._group = zarr.open_group(self._tmp / MOUTHS, mode="w")
         self._images = self._group.create_array(
-            "images", shape=(0, h, w, 3), chunks=(1, h, w, 3), dtype="uint8", compressors=self._codec
+            "images",
+            shape=(0, h, w, 3),
+            chunks=(1, h, w, 3),
+            dtype="uint8",
+            compressors=self._codec,
+            config=EVERY_CHUNK,
         )
         self._alpha_shared: np.ndarray | None = None
         self._alpha_images: Any = None
@@ -235,7 +243,12 @@ class SpeakerWriter:
                 return
             w, h = self.mouth_size
             self._alpha_images = self._group.create_array(
-                "alpha", shape=(0, h, w), chunks=(1, h, w), dtype="uint8", compressors=self._codec
+                "alpha",
+                shape=(0, h, w),
+                chunks=(1, h, w),
+                dtype="uint8",
+                compressors=self._codec,
+                config=EVERY_CHUNK,
             )
             for s in range(0, self._rows, 256):
                 k = min(256, self._rows - s)
@@ -324,7 +337,12 @@ class SpeakerWriter:
         w, h = self.mouth_size
         if self._alpha_images is None:
             shared = self._group.create_array(
-                "alpha", shape=(h, w), chunks=(h, w), dtype="uint8", compressors=self._codec
+                "alpha",
+                shape=(h, w),
+                chunks=(h, w),
+                dtype="uint8",
+                compressors=self._codec,
+                config=EVERY_CHUNK,
             )
             shared[...] = self.alpha
         mode = "shared" if self._alpha_images is None else "per_image"
@@ -432,6 +450,7 @@ class SpeakerWriter:
                 "dtype": "uint8",
                 "chunks": [1, h, w, 3],
                 "codec": f"zstd level {self._codec.level}",
+                "every_chunk": True,
             },
             models={name: f"{MODELS}/{name}.npz" for name in self._models},
             tables={
