@@ -134,7 +134,14 @@ def _capability_lines(cap: dict[str, Any] | None) -> list[str]:
 
 
 def cmd_info(args: argparse.Namespace) -> int:
+    report = app("library").check(args.speaker) if args.check else None
+    if report is not None:
+        print(json.dumps(report.as_dict(), indent=1) if args.json else "\n".join(report.lines()))
+        if not report.ok:
+            raise InputError(report.verdict())
     data = app("library").speaker_info(args.speaker)
+    if report is not None and not args.json:
+        print(report.verdict())
     if args.json:
         print(json.dumps(data, indent=1, default=str))
         return 0
@@ -337,6 +344,9 @@ def _database_parsers(sub: Any) -> None:
     p = sub.add_parser("info", help="describe a speaker database")
     p.add_argument("speaker", help="speaker database folder")
     p.add_argument("--json", action="store_true", help="print JSON")
+    p.add_argument(
+        "--check", action="store_true", help="first read every file whole and list what is damaged (exit 2)"
+    )
     p.set_defaults(func=cmd_info)
 
 

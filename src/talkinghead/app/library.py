@@ -9,6 +9,7 @@ from typing import Any
 from talkinghead.analysis.build import build_speaker
 from talkinghead.analysis.settings import BuildReport, BuildSettings
 from talkinghead.app.capability import read_report, write_report
+from talkinghead.database.check import CheckReport, check_speaker
 from talkinghead.database.info import info
 from talkinghead.database.store import open_speaker
 from talkinghead.speech.lipprior import PACKAGE_PRIOR
@@ -56,6 +57,11 @@ def speaker_info(path: str | os.PathLike) -> dict[str, Any]:
     """The summary of the speaker database at ``path`` (``talkinghead info``), with what it can do
     (:mod:`talkinghead.app.capability`) when its build reported it."""
     return {**info(open_speaker(path)), "capability": read_report(path)}
+
+
+def check(path: str | os.PathLike) -> CheckReport:
+    """Every file of the speaker database at ``path`` read whole (``talkinghead info --check``)."""
+    return check_speaker(path)
 
 
 def report_capability(path: str | os.PathLike) -> dict[str, Any]:

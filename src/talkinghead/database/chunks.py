@@ -96,11 +96,17 @@ class DirectChunks:
             except OSError as e:
                 raise damaged(self.database, f"{self._name(chunk)} is unreadable ({e.strerror})") from None
             try:
-                codec.decode(data, out=out[k])
+                raw = codec.decode(data)
             except Exception as e:  # numcodecs raises RuntimeError/ValueError for bad frames
                 raise damaged(
                     self.database, f"{self._name(chunk)} (mouth image {r}) does not decode ({e})"
                 ) from None
+            if len(raw) != out[k].nbytes:  # a frame of another size decodes without complaint
+                raise damaged(
+                    self.database,
+                    f"{self._name(chunk)} (mouth image {r}) holds {len(raw)} bytes, not {out[k].nbytes}",
+                )
+            out[k] = np.frombuffer(raw, self.dtype).reshape(out[k].shape)
         return out
 
     def _name(self, chunk: Path) -> str:

@@ -117,6 +117,15 @@ def rebuild_hint(path: Path | str) -> str:
     return f"restore it from a copy, or rebuild it with `talkinghead build RECORDINGS -o {path}`"
 
 
-def damaged(path: Path, what: str) -> InputError:
-    """The error of a database at ``path`` whose ``what`` is wrong."""
-    return InputError(f"{path}: the speaker database is damaged: {what}; {rebuild_hint(path)}")
+class DamagedDatabase(InputError):
+    """A speaker database at ``path`` whose part ``what`` is missing or damaged."""
+
+    def __init__(self, path: Path, what: str) -> None:
+        self.path = Path(path)
+        self.what = what
+        super().__init__(f"{path}: the speaker database is damaged: {what}; {rebuild_hint(path)}")
+
+
+def damaged(path: Path, what: str) -> DamagedDatabase:
+    """The error of a database at ``path`` whose ``what`` is wrong (every reader raises this one)."""
+    return DamagedDatabase(path, what)

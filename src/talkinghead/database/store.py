@@ -101,7 +101,7 @@ class Speaker:
     def mask(self) -> FaceMask:
         """The speaker's 3D mask as the build made it. Databases built before ``mask3d`` stored
         ``mouth_width`` fall back to the mean mesh's frontal mouth-corner distance."""
-        return self.typed_model("mask3d", _face_mask)
+        return self.typed_model("mask3d", MODEL_TYPES["mask3d"])
 
     def mouths(self, index: Any) -> tuple[np.ndarray, np.ndarray]:
         """Images ``(n, H, W, 3)`` and alpha ``(n, H, W)`` of frame rows ``index`` (int, slice, ints)."""
@@ -143,21 +143,21 @@ class Speaker:
             raise damaged(self.path, f"{self.meta.models[name]} is not a usable {name} model ({e})") from None
 
     def pca(self) -> MouthPCA:
-        return self.typed_model("pca", MouthPCA.from_arrays)
+        return self.typed_model("pca", MODEL_TYPES["pca"])
 
     def phone_distance(self) -> PhoneDistances:
-        return self.typed_model("phone_distance", PhoneDistances.from_arrays)
+        return self.typed_model("phone_distance", MODEL_TYPES["phone_distance"])
 
     def aam(self) -> AAM:
         """The lip AAM the build trained (``models/aam.npz``)."""
-        return self.typed_model("aam", AAM.from_arrays)
+        return self.typed_model("aam", MODEL_TYPES["aam"])
 
     def lip_model(self, recognised: bool = False) -> LipModel | None:
         """The audio lip model (:mod:`talkinghead.speech.lipmodel`) for speech with aligned phones,
         or with ``recognised`` the sound-only one for speech whose phones were recognised; ``None``
         when the database has none (built before it existed, or from too little speech)."""
         name = LIP_SOUND_MODEL if recognised else LIP_MODEL
-        return self.typed_model(name, LipModel.from_arrays) if self.has_model(name) else None
+        return self.typed_model(name, MODEL_TYPES[name]) if self.has_model(name) else None
 
     def held_out_lip_heights(self) -> np.ndarray | None:
         """``(N, 2)`` each row's outer and inner lip height predicted from its sound and phones by the
@@ -171,7 +171,7 @@ class Speaker:
         """The switching matrix (Eq. 3.1–3.2), or ``None`` when the database has one expression."""
         if not self.has_model("switching"):
             return None
-        return self.typed_model("switching", SwitchingMatrix.from_arrays)
+        return self.typed_model("switching", MODEL_TYPES["switching"])
 
     def _table(self, rel: str, schema: pa.Schema) -> pa.Table:
         try:
@@ -227,6 +227,18 @@ def _face_mask(arrays: dict[str, np.ndarray]) -> FaceMask:
     )
 
 
+MODEL_TYPES: dict[str, Callable[[dict[str, np.ndarray]], Any]] = {
+    "pca": MouthPCA.from_arrays,
+    "phone_distance": PhoneDistances.from_arrays,
+    "switching": SwitchingMatrix.from_arrays,
+    "aam": AAM.from_arrays,
+    LIP_MODEL: LipModel.from_arrays,
+    LIP_SOUND_MODEL: LipModel.from_arrays,
+    "mask3d": _face_mask,
+}
+"""The models a :class:`Speaker` makes of its files, by name (the others it hands over as arrays)."""
+
+
 def open_speaker(path: str | os.PathLike) -> Speaker:
     """Open a speaker database read-only, after checking its version and its parts.
 
@@ -248,7 +260,7 @@ def open_speaker(path: str | os.PathLike) -> Speaker:
     frames = frames_from_table(table, p)
     if not (p / MOUTHS).is_dir():
         raise damaged(p, f"{MOUTHS} is missing")
-    images, alpha = _open_mouths(p, required_images(meta, frames))
+    images, alpha = open_mouths(p, required_images(meta, frames))
     if images.shape != (n, h, w, 3):
         raise damaged(
             p,
@@ -301,7 +313,7 @@ def required_images(meta: SpeakerMeta, frames: Frames) -> np.ndarray:
     return required
 
 
-def _open_mouths(p: Path, required: np.ndarray) -> tuple[Any, Any]:
+def open_mouths(p: Path, required: np.ndarray) -> tuple[Any, Any]:
     """The ``images`` and ``alpha`` arrays of the mouth store: read directly when they have the
     store's own layout (:mod:`talkinghead.database.chunks`, without even importing zarr), else
     through zarr; either way a missing or damaged chunk of a ``required`` image is an error."""
