@@ -42,6 +42,7 @@ from talkinghead.analysis.settings import BuildReport, BuildSettings, Skip, dige
 from talkinghead.analysis.stages import Stage, StageRun, worker_pool
 from talkinghead.analysis.track import Track, load_track, save_track, track_path, track_recording
 from talkinghead.analysis.write import write_database
+from talkinghead.database.lock import build_lock
 from talkinghead.database.writer import check_target
 from talkinghead.errors import InputError
 from talkinghead.npz import read_npy
@@ -67,13 +68,31 @@ def build_speaker(
 
     ``lip_prior``: the speaker-independent lip model the audio lip models may adapt
     (:mod:`talkinghead.speech.lipprior`): ``"package"`` the one shipped with the package, a path
-    another one (``benchmarks/lip_prior.py --write``), None none."""
-    settings = settings or BuildSettings()
-    prior = None if lip_prior is None else load_lip_prior(lip_prior)
+    another one (``benchmarks/lip_prior.py --write``), None none.
+
+    One build at a time writes ``out`` (:func:`~talkinghead.database.lock.build_lock`: another one
+    is refused), and what killed builds left beside it is removed first."""
     t_start = time.perf_counter()
-    inputs = list(inputs)
+    target = check_target(out)
+    with build_lock(target):
+        return _build(
+            list(inputs), target, settings or BuildSettings(), workers, resume, progress, lip_prior, t_start
+        )
+
+
+def _build(
+    inputs: list[str | os.PathLike],
+    out: Path,
+    settings: BuildSettings,
+    workers: int,
+    resume: bool,
+    progress: bool,
+    lip_prior: str | os.PathLike | None,
+    t_start: float,
+) -> BuildReport:
+    """:func:`build_speaker` holding the build lock of ``out``."""
+    prior = None if lip_prior is None else load_lip_prior(lip_prior)
     recordings = discover(inputs)
-    out = check_target(out)
     work = _work_folder(out, resume)
     skipped: list[Skip] = []
     warnings: list[str] = []

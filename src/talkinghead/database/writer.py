@@ -117,7 +117,8 @@ class SpeakerWriter:
             w.commit()
 
     Rows are numbered in the order of :meth:`add_utterance`; row ``i`` is image ``i``. A writer that
-    is killed leaves its hidden temporary folder (``.NAME.building-*``) beside the target.
+    is killed leaves its hidden temporary folder (``.NAME.building-*``) beside the target; the next
+    build removes it (:mod:`talkinghead.database.lock`).
     """
 
     def __init__(
