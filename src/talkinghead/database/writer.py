@@ -329,7 +329,7 @@ class SpeakerWriter:
                 np.savez(f, **arrays)
         write_meta(self._tmp, self._meta(alpha_mode))  # last: a folder without it is not a database
         _fsync_dir(self._tmp)
-        _install(self.target, self._tmp)
+        install(self.target, self._tmp)
         self._state = "committed"
         return self.target
 
@@ -491,8 +491,9 @@ def _fsync_dir(path: Path) -> None:
             os.close(fd)
 
 
-def _install(target: Path, tmp: Path) -> None:
-    """Move the finished database ``tmp`` to ``target``, swapping out an old one in one step."""
+def install(target: Path, tmp: Path) -> None:
+    """Move the finished folder ``tmp`` to ``target`` (beside it), swapping out an old one in one
+    step: at every moment ``target`` is the old folder or the new one, never missing or half made."""
     if not target.exists():
         os.rename(tmp, target)
     elif _exchange(tmp, target):

@@ -36,6 +36,7 @@ from talkinghead import __version__
 from talkinghead.analysis.build import build_speaker
 from talkinghead.cache import ENV_CACHE, cache_root
 from talkinghead.database.store import open_speaker
+from talkinghead.database.writer import install
 from talkinghead.errors import InputError, TalkingHeadError
 from talkinghead.studio import corpus
 from talkinghead.studio.corpus import SENTENCES
@@ -163,7 +164,8 @@ def default_speaker(
 ) -> Path:
     """The default speaker database folder, rendered and built first if it is not cached.
 
-    ``rebuild`` discards the cached one. ``notify`` receives one line before a (long) build."""
+    ``rebuild`` renders and analyses it anew; the cached one stays usable until the new one replaces
+    it (a failed or interrupted rebuild leaves it). ``notify`` receives one line before a (long) build."""
     return _default_speaker(
         cache, rebuild=rebuild, session=session, progress=progress, workers=workers, notify=notify
     )[0]
@@ -196,37 +198,37 @@ def _default_speaker(
     final = root / key
     speaker = final / "speaker"
     with _locked(root / ".lock"):
-        if rebuild and final.exists():
-            shutil.rmtree(final)
-        opened = _usable(speaker)
+        opened = None if rebuild else _usable(speaker)
         if opened:
             return speaker, opened
         if notify is not None:
             notify(f"building the default speaker once (cached in {final}); this takes a few minutes")
         final.mkdir(parents=True, exist_ok=True)
-        manifest = _session(final, session, progress)
-
-        if speaker.exists():  # a database that does not open: build it again
+        manifest = _session(final, session, progress, fresh=rebuild)
+        if speaker.exists() and not (speaker / "speaker.json").is_file():  # not a database: nothing to keep
             shutil.rmtree(speaker)
-        build_speaker([manifest], speaker, workers=workers, resume=True, progress=progress)
+        # a database that does not open, or the old one of a rebuild, stays until the new one replaces it
+        build_speaker([manifest], speaker, workers=workers, resume=not rebuild, progress=progress)
         for old in root.iterdir():
             if old.is_dir() and old.name != key:
                 shutil.rmtree(old, ignore_errors=True)
     return speaker, None
 
 
-def _session(final: Path, session: DefaultSession, progress: bool) -> Path:
+def _session(final: Path, session: DefaultSession, progress: bool, fresh: bool = False) -> Path:
     """The manifest with exact timing of the rendered session in ``final/session`` (rendered now
-    unless complete): the default database takes every frame's phone from the actor's own timing."""
+    unless complete, or ``fresh``): the default database takes every frame's phone from the actor's
+    own timing. A session is rendered beside the old one and swapped in when complete, so the old
+    database keeps its takes until then (and after: the rendering is a function of the cache key,
+    so the new takes are the ones it was built from)."""
 
     folder = final / "session"
     manifest = folder / TIMED_MANIFEST
-    if manifest.is_file() and (folder / MANIFEST).is_file():
+    if not fresh and manifest.is_file() and (folder / MANIFEST).is_file():
         return manifest
     tmp = final / ".session.tmp"
-    for stale in (tmp, folder):
-        if stale.exists():
-            shutil.rmtree(stale)
+    if tmp.exists():
+        shutil.rmtree(tmp)
     takes = plan_session(
         session_sentences(session),
         smile=session.smile,
@@ -234,5 +236,5 @@ def _session(final: Path, session: DefaultSession, progress: bool) -> Path:
         conversation=session.conversation,
     )
     render_session(takes, tmp, fps=session.fps, seed=session.seed, progress=progress)
-    os.replace(tmp, folder)
+    install(folder, tmp)
     return manifest
