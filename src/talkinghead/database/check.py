@@ -62,7 +62,8 @@ class CheckReport:
         """One line: sound, or how many parts are damaged and what to do."""
         if self.ok:
             return f"{self.path}: every part was read whole and is sound"
-        return f"{self.path}: the speaker database is damaged ({len(self.damaged)} parts); {rebuild_hint(self.path)}"
+        n = len(self.damaged)
+        return f"{self.path}: the speaker database is damaged ({n} damaged part{'s' * (n != 1)}); {rebuild_hint(self.path)}"
 
     def lines(self) -> list[str]:
         """The summary as printed: what was read, then the first :data:`SHOWN` damaged parts."""
