@@ -76,7 +76,7 @@ class _Fakes:
         self.builds += 1
         assert Path(inputs[0]).is_file() and Path(inputs[0]).parent.name == "session"
         assert Path(inputs[0]).name == "session.timed.jsonl"  # the actor's exact timing, not the aligner's
-        Path(out).mkdir()
+        Path(out).mkdir(exist_ok=True)  # a rebuild replaces the old database, as the writer does
         (Path(out) / "speaker.json").write_text("{}")
 
 
