@@ -416,7 +416,10 @@ def edit_json(db: Path, **changes) -> None:
             "frames.parquet is unreadable",
         ),
         (lambda db: __import__("shutil").rmtree(db / "mouths.zarr"), "mouths.zarr is missing"),
-        (lambda db: (db / "mouths.zarr" / "images" / "zarr.json").unlink(), "mouths.zarr is unreadable"),
+        (
+            lambda db: (db / "mouths.zarr" / "images" / "zarr.json").unlink(),
+            "mouths.zarr/images/zarr.json is missing",
+        ),
         (lambda db: edit_json(db, format_version=0), "older than"),
         (lambda db: edit_json(db, format_version=FORMAT_VERSION + 1), "upgrade talkinghead"),
         (lambda db: (db / "speaker.json").write_text("{not json"), "speaker.json is unreadable"),

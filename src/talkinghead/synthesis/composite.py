@@ -129,11 +129,11 @@ def lighting_costs(speaker: Speaker, background: str, weight: float) -> np.ndarr
     ``weight`` is 0."""
     if weight == 0 or not speaker.has_model("shading"):
         return None
-    model = speaker.model("shading")
-    names = [str(u) for u in model["utterances"]]
+    names, layout = speaker.typed_model(
+        "shading", lambda a: ([str(u) for u in a["utterances"]], np.asarray(a["layout"], np.float64))
+    )
     if background not in names:
         raise InputError(f"{speaker.path}: no shading of the background {background!r}; rebuild the database")
-    layout = np.asarray(model["layout"], np.float64)
     per_utt = lighting_cost(layout, layout[names.index(background)], weight)
     utt = np.asarray(speaker.frames.utterance).astype(str)
     known, code = np.unique(utt, return_inverse=True)
