@@ -31,6 +31,7 @@ import numpy as np
 
 from talkinghead.errors import InputError
 from talkinghead.files import atomic_path
+from talkinghead.npz import DamagedFile, read_npz
 from talkinghead.speech.lipmodel import LipModel, fit_lip_model, model_inputs
 
 PRIOR_FILE = "lip_prior.npz"
@@ -92,15 +93,17 @@ def load_lip_prior(path: str | os.PathLike = PACKAGE_PRIOR) -> LipModel:
     """The prior in ``path``, or the one shipped with the package (:data:`PACKAGE_PRIOR`)."""
     shipped = str(path) == PACKAGE_PRIOR
     where = f"the package's {PRIOR_FILE}" if shipped else str(path)
+    fix = "reinstall the package" if shipped else "make it again (benchmarks/lip_prior.py --write)"
     try:
         if shipped:
             with resources.files("talkinghead.speech").joinpath(PRIOR_FILE).open("rb") as f, np.load(f) as a:
                 model = LipModel.from_arrays(dict(a))
         else:
-            with np.load(path) as a:
-                model = LipModel.from_arrays(dict(a))
+            model = LipModel.from_arrays(read_npz(path))
+    except DamagedFile as exc:
+        raise InputError(f"{where}: cannot read the lip prior ({exc.reason}); {fix}") from None
     except (OSError, ValueError, KeyError) as exc:
-        raise InputError(f"{where}: cannot read the lip prior ({exc}); reinstall the package") from None
+        raise InputError(f"{where}: cannot read the lip prior ({exc}); {fix}") from None
     if not model.normalised or model.uses_phones:
         raise InputError(f"{where}: not a lip prior (it must hear normalised sound alone)")
     return model

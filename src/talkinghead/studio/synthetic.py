@@ -33,6 +33,7 @@ from talkinghead.errors import InputError
 from talkinghead.export.video import write_video
 from talkinghead.files import atomic_path, write_text_atomic
 from talkinghead.markup import strip_tags
+from talkinghead.npz import DamagedFile, read_npz
 from talkinghead.speech.audio import Audio
 from talkinghead.speech.timing import Timing
 from talkinghead.speech.tts import Speech, speak
@@ -144,10 +145,9 @@ class Truth:
     def load(path: str | os.PathLike) -> Truth:
         """Read a ``.truth.npz`` (InputError if it is missing or damaged)."""
         try:
-            with np.load(path, allow_pickle=False) as z:
-                meta = json.loads(str(z["meta"]))
-                arrays = {k: z[k] for k in z.files if k != "meta"}
-        except (OSError, ValueError, KeyError, EOFError) as exc:
+            arrays = read_npz(path, required=("meta",))
+            meta = json.loads(str(arrays.pop("meta")))
+        except (DamagedFile, ValueError) as exc:
             raise InputError(
                 f"{path}: not a readable ground-truth file ({exc}); render the session again"
             ) from None
