@@ -246,7 +246,7 @@ def test_a_second_build_of_one_output_is_refused(tmp_path: Path) -> None:
     rec = grid_clip_folder(tmp_path, GRID4[:1])
     out = tmp_path / "spk"
     with build_lock(out):
-        live = tmp_path / ".spk.building-live"
+        live = tmp_path / ".spk.building-live_123"
         (live / "mouths.zarr").mkdir(parents=True)
         r = _cli("build", str(rec), "-o", str(out))
         assert r.returncode == 2 and "Traceback" not in r.stderr

@@ -14,6 +14,7 @@ from __future__ import annotations
 import contextlib
 import fcntl
 import os
+import re
 import shutil
 from collections.abc import Iterator
 from pathlib import Path
@@ -76,7 +77,9 @@ def _acquire(path: Path, target: Path) -> int:
 def remove_leftovers(target: Path) -> None:
     """Remove the ``.NAME.building-*`` and ``.NAME.old-*`` folders beside ``target`` (call it
     holding :func:`build_lock`: then they belong to no live build)."""
-    names = tuple(f".{target.name}.{prefix}" for prefix in LEFTOVERS)
+    # exactly the names tempfile.mkdtemp gives (8 characters after the prefix), not those of a
+    # database that merely starts like them (``spk.building-x`` is another database's name)
+    name = re.compile("(?:" + "|".join(re.escape(f".{target.name}.{p}") for p in LEFTOVERS) + r")[a-z0-9_]{8}")
     for stale in target.parent.iterdir():
-        if stale.name.startswith(names) and stale.is_dir() and not stale.is_symlink():
+        if name.fullmatch(stale.name) and stale.is_dir() and not stale.is_symlink():
             shutil.rmtree(stale, ignore_errors=True)
