@@ -68,17 +68,26 @@ def db(tmp_path: Path, grid4_speaker: Path) -> Path:
     return Path(shutil.copytree(grid4_speaker, tmp_path / "spk"))
 
 
+@pytest.fixture
+def linked(tmp_path: Path, grid4_speaker: Path) -> Path:
+    """A copy of the GRID4 database made of hard links (fast): damage it only by :func:`damage`,
+    which replaces a file rather than writing into the one it shares with the fixture."""
+    return Path(shutil.copytree(grid4_speaker, tmp_path / "spk", copy_function=os.link))
+
+
 def _files(path: Path) -> list[Path]:
     return sorted(f for f in path.rglob("*") if f.is_file()) if path.is_dir() else [path]
 
 
 def damage(db: Path, part: str, mode: str) -> None:
-    """Delete (``missing``) or cut to half (``truncated``) every file of ``part``."""
+    """Delete (``missing``) or cut to half (``truncated``, a new file in its place) every file of ``part``."""
     for f in _files(db / part):
-        if mode == "missing":
-            f.unlink()
+        if mode == "truncated":
+            cut = f.with_name(f.name + ".cut")
+            cut.write_bytes(f.read_bytes()[: f.stat().st_size // 2])
+            os.replace(cut, f)
         else:
-            f.write_bytes(f.read_bytes()[: f.stat().st_size // 2])
+            f.unlink()
 
 
 def run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
@@ -97,8 +106,9 @@ def test_the_corpus_covers_every_file_of_the_layout(grid4_speaker: Path) -> None
 @pytest.mark.parametrize("mode", ["missing", "truncated"])
 @pytest.mark.parametrize("part", PARTS)
 def test_say_and_check_refuse_a_damaged_database(
-    db: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], part: str, mode: str
+    linked: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], part: str, mode: str
 ) -> None:
+    db = linked
     damage(db, part, mode)
     out = tmp_path / "out"
     out.mkdir()
