@@ -79,7 +79,9 @@ def remove_leftovers(target: Path) -> None:
     holding :func:`build_lock`: then they belong to no live build)."""
     # exactly the names tempfile.mkdtemp gives (8 characters after the prefix), not those of a
     # database that merely starts like them (``spk.building-x`` is another database's name)
-    name = re.compile("(?:" + "|".join(re.escape(f".{target.name}.{p}") for p in LEFTOVERS) + r")[a-z0-9_]{8}")
+    name = re.compile(
+        "(?:" + "|".join(re.escape(f".{target.name}.{p}") for p in LEFTOVERS) + r")[a-z0-9_]{8}"
+    )
     for stale in target.parent.iterdir():
         if name.fullmatch(stale.name) and stale.is_dir() and not stale.is_symlink():
             shutil.rmtree(stale, ignore_errors=True)
