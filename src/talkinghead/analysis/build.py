@@ -28,12 +28,12 @@ import contextlib
 import os
 import shutil
 import time
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 
 import numpy as np
 
-from talkinghead.analysis.cache import cache_path, save_utterance
+from talkinghead.analysis.cache import cache_path, check_utterance, reuse, save_utterance
 from talkinghead.analysis.footage import plan_utterances
 from talkinghead.analysis.lips import fit_recording, train_aam
 from talkinghead.analysis.normalize import normalize_recording
@@ -42,8 +42,10 @@ from talkinghead.analysis.settings import BuildReport, BuildSettings, Skip, dige
 from talkinghead.analysis.stages import Stage, StageRun, worker_pool
 from talkinghead.analysis.track import Track, load_track, save_track, track_path, track_recording
 from talkinghead.analysis.write import write_database
+from talkinghead.database.lock import build_lock
 from talkinghead.database.writer import check_target
 from talkinghead.errors import InputError
+from talkinghead.npz import read_npy
 from talkinghead.speech.lipprior import PACKAGE_PRIOR, load_lip_prior
 from talkinghead.vision.landmarks import FaceTrack
 from talkinghead.vision.mask import FaceMask, build_mask
@@ -66,13 +68,31 @@ def build_speaker(
 
     ``lip_prior``: the speaker-independent lip model the audio lip models may adapt
     (:mod:`talkinghead.speech.lipprior`): ``"package"`` the one shipped with the package, a path
-    another one (``benchmarks/lip_prior.py --write``), None none."""
-    settings = settings or BuildSettings()
-    prior = None if lip_prior is None else load_lip_prior(lip_prior)
+    another one (``benchmarks/lip_prior.py --write``), None none.
+
+    One build at a time writes ``out`` (:func:`~talkinghead.database.lock.build_lock`: another one
+    is refused), and what killed builds left beside it is removed first."""
     t_start = time.perf_counter()
-    inputs = list(inputs)
+    target = check_target(out)
+    with build_lock(target):
+        return _build(
+            list(inputs), target, settings or BuildSettings(), workers, resume, progress, lip_prior, t_start
+        )
+
+
+def _build(
+    inputs: list[str | os.PathLike],
+    out: Path,
+    settings: BuildSettings,
+    workers: int,
+    resume: bool,
+    progress: bool,
+    lip_prior: str | os.PathLike | None,
+    t_start: float,
+) -> BuildReport:
+    """:func:`build_speaker` holding the build lock of ``out``."""
+    prior = None if lip_prior is None else load_lip_prior(lip_prior)
     recordings = discover(inputs)
-    out = check_target(out)
     work = _work_folder(out, resume)
     skipped: list[Skip] = []
     warnings: list[str] = []
@@ -84,7 +104,7 @@ def build_speaker(
     with worker_pool(workers) or contextlib.nullcontext() as pool:
         run = StageRun(pool, resume, progress, skipped, source=lambda uid: str(by_id[uid].video))
         with _timed(seconds, "track"):
-            tracks, reused = run(_track_stage(work, by_id, settings, plan.fps), list(by_id))
+            tracks, reused = run(_track_stage(work, by_id, settings, plan.fps, warnings.append), list(by_id))
         fps = _tracked_rate(tracks, skipped, inputs)
         warnings += _track_warnings(tracks)
         with _timed(seconds, "mask"):
@@ -97,12 +117,14 @@ def build_speaker(
             )
             mask_key = digest(np.asarray(mask.points).round(3).tolist())
         with _timed(seconds, "normalize"):
-            paths = run(_normalize_stage(work, by_id, tracks, mask, mask_key, settings), order)[0]
+            paths = run(
+                _normalize_stage(work, by_id, tracks, mask, mask_key, settings, warnings.append), order
+            )[0]
             order = [u for u in order if u in paths]
         with _timed(seconds, "aam"):
-            aam = train_aam(order, paths, settings, work, mask_key)
+            aam = train_aam(order, paths, settings, work, mask_key, warnings.append)
         with _timed(seconds, "fit"):
-            lips = run(_fit_stage(work, paths, aam[0], mask_key, settings), order)[0]
+            lips = run(_fit_stage(work, paths, aam[0], mask_key, settings, warnings.append), order)[0]
             order = [u for u in order if u in lips]
     with _timed(seconds, "store"):
         spectra = {u: tracks[u].spectra for u in order if tracks[u].spectra is not None}
@@ -157,7 +179,9 @@ def _existing(recordings: list[Recording], skipped: list[Skip]) -> list[Recordin
     return out
 
 
-def _track_stage(work: Path, by_id: dict[str, Recording], settings: BuildSettings, fps: float) -> Stage:
+def _track_stage(
+    work: Path, by_id: dict[str, Recording], settings: BuildSettings, fps: float, warn: Callable[[str], None]
+) -> Stage:
     def path(uid: str) -> Path:
         return track_path(work, by_id[uid], settings.av_sync, fps)
 
@@ -169,7 +193,7 @@ def _track_stage(work: Path, by_id: dict[str, Recording], settings: BuildSetting
         name="track",
         work=track_recording,
         job=lambda uid: (by_id[uid], settings.av_sync, fps),
-        load=lambda uid: load_track(path(uid)),
+        load=lambda uid: reuse(path(uid), load_track, warn),
         save=save,
         frames=lambda uid, t: len(t.valid),
     )
@@ -212,28 +236,30 @@ def _normalize_stage(
     mask: FaceMask,
     mask_key: str,
     settings: BuildSettings,
+    warn: Callable[[str], None],
 ) -> Stage:
     folder = work / "utterances"
 
     def key(uid: str) -> dict:
         return {**settings.as_dict(), "mask": mask_key, "key": by_id[uid].key()}
 
-    def load(uid: str) -> Path | None:
-        p = cache_path(folder, by_id[uid].video, key(uid))
-        return p if p.is_file() else None
-
     return Stage(
         name="normalize",
         work=normalize_recording,
         job=lambda uid: (by_id[uid], tracks[uid], mask, settings),
-        load=load,
+        load=lambda uid: reuse(cache_path(folder, by_id[uid].video, key(uid)), check_utterance, warn),
         save=lambda uid, res: save_utterance(folder, res, key(uid)),
         frames=lambda uid, p: len(tracks[uid].valid),
     )
 
 
 def _fit_stage(
-    work: Path, paths: dict[str, Path], aam_path: Path, mask_key: str, settings: BuildSettings
+    work: Path,
+    paths: dict[str, Path],
+    aam_path: Path,
+    mask_key: str,
+    settings: BuildSettings,
+    warn: Callable[[str], None],
 ) -> Stage:
     aam_key = digest(mask_key, settings.as_dict(), Path(aam_path).stat().st_size)
 
@@ -248,7 +274,7 @@ def _fit_stage(
         name="fit",
         work=fit_recording,
         job=lambda uid: (paths[uid], aam_path),
-        load=lambda uid: np.load(path(uid)) if path(uid).is_file() else None,
+        load=lambda uid: reuse(path(uid), read_npy, warn),
         save=save,
         frames=lambda uid, lips: len(lips),
         failure="AAM fit failed: ",

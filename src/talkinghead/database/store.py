@@ -7,19 +7,19 @@ from their chunk files (:mod:`talkinghead.database.chunks`).
 
 from __future__ import annotations
 
+import json
 import os
-import zipfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
-from talkinghead.database.chunks import direct_chunks
+from talkinghead.database.chunks import CheckedZarr, direct_chunks
 from talkinghead.database.frames import Frames, frames_from_table
 from talkinghead.database.layout import (
     BACKGROUND_POSES,
@@ -40,10 +40,14 @@ from talkinghead.database.meta import SpeakerMeta, read_meta
 from talkinghead.errors import InputError
 from talkinghead.models.phone_distance import PhoneDistances
 from talkinghead.models.switching import SwitchingMatrix
+from talkinghead.npz import DamagedFile, check_npz, read_npz
 from talkinghead.speech.lipmodel import LipModel
 from talkinghead.speech.timing import Segment, Timing
+from talkinghead.vision.aam.model import AAM
 from talkinghead.vision.mask import FaceMask
 from talkinghead.vision.pca import MouthPCA
+
+T = TypeVar("T")
 
 
 @dataclass(frozen=True, eq=False)
@@ -97,20 +101,7 @@ class Speaker:
     def mask(self) -> FaceMask:
         """The speaker's 3D mask as the build made it. Databases built before ``mask3d`` stored
         ``mouth_width`` fall back to the mean mesh's frontal mouth-corner distance."""
-        arrays = self.model("mask3d")
-        points = np.asarray(arrays["points"], np.float32)
-        if points.shape != (478, 3) or "rigid" not in arrays:
-            raise InputError(f"{self.path}: the mask3d model is damaged; rebuild the speaker database")
-        if "mouth_width" in arrays:
-            corners = float(arrays["mouth_width"])
-        else:
-            corners = float(np.linalg.norm(points[291, :2] - points[61, :2]))
-        return FaceMask(
-            points=points,
-            rigid=np.asarray(arrays["rigid"], np.int64),
-            frames=int(arrays.get("frames", 0)),
-            mouth_width=corners,
-        )
+        return self.typed_model("mask3d", MODEL_TYPES["mask3d"])
 
     def mouths(self, index: Any) -> tuple[np.ndarray, np.ndarray]:
         """Images ``(n, H, W, 3)`` and alpha ``(n, H, W)`` of frame rows ``index`` (int, slice, ints)."""
@@ -130,7 +121,7 @@ class Speaker:
         return np.asarray(self.alpha.oindex[uniq])[inv]
 
     def model(self, name: str) -> dict[str, np.ndarray]:
-        """The arrays of ``models/NAME.npz``."""
+        """The arrays of ``models/NAME.npz``, read whole (a damaged file names the database)."""
         rel = self.meta.models.get(name)
         if rel is None:
             raise InputError(
@@ -138,23 +129,35 @@ class Speaker:
                 f"(it has: {', '.join(self.meta.models) or 'none'}); {rebuild_hint(self.path)}"
             )
         try:
-            with np.load(self.path / rel, allow_pickle=False) as z:
-                return {k: z[k] for k in z.files}
-        except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
-            raise damaged(self.path, f"{rel} is unreadable ({e})") from None
+            return read_npz(self.path / rel)
+        except DamagedFile as e:
+            raise damaged(self.path, f"{rel} is unreadable ({e.reason})") from None
+
+    def typed_model(self, name: str, make: Callable[[dict[str, np.ndarray]], T]) -> T:
+        """``make(arrays)`` of ``models/NAME.npz``: the one path from a model file to a model. Arrays
+        that are missing or do not fit (``make`` raising) are damage, named with the file."""
+        arrays = self.model(name)
+        try:
+            return make(arrays)
+        except (KeyError, ValueError, TypeError, IndexError, InputError) as e:
+            raise damaged(self.path, f"{self.meta.models[name]} is not a usable {name} model ({e})") from None
 
     def pca(self) -> MouthPCA:
-        return MouthPCA.from_arrays(self.model("pca"))
+        return self.typed_model("pca", MODEL_TYPES["pca"])
 
     def phone_distance(self) -> PhoneDistances:
-        return PhoneDistances.from_arrays(self.model("phone_distance"))
+        return self.typed_model("phone_distance", MODEL_TYPES["phone_distance"])
+
+    def aam(self) -> AAM:
+        """The lip AAM the build trained (``models/aam.npz``)."""
+        return self.typed_model("aam", MODEL_TYPES["aam"])
 
     def lip_model(self, recognised: bool = False) -> LipModel | None:
         """The audio lip model (:mod:`talkinghead.speech.lipmodel`) for speech with aligned phones,
         or with ``recognised`` the sound-only one for speech whose phones were recognised; ``None``
         when the database has none (built before it existed, or from too little speech)."""
         name = LIP_SOUND_MODEL if recognised else LIP_MODEL
-        return LipModel.from_arrays(self.model(name)) if self.has_model(name) else None
+        return self.typed_model(name, MODEL_TYPES[name]) if self.has_model(name) else None
 
     def held_out_lip_heights(self) -> np.ndarray | None:
         """``(N, 2)`` each row's outer and inner lip height predicted from its sound and phones by the
@@ -162,11 +165,13 @@ class Speaker:
         ``None`` without a model."""
         if not self.has_model(LIP_MODEL):
             return None
-        return np.asarray(self.model(LIP_MODEL)["held_out"], dtype=np.float64)
+        return self.typed_model(LIP_MODEL, lambda a: np.asarray(a["held_out"], dtype=np.float64))
 
     def switching(self) -> SwitchingMatrix | None:
         """The switching matrix (Eq. 3.1–3.2), or ``None`` when the database has one expression."""
-        return SwitchingMatrix.from_arrays(self.model("switching")) if self.has_model("switching") else None
+        if not self.has_model("switching"):
+            return None
+        return self.typed_model("switching", MODEL_TYPES["switching"])
 
     def _table(self, rel: str, schema: pa.Schema) -> pa.Table:
         try:
@@ -206,6 +211,34 @@ class Speaker:
             yield s.utterance, slice(*s.rows)
 
 
+def _face_mask(arrays: dict[str, np.ndarray]) -> FaceMask:
+    points = np.asarray(arrays["points"], np.float32)
+    if points.shape != (478, 3):
+        raise ValueError(f"points of shape {points.shape}, expected (478, 3)")
+    if "mouth_width" in arrays:
+        corners = float(arrays["mouth_width"])
+    else:
+        corners = float(np.linalg.norm(points[291, :2] - points[61, :2]))
+    return FaceMask(
+        points=points,
+        rigid=np.asarray(arrays["rigid"], np.int64),
+        frames=int(arrays.get("frames", 0)),
+        mouth_width=corners,
+    )
+
+
+MODEL_TYPES: dict[str, Callable[[dict[str, np.ndarray]], Any]] = {
+    "pca": MouthPCA.from_arrays,
+    "phone_distance": PhoneDistances.from_arrays,
+    "switching": SwitchingMatrix.from_arrays,
+    "aam": AAM.from_arrays,
+    LIP_MODEL: LipModel.from_arrays,
+    LIP_SOUND_MODEL: LipModel.from_arrays,
+    "mask3d": _face_mask,
+}
+"""The models a :class:`Speaker` makes of its files, by name (the others it hands over as arrays)."""
+
+
 def open_speaker(path: str | os.PathLike) -> Speaker:
     """Open a speaker database read-only, after checking its version and its parts.
 
@@ -227,7 +260,7 @@ def open_speaker(path: str | os.PathLike) -> Speaker:
     frames = frames_from_table(table, p)
     if not (p / MOUTHS).is_dir():
         raise damaged(p, f"{MOUTHS} is missing")
-    images, alpha = _open_mouths(p)
+    images, alpha = open_mouths(p, required_images(meta, frames))
     if images.shape != (n, h, w, 3):
         raise damaged(
             p,
@@ -239,24 +272,71 @@ def open_speaker(path: str | os.PathLike) -> Speaker:
         raise damaged(p, f"{MOUTHS} alpha has shape {alpha.shape}, expected {(n, h, w)} or {(h, w)}")
     if n and (frames.image.min() < 0 or frames.image.max() >= n):
         raise damaged(p, f"{FRAMES} refers to images outside {MOUTHS}")
-    for name, rel in meta.models.items():
-        if not (p / rel).is_file():
-            raise damaged(p, f"the {name} model ({rel}) is missing")
+    _check_files(p, meta)
     return Speaker(p, meta, frames, table, images, alpha)
 
 
-def _open_mouths(p: Path) -> tuple[Any, Any]:
+def _check_files(p: Path, meta: SpeakerMeta) -> None:
+    """The cheap check of the files read later (a truncation loses a Parquet footer and a zip
+    directory, both at the end): a damaged database fails when it is opened, not in the middle of
+    a render or after a model was half used."""
+    for rel in (TIMINGS, BACKGROUND_POSES, PATTERNS):
+        if not (p / rel).is_file():
+            raise damaged(p, f"{rel} is missing")
+        try:
+            pq.read_metadata(p / rel)
+        except (OSError, pa.ArrowException) as e:
+            raise damaged(p, f"{rel} is unreadable ({e})") from None
+    try:
+        json.loads((p / MOUTHS / "zarr.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError) as e:
+        raise damaged(p, f"{MOUTHS}/zarr.json is missing or unreadable ({e})") from None
+    for name, rel in meta.models.items():
+        if not (p / rel).is_file():
+            raise damaged(p, f"the {name} model ({rel}) is missing")
+        try:
+            check_npz(p / rel)
+        except DamagedFile as e:
+            raise damaged(p, f"the {name} model ({rel}) is unreadable ({e.reason})") from None
+
+
+def required_images(meta: SpeakerMeta, frames: Frames) -> np.ndarray:
+    """``(N,)`` bool: the images whose chunk files must be there. A build that wrote every chunk
+    (``speaker.json`` ``mouths.every_chunk``) requires all; older ones left out the chunks of
+    frames without a face (zarr skips chunks of its fill value), so there only the images of frames
+    with a face are required."""
+    if meta.mouths.get("every_chunk") is True:
+        return np.ones(meta.frames, bool)
+    required = np.zeros(meta.frames, bool)
+    used = frames.image[frames.valid]
+    required[used[(used >= 0) & (used < meta.frames)]] = True
+    return required
+
+
+def open_mouths(p: Path, required: np.ndarray) -> tuple[Any, Any]:
     """The ``images`` and ``alpha`` arrays of the mouth store: read directly when they have the
     store's own layout (:mod:`talkinghead.database.chunks`, without even importing zarr), else
-    through zarr."""
-    images = direct_chunks(p / MOUTHS / "images")
-    alpha = direct_chunks(p / MOUTHS / "alpha")
+    through zarr; either way a missing or damaged chunk of a ``required`` image is an error."""
+    for name in ("images", "alpha"):
+        try:
+            json.loads((p / MOUTHS / name / "zarr.json").read_text(encoding="utf-8"))
+        except (OSError, ValueError) as e:
+            raise damaged(p, f"{MOUTHS}/{name}/zarr.json is missing or unreadable ({e})") from None
+    images = direct_chunks(p / MOUTHS / "images", p, required)
+    alpha = direct_chunks(p / MOUTHS / "alpha", p, required)
     if images is not None and alpha is not None:
         return images, alpha
     import zarr  # heavy: only a store in another layout than the build's needs it
 
     try:
         group = zarr.open_group(p / MOUTHS, mode="r")
-        return images or group["images"], alpha or group["alpha"]
+        if images is None:
+            images = CheckedZarr(group["images"], f"{MOUTHS}/images", p, required)
+        if alpha is None:
+            a = group["alpha"]
+            alpha = CheckedZarr(
+                a, f"{MOUTHS}/alpha", p, required if a.ndim == 3 else np.ones(a.shape[0], bool)
+            )
+        return images, alpha
     except (OSError, KeyError, ValueError, zarr.errors.BaseZarrError) as e:
         raise damaged(p, f"{MOUTHS} is unreadable ({type(e).__name__}: {e})") from None

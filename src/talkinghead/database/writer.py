@@ -53,6 +53,9 @@ from talkinghead.vision.geometry import LipGeometry
 from talkinghead.vision.pca import MouthPCA
 from talkinghead.vision.visibility import Visibility
 
+EVERY_CHUNK = {"write_empty_chunks": True}
+"""Every image's chunk is written, even an empty one (a frame without a face): zarr would leave
+it out, and a reader could not tell a lost chunk from an empty one (``mouths.every_chunk``)."""
 FRAME_COLUMNS = ("frame", "time", "phone", "phone_seg", "phone_prev", "phone_next", "viseme", "word",
                  "expression", "valid", "pose")  # fmt: skip
 """The per-frame columns of an utterance the writer is given (:class:`UtteranceRows`)."""
@@ -114,7 +117,8 @@ class SpeakerWriter:
             w.commit()
 
     Rows are numbered in the order of :meth:`add_utterance`; row ``i`` is image ``i``. A writer that
-    is killed leaves its hidden temporary folder (``.NAME.building-*``) beside the target.
+    is killed leaves its hidden temporary folder (``.NAME.building-*``) beside the target; the next
+    build removes it (:mod:`talkinghead.database.lock`).
     """
 
     def __init__(
@@ -144,7 +148,12 @@ class SpeakerWriter:
         self._codec = ZstdCodec(level=compression_level)
         self._group = zarr.open_group(self._tmp / MOUTHS, mode="w")
         self._images = self._group.create_array(
-            "images", shape=(0, h, w, 3), chunks=(1, h, w, 3), dtype="uint8", compressors=self._codec
+            "images",
+            shape=(0, h, w, 3),
+            chunks=(1, h, w, 3),
+            dtype="uint8",
+            compressors=self._codec,
+            config=EVERY_CHUNK,
         )
         self._alpha_shared: np.ndarray | None = None
         self._alpha_images: Any = None
@@ -235,7 +244,12 @@ class SpeakerWriter:
                 return
             w, h = self.mouth_size
             self._alpha_images = self._group.create_array(
-                "alpha", shape=(0, h, w), chunks=(1, h, w), dtype="uint8", compressors=self._codec
+                "alpha",
+                shape=(0, h, w),
+                chunks=(1, h, w),
+                dtype="uint8",
+                compressors=self._codec,
+                config=EVERY_CHUNK,
             )
             for s in range(0, self._rows, 256):
                 k = min(256, self._rows - s)
@@ -315,7 +329,7 @@ class SpeakerWriter:
                 np.savez(f, **arrays)
         write_meta(self._tmp, self._meta(alpha_mode))  # last: a folder without it is not a database
         _fsync_dir(self._tmp)
-        _install(self.target, self._tmp)
+        install(self.target, self._tmp)
         self._state = "committed"
         return self.target
 
@@ -324,7 +338,12 @@ class SpeakerWriter:
         w, h = self.mouth_size
         if self._alpha_images is None:
             shared = self._group.create_array(
-                "alpha", shape=(h, w), chunks=(h, w), dtype="uint8", compressors=self._codec
+                "alpha",
+                shape=(h, w),
+                chunks=(h, w),
+                dtype="uint8",
+                compressors=self._codec,
+                config=EVERY_CHUNK,
             )
             shared[...] = self.alpha
         mode = "shared" if self._alpha_images is None else "per_image"
@@ -432,6 +451,7 @@ class SpeakerWriter:
                 "dtype": "uint8",
                 "chunks": [1, h, w, 3],
                 "codec": f"zstd level {self._codec.level}",
+                "every_chunk": True,
             },
             models={name: f"{MODELS}/{name}.npz" for name in self._models},
             tables={
@@ -471,8 +491,9 @@ def _fsync_dir(path: Path) -> None:
             os.close(fd)
 
 
-def _install(target: Path, tmp: Path) -> None:
-    """Move the finished database ``tmp`` to ``target``, swapping out an old one in one step."""
+def install(target: Path, tmp: Path) -> None:
+    """Move the finished folder ``tmp`` to ``target`` (beside it), swapping out an old one in one
+    step: at every moment ``target`` is the old folder or the new one, never missing or half made."""
     if not target.exists():
         os.rename(tmp, target)
     elif _exchange(tmp, target):
