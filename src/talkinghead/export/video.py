@@ -34,9 +34,13 @@ which visibly soften the mouth. Chosen with ``benchmarks/composite.py`` (sharpne
 benchmarks/RESULTS.md."""
 PRESET = "faster"
 """libx264's preset: ``faster`` keeps more of the pasted mouth's fine detail through the second
-generation than ``veryfast`` (andrew: 97 % of the sharpness of the frames written, against 94 %;
-``medium`` 97 % at twice the cost) for about 1.4 ms more CPU per 360 × 288 frame, in the encoder's
-own thread. Figures in benchmarks/RESULTS.md."""
+generation than ``veryfast`` (andrew: sharpness 0.84 of the recorded mouths against 0.80) for about
+1.4 ms more CPU per 360 × 288 frame, in the encoder's own thread. Figures in benchmarks/RESULTS.md."""
+X264_PARAMS = "aq-mode=0"
+"""No adaptive quantisation: it moves the quantiser of each block with its texture, and the texture of
+a pasted mouth changes from frame to frame where the recorded face's does not, so the skin around it
+was coded a little differently every frame (the seam's colour flickered: VidTIMIT 1.19× the
+recording's, 1.14× without it; files of the same size)."""
 QUEUE_FRAMES = 8
 """Frames (and audio pieces) waiting for the encoder thread at most: the bound on its memory."""
 
@@ -70,7 +74,7 @@ class VideoWriter:
         self.rate = Fraction(fps).limit_denominator(1001)
         self.frames = 0
         self._want_audio = audio
-        self._options = {"preset": preset, "crf": str(crf)}
+        self._options = {"preset": preset, "crf": str(crf), "x264-params": X264_PARAMS}
         self._container: Any = None
         self._video: Any = None
         self._audio: Any = None

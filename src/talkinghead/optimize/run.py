@@ -152,7 +152,7 @@ def optimize_speaker(
         say(f"interrupted: the checkpoint of the last finished generation is in {work}; "
             "run the same command with --resume to continue")  # fmt: skip
         raise
-    choice = _choose(data, space, result, base, reference, base_similarities, say)
+    choice = choose_weights(data, space, result, base, reference, base_similarities, say)
     report = _report(speaker, space, result, base, reference, choice, sets, held_out, data)
     report["run"] |= {"population": population, "seed": seed, "workers": workers,
                       "analysis_seconds": round(t_analysis, 2)}  # fmt: skip
@@ -234,7 +234,7 @@ def _left_out_sets(
 
 
 @dataclass(frozen=True)
-class _Choice:
+class WeightsChoice:
     """The weights a run chose (the current ones when ``kept``), their scores, and the front's best."""
 
     weights: Weights
@@ -244,7 +244,7 @@ class _Choice:
     gain: Any
 
 
-def _choose(
+def choose_weights(
     data: TrainingData,
     space: SearchSpace,
     result: RunResult,
@@ -252,7 +252,7 @@ def _choose(
     reference: Any,
     base_similarities: Any,
     say: Callable[[str], None],
-) -> _Choice:
+) -> WeightsChoice:
     """The front's best point, unless it is not better than the current weights, or not clearly."""
     front_best = space.decode(result.X[result.chosen])
     kept = not improves(result.evaluations[result.chosen], reference)
@@ -266,8 +266,8 @@ def _choose(
             f"{gain.standard_error:.4f} per sentence ({gain.sentences} sentences), within the noise "
             f"(< {SIGNIFICANCE:g} standard errors): keeping the current weights")  # fmt: skip
     if kept:
-        return _Choice(base, reference, True, front_best, gain)
-    return _Choice(front_best, result.evaluations[result.chosen], False, front_best, gain)
+        return WeightsChoice(base, reference, True, front_best, gain)
+    return WeightsChoice(front_best, result.evaluations[result.chosen], False, front_best, gain)
 
 
 def _report(
@@ -276,7 +276,7 @@ def _report(
     result: RunResult,
     base: Weights,
     reference: Any,
-    choice: _Choice,
+    choice: WeightsChoice,
     sets: _Sets,
     held_out: Sequence[LeftOut],
     data: TrainingData,

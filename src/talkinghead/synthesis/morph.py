@@ -286,6 +286,9 @@ def detail_preserving_blend(a: np.ndarray, b: np.ndarray, t: float) -> np.ndarra
     gain = np.sqrt(wanted / np.maximum(_local_energy(hm), np.float32(1e-9)))
     np.clip(gain, 1.0, DETAIL_MAX_GAIN, out=gain)
     restored = np.exp(cm + (gain[..., None] - 1.0) * hm) - off
+    # the detail is added in log terms, which brightens on average: keep the plain blend's local mean
+    plain = out[..., colour].reshape(restored.shape)
+    restored += cv2.GaussianBlur(plain - restored, (0, 0), 2.0 * DETAIL_SIGMA).reshape(restored.shape)
     lo = np.minimum(fa, fb)[..., colour].reshape(restored.shape)
     np.clip(restored, lo, np.maximum(fa, fb)[..., colour].reshape(restored.shape), out=restored)
     if out.ndim == 3:
