@@ -3,6 +3,9 @@
 Each command has a handler ``cmd_NAME``; the :mod:`talkinghead.app` module it runs is imported when
 the command runs (:func:`app`), so ``talkinghead tts`` never loads the vision stack.
 
+Every numeric option's ``type`` is a :class:`~talkinghead.app.numbers.Range` (one rule: finite, of its
+kind, in the range ``--help`` shows), so a bad number is refused before any work.
+
 Exit codes: 0 success, 2 bad input (the message names the input and what to do), 1 a bug.
 """
 
@@ -22,6 +25,7 @@ from typing import Any
 from tqdm import tqdm
 
 from talkinghead import __version__
+from talkinghead.app import numbers
 from talkinghead.errors import InputError
 
 log = logging.getLogger("talkinghead")
@@ -34,27 +38,15 @@ def app(name: str) -> ModuleType:
     return importlib.import_module(f"talkinghead.app.{name}")
 
 
-def _positive(kind: type) -> Callable[[str], Any]:
-    def parse(value: str) -> Any:
-        try:
-            v = kind(value)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{value!r} is not a number") from None
-        if v <= 0:
-            raise argparse.ArgumentTypeError(f"{value!r} must be greater than 0")
-        return v
-
-    return parse
-
-
 def _mouth_size(value: str) -> tuple[int, int]:
+    """``WxH``, each side a number of :data:`~talkinghead.app.numbers.MOUTH_SIDE`."""
     try:
-        w, h = (int(v) for v in value.lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{value!r} is not WxH, e.g. 128x96") from None
-    if w < 16 or h < 16 or w > 1024 or h > 1024:
-        raise argparse.ArgumentTypeError(f"{value!r}: width and height must be within 16..1024")
-    return w, h
+        w, h = (numbers.MOUTH_SIDE.parse(v) for v in value.lower().split("x"))
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(
+            f"{value!r} is not WxH with width and height from {numbers.MOUTH_SIDE.text()}, e.g. 128x96 ({exc})"
+        ) from None
+    return int(w), int(h)
 
 
 def _err(line: str) -> None:
@@ -299,7 +291,8 @@ def _speech_parsers(sub: Any) -> None:
     p.add_argument("-o", "--output", required=True, help="WAV file to write")
     p.add_argument("--voice", default="joe", choices=["joe", "espeak"], help="TTS engine (default: joe)")
     p.add_argument("--timing", help="also write words and phones with their times as JSON")
-    p.add_argument("--fps", type=_positive(float), help="with --timing: add the phone of every video frame")
+    p.add_argument("--fps", type=numbers.FPS,
+                   help=numbers.FPS.help("with --timing: add the phone of every video frame"))  # fmt: skip
     p.set_defaults(func=cmd_tts)
     p = sub.add_parser("align", help="time the words and phones of recorded speech (forced alignment)")
     p.add_argument("media", help="audio or video file (any container PyAV reads)")
@@ -309,9 +302,8 @@ def _speech_parsers(sub: Any) -> None:
     g.add_argument("--no-transcript", action="store_true", help="recognise phones without a transcript")
     p.add_argument("--format", default="json", choices=["json", "textgrid", "tsv"], help="output format")
     p.add_argument("-o", "--output", help="file to write (default: standard output)")
-    p.add_argument(
-        "--fps", type=_positive(float), help="JSON: add the phone of every video frame at this rate"
-    )
+    p.add_argument("--fps", type=numbers.FPS,
+                   help=numbers.FPS.help("JSON: add the phone of every video frame at this rate"))  # fmt: skip
     p.set_defaults(func=cmd_align)
 
 
@@ -321,9 +313,15 @@ def _database_parsers(sub: Any) -> None:
         "recordings", nargs="+", help="folders of videos (with sidecar transcripts) or .jsonl manifests"
     )
     p.add_argument("-o", "--output", required=True, help="speaker database folder to write")
-    p.add_argument("--workers", type=int, default=WORKERS, help="worker processes")
+    p.add_argument(
+        "--workers",
+        type=numbers.WORKERS,
+        default=WORKERS,
+        help=numbers.WORKERS.help(f"default {WORKERS}"),
+    )
     p.add_argument("--resume", action="store_true", help="reuse what an interrupted build finished")
-    p.add_argument("--mouth-size", type=_mouth_size, default=(128, 96), help="normalized mouth image WxH")
+    p.add_argument("--mouth-size", type=_mouth_size, default=(128, 96),
+                   help=f"normalized mouth image WxH (each from {numbers.MOUTH_SIDE.text()})")  # fmt: skip
     p.add_argument("--no-av-sync", action="store_true",
                    help="keep every recording's audio timing as it is (by default a clear audio–video offset, "
                    "found from the lips and the loudness, is corrected and reported)")  # fmt: skip
@@ -353,7 +351,11 @@ def _say_parser(sub: Any) -> None:
     p.add_argument("--audio", help="drive the head with this recorded speech instead of the TTS")
     p.add_argument("--transcript", help="with --audio: what is said (else phones are recognised)")
     p.add_argument("--voice", default="joe", choices=["joe", "espeak"], help="TTS engine (default: joe)")
-    p.add_argument("--fps", type=_positive(float), help="output frame rate (default: the speaker's)")
+    p.add_argument(
+        "--fps",
+        type=numbers.FPS,
+        help=numbers.FPS.help("output frame rate (default: the speaker's)"),
+    )
     p.add_argument(
         "--timeline", help="write the selected database frame, costs and junctions per frame (JSON)"
     )
@@ -394,17 +396,24 @@ def _optimize_parser(sub: Any) -> None:
     p.add_argument("--test", nargs="+", help="test recordings: report chosen vs current weights on them")
     p.add_argument("-o", "--output", required=True, help="weights file to write (JSON)")
     p.add_argument("--plots", help="write Fig. 2.16 a, b and Fig. 2.17 into this folder")
-    p.add_argument("--generations", type=int, default=space.DEFAULT_GENERATIONS, help="NSGA-II generations")
-    p.add_argument(
-        "--population", type=int, default=space.DEFAULT_POPULATION, help="individuals per generation"
-    )
+    p.add_argument("--generations", type=numbers.GENERATIONS, default=space.DEFAULT_GENERATIONS,
+                   help=numbers.GENERATIONS.help("NSGA-II generations"))  # fmt: skip
+    p.add_argument("--population", type=numbers.POPULATION, default=space.DEFAULT_POPULATION,
+                   help=numbers.POPULATION.help("individuals per generation"))  # fmt: skip
     p.add_argument("--search", default=",".join(space.WEIGHTS_ONLY),
                    help=f"comma-separated parameters to search, of {','.join(space.PARAMETERS)} (default: the 4 weights)")  # fmt: skip
-    p.add_argument("--database-sentences", type=int, default=space.DEFAULT_DATABASE_SENTENCES,
-                   help="database sentences added to the training set, each left out of the database while it "
-                   f"is selected for (leave-one-out; default {space.DEFAULT_DATABASE_SENTENCES}, 0: only --train)")  # fmt: skip
-    p.add_argument("--seed", type=int, default=1, help="random seed of the genetic algorithm")
-    p.add_argument("--workers", type=int, default=WORKERS, help="worker processes")
+    p.add_argument("--database-sentences", type=numbers.DATABASE_SENTENCES,
+                   default=space.DEFAULT_DATABASE_SENTENCES, help=numbers.DATABASE_SENTENCES.help(
+                   "database sentences added to the training set, each left out of the database while it "
+                   f"is selected for (leave-one-out; default {space.DEFAULT_DATABASE_SENTENCES}, 0: only --train)"))  # fmt: skip
+    p.add_argument("--seed", type=numbers.SEED, default=1,
+                   help=numbers.SEED.help("random seed of the genetic algorithm"))  # fmt: skip
+    p.add_argument(
+        "--workers",
+        type=numbers.WORKERS,
+        default=WORKERS,
+        help=numbers.WORKERS.help(f"default {WORKERS}"),
+    )
     p.add_argument("--apply", action="store_true", help="also write the weights into the speaker.json")
     p.add_argument("--resume", action="store_true", help="continue an interrupted run from its checkpoint")
     p.set_defaults(func=cmd_optimize)
@@ -414,7 +423,8 @@ def _studio_parser(sub: Any) -> None:
     p = sub.add_parser("studio", help="record your own speaker: prompt corpus, session plan, recording page")
     studio = p.add_subparsers(dest="studio_command", required=True, metavar="STUDIO_COMMAND")
     q = studio.add_parser("plan", help="write a recording session (the thesis' protocol) as a manifest")
-    q.add_argument("-n", "--sentences", type=int, help="sentences, chosen for coverage (default 150)")
+    q.add_argument("-n", "--sentences", type=numbers.PLAN_SENTENCES,
+                   help=numbers.PLAN_SENTENCES.help("sentences, chosen for coverage (default 150)"))  # fmt: skip
     q.add_argument("-o", "--output", required=True, help="the plan, a .jsonl manifest")
     q.add_argument("--no-conversation", action="store_true", help="leave out the conversation part")
     q.set_defaults(func=cmd_studio_plan)
@@ -425,7 +435,7 @@ def _studio_parser(sub: Any) -> None:
     q = studio.add_parser("record", help="serve the browser page that records a plan's takes")
     q.add_argument("plan", help="a plan written by 'studio plan'")
     q.add_argument("-o", "--output", required=True, help="session folder (new, empty, or this plan's)")
-    q.add_argument("--port", type=int, default=8765)
+    q.add_argument("--port", type=numbers.PORT, default=8765, help=numbers.PORT.help("port to serve on"))
     q.add_argument("--host", default="127.0.0.1", help="address to serve on (the camera needs localhost)")
     q.add_argument("--no-browser", action="store_true", help="do not open a browser")
     q.set_defaults(func=cmd_studio_record)

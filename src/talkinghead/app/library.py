@@ -9,6 +9,7 @@ from typing import Any
 from talkinghead.analysis.build import build_speaker
 from talkinghead.analysis.settings import BuildReport, BuildSettings
 from talkinghead.app.capability import read_report, write_report
+from talkinghead.app.numbers import MOUTH_SIDE, WORKERS
 from talkinghead.database.info import info
 from talkinghead.database.store import open_speaker
 from talkinghead.speech.lipprior import PACKAGE_PRIOR
@@ -33,6 +34,9 @@ def build(
     """Analyse ``recordings`` (folders, manifests, videos) into the speaker database ``output`` with
     mouth images of ``mouth_size`` (w, h), correcting audio–video offsets unless ``av_sync`` is off;
     ``lip_prior`` as :func:`~talkinghead.analysis.build.build_speaker` takes it."""
+    WORKERS.check(workers, "workers")
+    for side in mouth_size:
+        MOUTH_SIDE.check(side, "mouth size")
     settings = BuildSettings(mouth_size=mouth_size, av_sync=av_sync)
     return build_speaker(
         recordings,

@@ -8,6 +8,7 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+from talkinghead.app.numbers import FPS
 from talkinghead.database.store import Speaker, open_speaker
 from talkinghead.errors import InputError
 from talkinghead.export.composite_debug import CompositeDebugWriter
@@ -77,6 +78,8 @@ def check_say(request: SayRequest, files: SayFiles) -> None:
         raise InputError("--transcript goes with --audio")
     if request.audio is None and request.text is None:
         raise InputError("no text given; pass it as an argument or with --text-file")
+    if request.fps is not None:
+        FPS.check(request.fps, "fps")
     for path in (files.video, files.timeline, files.cues):
         if path is not None:
             check_output_path(path)

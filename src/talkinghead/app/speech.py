@@ -6,6 +6,7 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
+from talkinghead.app.numbers import FPS
 from talkinghead.files import check_output_path, write_text_atomic
 from talkinghead.markup import strip_tags
 from talkinghead.speech.align import align_file
@@ -29,6 +30,8 @@ def tts_to_files(
     source: str, wav: Path, *, voice: str = "joe", timing: Path | None = None, fps: float | None = None
 ) -> Speech:
     """Speak ``source`` (text with tags) into ``wav`` and, when given, its timing as JSON into ``timing``."""
+    if fps is not None:
+        FPS.check(fps, "fps")
     check_output_path(wav)
     if timing is not None:
         check_output_path(timing)
@@ -55,6 +58,8 @@ def align_media(
 ) -> Alignment:
     """The words and phones of the speech in ``media`` (forced alignment of ``transcript``, its tags
     dropped; phone recognition without one), formatted as ``fmt`` and, when given, written to ``output``."""
+    if fps is not None:
+        FPS.check(fps, "fps")
     if output is not None:
         check_output_path(output)
     timing = align_file(media, None if transcript is None else strip_tags(transcript))

@@ -1,0 +1,135 @@
+"""The bad-input corpus: what a hostile or unlucky user gives, and how every command must answer.
+
+Each bad input gives exit code 2, a message naming the input, no traceback and no file left behind.
+This part holds bad numbers (every numeric option of every command), bad media (generated: empty,
+truncated, without sound or picture, a wrong extension, huge frames) and bounded text (a word or a
+phrase too long for the TTS); property tests of the tag parser and the text normaliser are in
+``tests/test_text_properties.py``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+
+import pytest
+
+from talkinghead.app import numbers
+from talkinghead.cli import build_parser, main
+from talkinghead.studio.corpus import SENTENCES
+
+BAD_NUMBERS = ("nan", "inf", "-inf", "1e400", "-3", "0x10", "", "12abc")
+"""Written numbers no option accepts (each option's range refuses -3; 0x10 and 12abc are not numbers)."""
+
+OPTIONS: dict[str, tuple[list[str], str]] = {
+    "tts --fps": (["tts", "Hi", "-o", "{out}.wav", "--timing", "{out}.json"], "--fps"),
+    "align --fps": (["align", "{out}.wav", "--text", "hi"], "--fps"),
+    "say --fps": (["say", "Hi", "-o", "{out}.mp4"], "--fps"),
+    "build --workers": (["build", "{out}", "-o", "{out}.spk"], "--workers"),
+    "build --mouth-size": (["build", "{out}", "-o", "{out}.spk"], "--mouth-size"),
+    "optimize --generations": (["optimize", "--speaker", "{out}", "-o", "{out}.json"], "--generations"),
+    "optimize --population": (["optimize", "--speaker", "{out}", "-o", "{out}.json"], "--population"),
+    "optimize --database-sentences": (
+        ["optimize", "--speaker", "{out}", "-o", "{out}.json"],
+        "--database-sentences",
+    ),
+    "optimize --seed": (["optimize", "--speaker", "{out}", "-o", "{out}.json"], "--seed"),
+    "optimize --workers": (["optimize", "--speaker", "{out}", "-o", "{out}.json"], "--workers"),
+    "studio plan -n": (["studio", "plan", "-o", "{out}.jsonl"], "-n"),
+    "studio record --port": (["studio", "record", "{out}.jsonl", "-o", "{out}"], "--port"),
+}
+"""Every numeric option of every command, with the rest of a command line that would otherwise run."""
+
+
+def _subparsers(parser: argparse.ArgumentParser, prefix: str = "") -> dict[str, argparse.ArgumentParser]:
+    out = {}
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, sub in action.choices.items():
+                out[f"{prefix}{name}"] = sub
+                out |= _subparsers(sub, f"{prefix}{name} ")
+    return out
+
+
+def _numeric_options() -> set[str]:
+    """``"COMMAND OPTION"`` of every option whose type or default is a number."""
+    found = set()
+    for command, sub in _subparsers(build_parser()).items():
+        for action in sub._actions:
+            numeric = isinstance(action.default, int | float) and not isinstance(action.default, bool)
+            if numeric or action.type is not None:
+                found.add(f"{command} {action.option_strings[0]}")
+    return found
+
+
+def test_every_numeric_option_is_a_checked_range():
+    """One mechanism: each numeric option's type is a :class:`numbers.Range` (the mouth size: two of
+    them), and the corpus below covers each; its range is shown in ``--help``."""
+    assert _numeric_options() == set(OPTIONS)
+    for command, sub in _subparsers(build_parser()).items():
+        for action in sub._actions:
+            if action.option_strings and f"{command} {action.option_strings[0]}" in OPTIONS:
+                if action.dest == "mouth_size":
+                    assert numbers.MOUTH_SIDE.text() in action.help
+                else:
+                    assert isinstance(action.type, numbers.Range), (command, action.dest)
+                    assert action.type.text() in action.help
+    assert numbers.PLAN_SENTENCES.high == len(SENTENCES)
+
+
+def _refused(argv: list[str], capsys: pytest.CaptureFixture[str]) -> str:
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+    return capsys.readouterr().err
+
+
+@pytest.mark.parametrize("case", sorted(OPTIONS))
+def test_bad_numbers_are_refused_before_any_work(case, tmp_path, capsys):
+    """Item 7 and item 10's ``--workers -3``: nan, inf, out-of-range and non-numbers give exit code
+    2 naming the option and the range, no traceback, no file."""
+    head, option = OPTIONS[case]
+    argv = [a.replace("{out}", str(tmp_path / "x")) for a in head]
+    for bad in BAD_NUMBERS:
+        value = f"{bad}x96" if option == "--mouth-size" else bad
+        err = _refused([*argv, f"{option}={value}"], capsys)
+        assert f"argument {option}" in err and repr(value) in err, err
+        assert "Traceback" not in err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_out_of_range_numbers_name_the_range(capsys):
+    err = _refused(["say", "Hi", "--fps", "60000"], capsys)
+    assert "1 to 120 frames per second" in err and "30 minutes" not in err
+    err = _refused(["build", "x", "-o", "y", "--workers", "-3"], capsys)
+    assert "1 to 64 worker processes" in err
+
+
+def test_tts_with_an_infinite_frame_rate_writes_nothing(tmp_path):
+    """Item 7 as the issue found it: ``tts … --fps inf`` wrote the WAV, then crashed."""
+    wav, timing = tmp_path / "a.wav", tmp_path / "a.json"
+    proc = subprocess.run(
+        [sys.executable, "-m", "talkinghead.cli", "tts", "Hi", "-o", str(wav), "--timing", str(timing),
+         "--fps", "inf"], capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert proc.returncode == 2 and "--fps" in proc.stderr and "Traceback" not in proc.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_the_application_layer_checks_numbers_too(tmp_path):
+    """A library caller (the coming server) is refused by the same rule."""
+    from talkinghead.app.speech import tts_to_files
+    from talkinghead.errors import InputError
+
+    with pytest.raises(InputError, match="fps nan"):
+        tts_to_files("Hi", tmp_path / "a.wav", fps=float("nan"))
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_ranges_accept_what_they_document():
+    assert numbers.FPS("29.97") == pytest.approx(29.97) and numbers.FPS("120") == 120
+    assert numbers.WORKERS("1") == 1 and numbers.SEED(str(2**32 - 1)) == 2**32 - 1
+    assert numbers.DATABASE_SENTENCES("0") == 0
+    with pytest.raises(argparse.ArgumentTypeError, match="whole number"):
+        numbers.WORKERS("2.5")
