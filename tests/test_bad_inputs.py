@@ -133,3 +133,50 @@ def test_ranges_accept_what_they_document():
     assert numbers.DATABASE_SENTENCES("0") == 0
     with pytest.raises(argparse.ArgumentTypeError, match="whole number"):
         numbers.WORKERS("2.5")
+
+
+# -- bounded text --------------------------------------------------------------------------------
+
+
+def run_measured(argv: list[str], limit_bytes: int = 3 << 30) -> tuple[int, str, int]:
+    """Run the CLI in a child limited to ``limit_bytes`` of address space; its exit code, stderr and
+    peak resident memory in MB (``os.wait4``: this child's own, not the test session's others)."""
+    import os
+    import resource
+
+    def limit() -> None:
+        resource.setrlimit(resource.RLIMIT_AS, (limit_bytes, limit_bytes))
+
+    with subprocess.Popen(
+        [sys.executable, "-m", "talkinghead.cli", *argv],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, preexec_fn=limit,
+    ) as proc:  # fmt: skip
+        assert proc.stderr is not None
+        err = proc.stderr.read()
+        _, status, usage = os.wait4(proc.pid, 0)
+        proc.returncode = os.waitstatus_to_exitcode(status)
+    return proc.returncode, err, usage.ru_maxrss // 1024
+
+
+def test_an_absurd_word_is_refused_in_bounded_memory(tmp_path):
+    """Item 2: one 30,000-letter word made piper grow past 6.7 GB, then crash; now it is refused,
+    naming the word, before any synthesis."""
+    text, wav = tmp_path / "t.txt", tmp_path / "out.wav"
+    text.write_text("ba" * 15000 + "\n")
+    code, err, peak_mb = run_measured(["tts", "--text-file", str(text), "-o", str(wav)])
+    assert code == 2, err
+    assert "'babababa" in err and "30,000 letters" in err and "Traceback" not in err
+    assert peak_mb < 1000
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["t.txt"]
+
+
+def test_a_long_phrase_reaches_the_voice_in_bounded_parts():
+    """Item 2: a single token standing for many words ("hello-hello-…") reached piper as one call;
+    now every call gets at most MAX_PHRASE_CHARS characters and the words still add up."""
+    from talkinghead.speech.sentences import MAX_PHRASE_CHARS
+    from talkinghead.speech.tts import get_engine
+
+    rendered = get_engine("joe").render("-".join(["hello"] * 70) + ".")
+    assert len(rendered) >= 2
+    assert all(len(s.text) <= MAX_PHRASE_CHARS for s in rendered)
+    assert [w for s in rendered for w in s.words] == ["hello"] * 70

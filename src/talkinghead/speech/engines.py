@@ -22,7 +22,7 @@ from talkinghead.errors import InputError, TalkingHeadError
 from talkinghead.speech.audio import load_audio, resample
 from talkinghead.speech.piper_chunks import PiperSentence, assemble, read_chunk
 from talkinghead.speech.piper_timing import DEFAULT_RULES, TimingRules
-from talkinghead.speech.sentences import check_length, split_sentences, spoken_text
+from talkinghead.speech.sentences import check_length, phrases, split_sentences, spoken_text
 from talkinghead.speech.text import normalize_words
 from talkinghead.speech.utterance import Speech, aligned_timing
 from talkinghead.speech.voice import load_voice
@@ -69,20 +69,19 @@ class PiperEngine:
             return self._voice
 
     def render(self, text: str) -> tuple[PiperSentence, ...]:
-        """Run piper on ``text`` sentence by sentence, keeping raw audio and phoneme spans.
+        """Run piper on ``text`` phrase by phrase (:func:`~talkinghead.speech.sentences.phrases`: its
+        sentences, long ones cut), keeping raw audio and phoneme spans.
 
         The expensive half of :meth:`synthesize`; :func:`assemble` is the cheap, pure other half.
         """
         voice = self.voice()
         id_map = voice.config.phoneme_id_map
         out: list[PiperSentence] = []
-        for sentence in split_sentences(text):
-            words = tuple(normalize_words(sentence))
-            if not words:
-                continue
-            spoken = spoken_text(sentence)
-            chunks = tuple(read_chunk(c, id_map) for c in voice.synthesize(spoken, include_alignments=True))
-            out.append(PiperSentence(words, spoken, chunks))
+        for phrase in phrases(text):  # bounded: piper's memory grows with what one call says
+            chunks = voice.synthesize(phrase.spoken, include_alignments=True)
+            out.append(
+                PiperSentence(phrase.words, phrase.spoken, tuple(read_chunk(c, id_map) for c in chunks))
+            )
         return tuple(out)
 
     def synthesize(self, text: str) -> Speech:

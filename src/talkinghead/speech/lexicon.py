@@ -144,8 +144,27 @@ def strip_accents(word: str) -> str:
     return "".join(c for c in unicodedata.normalize("NFD", word) if not unicodedata.combining(c))
 
 
+MAX_WORD_LETTERS = 45
+"""Most letters a word may have. The longest word of the major English dictionaries has 45 letters
+(pneumonoultramicroscopicsilicovolcanoconiosis; the CMU dictionary's longest has 28); a longer
+"word" is a run of words without spaces or garbage, and the G2P, the aligner and the voice would
+spend time and memory that grow with it (30,000 letters made piper take 6.7 GB, then crash)."""
+
+
+def check_word_length(word: str) -> None:
+    """Refuse a word of more than :data:`MAX_WORD_LETTERS` letters, naming its start and length."""
+    if len(word) > MAX_WORD_LETTERS:
+        shown = word if len(word) <= 24 else f"{word[:20]}…"
+        raise InputError(
+            f"cannot say {shown!r}: it has {len(word):,} letters, more than any English word "
+            f"({MAX_WORD_LETTERS}); put spaces between its words or remove it"
+        )
+
+
 def check_pronounceable(word: str) -> None:
-    """Refuse tokens that are not words: no vowel letter, or not Latin letters at all."""
+    """Refuse tokens that are not words: too long (:func:`check_word_length`), no vowel letter, or
+    not Latin letters at all."""
+    check_word_length(word)
     plain = strip_accents(word).lower()
     if not _LETTERS.fullmatch(plain):
         raise InputError(

@@ -39,22 +39,39 @@ class NormalizedWord:
     token: str
 
 
+MAX_NUMBER_DIGITS = 21
+"""Whole numbers of more digits are read digit by digit, as readers read card and serial numbers
+("sextillions" is where people stop; num2words overflows past 66 digits and Python refuses to
+convert more than 4,300)."""
+
+
+def _cardinal(digits: str, to: str = "cardinal") -> list[str]:
+    """The words of a run of digits: as a number, or digit by digit when it is longer than
+    :data:`MAX_NUMBER_DIGITS` (then an ordinal ends with the ordinal of its last digit)."""
+    if len(digits.lstrip("0")) <= MAX_NUMBER_DIGITS:
+        return _split(num2words(int(digits), to=to))
+    return [_DIGITS[d] for d in digits[:-1]] + _split(num2words(int(digits[-1]), to=to))
+
+
+_DIGITS = {str(d): num2words(d) for d in range(10)}
+
+
 def number_words(token: str) -> list[str]:
     """Spoken words of a numeric token ("1,000" → one thousand; "1999" → nineteen ninety-nine)."""
     m = _ORDINAL.match(token)
     if m:
-        return _split(num2words(int(m.group(1)), to="ordinal"))
+        return _cardinal(m.group(1), "ordinal")
     plural = token.endswith("s") and token[:-1].isdigit()
     core = token[:-1] if plural else token
     if _YEAR.match(core) and not core.endswith("00"):
-        words = _split(num2words(int(core), to="year"))
+        words = _cardinal(core, "year")
     elif "," in core and re.fullmatch(r"\d{1,3}(,\d{3})+", core):
-        words = _split(num2words(int(core.replace(",", ""))))
+        words = _cardinal(core.replace(",", ""))
     elif "." in core or "," in core:
         whole, _, frac = core.replace(",", ".").partition(".")
-        words = _split(num2words(int(whole))) + ["point"] + [_split(num2words(int(d)))[0] for d in frac if d]
+        words = _cardinal(whole) + ["point"] + [_DIGITS[d] for d in frac if d.isdigit()]
     else:
-        words = _split(num2words(int(core)))
+        words = _cardinal(core)
     if plural and words:
         last = words[-1]
         words[-1] = last[:-1] + "ies" if last.endswith("y") else last + "s"
