@@ -180,3 +180,23 @@ def test_a_long_phrase_reaches_the_voice_in_bounded_parts():
     assert len(rendered) >= 2
     assert all(len(s.text) <= MAX_PHRASE_CHARS for s in rendered)
     assert [w for s in rendered for w in s.words] == ["hello"] * 70
+
+
+# -- audio output by its name --------------------------------------------------------------------
+
+
+def test_tts_encodes_what_the_file_name_says_and_refuses_unknown_kinds(tmp_path, capsys):
+    """Item 10: ``tts -o x.mp3`` wrote WAV data under an .mp3 name; now it is MP3, and a kind we
+    cannot write is refused before anything is spoken."""
+    import av
+
+    mp3 = tmp_path / "x.mp3"
+    assert main(["tts", "Hello there.", "-o", str(mp3)]) == 0
+    with av.open(str(mp3)) as f:
+        assert f.format.name == "mp3" and f.streams.audio[0].codec_context.name.startswith("mp3")
+    mp3.unlink()
+    for name in ("x.aiff", "x"):
+        assert main(["tts", "Hello there.", "-o", str(tmp_path / name)]) == 2
+        err = capsys.readouterr().err
+        assert str(tmp_path / name) in err and ".mp3" in err and "Traceback" not in err
+    assert list(tmp_path.iterdir()) == []

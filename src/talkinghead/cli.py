@@ -286,9 +286,10 @@ def _text_args(p: argparse.ArgumentParser) -> None:
 
 
 def _speech_parsers(sub: Any) -> None:
-    p = sub.add_parser("tts", help="speak text (with tags) to a WAV file, with its phone timing")
+    p = sub.add_parser("tts", help="speak text (with tags) to an audio file, with its phone timing")
     _text_args(p)
-    p.add_argument("-o", "--output", required=True, help="WAV file to write")
+    p.add_argument("-o", "--output", required=True,
+                   help="audio file to write: .wav, or .mp3, .flac, .m4a, .ogg, .opus (encoded)")  # fmt: skip
     p.add_argument("--voice", default="joe", choices=["joe", "espeak"], help="TTS engine (default: joe)")
     p.add_argument("--timing", help="also write words and phones with their times as JSON")
     p.add_argument("--fps", type=numbers.FPS,

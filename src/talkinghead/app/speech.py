@@ -10,7 +10,7 @@ from talkinghead.app.numbers import FPS
 from talkinghead.files import check_output_path, write_text_atomic
 from talkinghead.markup import strip_tags
 from talkinghead.speech.align import align_file
-from talkinghead.speech.audio import write_wav
+from talkinghead.speech.audio import check_audio_output, write_audio
 from talkinghead.speech.timing import Timing
 from talkinghead.speech.tts import Speech, speak
 
@@ -29,14 +29,17 @@ def format_timing(timing: Timing, fmt: str, fps: float | None = None) -> str:
 def tts_to_files(
     source: str, wav: Path, *, voice: str = "joe", timing: Path | None = None, fps: float | None = None
 ) -> Speech:
-    """Speak ``source`` (text with tags) into ``wav`` and, when given, its timing as JSON into ``timing``."""
+    """Speak ``source`` (text with tags) into ``wav`` and, when given, its timing as JSON into ``timing``.
+
+    The audio file's kind follows its name (:data:`~talkinghead.speech.audio.AUDIO_CODECS`: .wav, .mp3,
+    .flac, .m4a, .ogg, .opus); another extension is refused before anything is spoken."""
     if fps is not None:
         FPS.check(fps, "fps")
-    check_output_path(wav)
+    check_output_path(check_audio_output(wav))
     if timing is not None:
         check_output_path(timing)
     speech = speak(source, voice=voice)
-    write_wav(speech.audio, wav)
+    write_audio(speech.audio, wav)
     if timing is not None:
         write_text_atomic(timing, format_timing(speech.timing, "json", fps))
     return speech

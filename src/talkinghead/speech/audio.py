@@ -1,4 +1,5 @@
-"""Audio I/O at the edges: decode any container with PyAV, resample, write WAV.
+"""Audio I/O at the edges: decode any container with PyAV, resample, write WAV (or MP3, FLAC, AAC,
+Opus by the file name, :func:`write_audio`).
 
 Everything inside the library works on mono float32 arrays in [-1, 1] with an explicit sample rate.
 """
@@ -250,3 +251,42 @@ def write_wav(audio: Audio, path: str | os.PathLike) -> None:
         w.setsampwidth(2)
         w.setframerate(audio.rate)
         w.writeframes(audio.to_int16().tobytes())
+
+
+AUDIO_CODECS = {".wav": "pcm_s16le", ".mp3": "libmp3lame", ".flac": "flac", ".m4a": "aac", ".ogg": "libopus",
+                ".opus": "libopus"}  # fmt: skip
+"""The audio files :func:`write_audio` writes, by extension, and the FFmpeg encoder of each."""
+OPUS_RATE = 48_000
+"""Opus encodes at 48 kHz (or lower fixed rates); other rates are resampled to it."""
+
+
+def check_audio_output(path: str | os.PathLike) -> Path:
+    """``path`` if :func:`write_audio` can write its kind (by extension), else :class:`InputError`:
+    an unknown extension is refused before any work rather than written as WAV under a wrong name."""
+    p = Path(path)
+    if p.suffix.lower() not in AUDIO_CODECS:
+        kind = f"{p.suffix} files" if p.suffix else "files without an extension"
+        raise InputError(f"{p}: cannot write audio as {kind}; name it {', '.join(AUDIO_CODECS)}")
+    return p
+
+
+def write_audio(audio: Audio, path: str | os.PathLike) -> None:
+    """Write ``audio`` atomically as the file name says (:data:`AUDIO_CODECS`): WAV directly, the others
+    encoded with PyAV's FFmpeg (MP3 at its default bit rate, FLAC lossless, AAC in MP4, Opus in Ogg)."""
+    p = check_audio_output(path)
+    codec = AUDIO_CODECS[p.suffix.lower()]
+    if codec == "pcm_s16le":
+        write_wav(audio, p)
+        return
+    # heavy: PyAV loads FFmpeg; only video input and output need it
+    import av
+
+    rate = OPUS_RATE if codec == "libopus" else audio.rate
+    with atomic_path(p) as tmp, av.open(str(tmp), "w") as out:
+        stream = out.add_stream(codec, rate=rate, layout="mono")
+        frame = av.AudioFrame.from_ndarray(audio.to_int16()[None, :], format="s16", layout="mono")
+        frame.sample_rate = audio.rate
+        resampler = av.AudioResampler(format=stream.codec_context.format, layout="mono", rate=rate)
+        for part in [*resampler.resample(frame), *resampler.resample(None)]:
+            out.mux(stream.encode(part))
+        out.mux(stream.encode(None))
