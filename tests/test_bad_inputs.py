@@ -12,6 +12,8 @@ from __future__ import annotations
 import argparse
 import subprocess
 import sys
+import wave
+from pathlib import Path
 
 import pytest
 
@@ -200,3 +202,153 @@ def test_tts_encodes_what_the_file_name_says_and_refuses_unknown_kinds(tmp_path,
         err = capsys.readouterr().err
         assert str(tmp_path / name) in err and ".mp3" in err and "Traceback" not in err
     assert list(tmp_path.iterdir()) == []
+
+
+# -- bad media -----------------------------------------------------------------------------------
+
+
+def write_clip(path: Path, seconds: float = 4.0, *, audio: bool = True, video: bool = True,
+               faststart: bool = False, size: tuple[int, int] = (64, 64), fps: int = 25) -> Path:  # fmt: skip
+    """A small H.264 + AAC MP4 (a grey ramp and a 220 Hz tone); ``faststart`` puts its index first."""
+    import av
+    import numpy as np
+
+    with av.open(str(path), "w", options={"movflags": "faststart"} if faststart else {}) as out:
+        vs = out.add_stream("libx264", rate=fps, options={"preset": "ultrafast"}) if video else None
+        a = out.add_stream("aac", rate=16000, layout="mono") if audio else None  # streams before packets
+        if vs is not None:
+            vs.width, vs.height, vs.pix_fmt = size[0], size[1], "yuv420p"
+            for k in range(round(seconds * fps)):
+                img = np.full((size[1], size[0], 3), (5 * k) % 256, np.uint8)
+                out.mux(vs.encode(av.VideoFrame.from_ndarray(img, format="rgb24")))
+            out.mux(vs.encode(None))
+        if a is not None:
+            tone = 0.3 * np.sin(2 * np.pi * 220 * np.arange(round(seconds * 16000)) / 16000)
+            frame = av.AudioFrame.from_ndarray(tone.astype(np.float32)[None, :], format="flt", layout="mono")
+            frame.sample_rate = 16000
+            for part in av.AudioResampler(format=a.codec_context.format, layout="mono", rate=16000).resample(
+                frame
+            ):
+                out.mux(a.encode(part))
+            out.mux(a.encode(None))
+    return path
+
+
+def cut(src: Path, dst: Path, share: float) -> Path:
+    data = src.read_bytes()
+    dst.write_bytes(data[: int(len(data) * share)])
+    return dst
+
+
+def y4m_header(path: Path, width: int, height: int) -> Path:
+    """A raw-video file whose header claims ``width × height`` frames (and holds almost nothing)."""
+    path.write_bytes(
+        f"YUV4MPEG2 W{width} H{height} F25:1 Ip A1:1 C420jpeg\n".encode() + b"FRAME\n" + bytes(1000)
+    )
+    return path
+
+
+@pytest.fixture(scope="module")
+def bad_media(tmp_path_factory) -> dict[str, Path]:
+    """The corpus: name → a bad recording (each named as a recording would be)."""
+    root = tmp_path_factory.mktemp("media")
+    long_fast = write_clip(root / "long_fast.mp4", 20.0, faststart=True)
+    long_slow = write_clip(root / "long_slow.mp4", 20.0)
+    (root / "empty.mp4").write_bytes(b"")
+    (root / "text.mp4").write_text("this is not a video\n")
+    media = {
+        "zero-byte": root / "empty.mp4",
+        "text named .mp4": root / "text.mp4",
+        "sound only": write_clip(root / "sound_only.mp4", video=False),
+        "WAV named .mp4": root / "wav.mp4",
+        "index first, cut at 20 %": cut(long_fast, root / "fast20.mp4", 0.2),
+        "index first, cut at 50 %": cut(long_fast, root / "fast50.mp4", 0.5),
+        "index first, cut at 90 %": cut(long_fast, root / "fast90.mp4", 0.9),
+        "index last, cut at 50 %": cut(long_slow, root / "slow50.mp4", 0.5),
+        "index last, cut at 99 %": cut(long_slow, root / "slow99.mp4", 0.99),
+        "huge frames": y4m_header(root / "huge.avi", 10_000, 10_000),
+        "impossible frames": y4m_header(root / "impossible.avi", 40_000, 40_000),
+    }
+    with wave.open(str(root / "wav.mp4"), "wb") as w:
+        w.setnchannels(1)
+        w.setsampwidth(2)
+        w.setframerate(16000)
+        w.writeframes(bytes(32000))
+    return media
+
+
+BUILD_REASONS = {
+    "zero-byte": "not a readable video",
+    "text named .mp4": "not a readable video",
+    "sound only": "has no video stream",
+    "WAV named .mp4": "has no video stream",
+    "index first, cut at 20 %": "cut short",
+    "index first, cut at 50 %": "cut short",
+    "index first, cut at 90 %": "cut short",
+    "index last, cut at 50 %": "not a readable video",
+    "index last, cut at 99 %": "not a readable video",
+    "huge frames": "larger than the 7680×4320",
+    "impossible frames": "not a readable video",
+}
+"""What ``build`` must say of each bad recording (besides naming it)."""
+
+
+def _only(folder: Path, *names: str) -> None:
+    """Nothing but ``names`` in ``folder``: no database, work folder or temporary file left."""
+    assert sorted(p.name for p in folder.iterdir()) == sorted(names)
+
+
+@pytest.mark.parametrize("case", sorted(BUILD_REASONS))
+def test_build_refuses_bad_media_naming_it(case, bad_media, tmp_path, capsys):
+    """Item 10 (a truncated MP4 whose index is at the front was used for 7.8 of its 20 s) and the
+    corpus: each bad recording gives exit code 2 naming it and why, and leaves nothing behind."""
+    rec = tmp_path / "rec"
+    rec.mkdir()
+    video = rec / f"clip{bad_media[case].suffix}"
+    video.write_bytes(bad_media[case].read_bytes())
+    (rec / "clip.txt").write_text("hello there\n")
+    assert main(["build", str(rec), "-o", str(tmp_path / "spk"), "--workers", "1"]) == 2
+    err = capsys.readouterr().err
+    assert str(video) in err and BUILD_REASONS[case] in err, err
+    assert "Traceback" not in err
+    _only(tmp_path, "rec")
+
+
+def test_a_recording_without_sound_is_refused(grid_dev, tmp_path, capsys):
+    """A real face, but no sound and no sidecar WAV: nothing to time its phones by."""
+    import av
+
+    rec = tmp_path / "rec"
+    rec.mkdir()
+    silent = rec / "bbaz4n.mp4"
+    with av.open(str(grid_dev / "bbaz4n.mpg")) as src, av.open(str(silent), "w") as out:
+        stream = out.add_stream_from_template(src.streams.video[0])
+        for packet in src.demux(src.streams.video[0]):
+            if packet.dts is not None:
+                packet.stream = stream
+                out.mux(packet)
+    (rec / "bbaz4n.txt").write_text("bin blue at z four now\n")
+    assert main(["build", str(rec), "-o", str(tmp_path / "spk"), "--workers", "1"]) == 2
+    err = capsys.readouterr().err
+    assert str(silent) in err and "audio" in err and "Traceback" not in err, err
+    _only(tmp_path, "rec")
+
+
+SOUND_CASES = ("zero-byte", "text named .mp4", "index last, cut at 50 %", "impossible frames")
+
+
+@pytest.mark.parametrize("command", ["say", "align"])
+def test_commands_reading_speech_refuse_bad_media_first(command, bad_media, tmp_path, capsys):
+    """``say --audio`` and ``align`` refuse a bad recording naming it, before any other work (``say``
+    before it opens a speaker: the one named here does not exist)."""
+    silent = write_clip(tmp_path / "silent.mp4", 1.0, audio=False)
+    for media in [silent, *(bad_media[c] for c in SOUND_CASES)]:
+        argv = (
+            ["say", "--audio", str(media), "--speaker", str(tmp_path / "none"), "-o", str(tmp_path / "o.mp4")]
+            if command == "say"
+            else ["align", str(media), "--text", "hello", "-o", str(tmp_path / "o.json")]
+        )
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert str(media) in err and "Traceback" not in err, err
+    _only(tmp_path, "silent.mp4")

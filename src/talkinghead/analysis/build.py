@@ -85,7 +85,11 @@ def build_speaker(
         run = StageRun(pool, resume, progress, skipped, source=lambda uid: str(by_id[uid].video))
         with _timed(seconds, "track"):
             tracks, reused = run(_track_stage(work, by_id, settings, plan.fps), list(by_id))
-        fps = _tracked_rate(tracks, skipped, inputs)
+        try:
+            fps = _tracked_rate(tracks, skipped, inputs)
+        except InputError:
+            _drop_unused(work)
+            raise
         warnings += _track_warnings(tracks)
         with _timed(seconds, "mask"):
             order = sorted(tracks)
@@ -127,6 +131,13 @@ def _timed(seconds: dict[str, float], stage: str) -> Iterator[None]:
     t0 = time.perf_counter()
     yield
     seconds[stage] = time.perf_counter() - t0
+
+
+def _drop_unused(work: Path) -> None:
+    """Remove the work folder when it holds no finished result a ``--resume`` could reuse: a build
+    of nothing but unusable recordings leaves nothing behind."""
+    if not any(p.is_file() for p in work.rglob("*")):
+        shutil.rmtree(work, ignore_errors=True)
 
 
 def _work_folder(out: Path, resume: bool) -> Path:

@@ -225,7 +225,7 @@ def plan_utterances(recordings: Sequence[Recording], rule: SplitRule | None = No
     infos: dict[str, VideoInfo] = {}
     for r in recordings:
         try:
-            infos[r.id] = probe(r.video)
+            infos[r.id] = _spoken_if_told(r, probe(r.video))
         except InputError as exc:
             skipped.append(Skip(r.id, str(r.video), str(exc)))
     usable = [r for r in recordings if r.id in infos]
@@ -290,6 +290,17 @@ def split_recording(
 
 def _has_sound(rec: Recording, info: VideoInfo) -> bool:
     return rec.audio is not None or info.has_audio
+
+
+def _spoken_if_told(rec: Recording, info: VideoInfo) -> VideoInfo:
+    """``info``, unless the recording comes with a transcript or timing but has no sound to time it
+    by (:class:`InputError`): it would be taken as silent footage and its words lost unnoticed."""
+    if not _has_sound(rec, info) and (rec.text is not None or rec.timing is not None):
+        raise InputError(
+            f"{rec.video}: has a transcript but no audio track; put its sound beside it as "
+            f"{rec.video.with_suffix('.wav').name}, or remove the transcript to use it as silent footage"
+        )
+    return info
 
 
 def _kept_whole(rec: Recording, info: VideoInfo) -> str | None:

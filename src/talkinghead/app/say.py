@@ -17,7 +17,7 @@ from talkinghead.export.timeline import TimelineBuilder
 from talkinghead.export.video import VideoWriter
 from talkinghead.files import check_output_path, write_text_atomic
 from talkinghead.models.weights import Weights
-from talkinghead.speech.audio import load_audio
+from talkinghead.speech.audio import check_audio_input, load_audio
 from talkinghead.speech.tts import preload
 from talkinghead.studio.default import open_default_speaker
 from talkinghead.synthesis.pipeline import Plan, Synthesizer
@@ -69,7 +69,8 @@ class SayResult:
 
 
 def check_say(request: SayRequest, files: SayFiles) -> None:
-    """Refuse what cannot be done before any work: conflicting inputs, unwritable outputs."""
+    """Refuse what cannot be done before any work: conflicting inputs, bad numbers, a recording
+    without sound, unwritable outputs."""
     if request.speaker is not None and request.rebuild_default:
         raise InputError("--rebuild-default rebuilds the built-in default speaker; leave out --speaker")
     if request.audio is not None and request.text is not None:
@@ -80,6 +81,8 @@ def check_say(request: SayRequest, files: SayFiles) -> None:
         raise InputError("no text given; pass it as an argument or with --text-file")
     if request.fps is not None:
         FPS.check(request.fps, "fps")
+    if request.audio is not None:
+        check_audio_input(request.audio)
     for path in (files.video, files.timeline, files.cues):
         if path is not None:
             check_output_path(path)

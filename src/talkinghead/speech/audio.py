@@ -88,6 +88,14 @@ def load_timed_audio(path: str | os.PathLike, rate: int | None = ALIGN_RATE) -> 
     return Audio(samples=samples, rate=int(out_rate)), start or 0.0
 
 
+def check_audio_input(path: str | os.PathLike) -> Path:
+    """``path`` if PyAV opens it and finds an audio track (only the headers are read), else
+    :class:`InputError` naming it: for a command to refuse a bad recording before any work."""
+    p = Path(path)
+    _open_audio(p).close()
+    return p
+
+
 def _open_audio(p: Path) -> Any:  # -> av.container.InputContainer with an audio stream
     """``p`` opened by PyAV, checked to hold an audio track (:class:`InputError` naming it if not)."""
     # heavy: PyAV loads FFmpeg; only video input and output need it

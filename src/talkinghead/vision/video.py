@@ -93,6 +93,12 @@ def probe(path: str | os.PathLike) -> VideoInfo:
         width, height = int(stream.codec_context.width), int(stream.codec_context.height)
         if width <= 0 or height <= 0:
             raise InputError(f"{p}: the video stream has no picture size; the file is damaged")
+        if width * height > MAX_FRAME_PIXELS:
+            raise InputError(
+                f"{p}: its frames are {width}×{height}, larger than the 7680×4320 (8K) talkinghead reads; "
+                "scale it down, e.g. ffmpeg -i IN -vf scale=1920:-2 OUT.mp4"
+            )
+        _check_complete(p, container, stream, fps)
         return VideoInfo(
             path=p,
             fps=fps,
@@ -103,6 +109,45 @@ def probe(path: str | os.PathLike) -> VideoInfo:
         )
     finally:
         container.close()
+
+
+MAX_FRAME_PIXELS = 7680 * 4320
+"""Largest frame :func:`probe` accepts (8K UHD; one RGB frame is then 100 MB): a header claiming more is a
+damaged or hostile file, and decoding it would take memory without bound."""
+TRUNCATION_TOLERANCE = 0.25
+"""Seconds (plus one frame) the video data may end before the duration its container states."""
+
+
+def _check_complete(p: Path, container: Any, stream: Any, fps: float) -> None:
+    """Refuse a file whose video data ends before the duration its container states: a copy cut
+    short whose index is at the front (an MP4 with ``faststart``) opens and decodes normally, then
+    simply stops, so a recording of 20 s would be used for the 7.8 s that are there. The packets of
+    the last second are read (demuxed, not decoded: a few milliseconds); a container that states no
+    duration (a browser's WebM) cannot be checked, and one that cannot seek is left to the decoder."""
+    # heavy: PyAV loads FFmpeg; only video input and output need it
+    import av
+
+    if stream.duration is None or stream.time_base is None:
+        return
+    stated = float(stream.duration * stream.time_base)
+    start = float(stream.start_time * stream.time_base) if stream.start_time is not None else 0.0
+    try:
+        container.seek(int((start + stated - 1.0) / stream.time_base), stream=stream, backward=True)
+    except av.error.FFmpegError:
+        return
+    last = -math.inf
+    try:
+        for packet in container.demux(stream):
+            if packet.pts is not None:
+                last = max(last, float((packet.pts + (packet.duration or 0)) * stream.time_base) - start)
+    except av.error.FFmpegError:
+        pass  # the data ends in damage: judged by what was read before it
+    if last < stated - TRUNCATION_TOLERANCE - 1.0 / fps:
+        ends = f"ends before {stated - 1.0:.1f} s" if last == -math.inf else f"ends at {last:.1f} s"
+        raise InputError(
+            f"{p}: the file is cut short: its header says {stated:.1f} s of video but its data {ends}; "
+            "copy the whole file again or re-encode it"
+        )
 
 
 def read_frames(path: str | os.PathLike, *, strict: bool = False) -> Iterator[np.ndarray]:
