@@ -24,10 +24,10 @@ _ABBREVIATION = re.compile(
     r"\b(" + "|".join(re.escape(a) for a in sorted(_ABBREVIATIONS, key=len, reverse=True)) + r")\.(?=\s|$)",
     re.IGNORECASE,
 )
-_ORDINAL = re.compile(r"^(\d+)(st|nd|rd|th)$", re.IGNORECASE)
-_YEAR = re.compile(r"^(1[1-9]|20)\d\d$")
-_NUMBER = re.compile(r"^\d+(?:[.,]\d+)*$")
-_TOKEN = re.compile(r"[$€£]?\d+(?:[.,]\d+)*(?:st|nd|rd|th|s)?|[A-Za-zÀ-ÖØ-öø-ÿ]+(?:['’][A-Za-z]+)*|\S")
+_ORDINAL = re.compile(r"^([0-9]+)(st|nd|rd|th)$", re.IGNORECASE)
+_YEAR = re.compile(r"^(1[1-9]|20)[0-9][0-9]$")
+_NUMBER = re.compile(r"^[0-9]+(?:[.,][0-9]+)*$")
+_TOKEN = re.compile(r"[$€£]?[0-9]+(?:[.,][0-9]+)*(?:st|nd|rd|th|s)?|[A-Za-zÀ-ÖØ-öø-ÿ]+(?:['’][A-Za-z]+)*|\S")
 _WORDLIKE = re.compile(r"[a-z]+(?:'[a-z]+)*")
 
 
@@ -54,6 +54,12 @@ def _cardinal(digits: str, to: str = "cardinal") -> list[str]:
 
 
 _DIGITS = {str(d): num2words(d) for d in range(10)}
+"""The ten digits and their words. Numbers are runs of these ASCII digits only: ``str.isdigit`` and
+the regular expressions' ``\\d`` also take "¹" or "٣", which ``int`` then refuses or misreads."""
+
+
+def _ascii_digits(text: str) -> bool:
+    return bool(text) and all(c in _DIGITS for c in text)
 
 
 def number_words(token: str) -> list[str]:
@@ -61,15 +67,15 @@ def number_words(token: str) -> list[str]:
     m = _ORDINAL.match(token)
     if m:
         return _cardinal(m.group(1), "ordinal")
-    plural = token.endswith("s") and token[:-1].isdigit()
+    plural = token.endswith("s") and _ascii_digits(token[:-1])
     core = token[:-1] if plural else token
     if _YEAR.match(core) and not core.endswith("00"):
         words = _cardinal(core, "year")
-    elif "," in core and re.fullmatch(r"\d{1,3}(,\d{3})+", core):
+    elif "," in core and re.fullmatch(r"[0-9]{1,3}(,[0-9]{3})+", core):
         words = _cardinal(core.replace(",", ""))
     elif "." in core or "," in core:
         whole, _, frac = core.replace(",", ".").partition(".")
-        words = _cardinal(whole) + ["point"] + [_DIGITS[d] for d in frac if d.isdigit()]
+        words = _cardinal(whole) + ["point"] + [_DIGITS[d] for d in frac if d in _DIGITS]
     else:
         words = _cardinal(core)
     if plural and words:
@@ -84,7 +90,7 @@ def _split(spoken: str) -> list[str]:
 
 def _expand_abbreviation(m: re.Match[str]) -> str:
     word = m.group(1)
-    if word.lower() == "no" and not re.match(r"\s*\d", m.string[m.end() :]):
+    if word.lower() == "no" and not re.match(r"\s*[0-9]", m.string[m.end() :]):
         return m.group(0)  # "no." ends a sentence unless a number follows
     return _ABBREVIATIONS[word.lower()]
 
@@ -95,17 +101,17 @@ def normalize(text: str) -> list[NormalizedWord]:
         text = text.replace(sym, name)
     text = text.replace("’", "'").replace("‘", "'")
     text = _ABBREVIATION.sub(_expand_abbreviation, text)
-    text = re.sub(r"(?<=[A-Za-z])-(?=[A-Za-z0-9])|(?<=\d)-(?=[A-Za-z])", " ", text)
+    text = re.sub(r"(?<=[A-Za-z])-(?=[A-Za-z0-9])|(?<=[0-9])-(?=[A-Za-z])", " ", text)
     out: list[NormalizedWord] = []
     for token in _TOKEN.findall(text):
         if token[0] in _CURRENCY:
             whole, _, cents = token[1:].partition(".")
             words = number_words(whole) if _NUMBER.match(whole) else []
             words.append(_CURRENCY[token[0]])
-            if cents.isdigit() and int(cents) > 0:
+            if _ascii_digits(cents) and int(cents) > 0:
                 words += ["and", *number_words(cents), "cents"]
             out += [NormalizedWord(w, token) for w in words]
-        elif token[0].isdigit():
+        elif token[0] in _DIGITS:
             out += [NormalizedWord(w, token) for w in number_words(token)]
         else:
             word = token.lower().strip("'")
