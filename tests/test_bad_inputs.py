@@ -172,6 +172,26 @@ def test_an_absurd_word_is_refused_in_bounded_memory(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["t.txt"]
 
 
+def test_say_refuses_an_absurd_word_before_any_work(tmp_path, capsys):
+    """``say`` checks its text before it opens a speaker (the one named here does not exist; the
+    default one may first take minutes to build)."""
+    text = tmp_path / "t.txt"
+    text.write_text("Hello " + "ba" * 15000 + "\n")
+    argv = [
+        "say",
+        "--text-file",
+        str(text),
+        "--speaker",
+        str(tmp_path / "none"),
+        "-o",
+        str(tmp_path / "o.mp4"),
+    ]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "'babababa" in err and "30,000 letters" in err
+    _only(tmp_path, "t.txt")
+
+
 def test_a_long_phrase_reaches_the_voice_in_bounded_parts():
     """Item 2: a single token standing for many words ("hello-hello-…") reached piper as one call;
     now every call gets at most MAX_PHRASE_CHARS characters and the words still add up."""

@@ -16,9 +16,10 @@ from talkinghead.export.cues import Cue, cues_json, cues_tsv, mouth_cues
 from talkinghead.export.timeline import TimelineBuilder
 from talkinghead.export.video import VideoWriter
 from talkinghead.files import check_output_path, write_text_atomic
+from talkinghead.markup import parse
 from talkinghead.models.weights import Weights
 from talkinghead.speech.audio import check_audio_input, load_audio
-from talkinghead.speech.tts import preload
+from talkinghead.speech.tts import check_script, preload
 from talkinghead.studio.default import open_default_speaker
 from talkinghead.synthesis.pipeline import Plan, Synthesizer
 from talkinghead.synthesis.shape import DEFAULT_BOUNDS
@@ -70,7 +71,7 @@ class SayResult:
 
 def check_say(request: SayRequest, files: SayFiles) -> None:
     """Refuse what cannot be done before any work: conflicting inputs, bad numbers, a recording
-    without sound, unwritable outputs."""
+    without sound, a text with bad tags or words nobody could say, unwritable outputs."""
     if request.speaker is not None and request.rebuild_default:
         raise InputError("--rebuild-default rebuilds the built-in default speaker; leave out --speaker")
     if request.audio is not None and request.text is not None:
@@ -83,6 +84,8 @@ def check_say(request: SayRequest, files: SayFiles) -> None:
         FPS.check(request.fps, "fps")
     if request.audio is not None:
         check_audio_input(request.audio)
+    if request.text is not None:  # tags, words and their lengths (the default speaker may take minutes)
+        check_script(parse(request.text))
     for path in (files.video, files.timeline, files.cues):
         if path is not None:
             check_output_path(path)
