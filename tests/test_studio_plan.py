@@ -217,6 +217,8 @@ def test_cli_refuses_bad_plans_with_exit_2(tmp_path, capsys):
     assert main(["studio", "record", str(bad), "-o", str(tmp_path / "s"), "--no-browser"]) == 2
     assert "unknown fields" in capsys.readouterr().err
     assert not (tmp_path / "s").exists()
-    assert main(["studio", "plan", "-n", "0", "-o", str(tmp_path / "p.jsonl")]) == 2
-    assert "between 1 and" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as refused:  # a bad number is refused by argparse (app.numbers)
+        main(["studio", "plan", "-n", "0", "-o", str(tmp_path / "p.jsonl")])
+    assert refused.value.code == 2
+    assert "1 to 217 sentences" in capsys.readouterr().err
     assert not (tmp_path / "p.jsonl").exists()
