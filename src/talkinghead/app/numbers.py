@@ -22,7 +22,7 @@ from talkinghead.errors import InputError
 @dataclass(frozen=True)
 class Range:
     """The numbers an option accepts: of ``kind`` (int or float), finite, from ``low`` to ``high``
-    (both included). ``unit`` names what is counted, for the messages ("frames per second")."""
+    (both included). ``unit`` names what is counted, for the messages ("frames per second"; may be empty)."""
 
     kind: type
     low: float
@@ -31,7 +31,7 @@ class Range:
 
     def text(self) -> str:
         """The range as the messages and ``--help`` say it: ``1 to 120 frames per second``."""
-        return f"{_shown(self.low)} to {_shown(self.high)} {self.unit}"
+        return f"{_shown(self.low)} to {_shown(self.high)} {self.unit}".rstrip()
 
     def help(self, text: str) -> str:
         """``text`` (an option's help) with the range added."""
@@ -102,9 +102,9 @@ POPULATION = Range(int, 4, 10_000, "individuals")
 GENERATIONS = Range(int, 1, 10_000, "generations")
 DATABASE_SENTENCES = Range(int, 0, 100_000, "sentences")
 """Database sentences ``optimize`` adds to its training set (0: only ``--train``)."""
-SEED = Range(int, 0, 2**32 - 1, "(a random seed)")
+SEED = Range(int, 0, 2**32 - 1, "")
 """numpy's seeds are 32-bit."""
 PLAN_SENTENCES = Range(int, 1, 217, "sentences")
 """Sentences of a ``studio plan``: at most the prompt corpus holds (``tests/test_bad_inputs.py`` keeps
 this equal to ``len(talkinghead.studio.corpus.SENTENCES)``, which is too heavy to import here)."""
-PORT = Range(int, 1, 65_535, "(a TCP port)")
+PORT = Range(int, 1, 65_535, "")
