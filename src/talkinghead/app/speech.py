@@ -6,10 +6,11 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
+from talkinghead.app.numbers import FPS
 from talkinghead.files import check_output_path, write_text_atomic
 from talkinghead.markup import strip_tags
 from talkinghead.speech.align import align_file
-from talkinghead.speech.audio import write_wav
+from talkinghead.speech.audio import check_audio_output, write_audio
 from talkinghead.speech.timing import Timing
 from talkinghead.speech.tts import Speech, speak
 
@@ -28,12 +29,17 @@ def format_timing(timing: Timing, fmt: str, fps: float | None = None) -> str:
 def tts_to_files(
     source: str, wav: Path, *, voice: str = "joe", timing: Path | None = None, fps: float | None = None
 ) -> Speech:
-    """Speak ``source`` (text with tags) into ``wav`` and, when given, its timing as JSON into ``timing``."""
-    check_output_path(wav)
+    """Speak ``source`` (text with tags) into ``wav`` and, when given, its timing as JSON into ``timing``.
+
+    The audio file's kind follows its name (:data:`~talkinghead.speech.audio.AUDIO_CODECS`: .wav, .mp3,
+    .flac, .m4a, .ogg, .opus); another extension is refused before anything is spoken."""
+    if fps is not None:
+        FPS.check(fps, "fps")
+    check_output_path(check_audio_output(wav))
     if timing is not None:
         check_output_path(timing)
     speech = speak(source, voice=voice)
-    write_wav(speech.audio, wav)
+    write_audio(speech.audio, wav)
     if timing is not None:
         write_text_atomic(timing, format_timing(speech.timing, "json", fps))
     return speech
@@ -55,6 +61,8 @@ def align_media(
 ) -> Alignment:
     """The words and phones of the speech in ``media`` (forced alignment of ``transcript``, its tags
     dropped; phone recognition without one), formatted as ``fmt`` and, when given, written to ``output``."""
+    if fps is not None:
+        FPS.check(fps, "fps")
     if output is not None:
         check_output_path(output)
     timing = align_file(media, None if transcript is None else strip_tags(transcript))
