@@ -280,14 +280,12 @@ def test_build_corrects_a_recording_whose_sound_is_early(tmp_path, grid_train):
     assert np.mean(f.phone[rows][speech] == truth[speech]) > 0.8
 
 
-def test_cli_build_of_a_small_database_suggests_optimize(tmp_path, grid_train, capsys):
+def test_cli_build_of_a_small_database_reports_it(tmp_path, grid_train, capsys):
     from talkinghead.cli import main
 
     rec = grid_folder(tmp_path, grid_train, names=GRID_CLIPS[:2])
     assert main(["build", str(rec), "-o", str(tmp_path / "spk"), "--workers", "1"]) == 0
     err = capsys.readouterr().err
     assert "2 utterances, 150 frames" in err
-    assert (
-        f"hint: a database this small selects better with weights tuned for it: talkinghead optimize --speaker {tmp_path / 'spk'}"
-        in err
-    )
+    # optimising a few minutes' own sentences does not carry to others (benchmarks/small_defaults.py)
+    assert "optimize" not in err

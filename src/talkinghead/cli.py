@@ -96,9 +96,6 @@ def cmd_build(args: argparse.Namespace) -> int:
         _err(f"skipped {len(report.skipped)} recordings:")
         for s in report.skipped:
             _err(f"  {s.utterance} ({s.source}): {s.reason}")
-    hint = library.optimize_hint(report)
-    if hint:
-        _err(f"hint: a database this small selects better with weights tuned for it: {hint}")
     for line in _capability_lines(library.report_capability(report.path)):
         _err(line)
     return 0

@@ -15,11 +15,6 @@ from talkinghead.database.info import info
 from talkinghead.database.store import open_speaker
 from talkinghead.speech.lipprior import PACKAGE_PRIOR
 
-SMALL_DATABASE_FRAMES = 10_000
-"""Below this many frames ``build`` suggests ``optimize``: the default weights were chosen on a large
-database (GRID s1 train), and small databases select better with weights optimised on their own
-sentences (``benchmarks/optimize_other.py``; figures in benchmarks/RESULTS.md)."""
-
 
 def build(
     recordings: Sequence[str | os.PathLike],
@@ -48,13 +43,6 @@ def build(
         progress=progress,
         lip_prior=lip_prior,
     )
-
-
-def optimize_hint(report: BuildReport) -> str | None:
-    """The command that tunes the weights of a database too small for the defaults, or None."""
-    if report.utterances > 1 and report.frames < SMALL_DATABASE_FRAMES:
-        return f"talkinghead optimize --speaker {report.path} -o {report.path}/weights.json --apply"
-    return None
 
 
 def speaker_info(path: str | os.PathLike) -> dict[str, Any]:
