@@ -9,10 +9,12 @@ Exit codes: 0 success, 2 bad input (the message names the input and what to do),
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import json
 import logging
 import os
+import signal
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -451,19 +453,75 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    """Run one command. A signal (SIGINT, SIGTERM, SIGHUP) ends it cleanly (its temporary files
+    removed, its workers stopped) with exit code 128 + the signal's number; a closed standard output
+    (``| head``) ends it quietly with 141."""
+    try:
+        return _run(build_parser().parse_args(argv))
+    except BrokenPipeError as exc:
+        streams = app("streams")
+        if not streams.reader_gone(exc):
+            raise
+        return streams.quiet_exit()
+
+
+OUTPUTS: dict[str, tuple[tuple[str, str], ...]] = {
+    "tts": (("-o", "output"), ("--timing", "timing")),
+    "align": (("-o", "output"),),
+    "build": (("-o", "output"),),
+    "say": (("-o", "output"), ("--timeline", "timeline"), ("--cues", "cues"), ("--debug-composite", "debug_composite")),
+    "evaluate": (("--plots", "plots"),),
+    "optimize": (("-o", "output"), ("--plots", "plots")),
+    "studio plan": (("-o", "output"),),
+    "studio record": (("-o", "output"),),
+}
+"""Per command, ``(label, argument)`` of every path it writes (checked by :func:`_check_paths`)."""
+INPUTS: dict[str, tuple[tuple[str, str], ...]] = {
+    "tts": (("--text-file", "text_file"),),
+    "align": (("", "media"), ("--text-file", "text_file")),
+    "build": (("", "recordings"),),
+    "say": (("--text-file", "text_file"), ("--audio", "audio"), ("--speaker", "speaker"), ("--weights", "weights")),
+    "evaluate": (("--speaker", "speaker"), ("", "recordings"), ("--weights", "weights")),
+    "optimize": (("--speaker", "speaker"), ("--train", "train"), ("--test", "test")),
+    "studio record": (("", "plan"),),
+}
+"""Per command, ``(label, argument)`` of every path it reads."""
+REPLACED = {"build": ("-o",)}
+"""The outputs a command replaces whole (no input may lie inside them)."""
+
+
+def _check_paths(args: argparse.Namespace) -> None:
+    """Refuse outputs that coincide with each other or an input, or lie in a speaker database
+    (:mod:`talkinghead.app.outputs`), before the command does anything."""
+    command = f"{args.command} {args.studio_command}" if args.command == "studio" else args.command
+
+    def given(table: dict[str, tuple[tuple[str, str], ...]]) -> list[tuple[str, Any]]:
+        out: list[tuple[str, Any]] = []
+        for label, name in table.get(command, ()):
+            value = getattr(args, name, None)
+            out += [(label, v) for v in value] if isinstance(value, list) else [(label, value)]
+        return out
+
+    app("outputs").check_paths(given(OUTPUTS), given(INPUTS), replaced=REPLACED.get(command, ()))
+
+
+def _run(args: argparse.Namespace) -> int:
     logging.basicConfig(
         level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s"
     )
+    interrupts = app("interrupts")
     try:
-        return args.func(args)
+        with interrupts.signal_guard():
+            _check_paths(args)
+            return args.func(args)
     except InputError as exc:
         print(f"talkinghead {args.command}: error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print(f"talkinghead {args.command}: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:
+        stopped = exc if isinstance(exc, interrupts.Interrupted) else interrupts.Interrupted(signal.SIGINT)
+        with contextlib.suppress(OSError):  # after SIGHUP the terminal may be gone
+            print(f"talkinghead {args.command}: interrupted ({stopped.name})", file=sys.stderr)
+        return stopped.exit_code
 
 
 if __name__ == "__main__":

@@ -8,8 +8,10 @@ soon as it comes back; a recording that fails is skipped with its reason, and th
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import multiprocessing
+import signal
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import BrokenExecutor, Future, ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
@@ -27,19 +29,46 @@ log = logging.getLogger(__name__)
 
 def _worker_init() -> None:
     """One thread per worker for BLAS and OpenCV: the pool already uses every core, and nested
-    threads only contend (the AAM fit runs much slower with multi-threaded BLAS on busy cores)."""
+    threads only contend (the AAM fit runs much slower with multi-threaded BLAS on busy cores).
+    Ctrl-C reaches the whole process group: the parent handles it and ends the workers."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     threadpool_limits(1)
     cv2.setNumThreads(1)
 
 
-def worker_pool(workers: int) -> ProcessPoolExecutor | None:
-    """A process pool of ``workers`` (None for in-process work when ``workers`` <= 1)."""
+@contextlib.contextmanager
+def worker_pool(workers: int) -> Iterator[ProcessPoolExecutor | None]:
+    """A process pool of ``workers`` for the block (None for in-process work when ``workers`` <= 1).
+    Leaving the block normally waits for the pool's jobs; leaving it by an exception (an interrupt,
+    an error) ends the workers at once (:func:`stop_pool`): nothing will read their results."""
     if workers <= 1:
-        return None
+        yield None
+        return
     # spawn: MediaPipe and onnxruntime hold threads that do not survive fork
-    return ProcessPoolExecutor(
+    pool = ProcessPoolExecutor(
         max_workers=workers, mp_context=multiprocessing.get_context("spawn"), initializer=_worker_init
     )
+    try:
+        yield pool
+    except BaseException:
+        stop_pool(pool)
+        raise
+    pool.shutdown(wait=True)
+
+
+def stop_pool(pool: ProcessPoolExecutor, grace: float = 5.0) -> None:
+    """End ``pool`` now: its queued jobs cancelled, its workers terminated (SIGTERM, SIGKILL after
+    ``grace`` seconds) and joined, instead of waiting for the running jobs as ``shutdown`` does."""
+    workers = list((getattr(pool, "_processes", None) or {}).values())  # no public handle before 3.14
+    pool.shutdown(wait=False, cancel_futures=True)
+    for p in workers:
+        p.terminate()
+    for p in workers:
+        p.join(grace)
+        if p.is_alive():
+            p.kill()
+            p.join()
+    pool.shutdown(wait=True)  # the pool's own thread sees its workers gone and ends
 
 
 def _reason(exc: BaseException) -> InputError:

@@ -1,0 +1,82 @@
+"""How a command ends when it is told to stop: SIGINT, SIGTERM and SIGHUP alike.
+
+Python turns SIGINT (Ctrl-C) into :class:`KeyboardInterrupt`, which unwinds the stack through every
+``with`` block and ``finally``: temporary files are removed, worker pools stopped, an old database
+left as it was. SIGTERM (``kill``, ``timeout``, a service manager) and SIGHUP (the terminal closed)
+end a process on the spot by default, leaving its temporary files and its worker processes behind.
+Inside :func:`signal_guard` all three raise :class:`Interrupted`, a ``KeyboardInterrupt``, so every
+cleanup written for Ctrl-C runs for them too. The first signal wins: later ones are ignored, so a
+second ``kill`` cannot cut the cleanup short (SIGKILL still ends the process). When the guarded
+block ends, any child process still running is terminated and joined: a command leaves nothing
+running.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import multiprocessing
+import signal
+import threading
+from collections.abc import Iterator
+from types import FrameType
+
+GUARDED = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+"""The signals that end a command cleanly."""
+CHILD_GRACE = 5.0
+"""Seconds a child process is given to end after SIGTERM before it is killed."""
+
+
+class Interrupted(KeyboardInterrupt):
+    """The command was stopped by the signal ``signum``."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum
+
+    @property
+    def name(self) -> str:
+        """The signal's name, e.g. ``SIGTERM``."""
+        return signal.Signals(self.signum).name
+
+    @property
+    def exit_code(self) -> int:
+        """128 + the signal's number, as a shell reports a process ended by it."""
+        return 128 + self.signum
+
+
+def _raise(signum: int, frame: FrameType | None) -> None:
+    for s in GUARDED:  # the first signal wins: the cleanup it starts runs to its end
+        signal.signal(s, signal.SIG_IGN)
+    raise Interrupted(signum)
+
+
+@contextlib.contextmanager
+def signal_guard() -> Iterator[None]:
+    """Within the block, SIGINT, SIGTERM and SIGHUP raise :class:`Interrupted`; afterwards the
+    previous handlers are back and no child process is left running. Outside the main thread
+    (where signals cannot be handled) only the children are seen to."""
+    main = threading.current_thread() is threading.main_thread()
+    previous = {s: signal.getsignal(s) for s in GUARDED} if main else {}
+    for s in previous:
+        signal.signal(s, _raise)
+    try:
+        yield
+    finally:
+        try:
+            stop_children()
+        finally:
+            for s, handler in previous.items():
+                signal.signal(s, handler)
+
+
+def stop_children(grace: float = CHILD_GRACE) -> None:
+    """Terminate the child processes (of :mod:`multiprocessing`, pools' workers among them) still
+    running, and wait for them: SIGTERM, then SIGKILL after ``grace`` seconds."""
+    children = multiprocessing.active_children()
+    for p in children:
+        p.terminate()
+    for p in children:
+        p.join(grace)
+        if p.is_alive():
+            p.kill()
+            p.join()
