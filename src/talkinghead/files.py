@@ -1,12 +1,18 @@
 """Writing outputs safely: a file appears complete or not at all.
 
 Every output goes to a temporary file beside its destination and is renamed into place only once
-it is complete, so an error or an interrupt never leaves a half-written file behind.
+it is complete, so an error or an interrupt never leaves a half-written file behind. Whatever is
+kept beside an output (a temporary file, a build's work folder) has a short hidden name
+(:func:`hidden_name`), so any name legal for the output is legal for it too. A write the disk
+refuses (full, read-only, a file-size limit) is an :class:`InputError` naming the path
+(:func:`disk_errors`), not a traceback.
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
+import hashlib
 import json
 import os
 import tempfile
@@ -14,6 +20,64 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from talkinghead.errors import InputError
+
+NAME_MAX = 255
+"""Bytes a file name may have (Linux, macOS), when the file system does not say."""
+RANDOM_PART = 8
+"""Characters :mod:`tempfile` adds to a temporary name."""
+SHORT_NAME = 40
+"""Characters of a long name kept in the hidden names beside it (a digest of the whole follows)."""
+DISK_ADVICE = {
+    errno.ENOSPC: "the disk is full; free some space or write elsewhere",
+    errno.EDQUOT: "the disk quota is used up; free some space or write elsewhere",
+    errno.EFBIG: "the file passes the size limit of this disk or of this process (ulimit -f); write elsewhere",
+    errno.EROFS: "the disk is read-only; write elsewhere",
+    errno.ENAMETOOLONG: "the name is too long for this disk; choose a shorter one",
+}
+"""The write errors a user causes or can fix, with what to do about each."""
+
+
+def name_max(folder: str | os.PathLike) -> int:
+    """The longest file name (bytes) the file system of ``folder`` allows."""
+    try:
+        return os.pathconf(folder, "PC_NAME_MAX")
+    except (OSError, ValueError):
+        return NAME_MAX
+
+
+def hidden_name(name: str, tag: str, room: int = 0) -> str:
+    """``.NAME`` + ``tag``: the hidden name of something kept beside ``NAME``, leaving ``room``
+    bytes for a random part. When that passes :data:`NAME_MAX` bytes, ``NAME`` is cut to
+    :data:`SHORT_NAME` characters and a digest of the whole is added, so the name stays unique to
+    ``NAME`` (a work folder must be found again by ``--resume``) and legal whatever ``NAME`` is."""
+    full = f".{name}{tag}"
+    if len(os.fsencode(full)) + room <= NAME_MAX:
+        return full
+    digest = hashlib.sha1(os.fsencode(name)).hexdigest()[:12]
+    return f".{name[:SHORT_NAME]}~{digest}{tag}"
+
+
+def disk_error(exc: BaseException, path: str | os.PathLike) -> InputError | None:
+    """The :class:`InputError` that a write error ``exc`` the user can fix (:data:`DISK_ADVICE`)
+    becomes, naming the file the error names or else ``path`` (a hidden temporary file is never
+    named: it is gone when the message is read); None for any other error."""
+    if not isinstance(exc, OSError) or exc.errno not in DISK_ADVICE:
+        return None
+    named = os.fsdecode(exc.filename) if isinstance(exc.filename, str | bytes) else ""
+    where = named if named and not os.path.basename(named).startswith(".") else os.fspath(path)
+    return InputError(f"{where}: {os.strerror(exc.errno)}: {DISK_ADVICE[exc.errno]}")
+
+
+@contextlib.contextmanager
+def disk_errors(path: str | os.PathLike) -> Iterator[None]:
+    """Within the block, a write error :func:`disk_error` knows becomes an InputError naming ``path``."""
+    try:
+        yield
+    except OSError as exc:
+        error = disk_error(exc, path)
+        if error is None:
+            raise
+        raise error from exc
 
 
 def check_output_path(path: str | os.PathLike) -> Path:
@@ -26,6 +90,9 @@ def check_output_path(path: str | os.PathLike) -> Path:
         raise InputError(f"{p}: the folder {parent} does not exist; create it first")
     if not os.access(parent, os.W_OK):
         raise InputError(f"{p}: the folder {parent} is not writable; choose another output path")
+    limit = name_max(parent)
+    if len(os.fsencode(p.name)) > limit:
+        raise InputError(f"{p}: the file name is longer than {limit} bytes; choose a shorter one")
     return p
 
 
@@ -34,19 +101,23 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     """A temporary path to write to; renamed to ``path`` when the block ends without error.
 
     The file gets the permissions a plain ``open(path, "w")`` would give it (those of the file it
-    replaces, or 0666 less the umask), not the private 0600 of a temporary file.
+    replaces, or 0666 less the umask), not the private 0600 of a temporary file. A write error the
+    user can fix (a full disk …) is an :class:`InputError` naming ``path``.
     """
     p = check_output_path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".part" + p.suffix, dir=p.parent)
-    os.close(fd)
-    tmp_path = Path(tmp)
-    try:
-        yield tmp_path
-        if tmp_path.is_file():
-            os.chmod(tmp_path, p.stat().st_mode & 0o7777 if p.is_file() else _new_file_mode())
-        os.replace(tmp_path, p)
-    finally:
-        tmp_path.unlink(missing_ok=True)
+    suffix = ".part" + (p.suffix if len(p.suffix) <= SHORT_NAME else "")  # the suffix tells the format
+    with disk_errors(p):
+        prefix = hidden_name(p.name, ".", room=RANDOM_PART + len(os.fsencode(suffix)))
+        fd, tmp = tempfile.mkstemp(prefix=prefix, suffix=suffix, dir=p.parent)
+        os.close(fd)
+        tmp_path = Path(tmp)
+        try:
+            yield tmp_path
+            if tmp_path.is_file():
+                os.chmod(tmp_path, p.stat().st_mode & 0o7777 if p.is_file() else _new_file_mode())
+            os.replace(tmp_path, p)
+        finally:
+            tmp_path.unlink(missing_ok=True)
 
 
 def umask() -> int:

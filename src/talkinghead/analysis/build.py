@@ -44,6 +44,7 @@ from talkinghead.analysis.track import Track, load_track, save_track, track_path
 from talkinghead.analysis.write import write_database
 from talkinghead.database.writer import check_target
 from talkinghead.errors import InputError
+from talkinghead.files import atomic_path, disk_errors, hidden_name
 from talkinghead.speech.lipprior import PACKAGE_PRIOR, load_lip_prior
 from talkinghead.vision.landmarks import FaceTrack
 from talkinghead.vision.mask import FaceMask, build_mask
@@ -81,7 +82,7 @@ def build_speaker(
     skipped += plan.skipped
     warnings += plan.notes
     by_id = {r.id: r for r in plan.utterances}
-    with worker_pool(workers) or contextlib.nullcontext() as pool:
+    with worker_pool(workers) as pool:
         run = StageRun(pool, resume, progress, skipped, source=lambda uid: str(by_id[uid].video))
         with _timed(seconds, "track"):
             tracks, reused = run(_track_stage(work, by_id, settings, plan.fps), list(by_id))
@@ -131,11 +132,12 @@ def _timed(seconds: dict[str, float], stage: str) -> Iterator[None]:
 
 def _work_folder(out: Path, resume: bool) -> Path:
     """The build's work folder beside ``out``: emptied unless resuming, with its stage folders."""
-    work = out.parent / f".{out.name}{WORK_SUFFIX}"
+    work = out.parent / hidden_name(out.name, WORK_SUFFIX)
     if work.exists() and not resume:
         shutil.rmtree(work)
-    for sub in ("tracks", "utterances", "lips"):
-        (work / sub).mkdir(parents=True, exist_ok=True)
+    with disk_errors(work):
+        for sub in ("tracks", "utterances", "lips"):
+            (work / sub).mkdir(parents=True, exist_ok=True)
     return work
 
 
@@ -241,7 +243,8 @@ def _fit_stage(
         return work / "lips" / f"{paths[uid].stem}-{aam_key}.npy"
 
     def save(uid: str, lips: np.ndarray) -> np.ndarray:
-        np.save(path(uid), lips)
+        with atomic_path(path(uid)) as tmp:  # an interrupted save must not be found by --resume
+            np.save(tmp, lips)
         return lips
 
     return Stage(

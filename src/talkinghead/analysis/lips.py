@@ -12,6 +12,7 @@ import numpy as np
 from talkinghead.analysis.cache import read_utterance
 from talkinghead.analysis.settings import BuildSettings, digest
 from talkinghead.errors import InputError
+from talkinghead.files import atomic_path, write_text_atomic
 from talkinghead.vision.aam.fitting import fit_lips
 from talkinghead.vision.aam.model import AAM
 from talkinghead.vision.aam.training import refine, select_training_images, selection_features
@@ -48,14 +49,15 @@ def train_aam(
     shapes_a = np.concatenate(shapes)
     chosen = select_training_images(selection_features(images_a, shapes_a), k=settings.aam_training)
     ref = refine(images_a[chosen], shapes_a[chosen], max_iter=settings.aam_max_iter)
-    ref.model.save(aam_path)
+    with atomic_path(aam_path) as tmp:  # an interrupted save must not be found by --resume
+        ref.model.save(tmp)
     info = {
         "training_images": len(chosen),
         "iterations": len(ref.corrections),
         "converged": bool(ref.converged),
         "corrections": np.asarray(ref.corrections).round(4).tolist(),
     }
-    info_path.write_text(json.dumps(info))
+    write_text_atomic(info_path, json.dumps(info))
     return aam_path, info
 
 

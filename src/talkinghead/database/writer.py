@@ -44,7 +44,7 @@ from talkinghead.database.layout import (
 )
 from talkinghead.database.meta import Source, SpeakerMeta, write_meta
 from talkinghead.errors import InputError
-from talkinghead.files import umask
+from talkinghead.files import RANDOM_PART, disk_error, disk_errors, hidden_name, umask
 from talkinghead.models.phone_distance import PhoneDistances
 from talkinghead.models.switching import SwitchingMatrix
 from talkinghead.speech.phones import SAPI_PHONES, VISEME_PHONES
@@ -137,7 +137,9 @@ class SpeakerWriter:
         self.mouth_size = (int(mouth_size[0]), int(mouth_size[1]))
         self.analysis = dict(analysis or {})
         self.weights = dict(weights or {})
-        self._tmp = Path(tempfile.mkdtemp(prefix=f".{self.target.name}.building-", dir=self.target.parent))
+        with disk_errors(self.target):
+            self._tmp = Path(tempfile.mkdtemp(prefix=hidden_name(self.target.name, ".building-", room=RANDOM_PART),
+                                              dir=self.target.parent))  # fmt: skip
         self._tmp.chmod(0o777 & ~umask())  # mkdtemp makes it private; the database is an ordinary folder
         self._state = "open"
         w, h = self.mouth_size
@@ -160,9 +162,12 @@ class SpeakerWriter:
     def __enter__(self) -> SpeakerWriter:
         return self
 
-    def __exit__(self, *exc: object) -> None:
+    def __exit__(self, kind: Any, error: Any, trace: Any) -> None:
         if self._state == "open":
             self.abort()
+        refused = disk_error(error, self.target) if error is not None else None
+        if refused is not None:  # a full disk is the user's to fix: said plainly, the target intact
+            raise refused from error
 
     def abort(self) -> None:
         """Throw the temporary directory away; the target is untouched."""
@@ -478,7 +483,7 @@ def _install(target: Path, tmp: Path) -> None:
     elif _exchange(tmp, target):
         shutil.rmtree(tmp, ignore_errors=True)  # now the old database
     else:
-        old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old-", dir=target.parent))
+        old = Path(tempfile.mkdtemp(prefix=hidden_name(target.name, ".old-", room=RANDOM_PART), dir=target.parent))
         os.rename(target, old / "db")
         try:
             os.rename(tmp, target)
