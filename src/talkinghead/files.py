@@ -12,10 +12,13 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import gc
 import hashlib
 import json
 import os
+import sys
 import tempfile
+import traceback
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -77,22 +80,43 @@ def disk_errors(path: str | os.PathLike) -> Iterator[None]:
         error = disk_error(exc, path)
         if error is None:
             raise
+        release_writers(exc)
         raise error from exc
+
+
+def release_writers(exc: BaseException) -> None:
+    """Free what the finished frames of ``exc``'s traceback still hold, now and quietly: a writer
+    its library left open when the disk failed (numpy's zip writer of an ``.npz``) would otherwise
+    try to finish its file when it is collected at exit, fail on the same full disk, and print a
+    second, confusing traceback after the message that explains the error."""
+    chain: list[BaseException] = []
+    link: BaseException | None = exc
+    while link is not None and link not in chain:  # the errors raised while handling it hold frames too
+        chain.append(link)
+        link = link.__context__
+    hook = sys.unraisablehook
+    sys.unraisablehook = lambda unraisable: None
+    try:
+        for e in chain:
+            traceback.clear_frames(e.__traceback__)
+        gc.collect()
+    finally:
+        sys.unraisablehook = hook
 
 
 def check_output_path(path: str | os.PathLike) -> Path:
     """Refuse an output path whose folder is missing or read-only, before any work is done."""
     p = Path(path)
-    if p.is_dir():
-        raise InputError(f"{p}: is a folder; give a file name for the output")
     parent = p.parent
     if not parent.is_dir():
         raise InputError(f"{p}: the folder {parent} does not exist; create it first")
-    if not os.access(parent, os.W_OK):
-        raise InputError(f"{p}: the folder {parent} is not writable; choose another output path")
     limit = name_max(parent)
     if len(os.fsencode(p.name)) > limit:
         raise InputError(f"{p}: the file name is longer than {limit} bytes; choose a shorter one")
+    if p.is_dir():
+        raise InputError(f"{p}: is a folder; give a file name for the output")
+    if not os.access(parent, os.W_OK):
+        raise InputError(f"{p}: the folder {parent} is not writable; choose another output path")
     return p
 
 

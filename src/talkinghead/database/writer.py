@@ -8,6 +8,7 @@ untouched, and an error or a crash leaves it intact). The writer computes nothin
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import ctypes
 import datetime as _dt
@@ -44,7 +45,7 @@ from talkinghead.database.layout import (
 )
 from talkinghead.database.meta import Source, SpeakerMeta, write_meta
 from talkinghead.errors import InputError
-from talkinghead.files import RANDOM_PART, disk_error, disk_errors, hidden_name, umask
+from talkinghead.files import RANDOM_PART, disk_error, disk_errors, hidden_name, release_writers, umask
 from talkinghead.models.phone_distance import PhoneDistances
 from talkinghead.models.switching import SwitchingMatrix
 from talkinghead.speech.phones import SAPI_PHONES, VISEME_PHONES
@@ -167,13 +168,14 @@ class SpeakerWriter:
             self.abort()
         refused = disk_error(error, self.target) if error is not None else None
         if refused is not None:  # a full disk is the user's to fix: said plainly, the target intact
+            release_writers(error)
             raise refused from error
 
     def abort(self) -> None:
         """Throw the temporary directory away; the target is untouched."""
         if self._state == "open":
             self._state = "aborted"
-            shutil.rmtree(self._tmp, ignore_errors=True)
+            _remove_tree(self._tmp)
 
     def _check_open(self) -> None:
         if self._state != "open":
@@ -465,6 +467,24 @@ def _exchange(a: Path, b: Path) -> bool:
     fn.restype = ctypes.c_int
     at_fdcwd, rename_exchange = -100, 2
     return fn(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), rename_exchange) == 0
+
+
+async def _other_tasks_done(seconds: float) -> None:
+    others = asyncio.all_tasks() - {asyncio.current_task()}
+    if others:
+        await asyncio.wait(others, timeout=seconds)
+
+
+def _remove_tree(folder: Path, seconds: float = 10.0) -> None:
+    """Remove ``folder`` once the image store's writes have ended: when one chunk write fails (a
+    full disk), zarr raises at once while its other writes of the batch still run on its event loop,
+    and each would create its folders again after an ``rmtree``."""
+    # heavy: zarr is only loaded by a build; its event loop is where the writes run
+    from zarr.core.sync import sync
+
+    with contextlib.suppress(Exception):
+        sync(_other_tasks_done(seconds))
+    shutil.rmtree(folder, ignore_errors=True)
 
 
 def _fsync_dir(path: Path) -> None:

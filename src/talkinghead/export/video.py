@@ -103,12 +103,20 @@ class VideoWriter:
                 self._raise_encoder_error()
                 self._finish()
             except BaseException as exc:  # the file is incomplete: drop it, then raise
-                self._container.close()
+                self._close_dropped()
                 if not self._stack.__exit__(type(exc), exc, exc.__traceback__):
                     raise
                 return
-        self._container.close()
+            self._container.close()
+        else:
+            self._close_dropped()
         self._stack.__exit__(kind, error, trace)
+
+    def _close_dropped(self) -> None:
+        """Close a container whose file is thrown away: an error closing it (the full disk that
+        ended the writing fails the close too) must not hide the error that ended it."""
+        with contextlib.suppress(Exception):
+            self._container.close()
 
     def add_frame(self, img: np.ndarray) -> None:
         """Encode one H×W×3 uint8 RGB frame (the first fixes the picture size); a copy is queued,
