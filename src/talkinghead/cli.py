@@ -25,6 +25,7 @@ from tqdm import tqdm
 
 from talkinghead import __version__
 from talkinghead.errors import InputError
+from talkinghead.files import disk_error
 
 log = logging.getLogger("talkinghead")
 WORKERS = max(1, min(os.cpu_count() or 1, 4))
@@ -516,6 +517,12 @@ def _run(args: argparse.Namespace) -> int:
             return args.func(args)
     except InputError as exc:
         print(f"talkinghead {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # a write the disk refused where no path was at hand to name
+        refusal = disk_error(exc, "a file being written")
+        if refusal is None:
+            raise
+        print(f"talkinghead {args.command}: error: {refusal}", file=sys.stderr)
         return 2
     except KeyboardInterrupt as exc:
         stopped = exc if isinstance(exc, interrupts.Interrupted) else interrupts.Interrupted(signal.SIGINT)

@@ -48,6 +48,15 @@ def worker_pool(workers: int) -> Iterator[ProcessPoolExecutor | None]:
     pool = ProcessPoolExecutor(
         max_workers=workers, mp_context=multiprocessing.get_context("spawn"), initializer=_worker_init
     )
+    with stopping(pool):
+        yield pool
+
+
+@contextlib.contextmanager
+def stopping(pool: ProcessPoolExecutor) -> Iterator[ProcessPoolExecutor]:
+    """``pool`` for the block: leaving it normally waits for the pool's jobs; leaving it by an
+    exception ends the workers at once (:func:`stop_pool`). Every process pool of talkinghead runs
+    in one of these, so an interrupt never waits for a running job nor leaves a worker behind."""
     try:
         yield pool
     except BaseException:

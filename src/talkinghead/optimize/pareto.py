@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from talkinghead.analysis.stages import stopping
 from talkinghead.errors import InputError
 from talkinghead.files import atomic_path
 from talkinghead.optimize.objectives import Evaluation, TrainingData, evaluate_weights
@@ -184,10 +185,8 @@ def evaluator(
         yield lambda X: [evaluate_weights(data, space.decode(x)) for x in X]
         return
     pool = ProcessPoolExecutor(max_workers=workers, initializer=_init_worker, initargs=(data, space))
-    try:
+    with stopping(pool):
         yield lambda X: list(pool.map(_evaluate_genes, list(X), chunksize=1))
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
 
 
 # --------------------------------------------------------------------------------------------------

@@ -34,6 +34,7 @@ from talkinghead import __version__
 from talkinghead.analysis.cache import cache_path
 from talkinghead.analysis.recording import analyse_recording
 from talkinghead.analysis.recordings import Recording, discover
+from talkinghead.analysis.stages import stopping
 from talkinghead.database.store import Speaker, open_speaker
 from talkinghead.errors import InputError
 from talkinghead.evaluate.compare import check_left_out, real_trajectory
@@ -188,9 +189,10 @@ def load_left_out(
             _save(_cache_file(cache, rec, identity), item)
 
     if workers > 1 and len(todo) > 1:
-        with ProcessPoolExecutor(
+        pool = ProcessPoolExecutor(
             max_workers=min(workers, len(todo)), initializer=_init_worker, initargs=(str(speaker.path),)
-        ) as pool:
+        )
+        with stopping(pool):
             for rec, item in zip(todo, pool.map(_analyse_in_worker, todo), strict=True):
                 done(rec, item)
     else:
