@@ -3,7 +3,9 @@
 Each command has a handler ``cmd_NAME``; the :mod:`talkinghead.app` module it runs is imported when
 the command runs (:func:`app`), so ``talkinghead tts`` never loads the vision stack.
 
-Exit codes: 0 success, 2 bad input (the message names the input and what to do), 1 a bug.
+Exit codes: 0 success, 2 bad input (the message names the input and what to do), 1 a bug; stopped by
+a signal, 128 + its number (130 SIGINT, 143 SIGTERM, 129 SIGHUP); 141 when the reader of the output
+went away (``| head``).
 """
 
 from __future__ import annotations
@@ -470,7 +472,12 @@ OUTPUTS: dict[str, tuple[tuple[str, str], ...]] = {
     "tts": (("-o", "output"), ("--timing", "timing")),
     "align": (("-o", "output"),),
     "build": (("-o", "output"),),
-    "say": (("-o", "output"), ("--timeline", "timeline"), ("--cues", "cues"), ("--debug-composite", "debug_composite")),
+    "say": (
+        ("-o", "output"),
+        ("--timeline", "timeline"),
+        ("--cues", "cues"),
+        ("--debug-composite", "debug_composite"),
+    ),
     "evaluate": (("--plots", "plots"),),
     "optimize": (("-o", "output"), ("--plots", "plots")),
     "studio plan": (("-o", "output"),),
@@ -481,7 +488,12 @@ INPUTS: dict[str, tuple[tuple[str, str], ...]] = {
     "tts": (("--text-file", "text_file"),),
     "align": (("", "media"), ("--text-file", "text_file")),
     "build": (("", "recordings"),),
-    "say": (("--text-file", "text_file"), ("--audio", "audio"), ("--speaker", "speaker"), ("--weights", "weights")),
+    "say": (
+        ("--text-file", "text_file"),
+        ("--audio", "audio"),
+        ("--speaker", "speaker"),
+        ("--weights", "weights"),
+    ),
     "evaluate": (("--speaker", "speaker"), ("", "recordings"), ("--weights", "weights")),
     "optimize": (("--speaker", "speaker"), ("--train", "train"), ("--test", "test")),
     "studio record": (("", "plan"),),

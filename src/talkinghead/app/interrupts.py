@@ -7,8 +7,8 @@ end a process on the spot by default, leaving its temporary files and its worker
 Inside :func:`signal_guard` all three raise :class:`Interrupted`, a ``KeyboardInterrupt``, so every
 cleanup written for Ctrl-C runs for them too. The first signal wins: later ones are ignored, so a
 second ``kill`` cannot cut the cleanup short (SIGKILL still ends the process). When the guarded
-block ends, any child process still running is terminated and joined: a command leaves nothing
-running.
+block ends, any child process it started that is still running is terminated and joined: a
+command leaves nothing running.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ import contextlib
 import multiprocessing
 import signal
 import threading
-from collections.abc import Iterator
+from collections.abc import Collection, Iterator
 from types import FrameType
 
 GUARDED = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
@@ -57,22 +57,24 @@ def signal_guard() -> Iterator[None]:
     (where signals cannot be handled) only the children are seen to."""
     main = threading.current_thread() is threading.main_thread()
     previous = {s: signal.getsignal(s) for s in GUARDED} if main else {}
+    before = {p.pid for p in multiprocessing.active_children()}
     for s in previous:
         signal.signal(s, _raise)
     try:
         yield
     finally:
         try:
-            stop_children()
+            stop_children(keep=before)
         finally:
             for s, handler in previous.items():
                 signal.signal(s, handler)
 
 
-def stop_children(grace: float = CHILD_GRACE) -> None:
+def stop_children(grace: float = CHILD_GRACE, keep: Collection[int | None] = ()) -> None:
     """Terminate the child processes (of :mod:`multiprocessing`, pools' workers among them) still
-    running, and wait for them: SIGTERM, then SIGKILL after ``grace`` seconds."""
-    children = multiprocessing.active_children()
+    running but those of pid ``keep`` (there before), and wait for them: SIGTERM, then SIGKILL
+    after ``grace`` seconds."""
+    children = [p for p in multiprocessing.active_children() if p.pid not in keep]
     for p in children:
         p.terminate()
     for p in children:

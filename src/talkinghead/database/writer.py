@@ -503,7 +503,9 @@ def _install(target: Path, tmp: Path) -> None:
     elif _exchange(tmp, target):
         shutil.rmtree(tmp, ignore_errors=True)  # now the old database
     else:
-        old = Path(tempfile.mkdtemp(prefix=hidden_name(target.name, ".old-", room=RANDOM_PART), dir=target.parent))
+        old = Path(
+            tempfile.mkdtemp(prefix=hidden_name(target.name, ".old-", room=RANDOM_PART), dir=target.parent)
+        )
         os.rename(target, old / "db")
         try:
             os.rename(tmp, target)
