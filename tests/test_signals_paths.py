@@ -70,6 +70,16 @@ def group_members(pgid: int) -> list[int]:
     return out
 
 
+def pool_workers(pgid: int) -> list[int]:
+    """The members of the process group ``pgid`` that are multiprocessing workers."""
+    out = []
+    for pid in group_members(pgid):
+        with contextlib.suppress(OSError):
+            if b"spawn_main" in Path(f"/proc/{pid}/cmdline").read_bytes():
+                out.append(pid)
+    return out
+
+
 def wait_for(condition: Callable[[], bool], seconds: float) -> bool:
     deadline = time.monotonic() + seconds
     while time.monotonic() < deadline:
@@ -101,8 +111,7 @@ def test_sigterm_stops_build_with_its_workers(tmp_path):
     rec = grid_clip_folder(work, GRID4[:2])
     log = tmp_path / "stderr.txt"
     with own_group(cli("build", str(rec), "-o", str(work / "spk"), "--workers", "2"), log) as proc:
-        # the parent, its two workers and the multiprocessing resource tracker
-        assert wait_for(lambda: len(group_members(proc.pid)) >= 4, 90), "the workers never started"
+        assert wait_for(lambda: len(pool_workers(proc.pid)) >= 2, 90), "the workers never started"
         time.sleep(2)  # the workers are busy
         proc.send_signal(signal.SIGTERM)
         proc.wait(timeout=60)
