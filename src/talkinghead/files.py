@@ -16,8 +16,8 @@ import gc
 import hashlib
 import json
 import os
+import secrets
 import sys
-import tempfile
 import traceback
 from collections.abc import Iterator
 from pathlib import Path
@@ -27,7 +27,7 @@ from talkinghead.errors import InputError
 NAME_MAX = 255
 """Bytes a file name may have (Linux, macOS), when the file system does not say."""
 RANDOM_PART = 8
-"""Characters :mod:`tempfile` adds to a temporary name."""
+"""Characters of the random part of a temporary name (:func:`atomic_path`, :mod:`tempfile`)."""
 SHORT_NAME = 40
 """Characters of a long name kept in the hidden names beside it (a digest of the whole follows)."""
 DISK_ADVICE = {
@@ -105,7 +105,8 @@ def release_writers(exc: BaseException) -> None:
 
 
 def check_output_path(path: str | os.PathLike) -> Path:
-    """Refuse an output path whose folder is missing or read-only, before any work is done."""
+    """Refuse an output path whose folder is missing or read-only, that is a folder, or whose name
+    is longer than its file system allows, before any work is done."""
     p = Path(path)
     parent = p.parent
     if not parent.is_dir():
@@ -130,18 +131,24 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     """
     p = check_output_path(path)
     suffix = ".part" + (p.suffix if len(p.suffix) <= SHORT_NAME else "")  # the suffix tells the format
+    prefix = hidden_name(p.name, ".", room=RANDOM_PART + len(os.fsencode(suffix)))
+    tmp_path: Path | None = None
     with disk_errors(p):
-        prefix = hidden_name(p.name, ".", room=RANDOM_PART + len(os.fsencode(suffix)))
-        fd, tmp = tempfile.mkstemp(prefix=prefix, suffix=suffix, dir=p.parent)
-        os.close(fd)
-        tmp_path = Path(tmp)
         try:
+            while tmp_path is None:
+                # the name is known before the file exists: an interrupt at any point leaves nothing
+                tmp_path = p.parent / f"{prefix}{secrets.token_hex(RANDOM_PART // 2)}{suffix}"
+                try:
+                    os.close(os.open(tmp_path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600))
+                except FileExistsError:  # another writer's: try another name
+                    tmp_path = None
             yield tmp_path
             if tmp_path.is_file():
                 os.chmod(tmp_path, p.stat().st_mode & 0o7777 if p.is_file() else _new_file_mode())
             os.replace(tmp_path, p)
         finally:
-            tmp_path.unlink(missing_ok=True)
+            if tmp_path is not None:
+                tmp_path.unlink(missing_ok=True)
 
 
 def umask() -> int:

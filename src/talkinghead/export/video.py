@@ -84,15 +84,15 @@ class VideoWriter:
         # heavy: PyAV loads FFmpeg; only video input and output need it
         import av
 
-        tmp = self._stack.enter_context(atomic_path(self.path))
         fmt = "mp4" if self.path.suffix.lower() in (".mp4", ".m4v") else None
         try:
+            tmp = self._stack.enter_context(atomic_path(self.path))
             self._container = av.open(str(tmp), "w", format=fmt)
-        except BaseException as exc:  # drop the temporary file, keep the error
+            self._thread = threading.Thread(target=self._encode_loop, name="talkinghead-encoder", daemon=True)
+            self._thread.start()
+        except BaseException as exc:  # an error or an interrupt: drop the temporary file, keep the error
             self._stack.__exit__(type(exc), exc, exc.__traceback__)
             raise
-        self._thread = threading.Thread(target=self._encode_loop, name="talkinghead-encoder", daemon=True)
-        self._thread.start()
         return self
 
     def __exit__(self, kind: Any, error: Any, trace: Any) -> None:
