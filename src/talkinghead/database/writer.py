@@ -141,14 +141,20 @@ class SpeakerWriter:
         with disk_errors(self.target):
             self._tmp = Path(tempfile.mkdtemp(prefix=hidden_name(self.target.name, ".building-", room=RANDOM_PART),
                                               dir=self.target.parent))  # fmt: skip
-        self._tmp.chmod(0o777 & ~umask())  # mkdtemp makes it private; the database is an ordinary folder
-        self._state = "open"
-        w, h = self.mouth_size
-        self._codec = ZstdCodec(level=compression_level)
-        self._group = zarr.open_group(self._tmp / MOUTHS, mode="w")
-        self._images = self._group.create_array(
-            "images", shape=(0, h, w, 3), chunks=(1, h, w, 3), dtype="uint8", compressors=self._codec
-        )
+            self._state = "open"
+            try:  # a constructor that fails (a full disk, an interrupt) gets no __exit__: clean up here
+                self._tmp.chmod(
+                    0o777 & ~umask()
+                )  # mkdtemp makes it private; a database is an ordinary folder
+                w, h = self.mouth_size
+                self._codec = ZstdCodec(level=compression_level)
+                self._group = zarr.open_group(self._tmp / MOUTHS, mode="w")
+                self._images = self._group.create_array(
+                    "images", shape=(0, h, w, 3), chunks=(1, h, w, 3), dtype="uint8", compressors=self._codec
+                )
+            except BaseException:
+                self.abort()
+                raise
         self._alpha_shared: np.ndarray | None = None
         self._alpha_images: Any = None
         self._utts: list[UtteranceRows] = []
