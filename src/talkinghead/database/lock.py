@@ -20,6 +20,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from talkinghead.errors import InputError
+from talkinghead.files import RANDOM_PART, hidden_name
 
 LEFTOVERS = ("building-", "old-")
 """``.NAME.<prefix>*`` folders the writer makes beside a database while it writes one."""
@@ -27,7 +28,7 @@ LEFTOVERS = ("building-", "old-")
 
 def lock_path(target: Path) -> Path:
     """The lock file of the database ``target``: ``.NAME.lock`` beside it."""
-    return target.parent / f".{target.name}.lock"
+    return target.parent / hidden_name(target.name, ".lock")
 
 
 @contextlib.contextmanager
@@ -80,7 +81,9 @@ def remove_leftovers(target: Path) -> None:
     # exactly the names tempfile.mkdtemp gives (8 characters after the prefix), not those of a
     # database that merely starts like them (``spk.building-x`` is another database's name)
     name = re.compile(
-        "(?:" + "|".join(re.escape(f".{target.name}.{p}") for p in LEFTOVERS) + r")[a-z0-9_]{8}"
+        "(?:"
+        + "|".join(re.escape(hidden_name(target.name, f".{p}", room=RANDOM_PART)) for p in LEFTOVERS)
+        + r")[a-z0-9_]{8}"
     )
     for stale in target.parent.iterdir():
         if name.fullmatch(stale.name) and stale.is_dir() and not stale.is_symlink():

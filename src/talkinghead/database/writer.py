@@ -8,6 +8,7 @@ untouched, and an error or a crash leaves it intact). The writer computes nothin
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import ctypes
 import datetime as _dt
@@ -44,7 +45,7 @@ from talkinghead.database.layout import (
 )
 from talkinghead.database.meta import Source, SpeakerMeta, write_meta
 from talkinghead.errors import InputError
-from talkinghead.files import umask
+from talkinghead.files import RANDOM_PART, disk_error, disk_errors, hidden_name, release_writers, umask
 from talkinghead.models.phone_distance import PhoneDistances
 from talkinghead.models.switching import SwitchingMatrix
 from talkinghead.speech.phones import SAPI_PHONES, VISEME_PHONES
@@ -141,20 +142,28 @@ class SpeakerWriter:
         self.mouth_size = (int(mouth_size[0]), int(mouth_size[1]))
         self.analysis = dict(analysis or {})
         self.weights = dict(weights or {})
-        self._tmp = Path(tempfile.mkdtemp(prefix=f".{self.target.name}.building-", dir=self.target.parent))
-        self._tmp.chmod(0o777 & ~umask())  # mkdtemp makes it private; the database is an ordinary folder
-        self._state = "open"
-        w, h = self.mouth_size
-        self._codec = ZstdCodec(level=compression_level)
-        self._group = zarr.open_group(self._tmp / MOUTHS, mode="w")
-        self._images = self._group.create_array(
-            "images",
-            shape=(0, h, w, 3),
-            chunks=(1, h, w, 3),
-            dtype="uint8",
-            compressors=self._codec,
-            config=EVERY_CHUNK,
-        )
+        with disk_errors(self.target):
+            self._tmp = Path(tempfile.mkdtemp(prefix=hidden_name(self.target.name, ".building-", room=RANDOM_PART),
+                                              dir=self.target.parent))  # fmt: skip
+            self._state = "open"
+            try:  # a constructor that fails (a full disk, an interrupt) gets no __exit__: clean up here
+                self._tmp.chmod(
+                    0o777 & ~umask()
+                )  # mkdtemp makes it private; a database is an ordinary folder
+                w, h = self.mouth_size
+                self._codec = ZstdCodec(level=compression_level)
+                self._group = zarr.open_group(self._tmp / MOUTHS, mode="w")
+                self._images = self._group.create_array(
+                    "images",
+                    shape=(0, h, w, 3),
+                    chunks=(1, h, w, 3),
+                    dtype="uint8",
+                    compressors=self._codec,
+                    config=EVERY_CHUNK,
+                )
+            except BaseException:
+                self.abort()
+                raise
         self._alpha_shared: np.ndarray | None = None
         self._alpha_images: Any = None
         self._utts: list[UtteranceRows] = []
@@ -169,15 +178,19 @@ class SpeakerWriter:
     def __enter__(self) -> SpeakerWriter:
         return self
 
-    def __exit__(self, *exc: object) -> None:
+    def __exit__(self, kind: Any, error: Any, trace: Any) -> None:
         if self._state == "open":
             self.abort()
+        refused = disk_error(error, self.target) if error is not None else None
+        if refused is not None:  # a full disk is the user's to fix: said plainly, the target intact
+            release_writers(error)
+            raise refused from error
 
     def abort(self) -> None:
         """Throw the temporary directory away; the target is untouched."""
         if self._state == "open":
             self._state = "aborted"
-            shutil.rmtree(self._tmp, ignore_errors=True)
+            _remove_tree(self._tmp)
 
     def _check_open(self) -> None:
         if self._state != "open":
@@ -482,6 +495,24 @@ def _exchange(a: Path, b: Path) -> bool:
     return fn(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), rename_exchange) == 0
 
 
+async def _other_tasks_done(seconds: float) -> None:
+    others = asyncio.all_tasks() - {asyncio.current_task()}
+    if others:
+        await asyncio.wait(others, timeout=seconds)
+
+
+def _remove_tree(folder: Path, seconds: float = 10.0) -> None:
+    """Remove ``folder`` once the image store's writes have ended: when one chunk write fails (a
+    full disk), zarr raises at once while its other writes of the batch still run on its event loop,
+    and each would create its folders again after an ``rmtree``."""
+    # heavy: zarr is only loaded by a build; its event loop is where the writes run
+    from zarr.core.sync import sync
+
+    with contextlib.suppress(Exception):
+        sync(_other_tasks_done(seconds))
+    shutil.rmtree(folder, ignore_errors=True)
+
+
 def _fsync_dir(path: Path) -> None:
     with contextlib.suppress(OSError):
         fd = os.open(path, os.O_RDONLY)
@@ -499,7 +530,9 @@ def install(target: Path, tmp: Path) -> None:
     elif _exchange(tmp, target):
         shutil.rmtree(tmp, ignore_errors=True)  # now the old database
     else:
-        old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old-", dir=target.parent))
+        old = Path(
+            tempfile.mkdtemp(prefix=hidden_name(target.name, ".old-", room=RANDOM_PART), dir=target.parent)
+        )
         os.rename(target, old / "db")
         try:
             os.rename(tmp, target)

@@ -93,15 +93,15 @@ class VideoWriter:
         # heavy: PyAV loads FFmpeg; only video input and output need it
         import av
 
-        tmp = self._stack.enter_context(atomic_path(self.path))
         fmt = "mp4" if self.path.suffix.lower() in (".mp4", ".m4v") else None
         try:
+            tmp = self._stack.enter_context(atomic_path(self.path))
             self._container = av.open(str(tmp), "w", format=fmt)
-        except BaseException as exc:  # drop the temporary file, keep the error
+            self._thread = threading.Thread(target=self._encode_loop, name="talkinghead-encoder", daemon=True)
+            self._thread.start()
+        except BaseException as exc:  # an error or an interrupt: drop the temporary file, keep the error
             self._stack.__exit__(type(exc), exc, exc.__traceback__)
             raise
-        self._thread = threading.Thread(target=self._encode_loop, name="talkinghead-encoder", daemon=True)
-        self._thread.start()
         return self
 
     def __exit__(self, kind: Any, error: Any, trace: Any) -> None:
@@ -112,12 +112,20 @@ class VideoWriter:
                 self._raise_encoder_error()
                 self._finish()
             except BaseException as exc:  # the file is incomplete: drop it, then raise
-                self._container.close()
+                self._close_dropped()
                 if not self._stack.__exit__(type(exc), exc, exc.__traceback__):
                     raise
                 return
-        self._container.close()
+            self._container.close()
+        else:
+            self._close_dropped()
         self._stack.__exit__(kind, error, trace)
+
+    def _close_dropped(self) -> None:
+        """Close a container whose file is thrown away: an error closing it (the full disk that
+        ended the writing fails the close too) must not hide the error that ended it."""
+        with contextlib.suppress(Exception):
+            self._container.close()
 
     def add_frame(self, img: np.ndarray) -> None:
         """Encode one H×W×3 uint8 RGB frame (the first fixes the picture size); a copy is queued,
