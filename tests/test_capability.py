@@ -31,6 +31,10 @@ def test_a_small_database_reports_its_held_out_figures_and_gaps(grid4_speaker, t
     held = cap["held_out"]
     assert held is not None and held["sentences"] == 4
     assert 0.0 <= held["closure_match_rate"] <= 1.0 and -1.0 <= held["r_h"] <= 1.0
+    # the figures are those of the mouths as rendered (reshaped, measured again); as selected beside them
+    selected = held["as_selected"]
+    assert set(selected) == {"closure_match_rate", "r_tp", "f_tp", "r_h", "r_pca"}
+    assert selected != {k: held[k] for k in selected}  # the reshaping changed what these mouths measure
     assert cap["viseme_pairs_covered"] < cap["viseme_pairs_in_english"]  # four GRID sentences cover little
     assert len(cap["viseme_pairs_missing"]) == cap["viseme_pairs_in_english"] - cap["viseme_pairs_covered"]
     assert len(cap["record_next"]) == 4 and all(s in SENTENCES for s in cap["record_next"])

@@ -113,7 +113,7 @@ def _capability_lines(cap: dict[str, Any] | None) -> list[str]:
     out = []
     h = cap.get("held_out")
     if h:
-        out.append(f"  its own sentences, each held out ({h['sentences']}): closure match {h['closure_match_rate']:.3f}, "
+        out.append(f"  its own sentences, each held out ({h['sentences']}), as rendered: closure match {h['closure_match_rate']:.3f}, "
                    f"r_h {h['r_h']:.3f}, r_pca {h['r_pca']:.3f}, mean segment {h['mean_segment_frames']:.1f} frames")  # fmt: skip
     gaps = [*cap["visemes_missing"], *(f"{v} ({n} frames)" for v, n in cap["visemes_thin"].items())]
     if gaps:

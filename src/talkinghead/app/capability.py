@@ -21,8 +21,11 @@ import numpy as np
 
 from talkinghead.database.store import Speaker, open_speaker
 from talkinghead.errors import InputError
+from talkinghead.evaluate import objective
+from talkinghead.evaluate.compare import shown_trajectory
+from talkinghead.evaluate.reanalysis import Remeasure
 from talkinghead.files import write_text_atomic
-from talkinghead.optimize.objectives import evaluate_weights
+from talkinghead.optimize.objectives import TrainingData, select_all, sentence_scores
 from talkinghead.optimize.run import training_data
 from talkinghead.optimize.training import database_sentences
 from talkinghead.speech.phones import PHONE_VISEME, SAPI_PHONES
@@ -30,6 +33,9 @@ from talkinghead.speech.timing import SILENCE
 from talkinghead.studio.corpus import SENTENCES
 from talkinghead.studio.coverage import english, viseme_label, viseme_pairs
 from talkinghead.studio.plan import choose_sentences
+from talkinghead.synthesis.morph import morphed_mouths
+from talkinghead.synthesis.mouth import Selection
+from talkinghead.synthesis.shape import reshaped_mouths, selection_shape_plan
 
 REPORT = "report.json"
 """The report's file in the database folder."""
@@ -82,8 +88,11 @@ def capability(
 
 
 def _held_out(speaker: Speaker, count: int) -> dict[str, Any] | None:
-    """The selection's figures on ``count`` of the database's own sentences, each held out (None when
-    the database has too little speech to hold any out)."""
+    """The figures of ``count`` of the database's own sentences, each held out, as ``say --audio``
+    would render them (None when the database has too little speech to hold any out): selected from
+    the index without the sentence's utterance and heard by the lip model fitted without it, the
+    mouths reshaped as the renderer reshapes them and the reshaped ones measured again, as
+    ``evaluate`` measures them; ``as_selected`` the same before reshaping."""
     try:
         left_out = database_sentences(speaker, count)
     except InputError:
@@ -91,10 +100,39 @@ def _held_out(speaker: Speaker, count: int) -> dict[str, Any] | None:
     if len(left_out) < 2:
         return None
     weights = speaker.meta.selection_weights()
-    e = evaluate_weights(training_data(speaker, left_out, weights), weights)
+    data = training_data(speaker, left_out, weights)
+    selections = select_all(data, weights)
+    frames = sum(len(s) for s in selections)
+    segments = sum(len(s.segments) for s in selections)
+    return {
+        "sentences": len(left_out),
+        **_figures(_rendered_scores(speaker, data, selections)),
+        "mean_segment_frames": round(frames / segments, 2),
+        "as_selected": _figures(sentence_scores(data, selections)),
+    }
+
+
+def _figures(scores: list[objective.ObjectiveScores]) -> dict[str, float]:
+    summary = objective.aggregate(scores)
     keys = ("closure_match_rate", "r_tp", "f_tp", "r_h", "r_pca")
-    return {"sentences": len(left_out), **{k: round(float(getattr(e, k)), 4) for k in keys},
-            "mean_segment_frames": round(float(e.sl_avg), 2)}  # fmt: skip
+    return {k: round(float(summary[k]), 4) for k in keys}
+
+
+def _rendered_scores(
+    speaker: Speaker, data: TrainingData, selections: list[Selection]
+) -> list[objective.ObjectiveScores]:
+    """Every held-out sentence's scores on its mouths as rendered (shape-corrected, measured again)."""
+    remeasure = Remeasure.of(speaker)
+    f = speaker.frames
+    scores = []
+    for sentence, sel in zip(data.sentences, selections, strict=True):
+        shown = shown_trajectory(sel, f.inner_height, f.outer_height, f.pca, data.linked)
+        heard_inner = None if sentence.heard_lips is None else sentence.heard_lips[:, 1]
+        plan = selection_shape_plan(speaker, sel, sentence.phones, heard_inner)
+        mouths = list(reshaped_mouths(morphed_mouths(speaker, sel), plan))
+        shown = remeasure(sel, plan, shown, mouths)
+        scores.append(objective.score_utterance(shown, sentence.real, sentence.phones, data.mouth_width, sentence.fps))
+    return scores
 
 
 def write_report(path: str | os.PathLike) -> dict[str, Any]:
