@@ -156,6 +156,9 @@ def cmd_info(args: argparse.Namespace) -> int:
         shown = ", ".join(f"{u} {1000 * s:+.0f} ms" for u, s in data["av_offsets"].items())
         print(f"  audio–video offsets corrected (sound after the mouth +): {shown}")
     print("  audio lip model: " + _lip_model_line(data["audio_lip_model"]))
+    moves = data.get("head_motion_patterns") or {}
+    print("  head-motion patterns: " + (", ".join(f"{t} {p['count']} ({p['seconds']:.1f} s)" for t, p in moves.items())
+                                        or "none (the head replays one recording)"))  # fmt: skip
     for line in _capability_lines(data.get("capability")):
         print(line)
     return 0

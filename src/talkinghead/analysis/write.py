@@ -18,6 +18,7 @@ import numpy as np
 from talkinghead import __version__
 from talkinghead.analysis.cache import UtteranceResult, read_utterance
 from talkinghead.analysis.lipmodels import fit_audio_lip_model
+from talkinghead.analysis.patterns import Recording, extract_patterns
 from talkinghead.analysis.settings import BuildSettings
 from talkinghead.analysis.stages import Progress
 from talkinghead.database.writer import SpeakerWriter, UtteranceRows
@@ -217,6 +218,13 @@ def _add_utterances(
                   np.concatenate(mediapipe))  # fmt: skip
 
 
+def _pattern_recording(rows: UtteranceRows) -> Recording:
+    """What the head-motion patterns need of one stored utterance: its poses, faces and voice."""
+    c = rows.columns
+    return Recording(rows.utterance, np.asarray(c["pose"]), np.asarray(c["valid"], bool),
+                     np.asarray(c["phone"]) != SILENCE)  # fmt: skip
+
+
 def _features(
     writer: SpeakerWriter, added: _Added, settings: BuildSettings
 ) -> tuple[MouthPCA, np.ndarray, LipGeometry, Visibility]:
@@ -323,6 +331,7 @@ def write_database(
         )
         _add_lip_models(writer, order, added, geometry, spectra, fps, lip_prior, progress, warnings_out)
         writer.add_model("aam", read_npz(aam_path))
+        writer.set_patterns(extract_patterns([_pattern_recording(r) for r in writer.utterance_rows], fps))
         # MediaPipe's lips in the view: the "manual" landmarks of the AAM study (sec. 2.3.1)
         writer.add_model("lips_mediapipe", {"landmarks": added.mediapipe.astype(np.float32)})
         writer.add_model("mask3d", {"points": np.asarray(mask.points), "rigid": np.asarray(mask.rigid),

@@ -19,7 +19,8 @@ def info(speaker: Speaker) -> dict[str, Any]:
     ``SAPI_PHONES`` order) and per viseme 1–22; ``missing_phones`` have none (their row of ``M``
     is filled from their viseme, see :class:`~talkinghead.models.phone_distance.PhoneDistances`).
     ``av_offsets``: the recordings whose audio–video offset the build corrected, in seconds (the
-    sound after the mouth: positive).
+    sound after the mouth: positive). ``head_motion_patterns``: per tag, the count and total seconds
+    of the patterns (:mod:`talkinghead.analysis.patterns`).
     """
     f = speaker.frames
     ok = f.valid
@@ -47,7 +48,19 @@ def info(speaker: Speaker) -> dict[str, Any]:
         "audio_lip_model": _lip_model_info(speaker),
         "alpha": meta.mouths.get("alpha"),
         "av_offsets": {s.utterance: s.av_offset_s for s in meta.sources if s.av_offset_s},
+        "head_motion_patterns": _pattern_info(speaker),
     }
+
+
+def _pattern_info(speaker: Speaker) -> dict[str, dict[str, float]]:
+    """Per tag of the head-motion patterns: how many, and their total duration in seconds."""
+    t = speaker.patterns().to_pydict()
+    out: dict[str, dict[str, float]] = {}
+    for tag, a, b in zip(t["tag"], t["start_time"], t["end_time"], strict=True):
+        entry = out.setdefault(tag, {"count": 0, "seconds": 0.0})
+        entry["count"] += 1
+        entry["seconds"] = round(entry["seconds"] + (b - a), 2)
+    return out
 
 
 def _lip_model_info(speaker: Speaker) -> dict[str, Any] | None:

@@ -1,0 +1,229 @@
+"""Head-motion patterns cut from the recorded head poses (thesis sec. 4.1).
+
+A person's head moves away from looking straight ahead and comes back. A *pattern* is such an excursion
+of one recording: it starts at a frame near the speaker's straight-ahead pose and ends at the last frame,
+within :data:`MAX_SECONDS`, whose pose is as near the pattern's first one (Eq. 4.1) — so that patterns
+can follow each other, each beginning and ending about where the last one ended. Every frame carries
+its pose, speed and acceleration (Eq. 4.2–4.13, :func:`motion`); every pattern a tag (Table 4.1):
+
+* ``speaking`` where the speaker talks through at least half of it (voice activity: frames whose phone
+  is not silence), ``listening`` where not but the head moves (mean rotation speed of at least
+  :data:`IDLE_SPEED`), ``idle`` where it hardly moves;
+* ``nod`` or ``shake`` where one rotation dominates and swings back and forth (``rx``: a nod, ``ry``: a
+  shake; :func:`semantic_tag`), whatever else the speaker does;
+* ``start`` and ``end``: the first and the last still stretch of a recording that looks straight ahead
+  (:data:`STILL_SECONDS`), with which a synthesized background sequence begins and ends.
+
+Units: rotations in degrees, translations in hundredths of the speaker's median distance to the camera
+(``tz``), so that one degree and one hundredth (5 mm at half a metre) weigh alike (``w_rt = 1`` in
+Eq. 4.1) whatever the camera's scale. The poses are those of ``backgrounds/poses.parquet``; the patterns
+are ``patterns.parquet`` (:data:`~talkinghead.database.layout.PATTERN_SCHEMA`), speeds in those units
+per second.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from talkinghead.errors import InputError
+
+NEAR = 4.0
+"""Pose distance (Eq. 4.1, in the units above) within which a frame counts as the pattern's start pose or
+the straight-ahead pose."""
+LEAVE = 5.0
+"""Pose distance from its first frame beyond which the head has left a pattern's start pose."""
+NEAR_SHARE = 10.0
+"""Percent: in a recording that moves all the time the nearest tenth of its frames are near its
+straight-ahead pose, however far that is (the head passes through it quickly)."""
+MIN_SECONDS = 1.0
+"""The shortest pattern: a shorter excursion is a twitch, not a movement to select."""
+MAX_SECONDS = 20.0
+"""The longest pattern (the thesis' patterns last 14 s on average)."""
+IDLE_SPEED = 6.0
+"""Degrees per second: a pattern not spoken in whose mean rotation speed is below this is ``idle``."""
+STILL_SPEED = 8.0
+"""Degrees per second: frames slower than this, near the straight-ahead pose, are still."""
+STILL_SECONDS = 0.4
+"""The shortest still stretch that serves as a ``start`` or ``end`` pattern."""
+SWING_DEGREES = 4.0
+"""A nod or a shake swings its rotation through at least this range, back and forth at least twice."""
+DOMINANCE = 2.0
+"""A nod's ``rx`` (a shake's ``ry``) varies this many times more than the other rotation."""
+SPEAKING_SHARE = 0.5
+"""Share of a pattern's frames with voice above which it is ``speaking``."""
+TAGS = ("speaking", "listening", "idle", "nod", "shake", "start", "end")
+"""Every tag a pattern may carry (Table 4.1 and the start and end patterns)."""
+
+
+@dataclass(frozen=True)
+class Recording:
+    """One recording's frames as the patterns need them: ``poses`` ``(F, 6)`` ``rx ry rz`` (rad) ``tx ty
+    tz``, ``valid`` ``(F,)`` where a face was found, ``voiced`` ``(F,)`` where the speaker talks."""
+
+    utterance: str
+    poses: np.ndarray
+    valid: np.ndarray
+    voiced: np.ndarray
+
+
+def pose_units(poses: np.ndarray, distance: float) -> np.ndarray:
+    """``poses`` ``(F, 6)`` as degrees and hundredths of ``distance`` (the median ``tz``)."""
+    p = np.asarray(poses, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 6:
+        raise InputError(f"head poses: expected (frames, 6), got {p.shape}")
+    if not np.isfinite(distance) or distance <= 0:
+        raise InputError(f"head poses: the distance to the camera must be positive, got {distance}")
+    return np.column_stack([np.degrees(p[:, :3]), p[:, 3:] * (100.0 / distance)])
+
+
+def pose_distance(a: np.ndarray, b: np.ndarray, w_rt: float = 1.0) -> np.ndarray:
+    """Eq. 4.1: ``w_rt·‖R_a − R_b‖ + ‖T_a − T_b‖`` of poses in :func:`pose_units` (broadcasting
+    ``(..., 6)`` arrays)."""
+    d = np.asarray(a, dtype=np.float64) - np.asarray(b, dtype=np.float64)
+    return w_rt * np.linalg.norm(d[..., :3], axis=-1) + np.linalg.norm(d[..., 3:], axis=-1)
+
+
+def motion(poses: np.ndarray, fps: float) -> tuple[np.ndarray, np.ndarray]:
+    """Speed and acceleration ``(F, 6)`` of each pose parameter (Eq. 4.2–4.13): forward differences
+    over ``Δt = 1 / fps``, the last frame's repeated (a sequence of one frame stands still)."""
+    p = np.asarray(poses, dtype=np.float64)
+    if len(p) < 2:
+        return np.zeros_like(p), np.zeros_like(p)
+    v = np.diff(p, axis=0) * fps
+    v = np.vstack([v, v[-1:]])
+    a = np.diff(v, axis=0) * fps
+    a = np.vstack([a, a[-1:]])
+    return v, a
+
+
+def semantic_tag(poses: np.ndarray) -> str | None:
+    """``nod`` when ``rx`` dominates the rotation (:data:`DOMINANCE`) and swings back and forth
+    through :data:`SWING_DEGREES` at least twice, ``shake`` likewise for ``ry``, else None
+    (``poses`` in :func:`pose_units`)."""
+    for axis, other, tag in ((0, 1, "nod"), (1, 0, "shake")):
+        x = poses[:, axis]
+        if np.std(x) < DOMINANCE * np.std(poses[:, other]):
+            continue
+        # turning points of the swing: extremes that differ from the last kept one by the swing's size
+        turns, last, direction = 0, x[0], 0
+        for value in x[1:]:
+            step = value - last
+            if (direction >= 0 and step <= -SWING_DEGREES) or (direction <= 0 and step >= SWING_DEGREES):
+                turns += 1
+                direction = -1 if step < 0 else 1
+                last = value
+            elif (direction > 0 and value > last) or (direction < 0 and value < last):
+                last = value
+        if turns >= 3:  # there and back, and there again
+            return tag
+    return None
+
+
+def _spans(mask: np.ndarray) -> list[tuple[int, int]]:
+    """``[start, stop)`` of every run of true values in ``mask``."""
+    edges = np.diff(np.r_[0, mask.astype(np.int8), 0])
+    return list(zip(np.flatnonzero(edges == 1).tolist(), np.flatnonzero(edges == -1).tolist(), strict=True))
+
+
+def cut(poses: np.ndarray, neutral: np.ndarray, fps: float) -> list[tuple[int, int]]:
+    """``[start, stop)`` frames of the patterns of one run of valid ``poses`` (:func:`pose_units`).
+
+    A pattern starts at a frame near ``neutral`` (:data:`NEAR`, or the recording's nearest
+    :data:`NEAR_SHARE` percent), the head leaves that pose (farther than :data:`LEAVE`) and the pattern
+    ends where it first comes back near it, at least :data:`MIN_SECONDS` on; when it does not come back
+    within :data:`MAX_SECONDS`, at the frame of those nearest to it (Eq. 4.1). A head that never
+    leaves gives still patterns of :data:`MAX_SECONDS`. The next pattern starts where one ended."""
+    n = len(poses)
+    lo, hi = round(MIN_SECONDS * fps), round(MAX_SECONDS * fps)
+    to_neutral = pose_distance(poses, neutral)
+    near = to_neutral <= max(NEAR, float(np.percentile(to_neutral, NEAR_SHARE)))
+    out: list[tuple[int, int]] = []
+    i = int(np.argmax(near)) if near.any() else n
+    while i + lo < n:
+        last = min(i + hi, n - 1)
+        d = pose_distance(poses[i : last + 1], poses[i])
+        away = np.flatnonzero(d > LEAVE)
+        if away.size == 0:
+            j = last
+        else:
+            back = np.flatnonzero(d[max(int(away[0]), lo) :] <= NEAR)
+            j = i + (max(int(away[0]), lo) + int(back[0]) if back.size else lo + int(np.argmin(d[lo:])))
+        out.append((i, j + 1))
+        later = np.flatnonzero(near[j:])
+        i = j + int(later[0]) if later.size else n
+    return out
+
+
+def _pattern_row(rec: Recording, units: np.ndarray, fps: float, start: int, stop: int, tag: str) -> dict:
+    v, a = motion(units[start:stop], fps)
+    return {
+        "tag": tag,
+        "utterance": rec.utterance,
+        "start": start,
+        "end": stop,
+        "start_time": start / fps,
+        "end_time": stop / fps,
+        "mean_speed_r": float(np.linalg.norm(v[:, :3], axis=1).mean()),
+        "mean_speed_t": float(np.linalg.norm(v[:, 3:], axis=1).mean()),
+        "mean_accel_r": float(np.linalg.norm(a[:, :3], axis=1).mean()),
+        "mean_accel_t": float(np.linalg.norm(a[:, 3:], axis=1).mean()),
+    }
+
+
+def _tag(rec: Recording, units: np.ndarray, fps: float, start: int, stop: int) -> str:
+    semantic = semantic_tag(units[start:stop])
+    if semantic is not None:
+        return semantic
+    if np.mean(rec.voiced[start:stop]) >= SPEAKING_SHARE:
+        return "speaking"
+    v, _ = motion(units[start:stop], fps)
+    return "listening" if np.linalg.norm(v[:, :3], axis=1).mean() >= IDLE_SPEED else "idle"
+
+
+def _still_ends(units: np.ndarray, neutral: np.ndarray, fps: float, first: int) -> list[tuple[int, int, str]]:
+    """The ``start`` and ``end`` patterns of one valid run beginning at frame ``first``."""
+    v, _ = motion(units, fps)
+    still = (pose_distance(units, neutral) <= NEAR) & (np.linalg.norm(v[:, :3], axis=1) <= STILL_SPEED)
+    runs = [(a, b) for a, b in _spans(still) if b - a >= STILL_SECONDS * fps]
+    if not runs:
+        return []
+    out = [(first + runs[0][0], first + runs[0][1], "start")]
+    if len(runs) > 1:
+        out.append((first + runs[-1][0], first + runs[-1][1], "end"))
+    return out
+
+
+def extract_patterns(recordings: Sequence[Recording], fps: float) -> dict[str, list]:
+    """The patterns of every recording, as the columns of ``patterns.parquet``. A recording's
+    straight-ahead pose is its median pose (the speaker looks ahead most of the time; the camera and
+    where the speaker sits differ between recordings, so one pose for all would not do)."""
+    if not np.isfinite(fps) or fps <= 0:
+        raise InputError(f"head-motion patterns: the frame rate must be positive, got {fps}")
+    valid_poses = [r.poses[r.valid] for r in recordings if np.any(r.valid)]
+    rows: list[dict] = []
+    if not valid_poses:
+        return _columns(rows)
+    distance = float(np.median(np.vstack(valid_poses)[:, 5]))
+    for rec in recordings:
+        units = pose_units(rec.poses, distance)
+        ok = np.asarray(rec.valid, bool) & np.isfinite(units).all(axis=1)
+        if not ok.any():
+            continue
+        neutral = np.median(units[ok], axis=0)
+        for first, stop in _spans(ok):
+            run = units[first:stop]
+            for a, b in cut(run, neutral, fps):
+                tag = _tag(rec, units, fps, first + a, first + b)
+                rows.append(_pattern_row(rec, units, fps, first + a, first + b, tag))
+            for a, b, tag in _still_ends(run, neutral, fps, first):
+                rows.append(_pattern_row(rec, units, fps, a, b, tag))
+    return _columns(rows)
+
+
+def _columns(rows: list[dict]) -> dict[str, list]:
+    names = ("tag", "utterance", "start", "end", "start_time", "end_time", "mean_speed_r", "mean_speed_t",
+             "mean_accel_r", "mean_accel_t")  # fmt: skip
+    return {k: [r[k] for r in rows] for k in names}
