@@ -1,9 +1,9 @@
 """Head-motion patterns cut from the recorded head poses (thesis sec. 4.1).
 
 A person's head moves away from looking straight ahead and comes back. A *pattern* is such an excursion
-of one recording: it starts at a frame near the speaker's straight-ahead pose and ends at the last frame,
-within :data:`MAX_SECONDS`, whose pose is as near the pattern's first one (Eq. 4.1) — so that patterns
-can follow each other, each beginning and ending about where the last one ended. Every frame carries
+of one recording: it starts at a frame near the speaker's straight-ahead pose and ends where the head
+first comes back near that frame's pose (Eq. 4.1; :func:`cut`), so that patterns can follow each other,
+each beginning and ending about where the last one ended. Every frame carries
 its pose, speed and acceleration (Eq. 4.2–4.13, :func:`motion`); every pattern a tag (Table 4.1):
 
 * ``speaking`` where the speaker talks through at least half of it (voice activity: frames whose phone
