@@ -7,11 +7,14 @@ import pytest
 
 from talkinghead.analysis.patterns import (
     Recording,
+    Tagged,
     cut,
     extract_patterns,
     motion,
+    parse_motion_tags,
     pose_distance,
     pose_units,
+    read_motion_tags,
     semantic_tag,
 )
 from talkinghead.database.info import info
@@ -96,3 +99,38 @@ def test_a_built_database_lists_its_patterns(grid4_speaker):
     t = speaker.patterns().to_pydict()
     names = {u for u in speaker.utterances}
     assert set(t["utterance"]) <= names and "speaking" in listed  # GRID s1 reads: speaking patterns
+
+
+def test_motion_sidecars_are_read_clipped_to_the_span_and_checked(tmp_path):
+    text = "# start end tag\n0.5 2.0 nod\n3.0 9.0 speaking  # runs past the span\n"
+    assert parse_motion_tags(text, "x") == [Tagged(0.5, 2.0, "nod"), Tagged(3.0, 9.0, "speaking")]
+    assert parse_motion_tags(text, "x", start=1.0, end=4.0) == [Tagged(0.0, 1.0, "nod"), Tagged(2.0, 3.0, "speaking")]
+    for bad, said in (("1 0.5 nod", "x:1"), ("0 1", "x:1"), ("0 1 wave", "unknown tag 'wave'"), ("a b nod", "x:1")):
+        with pytest.raises(InputError, match=said):
+            parse_motion_tags(bad, "x")
+    video = tmp_path / "take.mp4"
+    assert read_motion_tags(video) is None
+    (tmp_path / "take.motion.tsv").write_text("0 1 shake\n")
+    assert read_motion_tags(video) == [Tagged(0.0, 1.0, "shake")]
+
+
+def test_a_build_takes_the_patterns_a_sidecar_tags(tmp_path):
+    from conftest import grid_clip_folder
+    from talkinghead.analysis.build import build_speaker
+    from talkinghead.analysis.settings import BuildSettings
+    from talkinghead.cli import main
+
+    rec = grid_clip_folder(tmp_path, ["bbaf2n", "bbaf5a"])
+    (rec / "bbaf2n.motion.tsv").write_text("0.2 1.4 nod\n")
+    settings = BuildSettings(aam_training=20, aam_max_iter=4, pca_components=16)
+    build_speaker([rec], tmp_path / "spk", settings=settings, workers=1, progress=False)
+    speaker = open_speaker(tmp_path / "spk")
+    t = speaker.patterns().to_pydict()
+    tagged = [(tag, a, b) for tag, u, a, b in zip(t["tag"], t["utterance"], t["start"], t["end"], strict=True)
+              if u == "bbaf2n"]  # fmt: skip
+    assert tagged == [("nod", 5, 35)]  # 25 fps; the other clip's patterns are cut from its poses
+    assert any(u == "bbaf5a" for u in t["utterance"])
+    # a bad sidecar stops the build before any work, naming its line
+    (rec / "bbaf2n.motion.tsv").write_text("0.2 1.4 wave\n")
+    assert main(["build", str(rec), "-o", str(tmp_path / "spk2")]) == 2
+    assert not (tmp_path / "spk2").exists() and not (tmp_path / ".spk2.work").exists()

@@ -37,6 +37,7 @@ from talkinghead.analysis.cache import cache_path, check_utterance, reuse, save_
 from talkinghead.analysis.footage import plan_utterances
 from talkinghead.analysis.lips import fit_recording, train_aam
 from talkinghead.analysis.normalize import normalize_recording
+from talkinghead.analysis.patterns import read_motion_tags
 from talkinghead.analysis.recordings import Recording, discover
 from talkinghead.analysis.settings import BuildReport, BuildSettings, Skip, digest
 from talkinghead.analysis.stages import Stage, StageRun, worker_pool
@@ -94,7 +95,6 @@ def _build(
     """:func:`build_speaker` holding the build lock of ``out``."""
     prior = None if lip_prior is None else load_lip_prior(lip_prior)
     recordings = discover(inputs)
-    work = _work_folder(out, resume)
     skipped: list[Skip] = []
     warnings: list[str] = []
     seconds: dict[str, float] = {}
@@ -102,6 +102,9 @@ def _build(
     skipped += plan.skipped
     warnings += plan.notes
     by_id = {r.id: r for r in plan.utterances}
+    # read before any work: a sidecar's mistake stops the build at once
+    motion = {u: t for u, r in by_id.items() if (t := read_motion_tags(r.video, r.start, r.end)) is not None}
+    work = _work_folder(out, resume)
     with worker_pool(workers) as pool:
         run = StageRun(pool, resume, progress, skipped, source=lambda uid: str(by_id[uid].video))
         with _timed(seconds, "track"):
@@ -134,7 +137,8 @@ def _build(
     with _timed(seconds, "store"):
         spectra = {u: tracks[u].spectra for u in order if tracks[u].spectra is not None}
         frames = write_database(
-            out, order, paths, lips, mask, aam, settings, fps, spectra, prior, progress, warnings
+            out, order, paths, lips, mask, aam, settings, fps, spectra, prior, progress, warnings,
+            motion_tags=motion,
         )
     shutil.rmtree(work, ignore_errors=True)
     return BuildReport(

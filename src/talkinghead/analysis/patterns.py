@@ -14,6 +14,8 @@ its pose, speed and acceleration (Eq. 4.2–4.13, :func:`motion`); every pattern
 * ``start`` and ``end``: the first and the last still stretch of a recording that looks straight ahead
   (:data:`STILL_SECONDS`), with which a synthesized background sequence begins and ends.
 
+A recording with a sidecar ``NAME.motion.tsv`` (:data:`MOTION_SUFFIX`) has the patterns it lists instead.
+
 Units: rotations in degrees, translations in hundredths of the speaker's median distance to the camera
 (``tz``), so that one degree and one hundredth (5 mm at half a metre) weigh alike (``w_rt = 1`` in
 Eq. 4.1) whatever the camera's scale. The poses are those of ``backgrounds/poses.parquet``; the patterns
@@ -23,8 +25,9 @@ per second.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -67,6 +70,54 @@ class Recording:
     poses: np.ndarray
     valid: np.ndarray
     voiced: np.ndarray
+
+
+@dataclass(frozen=True)
+class Tagged:
+    """A pattern a person tagged: seconds ``start`` to ``end`` of an utterance, and its ``tag``."""
+
+    start: float
+    end: float
+    tag: str
+
+
+MOTION_SUFFIX = ".motion.tsv"
+"""The sidecar of a video with its head-motion patterns tagged by hand: ``start end tag`` per line
+(seconds on the video's clock, a tag of :data:`TAGS`; ``#`` starts a comment)."""
+
+
+def parse_motion_tags(text: str, where: str, start: float = 0.0, end: float | None = None) -> list[Tagged]:
+    """The tagged patterns of a sidecar's ``text`` (named ``where`` in errors) that fall in the span
+    ``start`` … ``end`` (s) of its video, on the span's clock and clipped to it."""
+    out = []
+    for n, line in enumerate(text.splitlines(), 1):
+        fields = line.split("#", 1)[0].split()
+        if not fields:
+            continue
+        try:
+            a, b, tag = float(fields[0]), float(fields[1]), fields[2]
+            if len(fields) != 3 or not (np.isfinite(a) and np.isfinite(b)) or b <= a or a < 0:
+                raise ValueError
+        except (ValueError, IndexError):
+            raise InputError(f"{where}:{n}: expected 'start end tag' (seconds, start < end), got {line.strip()!r}") from None
+        if tag not in TAGS:
+            raise InputError(f"{where}:{n}: unknown tag {tag!r}; give one of {', '.join(TAGS)}")
+        a, b = max(a, start) - start, (b if end is None else min(b, end)) - start
+        if b > a:
+            out.append(Tagged(a, b, tag))
+    return out
+
+
+def read_motion_tags(video: Path, start: float = 0.0, end: float | None = None) -> list[Tagged] | None:
+    """The tagged patterns of ``video``'s sidecar (:data:`MOTION_SUFFIX`) in its span, None without one."""
+    side = video.with_name(video.stem + MOTION_SUFFIX)
+    if not side.is_file():
+        return None
+    try:
+        text = side.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as e:
+        raise InputError(f"{side}: cannot read it ({e}); give a UTF-8 text file") from None
+    return parse_motion_tags(text, str(side), start, end)
 
 
 def pose_units(poses: np.ndarray, distance: float) -> np.ndarray:
@@ -196,10 +247,14 @@ def _still_ends(units: np.ndarray, neutral: np.ndarray, fps: float, first: int) 
     return out
 
 
-def extract_patterns(recordings: Sequence[Recording], fps: float) -> dict[str, list]:
+def extract_patterns(
+    recordings: Sequence[Recording], fps: float, given: Mapping[str, Sequence[Tagged]] | None = None
+) -> dict[str, list]:
     """The patterns of every recording, as the columns of ``patterns.parquet``. A recording's
     straight-ahead pose is its median pose (the speaker looks ahead most of the time; the camera and
-    where the speaker sits differ between recordings, so one pose for all would not do)."""
+    where the speaker sits differ between recordings, so one pose for all would not do). ``given``:
+    per utterance, the patterns a person tagged (:func:`read_motion_tags`), used instead of the cut."""
+    given = given or {}
     if not np.isfinite(fps) or fps <= 0:
         raise InputError(f"head-motion patterns: the frame rate must be positive, got {fps}")
     valid_poses = [r.poses[r.valid] for r in recordings if np.any(r.valid)]
@@ -211,6 +266,12 @@ def extract_patterns(recordings: Sequence[Recording], fps: float) -> dict[str, l
         units = pose_units(rec.poses, distance)
         ok = np.asarray(rec.valid, bool) & np.isfinite(units).all(axis=1)
         if not ok.any():
+            continue
+        if rec.utterance in given:
+            for t in given[rec.utterance]:
+                a, b = round(t.start * fps), min(round(t.end * fps), len(units))
+                if b - a >= 2:
+                    rows.append(_pattern_row(rec, units, fps, a, b, t.tag))
             continue
         neutral = np.median(units[ok], axis=0)
         for first, stop in _spans(ok):

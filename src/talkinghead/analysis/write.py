@@ -8,7 +8,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import warnings
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -18,7 +18,7 @@ import numpy as np
 from talkinghead import __version__
 from talkinghead.analysis.cache import UtteranceResult, read_utterance
 from talkinghead.analysis.lipmodels import fit_audio_lip_model
-from talkinghead.analysis.patterns import Recording, extract_patterns
+from talkinghead.analysis.patterns import Recording, Tagged, extract_patterns
 from talkinghead.analysis.settings import BuildSettings
 from talkinghead.analysis.stages import Progress
 from talkinghead.database.writer import SpeakerWriter, UtteranceRows
@@ -310,10 +310,13 @@ def write_database(
     lip_prior: LipModel | None,
     progress: bool,
     warnings_out: list[str],
+    *,
+    motion_tags: Mapping[str, Sequence[Tagged]] | None = None,
 ) -> int:
     """Stage 6: the utterances ``order`` (cached at ``paths``, their AAM ``lips``), their features
     and every model into the database ``out``, atomically; returns its frame count. ``lip_prior``:
-    the speaker-independent lip model the audio lip models may adapt (None: none)."""
+    the speaker-independent lip model the audio lip models may adapt (None: none); ``motion_tags``:
+    the head-motion patterns tagged by hand, per utterance (the others are cut from the poses)."""
     aam_path, refinement = aam
     analysis = {"talkinghead_version": __version__, "settings": settings.as_dict(), "aam": refinement}
     weights = {"visual": dataclasses.asdict(VisualWeights())}
@@ -331,7 +334,8 @@ def write_database(
         )
         _add_lip_models(writer, order, added, geometry, spectra, fps, lip_prior, progress, warnings_out)
         writer.add_model("aam", read_npz(aam_path))
-        writer.set_patterns(extract_patterns([_pattern_recording(r) for r in writer.utterance_rows], fps))
+        recs = [_pattern_recording(r) for r in writer.utterance_rows]
+        writer.set_patterns(extract_patterns(recs, fps, motion_tags))
         # MediaPipe's lips in the view: the "manual" landmarks of the AAM study (sec. 2.3.1)
         writer.add_model("lips_mediapipe", {"landmarks": added.mediapipe.astype(np.float32)})
         writer.add_model("mask3d", {"points": np.asarray(mask.points), "rigid": np.asarray(mask.rigid),
