@@ -10,16 +10,14 @@ from talkinghead.analysis.patterns import (
     Tagged,
     cut,
     extract_patterns,
-    motion,
     parse_motion_tags,
-    pose_distance,
-    pose_units,
     read_motion_tags,
     semantic_tag,
 )
 from talkinghead.database.info import info
 from talkinghead.database.store import open_speaker
 from talkinghead.errors import InputError
+from talkinghead.vision.motion import motion, pose_distance, pose_units
 
 FPS = 25.0
 DISTANCE = 500.0

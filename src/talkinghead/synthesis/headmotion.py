@@ -1,0 +1,167 @@
+"""Selection of head-motion patterns for a background sequence (thesis sec. 4.2.1, Fig. 4.3).
+
+The input is a list of spans, each a head-motion tag of Table 4.1 (``strong``: speaking patterns,
+``medium``: listening, ``idle``, ``nod``, ``shake``; None: speech without a tag, which moves as
+speaking) and a length in frames. Every pattern of a span's kind offers windows of the span's length
+(moved over it in steps of :data:`WINDOW_STEP` frames); consecutive windows cost the pose and motion
+difference between the last frame of one and the first of the next (Eq. 4.14), and Viterbi finds the
+cheapest path from the database's ``start`` patterns to its ``end`` patterns (when it has them). A span
+longer than every pattern of its kind is covered by several windows in a row; a pattern follows itself
+only where its next window continues the last (a replayed movement is seen as a loop).
+
+Poses, speeds and accelerations are those of :mod:`talkinghead.analysis.patterns` (degrees and
+hundredths of the camera distance, per second and per second²). Only the selection is here: the
+transitions between windows (optical-flow morphs) and the rendering on the selected frames are not
+built yet, so ``say`` does not use it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from talkinghead.database.layout import POSE_COLUMNS
+from talkinghead.database.store import Speaker
+from talkinghead.errors import InputError
+from talkinghead.vision.motion import motion, pose_units
+
+KINDS = {None: "speaking", "strong": "speaking", "medium": "listening", "idle": "idle", "nod": "nod",
+         "shake": "shake"}  # fmt: skip
+"""The pattern tag each span's motion tag selects from (Table 4.1)."""
+WINDOW_STEP = 5
+"""Frames between the starts of a pattern's candidate windows."""
+W_RT = 1.0
+"""``w_rt`` of Eq. 4.14: a degree weighs like a hundredth of the camera distance."""
+W_V = 0.04
+"""``w_v`` of Eq. 4.14, seconds: a speed difference of 25 units/s weighs like one unit of pose."""
+W_A = 0.0016
+"""``w_a`` of Eq. 4.14, seconds²."""
+
+
+@dataclass(frozen=True)
+class Pattern:
+    """One stored pattern with its frames' pose, speed and acceleration ``(n, 6)``."""
+
+    tag: str
+    utterance: str
+    start: int
+    pose: np.ndarray
+    speed: np.ndarray
+    accel: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.pose)
+
+    def state(self, k: int) -> np.ndarray:
+        """``(18,)`` pose, speed and acceleration of frame ``k``, weighted for Eq. 4.14."""
+        return np.concatenate([self.pose[k], W_V * self.speed[k], W_A * self.accel[k]])
+
+
+@dataclass(frozen=True)
+class Window:
+    """``frames`` background frames of ``utterance`` from ``first`` on, out of pattern ``pattern``."""
+
+    pattern: int
+    utterance: str
+    first: int
+    frames: int
+
+
+def load_patterns(speaker: Speaker) -> list[Pattern]:
+    """The patterns of ``speaker``'s database with the motion of their frames."""
+    t = speaker.patterns().to_pydict()
+    bg = speaker.backgrounds().to_pydict()
+    utt = np.array(bg["utterance"])
+    poses = np.column_stack([bg[c] for c in POSE_COLUMNS])
+    valid = np.array(bg["valid"], bool)
+    if not valid.any():
+        return []
+    units = pose_units(poses, float(np.median(poses[valid, 5])))
+    out = []
+    for tag, u, a, b in zip(t["tag"], t["utterance"], t["start"], t["end"], strict=True):
+        p = units[utt == u][a:b]
+        if len(p) < 2 or not np.isfinite(p).all():
+            continue
+        v, acc = motion(p, speaker.fps)
+        out.append(Pattern(tag, u, int(a), p, v, acc))
+    return out
+
+
+def _cost(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Eq. 4.14 between every state of ``a`` ``(I, 18)`` and of ``b`` ``(J, 18)``, :meth:`Pattern.state`:
+    ``w_rt·‖ΔR‖ + ‖ΔT‖ + w_v·‖Δv‖ + w_a·‖Δa‖`` as ``(I, J)``."""
+    d = a[:, None, :] - b[None, :, :]
+    norm = np.linalg.norm
+    return W_RT * norm(d[..., 0:3], axis=-1) + norm(d[..., 3:6], axis=-1) + norm(d[..., 6:12], axis=-1) + norm(
+        d[..., 12:18], axis=-1
+    )
+
+
+def _replay(before: list[tuple[int, int]], frames: int, after: list[tuple[int, int]]) -> np.ndarray:
+    """``(I, J)`` infinite where window ``j`` shows again frames of the pattern window ``i`` came from
+    without continuing it (a replayed movement is seen as a loop), else 0."""
+    pa, oa = np.array(before).T
+    pb, ob = np.array(after).T
+    same = (pa[:, None] == pb[None, :]) & (ob[None, :] != oa[:, None] + frames)
+    return np.where(same, np.inf, 0.0)
+
+
+def _candidates(patterns: Sequence[Pattern], kind: str, frames: int) -> list[tuple[int, int]]:
+    """``(pattern, first)`` of every window of ``frames`` frames in the patterns of ``kind``."""
+    return [(i, o) for i, p in enumerate(patterns) if p.tag == kind and len(p) >= frames
+            for o in range(0, len(p) - frames + 1, WINDOW_STEP)]  # fmt: skip
+
+
+def _pieces(patterns: Sequence[Pattern], spans: Sequence[tuple[str | None, int]]) -> list[tuple[str, int]]:
+    """The spans as ``(pattern tag, frames)`` pieces no longer than the longest pattern of the tag."""
+    have = sorted({p.tag for p in patterns})
+    out = []
+    for motion_tag, frames in spans:
+        if motion_tag not in KINDS:
+            raise InputError(f"head motion {motion_tag!r}: give one of {', '.join(k for k in KINDS if k)}")
+        kind = KINDS[motion_tag]
+        longest = max((len(p) for p in patterns if p.tag == kind), default=0)
+        if longest == 0:
+            raise InputError(f"head motion {motion_tag or 'speaking'!r}: the speaker database has no {kind} "
+                             f"patterns; it has {', '.join(have) or 'none'}")  # fmt: skip
+        if frames < 1:
+            raise InputError(f"head motion {motion_tag!r}: a span of {frames} frames; give at least one")
+        n = -(-frames // longest)
+        out += [(kind, frames // n + (1 if k < frames % n else 0)) for k in range(n)]
+    return out
+
+
+def select_patterns(patterns: Sequence[Pattern], spans: Sequence[tuple[str | None, int]]) -> list[Window]:
+    """The windows of ``patterns`` that show the ``spans`` ``(motion tag, frames)`` in order, chosen
+    by Viterbi over Eq. 4.14 from a ``start`` pattern's last frame to an ``end`` pattern's first."""
+    pieces = _pieces(patterns, spans)
+    starts = [p.state(len(p) - 1) for p in patterns if p.tag == "start"]
+    ends = [p.state(0) for p in patterns if p.tag == "end"]
+    layers = [_candidates(patterns, kind, frames) for kind, frames in pieces]
+    first = [np.stack([patterns[i].state(o) for i, o in c]) for c in layers]
+    last = [np.stack([patterns[i].state(o + f - 1) for i, o in c])
+            for c, (_, f) in zip(layers, pieces, strict=True)]  # fmt: skip
+    total = _cost(np.stack(starts), first[0]).min(axis=0) if starts else np.zeros(len(layers[0]))
+    back = []
+    for k in range(1, len(layers)):
+        join = total[:, None] + _cost(last[k - 1], first[k])
+        step = join + _replay(layers[k - 1], pieces[k - 1][1], layers[k])
+        if not np.isfinite(step).any():  # one pattern of the kind only: it must play again
+            step = join
+        back.append(np.argmin(step, axis=0))
+        total = step[back[-1], np.arange(step.shape[1])]
+    if ends:
+        total = total + _cost(last[-1], np.stack(ends)).min(axis=1)
+    j = int(np.argmin(total))
+    path = [j]
+    for b in reversed(back):
+        j = int(b[j])
+        path.append(j)
+    path.reverse()
+    out = []
+    for c, (_, frames), j in zip(layers, pieces, path, strict=True):
+        i, o = c[j]
+        out.append(Window(i, patterns[i].utterance, patterns[i].start + o, frames))
+    return out

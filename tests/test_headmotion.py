@@ -1,0 +1,67 @@
+"""Selection of head-motion patterns (synthesis.headmotion, thesis sec. 4.2.1, Eq. 4.14)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from talkinghead.database.store import open_speaker
+from talkinghead.errors import InputError
+from talkinghead.synthesis.headmotion import Pattern, load_patterns, select_patterns
+from talkinghead.vision.motion import motion
+
+FPS = 25.0
+
+
+def _pattern(tag: str, ry: np.ndarray, utterance: str = "u", start: int = 0) -> Pattern:
+    pose = np.zeros((len(ry), 6))
+    pose[:, 1] = ry
+    v, a = motion(pose, FPS)
+    return Pattern(tag, utterance, start, pose, v, a)
+
+
+def test_the_path_joins_windows_where_the_poses_meet():
+    start = _pattern("start", np.zeros(10))
+    end = _pattern("end", np.zeros(10))
+    # two speaking patterns: one ends turned 10° (a bad join into the still nod), one comes back to 0°
+    away = _pattern("speaking", np.r_[np.linspace(0, 10, 30)], "away")
+    back = _pattern("speaking", np.r_[np.linspace(0, 10, 15), np.linspace(10, 0, 15)], "back")
+    nod = _pattern("nod", np.zeros(40), "nod")
+    windows = select_patterns([start, end, away, back, nod], [(None, 30), ("nod", 20)])
+    assert [w.frames for w in windows] == [30, 20]
+    assert windows[0].utterance == "back" and windows[1].utterance == "nod"
+
+
+def test_a_span_longer_than_every_pattern_takes_several_windows():
+    patterns = [_pattern("listening", np.sin(np.arange(40) / 6.0), f"l{k}") for k in range(2)]
+    windows = select_patterns(patterns, [("medium", 100)])
+    assert sum(w.frames for w in windows) == 100 and len(windows) == 3
+    assert all(w.frames <= 40 for w in windows)
+
+
+def test_a_pattern_is_not_replayed_while_another_can_follow():
+    loops = [_pattern("speaking", np.zeros(30), f"s{k}") for k in range(2)]  # both return to 0°: replay is free
+    windows = select_patterns(loops, [(None, 30)] * 4)
+    assert [w.utterance for w in windows] in (["s0", "s1", "s0", "s1"], ["s1", "s0", "s1", "s0"])
+    alone = select_patterns(loops[:1], [(None, 30)] * 2)  # one pattern only: it plays again
+    assert [w.utterance for w in alone] == ["s0", "s0"]
+
+
+def test_a_tag_without_patterns_names_the_ones_there_are():
+    patterns = [_pattern("speaking", np.zeros(30))]
+    with pytest.raises(InputError, match="no nod patterns; it has speaking"):
+        select_patterns(patterns, [("nod", 10)])
+    with pytest.raises(InputError, match="give one of"):
+        select_patterns(patterns, [("wave", 10)])
+
+
+def test_patterns_of_a_built_database_can_be_selected(grid4_speaker):
+    speaker = open_speaker(grid4_speaker)
+    patterns = load_patterns(speaker)
+    assert patterns and {p.tag for p in patterns} >= {"speaking"}
+    windows = select_patterns(patterns, [(None, 30), ("strong", 45)])
+    assert [w.frames for w in windows] == [30, 45]
+    names = set(speaker.utterances)
+    for w in windows:
+        p = patterns[w.pattern]
+        assert w.utterance in names and p.start <= w.first and w.first + w.frames <= p.start + len(p)
