@@ -3,7 +3,8 @@
 For every database given (``NAME=DIR``; ``default`` is the built-in default speaker), the patterns the
 build stored (``patterns.parquet``) or, with ``--from-poses``, the patterns :mod:`talkinghead.analysis.patterns`
 cuts from its stored head poses now (for a database built before the build cut them). Prints one JSON
-object: per database and tag the count, total and mean seconds, and per recording its tags.
+object: per database and tag the count, total and mean seconds, per recording its tags, and the time
+:mod:`talkinghead.synthesis.headmotion` takes to select the stored patterns for a 30 s plan.
 
     .venv/bin/python benchmarks/patterns.py fadg0=/tmp/i18/db_fadg0_prior obama=/tmp/i18/db_obama_prior \\
         default --from-poses
@@ -13,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import time
 from collections import defaultdict
 from typing import Any
 
@@ -22,6 +24,10 @@ from talkinghead.analysis.patterns import Recording, extract_patterns
 from talkinghead.database.layout import POSE_COLUMNS
 from talkinghead.database.store import Speaker, open_speaker
 from talkinghead.speech.timing import SILENCE
+from talkinghead.synthesis.headmotion import load_patterns, select_patterns
+
+SPANS = [(None, 75), ("medium", 50), (None, 300), ("strong", 100), (None, 225)]
+"""A 30 s plan at 25 fps (speech, a listening pause, speech, strong, speech) for the selection timing."""
 
 
 def recordings_of(speaker: Speaker) -> list[Recording]:
@@ -53,6 +59,21 @@ def summary(columns: dict[str, list]) -> dict[str, Any]:
     }
 
 
+def selection(speaker: Speaker) -> dict[str, Any]:
+    """The stored patterns' selection for :data:`SPANS` (those tags the database has), and its time."""
+    t0 = time.perf_counter()
+    patterns = load_patterns(speaker)
+    have = {p.tag for p in patterns}
+    spans = [(tag, n) for tag, n in SPANS if {None: "speaking", "medium": "listening", "strong": "speaking"}[tag] in have]
+    if not spans:
+        return {"selection": None}
+    t1 = time.perf_counter()
+    windows = select_patterns(patterns, spans)
+    t2 = time.perf_counter()
+    return {"selection": {"spans": [[t, n] for t, n in spans], "windows": len(windows),
+                          "load_ms": round(1000 * (t1 - t0), 1), "select_ms": round(1000 * (t2 - t1), 1)}}  # fmt: skip
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("speakers", nargs="+", help="NAME=DIR speaker databases, or 'default'")
@@ -69,7 +90,7 @@ def main() -> None:
             speaker = open_speaker(db)
         cols = (extract_patterns(recordings_of(speaker), speaker.fps) if args.from_poses
                 else speaker.patterns().to_pydict())  # fmt: skip
-        out[name] = {"path": str(speaker.path), "fps": speaker.fps, **summary(cols)}
+        out[name] = {"path": str(speaker.path), "fps": speaker.fps, **summary(cols), **selection(speaker)}
     print(json.dumps(out, indent=1))
 
 
