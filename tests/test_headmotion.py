@@ -53,6 +53,7 @@ def test_a_tag_without_patterns_names_the_ones_there_are():
         select_patterns(patterns, [("nod", 10)])
     with pytest.raises(InputError, match="give one of"):
         select_patterns(patterns, [("wave", 10)])
+    assert select_patterns(patterns, []) == []
 
 
 def test_patterns_of_a_built_database_can_be_selected(grid4_speaker):

@@ -137,6 +137,8 @@ def select_patterns(patterns: Sequence[Pattern], spans: Sequence[tuple[str | Non
     """The windows of ``patterns`` that show the ``spans`` ``(motion tag, frames)`` in order, chosen
     by Viterbi over Eq. 4.14 from a ``start`` pattern's last frame to an ``end`` pattern's first."""
     pieces = _pieces(patterns, spans)
+    if not pieces:
+        return []
     starts = [p.state(len(p) - 1) for p in patterns if p.tag == "start"]
     ends = [p.state(0) for p in patterns if p.tag == "end"]
     layers = [_candidates(patterns, kind, frames) for kind, frames in pieces]
