@@ -1,0 +1,128 @@
+"""Transitions between head-motion patterns: optical-flow morphs of whole frames (thesis sec. 4.2.2, 4.3).
+
+Where one selected window of background frames ends and the next begins, the head is in two slightly
+different poses. :func:`morph_frames` morphs the last frame of one into the first of the next with
+dense optical flow: the first frame is pushed along the flow by ``α`` (Eq. 4.15–4.17), the second
+pulled back along its own flow by ``1 − α`` (Eq. 4.18–4.20), and the two cross-dissolved (Eq. 4.21).
+The warps sample the source frames at ``x − α·d(x)`` (the flow taken at the pixel drawn, not splatted
+from its origin): exact for the smooth flow of a moving head, and one ``cv2.remap`` each.
+
+How good a flow is: :func:`local_consistency_error` (Eq. 4.22–4.24: a pixel sent forward and back
+should come home) and :func:`psnr` (Eq. 4.25) of the first frame warped onto the second.
+
+The schedule of ``α`` over the ``N`` frames of a transition: linear (Eq. 4.26), sine (Eq. 4.27) or
+cubic Hermite from the pose trajectories (Eq. 4.28–4.39), which starts and ends at the speeds of the
+two patterns, so the head neither jumps nor stops at the join. Nothing renders transitions yet (``say``
+replays one background).
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from talkinghead.errors import InputError
+
+SCHEDULES = ("hermite", "sine", "linear")
+"""The ``α`` schedules of :func:`alpha_schedule`, the default first."""
+
+
+def optical_flow(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Dense flow ``(H, W, 2)`` float32 from frame ``a`` to frame ``b`` (RGB uint8, one size): pixel
+    ``x`` of ``a`` shows what ``x + d(x)`` of ``b`` shows (OpenCV's DIS, medium preset)."""
+    if a.shape != b.shape or a.ndim != 3 or a.dtype != np.uint8:
+        raise InputError(f"optical flow: expected two RGB uint8 frames of one size, got {a.shape} and {b.shape}")
+    ga, gb = (cv2.cvtColor(x, cv2.COLOR_RGB2GRAY) for x in (a, b))
+    dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
+    return dis.calc(ga, gb, None)
+
+
+def _grid(shape: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
+    ys, xs = np.mgrid[0 : shape[0], 0 : shape[1]].astype(np.float32)
+    return xs, ys
+
+
+def _sample(img: np.ndarray, flow: np.ndarray, scale: float) -> np.ndarray:
+    """``img`` sampled at ``x − scale·flow(x)``: ``img`` moved along ``flow`` by ``scale``."""
+    xs, ys = _grid(img.shape)
+    return cv2.remap(img, xs - scale * flow[..., 0], ys - scale * flow[..., 1], cv2.INTER_LINEAR,
+                     borderMode=cv2.BORDER_REPLICATE)  # fmt: skip
+
+
+def morph_frames(
+    a: np.ndarray, b: np.ndarray, alpha: float, forward: np.ndarray, backward: np.ndarray
+) -> np.ndarray:
+    """The frame at ``alpha`` ∈ [0, 1] between ``a`` and ``b`` (Eq. 4.21): ``a`` moved by ``alpha``
+    along ``forward`` (a → b), ``b`` moved by ``1 − alpha`` along ``backward`` (b → a), blended."""
+    if not 0.0 <= alpha <= 1.0:
+        raise InputError(f"transition: alpha must be in [0, 1], got {alpha}")
+    fa = _sample(a, forward, alpha).astype(np.float32)
+    fb = _sample(b, backward, 1.0 - alpha).astype(np.float32)
+    return np.clip(np.rint((1.0 - alpha) * fa + alpha * fb), 0, 255).astype(np.uint8)
+
+
+def local_consistency_error(forward: np.ndarray, backward: np.ndarray) -> np.ndarray:
+    """Eq. 4.22–4.24 per pixel ``(H, W)``: how far ``x`` lands from itself sent along ``forward`` and
+    then along ``backward`` taken where it arrived."""
+    xs, ys = _grid(forward.shape)
+    ax, ay = xs + forward[..., 0], ys + forward[..., 1]
+    back = cv2.remap(backward, ax, ay, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    return np.hypot(ax + back[..., 0] - xs, ay + back[..., 1] - ys)
+
+
+def psnr(a: np.ndarray, b: np.ndarray, mask: np.ndarray | None = None) -> float:
+    """Eq. 4.25 of two uint8 images (over ``mask`` when given), in dB; inf when they are equal."""
+    d = a.astype(np.float64) - b.astype(np.float64)
+    if mask is not None:
+        d = d[np.asarray(mask, bool)]
+    mse = float(np.mean(d**2)) if d.size else 0.0
+    return float("inf") if mse == 0.0 else 10.0 * np.log10(255.0**2 / mse)
+
+
+def warped_onto(a: np.ndarray, b: np.ndarray, forward: np.ndarray) -> np.ndarray:
+    """``b`` drawn at the pixels of ``a`` through the flow ``forward`` (a → b): compare it with ``a``."""
+    xs, ys = _grid(a.shape)
+    return cv2.remap(b, xs + forward[..., 0], ys + forward[..., 1], cv2.INTER_LINEAR,
+                     borderMode=cv2.BORDER_REPLICATE)  # fmt: skip
+
+
+def alpha_schedule(
+    frames: int,
+    schedule: str = "hermite",
+    *,
+    y0: float = 0.0,
+    y1: float = 1.0,
+    t0: float = 1.0,
+    t1: float = 1.0,
+) -> np.ndarray:
+    """``α`` of the ``frames`` frames strictly inside a transition (n = 1 … N − 1 of N = frames + 1).
+
+    ``linear``: n / N (Eq. 4.26). ``sine``: ½(1 + sin(πn/N − π/2)) (Eq. 4.27). ``hermite``: the cubic
+    ``p`` through the pose value ``y0`` of the last frame before and ``y1`` of the first after, with
+    slopes ``t0`` and ``t1`` there (pose per transition, i.e. speed × the transition's duration;
+    Eq. 4.28–4.37), read at ``x = n/N`` (Eq. 4.39) as ``α = (p(x) − y0) / (y1 − y0)`` (Eq. 4.38),
+    kept within [0, 1]; linear when the pose does not change."""
+    if frames < 0:
+        raise InputError(f"transition: {frames} frames; give 0 or more")
+    if schedule not in SCHEDULES:
+        raise InputError(f"transition schedule {schedule!r}: give one of {', '.join(SCHEDULES)}")
+    n = np.arange(1, frames + 1, dtype=np.float64)
+    big_n = frames + 1
+    if schedule == "linear" or (schedule == "hermite" and abs(y1 - y0) < 1e-9):
+        return n / big_n
+    if schedule == "sine":
+        return 0.5 * (1.0 + np.sin(np.pi * n / big_n - np.pi / 2))
+    # Eq. 4.36–4.37 on x0 = 0, x1 = 1: p(x) = a x³ + b x² + c x + d
+    m = np.array([[0, 0, 0, 1], [1, 1, 1, 1], [0, 0, 1, 0], [3, 2, 1, 0]], dtype=np.float64)
+    a, b, c, d = np.linalg.solve(m, [y0, y1, t0, t1])
+    x = n / big_n
+    p = ((a * x + b) * x + c) * x + d
+    return np.clip((p - y0) / (y1 - y0), 0.0, 1.0)
+
+
+def transition_frames(pose_step: float, per_frame: float = 1.5, shortest: int = 2, longest: int = 12) -> int:
+    """How many frames a transition over a pose difference ``pose_step`` (Eq. 4.1 units) takes: one per
+    ``per_frame`` units, from ``shortest`` to ``longest``."""
+    if not np.isfinite(pose_step) or pose_step < 0:
+        raise InputError(f"transition: the pose difference must be a finite number ≥ 0, got {pose_step}")
+    return int(np.clip(round(pose_step / per_frame), shortest, longest))

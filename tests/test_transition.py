@@ -1,0 +1,73 @@
+"""Optical-flow transitions between head-motion patterns (synthesis.transition, thesis Eq. 4.15–4.39)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from conftest import data_path
+from talkinghead.errors import InputError
+from talkinghead.synthesis.transition import (
+    alpha_schedule,
+    local_consistency_error,
+    morph_frames,
+    optical_flow,
+    psnr,
+    transition_frames,
+    warped_onto,
+)
+
+
+def _texture(shift: float = 0.0, size: int = 96) -> np.ndarray:
+    """A smooth RGB texture, moved right by ``shift`` pixels."""
+    ys, xs = np.mgrid[0:size, 0:size].astype(np.float64)
+    x = xs - shift
+    g = 128 + 50 * np.sin(x / 5.0) * np.cos(ys / 7.0) + 30 * np.sin((x + ys) / 11.0)
+    return np.repeat(np.clip(g, 0, 255)[..., None], 3, axis=2).astype(np.uint8)
+
+
+def test_alpha_schedules_of_eq_4_26_4_27_and_hermite():
+    lin = alpha_schedule(4, "linear")
+    assert np.allclose(lin, [0.2, 0.4, 0.6, 0.8])  # Eq. 4.26
+    sine = alpha_schedule(4, "sine")
+    assert np.all(np.diff(sine) > 0) and np.allclose(sine + sine[::-1], 1.0)  # Eq. 4.27, symmetric
+    assert np.allclose(alpha_schedule(4, y0=0.0, y1=2.0, t0=2.0, t1=2.0), lin)  # constant speed: linear
+    eased = alpha_schedule(4, y0=0.0, y1=2.0, t0=0.0, t1=0.0)  # at rest at both ends: slow, fast, slow
+    x = np.arange(1, 5) / 5
+    assert np.allclose(eased, 3 * x**2 - 2 * x**3)
+    assert alpha_schedule(0).size == 0
+    with pytest.raises(InputError):
+        alpha_schedule(3, "cubic")
+
+
+def test_a_morph_moves_the_frame_along_its_flow():
+    a, b = _texture(0.0), _texture(4.0)
+    forward, backward = optical_flow(a, b), optical_flow(b, a)
+    inner = (slice(12, -12), slice(12, -12))
+    assert np.median(forward[inner][..., 0]) == pytest.approx(4.0, abs=0.3)
+    assert np.mean(local_consistency_error(forward, backward)[inner]) < 0.5  # Eq. 4.22
+    assert psnr(warped_onto(a, b, forward)[inner], a[inner]) > 30  # Eq. 4.25
+    half = morph_frames(a, b, 0.5, forward, backward)  # Eq. 4.21
+    assert psnr(half[inner], _texture(2.0)[inner]) > 30
+    assert psnr(half[inner], a[inner]) < psnr(half[inner], _texture(2.0)[inner])
+    with pytest.raises(InputError):
+        morph_frames(a, b, 1.5, forward, backward)
+
+
+def test_transition_lengths_follow_the_pose_step():
+    assert transition_frames(0.0) == 2 and transition_frames(6.0) == 4 and transition_frames(100.0) == 12
+    with pytest.raises(InputError):
+        transition_frames(float("nan"))
+
+
+def test_a_recorded_head_turn_is_followed_by_the_flow():
+    from talkinghead.vision.video import read_frames
+
+    video = data_path("vidtimit_fadg0", "head2.mp4")
+    frames = [f for k, f in zip(range(60), read_frames(video), strict=False) if k in (40, 43)]
+    a, b = frames
+    forward, backward = optical_flow(a, b), optical_flow(b, a)
+    h, w = a.shape[:2]
+    face = (slice(h // 4, 3 * h // 4), slice(w // 4, 3 * w // 4))
+    assert np.isfinite(local_consistency_error(forward, backward)[face]).all()
+    assert psnr(warped_onto(a, b, forward)[face], a[face]) > psnr(b[face], a[face])  # the flow explains the motion
