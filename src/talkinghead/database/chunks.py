@@ -41,8 +41,33 @@ def _rows(index: Any, n: int) -> np.ndarray:
     return np.where(idx < 0, idx + n, idx)
 
 
+class _RowArray:
+    """Indexing of a read-only image array along its first axis, as zarr's: ``self[rows]`` (an int, a
+    slice, integer rows or ``...``) and ``self.oindex[rows]``, both through ``take`` (subclasses give
+    ``shape`` and ``take``)."""
+
+    shape: tuple[int, ...]
+
+    def take(self, rows: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    @property
+    def ndim(self) -> int:
+        return len(self.shape)
+
+    @property
+    def oindex(self) -> _RowArray:
+        """Orthogonal indexing along the first axis is the only kind there is: ``self``."""
+        return self
+
+    def __getitem__(self, index: Any) -> np.ndarray:
+        if isinstance(index, (int, np.integer)):
+            return self.take(np.array([int(index)]))[0]
+        return self.take(_rows(index, self.shape[0]))
+
+
 @dataclass(frozen=True, eq=False)
-class DirectChunks:
+class DirectChunks(_RowArray):
     """A read-only zarr 3 array of one chunk per leading index, read without zarr.
 
     ``self[rows]`` (an int, a slice or integer rows) and ``self.oindex[rows]`` return a new
@@ -58,20 +83,6 @@ class DirectChunks:
     database: Path
     required: np.ndarray
     """``(N,)`` bool: rows whose chunk must be there."""
-
-    @property
-    def ndim(self) -> int:
-        return len(self.shape)
-
-    @property
-    def oindex(self) -> DirectChunks:
-        """Orthogonal indexing along the first axis is the only kind there is: ``self``."""
-        return self
-
-    def __getitem__(self, index: Any) -> np.ndarray:
-        if isinstance(index, (int, np.integer)):
-            return self.take(np.array([int(index)]))[0]
-        return self.take(_rows(index, self.shape[0]))
 
     def take(self, rows: np.ndarray) -> np.ndarray:
         """The images at ``rows`` (integers in ``[-N, N)``), in that order."""
@@ -114,7 +125,7 @@ class DirectChunks:
 
 
 @dataclass(frozen=True, eq=False)
-class CheckedZarr:
+class CheckedZarr(_RowArray):
     """A zarr array of another layout than the build's, read through zarr with the rule of
     :class:`DirectChunks`: the chunks of ``required`` rows must be there, and must decode."""
 
@@ -129,21 +140,8 @@ class CheckedZarr:
         return tuple(self.array.shape)
 
     @property
-    def ndim(self) -> int:
-        return len(self.shape)
-
-    @property
     def dtype(self) -> np.dtype:
         return np.dtype(self.array.dtype)
-
-    @property
-    def oindex(self) -> CheckedZarr:
-        return self
-
-    def __getitem__(self, index: Any) -> np.ndarray:
-        if isinstance(index, (int, np.integer)):
-            return self.take(np.array([int(index)]))[0]
-        return self.take(_rows(index, self.shape[0]))
 
     def take(self, rows: np.ndarray) -> np.ndarray:
         """The rows ``rows`` along the first axis, in that order."""
