@@ -11,14 +11,15 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1] / "src" / "talkinghead"
 
-BASE = {"talkinghead", "errors", "files", "series", "npz"}
+BASE = {"talkinghead", "errors", "files", "series", "npz", "processes"}
 """Imported by anything: the version, the error type, safe file writing, per-frame series helpers,
-reading .npz files."""
+reading .npz files, ending child processes."""
 ALLOWED: dict[str, set[str]] = {
     "errors": set(),
     "files": {"errors"},
     "series": {"errors"},
     "npz": {"errors"},
+    "processes": set(),
     "cache": set(),
     "markup": {"markup"},
     "speech": {"cache", "markup", "speech"},

@@ -23,6 +23,7 @@ from tqdm import tqdm
 
 from talkinghead.analysis.settings import Skip
 from talkinghead.errors import InputError
+from talkinghead.processes import GRACE, end_processes
 
 log = logging.getLogger(__name__)
 
@@ -65,18 +66,12 @@ def stopping(pool: ProcessPoolExecutor) -> Iterator[ProcessPoolExecutor]:
     pool.shutdown(wait=True)
 
 
-def stop_pool(pool: ProcessPoolExecutor, grace: float = 5.0) -> None:
+def stop_pool(pool: ProcessPoolExecutor, grace: float = GRACE) -> None:
     """End ``pool`` now: its queued jobs cancelled, its workers terminated (SIGTERM, SIGKILL after
     ``grace`` seconds) and joined, instead of waiting for the running jobs as ``shutdown`` does."""
     workers = list((getattr(pool, "_processes", None) or {}).values())  # no public handle before 3.14
     pool.shutdown(wait=False, cancel_futures=True)
-    for p in workers:
-        p.terminate()
-    for p in workers:
-        p.join(grace)
-        if p.is_alive():
-            p.kill()
-            p.join()
+    end_processes(workers, grace)
     pool.shutdown(wait=True)  # the pool's own thread sees its workers gone and ends
 
 

@@ -20,10 +20,10 @@ import threading
 from collections.abc import Collection, Iterator
 from types import FrameType
 
+from talkinghead.processes import GRACE, end_processes
+
 GUARDED = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 """The signals that end a command cleanly."""
-CHILD_GRACE = 5.0
-"""Seconds a child process is given to end after SIGTERM before it is killed."""
 
 
 class Interrupted(KeyboardInterrupt):
@@ -70,15 +70,8 @@ def signal_guard() -> Iterator[None]:
                 signal.signal(s, handler)
 
 
-def stop_children(grace: float = CHILD_GRACE, keep: Collection[int | None] = ()) -> None:
+def stop_children(grace: float = GRACE, keep: Collection[int | None] = ()) -> None:
     """Terminate the child processes (of :mod:`multiprocessing`, pools' workers among them) still
     running but those of pid ``keep`` (there before), and wait for them: SIGTERM, then SIGKILL
     after ``grace`` seconds."""
-    children = [p for p in multiprocessing.active_children() if p.pid not in keep]
-    for p in children:
-        p.terminate()
-    for p in children:
-        p.join(grace)
-        if p.is_alive():
-            p.kill()
-            p.join()
+    end_processes([p for p in multiprocessing.active_children() if p.pid not in keep], grace)
