@@ -6,8 +6,9 @@ from __future__ import annotations
 import json
 import shutil
 
-from talkinghead.app.capability import REPORT, capability, phone_runs, read_report, write_report
+from talkinghead.app.capability import REPORT, capability, phone_runs, write_report
 from talkinghead.app.library import speaker_info
+from talkinghead.database.info import read_report
 from talkinghead.database.store import open_speaker
 from talkinghead.studio.corpus import SENTENCES
 from talkinghead.studio.coverage import sentence_phones, viseme_pairs

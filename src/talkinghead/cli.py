@@ -101,7 +101,7 @@ def cmd_build(args: argparse.Namespace) -> int:
         _err(f"skipped {len(report.skipped)} recordings:")
         for s in report.skipped:
             _err(f"  {s.utterance} ({s.source}): {s.reason}")
-    for line in _capability_lines(library.report_capability(report.path)):
+    for line in _capability_lines(app("capability").write_report(report.path)):
         _err(line)
     return 0
 

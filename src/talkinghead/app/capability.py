@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from talkinghead.database.layout import REPORT
 from talkinghead.database.store import Speaker, open_speaker
 from talkinghead.errors import InputError
 from talkinghead.evaluate import objective
@@ -37,8 +38,6 @@ from talkinghead.synthesis.morph import morphed_mouths
 from talkinghead.synthesis.mouth import Selection
 from talkinghead.synthesis.shape import reshaped_mouths, selection_shape_plan
 
-REPORT = "report.json"
-"""The report's file in the database folder."""
 HELD_OUT_SENTENCES = 40
 """Database sentences held out for the report's lip-sync figures (evenly spaced; all when fewer):
 enough for figures good to a few hundredths, few enough to take seconds."""
@@ -140,12 +139,3 @@ def write_report(path: str | os.PathLike) -> dict[str, Any]:
     report = capability(open_speaker(path))
     write_text_atomic(Path(path) / REPORT, json.dumps(report, indent=1))
     return report
-
-
-def read_report(path: str | os.PathLike) -> dict[str, Any] | None:
-    """The report kept in the database at ``path`` (None when there is none, or it is unreadable:
-    it is a summary, rebuilt by the next ``build``)."""
-    try:
-        return json.loads((Path(path) / REPORT).read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return None

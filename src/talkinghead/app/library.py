@@ -8,10 +8,9 @@ from typing import Any
 
 from talkinghead.analysis.build import build_speaker
 from talkinghead.analysis.settings import BuildReport, BuildSettings
-from talkinghead.app.capability import read_report, write_report
 from talkinghead.app.numbers import MOUTH_SIDE, WORKERS
 from talkinghead.database.check import CheckReport, check_speaker
-from talkinghead.database.info import info
+from talkinghead.database.info import info, read_report
 from talkinghead.database.store import open_speaker
 from talkinghead.speech.lipprior import PACKAGE_PRIOR
 
@@ -54,9 +53,3 @@ def speaker_info(path: str | os.PathLike) -> dict[str, Any]:
 def check(path: str | os.PathLike) -> CheckReport:
     """Every file of the speaker database at ``path`` read whole (``talkinghead info --check``)."""
     return check_speaker(path)
-
-
-def report_capability(path: str | os.PathLike) -> dict[str, Any]:
-    """What the database at ``path`` can do (held-out lip sync, gaps, sentences to record next),
-    computed and kept beside it for ``info``."""
-    return write_report(path)

@@ -22,13 +22,12 @@ from talkinghead.database.layout import (
     MODELS,
     MOUTHS,
     PATTERNS,
+    REPORT,
     SPEAKER_JSON,
     TIMINGS,
 )
 from talkinghead.errors import InputError
 
-CAPABILITY_REPORT = "report.json"
-"""``app.capability``'s report beside the database (named here: that module is heavy to import)."""
 DATABASE_ENTRIES = frozenset(
     {
         SPEAKER_JSON,
@@ -38,7 +37,7 @@ DATABASE_ENTRIES = frozenset(
         MODELS,
         Path(BACKGROUND_POSES).parts[0],
         PATTERNS,
-        CAPABILITY_REPORT,
+        REPORT,
     }
 )
 """The top-level entries of a speaker database: nothing inside them is ever an output."""

@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import json
+import os
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from talkinghead.database.layout import LIP_MODEL, LIP_SOUND_MODEL
+from talkinghead.database.layout import LIP_MODEL, LIP_SOUND_MODEL, REPORT
 from talkinghead.database.store import Speaker
 from talkinghead.speech.lipmodel import LipModel
 from talkinghead.speech.phones import SAPI_PHONES
@@ -82,3 +85,12 @@ def _lip_model_info(speaker: Speaker) -> dict[str, Any] | None:
 def _summary(arrays: dict[str, np.ndarray]) -> tuple[int, float, str]:
     """An audio lip model's context frames, held-out r (rounded) and kind."""
     return int(arrays["context"]), round(float(arrays["held_out_r"]), 4), LipModel.from_arrays(arrays).kind
+
+
+def read_report(path: str | os.PathLike) -> dict[str, Any] | None:
+    """The capability report kept in the database at ``path`` (:data:`REPORT`; None when there is
+    none, or it is unreadable: it is a summary, rebuilt by the next ``build``)."""
+    try:
+        return json.loads((Path(path) / REPORT).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None

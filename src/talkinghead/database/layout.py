@@ -45,6 +45,9 @@ LIP_SOUND_MODEL = "lips_sound"
 """``models/lips_sound.npz``: the same from the sound alone, for speech whose phones were recognised."""
 BACKGROUND_POSES = "backgrounds/poses.parquet"
 PATTERNS = "patterns.parquet"
+REPORT = "report.json"
+"""What the database can do (``app.capability``), kept beside it after the build; not part of the
+database itself (it is complete without it)."""
 POSE_COLUMNS = ("rx", "ry", "rz", "tx", "ty", "tz")
 """Head pose per frame: Euler angles rx, ry, rz (rad; rx > 0 bows, ry > 0 turns the nose to the image's left, rz > 0 tilts clockwise) and translation, as ``vision.pose`` estimates them."""
 PHONE_SET = "SAPI 5.1 American English (43 phones, 22 visemes, Table 2.1)"
