@@ -60,7 +60,6 @@ as the composite measure's sharpness counts it: a dark cavity's edge is not nois
 DETAIL_MAX_GAIN = 2.5
 """The most a morph's fine detail is amplified: where one image is nearly flat (a closed mouth) and the
 other holds teeth, the plain blend keeps little of the teeth's contrast in log terms."""
-"""Pixels: the side of the window over which the detail's energy is matched."""
 
 
 class MorphFrame(NamedTuple):
@@ -119,7 +118,7 @@ def _check_image(name: str, image: np.ndarray) -> np.ndarray:
 
 
 @lru_cache(maxsize=8)
-def _pixel_grid(height: int, width: int) -> tuple[np.ndarray, np.ndarray]:
+def pixel_grid(height: int, width: int) -> tuple[np.ndarray, np.ndarray]:
     """Read-only ``(H, W)`` float32 pixel-centre coordinates ``x`` and ``y``."""
     ys, xs = np.mgrid[0:height, 0:width].astype(np.float32)
     xs.flags.writeable = False
@@ -129,11 +128,10 @@ def _pixel_grid(height: int, width: int) -> tuple[np.ndarray, np.ndarray]:
 
 def warp_triangles(
     height: int, width: int, src_pts: np.ndarray, dst_pts: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray]:
     """The triangles ``(n, 3, 2)`` of the piecewise-affine warp moving ``src_pts`` to ``dst_pts``
     (lip landmarks ``(20, 2)`` and the fixed border of an ``height`` × ``width`` image), in the source
-    and in the destination, and their vertices ``(n, 3)`` (landmark indices; the border's follow
-    from ``20``); triangles without area in the destination are left out."""
+    and in the destination; triangles without area in the destination are left out."""
     src = _check_points("feature_warp: src_pts", src_pts)
     dst = _check_points("feature_warp: dst_pts", dst_pts)
     border = border_points(height, width)
@@ -144,7 +142,7 @@ def warp_triangles(
     s_tri = s_all[tris]
     e1, e2 = d_tri[:, 1] - d_tri[:, 0], d_tri[:, 2] - d_tri[:, 0]
     keep = np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]) > _MIN_AREA
-    return s_tri[keep], d_tri[keep], tris[keep]
+    return s_tri[keep], d_tri[keep]
 
 
 def warp_points(
@@ -153,7 +151,7 @@ def warp_points(
     """``points`` ``(P, 2)`` of an image moved as :func:`feature_warp` moves its pixels (lip landmarks
     ``src_pts`` → ``dst_pts``): each through the affine map of the source triangle holding it (the
     nearest one when none does); e.g. another detector's landmarks of the warped image."""
-    s_tri, d_tri, _ = warp_triangles(height, width, src_pts, dst_pts)
+    s_tri, d_tri = warp_triangles(height, width, src_pts, dst_pts)
     p = np.asarray(points, dtype=np.float64)
     e1, e2 = s_tri[:, 1] - s_tri[:, 0], s_tri[:, 2] - s_tri[:, 0]  # (n, 2)
     det = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
@@ -176,7 +174,7 @@ def warp_maps(
     """``cv2.remap`` maps ``(H, W)`` float32 of the piecewise-affine warp moving ``src_pts`` to
     ``dst_pts`` (lip landmarks ``(20, 2)``; the image border stays fixed). Each output pixel is mapped
     through the affine map of the triangle of the destination shape that holds it."""
-    s_tri, d_tri, _ = warp_triangles(height, width, src_pts, dst_pts)
+    s_tri, d_tri = warp_triangles(height, width, src_pts, dst_pts)
     # affine dst → src per triangle: M (2×3) with M·[x y 1]ᵀ = src
     d_h = np.concatenate([d_tri, np.ones((len(d_tri), 3, 1))], axis=2)  # (n, 3, 3) rows [x y 1]
     m = np.linalg.solve(d_h, s_tri).transpose(0, 2, 1)  # (n, 2, 3)
@@ -186,7 +184,7 @@ def warp_maps(
     fixed = np.round(d_tri * (1 << shift)).astype(np.int32)
     for k, poly in enumerate(fixed):
         cv2.fillConvexPoly(label, poly, k, lineType=cv2.LINE_8, shift=shift)
-    xs, ys = _pixel_grid(height, width)
+    xs, ys = pixel_grid(height, width)
     a = m.astype(np.float32)[label]  # (H, W, 2, 3)
     map_x = a[..., 0, 0] * xs + a[..., 0, 1] * ys + a[..., 0, 2]
     map_y = a[..., 1, 0] * xs + a[..., 1, 1] * ys + a[..., 1, 2]
@@ -219,13 +217,10 @@ def morph(
     b: np.ndarray,
     b_pts: np.ndarray,
     t: float,
-    *,
-    keep_detail: bool = True,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The morph of image ``a`` (landmarks ``a_pts``) into ``b`` (``b_pts``) at ``t`` ∈ [0, 1]: both
     warped to the shape ``(1 − t)·a_pts + t·b_pts`` and cross-dissolved with weight ``t``; uint8
-    images keep their fine detail (:func:`detail_preserving_blend`; ``keep_detail=False``: the plain
-    dissolve). Images ``(H, W)`` or ``(H, W, C)`` of one shape and dtype (stack the alpha as a last
+    images keep their fine detail (:func:`detail_preserving_blend`). Images ``(H, W)`` or ``(H, W, C)`` of one shape and dtype (stack the alpha as a last
     channel to morph it too). Returns the image and the interpolated landmarks ``(20, 2)``; ``t = 0``
     gives ``a``, ``t = 1`` gives ``b``."""
     ia, ib = _check_image("morph: a", a), _check_image("morph: b", b)
@@ -242,7 +237,7 @@ def morph(
         return ib.copy(), pts
     wa = feature_warp(ia, pa, pts)
     wb = feature_warp(ib, pb, pts)
-    if keep_detail and ia.dtype == np.uint8:
+    if ia.dtype == np.uint8:
         return detail_preserving_blend(wa, wb, t), pts
     out = cv2.addWeighted(wa, 1.0 - t, wb, t, 0.0)
     return out.reshape(ia.shape).astype(ia.dtype, copy=False), pts

@@ -22,6 +22,7 @@ import cv2
 import numpy as np
 
 from talkinghead.errors import InputError
+from talkinghead.synthesis.morph import pixel_grid
 
 SCHEDULES = ("hermite", "sine", "linear")
 """The ``α`` schedules of :func:`alpha_schedule`, the default first."""
@@ -37,14 +38,9 @@ def optical_flow(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return dis.calc(ga, gb, None)
 
 
-def _grid(shape: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
-    ys, xs = np.mgrid[0 : shape[0], 0 : shape[1]].astype(np.float32)
-    return xs, ys
-
-
 def _sample(img: np.ndarray, flow: np.ndarray, scale: float) -> np.ndarray:
     """``img`` sampled at ``x − scale·flow(x)``: ``img`` moved along ``flow`` by ``scale``."""
-    xs, ys = _grid(img.shape)
+    xs, ys = pixel_grid(img.shape[0], img.shape[1])
     return cv2.remap(img, xs - scale * flow[..., 0], ys - scale * flow[..., 1], cv2.INTER_LINEAR,
                      borderMode=cv2.BORDER_REPLICATE)  # fmt: skip
 
@@ -64,7 +60,7 @@ def morph_frames(
 def local_consistency_error(forward: np.ndarray, backward: np.ndarray) -> np.ndarray:
     """Eq. 4.22–4.24 per pixel ``(H, W)``: how far ``x`` lands from itself sent along ``forward`` and
     then along ``backward`` taken where it arrived."""
-    xs, ys = _grid(forward.shape)
+    xs, ys = pixel_grid(forward.shape[0], forward.shape[1])
     ax, ay = xs + forward[..., 0], ys + forward[..., 1]
     back = cv2.remap(backward, ax, ay, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     return np.hypot(ax + back[..., 0] - xs, ay + back[..., 1] - ys)
@@ -81,9 +77,7 @@ def psnr(a: np.ndarray, b: np.ndarray, mask: np.ndarray | None = None) -> float:
 
 def warped_onto(a: np.ndarray, b: np.ndarray, forward: np.ndarray) -> np.ndarray:
     """``b`` drawn at the pixels of ``a`` through the flow ``forward`` (a → b): compare it with ``a``."""
-    xs, ys = _grid(a.shape)
-    return cv2.remap(b, xs + forward[..., 0], ys + forward[..., 1], cv2.INTER_LINEAR,
-                     borderMode=cv2.BORDER_REPLICATE)  # fmt: skip
+    return _sample(b, forward, -1.0)
 
 
 def alpha_schedule(
