@@ -24,7 +24,7 @@ from talkinghead.analysis.patterns import Recording, extract_patterns
 from talkinghead.database.layout import POSE_COLUMNS
 from talkinghead.database.store import Speaker, open_speaker
 from talkinghead.speech.timing import SILENCE
-from talkinghead.synthesis.headmotion import load_patterns, select_patterns
+from talkinghead.synthesis.headmotion import KINDS, load_patterns, select_patterns
 
 SPANS = [(None, 75), ("medium", 50), (None, 300), ("strong", 100), (None, 225)]
 """A 30 s plan at 25 fps (speech, a listening pause, speech, strong, speech) for the selection timing."""
@@ -64,7 +64,7 @@ def selection(speaker: Speaker) -> dict[str, Any]:
     t0 = time.perf_counter()
     patterns = load_patterns(speaker)
     have = {p.tag for p in patterns}
-    spans = [(tag, n) for tag, n in SPANS if {None: "speaking", "medium": "listening", "strong": "speaking"}[tag] in have]
+    spans = [(tag, n) for tag, n in SPANS if KINDS[tag] in have]
     if not spans:
         return {"selection": None}
     t1 = time.perf_counter()

@@ -56,3 +56,10 @@ def cross_correlation(a: Any, b: Any, valid: Any = None) -> float:
     dx, dy = x[ok] - x[ok].mean(), y[ok] - y[ok].mean()
     den = math.sqrt(float(dx @ dx)) * math.sqrt(float(dy @ dy))
     return min(1.0, max(-1.0, float(dx @ dy) / den)) if den > 0 else math.nan
+
+
+def true_runs(mask: Any) -> list[tuple[int, int]]:
+    """``[start, stop)`` of every run of consecutive true values of the 1-D ``mask``."""
+    v = np.concatenate([[False], np.asarray(mask, bool), [False]])
+    edges = np.flatnonzero(np.diff(v.astype(np.int8)))
+    return list(zip(edges[::2].tolist(), edges[1::2].tolist(), strict=True))

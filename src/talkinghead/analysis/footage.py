@@ -41,6 +41,7 @@ from talkinghead.analysis.recordings import Recording, sidecar_transcript, sound
 from talkinghead.analysis.settings import Skip
 from talkinghead.analysis.subtitles import SUBTITLE_SUFFIXES, Cue, read_subtitles, transcript
 from talkinghead.errors import InputError
+from talkinghead.series import true_runs
 from talkinghead.speech.audio import Audio, load_audio
 from talkinghead.vision.video import VideoInfo, probe
 
@@ -112,10 +113,8 @@ def quiet_frames(level_db: np.ndarray, rule: SplitRule) -> np.ndarray:
 def pauses(quiet: np.ndarray, rule: SplitRule, hop: float = HOP) -> list[tuple[float, float]]:
     """``(middle, length)`` in seconds of every run of quiet frames of at least ``rule.min_pause``
     that has sound on both sides (quiet at the recording's ends is no pause between utterances)."""
-    q = np.concatenate(([False], np.asarray(quiet, bool), [False]))
-    edges = np.flatnonzero(np.diff(q.astype(np.int8)))
     out = []
-    for a, b in zip(edges[::2], edges[1::2], strict=True):
+    for a, b in true_runs(quiet):
         if a > 0 and b < len(quiet) and (b - a) * hop >= rule.min_pause - 1e-9:
             out.append(((a + b) / 2 * hop, (b - a) * hop))
     return out

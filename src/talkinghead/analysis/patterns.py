@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from talkinghead.errors import InputError
+from talkinghead.series import true_runs
 from talkinghead.vision.motion import motion, pose_distance, pose_units
 
 NEAR = 4.0
@@ -144,12 +145,6 @@ def semantic_tag(poses: np.ndarray) -> str | None:
     return None
 
 
-def _spans(mask: np.ndarray) -> list[tuple[int, int]]:
-    """``[start, stop)`` of every run of true values in ``mask``."""
-    edges = np.diff(np.r_[0, mask.astype(np.int8), 0])
-    return list(zip(np.flatnonzero(edges == 1).tolist(), np.flatnonzero(edges == -1).tolist(), strict=True))
-
-
 def cut(poses: np.ndarray, neutral: np.ndarray, fps: float) -> list[tuple[int, int]]:
     """``[start, stop)`` frames of the patterns of one run of valid ``poses`` (:func:`pose_units`).
 
@@ -195,21 +190,21 @@ def _pattern_row(rec: Recording, units: np.ndarray, fps: float, start: int, stop
     }
 
 
-def _tag(rec: Recording, units: np.ndarray, fps: float, start: int, stop: int) -> str:
+def _tag(rec: Recording, units: np.ndarray, start: int, stop: int, speed_r: float) -> str:
+    """The tag of the cut pattern ``start`` … ``stop`` of mean rotation speed ``speed_r``."""
     semantic = semantic_tag(units[start:stop])
     if semantic is not None:
         return semantic
     if np.mean(rec.voiced[start:stop]) >= SPEAKING_SHARE:
         return "speaking"
-    v, _ = motion(units[start:stop], fps)
-    return "listening" if np.linalg.norm(v[:, :3], axis=1).mean() >= IDLE_SPEED else "idle"
+    return "listening" if speed_r >= IDLE_SPEED else "idle"
 
 
 def _still_ends(units: np.ndarray, neutral: np.ndarray, fps: float, first: int) -> list[tuple[int, int, str]]:
     """The ``start`` and ``end`` patterns of one valid run beginning at frame ``first``."""
     v, _ = motion(units, fps)
     still = (pose_distance(units, neutral) <= NEAR) & (np.linalg.norm(v[:, :3], axis=1) <= STILL_SPEED)
-    runs = [(a, b) for a, b in _spans(still) if b - a >= STILL_SECONDS * fps]
+    runs = [(a, b) for a, b in true_runs(still) if b - a >= STILL_SECONDS * fps]
     if not runs:
         return []
     out = [(first + runs[0][0], first + runs[0][1], "start")]
@@ -245,11 +240,12 @@ def extract_patterns(
                     rows.append(_pattern_row(rec, units, fps, a, b, t.tag))
             continue
         neutral = np.median(units[ok], axis=0)
-        for first, stop in _spans(ok):
+        for first, stop in true_runs(ok):
             run = units[first:stop]
             for a, b in cut(run, neutral, fps):
-                tag = _tag(rec, units, fps, first + a, first + b)
-                rows.append(_pattern_row(rec, units, fps, first + a, first + b, tag))
+                row = _pattern_row(rec, units, fps, first + a, first + b, "")
+                row["tag"] = _tag(rec, units, first + a, first + b, row["mean_speed_r"])
+                rows.append(row)
             for a, b, tag in _still_ends(run, neutral, fps, first):
                 rows.append(_pattern_row(rec, units, fps, a, b, tag))
     return _columns(rows)

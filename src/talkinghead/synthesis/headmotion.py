@@ -25,7 +25,7 @@ import numpy as np
 from talkinghead.database.layout import POSE_COLUMNS
 from talkinghead.database.store import Speaker
 from talkinghead.errors import InputError
-from talkinghead.vision.motion import motion, pose_units
+from talkinghead.vision.motion import motion, pose_distance, pose_units
 
 KINDS = {None: "speaking", "strong": "speaking", "medium": "listening", "idle": "idle", "nod": "nod",
          "shake": "shake"}  # fmt: skip
@@ -91,12 +91,10 @@ def load_patterns(speaker: Speaker) -> list[Pattern]:
 
 def _cost(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Eq. 4.14 between every state of ``a`` ``(I, 18)`` and of ``b`` ``(J, 18)``, :meth:`Pattern.state`:
-    ``w_rt·‖ΔR‖ + ‖ΔT‖ + w_v·‖Δv‖ + w_a·‖Δa‖`` as ``(I, J)``."""
+    the pose distance of Eq. 4.1 plus ``w_v·‖Δv‖ + w_a·‖Δa‖``, as ``(I, J)``."""
     d = a[:, None, :] - b[None, :, :]
-    norm = np.linalg.norm
-    return W_RT * norm(d[..., 0:3], axis=-1) + norm(d[..., 3:6], axis=-1) + norm(d[..., 6:12], axis=-1) + norm(
-        d[..., 12:18], axis=-1
-    )
+    pose = pose_distance(a[:, None, :6], b[None, :, :6], W_RT)
+    return pose + np.linalg.norm(d[..., 6:12], axis=-1) + np.linalg.norm(d[..., 12:18], axis=-1)
 
 
 def _replay(before: list[tuple[int, int]], frames: int, after: list[tuple[int, int]]) -> np.ndarray:

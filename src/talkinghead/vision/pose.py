@@ -40,6 +40,7 @@ import cv2
 import numpy as np
 
 from talkinghead.errors import InputError
+from talkinghead.series import true_runs
 from talkinghead.vision.landmarks import FaceTrack
 from talkinghead.vision.mask import FaceMask
 from talkinghead.vision.rigid import euler_to_matrix, fit_frames, matrix_to_euler, similarity_fit
@@ -172,13 +173,6 @@ def _pnp_poses(
     return rot, trans
 
 
-def _runs(valid: np.ndarray) -> list[tuple[int, int]]:
-    """[start, stop) ranges of consecutive True values."""
-    v = np.concatenate([[False], valid, [False]])
-    edges = np.flatnonzero(np.diff(v.astype(np.int8)))
-    return list(zip(edges[::2].tolist(), edges[1::2].tolist(), strict=True))
-
-
 GATE = 3.0
 """Innovation gate (in standard deviations) of :func:`rts_smooth`: a measurement further than this
 from the prediction is taken as real motion and the process noise is raised to follow it."""
@@ -276,7 +270,7 @@ def estimate_poses(
     euler = np.full((len(track), 3), np.nan)
     euler[valid] = matrix_to_euler(rot[valid])
     params = np.concatenate([euler, trans], axis=1)
-    for a, b in _runs(valid):
+    for a, b in true_runs(valid):
         params[a:b] = rts_smooth(params[a:b], smoothness)
     matrix = np.full((len(track), 3, 3), np.nan)
     matrix[valid] = euler_to_matrix(params[valid, :3])
