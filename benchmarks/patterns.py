@@ -21,7 +21,6 @@ from typing import Any
 import numpy as np
 
 from talkinghead.analysis.patterns import Recording, extract_patterns
-from talkinghead.database.layout import POSE_COLUMNS
 from talkinghead.database.store import Speaker, open_speaker
 from talkinghead.speech.timing import SILENCE
 from talkinghead.synthesis.headmotion import KINDS, load_patterns, select_patterns
@@ -32,17 +31,9 @@ SPANS = [(None, 75), ("medium", 50), (None, 300), ("strong", 100), (None, 225)]
 
 def recordings_of(speaker: Speaker) -> list[Recording]:
     """The database's stored poses, faces and voice per utterance, as the build gives them."""
-    t = speaker.backgrounds().to_pydict()
-    utt = np.array(t["utterance"])
-    poses = np.column_stack([t[c] for c in POSE_COLUMNS])
-    valid = np.array(t["valid"], bool)
     f = speaker.frames
-    out = []
-    for u in dict.fromkeys(utt.tolist()):
-        m = utt == u
-        voiced = f.phone[f.utterance == u] != SILENCE
-        out.append(Recording(u, poses[m], valid[m], voiced[: int(m.sum())]))
-    return out
+    return [Recording(u, poses, ok, f.phone[f.utterance == u][: len(poses)] != SILENCE)
+            for u, (poses, ok, _) in speaker.background_rows().items()]  # fmt: skip
 
 
 def summary(columns: dict[str, list]) -> dict[str, Any]:

@@ -30,6 +30,7 @@ from talkinghead.database.layout import (
     MOUTHS,
     PATTERN_SCHEMA,
     PATTERNS,
+    POSE_COLUMNS,
     SPEAKER_JSON,
     TIMING_SCHEMA,
     TIMINGS,
@@ -201,6 +202,23 @@ class Speaker:
     def backgrounds(self) -> pa.Table:
         """Per-frame head poses of the background sequences (``backgrounds/poses.parquet``)."""
         return self._table(BACKGROUND_POSES, BACKGROUND_SCHEMA)
+
+    def background_rows(self) -> dict[str, tuple[np.ndarray, np.ndarray, int]]:
+        """Per utterance: poses (F, 6) and valid flags of :meth:`backgrounds` in frame order (valid
+        only where the pose is finite), and the index of its first frame in its video (on the
+        database's clock)."""
+        t = self.backgrounds()
+        utt = np.asarray(t.column("utterance").to_numpy(zero_copy_only=False)).astype(str)
+        frame = np.asarray(t.column("frame").to_numpy(), np.int64)
+        valid = np.asarray(t.column("valid").to_numpy(zero_copy_only=False), bool)
+        poses = np.stack([np.asarray(t.column(c).to_numpy(), np.float64) for c in POSE_COLUMNS], 1)
+        out = {}
+        for u in np.unique(utt):
+            sel = np.flatnonzero(utt == u)
+            sel = sel[np.argsort(frame[sel], kind="stable")]
+            ok = valid[sel] & np.isfinite(poses[sel]).all(axis=1)
+            out[str(u)] = (poses[sel], ok, int(frame[sel[0]]))
+        return out
 
     def patterns(self) -> pa.Table:
         return self._table(PATTERNS, PATTERN_SCHEMA)

@@ -22,7 +22,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from talkinghead.database.layout import POSE_COLUMNS
 from talkinghead.database.store import Speaker
 from talkinghead.errors import InputError
 from talkinghead.vision.motion import motion, pose_distance, pose_units
@@ -72,16 +71,14 @@ class Window:
 def load_patterns(speaker: Speaker) -> list[Pattern]:
     """The patterns of ``speaker``'s database with the motion of their frames."""
     t = speaker.patterns().to_pydict()
-    bg = speaker.backgrounds().to_pydict()
-    utt = np.array(bg["utterance"])
-    poses = np.column_stack([bg[c] for c in POSE_COLUMNS])
-    valid = np.array(bg["valid"], bool)
-    if not valid.any():
+    rows = speaker.background_rows()
+    seen = [poses[ok] for poses, ok, _ in rows.values() if ok.any()]
+    if not seen:
         return []
-    units = pose_units(poses, float(np.median(poses[valid, 5])))
+    distance = float(np.median(np.vstack(seen)[:, 5]))
     out = []
     for tag, u, a, b in zip(t["tag"], t["utterance"], t["start"], t["end"], strict=True):
-        p = units[utt == u][a:b]
+        p = pose_units(rows[u][0][a:b], distance)
         if len(p) < 2 or not np.isfinite(p).all():
             continue
         v, acc = motion(p, speaker.fps)

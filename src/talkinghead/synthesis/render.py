@@ -113,25 +113,6 @@ def background_frame_index(i: int, count: int) -> int:
     return k if k < count else 2 * count - 2 - k
 
 
-def _background_rows(speaker: Speaker) -> dict[str, tuple[np.ndarray, np.ndarray, int]]:
-    """Per utterance: poses (F, 6) and valid flags of ``backgrounds/`` in frame order, and the index
-    of its first frame in its video (on the database's clock)."""
-    t = speaker.backgrounds()
-    utt = np.asarray(t.column("utterance").to_numpy(zero_copy_only=False)).astype(str)
-    frame = np.asarray(t.column("frame").to_numpy(), np.int64)
-    valid = np.asarray(t.column("valid").to_numpy(zero_copy_only=False), bool)
-    poses = np.stack(
-        [np.asarray(t.column(c).to_numpy(), np.float64) for c in ("rx", "ry", "rz", "tx", "ty", "tz")], 1
-    )
-    out = {}
-    for u in np.unique(utt):
-        sel = np.flatnonzero(utt == u)
-        sel = sel[np.argsort(frame[sel], kind="stable")]
-        ok = valid[sel] & np.isfinite(poses[sel]).all(axis=1)
-        out[str(u)] = (poses[sel], ok, int(frame[sel[0]]))
-    return out
-
-
 def _longest_valid(speaker: Speaker, rows: dict[str, tuple[np.ndarray, np.ndarray, int]]) -> str:
     if not rows:
         raise InputError(f"{speaker.path}: the speaker database has no background sequences; rebuild it")
@@ -141,7 +122,7 @@ def _longest_valid(speaker: Speaker, rows: dict[str, tuple[np.ndarray, np.ndarra
 def default_background(speaker: Speaker) -> str:
     """The utterance :func:`load_background` takes by default (without decoding it): the one with a
     face in every frame and the most frames (else the one with the most frames with a face)."""
-    return _longest_valid(speaker, _background_rows(speaker))
+    return _longest_valid(speaker, speaker.background_rows())
 
 
 def load_background(speaker: Speaker, utterance: str | None = None) -> Background:
@@ -151,7 +132,7 @@ def load_background(speaker: Speaker, utterance: str | None = None) -> Backgroun
     database's frame rate from the utterance's first frame, :func:`read_frames_at`), so each shows
     the picture its pose was measured on, whatever the video's own rate."""
 
-    rows = _background_rows(speaker)
+    rows = speaker.background_rows()
     if utterance is None:
         utterance = _longest_valid(speaker, rows)
     if utterance not in rows:
