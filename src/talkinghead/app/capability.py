@@ -34,9 +34,8 @@ from talkinghead.speech.timing import SILENCE
 from talkinghead.studio.corpus import SENTENCES
 from talkinghead.studio.coverage import english, viseme_label, viseme_pairs
 from talkinghead.studio.plan import choose_sentences
-from talkinghead.synthesis.morph import morphed_mouths
 from talkinghead.synthesis.mouth import Selection
-from talkinghead.synthesis.shape import reshaped_mouths, selection_shape_plan
+from talkinghead.synthesis.shape import selection_shape_plan
 
 HELD_OUT_SENTENCES = 40
 """Database sentences held out for the report's lip-sync figures (evenly spaced; all when fewer):
@@ -128,8 +127,7 @@ def _rendered_scores(
         shown = shown_trajectory(sel, f.inner_height, f.outer_height, f.pca, data.linked)
         heard_inner = None if sentence.heard_lips is None else sentence.heard_lips[:, 1]
         plan = selection_shape_plan(speaker, sel, sentence.phones, heard_inner)
-        mouths = list(reshaped_mouths(morphed_mouths(speaker, sel), plan))
-        shown = remeasure(sel, plan, shown, mouths)
+        shown = remeasure.rendered(sel, plan, shown)
         scores.append(objective.score_utterance(shown, sentence.real, sentence.phones, data.mouth_width, sentence.fps))
     return scores
 

@@ -53,6 +53,13 @@ class Remeasure:
         return Remeasure(speaker, speaker.aam(), speaker.pca(),
                          lips.reshape(len(lips), -1), linked_rows(speaker))  # fmt: skip
 
+    def rendered(self, selection: Selection, plan: ShapePlan, shown: Trajectories) -> Trajectories:
+        """:meth:`__call__` on the mouths of ``selection`` rendered with ``plan`` (none are rendered
+        when the plan corrects nothing)."""
+        if not plan.corrected.any():
+            return shown
+        return self(selection, plan, shown, list(reshaped_mouths(morphed_mouths(self.speaker, selection), plan)))
+
     def __call__(
         self, selection: Selection, plan: ShapePlan, shown: Trajectories, mouths: Mouths
     ) -> Trajectories:
@@ -86,5 +93,4 @@ class Remeasure:
 def remeasured(speaker: Speaker, selection: Selection, plan: ShapePlan, shown: Trajectories) -> Trajectories:
     """:class:`Remeasure` of one selection: its mouths rendered with ``plan`` and the corrected ones
     measured again (an evaluation of many recordings builds one :class:`Remeasure` for all)."""
-    mouths = list(reshaped_mouths(morphed_mouths(speaker, selection), plan))
-    return Remeasure.of(speaker)(selection, plan, shown, mouths)
+    return Remeasure.of(speaker).rendered(selection, plan, shown)
