@@ -77,9 +77,15 @@ def disk_errors(path: str | os.PathLike) -> Iterator[None]:
     try:
         yield
     except OSError as exc:
-        error = disk_error(exc, path)
-        if error is None:
-            raise
+        raise_disk_error(exc, path)
+        raise
+
+
+def raise_disk_error(exc: BaseException, path: str | os.PathLike) -> None:
+    """Raise the :func:`disk_error` of ``exc`` (naming ``path``), its writers released, when it is
+    one the user can fix; return otherwise."""
+    error = disk_error(exc, path)
+    if error is not None:
         release_writers(exc)
         raise error from exc
 

@@ -22,7 +22,11 @@ from pathlib import Path
 from talkinghead.errors import InputError
 from talkinghead.files import RANDOM_PART, hidden_name
 
-LEFTOVERS = ("building-", "old-")
+BUILDING = ".building-"
+"""The tag of the hidden folder a database is written in (``.NAME.building-*``)."""
+OLD = ".old-"
+"""The tag of the hidden folder an old database is moved to while the new one replaces it."""
+LEFTOVERS = (BUILDING, OLD)
 """``.NAME.<prefix>*`` folders the writer makes beside a database while it writes one."""
 
 
@@ -82,8 +86,8 @@ def remove_leftovers(target: Path) -> None:
     # database that merely starts like them (``spk.building-x`` is another database's name)
     name = re.compile(
         "(?:"
-        + "|".join(re.escape(hidden_name(target.name, f".{p}", room=RANDOM_PART)) for p in LEFTOVERS)
-        + r")[a-z0-9_]{8}"
+        + "|".join(re.escape(hidden_name(target.name, tag, room=RANDOM_PART)) for tag in LEFTOVERS)
+        + rf")[a-z0-9_]{{{RANDOM_PART}}}"
     )
     for stale in target.parent.iterdir():
         if name.fullmatch(stale.name) and stale.is_dir() and not stale.is_symlink():

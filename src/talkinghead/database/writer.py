@@ -43,9 +43,10 @@ from talkinghead.database.layout import (
     TIMING_SCHEMA,
     TIMINGS,
 )
+from talkinghead.database.lock import BUILDING, OLD
 from talkinghead.database.meta import Source, SpeakerMeta, write_meta
 from talkinghead.errors import InputError
-from talkinghead.files import RANDOM_PART, disk_error, disk_errors, hidden_name, release_writers, umask
+from talkinghead.files import RANDOM_PART, disk_errors, hidden_name, raise_disk_error, umask
 from talkinghead.models.phone_distance import PhoneDistances
 from talkinghead.models.switching import SwitchingMatrix
 from talkinghead.speech.phones import SAPI_PHONES, VISEME_PHONES
@@ -143,7 +144,7 @@ class SpeakerWriter:
         self.analysis = dict(analysis or {})
         self.weights = dict(weights or {})
         with disk_errors(self.target):
-            self._tmp = Path(tempfile.mkdtemp(prefix=hidden_name(self.target.name, ".building-", room=RANDOM_PART),
+            self._tmp = Path(tempfile.mkdtemp(prefix=hidden_name(self.target.name, BUILDING, room=RANDOM_PART),
                                               dir=self.target.parent))  # fmt: skip
             self._state = "open"
             try:  # a constructor that fails (a full disk, an interrupt) gets no __exit__: clean up here
@@ -181,10 +182,8 @@ class SpeakerWriter:
     def __exit__(self, kind: Any, error: Any, trace: Any) -> None:
         if self._state == "open":
             self.abort()
-        refused = disk_error(error, self.target) if error is not None else None
-        if refused is not None:  # a full disk is the user's to fix: said plainly, the target intact
-            release_writers(error)
-            raise refused from error
+        if error is not None:  # a full disk is the user's to fix: said plainly, the target intact
+            raise_disk_error(error, self.target)
 
     def abort(self) -> None:
         """Throw the temporary directory away; the target is untouched."""
@@ -531,7 +530,7 @@ def install(target: Path, tmp: Path) -> None:
         shutil.rmtree(tmp, ignore_errors=True)  # now the old database
     else:
         old = Path(
-            tempfile.mkdtemp(prefix=hidden_name(target.name, ".old-", room=RANDOM_PART), dir=target.parent)
+            tempfile.mkdtemp(prefix=hidden_name(target.name, OLD, room=RANDOM_PART), dir=target.parent)
         )
         os.rename(target, old / "db")
         try:
