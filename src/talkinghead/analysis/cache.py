@@ -194,8 +194,8 @@ def read_cached(path: Path, names: tuple[str, ...]) -> dict[str, np.ndarray]:
 
 def read_utterance(path: str | os.PathLike) -> UtteranceResult:
     """Read one cache file; a damaged one raises :class:`InputError` (delete it and build again)."""
+    arrays = read_cached(Path(path), ("meta", *_ARRAYS))
     try:
-        arrays = read_npz(path, ("meta", *_ARRAYS))
         meta = _read_meta(arrays.pop("meta"))
         return UtteranceResult(
             utterance=meta["utterance"],
@@ -207,10 +207,6 @@ def read_utterance(path: str | os.PathLike) -> UtteranceResult:
             av_offset=float(meta.get("av_offset", 0.0)),
             **arrays,
         )
-    except DamagedFile as e:
-        raise InputError(
-            f"{path}: the cached analysis is damaged ({e.reason}); delete it and run the build again"
-        ) from None
     except (ValueError, KeyError, TypeError) as e:
         raise InputError(
             f"{path}: the cached analysis is damaged ({type(e).__name__}: {e}); delete it and run the build again"

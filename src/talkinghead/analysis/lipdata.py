@@ -19,6 +19,7 @@ import numpy as np
 from talkinghead.analysis.avsync import estimate_offset
 from talkinghead.errors import InputError
 from talkinghead.files import atomic_path
+from talkinghead.npz import read_npz
 from talkinghead.speech.audio import delayed, load_audio
 from talkinghead.speech.spectrum import frame_spectra
 from talkinghead.vision.landmarks import LandmarkDetector, lip_heights_by_width, lip_opening
@@ -65,6 +66,6 @@ def save_rows(path: str | os.PathLike, rows: ClipRows) -> None:
 
 def load_rows(path: str | os.PathLike) -> ClipRows:
     """The rows :func:`save_rows` wrote."""
-    with np.load(path) as a:
-        return ClipRows(float(a["fps"]), a["spectra"], a["heights"], a["valid"].astype(bool),
-                        float(a["av_offset"]))  # fmt: skip
+    a = read_npz(path, ("fps", "spectra", "heights", "valid", "av_offset"))
+    return ClipRows(float(a["fps"]), a["spectra"], a["heights"], a["valid"].astype(bool),
+                    float(a["av_offset"]))  # fmt: skip

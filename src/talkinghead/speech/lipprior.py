@@ -94,12 +94,10 @@ def load_lip_prior(path: str | os.PathLike = PACKAGE_PRIOR) -> LipModel:
     shipped = str(path) == PACKAGE_PRIOR
     where = f"the package's {PRIOR_FILE}" if shipped else str(path)
     fix = "reinstall the package" if shipped else "make it again (benchmarks/lip_prior.py --write)"
+    source = resources.files("talkinghead.speech") / PRIOR_FILE if shipped else Path(path)
     try:
-        if shipped:
-            with resources.files("talkinghead.speech").joinpath(PRIOR_FILE).open("rb") as f, np.load(f) as a:
-                model = LipModel.from_arrays(dict(a))
-        else:
-            model = LipModel.from_arrays(read_npz(path))
+        with resources.as_file(source) as file:  # the package's own file, or the path itself
+            model = LipModel.from_arrays(read_npz(file))
     except DamagedFile as exc:
         raise InputError(f"{where}: cannot read the lip prior ({exc.reason}); {fix}") from None
     except (OSError, ValueError, KeyError) as exc:

@@ -98,9 +98,9 @@ class AAM:
         is unreadable, :class:`InputError` when it is of another format or incomplete)."""
         try:
             return cls.from_arrays(read_npz(path))
+        except DamagedFile:
+            raise
         except InputError as exc:
-            if isinstance(exc, DamagedFile):
-                raise
             raise InputError(f"{path}: {exc}; rebuild the model") from None
 
     @classmethod
