@@ -257,14 +257,14 @@ def split_recording(
     says about it."""
     if info.duration <= rule.longer_than:
         return [rec], None
-    why = _kept_whole(rec, info)
+    cues = _subtitle_cues(rec)
+    why = _kept_whole(rec, info, cues)
     if why is not None:
         return [rec], f"{rec.id}: {info.duration:.1f} s long, analysed as one utterance ({why})"
     audio = load_audio(rec.audio or rec.video)
     if rec.audio is not None:
         audio = sound_for_video(audio, info.duration, rec.audio, rec.video)
     levels = voice_levels(audio)
-    cues = _subtitle_cues(rec)
     allowed = None if cues is None else cue_allowed(cues, len(levels), rule.subtitle_slack)
     spans = part_spans(cut_times(levels, rule, HOP, allowed), fps)
     if len(spans) == 1:
@@ -302,15 +302,15 @@ def _spoken_if_told(rec: Recording, info: VideoInfo) -> VideoInfo:
     return info
 
 
-def _kept_whole(rec: Recording, info: VideoInfo) -> str | None:
-    """Why a long recording is not cut (None: it is)."""
+def _kept_whole(rec: Recording, info: VideoInfo, cues: tuple[Cue, ...] | None) -> str | None:
+    """Why a long recording is not cut (None: it is); ``cues`` its subtitles (:func:`_subtitle_cues`)."""
     if rec.kind == "conversation":
         return "a conversation take: its head motion is one sequence"
     if not _has_sound(rec, info):
         return "no sound to find its pauses in"
     if rec.timing is not None:
         return "its exact timing file covers it whole"
-    if rec.text is not None and _subtitle_cues(rec) is None:
+    if rec.text is not None and cues is None:
         return "its plain transcript cannot be divided by time; give subtitles (.srt, .vtt) to cut it"
     return None
 
