@@ -248,10 +248,13 @@ def _high_pass(img: np.ndarray) -> np.ndarray:
     return img - cv2.GaussianBlur(img, (0, 0), DETAIL_SIGMA).reshape(img.shape)
 
 
-def _local_energy(high: np.ndarray) -> np.ndarray:
-    """(H, W) float32 mean square of ``high`` (H, W, C) over channels and a square window of
-    :data:`DETAIL_WINDOW` pixels."""
-    energy = np.einsum("hwc,hwc->hw", high, high, dtype=np.float32)
+def _energy(high: np.ndarray) -> np.ndarray:
+    """(H, W) float32 sum of squares of ``high`` (H, W, C) over its channels."""
+    return np.einsum("hwc,hwc->hw", high, high, dtype=np.float32)
+
+
+def _local(energy: np.ndarray) -> np.ndarray:
+    """``energy`` (H, W) averaged over a square window of :data:`DETAIL_WINDOW` pixels."""
     return cv2.blur(energy, (DETAIL_WINDOW, DETAIL_WINDOW), borderType=cv2.BORDER_REFLECT)
 
 
@@ -272,25 +275,23 @@ def detail_preserving_blend(a: np.ndarray, b: np.ndarray, t: float) -> np.ndarra
     shading, the lip heights) is the plain blend. The colour channels (the first three) share one
     gain; further channels (an alpha) are blended plainly."""
     fa, fb = a.astype(np.float32), b.astype(np.float32)
+    if fa.ndim == 2:
+        fa, fb = fa[..., None], fb[..., None]
     out = (1.0 - t) * fa + t * fb
-    colour = slice(0, min(3, out.shape[2])) if out.ndim == 3 else slice(None)
+    n = min(3, out.shape[2])
+    ca, cb, plain = fa[..., :n], fb[..., :n], out[..., :n]
     off = np.float32(DETAIL_OFFSET)
-    ca, cb, cm = (np.log(x[..., colour].reshape(x.shape[0], x.shape[1], -1) + off) for x in (fa, fb, out))
-    ha, hb, hm = _high_pass(ca), _high_pass(cb), _high_pass(cm)
-    wanted = (1.0 - t) * _local_energy(ha) + t * _local_energy(hb)
-    gain = np.sqrt(wanted / np.maximum(_local_energy(hm), np.float32(1e-9)))
+    cm = np.log(plain + off)
+    hm = _high_pass(cm)
+    # the blur is linear: one window average of the two images' interpolated energy
+    wanted = _local((1.0 - t) * _energy(_high_pass(np.log(ca + off))) + t * _energy(_high_pass(np.log(cb + off))))
+    gain = np.sqrt(wanted / np.maximum(_local(_energy(hm)), np.float32(1e-9)))
     np.clip(gain, 1.0, DETAIL_MAX_GAIN, out=gain)
     restored = np.exp(cm + (gain[..., None] - 1.0) * hm) - off
     # the detail is added in log terms, which brightens on average: keep the plain blend's local mean
-    plain = out[..., colour].reshape(restored.shape)
     restored += cv2.GaussianBlur(plain - restored, (0, 0), 2.0 * DETAIL_SIGMA).reshape(restored.shape)
-    lo = np.minimum(fa, fb)[..., colour].reshape(restored.shape)
-    np.clip(restored, lo, np.maximum(fa, fb)[..., colour].reshape(restored.shape), out=restored)
-    if out.ndim == 3:
-        out[..., colour] = restored
-    else:
-        out = restored[..., 0]
-    return np.clip(np.rint(out), 0, 255).astype(a.dtype)
+    out[..., :n] = np.clip(restored, np.minimum(ca, cb), np.maximum(ca, cb))
+    return np.clip(np.rint(out), 0, 255).astype(a.dtype).reshape(a.shape)
 
 
 def default_threshold(selection: Selection, percentile: float = THRESHOLD_PERCENTILE) -> float:
