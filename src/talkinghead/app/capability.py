@@ -120,13 +120,12 @@ def _rendered_scores(
     speaker: Speaker, data: TrainingData, selections: list[Selection]
 ) -> list[objective.ObjectiveScores]:
     """Every held-out sentence's scores on its mouths as rendered (shape-corrected, measured again)."""
-    remeasure = Remeasure.of(speaker)
+    remeasure = Remeasure.of(speaker, data.linked)
     f = speaker.frames
     scores = []
     for sentence, sel in zip(data.sentences, selections, strict=True):
         shown = shown_trajectory(sel, f.inner_height, f.outer_height, f.pca, data.linked)
-        heard_inner = None if sentence.heard_lips is None else sentence.heard_lips[:, 1]
-        plan = selection_shape_plan(speaker, sel, sentence.phones, heard_inner)
+        plan = selection_shape_plan(speaker, sel, sentence.phones, sentence.heard_lips, linked=data.linked)
         shown = remeasure.rendered(sel, plan, shown)
         scores.append(objective.score_utterance(shown, sentence.real, sentence.phones, data.mouth_width, sentence.fps))
     return scores

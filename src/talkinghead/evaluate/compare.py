@@ -141,13 +141,11 @@ class _Context:
         f = self.speaker.frames
         return shown_trajectory(selection, f.inner_height, f.outer_height, f.pca, self.linked)
 
-    def shape_plan(
-        self, selection: Selection, phones: Sequence[str], heard_inner: np.ndarray | None
-    ) -> ShapePlan | None:
+    def shape_plan(self, selection: Selection, phones: Sequence[str], heard: np.ndarray | None) -> ShapePlan | None:
         """The shape corrections ``say`` would apply to ``selection`` (None when they are off)."""
         if self.shape is None:
             return None
-        return selection_shape_plan(self.speaker, selection, phones, heard_inner, self.shape)
+        return selection_shape_plan(self.speaker, selection, phones, heard, self.shape, linked=self.linked)
 
     def trajectories(self, real: Analysed, look: RenderedLook | None, video: Path) -> dict[str, Trajectories]:
         """What each method shows for the recording ``real`` (the unit selection rendered into ``look``)."""
@@ -158,8 +156,7 @@ class _Context:
             self.heights, real.heard_lips, self.speaker.view_mouth_width, w, real.phones_recognised
         )
         chosen = select_mouths(self.index, phones, w, feature_target=heard)
-        heard_inner = None if heard is None or real.heard_lips is None else real.heard_lips[:, 1]
-        plan = self.shape_plan(chosen, phones, heard_inner)
+        plan = self.shape_plan(chosen, phones, None if heard is None else real.heard_lips)
         shown = self.shown(chosen)
         if look is not None or plan is not None:  # rendered once, for the look and the measurement
             mouths = list(reshaped_mouths(morphed_mouths(self.speaker, chosen), plan))
@@ -195,8 +192,9 @@ def evaluate(
     recordings = discover(list(inputs))
     check_left_out(speaker, recordings)
     index = SelectionIndex.from_speaker(speaker, weights, background=default_background(speaker))
+    linked = linked_rows(speaker)
     ctx = _Context(speaker, index, weights or index.weights, viseme_images(speaker), lip_heights(speaker.frames),
-                   linked_rows(speaker), shape, None if shape is None else Remeasure.of(speaker))  # fmt: skip
+                   linked, shape, None if shape is None else Remeasure.of(speaker, linked))  # fmt: skip
     mouth_width = speaker.view_mouth_width
     look = RenderedLook(speaker) if composite else None
     per_method: dict[str, list[Any]] = {m: [] for m in METHODS}

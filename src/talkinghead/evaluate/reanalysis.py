@@ -48,10 +48,11 @@ class Remeasure:
     linked: np.ndarray
 
     @staticmethod
-    def of(speaker: Speaker) -> Remeasure:
+    def of(speaker: Speaker, linked: np.ndarray | None = None) -> Remeasure:
+        """Read once from ``speaker``; ``linked`` its :func:`linked_rows` when the caller has them."""
         lips = speaker.typed_model("lips_mediapipe", lambda a: np.asarray(a["landmarks"], np.float64))
-        return Remeasure(speaker, speaker.aam(), speaker.pca(),
-                         lips.reshape(len(lips), -1), linked_rows(speaker))  # fmt: skip
+        return Remeasure(speaker, speaker.aam(), speaker.pca(), lips.reshape(len(lips), -1),
+                         linked_rows(speaker) if linked is None else linked)  # fmt: skip
 
     def rendered(self, selection: Selection, plan: ShapePlan, shown: Trajectories) -> Trajectories:
         """:meth:`__call__` on the mouths of ``selection`` rendered with ``plan`` (none are rendered

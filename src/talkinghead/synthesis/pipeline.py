@@ -27,7 +27,7 @@ from talkinghead.markup import NEUTRAL, Script, parse
 from talkinghead.models.weights import Weights
 from talkinghead.speech.align import align_audio, recognize_phones
 from talkinghead.speech.audio import Audio
-from talkinghead.speech.lipmodel import OUTPUTS, LipModel, lip_heights
+from talkinghead.speech.lipmodel import LipModel, lip_heights
 from talkinghead.speech.phones import VISEME_PHONES
 from talkinghead.speech.text import normalize_words
 from talkinghead.speech.timing import Timing
@@ -215,9 +215,8 @@ class Synthesizer:
         warn_fallbacks(selection, self._warned)
         shape = None
         if self.shape is not None:
-            heard_inner = None if predicted is None else predicted[:, OUTPUTS.index("inner_height")]
             shape = selection_shape_plan(
-                self.speaker, selection, phones, heard_inner, self.shape, morphed=self.junctions != "cut"
+                self.speaker, selection, phones, predicted, self.shape, morphed=self.junctions != "cut"
             )
         return Plan(audio, timing, rate, tuple(phones), tuple(expression), selection, shape)
 

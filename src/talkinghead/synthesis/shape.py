@@ -37,6 +37,7 @@ import numpy as np
 
 from talkinghead.database.store import Speaker
 from talkinghead.errors import InputError
+from talkinghead.speech.lipmodel import OUTPUTS
 from talkinghead.synthesis.morph import feature_warp, junction_plan, linked_rows, morphed_features, warp_maps
 from talkinghead.synthesis.mouth import Selection
 from talkinghead.synthesis.targets import bilabial_holds
@@ -169,15 +170,20 @@ def selection_shape_plan(
     speaker: Speaker,
     selection: Selection,
     phones: Sequence[str],
-    heard_inner: np.ndarray | None,
+    heard: np.ndarray | None,
     bounds: ShapeBounds = DEFAULT_BOUNDS,
     morphed: bool = True,
+    *,
+    linked: np.ndarray | None = None,
 ) -> ShapePlan:
     """The :func:`shape_plan` of ``selection`` of ``speaker``'s mouths for the phone track ``phones``
-    (its bilabial holds) and the inner lip heights heard in recorded speech (None for text): what the
+    (its bilabial holds) and the lip heights ``heard`` in recorded speech (``(T, len(OUTPUTS))`` as
+    :meth:`~talkinghead.speech.lipmodel.LipModel.predict` gives them; None for text): what the
     renderer applies and the evaluation re-measures (``morphed``: large junctions are morphed, as by
-    default; else cut)."""
-    shown = shown_landmarks(speaker.frames.landmarks, selection, linked_rows(speaker), morphed)
+    default; else cut). ``linked``: the speaker's :func:`linked_rows`, when the caller has them."""
+    linked = linked_rows(speaker) if linked is None else linked
+    shown = shown_landmarks(speaker.frames.landmarks, selection, linked, morphed)
+    heard_inner = None if heard is None else np.asarray(heard)[:, OUTPUTS.index("inner_height")]
     return shape_plan(shown, bilabial_holds(list(phones)), heard_inner, speaker.view_mouth_width, bounds)
 
 
