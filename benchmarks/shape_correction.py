@@ -99,8 +99,12 @@ def _spread(x: np.ndarray, centre: float) -> dict:
 def write_sheet(speaker, worst: list, path: Path) -> None:
     """The selected mouth beside the corrected one, one row per frame, magnified three times."""
     rows = []
+    rendered: dict[int, list] = {}  # each plan's mouths, rendered once for all its frames shown
     for _, _, k, plan in worst:
-        rgb, alpha = next(islice(morphed_mouths(speaker, plan.selection), k, None))
+        if id(plan) not in rendered:
+            last = max(j for _, _, j, p in worst if p is plan)
+            rendered[id(plan)] = list(islice(morphed_mouths(speaker, plan.selection), last + 1))
+        rgb, alpha = rendered[id(plan)][k]
         after = corrected_mouth(np.dstack([rgb, alpha]), plan.shape, k)[..., :3]
         rows.append(np.concatenate([rgb, after], axis=1))
     img = np.concatenate(rows, axis=0)[:, :, ::-1]

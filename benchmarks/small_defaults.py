@@ -29,7 +29,8 @@ from typing import Any
 import numpy as np
 
 from talkinghead.database.store import open_speaker
-from talkinghead.optimize.objectives import evaluate_sentences
+from talkinghead.models.weights import Weights
+from talkinghead.optimize.objectives import TrainingData, evaluate_sentences
 from talkinghead.optimize.pareto import run_nsga2
 from talkinghead.optimize.run import choose_weights, training_data
 from talkinghead.optimize.space import DEFAULT_GENERATIONS, DEFAULT_POPULATION, WEIGHTS_ONLY, search_space
@@ -43,13 +44,12 @@ def _figures(evaluation: Any) -> dict[str, float]:
     return {k: round(d[k], 4) if d[k] is not None else None for k in FIGURES}
 
 
-def fold(db: str, train_idx: np.ndarray, test_idx: np.ndarray, args: argparse.Namespace) -> dict[str, Any]:
-    """Optimise on the sentences ``train_idx``, score on ``test_idx``."""
-    speaker = open_speaker(db)
-    base = speaker.meta.selection_weights()
-    sentences = database_sentences(speaker)
-    train = training_data(speaker, [sentences[i] for i in train_idx], base)
-    test = dataclasses.replace(train, sentences=tuple(sentences[i] for i in test_idx))
+def fold(data: TrainingData, base: Weights, train_idx: np.ndarray, test_idx: np.ndarray,
+         args: argparse.Namespace) -> dict[str, Any]:  # fmt: skip
+    """Optimise on the sentences ``train_idx`` of ``data`` (all the database's), score on ``test_idx``."""
+    sentences = data.sentences
+    train = dataclasses.replace(data, sentences=tuple(sentences[i] for i in train_idx))
+    test = dataclasses.replace(data, sentences=tuple(sentences[i] for i in test_idx))
     reference, base_sim = evaluate_sentences(train, base)
     space = search_space(WEIGHTS_ONLY, base)
     with tempfile.TemporaryDirectory() as work:
@@ -83,9 +83,12 @@ def main() -> None:
     for spec in args.speakers:
         name, _, db = spec.partition("=")
         t0 = time.perf_counter()
-        n = len(database_sentences(open_speaker(db)))
+        speaker = open_speaker(db)
+        base = speaker.meta.selection_weights()
+        data = training_data(speaker, database_sentences(speaker), base)
+        n = len(data.sentences)
         idx = np.arange(n)
-        folds = [fold(db, idx[k::2], idx[1 - k :: 2], args) for k in (0, 1)]
+        folds = [fold(data, base, idx[k::2], idx[1 - k :: 2], args) for k in (0, 1)]
         for k in (0, 1):
             print(f"{name}: fold {k} done", file=sys.stderr)
         mean = {
