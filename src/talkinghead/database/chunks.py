@@ -167,14 +167,19 @@ class CheckedZarr(_RowArray):
 
 
 def direct_chunks(
-    path: str | Path, database: Path | None = None, required: np.ndarray | None = None
+    path: str | Path,
+    database: Path | None = None,
+    required: np.ndarray | None = None,
+    meta: dict[str, Any] | None = None,
 ) -> DirectChunks | None:
     """A :class:`DirectChunks` of the zarr 3 array at ``path`` (in ``database``, by default two
     folders up; ``required`` rows, by default none: zarr's own reading), or ``None`` when its
-    metadata is not the store's own layout (then read it through zarr)."""
+    metadata (``meta``: its ``zarr.json`` when the caller has read it) is not the store's own layout
+    (then read it through zarr)."""
     p = Path(path)
     try:
-        meta = json.loads((p / "zarr.json").read_text(encoding="utf-8"))
+        if meta is None:
+            meta = json.loads((p / "zarr.json").read_text(encoding="utf-8"))
         shape = tuple(int(s) for s in meta["shape"])
         chunks = tuple(int(s) for s in meta["chunk_grid"]["configuration"]["chunk_shape"])
         grid = meta["chunk_grid"]["name"]
@@ -199,6 +204,4 @@ def direct_chunks(
         return None
     if required is None:
         required = np.zeros(shape[0], bool)
-    elif len(required) != shape[0]:  # a shared alpha: its rows are not images
-        required = np.ones(shape[0], bool)
     return DirectChunks(p, shape, dtype, fill, p.parent.parent if database is None else database, required)

@@ -335,13 +335,13 @@ def open_mouths(p: Path, required: np.ndarray) -> tuple[Any, Any]:
     """The ``images`` and ``alpha`` arrays of the mouth store: read directly when they have the
     store's own layout (:mod:`talkinghead.database.chunks`, without even importing zarr), else
     through zarr; either way a missing or damaged chunk of a ``required`` image is an error."""
+    meta = {}
     for name in ("images", "alpha"):
         try:
-            json.loads((p / MOUTHS / name / "zarr.json").read_text(encoding="utf-8"))
+            meta[name] = json.loads((p / MOUTHS / name / "zarr.json").read_text(encoding="utf-8"))
         except (OSError, ValueError) as e:
             raise damaged(p, f"{MOUTHS}/{name}/zarr.json is missing or unreadable ({e})") from None
-    images = direct_chunks(p / MOUTHS / "images", p, required)
-    alpha = direct_chunks(p / MOUTHS / "alpha", p, required)
+    images, alpha = (direct_chunks(p / MOUTHS / n, p, required, meta[n]) for n in ("images", "alpha"))
     if images is not None and alpha is not None:
         return images, alpha
     import zarr  # heavy: only a store in another layout than the build's needs it
