@@ -35,8 +35,7 @@ from talkinghead.database.layout import (
     rebuild_hint,
 )
 from talkinghead.database.meta import SpeakerMeta, read_meta
-from talkinghead.database.store import MODEL_TYPES, open_mouths, required_images
-from talkinghead.errors import InputError
+from talkinghead.database.store import MODEL_TYPES, built_model, open_mouths, required_images
 from talkinghead.npz import DamagedFile, read_npz
 
 BATCH = 256
@@ -172,6 +171,6 @@ def _model(report: CheckReport, p: Path, name: str, rel: str) -> None:
     if make is None:
         return
     try:
-        make(arrays)
-    except (KeyError, ValueError, TypeError, IndexError, InputError) as e:
-        report.damaged.append(f"{rel} is not a usable {name} model ({e})")
+        built_model(p, rel, name, make, arrays)
+    except DamagedDatabase as e:
+        report.damaged.append(e.what)

@@ -137,11 +137,7 @@ class Speaker:
     def typed_model(self, name: str, make: Callable[[dict[str, np.ndarray]], T]) -> T:
         """``make(arrays)`` of ``models/NAME.npz``: the one path from a model file to a model. Arrays
         that are missing or do not fit (``make`` raising) are damage, named with the file."""
-        arrays = self.model(name)
-        try:
-            return make(arrays)
-        except (KeyError, ValueError, TypeError, IndexError, InputError) as e:
-            raise damaged(self.path, f"{self.meta.models[name]} is not a usable {name} model ({e})") from None
+        return built_model(self.path, self.meta.models[name], name, make, self.model(name))
 
     def pca(self) -> MouthPCA:
         return self.typed_model("pca", MODEL_TYPES["pca"])
@@ -329,6 +325,17 @@ def required_images(meta: SpeakerMeta, frames: Frames) -> np.ndarray:
     used = frames.image[frames.valid]
     required[used[(used >= 0) & (used < meta.frames)]] = True
     return required
+
+
+def built_model(
+    database: Path, rel: str, name: str, make: Callable[[dict[str, np.ndarray]], T], arrays: dict[str, np.ndarray]
+) -> T:
+    """``make(arrays)``, the model ``name`` of the file ``rel`` of ``database``; arrays that are
+    missing or do not fit (``make`` raising) are damage, named with the file."""
+    try:
+        return make(arrays)
+    except (KeyError, ValueError, TypeError, IndexError, InputError) as e:
+        raise damaged(database, f"{rel} is not a usable {name} model ({e})") from None
 
 
 def open_mouths(p: Path, required: np.ndarray) -> tuple[Any, Any]:
