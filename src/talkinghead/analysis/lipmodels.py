@@ -59,15 +59,16 @@ def fit_audio_lip_model(
     heard = [[str(p) for p in phones[i]] for i in spoken]
     out: dict[str, dict[str, np.ndarray]] = {}
     warnings: list[str] = []
+    # the prior's predictions hear the sound alone: the same columns for both models, computed once
+    heard_by_prior = None if prior is None else [prior.predict_inputs(prior.inputs(x)) for x in sounds]
     for name, uses_phones in ((LIP_MODEL, True), (LIP_SOUND_MODEL, False)):
         what = "audio lip model" if uses_phones else "sound-only lip model (for speech without a transcript)"
         fits = []
+        own = [model_inputs(x, ph if uses_phones else None) for x, ph in zip(sounds, heard, strict=True)]
         try:
             for p in (None, prior) if prior is not None else (None,):
-                data = [
-                    model_inputs(x, ph if uses_phones else None, prior=p)
-                    for x, ph in zip(sounds, heard, strict=True)
-                ]
+                # model_inputs(x, phones, prior=p), from the columns above
+                data = own if p is None else [np.concatenate([x, c], axis=1) for x, c in zip(own, heard_by_prior, strict=True)]
                 model, held_out = fit_lip_model(
                     data, targets, masks, fps, uses_phones=uses_phones, training=training, progress=progress
                 )
