@@ -183,7 +183,7 @@ def cmd_say(args: argparse.Namespace) -> int:
         text=text, audio=Path(args.audio) if args.audio else None, transcript=args.transcript,
         speaker=Path(args.speaker) if args.speaker else None, rebuild_default=args.rebuild_default,
         voice=args.voice, fps=args.fps, weights=app("options").weights_file(args.weights), junctions=args.junctions,
-        shape_corrected=not args.no_shape_correction,
+        shape_corrected=not args.no_shape_correction, head_motion=args.head_motion, schedule=args.transition_alpha,
     )  # fmt: skip
     files = say.SayFiles(
         *(Path(p) if p else None for p in (args.output, args.timeline, args.cues, args.debug_composite))
@@ -216,7 +216,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     report = app("evaluation").evaluate_speaker(
         args.speaker, args.recordings, weights=weights, plots=Path(args.plots) if args.plots else None,
         composite=not args.no_composite, progress=lambda name: _err(f"evaluating {name}"),
-        shape_corrected=not args.no_shape_correction,
+        shape_corrected=not args.no_shape_correction, head_motion=args.head_motion, schedule=args.transition_alpha,
     )  # fmt: skip
     if args.json:
         print(json.dumps(report, indent=1))
@@ -386,6 +386,13 @@ def _say_parser(sub: Any) -> None:
     p.add_argument("--no-shape-correction", action="store_true",
                    help="paste the selected mouths as recorded (by default nearly closed mouths are closed where "
                    "a p, b or m must show closed lips, and recorded speech's heard lip heights are followed a little)")  # fmt: skip
+    p.add_argument("--head-motion", default="flexible", choices=["flexible", "repeated"],
+                   help="flexible (default): the head moves in recorded head-motion patterns, chosen as the "
+                   "<prosody motion> tags say and joined by morphs; repeated: one recorded background is played "
+                   "forwards and backwards (also where the database has no speaking patterns)")  # fmt: skip
+    p.add_argument("--transition-alpha", default="hermite", choices=["hermite", "sine", "linear"],
+                   help="how the head-motion morphs advance: along the two patterns' speeds (hermite, default), "
+                   "easing in and out (sine) or evenly (linear)")  # fmt: skip
     p.set_defaults(func=cmd_say)
 
 

@@ -21,6 +21,7 @@ from talkinghead.models.weights import Weights
 from talkinghead.speech.audio import check_audio_input, load_audio
 from talkinghead.speech.tts import check_script, preload
 from talkinghead.studio.default import open_default_speaker
+from talkinghead.synthesis.backdrop import JoinQuality
 from talkinghead.synthesis.pipeline import Plan, Synthesizer
 from talkinghead.synthesis.shape import DEFAULT_BOUNDS
 
@@ -30,8 +31,10 @@ class SayRequest:
     """What to say and how: ``text`` (with tags; spoken by the TTS ``voice``) or recorded ``audio``
     (with its ``transcript``, else its phones are recognised); by the database at ``speaker`` (None:
     the built-in default speaker, rendered anew with ``rebuild_default``); at ``fps`` (None: the
-    speaker's), with ``weights`` (None: the speaker's), ``junctions`` morphed, blended or cut, and the
-    selected mouths ``shape_corrected`` (:mod:`talkinghead.synthesis.shape`)."""
+    speaker's), with ``weights`` (None: the speaker's), ``junctions`` morphed, blended or cut, the
+    selected mouths ``shape_corrected`` (:mod:`talkinghead.synthesis.shape`), and the head moving in
+    selected patterns (``head_motion`` flexible, its joins' ``α`` by ``schedule``) or replaying one
+    background (repeated)."""
 
     text: str | None = None
     audio: Path | None = None
@@ -43,6 +46,8 @@ class SayRequest:
     weights: Weights | None = None
     junctions: str = "morph"
     shape_corrected: bool = True
+    head_motion: str = "flexible"
+    schedule: str = "hermite"
 
 
 @dataclass(frozen=True)
@@ -107,7 +112,8 @@ def say_to_files(
     voice_ready = preload(request.voice) if request.audio is None else None  # loads while the speaker opens
     speaker = _speaker(request, notify)
     shape = DEFAULT_BOUNDS if request.shape_corrected else None
-    synth = Synthesizer(speaker, request.weights, junctions=request.junctions, shape=shape)
+    synth = Synthesizer(speaker, request.weights, junctions=request.junctions, shape=shape,
+                        head_motion=request.head_motion, schedule=request.schedule)  # fmt: skip
     if voice_ready is not None:
         voice_ready.result()
     plans: Iterable[Plan]
@@ -143,10 +149,11 @@ def _render(
     with debug or contextlib.nullcontext(), VideoWriter(files.video, fps) as video:
         for plan in plans:
             video.add_audio(plan.audio)
-            for frame in synth.frames(plan, start=video.frames, debug=debug.add if debug else None):
+            joins: list[JoinQuality] = []
+            for frame in synth.frames(plan, start=video.frames, debug=debug.add if debug else None, joins=joins):
                 video.add_frame(frame)
             if timeline is not None:
-                timeline.add(plan)
+                timeline.add(plan, joins)
             cues += [
                 replace(c, start=c.start + duration, end=c.end + duration) for c in mouth_cues(plan.timing)
             ]

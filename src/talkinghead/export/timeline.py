@@ -3,13 +3,17 @@
 Per output frame the selected database row (its utterance and recorded frame), its target cost and
 its shape correction (the inner lip height shown before and after, view pixels, when reshaped);
 the segments of consecutive recorded frames; every junction with its visual, skip and
-concatenation cost (Eq. 2.3–2.5); the path's cost terms (Eq. 2.6–2.7). A video synthesized in
+concatenation cost (Eq. 2.3–2.5); the path's cost terms (Eq. 2.6–2.7). On a moving background, per
+frame the head-motion window and recorded background frame it shows (or the join it is morphed in,
+with its ``α``), and every join with its length, pose step, local consistency error and PSNR on the
+face (Eq. 4.22, 4.25). A video synthesized in
 parts (long texts) gets one report: :class:`TimelineBuilder` takes the parts one by one, so only
 the report, never the parts' audio or images, stays in memory.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 from talkinghead.database.store import Speaker
@@ -25,12 +29,16 @@ class TimelineBuilder:
         self.segments: list[list[int]] = []
         self.junctions: list[dict[str, Any]] = []
         self.costs = {"c1": 0.0, "c2": 0.0, "c3": 0.0, "total": 0.0}
+        self.windows: list[dict[str, Any]] = []
+        self.transitions: list[dict[str, Any]] = []
 
-    def add(self, plan: Any) -> None:
-        """Append the next part (a :class:`~talkinghead.synthesis.pipeline.Plan`)."""
+    def add(self, plan: Any, joins: Sequence[Any] = ()) -> None:
+        """Append the next part (a :class:`~talkinghead.synthesis.pipeline.Plan`) and the quality of its
+        head-motion joins as rendered (:class:`~talkinghead.synthesis.backdrop.JoinQuality`)."""
         sel = plan.selection
         f = self.speaker.frames
         start = len(self.frames)
+        backdrop = plan.backdrop
         for i, row in enumerate(sel.rows.tolist()):
             k = start + i
             self.frames.append(
@@ -44,8 +52,11 @@ class TimelineBuilder:
                     "source_frame": int(f.frame[row]),
                     "target_cost": round(float(sel.target_cost[i]), 5),
                     **_shape_entry(plan.shape, i),
+                    **({} if backdrop is None else {"background": backdrop.describe(i, len(self.windows))}),
                 }
             )
+        if backdrop is not None:
+            self._add_motion(backdrop, joins, start)
         self.segments += [[int(a) + start, int(b) + start] for a, b in sel.segments.tolist()]  # [start, stop)
         self.junctions += [
             {
@@ -60,6 +71,24 @@ class TimelineBuilder:
         for key, value in (("c1", sel.c1), ("c2", sel.c2), ("c3", sel.c3), ("total", sel.cost)):
             self.costs[key] += float(value)
 
+    def _add_motion(self, backdrop: Any, joins: Sequence[Any], start: int) -> None:
+        """The windows and joins of a part's moving background, output frames counted from ``start``."""
+        offset = len(self.windows)
+        for k, (w, tag, at) in enumerate(zip(backdrop.windows, backdrop.tags, backdrop.starts, strict=True)):
+            self.windows.append({"window": offset + k, "first_frame": start + at, "frames": w.frames, "tag": tag,
+                                 "pattern": w.pattern, "utterance": w.utterance, "background_frame": w.first})  # fmt: skip
+        quality = {q.at: q for q in joins}
+        for j in backdrop.joins:
+            if j is None or j.frames == 0:
+                continue
+            q = quality.get(j.at)
+            self.transitions.append({
+                "first_frame": start + j.at, "frames": j.frames, "pose_step": round(j.pose_step, 3),
+                "schedule": backdrop.schedule,
+                "lce_px": None if q is None else round(q.lce, 4),
+                "psnr_db": None if q is None else round(q.psnr, 3),
+            })  # fmt: skip
+
     def report(self) -> dict[str, Any]:
         """The JSON-ready timeline of all parts added so far."""
         lengths = [b - a for a, b in self.segments]  # [start, stop) output frames
@@ -70,6 +99,7 @@ class TimelineBuilder:
             "junctions": self.junctions,
             "costs": self.costs,
             "mean_segment_length": sum(lengths) / len(lengths) if lengths else 0.0,
+            **({"head_motion": {"windows": self.windows, "transitions": self.transitions}} if self.windows else {}),
         }
 
 

@@ -10,9 +10,8 @@ longer than every pattern of its kind is covered by several windows in a row; a 
 only where its next window continues the last (a replayed movement is seen as a loop).
 
 Poses, speeds and accelerations are those of :mod:`talkinghead.analysis.patterns` (degrees and
-hundredths of the camera distance, per second and per second²). Only the selection is here: the
-transitions between windows (optical-flow morphs) and the rendering on the selected frames are not
-built yet, so ``say`` does not use it.
+hundredths of the camera distance, per second and per second²). The windows are laid out and joined
+by :mod:`talkinghead.synthesis.backdrop`.
 """
 
 from __future__ import annotations
@@ -55,7 +54,7 @@ class Pattern:
 
     def state(self, k: int) -> np.ndarray:
         """``(18,)`` pose, speed and acceleration of frame ``k``, weighted for Eq. 4.14."""
-        return np.concatenate([self.pose[k], W_V * self.speed[k], W_A * self.accel[k]])
+        return motion_state(self.pose[k], self.speed[k], self.accel[k])
 
 
 @dataclass(frozen=True)
@@ -66,6 +65,11 @@ class Window:
     utterance: str
     first: int
     frames: int
+
+
+def motion_state(pose: np.ndarray, speed: np.ndarray, accel: np.ndarray) -> np.ndarray:
+    """``(18,)`` a frame's pose, speed and acceleration weighted for Eq. 4.14."""
+    return np.concatenate([pose, W_V * speed, W_A * accel])
 
 
 def load_patterns(speaker: Speaker) -> list[Pattern]:
@@ -83,6 +87,19 @@ def load_patterns(speaker: Speaker) -> list[Pattern]:
             continue
         v, acc = motion(p, speaker.fps)
         out.append(Pattern(tag, u, int(a), p, v, acc))
+    return out
+
+
+def motion_spans(labels: Sequence[str | None], breaks: Sequence[int] = ()) -> list[tuple[str | None, int]]:
+    """``(motion tag, frames)`` spans of per-frame motion ``labels``: runs of one label, cut again at
+    every frame index in ``breaks`` (a ``<head_motion_break/>``: a new pattern begins there)."""
+    cuts = set(breaks)
+    out: list[tuple[str | None, int]] = []
+    for i, label in enumerate(labels):
+        if out and out[-1][0] == label and i not in cuts:
+            out[-1] = (label, out[-1][1] + 1)
+        else:
+            out.append((label, 1))
     return out
 
 
@@ -128,13 +145,17 @@ def _pieces(patterns: Sequence[Pattern], spans: Sequence[tuple[str | None, int]]
     return out
 
 
-def select_patterns(patterns: Sequence[Pattern], spans: Sequence[tuple[str | None, int]]) -> list[Window]:
+def select_patterns(
+    patterns: Sequence[Pattern], spans: Sequence[tuple[str | None, int]], before: np.ndarray | None = None
+) -> list[Window]:
     """The windows of ``patterns`` that show the ``spans`` ``(motion tag, frames)`` in order, chosen
-    by Viterbi over Eq. 4.14 from a ``start`` pattern's last frame to an ``end`` pattern's first."""
+    by Viterbi over Eq. 4.14 from a ``start`` pattern's last frame (or from ``before``, the
+    :meth:`Pattern.state` of the frame shown just before, to continue a sequence) to an ``end``
+    pattern's first."""
     pieces = _pieces(patterns, spans)
     if not pieces:
         return []
-    starts = [p.state(len(p) - 1) for p in patterns if p.tag == "start"]
+    starts = [p.state(len(p) - 1) for p in patterns if p.tag == "start"] if before is None else [before]
     ends = [p.state(0) for p in patterns if p.tag == "end"]
     layers = [_candidates(patterns, kind, frames) for kind, frames in pieces]
     first = [np.stack([patterns[i].state(o) for i, o in c]) for c in layers]

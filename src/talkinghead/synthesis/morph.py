@@ -284,7 +284,9 @@ def detail_preserving_blend(a: np.ndarray, b: np.ndarray, t: float) -> np.ndarra
     cm = np.log(plain + off)
     hm = _high_pass(cm)
     # the blur is linear: one window average of the two images' interpolated energy
-    wanted = _local((1.0 - t) * _energy(_high_pass(np.log(ca + off))) + t * _energy(_high_pass(np.log(cb + off))))
+    wanted = _local(
+        (1.0 - t) * _energy(_high_pass(np.log(ca + off))) + t * _energy(_high_pass(np.log(cb + off)))
+    )
     gain = np.sqrt(wanted / np.maximum(_local(_energy(hm)), np.float32(1e-9)))
     np.clip(gain, 1.0, DETAIL_MAX_GAIN, out=gain)
     restored = np.exp(cm + (gain[..., None] - 1.0) * hm) - off

@@ -8,14 +8,15 @@ Driven by recorded speech instead, the timing comes from forced alignment of its
 phone recognition without one), and the lip heights its sound predicts (the database's audio lip
 model, :mod:`talkinghead.speech.lipmodel`) join the target cost. :func:`frames` is a
 generator: a caller (the CLI's video writer, the server's stream) takes frames as they are ready.
-Tags without an effect yet (head motion, smile patterns) are accepted and logged.
+The head moves as the motion tags say (:mod:`talkinghead.synthesis.headtrack`, ch. 4) or replays one
+recorded background. Tags without an effect yet (smile patterns) are accepted and logged.
 """
 
 from __future__ import annotations
 
 import functools
 import logging
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
@@ -23,19 +24,30 @@ import numpy as np
 
 from talkinghead.database.store import Speaker
 from talkinghead.errors import InputError
-from talkinghead.markup import NEUTRAL, Script, parse
+from talkinghead.markup import Script, parse
 from talkinghead.models.weights import Weights
 from talkinghead.speech.align import align_audio, recognize_phones
 from talkinghead.speech.audio import Audio
 from talkinghead.speech.lipmodel import LipModel, lip_heights
 from talkinghead.speech.phones import VISEME_PHONES
-from talkinghead.speech.text import normalize_words
 from talkinghead.speech.timing import Timing
 from talkinghead.speech.tts import check_script, get_engine, speech_parts
+from talkinghead.synthesis.backdrop import Backdrop, JoinQuality
+from talkinghead.synthesis.headmotion import motion_spans
+from talkinghead.synthesis.headtrack import HEAD_MOTIONS, HeadTrack
 from talkinghead.synthesis.index import SelectionIndex
+from talkinghead.synthesis.labels import (
+    frame_expressions,
+    frame_motions,
+    script_motion_breaks,
+    script_word_expressions,
+    script_word_motions,
+    warn_unplaced,
+    word_expressions,
+)
 from talkinghead.synthesis.morph import morphed_mouths
 from talkinghead.synthesis.mouth import Selection, select_mouths
-from talkinghead.synthesis.render import CompositeParts, Renderer
+from talkinghead.synthesis.render import Background, CompositeParts, Renderer
 from talkinghead.synthesis.shape import (
     DEFAULT_BOUNDS,
     ShapeBounds,
@@ -44,6 +56,7 @@ from talkinghead.synthesis.shape import (
     selection_shape_plan,
 )
 from talkinghead.synthesis.targets import heard_target
+from talkinghead.synthesis.transition import SCHEDULES
 
 log = logging.getLogger(__name__)
 
@@ -62,6 +75,7 @@ class Plan:
     expression: tuple[str, ...]  # one label per output frame
     selection: Selection
     shape: ShapePlan | None = None  # the selected mouths' shape corrections (synthesis.shape); None: none
+    backdrop: Backdrop | None = None  # the moving background (synthesis.backdrop); None: the repeated one
 
     @property
     def frame_count(self) -> int:
@@ -91,12 +105,20 @@ class Synthesizer:
         *,
         junctions: str = "morph",
         shape: ShapeBounds | None = DEFAULT_BOUNDS,
+        head_motion: str = "flexible",
+        schedule: str = "hermite",
     ):
         """``junctions``: how large junctions are crossed (:data:`JUNCTIONS`); ``shape``: the bounds of
         the shape correction of the selected mouths (:mod:`talkinghead.synthesis.shape`), None for
-        none."""
+        none; ``head_motion``: :data:`~talkinghead.synthesis.headtrack.HEAD_MOTIONS` (flexible falls back
+        to repeated, with a warning, where the database has no speaking patterns), its joins' ``α``
+        by ``schedule`` (:data:`~talkinghead.synthesis.transition.SCHEDULES`)."""
         if junctions not in JUNCTIONS:
             raise InputError(f"junctions must be one of {', '.join(JUNCTIONS)}, got {junctions!r}")
+        if head_motion not in HEAD_MOTIONS:
+            raise InputError(f"head motion must be one of {', '.join(HEAD_MOTIONS)}, got {head_motion!r}")
+        if schedule not in SCHEDULES:
+            raise InputError(f"transition schedule must be one of {', '.join(SCHEDULES)}, got {schedule!r}")
         self.speaker = speaker
         self.junctions = junctions
         self.shape = shape
@@ -111,7 +133,19 @@ class Synthesizer:
                 speaker.path,
             )
         self.weights = weights or self.index.weights
+        self.track = self._track(head_motion, schedule)
         self._warned: set[tuple[int, int]] = set()  # viseme fallbacks already reported
+
+    def _track(self, head_motion: str, schedule: str) -> HeadTrack | None:
+        """The head's track for ``flexible`` head motion, None for the repeated background."""
+        if head_motion != "flexible":
+            return None
+        track = HeadTrack(self.speaker, schedule)
+        if not track.usable:
+            log.warning("%s holds no speaking head-motion patterns (it has: %s); the head replays one "
+                        "recorded background", self.speaker.path, ", ".join(sorted(track.tags)) or "none")  # fmt: skip
+            return None
+        return track
 
     @functools.cached_property
     def lip_model(self) -> LipModel | None:
@@ -146,13 +180,15 @@ class Synthesizer:
         the spoken words before each part."""
 
         script = parse(source)
-        _log_inert_tags(script)
+        _log_inert_tags(script, self.track is not None)
         engine = get_engine(voice)
         spoken = check_script(script)
         labels: list[str] | None = script_word_expressions(script)
+        motions: list[str | None] | None = script_word_motions(script)
+        breaks = script_motion_breaks(script)
         if len(labels) != len(spoken):
-            _warn_expressions(len(labels), len(spoken), script)
-            labels = None
+            warn_unplaced(len(labels), len(spoken), script)
+            labels = motions = None
         rate = float(fps or self.speaker.fps)
         done = 0
         parts = speech_parts(script, engine, words, first_words)
@@ -164,23 +200,31 @@ class Synthesizer:
                     progress(done, len(spoken))
                 n = len(speech.timing.words)
                 part_labels = None if labels is None else labels[done : done + n]
+                part_motion = None if motions is None else motions[done : done + n]
+                part_breaks = [k - done for k in breaks if done <= k < done + n]
                 done += n
                 audio, timing = _pad_to_frames(speech.audio, speech.timing, rate)
-                yield self._plan(audio, timing, rate, part_labels)
+                yield self._plan(audio, timing, rate, part_labels, (part_motion, part_breaks))
         if progress is not None:
             progress(done, len(spoken))
 
     def plan_audio(self, audio: Audio, transcript: str | None, fps: float | None = None) -> Plan:
         """Drive the head with recorded speech: align ``transcript`` (or recognise phones)."""
 
+        motion: tuple[list[str | None] | None, list[int]] = (None, [])
         if transcript is not None:
             script = parse(transcript)
+            _log_inert_tags(script, self.track is not None)
             timing = align_audio(audio, script.text, "audio")
             expression_words = word_expressions(script, timing.words)
+            if expression_words is not None:
+                motion = script_word_motions(script), script_motion_breaks(script)
         else:
             timing = recognize_phones(audio, "audio")
             expression_words = None
-        return self._plan(audio, timing, fps, expression_words, heard=True, recognised=transcript is None)
+        return self._plan(
+            audio, timing, fps, expression_words, motion, heard=True, recognised=transcript is None
+        )
 
     def _plan(
         self,
@@ -188,6 +232,7 @@ class Synthesizer:
         timing: Timing,
         fps: float | None,
         word_expr: list[str] | None,
+        motion: tuple[list[str | None] | None, list[int]] = (None, []),
         *,
         heard: bool = False,
         recognised: bool = False,
@@ -195,7 +240,8 @@ class Synthesizer:
         """``heard``: the audio is recorded speech, so the lip heights its sound predicts (the audio
         lip model, when the database has one; the sound-only one when its phones were
         ``recognised``) join the target cost; synthetic speech is another voice than the one the
-        model learnt, and its phones are exact."""
+        model learnt, and its phones are exact. ``motion``: the head-motion tag of every word (None:
+        untagged) and the words a ``<head_motion_break/>`` stands before."""
         rate = float(fps or self.speaker.fps)
         n = timing.frame_count(rate)
         if n > MAX_FRAMES:
@@ -218,12 +264,21 @@ class Synthesizer:
             shape = selection_shape_plan(
                 self.speaker, selection, phones, predicted, self.shape, morphed=self.junctions != "cut"
             )
-        return Plan(audio, timing, rate, tuple(phones), tuple(expression), selection, shape)
+        backdrop = None
+        if self.track is not None:
+            pause = "idle" if "idle" in self.track.tags else None
+            motions, cuts = frame_motions(timing, motion[0], motion[1], n, rate, pause)
+            backdrop = self.track.plan(motion_spans(motions, cuts))
+        return Plan(audio, timing, rate, tuple(phones), tuple(expression), selection, shape, backdrop)
 
     # -- rendering ------------------------------------------------------------------------------
 
     def frames(
-        self, plan: Plan, start: int = 0, debug: Callable[[int, int, CompositeParts], None] | None = None
+        self,
+        plan: Plan,
+        start: int = 0,
+        debug: Callable[[int, int, CompositeParts], None] | None = None,
+        joins: list[JoinQuality] | None = None,
     ) -> Iterator[np.ndarray]:
         """The output frames of ``plan``, one by one, as they are rendered; the first is output
         frame ``start`` (the background continues from the parts rendered before).
@@ -231,9 +286,11 @@ class Synthesizer:
         Large junctions are morphed over a few frames (:mod:`talkinghead.synthesis.morph`,
         sec. 2.3.1) or cross-dissolved, as :attr:`junctions` says; ``cut`` cuts every junction.
         ``debug(frame, row, parts)`` is called with what went into every frame
-        (:class:`~talkinghead.synthesis.render.CompositeParts`; ``row`` the selected database row)."""
+        (:class:`~talkinghead.synthesis.render.CompositeParts`; ``row`` the selected database row).
+        On a moving background (:attr:`Plan.backdrop`) each head-motion join's quality is appended to
+        ``joins`` (its frame counted from the plan's first)."""
         reshaped = plan.shape is not None and bool(plan.shape.corrected.any())
-        if self.junctions == "cut" and debug is None and not reshaped:
+        if plan.backdrop is None and self.junctions == "cut" and debug is None and not reshaped:
             yield from self.renderer.render(plan.selection.rows, start=start)
             return
 
@@ -244,12 +301,67 @@ class Synthesizer:
             float("inf") if cut else None,
             transition="morph" if cut else self.junctions,
         )
-        for i, (rgb, alpha) in enumerate(reshaped_mouths(mouths, plan.shape)):
-            if debug is not None:
-                parts = self.renderer.composite_parts(start + i, rgb, alpha)
-                if parts is not None:
-                    debug(start + i, int(plan.selection.rows[i]), parts)
-            yield self.renderer.render_frame(start + i, rgb, alpha)
+        shown = reshaped_mouths(mouths, plan.shape)
+        if plan.backdrop is None:
+            for i, (rgb, alpha) in enumerate(shown):
+                self._debug(debug, start + i, plan, i, rgb, alpha, None)
+                yield self.renderer.render_frame(start + i, rgb, alpha)
+            return
+        assert self.track is not None
+        i = 0
+        for piece, quality in self.track.pieces(plan.backdrop, self._face):
+            if quality is not None and joins is not None:
+                joins.append(quality)
+            for j, (rgb, alpha) in zip(range(len(piece)), shown, strict=False):
+                self._debug(debug, start + i, plan, i, rgb, alpha, (piece, j))
+                yield self.renderer.render_frame(j, rgb, alpha, background=piece)
+                i += 1
+            self.renderer.forget(piece)
+
+    def _debug(
+        self,
+        debug: Callable[[int, int, CompositeParts], None] | None,
+        frame: int,
+        plan: Plan,
+        i: int,
+        rgb: np.ndarray,
+        alpha: np.ndarray,
+        on: tuple[Background, int] | None,
+    ) -> None:
+        """Hand ``debug`` the parts of output ``frame`` (plan frame ``i``), pasted as rendered: on
+        background frame ``on`` (piece, index) of a moving background, else on the repeated one."""
+        if debug is None:
+            return
+        parts = (
+            self.renderer.composite_parts(frame, rgb, alpha)
+            if on is None
+            else self.renderer.composite_parts(on[1], rgb, alpha, background=on[0])
+        )
+        if parts is not None:
+            debug(frame, int(plan.selection.rows[i]), parts)
+
+    def _face(self, background: Background) -> tuple[slice, slice] | None:
+        """The face in ``background``'s first frame: the box pasting may change there (the lower face),
+        raised by its own height to take in the eyes."""
+        box = self.renderer.region(0, background)
+        self.renderer.forget(background)
+        if box is None:
+            return None
+        rows, cols = box
+        return slice(max(0, rows.start - (rows.stop - rows.start)), rows.stop), cols
+
+    def resting_frames(self, frames: int) -> Iterator[np.ndarray]:
+        """``frames`` frames of the speaker not speaking, as recorded (listening or idle patterns,
+        resting mouth, blinks), joined seamlessly to what was shown before and to the next plan.
+        Needs flexible head motion (:class:`InputError` on a repeated background)."""
+        if self.track is None:
+            raise InputError(f"{self.speaker.path}: resting frames need head-motion patterns, and this "
+                             "synthesizer replays one background; build the database from recordings "
+                             "with head motion")  # fmt: skip
+        if frames < 1:
+            raise InputError(f"resting frames: {frames} asked for; give at least one")
+        for piece, _ in self.track.pieces(self.track.resting(frames), self._face):
+            yield from piece.frames
 
 
 def warn_fallbacks(selection: Selection, warned: set[tuple[int, int]]) -> None:
@@ -279,59 +391,14 @@ def _pad_to_frames(audio: Audio, timing: Timing, fps: float) -> tuple[Audio, Tim
     return Audio(padded, audio.rate), timing.extended(samples / audio.rate)
 
 
-def _log_inert_tags(script: Script) -> None:
+def _log_inert_tags(script: Script, moving: bool) -> None:
     motions = [s for s in script.spans if s.kind == "motion"]
-    events = [e for e in script.events if e.kind in ("smilepattern", "head_motion_break")]
-    if motions or events:
+    breaks = [e for e in script.events if e.kind == "head_motion_break"]
+    smiles = [e for e in script.events if e.kind == "smilepattern"]
+    if (motions or breaks) and not moving:
+        log.info("head motion tags are accepted; this background is repeated, so they have no effect "
+                 "(%d motion spans, %d breaks)", len(motions), len(breaks))  # fmt: skip
+    if smiles:
         log.info(
-            "head motion and smile-pattern tags are accepted; they take effect once head-motion "
-            "synthesis exists (%d motion spans, %d events)",
-            len(motions),
-            len(events),
+            "smile-pattern tags are accepted; they take effect once smile patterns exist (%d)", len(smiles)
         )
-
-
-def script_word_expressions(script: Script) -> list[str]:
-    """The expression of every spoken word of ``script`` (from its ``<prosody expression>`` spans):
-    each written word is normalised on its own ("21" → "twenty one") so spoken words trace back to
-    written ones."""
-    labels: list[str] = []
-    for i, w in enumerate(script.words):
-        labels += [script.expression_at(i)] * len(normalize_words(w.text))
-    return labels
-
-
-def _warn_expressions(written: int, spoken: int, script: Script) -> None:
-    if any(s.kind == "expression" for s in script.spans):
-        log.warning(
-            "cannot place the expression tags: %d written words became %d spoken ones; speaking neutral",
-            written,
-            spoken,
-        )
-
-
-def word_expressions(script: Script, words: Sequence[object]) -> list[str] | None:
-    """The expression of every word of a timing's ``words``, or None (logged) when the script's
-    words do not add up to them."""
-    labels = script_word_expressions(script)
-    if len(labels) != len(words):
-        _warn_expressions(len(labels), len(words), script)
-        return None
-    return labels
-
-
-def frame_expressions(timing: Timing, word_expr: list[str] | None, n: int, fps: float) -> list[str]:
-    """Expression per output frame: a frame takes the expression of the word it falls in, and a
-    pause the expression of the word before it (a smile lasts through the breath)."""
-    if not word_expr:
-        return [NEUTRAL] * n
-    out = []
-    k = 0
-    current = NEUTRAL
-    for i in range(n):
-        t = (i + 0.5) / fps
-        while k < len(timing.words) and timing.words[k].start <= t:
-            current = word_expr[k]
-            k += 1
-        out.append(current)
-    return out

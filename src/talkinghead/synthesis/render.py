@@ -125,12 +125,28 @@ def default_background(speaker: Speaker) -> str:
     return _longest_valid(speaker, speaker.background_rows())
 
 
-def load_background(speaker: Speaker, utterance: str | None = None) -> Background:
+def background_video(speaker: Speaker, utterance: str) -> str:
+    """The video the background sequence of ``utterance`` is read from."""
+    video = next((b.get("video") for b in speaker.meta.backgrounds if b.get("utterance") == utterance), None)
+    source = speaker.meta.source(utterance)
+    video = video or (source.source if source is not None else None)
+    if video is None:
+        raise InputError(
+            f"{speaker.path}: speaker.json names no video for utterance {utterance!r}; rebuild it"
+        )
+    return str(video)
+
+
+def load_background(
+    speaker: Speaker, utterance: str | None = None, first: int = 0, count: int | None = None
+) -> Background:
     """The background sequence of ``utterance`` (decoded from its source video), or by default the
     longest valid one: the utterance with a face in every frame and the most frames (else the one
-    with the most frames with a face). Its frames are read as the build read them (at the
-    database's frame rate from the utterance's first frame, :func:`read_frames_at`), so each shows
-    the picture its pose was measured on, whatever the video's own rate."""
+    with the most frames with a face). ``first`` and ``count``: only ``count`` frames (None: to the
+    end) from the utterance's frame ``first`` on (a head-motion pattern's window). Its frames are read
+    as the build read them (at the database's frame rate from the utterance's first frame,
+    :func:`read_frames_at`), so each shows the picture its pose was measured on, whatever the video's
+    own rate."""
 
     rows = speaker.background_rows()
     if utterance is None:
@@ -139,35 +155,32 @@ def load_background(speaker: Speaker, utterance: str | None = None) -> Backgroun
         raise InputError(
             f"{speaker.path}: no background sequence {utterance!r}; see `talkinghead info {speaker.path}`"
         )
-    video = next((b.get("video") for b in speaker.meta.backgrounds if b.get("utterance") == utterance), None)
-    source = speaker.meta.source(utterance)
-    video = video or (source.source if source is not None else None)
-    if video is None:
-        raise InputError(
-            f"{speaker.path}: speaker.json names no video for utterance {utterance!r}; rebuild it"
-        )
-    poses, valid, first = rows[utterance]
-    n = len(poses)
+    video = background_video(speaker, utterance)
+    poses, valid, start = rows[utterance]
+    stop = len(poses) if count is None else min(len(poses), first + count)
+    if not 0 <= first < stop:
+        raise InputError(f"background {utterance!r}: no frames from {first} on (it has {len(poses)})")
+    n = stop - first
     frames: np.ndarray | None = None
-    count = 0
-    for frame in read_frames_at(video, speaker.fps, first / speaker.fps):
-        if count >= n:
+    got = 0
+    for frame in read_frames_at(video, speaker.fps, (start + first) / speaker.fps):
+        if got >= n:
             break
         if frames is None:
             frames = np.empty((n, *frame.shape), np.uint8)
-        frames[count] = frame
-        count += 1
-    if frames is None or count == 0:
+        frames[got] = frame
+        got += 1
+    if frames is None or got == 0:
         raise InputError(f"{video}: holds no frames; the background of {utterance!r} is unusable")
     h, w = frames.shape[1:3]
     return Background(
         utterance=utterance,
-        frames=frames[:count],
-        poses=poses[:count],
-        valid=valid[:count],
+        frames=frames[:got],
+        poses=poses[first : first + got],
+        valid=valid[first : first + got],
         focal=focal_length((w, h)),
         center=np.array([w / 2.0, h / 2.0]),
-        skin=_background_skin(speaker, utterance, count, first),
+        skin=_background_skin(speaker, utterance, got, start + first),
     )
 
 
@@ -177,6 +190,7 @@ def _background_skin(speaker: Speaker, utterance: str, count: int, first: int = 
     f = speaker.frames
     rows = np.flatnonzero(f.utterance == utterance)
     rows = rows[np.argsort(f.frame[rows], kind="stable")]
+    rows = rows[f.frame[rows] >= first]
     if len(rows) < count or not np.array_equal(f.frame[rows[:count]], np.arange(first, first + count)):
         return None
     return speaker.alphas(rows[:count])
@@ -315,6 +329,11 @@ class Renderer:
         )
         slots[j] = c
         return c
+
+    def forget(self, background: Background) -> None:
+        """Drop the per-frame data cached for ``background`` (a piece of a head-motion track, shown
+        once)."""
+        self._caches.pop(background, None)
 
     def region(self, out_index: int, background: Background | None = None) -> tuple[slice, slice] | None:
         """Rows and columns of the output frame ``out_index`` that pasting may change (the lower

@@ -1,0 +1,229 @@
+"""The moving background of a plan: selected head-motion windows joined by transitions (thesis sec. 4.2).
+
+:func:`plan_backdrop` lays the windows :func:`~talkinghead.synthesis.headmotion.select_patterns` chose
+end to end over a plan's output frames and decides each join (:class:`Join`): where one window ends
+(frame ``a``) and the next begins, its first ``N`` frames are replaced by frames morphed from ``a`` into
+the next window's frame ``N`` (frame ``b``), so the plan keeps its length and both ends of a morph are
+recorded frames. ``N`` follows the pose difference (:func:`~talkinghead.synthesis.transition.transition_frames`),
+at most the window's length less one: a window of one frame is joined by a cut (the graceful end of a
+span shorter than any transition). ``α`` follows :func:`~talkinghead.synthesis.transition.alpha_schedule`;
+for the Hermite schedule (the default) the pose is taken along the direction from ``a`` to ``b``, with
+the two frames' speeds along it as the slopes, so the head keeps its speed through the join. The pose
+of a morphed frame, at which the mouth is pasted, is ``a``'s moved by ``α`` toward ``b``'s.
+
+:func:`backdrop_pieces` then decodes the windows and morphs the joins into
+:class:`~talkinghead.synthesis.render.Background` pieces in output order, with each join's local
+consistency error and PSNR on the face (:class:`JoinQuality`, Eq. 4.22, 4.25).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from talkinghead.database.store import Speaker
+from talkinghead.errors import InputError
+from talkinghead.synthesis.headmotion import Pattern, Window
+from talkinghead.synthesis.render import Background, load_background
+from talkinghead.synthesis.transition import (
+    SCHEDULES,
+    alpha_schedule,
+    local_consistency_error,
+    morph_frames,
+    optical_flow,
+    psnr,
+    transition_frames,
+    warped_onto,
+)
+from talkinghead.vision.motion import pose_distance
+
+
+@dataclass(frozen=True)
+class Still:
+    """One recorded background frame in a backdrop: ``row`` of ``utterance``'s background rows, its
+    pose, speed and acceleration in motion units (:func:`~talkinghead.vision.motion.pose_units`) and
+    its raw pose ``raw`` (``rx ry rz tx ty tz``) for pasting."""
+
+    utterance: str
+    row: int
+    pose: np.ndarray
+    speed: np.ndarray
+    accel: np.ndarray
+    raw: np.ndarray
+
+    @property
+    def key(self) -> tuple[str, int]:
+        return self.utterance, self.row
+
+
+@dataclass(frozen=True)
+class Join:
+    """The transition into a window: ``frames`` morphed output frames from output frame ``at`` on,
+    from ``before`` (the frame shown just before) into ``after`` (shown just after), with ``alpha``
+    per morphed frame and the pose distance (Eq. 4.1) it crosses."""
+
+    at: int
+    frames: int
+    before: Still
+    after: Still
+    alpha: np.ndarray
+    pose_step: float
+
+
+@dataclass(frozen=True)
+class JoinQuality:
+    """How well a join's flow holds on the face: mean local consistency error (px, Eq. 4.22) and PSNR
+    of ``before`` warped onto ``after``'s pixels against ``after`` (dB, Eq. 4.25)."""
+
+    at: int
+    frames: int
+    lce: float
+    psnr: float
+
+
+@dataclass(frozen=True, eq=False)
+class Backdrop:
+    """The background of a plan: ``windows`` from output frames ``starts``, the ``joins`` into them
+    (None where a window follows by a cut, or starts the video), ``poses`` (n, 6) raw per output frame,
+    and ``last``, the frame the next plan continues from."""
+
+    windows: tuple[Window, ...]
+    tags: tuple[str, ...]
+    starts: tuple[int, ...]
+    joins: tuple[Join | None, ...]
+    poses: np.ndarray
+    schedule: str
+    last: Still
+
+    @property
+    def frame_count(self) -> int:
+        return len(self.poses)
+
+    def describe(self, i: int, first_window: int = 0) -> dict[str, object]:
+        """What output frame ``i`` shows, for the timeline: its window (numbered from ``first_window``)
+        and recorded frame, or its join."""
+        k = int(np.searchsorted(self.starts, i, side="right")) - 1
+        w, j, tag, start = self.windows[k], self.joins[k], self.tags[k], self.starts[k]
+        k += first_window
+        if j is not None and i < j.at + j.frames:
+            return {"window": k, "transition": [j.before.utterance, j.before.row, j.after.utterance,
+                                                j.after.row], "alpha": round(float(j.alpha[i - j.at]), 4)}  # fmt: skip
+        return {"window": k, "pattern": w.pattern, "tag": tag, "utterance": w.utterance,
+                "background_frame": w.first + i - start}  # fmt: skip
+
+
+def _still(patterns: Sequence[Pattern], rows: dict, w: Window, k: int) -> Still:
+    """Frame ``k`` of window ``w`` as a :class:`Still`."""
+    p = patterns[w.pattern]
+    o = w.first - p.start + k
+    raw = rows[w.utterance][0][w.first + k]
+    return Still(w.utterance, w.first + k, p.pose[o], p.speed[o], p.accel[o], np.asarray(raw, np.float64))
+
+
+def join_alpha(a: Still, b: Still, frames: int, fps: float, schedule: str) -> np.ndarray:
+    """``α`` of the ``frames`` morphed frames from ``a`` to ``b`` (:func:`alpha_schedule`); for Hermite
+    the pose along ``a → b`` with the speeds along it as slopes (per the join's duration)."""
+    d = b.pose - a.pose
+    length = float(np.linalg.norm(d))
+    if schedule != "hermite" or length < 1e-9:
+        return alpha_schedule(frames, "linear" if schedule == "hermite" else schedule)
+    u = d / length
+    span = (frames + 1) / fps
+    return alpha_schedule(frames, "hermite", y0=0.0, y1=length,
+                          t0=float(a.speed @ u) * span, t1=float(b.speed @ u) * span)  # fmt: skip
+
+
+def plan_backdrop(
+    patterns: Sequence[Pattern],
+    windows: Sequence[Window],
+    rows: dict[str, tuple[np.ndarray, np.ndarray, int]],
+    fps: float,
+    schedule: str = "hermite",
+    before: Still | None = None,
+) -> Backdrop:
+    """The :class:`Backdrop` of ``windows`` (consecutive, as selected) of ``patterns``; ``rows`` the
+    database's :meth:`~talkinghead.database.store.Speaker.background_rows`; ``before``: the frame shown
+    just before (the previous plan's :attr:`Backdrop.last`), joined into the first window."""
+    if schedule not in SCHEDULES:
+        raise InputError(f"transition schedule {schedule!r}: give one of {', '.join(SCHEDULES)}")
+    if not windows:
+        raise InputError("head motion: no windows to show; a plan needs at least one frame")
+    starts, joins, poses = [], [], []
+    at = 0
+    prev = before
+    for w in windows:
+        join = None
+        if prev is not None and w.frames > 1:
+            step = float(pose_distance(prev.pose, _still(patterns, rows, w, 0).pose))
+            n = min(transition_frames(step), w.frames - 1)
+            b = _still(patterns, rows, w, n)
+            join = Join(at, n, prev, b, join_alpha(prev, b, n, fps, schedule), step)
+        seg = rows[w.utterance][0][w.first : w.first + w.frames].copy()
+        if join is not None:
+            seg[: join.frames] = prev.raw + join.alpha[:, None] * (join.after.raw - prev.raw)  # type: ignore[union-attr]
+        starts.append(at)
+        joins.append(join)
+        poses.append(seg)
+        at += w.frames
+        prev = _still(patterns, rows, w, w.frames - 1)
+    assert prev is not None
+    return Backdrop(tuple(windows), tuple(patterns[w.pattern].tag for w in windows), tuple(starts),
+                    tuple(joins), np.vstack(poses), schedule, prev)  # fmt: skip
+
+
+# --------------------------------------------------------------------------------------------------
+# decoding and morphing
+
+
+def one_frame(bg: Background, j: int) -> Background:
+    """Frame ``j`` of ``bg`` as a background of one frame."""
+    skin = None if bg.skin is None else bg.skin[j : j + 1].copy()
+    return replace(bg, frames=bg.frames[j : j + 1].copy(), poses=bg.poses[j : j + 1], valid=bg.valid[j : j + 1],
+                   skin=skin)  # fmt: skip
+
+
+def morph_piece(
+    a: Background, b: Background, join: Join, face: Callable[[Background], tuple[slice, slice] | None]
+) -> tuple[Background, JoinQuality]:
+    """The morphed frames of ``join`` between the one-frame backgrounds ``a`` and ``b`` (Eq. 4.15–4.21),
+    at the poses between theirs, and the join's quality on ``face(b)`` (the whole frame when None)."""
+    fa, fb = a.frames[0], b.frames[0]
+    forward, backward = optical_flow(fa, fb), optical_flow(fb, fa)
+    frames = np.stack([morph_frames(fa, fb, float(t), forward, backward) for t in join.alpha])
+    t = join.alpha[:, None]
+    poses = a.poses[0] + t * (b.poses[0] - a.poses[0])
+    valid = np.full(len(frames), bool(a.valid[0] and b.valid[0]))
+    skin = None if a.skin is None or b.skin is None else np.repeat(np.minimum(a.skin, b.skin), len(frames), 0)
+    box = face(b) or (slice(None), slice(None))
+    lce = float(np.mean(local_consistency_error(forward, backward)[box]))
+    quality = psnr(warped_onto(fb, fa, backward)[box], fb[box])
+    piece = replace(b, utterance=f"{a.utterance}>{b.utterance}", frames=frames, poses=poses, valid=valid,
+                    skin=skin)  # fmt: skip
+    return piece, JoinQuality(join.at, join.frames, lce, quality)
+
+
+def backdrop_pieces(
+    speaker: Speaker,
+    backdrop: Backdrop,
+    before: tuple[tuple[str, int], Background] | None,
+    face: Callable[[Background], tuple[slice, slice] | None],
+) -> Iterator[tuple[Background, JoinQuality | None]]:
+    """The backgrounds that show ``backdrop`` in output order, each shown frame by frame once: per
+    window, its join's morphed frames (with the join's quality) and then its recorded frames.
+    ``before``: the key (:attr:`Still.key`) and one-frame background of the frame shown before the
+    plan (the previous plan's last); the first join's frame is read from the database when it is
+    another one."""
+    last = before
+    for w, join in zip(backdrop.windows, backdrop.joins, strict=True):
+        skip = 0 if join is None else join.frames
+        piece = load_background(speaker, w.utterance, w.first + skip, w.frames - skip)
+        if len(piece) != w.frames - skip:
+            raise InputError(f"{w.utterance}: its video holds fewer frames than its background rows; rebuild")
+        if join is not None and join.frames > 0:
+            if last is None or last[0] != join.before.key:
+                last = join.before.key, load_background(speaker, join.before.utterance, join.before.row, 1)
+            yield morph_piece(last[1], one_frame(piece, 0), join, face)
+        yield piece, None
+        last = (w.utterance, w.first + w.frames - 1), one_frame(piece, len(piece) - 1)

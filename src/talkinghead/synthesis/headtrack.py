@@ -1,0 +1,115 @@
+"""Flexible head motion across a speaker's consecutive plans (thesis ch. 4): what each plan's head does.
+
+A :class:`HeadTrack` holds one speaker's patterns and where its head was last: each plan's motion
+spans (from the tags, :func:`~talkinghead.synthesis.headmotion.motion_spans`) are selected to continue
+from the last frame shown (:func:`~talkinghead.synthesis.headmotion.select_patterns`), laid out and
+joined (:func:`~talkinghead.synthesis.backdrop.plan_backdrop`), and decoded piece by piece as they
+are shown (:func:`~talkinghead.synthesis.backdrop.backdrop_pieces`). One talking head (one video, one
+live stream) uses one track, so speech, listening and idle frames follow one another seamlessly.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import replace
+
+import numpy as np
+
+from talkinghead.database.store import Speaker
+from talkinghead.errors import InputError
+from talkinghead.synthesis.backdrop import (
+    Backdrop,
+    JoinQuality,
+    Still,
+    backdrop_pieces,
+    one_frame,
+    plan_backdrop,
+)
+from talkinghead.synthesis.headmotion import KINDS, load_patterns, motion_state, select_patterns
+from talkinghead.synthesis.render import Background, background_video, load_background
+from talkinghead.synthesis.scenes import scene_labels, thumbnail
+
+log = logging.getLogger(__name__)
+
+HEAD_MOTIONS = ("flexible", "repeated")
+"""``flexible``: selected head-motion patterns joined by morphs (ch. 4, the default where the database
+has speaking patterns); ``repeated``: one recorded background played forwards and backwards."""
+RESTING = {"listening": "medium", "idle": "idle", "speaking": None}
+"""The pattern tags the head shows while the speaker is silent, in order of preference, with the
+motion tag that selects each (:data:`~talkinghead.synthesis.headmotion.KINDS`)."""
+
+
+class HeadTrack:
+    """The head motion of one talking head: patterns, and the frame it shows last."""
+
+    def __init__(self, speaker: Speaker, schedule: str = "hermite"):
+        """Reads the patterns and the first frame of every recording that holds one (its scene)."""
+        self.speaker = speaker
+        self.schedule = schedule
+        self.patterns = load_patterns(speaker)
+        self.rows = speaker.background_rows()
+        utterances = sorted({p.utterance for p in self.patterns})
+        thumbs = [thumbnail(load_background(speaker, u, 0, 1).frames[0]) for u in utterances]
+        videos = [background_video(speaker, u) for u in utterances]
+        labels = scene_labels(videos, np.stack(thumbs)) if thumbs else np.zeros(0, np.int64)
+        self.scenes = np.array([labels[utterances.index(p.utterance)] for p in self.patterns], np.int64)
+        self._scene: int | None = None
+        self._last: Still | None = None
+        self._shown: tuple[tuple[str, int], Background] | None = None
+
+    @property
+    def tags(self) -> frozenset[str]:
+        """The pattern tags the head can show: of its scene once it has moved, else of any scene."""
+        return frozenset(p.tag for p, s in zip(self.patterns, self.scenes, strict=True)
+                         if self._scene is None or s == self._scene)  # fmt: skip
+
+    @property
+    def usable(self) -> bool:
+        """Whether untagged speech can move: the database has speaking patterns."""
+        return "speaking" in self.tags
+
+    def _choose_scene(self, kinds: set[str]) -> int:
+        """The scene the head moves in: of those with patterns of all ``kinds``, else of most of them,
+        the one with the most speaking frames (where the most material is)."""
+
+        def score(scene: int) -> tuple[int, int]:
+            mine = [p for p, s in zip(self.patterns, self.scenes, strict=True) if s == scene]
+            return len(kinds & {p.tag for p in mine}), sum(len(p) for p in mine if p.tag == "speaking")
+
+        return max(sorted(set(self.scenes.tolist())), key=score)
+
+    def plan(self, spans: Sequence[tuple[str | None, int]]) -> Backdrop:
+        """The backdrop of the ``spans`` ``(motion tag, frames)`` of the next plan, continuing from the
+        last frame of the one before, in one scene (:mod:`talkinghead.synthesis.scenes`). A tag whose
+        kind the scene lacks raises :class:`InputError` naming the tags it has."""
+        if self._scene is None:
+            self._scene = self._choose_scene({KINDS.get(m, "speaking") for m, _ in spans})
+        index = np.flatnonzero(self.scenes == self._scene)
+        mine = [self.patterns[i] for i in index]
+        last = self._last
+        before = None if last is None else motion_state(last.pose, last.speed, last.accel)
+        windows = [replace(w, pattern=int(index[w.pattern])) for w in select_patterns(mine, spans, before)]
+        backdrop = plan_backdrop(self.patterns, windows, self.rows, self.speaker.fps, self.schedule, last)
+        self._last = backdrop.last
+        return backdrop
+
+    def resting(self, frames: int) -> Backdrop:
+        """The backdrop of ``frames`` frames of the speaker not speaking: listening patterns where the
+        database has them, else idle ones, else speaking ones (:data:`RESTING`)."""
+        kind = next((k for k in RESTING if k in self.tags), None)
+        if kind is None:
+            raise InputError(f"{self.speaker.path}: the speaker database has no listening, idle or speaking "
+                             "head-motion patterns; rebuild it from recordings with head motion")  # fmt: skip
+        return self.plan([(RESTING[kind], frames)])
+
+    def pieces(
+        self, backdrop: Backdrop, face: Callable[[Background], tuple[slice, slice] | None]
+    ) -> Iterator[tuple[Background, JoinQuality | None]]:
+        """The pieces that show ``backdrop`` (:func:`backdrop_pieces`), continuing from the last frame
+        shown; ``face(piece)`` the face box the joins' quality is measured on."""
+        piece = None
+        for piece, quality in backdrop_pieces(self.speaker, backdrop, self._shown, face):
+            yield piece, quality
+        if piece is not None:
+            self._shown = backdrop.last.key, one_frame(piece, len(piece) - 1)
