@@ -337,7 +337,7 @@ def test_longest_source_is_accepted() -> None:
         ('x <head_motion_break time="1s"/>', 1, 3, "<head_motion_break> takes no attributes"),
         # bad values, naming what is allowed
         ('x <prosody expression="happy">y</prosody>', 1, 3, "allowed values: smile, neutral"),
-        ('x <prosody motion="wiggle">y</prosody>', 1, 3, "allowed values: strong, medium, nod, shake"),
+        ('x <prosody motion="wiggle">y</prosody>', 1, 3, "allowed values: strong, medium, nod, shake, idle"),
         ('x <smilepattern size="huge"/>', 1, 3, "allowed values: small, medium, large"),
         ('x <prosody expression="">y</prosody>', 1, 3, 'bad value ""'),
         ('x <break time="0s"/>', 1, 3, 'time="500ms"'),

@@ -216,7 +216,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     report = app("evaluation").evaluate_speaker(
         args.speaker, args.recordings, weights=weights, plots=Path(args.plots) if args.plots else None,
         composite=not args.no_composite, progress=lambda name: _err(f"evaluating {name}"),
-        shape_corrected=not args.no_shape_correction, head_motion=args.head_motion, schedule=args.transition_alpha,
+        shape_corrected=not args.no_shape_correction,
     )  # fmt: skip
     if args.json:
         print(json.dumps(report, indent=1))

@@ -10,7 +10,8 @@ its pose, speed and acceleration (Eq. 4.2–4.13, :func:`motion`); every pattern
   is not silence), ``listening`` where not but the head moves (mean rotation speed of at least
   :data:`IDLE_SPEED`), ``idle`` where it hardly moves;
 * ``nod`` or ``shake`` where one rotation dominates and swings back and forth (``rx``: a nod, ``ry``: a
-  shake; :func:`semantic_tag`), whatever else the speaker does;
+  shake; :func:`semantic_tag`), whatever else the speaker does; the nods and shakes inside longer
+  movements are patterns of their own as well (:func:`gestures`);
 * ``start`` and ``end``: the first and the last still stretch of a recording that looks straight ahead
   (:data:`STILL_SECONDS`), with which a synthesized background sequence begins and ends.
 
@@ -57,6 +58,10 @@ SWING_DEGREES = 4.0
 """A nod or a shake swings its rotation through at least this range, back and forth at least twice."""
 DOMINANCE = 2.0
 """A nod's ``rx`` (a shake's ``ry``) varies this many times more than the other rotation."""
+GESTURE_SECONDS = (0.8, 1.2, 1.6)
+"""Lengths of the windows in which a nod or a shake is looked for inside a recording (:func:`gestures`)."""
+GESTURE_STEP = 0.2
+"""Seconds between the starts of those windows."""
 SPEAKING_SHARE = 0.5
 """Share of a pattern's frames with voice above which it is ``speaking``."""
 TAGS = ("speaking", "listening", "idle", "nod", "shake", "start", "end")
@@ -143,6 +148,26 @@ def semantic_tag(poses: np.ndarray) -> str | None:
         if turns >= 3:  # there and back, and there again
             return tag
     return None
+
+
+def gestures(poses: np.ndarray, fps: float) -> list[tuple[int, int, str]]:
+    """``[start, stop)`` frames and tag of every nod and shake inside one run of valid ``poses``
+    (:func:`pose_units`): windows of :data:`GESTURE_SECONDS` moved by :data:`GESTURE_STEP` that
+    :func:`semantic_tag` calls a nod or a shake, overlapping ones of one tag merged. A person nods
+    in the middle of a longer movement, so the cut patterns seldom are nods themselves; these are
+    extra patterns on the same frames."""
+    step = max(1, round(GESTURE_STEP * fps))
+    hits = sorted((a, a + n, tag) for n in {max(2, round(s * fps)) for s in GESTURE_SECONDS}
+                  for a in range(0, len(poses) - n + 1, step)
+                  if (tag := semantic_tag(poses[a : a + n])) is not None)  # fmt: skip
+    out: list[tuple[int, int, str]] = []
+    for tag in ("nod", "shake"):
+        for a, b, _ in (h for h in hits if h[2] == tag):
+            if out and out[-1][2] == tag and a < out[-1][1]:
+                out[-1] = (out[-1][0], max(out[-1][1], b), tag)
+            else:
+                out.append((a, b, tag))
+    return out
 
 
 def cut(poses: np.ndarray, neutral: np.ndarray, fps: float) -> list[tuple[int, int]]:
@@ -248,6 +273,8 @@ def extract_patterns(
                 rows.append(row)
             for a, b, tag in _still_ends(run, neutral, fps, first):
                 rows.append(_pattern_row(rec, units, fps, a, b, tag))
+            for a, b, tag in gestures(run, fps):
+                rows.append(_pattern_row(rec, units, fps, first + a, first + b, tag))
     return _columns(rows)
 
 

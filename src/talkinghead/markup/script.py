@@ -28,7 +28,7 @@ MAX_BREAK = 10.0
 """Longest accepted ``<break>`` in seconds."""
 
 EXPRESSIONS = ("smile", "neutral")
-MOTIONS = ("strong", "medium", "nod", "shake")
+MOTIONS = ("strong", "medium", "nod", "shake", "idle")
 SMILE_SIZES = ("small", "medium", "large")
 DEFAULT_SMILE_SIZE = "medium"
 NEUTRAL = "neutral"

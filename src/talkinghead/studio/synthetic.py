@@ -314,10 +314,10 @@ def plan_session(
         b = sentences[-1] if len(sentences) > 1 else sentences[0]
         text = f'{a} <break time="1200ms"/> {b}'
         gestures = (
-            Gesture("nod", 0.2, 0.9, 5.0),
+            Gesture("nod", 0.2, 0.9, 12.0),
             Gesture("turn", 1.2, 1.6, 7.0),
-            Gesture("shake", 3.0, 1.2, 7.0),
-            Gesture("nod", 4.6, 0.8, 4.0),
+            Gesture("shake", 3.0, 1.2, 12.0),
+            Gesture("nod", 4.6, 0.8, 10.0),
         )
         takes.append(Take("conversation", text, kind="conversation", gestures=gestures, lead=0.6, tail=1.6))
     return takes

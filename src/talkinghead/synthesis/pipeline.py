@@ -137,11 +137,14 @@ class Synthesizer:
         self._warned: set[tuple[int, int]] = set()  # viseme fallbacks already reported
 
     def _track(self, head_motion: str, schedule: str) -> HeadTrack | None:
-        """The head's track for ``flexible`` head motion, None for the repeated background."""
+        """The head's track for ``flexible`` head motion, None for the repeated background (also
+        where the database has no speaking patterns; :attr:`_fell_back` then holds its tags)."""
+        self._fell_back: frozenset[str] | None = None
         if head_motion != "flexible":
             return None
         track = HeadTrack(self.speaker, schedule)
         if not track.usable:
+            self._fell_back = track.tags
             log.warning("%s holds no speaking head-motion patterns (it has: %s); the head replays one "
                         "recorded background", self.speaker.path, ", ".join(sorted(track.tags)) or "none")  # fmt: skip
             return None
@@ -180,6 +183,7 @@ class Synthesizer:
         the spoken words before each part."""
 
         script = parse(source)
+        _check_motion_tags(script, self._fell_back)
         _log_inert_tags(script, self.track is not None)
         engine = get_engine(voice)
         spoken = check_script(script)
@@ -214,6 +218,7 @@ class Synthesizer:
         motion: tuple[list[str | None] | None, list[int]] = (None, [])
         if transcript is not None:
             script = parse(transcript)
+            _check_motion_tags(script, self._fell_back)
             _log_inert_tags(script, self.track is not None)
             timing = align_audio(audio, script.text, "audio")
             expression_words = word_expressions(script, timing.words)
@@ -389,6 +394,16 @@ def _pad_to_frames(audio: Audio, timing: Timing, fps: float) -> tuple[Audio, Tim
     padded = np.zeros(samples, np.float32)
     padded[: len(audio.samples)] = audio.samples
     return Audio(padded, audio.rate), timing.extended(samples / audio.rate)
+
+
+def _check_motion_tags(script: Script, fell_back: frozenset[str] | None) -> None:
+    """Refuse motion tags where flexible head motion was asked for and the database cannot move as
+    they say (it has no speaking patterns), naming the patterns it has."""
+    motions = sorted({s.value for s in script.spans if s.kind == "motion"})
+    if fell_back is not None and motions:
+        raise InputError(f"head motion {', '.join(motions)}: the speaker database cannot move its head as tagged "
+                         f"(it holds no speaking patterns; it has: {', '.join(sorted(fell_back)) or 'none'}); "
+                         "remove the motion tags or say it with --head-motion repeated")  # fmt: skip
 
 
 def _log_inert_tags(script: Script, moving: bool) -> None:

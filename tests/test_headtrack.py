@@ -1,0 +1,153 @@
+"""Flexible head motion: tags to spans, windows laid out and joined, scenes, and say on a real database
+(synthesis.labels, headmotion, backdrop, scenes, headtrack; thesis sec. 4.2)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from talkinghead.analysis.patterns import gestures
+from talkinghead.speech.timing import Segment, Timing
+from talkinghead.synthesis.backdrop import join_alpha, plan_backdrop
+from talkinghead.synthesis.headmotion import Pattern, Window, motion_spans
+from talkinghead.synthesis.labels import frame_motions
+from talkinghead.synthesis.scenes import scene_labels
+from talkinghead.vision.motion import motion
+
+FPS = 25.0
+
+
+def _pattern(tag: str, ry_deg: np.ndarray, utterance: str) -> Pattern:
+    pose = np.zeros((len(ry_deg), 6))
+    pose[:, 1] = ry_deg
+    v, a = motion(pose, FPS)
+    return Pattern(tag, utterance, 0, pose, v, a)
+
+
+def _rows(patterns: list[Pattern]) -> dict:
+    """Raw background rows matching the patterns (ry in radians, tz = 1)."""
+    out = {}
+    for p in patterns:
+        raw = np.zeros((len(p), 6))
+        raw[:, 1] = np.radians(p.pose[:, 1])
+        raw[:, 5] = 1.0
+        out[p.utterance] = (raw, np.ones(len(p), bool), 0)
+    return out
+
+
+def test_spans_are_runs_of_one_tag_cut_again_at_breaks():
+    assert motion_spans([None, None, "nod", "nod", None], [1]) == [(None, 1), (None, 1), ("nod", 2), (None, 1)]
+    assert motion_spans([]) == []
+
+
+def test_a_head_motion_break_moves_its_pause_as_idle_and_cuts_there():
+    words = (Segment("are", 0.0, 0.4), Segment("you", 0.4, 0.8), Segment("ok", 1.2, 1.6))
+    timing = Timing(duration=1.6, words=words)
+    labels, cuts = frame_motions(timing, ["nod", "nod", None], [2], 40, FPS, "idle")
+    assert cuts == [20, 30]
+    assert set(labels[20:30]) == {"idle"} and labels[5] == "nod" and labels[35] is None
+    spans = motion_spans(labels, cuts)
+    assert [t for t, _ in spans] == ["nod", "idle", None] and sum(n for _, n in spans) == 40
+
+
+def test_windows_are_joined_by_morphs_no_longer_than_the_next_window_allows():
+    a = _pattern("speaking", np.linspace(0.0, 10.0, 40), "a")  # turns to 10°
+    b = _pattern("speaking", np.zeros(40), "b")  # looks ahead
+    patterns = [a, b]
+    windows = [Window(0, "a", 0, 40), Window(1, "b", 0, 30), Window(0, "a", 0, 1)]
+    bd = plan_backdrop(patterns, windows, _rows(patterns), FPS, "linear")
+    assert bd.frame_count == 71 and bd.starts == (0, 40, 70)
+    join = bd.joins[1]
+    assert bd.joins[0] is None and bd.joins[2] is None  # the first window, and a window of one frame: a cut
+    assert join is not None and 1 <= join.frames <= 29 and join.at == 40
+    assert np.all(np.diff(join.alpha) > 0) and join.alpha[0] > 0 and join.alpha[-1] < 1
+    # the morphed frames' poses lie between the last frame of a (10°) and frame N of b (0°)
+    ry = np.degrees(bd.poses[40 : 40 + join.frames, 1])
+    assert np.all(np.diff(ry) < 0) and ry.max() < 10.0 and ry.min() > 0.0
+    assert bd.describe(40)["transition"] == ["a", 39, "b", join.frames]
+    assert bd.describe(40 + join.frames)["background_frame"] == join.frames
+
+
+def test_hermite_alpha_keeps_the_speed_the_head_had():
+    moving = _pattern("speaking", np.linspace(0.0, 12.0, 25), "m")  # 12.5°/s
+    still = _pattern("speaking", np.full(25, 24.0), "s")
+    patterns = [moving, still]
+    rows = _rows(patterns)
+    bd = plan_backdrop(patterns, [Window(0, "m", 0, 25), Window(1, "s", 0, 25)], rows, FPS, "hermite")
+    j = bd.joins[1]
+    assert j is not None
+    lin = join_alpha(j.before, j.after, j.frames, FPS, "linear")
+    first_step_deg = j.alpha[0] * (j.after.pose[1] - j.before.pose[1])
+    # Hermite: the first step continues the 0.5° per frame the pattern moved; linear jumps to 12°/(N+1)
+    assert abs(first_step_deg - 0.5) < abs(lin[0] * 12.0 - 0.5)
+    assert j.alpha[-1] > lin[-1]  # and it arrives slowly at the still pattern
+
+
+def test_nods_inside_a_longer_movement_are_patterns_of_their_own():
+    t = np.arange(100) / FPS
+    poses = np.zeros((100, 6))
+    poses[:, 1] = 10 * t / t[-1]  # a slow turn of 10° over 4 s
+    nod = (t > 1.5) & (t < 2.5)
+    poses[nod, 0] = 5 * np.sin(2 * np.pi * 2 * (t[nod] - 1.5))
+    found = gestures(poses, FPS)
+    assert [g[2] for g in found] == ["nod"]
+    a, b, _ = found[0]
+    assert a <= 40 and b >= 60
+    poses[:, 0] = 0
+    assert gestures(poses, FPS) == []
+
+
+def test_recordings_of_one_file_or_alike_are_one_scene():
+    base = np.full((24, 32, 3), 100.0, np.float32)
+    other = base + 40  # another session: other light and clothes
+    thumbs = np.stack([base, base + 2, other, other + 1, other + 60])
+    labels = scene_labels(["a.mp4", "b.mp4", "c.mp4", "d.mp4", "c.mp4"], thumbs)
+    assert labels.tolist() == [0, 0, 1, 1, 1]
+
+
+@pytest.fixture(scope="module")
+def default_speaker():
+    from talkinghead.studio.default import open_default_speaker
+
+    return open_default_speaker()
+
+
+def test_say_moves_the_default_speaker_as_tagged_and_names_every_frame(default_speaker, tmp_path):
+    from talkinghead.synthesis.pipeline import Synthesizer
+
+    synth = Synthesizer(default_speaker)
+    assert synth.track is not None and {"speaking", "nod"} <= synth.track.tags
+    text = 'Well. <prosody motion="nod">I think so, yes indeed.</prosody> And the rest is spoken plainly here.'
+    plans = list(synth.stream_text(text))
+    tags = [t for p in plans for t in p.backdrop.tags]
+    assert "nod" in tags and "speaking" in tags
+    joins: list = []
+    frames = [f for p in plans for f in synth.frames(p, joins=joins)]
+    assert len(frames) == sum(p.frame_count for p in plans)
+    assert joins and all(np.isfinite(q.lce) and q.psnr > 20 for q in joins)
+    # idle frames continue from the last frame shown, and the next utterance from them
+    rest = list(synth.resting_frames(30))
+    assert len(rest) == 30
+    nxt = next(synth.stream_text("And now I speak again."))
+    first_join = nxt.backdrop.joins[0]
+    assert first_join is None or first_join.before.key == synth.track._shown[0]
+
+
+def test_a_motion_the_database_lacks_is_refused_naming_the_ones_it_has(grid4_speaker, tmp_path):
+    from talkinghead.database.store import open_speaker
+    from talkinghead.synthesis.headtrack import HeadTrack
+
+    have = HeadTrack(open_speaker(grid4_speaker)).tags
+    assert "shake" not in have  # four GRID sentences: the head hardly moves
+    out = tmp_path / "x.mp4"
+    proc = subprocess.run(
+        [sys.executable, "-m", "talkinghead.cli", "say", '<prosody motion="shake">No, no.</prosody>', "-o",
+         str(out), "--speaker", str(grid4_speaker)],
+        capture_output=True, text=True, check=False, timeout=300,
+    )  # fmt: skip
+    assert proc.returncode == 2, proc.stderr
+    assert "shake" in proc.stderr and all(t in proc.stderr for t in have)
+    assert not out.exists()
