@@ -14,8 +14,8 @@ from talkinghead.speech.timing import Segment, Timing
 from talkinghead.synthesis.backdrop import join_alpha, plan_backdrop
 from talkinghead.synthesis.headmotion import Pattern, Window, motion_spans
 from talkinghead.synthesis.labels import frame_motions
-from talkinghead.synthesis.scenes import scene_labels
 from talkinghead.vision.motion import motion
+from talkinghead.vision.scenes import scene_labels
 
 FPS = 25.0
 

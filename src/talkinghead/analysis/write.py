@@ -21,6 +21,7 @@ from talkinghead.analysis.lipmodels import fit_audio_lip_model
 from talkinghead.analysis.patterns import Recording, Tagged, extract_patterns
 from talkinghead.analysis.settings import BuildSettings
 from talkinghead.analysis.stages import Progress
+from talkinghead.database.layout import PATTERN_SCENE
 from talkinghead.database.writer import SpeakerWriter, UtteranceRows
 from talkinghead.errors import InputError
 from talkinghead.models.phone_distance import PhoneDistances, phone_distance_matrix
@@ -36,6 +37,8 @@ from talkinghead.vision.mask import FaceMask
 from talkinghead.vision.normalize import Normalizer, ViewSpec
 from talkinghead.vision.pca import MouthPCA, fit_mouth_pca
 from talkinghead.vision.region import SHADING_GRID, lip_zone, paste_region, shading_layout
+from talkinghead.vision.scenes import scene_labels, thumbnail
+from talkinghead.vision.video import read_frames_at
 from talkinghead.vision.visibility import Visibility, teeth_tongue
 
 
@@ -225,6 +228,15 @@ def _pattern_recording(rows: UtteranceRows) -> Recording:
                      np.asarray(c["phone"]) != SILENCE)  # fmt: skip
 
 
+def recording_scenes(rows: Sequence[UtteranceRows], fps: float) -> dict[str, int]:
+    """The scene of every utterance (:mod:`talkinghead.vision.scenes`), from its first stored frame."""
+    thumbs = [
+        thumbnail(next(read_frames_at(r.source, fps, float(r.columns["frame"][0]) / fps))) for r in rows
+    ]
+    labels = scene_labels([r.source for r in rows], np.stack(thumbs)) if thumbs else []
+    return {r.utterance: int(s) for r, s in zip(rows, labels, strict=True)}
+
+
 def _features(
     writer: SpeakerWriter, added: _Added, settings: BuildSettings
 ) -> tuple[MouthPCA, np.ndarray, LipGeometry, Visibility]:
@@ -335,7 +347,9 @@ def write_database(
         _add_lip_models(writer, order, added, geometry, spectra, fps, lip_prior, progress, warnings_out)
         writer.add_model("aam", read_npz(aam_path))
         recs = [_pattern_recording(r) for r in writer.utterance_rows]
-        writer.set_patterns(extract_patterns(recs, fps, motion_tags))
+        patterns = extract_patterns(recs, fps, motion_tags)
+        scene = recording_scenes(writer.utterance_rows, fps)
+        writer.set_patterns({**patterns, PATTERN_SCENE: [scene[u] for u in patterns["utterance"]]})
         # MediaPipe's lips in the view: the "manual" landmarks of the AAM study (sec. 2.3.1)
         writer.add_model("lips_mediapipe", {"landmarks": added.mediapipe.astype(np.float32)})
         writer.add_model("mask3d", {"points": np.asarray(mask.points), "rigid": np.asarray(mask.rigid),

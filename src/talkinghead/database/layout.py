@@ -112,6 +112,9 @@ PATTERN_SCHEMA = pa.schema(
         ("mean_accel_t", _F64),
     ]
 )
+PATTERN_SCENE = "scene"
+"""An int32 column of ``patterns.parquet`` beside :data:`PATTERN_SCHEMA`: the scene of the pattern's
+recording (:mod:`talkinghead.vision.scenes`); databases built before it lack it."""
 MODEL_NAME = re.compile(r"^[a-z][a-z0-9_]*$")
 
 

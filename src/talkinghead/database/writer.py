@@ -35,6 +35,7 @@ from talkinghead.database.layout import (
     MODEL_NAME,
     MODELS,
     MOUTHS,
+    PATTERN_SCENE,
     PATTERN_SCHEMA,
     PATTERNS,
     PHONE_SET,
@@ -314,12 +315,16 @@ class SpeakerWriter:
         self._models[name] = {k: np.asarray(v) for k, v in arrays.items()}
 
     def set_patterns(self, columns: Mapping[str, Any]) -> None:
-        """Head-motion patterns as columns of :data:`PATTERN_SCHEMA` (all of them)."""
+        """Head-motion patterns as columns of :data:`PATTERN_SCHEMA` (all of them) and, when given,
+        :data:`PATTERN_SCENE`."""
         self._check_open()
         missing = [c for c in PATTERN_SCHEMA.names if c not in columns]
         if missing:
             raise ValueError(f"set_patterns: missing columns {missing}")
-        self._patterns = pa.table({c: columns[c] for c in PATTERN_SCHEMA.names}).cast(PATTERN_SCHEMA)
+        table = pa.table({c: columns[c] for c in PATTERN_SCHEMA.names}).cast(PATTERN_SCHEMA)
+        if PATTERN_SCENE in columns:
+            table = table.append_column(PATTERN_SCENE, pa.array(columns[PATTERN_SCENE], pa.int32()))
+        self._patterns = table
 
     # commit ------------------------------------------------------------------------------------
 

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from talkinghead.database.layout import PATTERN_SCENE
 from talkinghead.database.store import Speaker
 from talkinghead.errors import InputError
 from talkinghead.vision.motion import motion, pose_distance, pose_units
@@ -48,6 +49,7 @@ class Pattern:
     pose: np.ndarray
     speed: np.ndarray
     accel: np.ndarray
+    scene: int = -1  # the scene of its recording (vision.scenes); -1: not labelled (an older build)
 
     def __len__(self) -> int:
         return len(self.pose)
@@ -72,21 +74,25 @@ def motion_state(pose: np.ndarray, speed: np.ndarray, accel: np.ndarray) -> np.n
     return np.concatenate([pose, W_V * speed, W_A * accel])
 
 
-def load_patterns(speaker: Speaker) -> list[Pattern]:
-    """The patterns of ``speaker``'s database with the motion of their frames."""
+def load_patterns(
+    speaker: Speaker, rows: dict[str, tuple[np.ndarray, np.ndarray, int]] | None = None
+) -> list[Pattern]:
+    """The patterns of ``speaker``'s database with the motion of their frames (``rows``: its
+    background rows, when the caller has read them)."""
     t = speaker.patterns().to_pydict()
-    rows = speaker.background_rows()
+    rows = speaker.background_rows() if rows is None else rows
+    scenes = t.get(PATTERN_SCENE) or [-1] * len(t["tag"])
     seen = [poses[ok] for poses, ok, _ in rows.values() if ok.any()]
     if not seen:
         return []
     distance = float(np.median(np.vstack(seen)[:, 5]))
     out = []
-    for tag, u, a, b in zip(t["tag"], t["utterance"], t["start"], t["end"], strict=True):
+    for tag, u, a, b, scene in zip(t["tag"], t["utterance"], t["start"], t["end"], scenes, strict=True):
         p = pose_units(rows[u][0][a:b], distance)
         if len(p) < 2 or not np.isfinite(p).all():
             continue
         v, acc = motion(p, speaker.fps)
-        out.append(Pattern(tag, u, int(a), p, v, acc))
+        out.append(Pattern(tag, u, int(a), p, v, acc, int(scene)))
     return out
 
 

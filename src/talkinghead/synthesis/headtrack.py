@@ -28,7 +28,7 @@ from talkinghead.synthesis.backdrop import (
 )
 from talkinghead.synthesis.headmotion import KINDS, load_patterns, motion_state, select_patterns
 from talkinghead.synthesis.render import Background, background_video, load_background
-from talkinghead.synthesis.scenes import scene_labels, thumbnail
+from talkinghead.vision.scenes import scene_labels, thumbnail
 
 log = logging.getLogger(__name__)
 
@@ -44,19 +44,28 @@ class HeadTrack:
     """The head motion of one talking head: patterns, and the frame it shows last."""
 
     def __init__(self, speaker: Speaker, schedule: str = "hermite"):
-        """Reads the patterns and the first frame of every recording that holds one (its scene)."""
+        """Reads the patterns and their scenes (a database built before scenes were stored: from
+        the first frame of every recording that holds a pattern)."""
         self.speaker = speaker
         self.schedule = schedule
-        self.patterns = load_patterns(speaker)
         self.rows = speaker.background_rows()
-        utterances = sorted({p.utterance for p in self.patterns})
-        thumbs = [thumbnail(load_background(speaker, u, 0, 1).frames[0]) for u in utterances]
-        videos = [background_video(speaker, u) for u in utterances]
-        labels = scene_labels(videos, np.stack(thumbs)) if thumbs else np.zeros(0, np.int64)
-        self.scenes = np.array([labels[utterances.index(p.utterance)] for p in self.patterns], np.int64)
+        self.patterns = load_patterns(speaker, self.rows)
+        self.scenes = np.array([p.scene for p in self.patterns], np.int64)
+        if (self.scenes < 0).any():
+            self.scenes = self._scenes_now()
         self._scene: int | None = None
         self._last: Still | None = None
         self._shown: tuple[tuple[str, int], Background] | None = None
+
+    def _scenes_now(self) -> np.ndarray:
+        """The scene of every pattern, from the first frame of its recording (slow: one decode each)."""
+        log.info("%s: labelling the scenes of its recordings (its build predates that; rebuild to skip this)",
+                 self.speaker.path)  # fmt: skip
+        utterances = sorted({p.utterance for p in self.patterns})
+        thumbs = [thumbnail(load_background(self.speaker, u, 0, 1, self.rows).frames[0]) for u in utterances]
+        videos = [background_video(self.speaker, u) for u in utterances]
+        labels = scene_labels(videos, np.stack(thumbs)) if thumbs else np.zeros(0, np.int64)
+        return np.array([labels[utterances.index(p.utterance)] for p in self.patterns], np.int64)
 
     @property
     def tags(self) -> frozenset[str]:
@@ -109,7 +118,7 @@ class HeadTrack:
         """The pieces that show ``backdrop`` (:func:`backdrop_pieces`), continuing from the last frame
         shown; ``face(piece)`` the face box the joins' quality is measured on."""
         piece = None
-        for piece, quality in backdrop_pieces(self.speaker, backdrop, self._shown, face):
+        for piece, quality in backdrop_pieces(self.speaker, backdrop, self._shown, face, self.rows):
             yield piece, quality
         if piece is not None:
             self._shown = backdrop.last.key, one_frame(piece, len(piece) - 1)

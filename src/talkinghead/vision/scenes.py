@@ -2,7 +2,8 @@
 
 Head-motion windows are joined by morphing whole frames (:mod:`talkinghead.synthesis.backdrop`). That
 hides a few degrees of pose, not a change of shirt: recordings of other sessions (VidTIMIT's three,
-separate interviews of HDTF) must not follow each other. Recordings of one video file are one scene;
+separate interviews of HDTF) must not follow each other. The build labels every recording's scene
+(``patterns.parquet``'s ``scene``). Recordings of one video file are one scene;
 others join a scene where a blurred thumbnail of their first frame differs from one of its
 recordings' by less than :data:`SCENE_DISTANCE` (single linkage). Measured on the shared data: the
 sessions of VidTIMIT fadg0 lie 11–14 grey levels apart and its takes of one session 1–8; HDTF's
@@ -42,8 +43,12 @@ def scene_labels(
     n = len(videos)
     if thumbnails.shape[:1] != (n,):
         raise InputError(f"scenes: {n} recordings but {thumbnails.shape[0]} thumbnails")
-    flat = thumbnails.reshape(n, -1)
-    near = np.mean(np.abs(flat[:, None, :] - flat[None, :, :]), axis=2) < distance
+    flat = thumbnails.reshape(n, -1).astype(np.float32)
+    near = (
+        np.stack([np.mean(np.abs(flat - row), axis=1) < distance for row in flat])
+        if n
+        else np.zeros((0, 0), bool)
+    )
     near |= np.asarray(videos, dtype=object)[:, None] == np.asarray(videos, dtype=object)[None, :]
     labels = np.full(n, -1, np.int64)
     scene = 0
