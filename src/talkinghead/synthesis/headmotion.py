@@ -72,14 +72,21 @@ def motion_state(pose: np.ndarray, speed: np.ndarray, accel: np.ndarray) -> np.n
     return np.concatenate([pose, W_V * speed, W_A * accel])
 
 
+def camera_distance(rows: dict[str, tuple[np.ndarray, np.ndarray, int]]) -> float | None:
+    """The speaker's median distance to the camera (``tz``) over the valid rows of
+    :meth:`~talkinghead.database.store.Speaker.background_rows`, the unit of :func:`pose_units`
+    (None without a valid row)."""
+    seen = [poses[ok] for poses, ok, _ in rows.values() if ok.any()]
+    return float(np.median(np.vstack(seen)[:, 5])) if seen else None
+
+
 def load_patterns(speaker: Speaker) -> list[Pattern]:
     """The patterns of ``speaker``'s database with the motion of their frames."""
     t = speaker.patterns().to_pydict()
     rows = speaker.background_rows()
-    seen = [poses[ok] for poses, ok, _ in rows.values() if ok.any()]
-    if not seen:
+    distance = camera_distance(rows)
+    if distance is None:
         return []
-    distance = float(np.median(np.vstack(seen)[:, 5]))
     out = []
     for tag, u, a, b in zip(t["tag"], t["utterance"], t["start"], t["end"], strict=True):
         p = pose_units(rows[u][0][a:b], distance)
