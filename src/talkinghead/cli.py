@@ -207,6 +207,15 @@ def _progress_to(bar: Any) -> Callable[[int, int], None]:
     return update
 
 
+def cmd_plot_motion(args: argparse.Namespace) -> int:
+    text = app("options").read_text(args.text, args.text_file)
+    r = app("motion").plot_motion(text, Path(args.output), speaker=Path(args.speaker) if args.speaker else None,
+                                  voice=args.voice, notify=_err)  # fmt: skip
+    _err(f"{r.folder}: {', '.join(f.name for f in r.files)}; {len(r.series.plans)} plans, {r.series.frames} frames, "
+         f"{len(r.series.windows)} windows, {len(r.series.joins)} transitions")  # fmt: skip
+    return 0
+
+
 EVALUATE_KEYS = ("closure_match_rate", "closure_match_rate_bilabial", "closure_offset_mean", "r_tp", "f_tp",
                  "r_h", "r_pca", "silence_open_rate_synth")  # fmt: skip
 
@@ -394,6 +403,12 @@ def _say_parser(sub: Any) -> None:
                    help="how the head-motion morphs advance: along the two patterns' speeds (hermite, default), "
                    "easing in and out (sine) or evenly (linear)")  # fmt: skip
     p.set_defaults(func=cmd_say)
+    p = sub.add_parser("plot-motion", help="plot the head motion say plans for a text (Fig. 4.10, 4.13)")
+    _text_args(p)
+    p.add_argument("-o", "--output", required=True, help="new or empty folder for the PNGs and motion.json")
+    p.add_argument("--speaker", help="speaker database folder (default: the built-in speaker)")
+    p.add_argument("--voice", default="joe", choices=["joe", "espeak"], help="TTS engine (default: joe)")
+    p.set_defaults(func=cmd_plot_motion)
 
 
 def _evaluate_parser(sub: Any) -> None:
@@ -506,6 +521,7 @@ OUTPUTS: dict[str, tuple[tuple[str, str], ...]] = {
         ("--cues", "cues"),
         ("--debug-composite", "debug_composite"),
     ),
+    "plot-motion": (("-o", "output"),),
     "evaluate": (("--plots", "plots"),),
     "optimize": (("-o", "output"), ("--plots", "plots")),
     "studio plan": (("-o", "output"),),
@@ -522,6 +538,7 @@ INPUTS: dict[str, tuple[tuple[str, str], ...]] = {
         ("--speaker", "speaker"),
         ("--weights", "weights"),
     ),
+    "plot-motion": (("--text-file", "text_file"), ("--speaker", "speaker")),
     "evaluate": (("--speaker", "speaker"), ("", "recordings"), ("--weights", "weights")),
     "optimize": (("--speaker", "speaker"), ("--train", "train"), ("--test", "test")),
     "studio record": (("", "plan"),),

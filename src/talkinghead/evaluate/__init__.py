@@ -20,8 +20,9 @@ And:
   database analysed with its own models, unit selection driven by their real audio and alignment,
   scored against them together with two baselines.
 * :mod:`talkinghead.evaluate.composite`: the look of a rendered video from its frames alone.
-* :mod:`talkinghead.evaluate.plots`: trajectory plots like Fig. 2.18 and Fig. 5.2 (the only module
-  here that writes files).
+* :mod:`talkinghead.evaluate.plots`: trajectory plots like Fig. 2.18 and Fig. 5.2.
+* :mod:`talkinghead.evaluate.motion_plots`: a text's planned head motion like Fig. 4.10, 4.13–4.14
+  and 4.16 (with :mod:`~talkinghead.evaluate.plots` the only modules here that write files).
 
 Import rule: ``evaluate`` imports everything below it (``errors``, ``files``, ``speech``, ``vision``,
 ``models``, ``database``, ``analysis``, ``synthesis``), never ``optimize``, ``studio``, ``export`` or

@@ -3,9 +3,9 @@
 One PNG with up to three panels over the frame axis: (a) outer lip height with the turning points
 marked, (b) inner lip height with the closures shaded and the closure threshold drawn, (c) the first
 PCA coefficient (when both sequences have one). Real is blue, synthesized red (as in Fig. 5.2). Phone
-boundaries are dashed lines and the phone labels run along the time axis. This is the only module of
-:mod:`talkinghead.evaluate` that writes files; it uses matplotlib's Agg canvas directly, so it never
-touches the global backend.
+boundaries are dashed lines and the phone labels run along the time axis. With
+:mod:`~talkinghead.evaluate.motion_plots`, the only module of :mod:`talkinghead.evaluate` that writes
+files; it uses matplotlib's Agg canvas directly, so it never touches the global backend.
 """
 
 from __future__ import annotations
