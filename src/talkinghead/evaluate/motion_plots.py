@@ -257,8 +257,11 @@ def plot_speeds(path: str | os.PathLike, series: MotionSeries, dpi: int = 110) -
             pose_ax.set_ylabel(f"{name} [°]", fontsize=7)
             speed_ax.set_ylabel(f"speed of {name} [°/s]", fontsize=7)
     if not zoom:
-        fig.add_subplot(grid[1:, 0]).text(0.5, 0.5, "no transitions: every window follows by a cut or "
-                                          "starts the text", ha="center", va="center", fontsize=8)  # fmt: skip
-    fig.suptitle(f"speed of {name}, the rotation the joins change most: cut (no transition) and linear, "
-                 "sine, Hermite α over the same windows", fontsize=9)  # fmt: skip
+        note = fig.add_subplot(grid[1:, 0])
+        note.set_axis_off()
+        note.text(0.5, 0.5, "no transitions: every window follows by a cut or starts the text", ha="center",
+                  va="center", fontsize=8)  # fmt: skip
+    which = "the joins change most" if series.joins else "that varies most"
+    fig.suptitle(f"speed of {name}, the rotation {which}: cut (no transition) and linear, sine, Hermite α "
+                 "over the same windows", fontsize=9)  # fmt: skip
     return _finish(fig, path, dpi)
