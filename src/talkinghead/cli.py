@@ -405,7 +405,7 @@ def _say_parser(sub: Any) -> None:
     p.set_defaults(func=cmd_say)
     p = sub.add_parser("plot-motion", help="plot the head motion say plans for a text (Fig. 4.10, 4.13)")
     _text_args(p)
-    p.add_argument("-o", "--output", required=True, help="new or empty folder for the PNGs and motion.json")
+    p.add_argument("-o", "--output", required=True, metavar="DIR", help="new or empty folder for the plots")
     p.add_argument("--speaker", help="speaker database folder (default: the built-in speaker)")
     p.add_argument("--voice", default="joe", choices=["joe", "espeak"], help="TTS engine (default: joe)")
     p.set_defaults(func=cmd_plot_motion)
