@@ -22,7 +22,9 @@ random choice: the two schedules select the same windows, which the JSON checks)
    the very same pipeline, re-encoding and pasted mouth included), is given as ``rendered_windows_p95``.
    The estimator's zero-lag smoothing (which the stored poses went through too) may soften an impulse:
    ``unsmoothed_poses`` gives the transition maxima and the in-video reference of the same landmarks
-   with ``smoothness=0``.
+   with ``smoothness=0``. ``planned_poses``: the same figures of the poses the plan pastes at (no video
+   involved: what the schedule itself gives); ``alpha_seen_error_mean``: how far the re-estimated pose
+   of the morphed frames is from the ``α`` they were morphed at (its advance along the step).
 2. Flow. Mean LCE (px) and PSNR (dB) of the transitions as the renderer measured them on the face box
    (the timeline), beside the thesis' 6.7 px and 29 dB; and the PSNR on that box recomputed here with the
    region the pasted mouth may cover left out (``psnr_db_without_paste_region``: the renderer's pasting
@@ -120,6 +122,40 @@ def retrack(video: Path, speaker: Speaker) -> tuple[np.ndarray, np.ndarray, tupl
     m = 0.15 * max(x1 - x0, y1 - y0)
     box = slice(max(0, int(y0 - m)), int(y1 + m)), slice(max(0, int(x0 - m)), int(x1 + m))
     return out[0], out[1], box
+
+
+def planned_poses(speaker: Speaker, timeline: dict) -> tuple[np.ndarray, np.ndarray]:
+    """``(F, 6)`` the poses the plan gives each output frame (a window's recorded pose; in a transition
+    ``a + α·(b − a)`` of its two recorded frames, as the backdrop pastes at) and ``(F,)`` its ``α`` (NaN
+    outside transitions)."""
+    rows = speaker.background_rows()
+    out = np.full((len(timeline["frames"]), 6), np.nan)
+    alpha = np.full(len(out), np.nan)
+    for i, f in enumerate(timeline["frames"]):
+        bg = f["background"]
+        if "transition" in bg:
+            bu, brow, au, arow = bg["transition"]
+            a, b = rows[bu][0][brow], rows[au][0][arow]
+            out[i] = a + bg["alpha"] * (b - a)
+            alpha[i] = bg["alpha"]
+        else:
+            out[i] = rows[bg["utterance"]][0][bg["background_frame"]]
+    return out, alpha
+
+
+def followed_alpha(poses: np.ndarray, alpha: np.ndarray, timeline: dict) -> float:
+    """Mean ``|α_seen − α|`` over the morphed frames: ``α_seen`` the re-estimated pose's advance from the
+    frame before the transition to the frame after it (projected on that step; rotation and translation
+    in motion units together)."""
+    err = []
+    for tr in timeline["head_motion"]["transitions"]:
+        a, b = tr["first_frame"] - 1, tr["first_frame"] + tr["frames"]
+        step = poses[b] - poses[a]
+        if not np.isfinite(step).all() or np.linalg.norm(step) < 1e-6:
+            continue
+        seen = (poses[a + 1 : b] - poses[a]) @ step / float(step @ step)
+        err += list(np.abs(seen - alpha[a + 1 : b]))
+    return _r(np.nanmean(err)) if err else None
 
 
 def pattern_reference(speaker: Speaker) -> dict[str, Any]:
@@ -259,6 +295,13 @@ def main() -> None:
             res[schedule] = {"frames": len(timeline["frames"]), "windows": len(windows[schedule]),
                              "render_s": round(t1 - t0, 1), "retrack_s": round(t2 - t1, 1),
                              **smoothness(poses, timeline, distance, speaker.fps, ref)}  # fmt: skip
+            plan, alpha = planned_poses(speaker, timeline)
+            planned = smoothness(plan, timeline, distance, speaker.fps, ref)
+            res[schedule]["planned_poses"] = {k: planned[k] for k in (
+                "share_at_or_below_p95", "transition_max_rotation_deg_s", "transition_max_translation_s")}  # fmt: skip
+            res[schedule]["alpha_seen_error_mean"] = followed_alpha(
+                pose_units(poses, distance), alpha, timeline
+            )
             unsmoothed = smoothness(raw, timeline, distance, speaker.fps, ref)
             res[schedule]["unsmoothed_poses"] = {k: unsmoothed[k] for k in (
                 "share_at_or_below_rendered_windows_p95", "transition_max_rotation_deg_s",
