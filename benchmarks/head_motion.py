@@ -24,7 +24,10 @@ random choice: the two schedules select the same windows, which the JSON checks)
    ``unsmoothed_poses`` gives the transition maxima and the in-video reference of the same landmarks
    with ``smoothness=0``. ``planned_poses``: the same figures of the poses the plan pastes at (no video
    involved: what the schedule itself gives); ``alpha_seen_error_mean``: how far the re-estimated pose
-   of the morphed frames is from the ``α`` they were morphed at (its advance along the step).
+   of the morphed frames is from the ``α`` they were morphed at (its advance along the step);
+   ``planned_through_estimator``: the planned poses plus the tracker's own noise in this video (its
+   unsmoothed minus smoothed poses), smoothed as the estimator smooths: whether the estimator could
+   show the plan's difference between the schedules at all.
 2. Flow. Mean LCE (px) and PSNR (dB) of the transitions as the renderer measured them on the face box
    (the timeline), beside the thesis' 6.7 px and 29 dB; and the PSNR on that box recomputed here with the
    region the pasted mouth may cover left out (``psnr_db_without_paste_region``: the renderer's pasting
@@ -59,7 +62,7 @@ from talkinghead.synthesis.render import Renderer, load_background
 from talkinghead.synthesis.transition import optical_flow, psnr, warped_onto
 from talkinghead.vision.landmarks import LandmarkDetector
 from talkinghead.vision.motion import pose_units
-from talkinghead.vision.pose import estimate_poses
+from talkinghead.vision.pose import estimate_poses, rts_smooth
 from talkinghead.vision.video import probe, read_frames
 
 TEXT = (
@@ -298,6 +301,12 @@ def main() -> None:
             plan, alpha = planned_poses(speaker, timeline)
             planned = smoothness(plan, timeline, distance, speaker.fps, ref)
             res[schedule]["planned_poses"] = {k: planned[k] for k in (
+                "share_at_or_below_p95", "transition_max_rotation_deg_s", "transition_max_translation_s")}  # fmt: skip
+            n = min(len(plan), len(raw))
+            noise = np.nan_to_num(raw[:n] - poses[:n])  # frames without a face: the plan alone
+            through = rts_smooth(plan[:n] + noise, 2.0)  # the plan with the tracker's noise, smoothed
+            through_fig = smoothness(through, timeline, distance, speaker.fps, ref)
+            res[schedule]["planned_through_estimator"] = {k: through_fig[k] for k in (
                 "share_at_or_below_p95", "transition_max_rotation_deg_s", "transition_max_translation_s")}  # fmt: skip
             res[schedule]["alpha_seen_error_mean"] = followed_alpha(
                 pose_units(poses, distance), alpha, timeline
