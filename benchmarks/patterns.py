@@ -55,7 +55,7 @@ def selection(speaker: Speaker) -> dict[str, Any]:
     t0 = time.perf_counter()
     patterns = load_patterns(speaker)
     have = {p.tag for p in patterns}
-    spans = [(tag, n) for tag, n in SPANS if KINDS[tag] in have]
+    spans = [(tag, n) for tag, n in SPANS if set(KINDS[tag]) & set(have)]
     if not spans:
         return {"selection": None}
     t1 = time.perf_counter()

@@ -55,7 +55,8 @@ def test_a_morph_moves_the_frame_along_its_flow():
 
 
 def test_transition_lengths_follow_the_pose_step():
-    assert transition_frames(0.0) == 2 and transition_frames(6.0) == 4 and transition_frames(100.0) == 12
+    assert transition_frames(0.0) == 2 and transition_frames(6.0) == 3 and transition_frames(100.0) == 12
+    assert transition_frames(6.0, 0.5) == 11  # a slow head crosses the same step in more frames
     with pytest.raises(InputError):
         transition_frames(float("nan"))
 

@@ -312,7 +312,7 @@ def plan_session(
     if conversation:
         a = sentences[0]
         b = sentences[-1] if len(sentences) > 1 else sentences[0]
-        text = f'{a} <break time="1200ms"/> {b}'
+        text = f'{a} <break time="2500ms"/> {b}'
         gestures = (
             Gesture("nod", 0.2, 0.9, 12.0),
             Gesture("turn", 1.2, 1.6, 7.0),

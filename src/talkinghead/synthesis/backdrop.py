@@ -4,8 +4,9 @@
 end to end over a plan's output frames and decides each join (:class:`Join`): where one window ends
 (frame ``a``) and the next begins, its first ``N`` frames are replaced by frames morphed from ``a`` into
 the next window's frame ``N`` (frame ``b``), so the plan keeps its length and both ends of a morph are
-recorded frames. ``N`` follows the pose difference (:func:`~talkinghead.synthesis.transition.transition_frames`),
-at most the window's length less one: a window of one frame is joined by a cut (the graceful end of a
+recorded frames. ``N`` is as many frames as cross the pose difference at the head's speed there
+(:func:`~talkinghead.synthesis.transition.transition_frames`, :func:`join_advance`), at most the
+window's length less one: a window of one frame is joined by a cut (the graceful end of a
 span shorter than any transition). ``α`` follows :func:`~talkinghead.synthesis.transition.alpha_schedule`;
 for the Hermite schedule (the default) the pose is taken along the direction from ``a`` to ``b``, with
 the two frames' speeds along it as the slopes, so the head keeps its speed through the join. The pose
@@ -29,6 +30,7 @@ from talkinghead.synthesis.headmotion import Pattern, Window
 from talkinghead.synthesis.render import Background, load_background
 from talkinghead.synthesis.transition import (
     SCHEDULES,
+    SLOWEST_ADVANCE,
     alpha_schedule,
     local_consistency_error,
     morph_frames,
@@ -122,6 +124,13 @@ def _still(patterns: Sequence[Pattern], rows: dict, w: Window, k: int) -> Still:
     return Still(w.utterance, w.first + k, p.pose[o], p.speed[o], p.accel[o], np.asarray(raw, np.float64))
 
 
+def join_advance(a: Still, b: Still, fps: float) -> float:
+    """Pose units a frame a join from ``a`` to ``b`` crosses: the head's mean speed at the two frames
+    (Eq. 4.1 units), at least :data:`~talkinghead.synthesis.transition.SLOWEST_ADVANCE`."""
+    speed = 0.5 * (float(pose_distance(a.speed, np.zeros(6))) + float(pose_distance(b.speed, np.zeros(6))))
+    return max(SLOWEST_ADVANCE, speed / fps)
+
+
 def join_alpha(a: Still, b: Still, frames: int, fps: float, schedule: str) -> np.ndarray:
     """``α`` of the ``frames`` morphed frames from ``a`` to ``b`` (:func:`alpha_schedule`); for Hermite
     the pose along ``a → b`` with the speeds along it as slopes (per the join's duration)."""
@@ -156,8 +165,9 @@ def plan_backdrop(
     for w in windows:
         join = None
         if prev is not None and w.frames > 1:
-            step = float(pose_distance(prev.pose, _still(patterns, rows, w, 0).pose))
-            n = min(transition_frames(step), w.frames - 1)
+            first = _still(patterns, rows, w, 0)
+            step = float(pose_distance(prev.pose, first.pose))
+            n = min(transition_frames(step, join_advance(prev, first, fps)), w.frames - 1)
             b = _still(patterns, rows, w, n)
             join = Join(at, n, prev, b, join_alpha(prev, b, n, fps, schedule), step)
         seg = rows[w.utterance][0][w.first : w.first + w.frames].copy()

@@ -16,7 +16,7 @@ by :mod:`talkinghead.synthesis.backdrop`.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,9 +26,12 @@ from talkinghead.database.store import Speaker
 from talkinghead.errors import InputError
 from talkinghead.vision.motion import motion, pose_distance, pose_units
 
-KINDS = {None: "speaking", "strong": "speaking", "medium": "listening", "idle": "idle", "nod": "nod",
-         "shake": "shake"}  # fmt: skip
-"""The pattern tag each span's motion tag selects from (Table 4.1)."""
+KINDS: dict[str | None, tuple[str, ...]] = {
+    None: ("speaking",), "strong": ("speaking",), "medium": ("listening", "idle"), "idle": ("idle", "listening"),
+    "nod": ("nod",), "shake": ("shake",),
+}  # fmt: skip
+"""The pattern tags each span's motion tag selects from (Table 4.1), the first the database has: a head
+that listens and one at rest both move without speech, and a database may hold only one of them."""
 WINDOW_STEP = 5
 """Frames between the starts of a pattern's candidate windows."""
 W_RT = 1.0
@@ -139,6 +142,12 @@ def _candidates(patterns: Sequence[Pattern], kind: str, frames: int) -> list[tup
             for o in range(0, len(p) - frames + 1, WINDOW_STEP)]  # fmt: skip
 
 
+def pattern_kind(motion_tag: str | None, have: Collection[str]) -> str | None:
+    """The pattern tag ``motion_tag`` selects among the tags a database ``have``s (:data:`KINDS`),
+    None when it has none of them."""
+    return next((k for k in KINDS[motion_tag] if k in have), None)
+
+
 def _pieces(patterns: Sequence[Pattern], spans: Sequence[tuple[str | None, int]]) -> list[tuple[str, int]]:
     """The spans as ``(pattern tag, frames)`` pieces no longer than the longest pattern of the tag."""
     have = sorted({p.tag for p in patterns})
@@ -146,11 +155,11 @@ def _pieces(patterns: Sequence[Pattern], spans: Sequence[tuple[str | None, int]]
     for motion_tag, frames in spans:
         if motion_tag not in KINDS:
             raise InputError(f"head motion {motion_tag!r}: give one of {', '.join(k for k in KINDS if k)}")
-        kind = KINDS[motion_tag]
-        longest = max((len(p) for p in patterns if p.tag == kind), default=0)
-        if longest == 0:
-            raise InputError(f"head motion {motion_tag or 'speaking'!r}: the speaker database has no {kind} "
-                             f"patterns; it has {', '.join(have) or 'none'}")  # fmt: skip
+        kind = pattern_kind(motion_tag, have)
+        if kind is None:
+            raise InputError(f"head motion {motion_tag or 'speaking'!r}: the speaker database has no "
+                             f"{' or '.join(KINDS[motion_tag])} patterns; it has {', '.join(have) or 'none'}")  # fmt: skip
+        longest = max(len(p) for p in patterns if p.tag == kind)
         if frames < 1:
             raise InputError(f"head motion {motion_tag!r}: a span of {frames} frames; give at least one")
         n = -(-frames // longest)

@@ -26,7 +26,7 @@ from talkinghead.synthesis.backdrop import (
     one_frame,
     plan_backdrop,
 )
-from talkinghead.synthesis.headmotion import KINDS, load_patterns, motion_state, select_patterns
+from talkinghead.synthesis.headmotion import KINDS, load_patterns, motion_state, pattern_kind, select_patterns
 from talkinghead.synthesis.render import Background, background_video, load_background
 from talkinghead.vision.scenes import scene_labels, thumbnail
 
@@ -78,13 +78,15 @@ class HeadTrack:
         """Whether untagged speech can move: the database has speaking patterns."""
         return "speaking" in self.tags
 
-    def _choose_scene(self, kinds: set[str]) -> int:
-        """The scene the head moves in: of those with patterns of all ``kinds``, else of most of them,
-        the one with the most speaking frames (where the most material is)."""
+    def _choose_scene(self, motions: set[str | None]) -> int:
+        """The scene the head moves in: of those with patterns for all ``motions`` (tags), else for
+        most of them, the one with the most speaking frames (where the most material is)."""
 
         def score(scene: int) -> tuple[int, int]:
             mine = [p for p, s in zip(self.patterns, self.scenes, strict=True) if s == scene]
-            return len(kinds & {p.tag for p in mine}), sum(len(p) for p in mine if p.tag == "speaking")
+            have = {p.tag for p in mine}
+            usable = sum(m in KINDS and pattern_kind(m, have) is not None for m in motions)
+            return usable, sum(len(p) for p in mine if p.tag == "speaking")
 
         return max(sorted(set(self.scenes.tolist())), key=score)
 
@@ -93,7 +95,7 @@ class HeadTrack:
         last frame of the one before, in one scene (:mod:`talkinghead.synthesis.scenes`). A tag whose
         kind the scene lacks raises :class:`InputError` naming the tags it has."""
         if self._scene is None:
-            self._scene = self._choose_scene({KINDS.get(m, "speaking") for m, _ in spans})
+            self._scene = self._choose_scene({m for m, _ in spans})
         index = np.flatnonzero(self.scenes == self._scene)
         mine = [self.patterns[i] for i in index]
         last = self._last

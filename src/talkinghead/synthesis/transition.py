@@ -116,9 +116,17 @@ def alpha_schedule(
     return np.clip((p - y0) / (y1 - y0), 0.0, 1.0)
 
 
+SLOWEST_ADVANCE = 0.4
+"""Pose units (Eq. 4.1) per frame: the slowest a transition crosses its pose difference (10°/s at 25 fps),
+so that a join of two still frames does not creep."""
+
+
 def transition_frames(pose_step: float, per_frame: float = 1.5, shortest: int = 2, longest: int = 12) -> int:
-    """How many frames a transition over a pose difference ``pose_step`` (Eq. 4.1 units) takes: one per
-    ``per_frame`` units, from ``shortest`` to ``longest``."""
+    """How many frames a transition over a pose difference ``pose_step`` (Eq. 4.1 units) takes: as
+    many as cross it at ``per_frame`` units a frame (the head's speed at the join: a faster transition
+    is a jerk, a slower one a halt), from ``shortest`` to ``longest``."""
     if not np.isfinite(pose_step) or pose_step < 0:
         raise InputError(f"transition: the pose difference must be a finite number ≥ 0, got {pose_step}")
-    return int(np.clip(round(pose_step / per_frame), shortest, longest))
+    if not np.isfinite(per_frame) or per_frame <= 0:
+        raise InputError(f"transition: the advance per frame must be a positive number, got {per_frame}")
+    return int(np.clip(np.ceil(pose_step / per_frame) - 1, shortest, longest))
