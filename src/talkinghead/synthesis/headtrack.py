@@ -50,7 +50,7 @@ class HeadTrack:
         self.patterns = load_patterns(speaker)
         self.rows = speaker.background_rows()
         utterances = sorted({p.utterance for p in self.patterns})
-        thumbs = [thumbnail(load_background(speaker, u, 0, 1).frames[0]) for u in utterances]
+        thumbs = [thumbnail(load_background(speaker, u, 0, 1, rows=self.rows).frames[0]) for u in utterances]
         videos = [background_video(speaker, u) for u in utterances]
         labels = scene_labels(videos, np.stack(thumbs)) if thumbs else np.zeros(0, np.int64)
         self.scenes = np.array([labels[utterances.index(p.utterance)] for p in self.patterns], np.int64)
@@ -109,7 +109,7 @@ class HeadTrack:
         """The pieces that show ``backdrop`` (:func:`backdrop_pieces`), continuing from the last frame
         shown; ``face(piece)`` the face box the joins' quality is measured on."""
         piece = None
-        for piece, quality in backdrop_pieces(self.speaker, backdrop, self._shown, face):
+        for piece, quality in backdrop_pieces(self.speaker, backdrop, self._shown, face, self.rows):
             yield piece, quality
         if piece is not None:
             self._shown = backdrop.last.key, one_frame(piece, len(piece) - 1)

@@ -43,7 +43,12 @@ def scene_labels(
     if thumbnails.shape[:1] != (n,):
         raise InputError(f"scenes: {n} recordings but {thumbnails.shape[0]} thumbnails")
     flat = thumbnails.reshape(n, -1)
-    near = np.mean(np.abs(flat[:, None, :] - flat[None, :, :]), axis=2) < distance
+    # row by row: the (n, n, pixels) difference at once is gigabytes for a thousand recordings
+    near = (
+        np.stack([np.mean(np.abs(flat - flat[i]), axis=1) < distance for i in range(n)])
+        if n
+        else np.zeros((0, 0), bool)
+    )
     near |= np.asarray(videos, dtype=object)[:, None] == np.asarray(videos, dtype=object)[None, :]
     labels = np.full(n, -1, np.int64)
     scene = 0
