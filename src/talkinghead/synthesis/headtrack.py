@@ -11,7 +11,7 @@ live stream) uses one track, so speech, listening and idle frames follow one ano
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Collection, Iterator, Sequence
 from dataclasses import replace
 
 import numpy as np
@@ -90,12 +90,24 @@ class HeadTrack:
 
         return max(sorted(set(self.scenes.tolist())), key=score)
 
+    def expect(self, motions: Collection[str | None]) -> None:
+        """Say which motion tags the coming plans use (a whole text's), so the scene the head moves
+        in has patterns for them all where one has; only before the first plan."""
+        if self._scene is None:
+            self._scene = self._choose_scene(set(motions) | {None})
+
     def plan(self, spans: Sequence[tuple[str | None, int]]) -> Backdrop:
         """The backdrop of the ``spans`` ``(motion tag, frames)`` of the next plan, continuing from the
-        last frame of the one before, in one scene (:mod:`talkinghead.synthesis.scenes`). A tag whose
+        last frame of the one before, in one scene (:mod:`talkinghead.vision.scenes`). A tag whose
         kind the scene lacks raises :class:`InputError` naming the tags it has."""
-        if self._scene is None:
-            self._scene = self._choose_scene({m for m, _ in spans})
+        self.expect({m for m, _ in spans})
+        scene_tags = self.tags
+        everywhere = {p.tag for p in self.patterns}
+        for m in {m for m, _ in spans if m in KINDS}:
+            if pattern_kind(m, scene_tags) is None and pattern_kind(m, everywhere) is not None:
+                raise InputError(f"head motion {m!r}: its patterns are in recordings of another scene (other "
+                                 "clothes, light or place) than the ones this head moves in, which have: "
+                                 f"{', '.join(sorted(scene_tags))}; tag the text with those")  # fmt: skip
         index = np.flatnonzero(self.scenes == self._scene)
         mine = [self.patterns[i] for i in index]
         last = self._last

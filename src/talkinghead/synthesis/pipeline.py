@@ -193,6 +193,8 @@ class Synthesizer:
         if len(labels) != len(spoken):
             warn_unplaced(len(labels), len(spoken), script)
             labels = motions = None
+        if self.track is not None and motions is not None:
+            self.track.expect(set(motions))
         rate = float(fps or self.speaker.fps)
         done = 0
         parts = speech_parts(script, engine, words, first_words)
@@ -224,6 +226,8 @@ class Synthesizer:
             expression_words = word_expressions(script, timing.words)
             if expression_words is not None:
                 motion = script_word_motions(script), script_motion_breaks(script)
+                if self.track is not None:
+                    self.track.expect(set(motion[0]))
         else:
             timing = recognize_phones(audio, "audio")
             expression_words = None
@@ -314,7 +318,7 @@ class Synthesizer:
             return
         assert self.track is not None
         i = 0
-        for piece, quality in self.track.pieces(plan.backdrop, self._face):
+        for piece, quality in self._prepared_pieces(plan.backdrop):
             if quality is not None and joins is not None:
                 joins.append(quality)
             for j, (rgb, alpha) in zip(range(len(piece)), shown, strict=False):
@@ -322,6 +326,25 @@ class Synthesizer:
                 yield self.renderer.render_frame(j, rgb, alpha, background=piece)
                 i += 1
             self.renderer.forget(piece)
+
+    def _prepared_pieces(self, backdrop: Backdrop) -> Iterator[tuple[Background, JoinQuality | None]]:
+        """The track's pieces of ``backdrop``, each decoded (or morphed) and its frames' pasting data
+        computed in a worker thread while the piece before it is rendered (OpenCV, NumPy and the
+        decoder leave the interpreter free)."""
+        assert self.track is not None
+        pieces = self.track.pieces(backdrop, self._face)
+
+        def ready() -> tuple[Background, JoinQuality | None] | None:
+            item = next(pieces, None)
+            if item is not None:
+                self.renderer.prepare(item[0])
+            return item
+
+        with ThreadPoolExecutor(max_workers=1, thread_name_prefix="talkinghead-backdrop") as pool:
+            pending = pool.submit(ready)
+            while (item := pending.result()) is not None:
+                pending = pool.submit(ready)
+                yield item
 
     def _debug(
         self,

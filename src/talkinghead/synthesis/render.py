@@ -335,6 +335,12 @@ class Renderer:
         slots[j] = c
         return c
 
+    def prepare(self, background: Background) -> None:
+        """Compute the per-frame data of every frame of ``background`` now (e.g. in a worker thread,
+        ahead of :meth:`render_frame`; slots are filled idempotently)."""
+        for j in range(len(background)):
+            self._cache(background, j)
+
     def forget(self, background: Background) -> None:
         """Drop the per-frame data cached for ``background`` (a piece of a head-motion track, shown
         once)."""

@@ -22,7 +22,7 @@ import cv2
 import numpy as np
 
 from talkinghead.errors import InputError
-from talkinghead.synthesis.morph import pixel_grid
+from talkinghead.synthesis.morph import detail_preserving_blend, pixel_grid
 
 SCHEDULES = ("hermite", "sine", "linear")
 """The ``α`` schedules of :func:`alpha_schedule`, the default first."""
@@ -41,9 +41,10 @@ def optical_flow(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def _sample(img: np.ndarray, flow: np.ndarray, scale: float) -> np.ndarray:
-    """``img`` sampled at ``x − scale·flow(x)``: ``img`` moved along ``flow`` by ``scale``."""
+    """``img`` sampled at ``x − scale·flow(x)``: ``img`` moved along ``flow`` by ``scale`` (bicubic:
+    bilinear sampling at a fractional shift averages neighbouring pixels and visibly softens the frame)."""
     xs, ys = pixel_grid(img.shape[0], img.shape[1])
-    return cv2.remap(img, xs - scale * flow[..., 0], ys - scale * flow[..., 1], cv2.INTER_LINEAR,
+    return cv2.remap(img, xs - scale * flow[..., 0], ys - scale * flow[..., 1], cv2.INTER_CUBIC,
                      borderMode=cv2.BORDER_REPLICATE)  # fmt: skip
 
 
@@ -51,12 +52,15 @@ def morph_frames(
     a: np.ndarray, b: np.ndarray, alpha: float, forward: np.ndarray, backward: np.ndarray
 ) -> np.ndarray:
     """The frame at ``alpha`` ∈ [0, 1] between ``a`` and ``b`` (Eq. 4.21): ``a`` moved by ``alpha``
-    along ``forward`` (a → b), ``b`` moved by ``1 − alpha`` along ``backward`` (b → a), blended."""
+    along ``forward`` (a → b), ``b`` moved by ``1 − alpha`` along ``backward`` (b → a), blended with
+    each frame's fine detail kept (:func:`~talkinghead.synthesis.morph.detail_preserving_blend`: a
+    plain cross-dissolve of two frames whose skin grain and hair do not line up exactly leaves a
+    morphed frame visibly softer than the recorded ones around it)."""
     if not 0.0 <= alpha <= 1.0:
         raise InputError(f"transition: alpha must be in [0, 1], got {alpha}")
-    fa = _sample(a, forward, alpha).astype(np.float32)
-    fb = _sample(b, backward, 1.0 - alpha).astype(np.float32)
-    return np.clip(np.rint((1.0 - alpha) * fa + alpha * fb), 0, 255).astype(np.uint8)
+    fa = _sample(a, forward, alpha)
+    fb = _sample(b, backward, 1.0 - alpha)
+    return detail_preserving_blend(fa, fb, alpha)
 
 
 def local_consistency_error(forward: np.ndarray, backward: np.ndarray) -> np.ndarray:
