@@ -257,9 +257,10 @@ def contact_sheet(video: Path, timeline: dict, box: tuple[slice, slice], path: P
     want = {i for t in trs for i in range(t["first_frame"] - 2, t["first_frame"] + t["frames"] + 2)}
     got = {i: f[box] for i, f in enumerate(read_frames(video)) if i in want}
     rows = []
+    width = max(t["frames"] for t in trs) + 4
     for t in trs:
         row = [got[i] for i in range(t["first_frame"] - 2, t["first_frame"] + t["frames"] + 2) if i in got]
-        rows.append(np.hstack(row + [np.zeros_like(row[0])] * (10 - len(row))))
+        rows.append(np.hstack(row + [np.zeros_like(row[0])] * (width - len(row))))
     sheet = np.vstack(rows)
     scale = min(1.0, 2400 / sheet.shape[1])
     sheet = cv2.resize(sheet, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)

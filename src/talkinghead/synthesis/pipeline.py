@@ -24,13 +24,13 @@ import numpy as np
 
 from talkinghead.database.store import Speaker
 from talkinghead.errors import InputError
-from talkinghead.markup import Script, parse
+from talkinghead.markup import NEUTRAL, Script, parse
 from talkinghead.models.weights import Weights
 from talkinghead.speech.align import align_audio, recognize_phones
 from talkinghead.speech.audio import Audio
 from talkinghead.speech.lipmodel import LipModel, lip_heights
 from talkinghead.speech.phones import VISEME_PHONES
-from talkinghead.speech.timing import Timing
+from talkinghead.speech.timing import SILENCE, Segment, Timing
 from talkinghead.speech.tts import check_script, get_engine, speech_parts
 from talkinghead.synthesis.backdrop import Backdrop, JoinQuality
 from talkinghead.synthesis.headmotion import motion_spans
@@ -379,17 +379,35 @@ class Synthesizer:
         return slice(max(0, rows.start - (rows.stop - rows.start)), rows.stop), cols
 
     def resting_frames(self, frames: int) -> Iterator[np.ndarray]:
-        """``frames`` frames of the speaker not speaking, as recorded (listening or idle patterns,
-        resting mouth, blinks), joined seamlessly to what was shown before and to the next plan.
-        Needs flexible head motion (:class:`InputError` on a repeated background)."""
+        """``frames`` frames of the speaker not speaking, joined seamlessly to what was shown before
+        and to the next plan: listening or idle patterns as recorded (their resting mouth, their
+        blinks); where the database has only speaking patterns, those with the mouths unit selection
+        picks for silence pasted on (a recorded speaking mouth would talk). Needs flexible head motion
+        (:class:`InputError` on a repeated background)."""
         if self.track is None:
             raise InputError(f"{self.speaker.path}: resting frames need head-motion patterns, and this "
                              "synthesizer replays one background; build the database from recordings "
                              "with head motion")  # fmt: skip
         if frames < 1:
             raise InputError(f"resting frames: {frames} asked for; give at least one")
-        for piece, _ in self.track.pieces(self.track.resting(frames), self._face):
+        backdrop = self.track.resting(frames)
+        if "speaking" in backdrop.tags:
+            yield from self.frames(self._silent_plan(backdrop))
+            return
+        for piece, _ in self._prepared_pieces(backdrop):
             yield from piece.frames
+            self.renderer.forget(piece)
+
+    def _silent_plan(self, backdrop: Backdrop) -> Plan:
+        """A plan of silence over ``backdrop``: resting mouths selected for ``sil`` frames."""
+        n = backdrop.frame_count
+        rate = float(self.speaker.fps)
+        phones = [SILENCE] * n
+        expression = [NEUTRAL] * n
+        selection = select_mouths(self.index, phones, self.weights, expression, None)
+        audio = Audio(np.zeros(round(n / rate * 16000), np.float32), 16000)
+        timing = Timing(n / rate, (), (Segment(SILENCE, 0.0, n / rate),))
+        return Plan(audio, timing, rate, tuple(phones), tuple(expression), selection, None, backdrop)
 
 
 def warn_fallbacks(selection: Selection, warned: set[tuple[int, int]]) -> None:
