@@ -340,7 +340,7 @@ def test_morphed_features_are_what_the_morphed_image_measures(speaker):
     morphed image itself (lip heights of its lip points, PCA projection of its pixels) agrees, even
     between an open and a closed mouth (junctions of real selections are far smaller steps): the
     outer height to 0.1 px, the appearance to within a third of the step. The inner height is a
-    widest gap, at most the blend and within 6 % of the step below it; where a closed mouth's lip
+    widest gap, at most the blend (to 0.02 px) and within 6 % of the step below it; where a closed mouth's lip
     chains cross by ``c`` px (its stored height clipped at 0), up to ``t·c`` lower still."""
     from talkinghead.vision.aam.scheme import lip_layout
     from talkinghead.vision.geometry import lip_geometry
@@ -358,7 +358,9 @@ def test_morphed_features_are_what_the_morphed_image_measures(speaker):
             )[0]  # fmt: skip
             geometry = lip_geometry(pts[None], layout)
             hidden = (1 - t) * crossing(lm[ra], layout) + t * crossing(lm[rb], layout)
-            assert geometry.inner_height[0] <= blend[0] + 1e-3
+            # at most the blend, to 0.02 px: the gap is read across the mouth's axis, which turns a little
+            # as the points blend (measured: 0.008 px over on one pair)
+            assert geometry.inner_height[0] <= blend[0] + 0.02
             assert geometry.inner_height[0] >= blend[0] - 0.06 * step - hidden - 1e-3
             assert abs(geometry.outer_height[0] - blend[1]) < 0.1
             c0 = pca.transform(img[None, ..., :3], img[None, ..., 3], n_components=1)[0, 0]

@@ -51,7 +51,7 @@ def test_a_morph_moves_the_frame_along_its_flow():
     assert psnr(half[inner], _texture(2.0)[inner]) > 30
     assert psnr(half[inner], a[inner]) < psnr(half[inner], _texture(2.0)[inner])
     with pytest.raises(InputError):
-        morph_frames(a, b, 1.5, forward, backward)
+        morph_frames(a, b, 1.6, forward, backward)
 
 
 def test_transition_lengths_follow_the_pose_step():

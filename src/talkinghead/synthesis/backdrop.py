@@ -31,6 +31,7 @@ from talkinghead.synthesis.render import Background, load_background
 from talkinghead.synthesis.transition import (
     SCHEDULES,
     SLOWEST_ADVANCE,
+    TRANSITION_MOST,
     alpha_schedule,
     local_consistency_error,
     morph_frames,
@@ -144,6 +145,27 @@ def join_alpha(a: Still, b: Still, frames: int, fps: float, schedule: str) -> np
                           t0=float(a.speed @ u) * span, t1=float(b.speed @ u) * span)  # fmt: skip
 
 
+def jerk(a: Still, b: Still, alpha: np.ndarray, fps: float) -> float:
+    """The largest frame-to-frame change of the head's speed (Eq. 4.1 units per second) from ``a``'s
+    speed, through the morph at ``alpha`` from ``a`` to ``b``, into ``b``'s speed."""
+    path = np.vstack([a.pose, a.pose + alpha[:, None] * (b.pose - a.pose), b.pose])
+    speeds = np.vstack([a.speed, np.diff(path, axis=0) * fps, b.speed])
+    return float(np.max(pose_distance(speeds[1:], speeds[:-1]))) * fps
+
+
+def _smoothest(a: Still, window: Sequence[Still], frames: int, fps: float) -> int:
+    """The join's length, 1 to :data:`~talkinghead.synthesis.transition.TRANSITION_MOST` frames
+    (within ``window``, less its last frame), whose speed changes least with Hermite α (:func:`jerk`):
+    the frame it morphs into moves with the window, so a longer or shorter join can meet the head's
+    speed better. Every schedule gets this length, so schedules differ in α alone. ``frames``: the
+    length when the window allows no choice."""
+    lo, hi = 1, min(len(window) - 1, TRANSITION_MOST)
+    if hi < lo:
+        return min(frames, len(window) - 1)
+    scores = [jerk(a, window[n], join_alpha(a, window[n], n, fps, "hermite"), fps) for n in range(lo, hi + 1)]
+    return lo + int(np.argmin(scores))
+
+
 def plan_backdrop(
     patterns: Sequence[Pattern],
     windows: Sequence[Window],
@@ -168,6 +190,7 @@ def plan_backdrop(
             first = _still(patterns, rows, w, 0)
             step = float(pose_distance(prev.pose, first.pose))
             n = min(transition_frames(step, join_advance(prev, first, fps)), w.frames - 1)
+            n = _smoothest(prev, [_still(patterns, rows, w, k) for k in range(w.frames)], n, fps)
             b = _still(patterns, rows, w, n)
             join = Join(at, n, prev, b, join_alpha(prev, b, n, fps, schedule), step)
         seg = rows[w.utterance][0][w.first : w.first + w.frames].copy()

@@ -32,6 +32,11 @@ KINDS: dict[str | None, tuple[str, ...]] = {
 }  # fmt: skip
 """The pattern tags each span's motion tag selects from (Table 4.1), the first the database has: a head
 that listens and one at rest both move without speech, and a database may hold only one of them."""
+PIECE_PERCENTILE = 75
+"""A long span is cut into pieces no longer than this percentile of its kind's pattern lengths: cut at
+the longest pattern, only that one pattern could show them, again and again."""
+REPLAY_ROUNDS = 4
+"""Rounds of selection that move a window shown twice in one call to another candidate."""
 WINDOW_STEP = 5
 """Frames between the starts of a pattern's candidate windows."""
 W_RT = 1.0
@@ -149,7 +154,8 @@ def pattern_kind(motion_tag: str | None, have: Collection[str]) -> str | None:
 
 
 def _pieces(patterns: Sequence[Pattern], spans: Sequence[tuple[str | None, int]]) -> list[tuple[str, int]]:
-    """The spans as ``(pattern tag, frames)`` pieces no longer than the longest pattern of the tag."""
+    """The spans as ``(pattern tag, frames)`` pieces no longer than the :data:`PIECE_PERCENTILE`
+    length of the tag's patterns, so that several patterns can show each piece."""
     have = sorted({p.tag for p in patterns})
     out = []
     for motion_tag, frames in spans:
@@ -159,7 +165,8 @@ def _pieces(patterns: Sequence[Pattern], spans: Sequence[tuple[str | None, int]]
         if kind is None:
             raise InputError(f"head motion {motion_tag or 'speaking'!r}: the speaker database has no "
                              f"{' or '.join(KINDS[motion_tag])} patterns; it has {', '.join(have) or 'none'}")  # fmt: skip
-        longest = max(len(p) for p in patterns if p.tag == kind)
+        lengths = [len(p) for p in patterns if p.tag == kind]
+        longest = max(int(np.percentile(lengths, PIECE_PERCENTILE)), 1)
         if frames < 1:
             raise InputError(f"head motion {motion_tag!r}: a span of {frames} frames; give at least one")
         n = -(-frames // longest)
@@ -173,35 +180,79 @@ def select_patterns(
     """The windows of ``patterns`` that show the ``spans`` ``(motion tag, frames)`` in order, chosen
     by Viterbi over Eq. 4.14 from a ``start`` pattern's last frame (or from ``before``, the
     :meth:`Pattern.state` of the frame shown just before, to continue a sequence) to an ``end``
-    pattern's first."""
+    pattern's first. A window shown once is not shown again in the same call while another can take
+    its place (up to :data:`REPLAY_ROUNDS` rounds of selection): two windows taking turns are a loop."""
     pieces = _pieces(patterns, spans)
     if not pieces:
         return []
     starts = [p.state(len(p) - 1) for p in patterns if p.tag == "start"] if before is None else [before]
     ends = [p.state(0) for p in patterns if p.tag == "end"]
     layers = [_candidates(patterns, kind, frames) for kind, frames in pieces]
-    first = [np.stack([patterns[i].state(o) for i, o in c]) for c in layers]
-    last = [np.stack([patterns[i].state(o + f - 1) for i, o in c])
-            for c, (_, f) in zip(layers, pieces, strict=True)]  # fmt: skip
-    total = _cost(np.stack(starts), first[0]).min(axis=0) if starts else np.zeros(len(layers[0]))
-    back = []
-    for k in range(1, len(layers)):
-        join = total[:, None] + _cost(last[k - 1], first[k])
-        step = join + _replay(layers[k - 1], pieces[k - 1][1], layers[k])
-        if not np.isfinite(step).any():  # one pattern of the kind only: it must play again
-            step = join
-        back.append(np.argmin(step, axis=0))
-        total = step[back[-1], np.arange(step.shape[1])]
-    if ends:
-        total = total + _cost(last[-1], np.stack(ends)).min(axis=1)
-    j = int(np.argmin(total))
-    path = [j]
-    for b in reversed(back):
-        j = int(b[j])
-        path.append(j)
-    path.reverse()
+    penalty = [np.zeros(len(c)) for c in layers]
+    path, _ = _viterbi(patterns, pieces, layers, starts, ends, penalty)
+    for _ in range(REPLAY_ROUNDS):
+        seen: dict[tuple[int, int], int] = {}
+        shown_again = []
+        for k, j in enumerate(path):
+            key = layers[k][j]
+            if key in seen and seen[key] < k - 1:
+                shown_again.append((k, j))
+            seen.setdefault(key, k)
+        if not shown_again:
+            break
+        for k, j in shown_again:
+            penalty[k][j] = np.inf
+        other, clean = _viterbi(patterns, pieces, layers, starts, ends, penalty)
+        if not clean:  # nothing else can take their places without a worse replay: keep them
+            break
+        path = other
     out = []
     for c, (_, frames), j in zip(layers, pieces, path, strict=True):
         i, o = c[j]
         out.append(Window(i, patterns[i].utterance, patterns[i].start + o, frames))
     return out
+
+
+def _viterbi(
+    patterns: Sequence[Pattern],
+    pieces: Sequence[tuple[str, int]],
+    layers: Sequence[list[tuple[int, int]]],
+    starts: Sequence[np.ndarray],
+    ends: Sequence[np.ndarray],
+    penalty: Sequence[np.ndarray],
+) -> tuple[list[int], bool]:
+    """The cheapest path of candidate indices through ``layers`` (Eq. 4.14), each candidate's
+    ``penalty`` added (inf: not while any other path is finite), and whether it is finite: no replay
+    and no penalised candidate on it."""
+    first = [np.stack([patterns[i].state(o) for i, o in c]) for c in layers]
+    last = [np.stack([patterns[i].state(o + f - 1) for i, o in c])
+            for c, (_, f) in zip(layers, pieces, strict=True)]  # fmt: skip
+    total = _cost(np.stack(starts), first[0]).min(axis=0) if starts else np.zeros(len(layers[0]))
+    clean = bool(np.isfinite(total + penalty[0]).any())
+    total = _penalised(total, penalty[0])
+    back = []
+    for k in range(1, len(layers)):
+        join = total[:, None] + _cost(last[k - 1], first[k]) + penalty[k][None, :]
+        step = join + _replay(layers[k - 1], pieces[k - 1][1], layers[k])
+        if not np.isfinite(step).any():  # one pattern of the kind only: it must play again
+            step, clean = join, False
+        if not np.isfinite(step).any():  # every candidate penalised: the cost alone decides
+            step, clean = total[:, None] + _cost(last[k - 1], first[k]), False
+        back.append(np.argmin(step, axis=0))
+        total = step[back[-1], np.arange(step.shape[1])]
+    if ends:
+        total = total + _cost(last[-1], np.stack(ends)).min(axis=1)
+    j = int(np.argmin(total))
+    clean = clean and bool(np.isfinite(total[j]))
+    path = [j]
+    for b in reversed(back):
+        j = int(b[j])
+        path.append(j)
+    path.reverse()
+    return path, clean
+
+
+def _penalised(total: np.ndarray, penalty: np.ndarray) -> np.ndarray:
+    """``total + penalty``, or ``total`` where that leaves nothing finite."""
+    out = total + penalty
+    return out if np.isfinite(out).any() else total

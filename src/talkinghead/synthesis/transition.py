@@ -25,6 +25,9 @@ from talkinghead.errors import InputError
 from talkinghead.synthesis.morph import detail_preserving_blend, pixel_grid
 
 SCHEDULES = ("hermite", "sine", "linear")
+OVERSHOOT = 0.5
+"""How far a Hermite ``α`` may leave [0, 1]: a head moving away from where a join must take it goes on
+a little (α < 0) before it turns, as a recorded head does, instead of stopping dead."""
 """The ``α`` schedules of :func:`alpha_schedule`, the default first."""
 
 
@@ -51,16 +54,18 @@ def _sample(img: np.ndarray, flow: np.ndarray, scale: float) -> np.ndarray:
 def morph_frames(
     a: np.ndarray, b: np.ndarray, alpha: float, forward: np.ndarray, backward: np.ndarray
 ) -> np.ndarray:
-    """The frame at ``alpha`` ∈ [0, 1] between ``a`` and ``b`` (Eq. 4.21): ``a`` moved by ``alpha``
-    along ``forward`` (a → b), ``b`` moved by ``1 − alpha`` along ``backward`` (b → a), blended with
+    """The frame at ``alpha`` between ``a`` and ``b`` (Eq. 4.21): ``a`` moved by ``alpha`` along
+    ``forward`` (a → b), ``b`` moved by ``1 − alpha`` along ``backward`` (b → a), blended (by ``alpha``
+    within [0, 1]; a Hermite ``alpha`` a little outside it, :data:`OVERSHOOT`, carries the head on
+    past an end along the flow, as its speed there says) with
     each frame's fine detail kept (:func:`~talkinghead.synthesis.morph.detail_preserving_blend`: a
     plain cross-dissolve of two frames whose skin grain and hair do not line up exactly leaves a
     morphed frame visibly softer than the recorded ones around it)."""
-    if not 0.0 <= alpha <= 1.0:
-        raise InputError(f"transition: alpha must be in [0, 1], got {alpha}")
+    if not -OVERSHOOT <= alpha <= 1.0 + OVERSHOOT:
+        raise InputError(f"transition: alpha must be in [{-OVERSHOOT}, {1 + OVERSHOOT}], got {alpha}")
     fa = _sample(a, forward, alpha)
     fb = _sample(b, backward, 1.0 - alpha)
-    return detail_preserving_blend(fa, fb, alpha)
+    return detail_preserving_blend(fa, fb, min(max(alpha, 0.0), 1.0))
 
 
 def local_consistency_error(forward: np.ndarray, backward: np.ndarray) -> np.ndarray:
@@ -101,7 +106,7 @@ def alpha_schedule(
     ``p`` through the pose value ``y0`` of the last frame before and ``y1`` of the first after, with
     slopes ``t0`` and ``t1`` there (pose per transition, i.e. speed × the transition's duration;
     Eq. 4.28–4.37), read at ``x = n/N`` (Eq. 4.39) as ``α = (p(x) − y0) / (y1 − y0)`` (Eq. 4.38),
-    kept within [0, 1]; linear when the pose does not change."""
+    kept within :data:`OVERSHOOT` of [0, 1]; linear when the pose does not change."""
     if frames < 0:
         raise InputError(f"transition: {frames} frames; give 0 or more")
     if schedule not in SCHEDULES:
@@ -117,7 +122,7 @@ def alpha_schedule(
     a, b, c, d = np.linalg.solve(m, [y0, y1, t0, t1])
     x = n / big_n
     p = ((a * x + b) * x + c) * x + d
-    return np.clip((p - y0) / (y1 - y0), 0.0, 1.0)
+    return np.clip((p - y0) / (y1 - y0), -OVERSHOOT, 1.0 + OVERSHOOT)
 
 
 SLOWEST_ADVANCE = 0.4
@@ -125,7 +130,14 @@ SLOWEST_ADVANCE = 0.4
 so that a join of two still frames does not creep."""
 
 
-def transition_frames(pose_step: float, per_frame: float = 1.5, shortest: int = 2, longest: int = 12) -> int:
+TRANSITION_MOST = 12
+"""The most frames a transition takes (half a second at 25 fps): a longer morph of two frames is seen
+as a dissolve, not a movement."""
+
+
+def transition_frames(
+    pose_step: float, per_frame: float = 1.5, shortest: int = 2, longest: int = TRANSITION_MOST
+) -> int:
     """How many frames a transition over a pose difference ``pose_step`` (Eq. 4.1 units) takes: as
     many as cross it at ``per_frame`` units a frame (the head's speed at the join: a faster transition
     is a jerk, a slower one a halt), from ``shortest`` to ``longest``."""
