@@ -25,7 +25,7 @@ from talkinghead.errors import InputError
 from talkinghead.synthesis.morph import detail_preserving_blend, pixel_grid
 
 SCHEDULES = ("hermite", "sine", "linear")
-OVERSHOOT = 0.5
+OVERSHOOT = 0.25
 """How far a Hermite ``α`` may leave [0, 1]: a head moving away from where a join must take it goes on
 a little (α < 0) before it turns, as a recorded head does, instead of stopping dead."""
 """The ``α`` schedules of :func:`alpha_schedule`, the default first."""
