@@ -145,6 +145,10 @@ def join_alpha(a: Still, b: Still, frames: int, fps: float, schedule: str) -> np
                           t0=float(a.speed @ u) * span, t1=float(b.speed @ u) * span)  # fmt: skip
 
 
+JERK_SLACK = 0.15
+"""A join's length may give up this share of the least change of speed to be shorter."""
+
+
 def jerk(a: Still, b: Still, alpha: np.ndarray, fps: float) -> float:
     """The largest frame-to-frame change of the head's speed (Eq. 4.1 units per second) from ``a``'s
     speed, through the morph at ``alpha`` from ``a`` to ``b``, into ``b``'s speed."""
@@ -157,13 +161,15 @@ def _smoothest(a: Still, window: Sequence[Still], frames: int, fps: float) -> in
     """The join's length, 1 to :data:`~talkinghead.synthesis.transition.TRANSITION_MOST` frames
     (within ``window``, less its last frame), whose speed changes least with Hermite α (:func:`jerk`):
     the frame it morphs into moves with the window, so a longer or shorter join can meet the head's
-    speed better. Every schedule gets this length, so schedules differ in α alone. ``frames``: the
-    length when the window allows no choice."""
+    speed better; the shortest of those within :data:`JERK_SLACK` of the least, as during a join the
+    head moves along one line only (its small movements stop). Every schedule gets this length, so
+    schedules differ in α alone. ``frames``: the length when the window allows no choice."""
     lo, hi = 1, min(len(window) - 1, TRANSITION_MOST)
     if hi < lo:
         return min(frames, len(window) - 1)
-    scores = [jerk(a, window[n], join_alpha(a, window[n], n, fps, "hermite"), fps) for n in range(lo, hi + 1)]
-    return lo + int(np.argmin(scores))
+    scores = np.array([jerk(a, window[n], join_alpha(a, window[n], n, fps, "hermite"), fps)
+                       for n in range(lo, hi + 1)])  # fmt: skip
+    return lo + int(np.flatnonzero(scores <= scores.min() * (1.0 + JERK_SLACK) + 1e-9)[0])
 
 
 def plan_backdrop(
