@@ -2,8 +2,8 @@
 
 The frame pairs are the joins a real ``say`` made: every transition of a ``say --timeline`` JSON names
 the recorded frame before it and the one it morphs into (``background.transition``). For each pair and
-each flow (OpenCV's DIS with its fast and medium presets, DIS medium with smaller patches and more
-variational refinement, Farnebäck), both flows are computed and measured as the renderer measures a
+each flow (OpenCV's DIS with its fast and medium presets, DIS medium refined down to full resolution,
+DIS medium with smaller patches and more variational refinement, Farnebäck), both flows are computed and measured as the renderer measures a
 join: the mean local consistency error (Eq. 4.22) and the PSNR of the first frame warped onto the
 second (Eq. 4.25), on the face box (the pasting region's box at the second frame's pose, raised by its
 height), and the time per flow. Prints one JSON object.
@@ -49,7 +49,8 @@ def farneback(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 FLOWS: dict[str, Flow] = {
     "dis_fast": dis(cv2.DISOPTICAL_FLOW_PRESET_FAST),
-    "dis_medium (used)": dis(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM),
+    "dis_medium": dis(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM),
+    "dis_medium_full_resolution (used)": dis(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM, FinestScale=0),
     "dis_medium_fine": dis(
         cv2.DISOPTICAL_FLOW_PRESET_MEDIUM, PatchSize=12, PatchStride=3, VariationalRefinementIterations=10
     ),

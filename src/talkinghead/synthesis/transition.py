@@ -33,13 +33,16 @@ a little (α < 0) before it turns, as a recorded head does, instead of stopping 
 
 def optical_flow(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Dense flow ``(H, W, 2)`` float32 from frame ``a`` to frame ``b`` (RGB uint8, one size): pixel
-    ``x`` of ``a`` shows what ``x + d(x)`` of ``b`` shows (OpenCV's DIS, medium preset)."""
+    ``x`` of ``a`` shows what ``x + d(x)`` of ``b`` shows (OpenCV's DIS, medium preset refined down to
+    full resolution: at the joins of real renders 1.5–1.9 dB more PSNR than the preset's half-resolution
+    finest scale, at four times the time, `benchmarks/flows.py`)."""
     if a.shape != b.shape or a.ndim != 3 or a.dtype != np.uint8:
         raise InputError(
             f"optical flow: expected two RGB uint8 frames of one size, got {a.shape} and {b.shape}"
         )
     ga, gb = (cv2.cvtColor(x, cv2.COLOR_RGB2GRAY) for x in (a, b))
     dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
+    dis.setFinestScale(0)
     return dis.calc(ga, gb, None)
 
 
