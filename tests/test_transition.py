@@ -13,7 +13,6 @@ from talkinghead.synthesis.transition import (
     morph_frames,
     optical_flow,
     psnr,
-    transition_frames,
     warped_onto,
 )
 
@@ -52,13 +51,6 @@ def test_a_morph_moves_the_frame_along_its_flow():
     assert psnr(half[inner], a[inner]) < psnr(half[inner], _texture(2.0)[inner])
     with pytest.raises(InputError):
         morph_frames(a, b, 1.6, forward, backward)
-
-
-def test_transition_lengths_follow_the_pose_step():
-    assert transition_frames(0.0) == 2 and transition_frames(6.0) == 3 and transition_frames(100.0) == 12
-    assert transition_frames(6.0, 0.5) == 11  # a slow head crosses the same step in more frames
-    with pytest.raises(InputError):
-        transition_frames(float("nan"))
 
 
 def test_a_recorded_head_turn_is_followed_by_the_flow():

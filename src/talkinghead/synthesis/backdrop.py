@@ -4,13 +4,13 @@
 end to end over a plan's output frames and decides each join (:class:`Join`): where one window ends
 (frame ``a``) and the next begins, its first ``N`` frames are replaced by frames morphed from ``a`` into
 the next window's frame ``N`` (frame ``b``), so the plan keeps its length and both ends of a morph are
-recorded frames. ``N`` is as many frames as cross the pose difference at the head's speed there
-(:func:`~talkinghead.synthesis.transition.transition_frames`, :func:`join_advance`), at most the
-window's length less one: a window of one frame is joined by a cut (the graceful end of a
-span shorter than any transition). ``α`` follows :func:`~talkinghead.synthesis.transition.alpha_schedule`;
-for the Hermite schedule (the default) the pose is taken along the direction from ``a`` to ``b``, with
-the two frames' speeds along it as the slopes, so the head keeps its speed through the join. The pose
-of a morphed frame, at which the mouth is pasted, is ``a``'s moved by ``α`` toward ``b``'s.
+recorded frames. ``N`` (1 to 12 frames, at most the window's length less one) is the shortest whose
+planned change of speed (:func:`jerk`) is near the least (:func:`_smoothest`); a window of one frame
+is joined by a cut (the graceful end of a span shorter than any transition). ``α`` follows
+:func:`~talkinghead.synthesis.transition.alpha_schedule`; for the Hermite schedule (the default) the
+pose is taken along the direction from ``a`` to ``b``, with the two frames' speeds along it as the
+slopes, so the head keeps its speed through the join. The pose of a morphed frame, at which the mouth
+is pasted, is ``a``'s moved by ``α`` toward ``b``'s.
 
 :func:`backdrop_pieces` then decodes the windows and morphs the joins into
 :class:`~talkinghead.synthesis.render.Background` pieces in output order, with each join's local
@@ -30,14 +30,12 @@ from talkinghead.synthesis.headmotion import Pattern, Window
 from talkinghead.synthesis.render import Background, load_background
 from talkinghead.synthesis.transition import (
     SCHEDULES,
-    SLOWEST_ADVANCE,
     TRANSITION_MOST,
     alpha_schedule,
     local_consistency_error,
     morph_frames,
     optical_flow,
     psnr,
-    transition_frames,
     warped_onto,
 )
 from talkinghead.vision.motion import pose_distance
@@ -125,13 +123,6 @@ def _still(patterns: Sequence[Pattern], rows: dict, w: Window, k: int) -> Still:
     return Still(w.utterance, w.first + k, p.pose[o], p.speed[o], p.accel[o], np.asarray(raw, np.float64))
 
 
-def join_advance(a: Still, b: Still, fps: float) -> float:
-    """Pose units a frame a join from ``a`` to ``b`` crosses: the head's mean speed at the two frames
-    (Eq. 4.1 units), at least :data:`~talkinghead.synthesis.transition.SLOWEST_ADVANCE`."""
-    speed = 0.5 * (float(pose_distance(a.speed, np.zeros(6))) + float(pose_distance(b.speed, np.zeros(6))))
-    return max(SLOWEST_ADVANCE, speed / fps)
-
-
 def join_alpha(a: Still, b: Still, frames: int, fps: float, schedule: str) -> np.ndarray:
     """``α`` of the ``frames`` morphed frames from ``a`` to ``b`` (:func:`alpha_schedule`); for Hermite
     the pose along ``a → b`` with the speeds along it as slopes (per the join's duration)."""
@@ -157,16 +148,14 @@ def jerk(a: Still, b: Still, alpha: np.ndarray, fps: float) -> float:
     return float(np.max(pose_distance(speeds[1:], speeds[:-1]))) * fps
 
 
-def _smoothest(a: Still, window: Sequence[Still], frames: int, fps: float) -> int:
+def _smoothest(a: Still, window: Sequence[Still], fps: float) -> int:
     """The join's length, 1 to :data:`~talkinghead.synthesis.transition.TRANSITION_MOST` frames
     (within ``window``, less its last frame), whose speed changes least with Hermite α (:func:`jerk`):
     the frame it morphs into moves with the window, so a longer or shorter join can meet the head's
     speed better; the shortest of those within :data:`JERK_SLACK` of the least, as during a join the
     head moves along one line only (its small movements stop). Every schedule gets this length, so
-    schedules differ in α alone. ``frames``: the length when the window allows no choice."""
+    schedules differ in α alone. ``window``: at least two frames."""
     lo, hi = 1, min(len(window) - 1, TRANSITION_MOST)
-    if hi < lo:
-        return min(frames, len(window) - 1)
     scores = np.array([jerk(a, window[n], join_alpha(a, window[n], n, fps, "hermite"), fps)
                        for n in range(lo, hi + 1)])  # fmt: skip
     return lo + int(np.flatnonzero(scores <= scores.min() * (1.0 + JERK_SLACK) + 1e-9)[0])
@@ -193,10 +182,8 @@ def plan_backdrop(
     for w in windows:
         join = None
         if prev is not None and w.frames > 1:
-            first = _still(patterns, rows, w, 0)
-            step = float(pose_distance(prev.pose, first.pose))
-            n = min(transition_frames(step, join_advance(prev, first, fps)), w.frames - 1)
-            n = _smoothest(prev, [_still(patterns, rows, w, k) for k in range(w.frames)], n, fps)
+            step = float(pose_distance(prev.pose, _still(patterns, rows, w, 0).pose))
+            n = _smoothest(prev, [_still(patterns, rows, w, k) for k in range(w.frames)], fps)
             b = _still(patterns, rows, w, n)
             join = Join(at, n, prev, b, join_alpha(prev, b, n, fps, schedule), step)
         seg = rows[w.utterance][0][w.first : w.first + w.frames].copy()

@@ -128,24 +128,7 @@ def alpha_schedule(
     return np.clip((p - y0) / (y1 - y0), -OVERSHOOT, 1.0 + OVERSHOOT)
 
 
-SLOWEST_ADVANCE = 0.4
-"""Pose units (Eq. 4.1) per frame: the slowest a transition crosses its pose difference (10°/s at 25 fps),
-so that a join of two still frames does not creep."""
-
-
 TRANSITION_MOST = 12
 """The most frames a transition takes (half a second at 25 fps): a longer morph of two frames is seen
 as a dissolve, not a movement."""
 
-
-def transition_frames(
-    pose_step: float, per_frame: float = 1.5, shortest: int = 2, longest: int = TRANSITION_MOST
-) -> int:
-    """How many frames a transition over a pose difference ``pose_step`` (Eq. 4.1 units) takes: as
-    many as cross it at ``per_frame`` units a frame (the head's speed at the join: a faster transition
-    is a jerk, a slower one a halt), from ``shortest`` to ``longest``."""
-    if not np.isfinite(pose_step) or pose_step < 0:
-        raise InputError(f"transition: the pose difference must be a finite number ≥ 0, got {pose_step}")
-    if not np.isfinite(per_frame) or per_frame <= 0:
-        raise InputError(f"transition: the advance per frame must be a positive number, got {per_frame}")
-    return int(np.clip(np.ceil(pose_step / per_frame) - 1, shortest, longest))
