@@ -8,6 +8,7 @@ temporary folder), two builds of one output, and a rebuild of the default speake
 
 from __future__ import annotations
 
+import gc
 import json
 import os
 import shutil
@@ -21,12 +22,14 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
+from numpy.lib import format as npy_format
 
 import talkinghead
 from conftest import GRID4, grid_clip_folder
 from talkinghead.cli import main
 from talkinghead.database.store import open_speaker
 from talkinghead.errors import InputError
+from talkinghead.npz import write_npz
 
 SRC = Path(talkinghead.__file__).resolve().parents[1]
 """The source tree under test, for the processes the tests start."""
@@ -306,3 +309,22 @@ def test_an_interrupted_rebuild_of_the_default_speaker_keeps_the_old_one(
     assert (old / "speaker.json").read_bytes() == before
     assert open_speaker(old).meta.frames == 300
     assert not (tmp_path / "hi.mp4").exists()
+
+
+def test_an_npz_write_interrupted_midway_leaves_no_half_open_archive(tmp_path, monkeypatch):
+    """A SIGINT inside numpy's savez leaves its zip archive open; finalised later it must not print a
+    traceback (the stderr of a stopped build stays clean), and nothing is written."""
+    real, calls, unraisable = npy_format.write_array, [], []
+
+    def interrupted(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(npy_format, "write_array", interrupted)
+    monkeypatch.setattr(sys, "unraisablehook", unraisable.append)
+    with pytest.raises(KeyboardInterrupt):
+        write_npz(tmp_path / "x.npz", {"a": np.zeros(3), "b": np.ones(3)})
+    gc.collect()
+    assert unraisable == [] and not (tmp_path / "x.npz").exists()

@@ -1,19 +1,20 @@
-"""Reading ``.npz`` (and ``.npy``) files (models, build caches): a damaged one is a :class:`DamagedFile` naming it.
+"""Reading and writing ``.npz`` (and ``.npy``) files (models, build caches): a damaged one is a :class:`DamagedFile` naming it.
 
 ``numpy.load`` fails on a truncated or corrupted archive with whatever the zip or zlib layer raises
 (``BadZipFile``, ``zlib.error``, ``EOFError``, a ``ValueError`` of a header…), and some of it only
 when an array is first read. Every ``.npz`` talkinghead reads goes through :func:`read_npz`, which
 reads every array at once and turns any of these into one error type, so the caller decides once
 what a damaged file means: the database names itself and says to rebuild or restore it, the build
-cache analyses the entry again.
+cache analyses the entry again. Every one talkinghead writes goes through :func:`write_npz`.
 """
 
 from __future__ import annotations
 
+import io
 import os
 import zipfile
 import zlib
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 
 import numpy as np
@@ -61,6 +62,17 @@ def read_npz(
             return {k: np.asarray(z[k]) for k in wanted}
     except READ_ERRORS as exc:
         raise DamagedFile(p, _reason(exc)) from None
+
+
+def write_npz(path: str | os.PathLike, arrays: Mapping[str, np.ndarray], *, compressed: bool = False) -> None:
+    """Write ``arrays`` as an ``.npz`` at ``path`` (the caller makes it atomic), built in memory first.
+    ``numpy.savez`` leaves its zip archive open when interrupted mid-write (a SIGINT); on a file the
+    caller has already closed, the archive's finaliser then prints a traceback at exit. In memory it
+    finalises harmlessly, and the file is written in one call."""
+    buf = io.BytesIO()
+    (np.savez_compressed if compressed else np.savez)(buf, **arrays)
+    with open(path, "wb") as f:
+        f.write(buf.getbuffer())
 
 
 def read_npy(path: str | os.PathLike) -> np.ndarray:

@@ -17,7 +17,7 @@ import numpy as np
 
 from talkinghead.errors import InputError
 from talkinghead.files import atomic_path
-from talkinghead.npz import DamagedFile, check_npz, read_npz
+from talkinghead.npz import DamagedFile, check_npz, read_npz, write_npz
 from talkinghead.speech.timing import Timing
 
 CACHE_VERSION = 1
@@ -162,8 +162,8 @@ def save_utterance(
         "settings": settings,
     }
     arrays = {name: getattr(result, name) for name in _ARRAYS}
-    with atomic_path(path) as tmp, open(tmp, "wb") as f:
-        np.savez_compressed(f, meta=np.array(json.dumps(meta, default=str)), **arrays)
+    with atomic_path(path) as tmp:
+        write_npz(tmp, {"meta": np.array(json.dumps(meta, default=str)), **arrays}, compressed=True)
     return path
 
 

@@ -19,7 +19,7 @@ import numpy as np
 from talkinghead.analysis.avsync import estimate_offset
 from talkinghead.errors import InputError
 from talkinghead.files import atomic_path
-from talkinghead.npz import read_npz
+from talkinghead.npz import read_npz, write_npz
 from talkinghead.speech.audio import delayed, load_audio
 from talkinghead.speech.spectrum import frame_spectra
 from talkinghead.vision.landmarks import LandmarkDetector, lip_heights_by_width, lip_opening
@@ -59,9 +59,9 @@ def clip_rows(video: str | os.PathLike, audio: str | os.PathLike | None = None) 
 
 def save_rows(path: str | os.PathLike, rows: ClipRows) -> None:
     """Write ``rows`` to ``path`` (``.npz``, atomically)."""
-    with atomic_path(Path(path)) as tmp, open(tmp, "wb") as f:
-        np.savez(f, fps=rows.fps, spectra=rows.spectra, heights=rows.heights, valid=rows.valid,
-                 av_offset=rows.av_offset)  # fmt: skip
+    with atomic_path(Path(path)) as tmp:
+        write_npz(tmp, {"fps": np.asarray(rows.fps), "spectra": rows.spectra, "heights": rows.heights,
+                        "valid": rows.valid, "av_offset": np.asarray(rows.av_offset)})  # fmt: skip
 
 
 def load_rows(path: str | os.PathLike) -> ClipRows:

@@ -16,7 +16,7 @@ from talkinghead.analysis.recordings import Recording, read_timing, sound_for_vi
 from talkinghead.analysis.settings import digest
 from talkinghead.errors import InputError
 from talkinghead.files import atomic_path
-from talkinghead.npz import DamagedFile, read_npz
+from talkinghead.npz import DamagedFile, read_npz, write_npz
 from talkinghead.speech.align import align_audio, recognize_phones
 from talkinghead.speech.audio import delayed, load_audio_span
 from talkinghead.speech.spectrum import frame_spectra
@@ -119,10 +119,10 @@ def save_track(path: Path, t: Track) -> None:
         "av_offset": t.av_offset,
         "av_sync": [None if not np.isfinite(v) else v for v in t.av_sync],
     }
-    with atomic_path(path) as tmp, open(tmp, "wb") as f:
-        spectra = t.spectra if t.spectra is not None else np.zeros((0, 0), np.float32)
-        np.savez_compressed(f, meta=np.array(json.dumps(meta)), points=t.points, valid=t.valid, faces=t.faces,
-                            spectra=spectra)  # fmt: skip
+    spectra = t.spectra if t.spectra is not None else np.zeros((0, 0), np.float32)
+    with atomic_path(path) as tmp:
+        write_npz(tmp, {"meta": np.array(json.dumps(meta)), "points": t.points, "valid": t.valid, "faces": t.faces,
+                        "spectra": spectra}, compressed=True)  # fmt: skip
 
 
 def load_track(path: Path) -> Track:

@@ -50,6 +50,7 @@ from talkinghead.errors import InputError
 from talkinghead.files import RANDOM_PART, disk_errors, hidden_name, raise_disk_error, umask
 from talkinghead.models.phone_distance import PhoneDistances
 from talkinghead.models.switching import SwitchingMatrix
+from talkinghead.npz import write_npz
 from talkinghead.speech.phones import SAPI_PHONES, VISEME_PHONES
 from talkinghead.speech.timing import Timing
 from talkinghead.vision.geometry import LipGeometry
@@ -342,8 +343,7 @@ class SpeakerWriter:
         self._write_tables()
         (self._tmp / MODELS).mkdir()
         for name, arrays in self._models.items():
-            with open(self._tmp / MODELS / f"{name}.npz", "wb") as f:
-                np.savez(f, **arrays)
+            write_npz(self._tmp / MODELS / f"{name}.npz", arrays)
         write_meta(self._tmp, self._meta(alpha_mode))  # last: a folder without it is not a database
         _fsync_dir(self._tmp)
         install(self.target, self._tmp)

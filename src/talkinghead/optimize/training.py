@@ -40,6 +40,7 @@ from talkinghead.errors import InputError
 from talkinghead.evaluate.compare import check_left_out, real_trajectory
 from talkinghead.evaluate.trajectories import Trajectories
 from talkinghead.files import atomic_path
+from talkinghead.npz import write_npz
 
 log = logging.getLogger(__name__)
 
@@ -83,19 +84,17 @@ def _save(path: Path, item: LeftOut) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     r = item.real
     assert r.valid is not None
-    with atomic_path(path) as tmp, open(tmp, "wb") as f:
-        np.savez(
-            f,
-            meta=np.array(
-                json.dumps({"name": item.name, "fps": item.fps, "recognised": item.phones_recognised})
-            ),
-            phones=np.array(item.phones, dtype=str),
-            inner=r.inner_height,
-            outer=r.outer_height,
-            pca=r.pca if r.pca is not None else np.zeros((len(item), 0)),
-            valid=r.valid,
-            heard_lips=item.heard_lips if item.heard_lips is not None else np.zeros((0, 2)),
-        )
+    arrays = {
+        "meta": np.array(json.dumps({"name": item.name, "fps": item.fps, "recognised": item.phones_recognised})),
+        "phones": np.array(item.phones, dtype=str),
+        "inner": r.inner_height,
+        "outer": r.outer_height,
+        "pca": r.pca if r.pca is not None else np.zeros((len(item), 0)),
+        "valid": r.valid,
+        "heard_lips": item.heard_lips if item.heard_lips is not None else np.zeros((0, 2)),
+    }
+    with atomic_path(path) as tmp:
+        write_npz(tmp, arrays)
 
 
 def _load(path: Path) -> LeftOut | None:

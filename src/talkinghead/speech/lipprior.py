@@ -31,7 +31,7 @@ import numpy as np
 
 from talkinghead.errors import InputError
 from talkinghead.files import atomic_path
-from talkinghead.npz import DamagedFile, read_npz
+from talkinghead.npz import DamagedFile, read_npz, write_npz
 from talkinghead.speech.lipmodel import LipModel, fit_lip_model, model_inputs
 
 PRIOR_FILE = "lip_prior.npz"
@@ -85,8 +85,8 @@ def fit_lip_prior(clips: Sequence[PriorRows]) -> LipModel:
 
 def save_lip_prior(path: str | os.PathLike, model: LipModel) -> None:
     """Write ``model`` to ``path`` (``.npz``, atomically)."""
-    with atomic_path(Path(path)) as tmp, open(tmp, "wb") as f:
-        np.savez_compressed(f, **model.to_arrays())
+    with atomic_path(Path(path)) as tmp:
+        write_npz(tmp, model.to_arrays(), compressed=True)
 
 
 def load_lip_prior(path: str | os.PathLike = PACKAGE_PRIOR) -> LipModel:

@@ -33,7 +33,7 @@ from talkinghead.errors import InputError
 from talkinghead.export.video import write_video
 from talkinghead.files import atomic_path, write_text_atomic
 from talkinghead.markup import strip_tags
-from talkinghead.npz import DamagedFile, read_npz
+from talkinghead.npz import DamagedFile, read_npz, write_npz
 from talkinghead.speech.audio import Audio
 from talkinghead.speech.timing import Timing
 from talkinghead.speech.tts import Speech, speak
@@ -126,20 +126,20 @@ class Truth:
         """Write as a compressed ``.npz`` (atomically)."""
 
         meta = {"fps": self.fps, "timing": self.timing.to_dict(), "controls": list(rig.CONTROLS), **self.meta}
-        with atomic_path(path) as tmp, open(tmp, "wb") as fh:
-            np.savez_compressed(
-                fh,
-                meta=np.array(json.dumps(meta)),
-                phones=self.phones.astype(str),
-                angles=self.angles.astype(np.float32),
-                translation=self.translation.astype(np.float32),
-                landmarks=self.landmarks.astype(np.float32),
-                controls=self.controls.astype(np.float32),
-                smile=self.smile.astype(np.float32),
-                blink=self.blink.astype(np.float32),
-                expression=self.expression.astype(str),
-                inner_gap=self.inner_gap.astype(np.float32),
-            )
+        arrays = {
+            "meta": np.array(json.dumps(meta)),
+            "phones": self.phones.astype(str),
+            "angles": self.angles.astype(np.float32),
+            "translation": self.translation.astype(np.float32),
+            "landmarks": self.landmarks.astype(np.float32),
+            "controls": self.controls.astype(np.float32),
+            "smile": self.smile.astype(np.float32),
+            "blink": self.blink.astype(np.float32),
+            "expression": self.expression.astype(str),
+            "inner_gap": self.inner_gap.astype(np.float32),
+        }
+        with atomic_path(path) as tmp:
+            write_npz(tmp, arrays, compressed=True)
 
     @staticmethod
     def load(path: str | os.PathLike) -> Truth:

@@ -15,7 +15,7 @@ import numpy as np
 
 from talkinghead.errors import InputError
 from talkinghead.files import atomic_path
-from talkinghead.npz import DamagedFile, read_npz
+from talkinghead.npz import DamagedFile, read_npz, write_npz
 from talkinghead.vision.images import alpha_rows, check_images, take_rows
 
 DEFAULT_COMPONENTS = 32
@@ -267,8 +267,8 @@ def fit_mouth_pca(
 
 def save_pca(path: str | os.PathLike, pca: MouthPCA) -> None:
     """Write a :class:`MouthPCA` to an ``.npz`` file atomically."""
-    with atomic_path(path) as tmp, open(tmp, "wb") as f:
-        np.savez(f, **pca.to_arrays())
+    with atomic_path(path) as tmp:
+        write_npz(tmp, pca.to_arrays())
 
 
 def load_pca(path: str | os.PathLike) -> MouthPCA:

@@ -26,7 +26,7 @@ import cv2
 import numpy as np
 
 from talkinghead.errors import InputError
-from talkinghead.npz import DamagedFile, read_npz
+from talkinghead.npz import DamagedFile, read_npz, write_npz
 from talkinghead.vision.aam.scheme import LEFT_CORNER, N_POINTS, OUTER, RIGHT_CORNER, ROT90, lip_triangles
 
 N_POSE = 4
@@ -89,8 +89,7 @@ class AAM:
     def save(self, path: str | Path) -> None:
         """Write the model to an ``.npz`` file."""
         arrays = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
-        with open(path, "wb") as fh:
-            np.savez(fh, format_version=np.array(FORMAT_VERSION), **arrays)
+        write_npz(path, {"format_version": np.array(FORMAT_VERSION), **arrays})
 
     @classmethod
     def load(cls, path: str | Path) -> AAM:
