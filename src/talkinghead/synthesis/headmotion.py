@@ -5,9 +5,10 @@ The input is a list of spans, each a head-motion tag of Table 4.1 (``strong``: s
 speaking) and a length in frames. Every pattern of a span's kind offers windows of the span's length
 (moved over it in steps of :data:`WINDOW_STEP` frames); consecutive windows cost the pose and motion
 difference between the last frame of one and the first of the next (Eq. 4.14), and Viterbi finds the
-cheapest path from the database's ``start`` patterns to its ``end`` patterns (when it has them). A span
-longer than every pattern of its kind is covered by several windows in a row; a pattern follows itself
-only where its next window continues the last (a replayed movement is seen as a loop).
+cheapest path from the database's ``start`` patterns (or the frame shown last) to its ``end`` patterns
+(when it has them). A long span is covered by several windows in a row (:data:`PIECE_PERCENTILE`); a
+pattern follows itself only where its next window continues the last, and a window shown once is not
+shown again while another can take its place (a replayed movement is seen as a loop).
 
 Poses, speeds and accelerations are those of :mod:`talkinghead.analysis.patterns` (degrees and
 hundredths of the camera distance, per second and per second²). The windows are laid out and joined
