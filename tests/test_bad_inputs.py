@@ -38,6 +38,7 @@ OPTIONS: dict[str, tuple[list[str], str]] = {
     ),
     "optimize --seed": (["optimize", "--speaker", "{out}", "-o", "{out}.json"], "--seed"),
     "optimize --workers": (["optimize", "--speaker", "{out}", "-o", "{out}.json"], "--workers"),
+    "report-expressions --threshold": (["report-expressions", "-o", "{out}"], "--threshold"),
     "studio plan -n": (["studio", "plan", "-o", "{out}.jsonl"], "-n"),
     "studio record --port": (["studio", "record", "{out}.jsonl", "-o", "{out}"], "--port"),
 }

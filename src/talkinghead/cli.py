@@ -216,6 +216,15 @@ def cmd_plot_motion(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_report_expressions(args: argparse.Namespace) -> int:
+    r = app("expressions").report_expressions(Path(args.output), speaker=Path(args.speaker) if args.speaker else None,
+                                              threshold=args.threshold, notify=_err)  # fmt: skip
+    s = r.numbers["switchable"]
+    _err(f"{r.folder}: {', '.join(f.name for f in r.files)}; threshold {r.numbers['threshold']:.4g}; switchable "
+         f"neutral→smile {s['neutral_to_smile']['share']:.0%}, smile→neutral {s['smile_to_neutral']['share']:.0%}")  # fmt: skip
+    return 0
+
+
 EVALUATE_KEYS = ("closure_match_rate", "closure_match_rate_bilabial", "closure_offset_mean", "r_tp", "f_tp",
                  "r_h", "r_pca", "silence_open_rate_synth")  # fmt: skip
 
@@ -335,12 +344,7 @@ def _database_parsers(sub: Any) -> None:
         "recordings", nargs="+", help="folders of videos (with sidecar transcripts) or .jsonl manifests"
     )
     p.add_argument("-o", "--output", required=True, help="speaker database folder to write")
-    p.add_argument(
-        "--workers",
-        type=numbers.WORKERS,
-        default=WORKERS,
-        help=numbers.WORKERS.help(f"default {WORKERS}"),
-    )
+    p.add_argument("--workers", type=numbers.WORKERS, default=WORKERS, help=numbers.WORKERS.help(f"default {WORKERS}"))  # fmt: skip
     p.add_argument("--resume", action="store_true", help="reuse what an interrupted build finished")
     p.add_argument("--mouth-size", type=_mouth_size, default=(128, 96),
                    help=f"normalized mouth image WxH (each from {numbers.MOUTH_SIDE.text()})")  # fmt: skip
@@ -409,6 +413,12 @@ def _say_parser(sub: Any) -> None:
     p.add_argument("--speaker", help="speaker database folder (default: the built-in speaker)")
     p.add_argument("--voice", default="joe", choices=["joe", "espeak"], help="TTS engine (default: joe)")
     p.set_defaults(func=cmd_plot_motion)
+    p = sub.add_parser("report-expressions", help="neutral against smiling mouths of a database (Fig. 3.4–3.8)")  # fmt: skip
+    p.add_argument("-o", "--output", required=True, metavar="DIR", help="new or empty folder for the report")
+    p.add_argument("--speaker", help="speaker database folder (default: the built-in speaker)")
+    p.add_argument("--threshold", type=numbers.SWITCH_THRESHOLD, help=numbers.SWITCH_THRESHOLD.help(
+                   "switching distance of Eq. 3.1 (default: the database's)"))  # fmt: skip
+    p.set_defaults(func=cmd_report_expressions)
 
 
 def _evaluate_parser(sub: Any) -> None:
@@ -486,14 +496,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"talkinghead {__version__}")
     parser.add_argument("-v", "--verbose", action="store_true", help="log what happens")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for add in (
-        _speech_parsers,
-        _database_parsers,
-        _say_parser,
-        _evaluate_parser,
-        _optimize_parser,
-        _studio_parser,
-    ):
+    for add in (_speech_parsers, _database_parsers, _say_parser, _evaluate_parser, _optimize_parser, _studio_parser):  # fmt: skip
         add(sub)
     return parser
 
@@ -522,6 +525,7 @@ OUTPUTS: dict[str, tuple[tuple[str, str], ...]] = {
         ("--debug-composite", "debug_composite"),
     ),
     "plot-motion": (("-o", "output"),),
+    "report-expressions": (("-o", "output"),),
     "evaluate": (("--plots", "plots"),),
     "optimize": (("-o", "output"), ("--plots", "plots")),
     "studio plan": (("-o", "output"),),
@@ -539,6 +543,7 @@ INPUTS: dict[str, tuple[tuple[str, str], ...]] = {
         ("--weights", "weights"),
     ),
     "plot-motion": (("--text-file", "text_file"), ("--speaker", "speaker")),
+    "report-expressions": (("--speaker", "speaker"),),
     "evaluate": (("--speaker", "speaker"), ("", "recordings"), ("--weights", "weights")),
     "optimize": (("--speaker", "speaker"), ("--train", "train"), ("--test", "test")),
     "studio record": (("", "plan"),),

@@ -108,3 +108,6 @@ PLAN_SENTENCES = Range(int, 1, 217, "sentences")
 """Sentences of a ``studio plan``: at most the prompt corpus holds (``tests/test_bad_inputs.py`` keeps
 this equal to ``len(talkinghead.studio.corpus.SENTENCES)``, which is too heavy to import here)."""
 PORT = Range(int, 1, 65_535, "")
+SWITCH_THRESHOLD = Range(float, 0.001, 1000, "PCA units")
+"""``report-expressions --threshold``: the PCA distance below which a neutral and a smiling mouth are
+switchable (Eq. 3.1); the default speaker's is about 1."""
