@@ -151,3 +151,22 @@ def test_a_motion_the_database_lacks_is_refused_naming_the_ones_it_has(grid4_spe
     assert proc.returncode == 2, proc.stderr
     assert "shake" in proc.stderr and all(t in proc.stderr for t in have)
     assert not out.exists()
+
+
+def test_a_database_built_before_scenes_gets_them_from_its_first_frames(grid4_speaker, tmp_path):
+    import shutil
+
+    import pyarrow.parquet as pq
+
+    from talkinghead.database.layout import PATTERN_SCENE, PATTERNS
+    from talkinghead.database.store import open_speaker
+    from talkinghead.synthesis.headtrack import HeadTrack
+
+    old = tmp_path / "old"
+    shutil.copytree(grid4_speaker, old)
+    table = pq.read_table(old / PATTERNS)
+    assert PATTERN_SCENE in table.column_names  # this build stores them
+    pq.write_table(table.drop_columns([PATTERN_SCENE]), old / PATTERNS)
+    built, again = HeadTrack(open_speaker(grid4_speaker)), HeadTrack(open_speaker(old))
+    assert all(p.scene == -1 for p in again.patterns)
+    assert again.scenes.tolist() == built.scenes.tolist()  # the same labels, read from the videos now
