@@ -170,3 +170,7 @@ def test_a_database_built_before_scenes_gets_them_from_its_first_frames(grid4_sp
     built, again = HeadTrack(open_speaker(grid4_speaker)), HeadTrack(open_speaker(old))
     assert all(p.scene == -1 for p in again.patterns)
     assert again.scenes.tolist() == built.scenes.tolist()  # the same labels, read from the videos now
+    from talkinghead.database.info import info
+
+    assert info(open_speaker(old))["head_motion_scenes"] is None
+    assert info(open_speaker(grid4_speaker))["head_motion_scenes"] == len(set(built.scenes.tolist()))

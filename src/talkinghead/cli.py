@@ -157,8 +157,9 @@ def cmd_info(args: argparse.Namespace) -> int:
         print(f"  audio–video offsets corrected (sound after the mouth +): {shown}")
     print("  audio lip model: " + _lip_model_line(data["audio_lip_model"]))
     moves = data.get("head_motion_patterns") or {}
+    scenes = data.get("head_motion_scenes") or 0
     print("  head-motion patterns: " + (", ".join(f"{t} {p['count']} ({p['seconds']:.1f} s)" for t, p in moves.items())
-                                        or "none (the head replays one recording)"))  # fmt: skip
+          or "none (the head replays one recording)") + (f"; in {scenes} scenes (a text moves in one)" if scenes > 1 else ""))  # fmt: skip
     for line in _capability_lines(data.get("capability")):
         print(line)
     return 0

@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from talkinghead.database.layout import LIP_MODEL, LIP_SOUND_MODEL, REPORT
+from talkinghead.database.layout import LIP_MODEL, LIP_SOUND_MODEL, PATTERN_SCENE, REPORT
 from talkinghead.database.store import Speaker
 from talkinghead.speech.lipmodel import LipModel
 from talkinghead.speech.phones import SAPI_PHONES
@@ -23,7 +23,8 @@ def info(speaker: Speaker) -> dict[str, Any]:
     is filled from their viseme, see :class:`~talkinghead.models.phone_distance.PhoneDistances`).
     ``av_offsets``: the recordings whose audio–video offset the build corrected, in seconds (the
     sound after the mouth: positive). ``head_motion_patterns``: per tag, the count and total seconds
-    of the patterns (:mod:`talkinghead.analysis.patterns`).
+    of the patterns (:mod:`talkinghead.analysis.patterns`); ``head_motion_scenes``: how many scenes
+    their recordings form (None: not stored by the build).
     """
     f = speaker.frames
     ok = f.valid
@@ -52,6 +53,7 @@ def info(speaker: Speaker) -> dict[str, Any]:
         "alpha": meta.mouths.get("alpha"),
         "av_offsets": {s.utterance: s.av_offset_s for s in meta.sources if s.av_offset_s},
         "head_motion_patterns": _pattern_info(speaker),
+        "head_motion_scenes": _scene_count(speaker),
     }
 
 
@@ -64,6 +66,15 @@ def _pattern_info(speaker: Speaker) -> dict[str, dict[str, float]]:
         entry["count"] += 1
         entry["seconds"] = round(entry["seconds"] + (b - a), 2)
     return out
+
+
+def _scene_count(speaker: Speaker) -> int | None:
+    """How many scenes the patterns' recordings form (``vision.scenes``: a text's head moves in one);
+    None for a database built before scenes were stored."""
+    t = speaker.patterns()
+    if PATTERN_SCENE not in t.column_names:
+        return None
+    return len(set(t.column(PATTERN_SCENE).to_pylist()))
 
 
 def _lip_model_info(speaker: Speaker) -> dict[str, Any] | None:
