@@ -63,3 +63,34 @@ def build_tiny_speaker(root: Path, names: list[str]) -> Path:
     out = root / "spk"
     build_speaker([grid_clip_folder(root, names)], out, settings=settings, workers=1, progress=False)
     return out
+
+
+def assert_pngs(folder: Path, names: list[str] | tuple[str, ...]) -> None:
+    """Each of ``names`` in ``folder`` is a PNG of a real plot (over 20 kB)."""
+    for name in names:
+        data = (folder / name).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 20_000, name
+
+
+def assert_bad_output_folders_refused(tmp_path: Path, capsys, monkeypatch, command: list[str]) -> None:
+    """``command -o DIR`` exits 2 naming the fault for a DIR that is not empty, is a file, has no
+    parent, or cannot be written, and leaves everything as it was."""
+    from talkinghead import files
+    from talkinghead.cli import main
+
+    full = tmp_path / "full"
+    full.mkdir()
+    (full / "x.txt").write_text("keep")
+    afile = tmp_path / "afile"
+    afile.write_text("")
+    for out, words in (
+        (full, "is not empty"),
+        (afile, "is a file"),
+        (tmp_path / "no" / "dir", "does not exist"),
+    ):
+        assert main([*command, "-o", str(out)]) == 2
+        assert words in capsys.readouterr().err
+    assert (full / "x.txt").read_text() == "keep" and not (tmp_path / "no").exists()
+    monkeypatch.setattr(files.os, "access", lambda *_: False)
+    assert main([*command, "-o", str(tmp_path / "new")]) == 2
+    assert "not writable" in capsys.readouterr().err and not (tmp_path / "new").exists()

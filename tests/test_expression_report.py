@@ -9,8 +9,8 @@ import json
 import numpy as np
 import pytest
 
+from conftest import assert_bad_output_folders_refused, assert_pngs
 from talkinghead.app import expressions as app_expressions
-from talkinghead.app import motion as app_motion
 from talkinghead.app.expressions import FILES, report_expressions
 from talkinghead.cli import main
 from talkinghead.errors import InputError
@@ -34,9 +34,7 @@ def reported(tmp_path_factory):
 def test_the_folder_holds_the_plots_and_their_numbers(reported):
     folder, numbers = reported
     assert sorted(p.name for p in folder.iterdir()) == sorted(FILES)
-    for name in FILES[:3]:
-        data = (folder / name).read_bytes()
-        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 20_000, name
+    assert_pngs(folder, FILES[:3])
     assert not [p for p in folder.parent.iterdir() if p.name.startswith(".")]  # no partial folder left
     assert numbers["threshold"] > 0 and numbers["threshold_source"] == "the database's switching matrix"
     assert len(numbers["pca_scatter_visemes"]) >= 1
@@ -98,22 +96,7 @@ def test_one_expression_only_is_refused_naming_the_missing_one(speaker, tmp_path
 
 
 def test_a_bad_output_folder_is_refused_before_any_work(tmp_path, capsys, monkeypatch):
-    full = tmp_path / "full"
-    full.mkdir()
-    (full / "x.txt").write_text("keep")
-    afile = tmp_path / "afile"
-    afile.write_text("")
     monkeypatch.setattr(
         app_expressions, "open_default_speaker", lambda **_: pytest.fail("opened the speaker")
     )
-    for out, words in (
-        (full, "is not empty"),
-        (afile, "is a file"),
-        (tmp_path / "no" / "dir", "does not exist"),
-    ):
-        assert main(["report-expressions", "-o", str(out)]) == 2
-        assert words in capsys.readouterr().err
-    assert (full / "x.txt").read_text() == "keep" and not (tmp_path / "no").exists()
-    monkeypatch.setattr(app_motion.os, "access", lambda *_: False)
-    assert main(["report-expressions", "-o", str(tmp_path / "new")]) == 2
-    assert "not writable" in capsys.readouterr().err and not (tmp_path / "new").exists()
+    assert_bad_output_folders_refused(tmp_path, capsys, monkeypatch, ["report-expressions"])

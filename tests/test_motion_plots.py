@@ -8,9 +8,8 @@ import json
 import numpy as np
 import pytest
 
-from talkinghead.app import motion as app_motion
+from conftest import assert_bad_output_folders_refused, assert_pngs
 from talkinghead.app.motion import FILES, plot_motion
-from talkinghead.cli import main
 from talkinghead.studio.default import open_default_speaker
 from talkinghead.synthesis.headmotion import camera_distance
 from talkinghead.vision.motion import pose_units
@@ -28,9 +27,7 @@ def plotted(tmp_path_factory):
 def test_the_folder_holds_the_plots_and_their_numbers(plotted):
     result, folder = plotted
     assert sorted(p.name for p in folder.iterdir()) == sorted(FILES)
-    for name in FILES[:2]:
-        data = (folder / name).read_bytes()
-        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 20_000, name
+    assert_pngs(folder, FILES[:2])
     numbers = json.loads((folder / "motion.json").read_text())
     assert numbers["frames"] == result.series.frames > 0
     assert set(numbers["speed"]) == {"cut", "linear", "sine", "hermite"}
@@ -76,19 +73,4 @@ def test_hermite_alpha_keeps_other_speeds_at_the_joins_than_linear(plotted):
 
 
 def test_a_bad_output_folder_is_refused_before_any_work(tmp_path, capsys, monkeypatch):
-    full = tmp_path / "full"
-    full.mkdir()
-    (full / "x.txt").write_text("keep")
-    afile = tmp_path / "afile"
-    afile.write_text("")
-    for out, words in (
-        (full, "is not empty"),
-        (afile, "is a file"),
-        (tmp_path / "no" / "dir", "does not exist"),
-    ):
-        assert main(["plot-motion", "Hello.", "-o", str(out)]) == 2
-        assert words in capsys.readouterr().err
-    assert (full / "x.txt").read_text() == "keep" and not (tmp_path / "no").exists()
-    monkeypatch.setattr(app_motion.os, "access", lambda *_: False)
-    assert main(["plot-motion", "Hello.", "-o", str(tmp_path / "new")]) == 2
-    assert "not writable" in capsys.readouterr().err and not (tmp_path / "new").exists()
+    assert_bad_output_folders_refused(tmp_path, capsys, monkeypatch, ["plot-motion", "Hello."])

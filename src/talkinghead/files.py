@@ -17,6 +17,7 @@ import hashlib
 import json
 import os
 import secrets
+import shutil
 import sys
 import traceback
 from collections.abc import Iterator
@@ -167,6 +168,40 @@ def umask() -> int:
 def _new_file_mode() -> int:
     """0666 less the umask: the mode ``open()`` gives a new file."""
     return 0o666 & ~umask()
+
+
+def check_new_folder(folder: str | os.PathLike) -> None:
+    """Refuse an output folder that is a file, is not empty, or whose parent is missing or not
+    writable (before a command does any work; :func:`atomic_folder` then fills it)."""
+    folder = Path(folder)
+    if folder.exists() and not folder.is_dir():
+        raise InputError(f"{folder}: is a file; give a new folder for the plots")
+    if folder.is_dir() and any(folder.iterdir()):
+        raise InputError(f"{folder}: is not empty; give a new or empty folder for the plots")
+    parent = folder.absolute().parent
+    if not parent.is_dir():
+        raise InputError(f"{folder}: the folder {parent} does not exist; create it first")
+    if not os.access(parent, os.W_OK) or (folder.is_dir() and not os.access(folder, os.W_OK)):
+        raise InputError(f"{folder}: {parent} is not writable; choose another folder for the plots")
+
+
+@contextlib.contextmanager
+def atomic_folder(folder: str | os.PathLike) -> Iterator[Path]:
+    """A hidden folder beside ``folder`` (new or empty, :func:`check_new_folder`) to write into; when
+    the block ends without an error it becomes ``folder``, else it is removed: the folder appears
+    whole or not at all. A full or read-only disk is an error naming ``folder``."""
+    folder = Path(folder)
+    tmp = folder.absolute().parent / hidden_name(folder.name, ".partial")
+    shutil.rmtree(tmp, ignore_errors=True)
+    with disk_errors(folder):
+        try:
+            tmp.mkdir()
+            yield tmp
+            if folder.is_dir():
+                folder.rmdir()  # empty, checked before the work
+            os.replace(tmp, folder)
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
 
 
 def write_text_atomic(path: str | os.PathLike, text: str) -> None:

@@ -10,13 +10,10 @@ empty, and appears complete or not at all (written as a hidden folder beside it 
 from __future__ import annotations
 
 import json
-import os
-import shutil
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from talkinghead.app.motion import check_folder
 from talkinghead.app.numbers import SWITCH_THRESHOLD
 from talkinghead.database.store import Speaker, open_speaker
 from talkinghead.errors import InputError
@@ -28,7 +25,7 @@ from talkinghead.evaluate.expressions import (
     plot_switching,
     report_json,
 )
-from talkinghead.files import disk_errors, hidden_name, write_text_atomic
+from talkinghead.files import atomic_folder, check_new_folder, write_text_atomic
 from talkinghead.studio.default import open_default_speaker
 
 FILES = ("expression_geometry.png", "expression_scatter.png", "expression_switching.png", "expressions.json")
@@ -56,7 +53,7 @@ def report_expressions(
     database with one expression only is an :class:`InputError` naming the one missing."""
     if threshold is not None:
         threshold = float(SWITCH_THRESHOLD.check(threshold, "--threshold"))
-    check_folder(folder)
+    check_new_folder(folder)
     db: Speaker = open_default_speaker(notify=notify) if speaker is None else open_speaker(speaker)
     try:
         report = expression_report(db.frames, db.switching(), threshold)
@@ -67,19 +64,10 @@ def report_expressions(
 
 
 def _write(folder: Path, report: ExpressionReport, numbers: dict) -> tuple[Path, ...]:
-    """The plots and their numbers into ``folder``, by way of a hidden folder beside it."""
-    tmp = folder.absolute().parent / hidden_name(folder.name, ".partial")
-    shutil.rmtree(tmp, ignore_errors=True)
-    with disk_errors(folder):
-        try:
-            tmp.mkdir()
-            plot_geometry(tmp / FILES[0], report)
-            plot_scatter(tmp / FILES[1], report)
-            plot_switching(tmp / FILES[2], report)
-            write_text_atomic(tmp / FILES[3], json.dumps(numbers, indent=1) + "\n")
-            if folder.is_dir():
-                folder.rmdir()  # empty, checked at the start
-            os.replace(tmp, folder)
-        finally:
-            shutil.rmtree(tmp, ignore_errors=True)
+    """The plots and their numbers into ``folder``, whole or not at all."""
+    with atomic_folder(folder) as tmp:
+        plot_geometry(tmp / FILES[0], report)
+        plot_scatter(tmp / FILES[1], report)
+        plot_switching(tmp / FILES[2], report)
+        write_text_atomic(tmp / FILES[3], json.dumps(numbers, indent=1) + "\n")
     return tuple(folder / f for f in FILES)

@@ -10,8 +10,6 @@ all (written as a hidden folder beside it and renamed at the end).
 from __future__ import annotations
 
 import json
-import os
-import shutil
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,7 +23,7 @@ from talkinghead.evaluate.motion_plots import (
     plot_speeds,
     series_json,
 )
-from talkinghead.files import disk_errors, hidden_name, write_text_atomic
+from talkinghead.files import atomic_folder, check_new_folder, write_text_atomic
 from talkinghead.markup import parse
 from talkinghead.speech.tts import check_script
 from talkinghead.studio.default import open_default_speaker
@@ -48,19 +46,6 @@ class MotionPlots:
     backdrops: tuple[Backdrop, ...]
 
 
-def check_folder(folder: Path) -> None:
-    """Refuse an output folder that is a file, is not empty, or whose parent is missing or not writable."""
-    if folder.exists() and not folder.is_dir():
-        raise InputError(f"{folder}: is a file; give a new folder for the plots")
-    if folder.is_dir() and any(folder.iterdir()):
-        raise InputError(f"{folder}: is not empty; give a new or empty folder for the plots")
-    parent = folder.absolute().parent
-    if not parent.is_dir():
-        raise InputError(f"{folder}: the folder {parent} does not exist; create it first")
-    if not os.access(parent, os.W_OK) or (folder.is_dir() and not os.access(folder, os.W_OK)):
-        raise InputError(f"{folder}: {parent} is not writable; choose another folder for the plots")
-
-
 def plot_motion(
     text: str,
     folder: Path,
@@ -74,7 +59,7 @@ def plot_motion(
     if not text.strip():
         raise InputError("no text given; pass it as an argument or with --text-file")
     check_script(parse(text))
-    check_folder(folder)
+    check_new_folder(folder)
     db: Speaker = open_default_speaker(notify=notify) if speaker is None else open_speaker(speaker)
     synth = Synthesizer(db, head_motion="flexible", schedule="hermite")
     track = synth.track
@@ -89,18 +74,9 @@ def plot_motion(
 
 
 def _write(folder: Path, series: MotionSeries) -> tuple[Path, ...]:
-    """The plots and their numbers into ``folder``, by way of a hidden folder beside it."""
-    tmp = folder.absolute().parent / hidden_name(folder.name, ".partial")
-    shutil.rmtree(tmp, ignore_errors=True)
-    with disk_errors(folder):
-        try:
-            tmp.mkdir()
-            plot_poses(tmp / FILES[0], series)
-            plot_speeds(tmp / FILES[1], series)
-            write_text_atomic(tmp / FILES[2], json.dumps(series_json(series), indent=1) + "\n")
-            if folder.is_dir():
-                folder.rmdir()  # empty, checked at the start
-            os.replace(tmp, folder)
-        finally:
-            shutil.rmtree(tmp, ignore_errors=True)
+    """The plots and their numbers into ``folder``, whole or not at all."""
+    with atomic_folder(folder) as tmp:
+        plot_poses(tmp / FILES[0], series)
+        plot_speeds(tmp / FILES[1], series)
+        write_text_atomic(tmp / FILES[2], json.dumps(series_json(series), indent=1) + "\n")
     return tuple(folder / f for f in FILES)
