@@ -31,7 +31,7 @@ from matplotlib.figure import Figure
 
 from talkinghead.database.frames import Frames
 from talkinghead.errors import InputError
-from talkinghead.files import atomic_path
+from talkinghead.evaluate.plots import save_png
 from talkinghead.models.switching import N_VISEMES, SwitchingMatrix, switching_matrix
 
 EXPRESSIONS = ("neutral", "smile")
@@ -243,14 +243,6 @@ def report_json(rep: ExpressionReport) -> dict:
     }  # fmt: skip
 
 
-def _finish(fig: Figure, path: str | os.PathLike, dpi: int) -> Path:
-    fig.tight_layout()
-    out = Path(path)
-    with atomic_path(out) as tmp:
-        fig.savefig(tmp, format="png", dpi=dpi)
-    return out
-
-
 def plot_geometry(path: str | os.PathLike, rep: ExpressionReport, dpi: int = 110) -> Path:
     """Fig. 3.5: per viseme the mean (bars) and standard deviation (error bars) of (a) the mouth
     width and (b) the outer height, neutral and smile side by side."""
@@ -271,7 +263,7 @@ def plot_geometry(path: str | os.PathLike, rep: ExpressionReport, dpi: int = 110
     axes[-1].set_xticks(x)
     axes[-1].set_xlabel("viseme (mean ± standard deviation of its valid frames)", fontsize=8)
     fig.suptitle("mouth geometry of neutral and smiling visemes (Fig. 3.5)", fontsize=9)
-    return _finish(fig, path, dpi)
+    return save_png(fig, path, dpi)
 
 
 def plot_scatter(path: str | os.PathLike, rep: ExpressionReport, dpi: int = 110) -> Path:
@@ -304,7 +296,7 @@ def plot_scatter(path: str | os.PathLike, rep: ExpressionReport, dpi: int = 110)
             ax.legend(fontsize=6, markerscale=2)
     fig.suptitle("neutral and smiling mouths of the visemes with the most frames: geometry (Fig. 3.4), "
                  "PCA space (Fig. 3.6)", fontsize=9)  # fmt: skip
-    return _finish(fig, path, dpi)
+    return save_png(fig, path, dpi)
 
 
 def plot_switching(path: str | os.PathLike, rep: ExpressionReport, dpi: int = 110) -> Path:
@@ -348,4 +340,4 @@ def plot_switching(path: str | os.PathLike, rep: ExpressionReport, dpi: int = 11
         ax.legend(fontsize=6)
     fig.suptitle(f"switching ability between neutral and smiling visemes (Eq. 3.1–3.2, Fig. 3.7–3.8): "
                  f"threshold {sw.threshold:.4g} in the first {sw.n_pca} PCA coefficients", fontsize=9)  # fmt: skip
-    return _finish(fig, path, dpi)
+    return save_png(fig, path, dpi)

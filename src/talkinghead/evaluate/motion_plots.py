@@ -33,7 +33,7 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
 from talkinghead.errors import InputError
-from talkinghead.files import atomic_path
+from talkinghead.evaluate.plots import save_png
 from talkinghead.synthesis.backdrop import Backdrop, plan_backdrop
 from talkinghead.synthesis.headmotion import Pattern
 from talkinghead.synthesis.transition import SCHEDULES
@@ -168,14 +168,6 @@ def _marks(ax: Axes, series: MotionSeries, tags: bool = False) -> None:
                    label="transition" if k == 0 else None)  # fmt: skip
 
 
-def _finish(fig: Figure, path: str | os.PathLike, dpi: int) -> Path:
-    fig.tight_layout()
-    out = Path(path)
-    with atomic_path(out) as tmp:
-        fig.savefig(tmp, format="png", dpi=dpi)
-    return out
-
-
 def plot_poses(path: str | os.PathLike, series: MotionSeries, dpi: int = 110) -> Path:
     """Fig. 4.10 / 4.16: the pose parameters as planned over the output frames, the cut beneath."""
     n = series.frames
@@ -202,7 +194,7 @@ def plot_poses(path: str | os.PathLike, series: MotionSeries, dpi: int = 110) ->
     axes[-1].set_xlim(-0.5, n - 0.5)
     fig.suptitle(f"head pose as planned ({series.schedule} α): {len(series.windows)} windows, "
                  f"{len(series.joins)} transitions, {len(series.plans)} plans", fontsize=9)  # fmt: skip
-    return _finish(fig, path, dpi)
+    return save_png(fig, path, dpi)
 
 
 def _zoomed(series: MotionSeries) -> list[dict]:
@@ -264,4 +256,4 @@ def plot_speeds(path: str | os.PathLike, series: MotionSeries, dpi: int = 110) -
     which = "the joins change most" if series.joins else "that varies most"
     fig.suptitle(f"speed of {name}, the rotation {which}: cut (no transition) and linear, sine, Hermite α "
                  "over the same windows", fontsize=9)  # fmt: skip
-    return _finish(fig, path, dpi)
+    return save_png(fig, path, dpi)

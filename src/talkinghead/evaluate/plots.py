@@ -112,6 +112,11 @@ def plot_trajectories(
     axes[-1].set_xlim(-0.5, n - 0.5)
     if title:
         fig.suptitle(title, fontsize=9)
+    return save_png(fig, path, dpi)
+
+
+def save_png(fig: Figure, path: str | os.PathLike, dpi: int) -> Path:
+    """``fig`` laid out tightly and written as a PNG at ``path`` (atomically); returns the path."""
     fig.tight_layout()
     out = Path(path)
     with atomic_path(out) as tmp:
