@@ -37,7 +37,7 @@ from talkinghead.vision.mask import FaceMask
 from talkinghead.vision.normalize import Normalizer, ViewSpec
 from talkinghead.vision.pca import MouthPCA, fit_mouth_pca
 from talkinghead.vision.region import SHADING_GRID, lip_zone, paste_region, shading_layout
-from talkinghead.vision.scenes import scene_labels, thumbnail
+from talkinghead.vision.scenes import scenes_of
 from talkinghead.vision.video import read_frames_at
 from talkinghead.vision.visibility import Visibility, teeth_tongue
 
@@ -230,10 +230,8 @@ def _pattern_recording(rows: UtteranceRows) -> Recording:
 
 def recording_scenes(rows: Sequence[UtteranceRows], fps: float) -> dict[str, int]:
     """The scene of every utterance (:mod:`talkinghead.vision.scenes`), from its first stored frame."""
-    thumbs = [
-        thumbnail(next(read_frames_at(r.source, fps, float(r.columns["frame"][0]) / fps))) for r in rows
-    ]
-    labels = scene_labels([r.source for r in rows], np.stack(thumbs)) if thumbs else []
+    firsts = [next(read_frames_at(r.source, fps, float(r.columns["frame"][0]) / fps)) for r in rows]
+    labels = scenes_of([r.source for r in rows], firsts)
     return {r.utterance: int(s) for r, s in zip(rows, labels, strict=True)}
 
 

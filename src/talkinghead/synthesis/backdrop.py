@@ -79,7 +79,6 @@ class JoinQuality:
     of ``before`` warped onto ``after``'s pixels against ``after`` (dB, Eq. 4.25)."""
 
     at: int
-    frames: int
     lce: float
     psnr: float
 
@@ -150,7 +149,7 @@ def jerk(a: Still, b: Still, alpha: np.ndarray, fps: float) -> float:
 
 def _smoothest(a: Still, window: Sequence[Still], fps: float) -> int:
     """The join's length, 1 to :data:`~talkinghead.synthesis.transition.TRANSITION_MOST` frames
-    (within ``window``, less its last frame), whose speed changes least with Hermite α (:func:`jerk`):
+    (within ``window``, the window's first frames, less its last), whose speed changes least with Hermite α (:func:`jerk`):
     the frame it morphs into moves with the window, so a longer or shorter join can meet the head's
     speed better; the shortest of those within :data:`JERK_SLACK` of the least, as during a join the
     head moves along one line only (its small movements stop). Every schedule gets this length, so
@@ -183,7 +182,8 @@ def plan_backdrop(
         join = None
         if prev is not None and w.frames > 1:
             step = float(pose_distance(prev.pose, _still(patterns, rows, w, 0).pose))
-            n = _smoothest(prev, [_still(patterns, rows, w, k) for k in range(w.frames)], fps)
+            reach = min(w.frames, TRANSITION_MOST + 1)  # the frames a join may morph into
+            n = _smoothest(prev, [_still(patterns, rows, w, k) for k in range(reach)], fps)
             b = _still(patterns, rows, w, n)
             join = Join(at, n, prev, b, join_alpha(prev, b, n, fps, schedule), step)
         seg = rows[w.utterance][0][w.first : w.first + w.frames].copy()
@@ -227,7 +227,7 @@ def morph_piece(
     quality = psnr(warped_onto(fb, fa, backward)[box], fb[box])
     piece = replace(b, utterance=f"{a.utterance}>{b.utterance}", frames=frames, poses=poses, valid=valid,
                     skin=skin)  # fmt: skip
-    return piece, JoinQuality(join.at, join.frames, lce, quality)
+    return piece, JoinQuality(join.at, lce, quality)
 
 
 def backdrop_pieces(

@@ -189,8 +189,11 @@ def select_patterns(
     starts = [p.state(len(p) - 1) for p in patterns if p.tag == "start"] if before is None else [before]
     ends = [p.state(0) for p in patterns if p.tag == "end"]
     layers = [_candidates(patterns, kind, frames) for kind, frames in pieces]
+    first = [np.stack([patterns[i].state(o) for i, o in c]) for c in layers]
+    last = [np.stack([patterns[i].state(o + f - 1) for i, o in c])
+            for c, (_, f) in zip(layers, pieces, strict=True)]  # fmt: skip
     penalty = [np.zeros(len(c)) for c in layers]
-    path, _ = _viterbi(patterns, pieces, layers, starts, ends, penalty)
+    path, _ = _viterbi(pieces, layers, first, last, starts, ends, penalty)
     for _ in range(REPLAY_ROUNDS):
         seen: dict[tuple[int, int], int] = {}
         shown_again = []
@@ -203,7 +206,7 @@ def select_patterns(
             break
         for k, j in shown_again:
             penalty[k][j] = np.inf
-        other, clean = _viterbi(patterns, pieces, layers, starts, ends, penalty)
+        other, clean = _viterbi(pieces, layers, first, last, starts, ends, penalty)
         if not clean:  # nothing else can take their places without a worse replay: keep them
             break
         path = other
@@ -215,19 +218,18 @@ def select_patterns(
 
 
 def _viterbi(
-    patterns: Sequence[Pattern],
     pieces: Sequence[tuple[str, int]],
     layers: Sequence[list[tuple[int, int]]],
+    first: Sequence[np.ndarray],
+    last: Sequence[np.ndarray],
     starts: Sequence[np.ndarray],
     ends: Sequence[np.ndarray],
     penalty: Sequence[np.ndarray],
 ) -> tuple[list[int], bool]:
-    """The cheapest path of candidate indices through ``layers`` (Eq. 4.14), each candidate's
-    ``penalty`` added (inf: not while any other path is finite), and whether it is finite: no replay
-    and no penalised candidate on it."""
-    first = [np.stack([patterns[i].state(o) for i, o in c]) for c in layers]
-    last = [np.stack([patterns[i].state(o + f - 1) for i, o in c])
-            for c, (_, f) in zip(layers, pieces, strict=True)]  # fmt: skip
+    """The cheapest path of candidate indices through ``layers`` (Eq. 4.14; ``first`` and ``last``:
+    the states of each candidate window's first and last frame), each candidate's ``penalty`` added
+    (inf: not while any other path is finite), and whether it is finite: no replay and no penalised
+    candidate on it."""
     total = _cost(np.stack(starts), first[0]).min(axis=0) if starts else np.zeros(len(layers[0]))
     clean = bool(np.isfinite(total + penalty[0]).any())
     total = _penalised(total, penalty[0])

@@ -28,7 +28,7 @@ from talkinghead.synthesis.backdrop import (
 )
 from talkinghead.synthesis.headmotion import KINDS, load_patterns, motion_state, pattern_kind, select_patterns
 from talkinghead.synthesis.render import Background, background_video, load_background
-from talkinghead.vision.scenes import scene_labels, thumbnail
+from talkinghead.vision.scenes import scenes_of
 
 log = logging.getLogger(__name__)
 
@@ -62,10 +62,10 @@ class HeadTrack:
         log.info("%s: labelling the scenes of its recordings (its build predates that; rebuild to skip this)",
                  self.speaker.path)  # fmt: skip
         utterances = sorted({p.utterance for p in self.patterns})
-        thumbs = [thumbnail(load_background(self.speaker, u, 0, 1, self.rows).frames[0]) for u in utterances]
-        videos = [background_video(self.speaker, u) for u in utterances]
-        labels = scene_labels(videos, np.stack(thumbs)) if thumbs else np.zeros(0, np.int64)
-        return np.array([labels[utterances.index(p.utterance)] for p in self.patterns], np.int64)
+        firsts = [load_background(self.speaker, u, 0, 1, self.rows).frames[0] for u in utterances]
+        labels = dict(zip(utterances, scenes_of([background_video(self.speaker, u) for u in utterances], firsts),
+                          strict=True))  # fmt: skip
+        return np.array([labels[p.utterance] for p in self.patterns], np.int64)
 
     @property
     def tags(self) -> frozenset[str]:

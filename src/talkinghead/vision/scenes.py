@@ -35,6 +35,14 @@ def thumbnail(frame: np.ndarray) -> np.ndarray:
     return small.astype(np.float32)
 
 
+def scenes_of(videos: Sequence[str], first_frames: Sequence[np.ndarray]) -> np.ndarray:
+    """``(n,)`` the scene of each recording (:func:`scene_labels`), from its source video and its first
+    frame (RGB uint8); empty for none."""
+    if not first_frames:
+        return np.zeros(0, np.int64)
+    return scene_labels(videos, np.stack([thumbnail(f) for f in first_frames]))
+
+
 def scene_labels(
     videos: Sequence[str], thumbnails: np.ndarray, distance: float = SCENE_DISTANCE
 ) -> np.ndarray:
