@@ -65,14 +65,13 @@ def main() -> None:
     args = ap.parse_args()
     speaker = open_speaker(args.speaker)
     renderer = Renderer(speaker)
-    rows = speaker.background_rows()
     timeline = json.loads(Path(args.timeline).read_text(encoding="utf-8"))
     pairs = sorted({tuple(f["background"]["transition"]) for f in timeline["frames"]
                     if "transition" in f.get("background", {})})  # fmt: skip
     figures: dict[str, dict[str, list[float]]] = {m: {"lce": [], "psnr": [], "ms": []} for m in FLOWS}
     for ua, ra, ub, rb in pairs:
-        a = load_background(speaker, ua, ra, 1, rows).frames[0]
-        b_bg = load_background(speaker, ub, rb, 1, rows)
+        a = load_background(speaker, ua, ra, 1).frames[0]
+        b_bg = load_background(speaker, ub, rb, 1)
         b = b_bg.frames[0]
         box = renderer.region(0, b_bg)
         renderer.forget(b_bg)

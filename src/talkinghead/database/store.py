@@ -7,6 +7,7 @@ from their chunk files (:mod:`talkinghead.database.chunks`).
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 from collections.abc import Callable, Iterator
@@ -202,7 +203,12 @@ class Speaker:
     def background_rows(self) -> dict[str, tuple[np.ndarray, np.ndarray, int]]:
         """Per utterance: poses (F, 6) and valid flags of :meth:`backgrounds` in frame order (valid
         only where the pose is finite), and the index of its first frame in its video (on the
-        database's clock)."""
+        database's clock). Read once and kept (the renderer, the head's track and every background
+        piece ask for them): the same dict each call, not to be changed."""
+        return self._background_rows
+
+    @functools.cached_property
+    def _background_rows(self) -> dict[str, tuple[np.ndarray, np.ndarray, int]]:
         t = self.backgrounds()
         utt = np.asarray(t.column("utterance").to_numpy(zero_copy_only=False)).astype(str)
         frame = np.asarray(t.column("frame").to_numpy(), np.int64)

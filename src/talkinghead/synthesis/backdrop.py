@@ -235,25 +235,23 @@ def backdrop_pieces(
     backdrop: Backdrop,
     before: tuple[tuple[str, int], Background] | None,
     face: Callable[[Background], tuple[slice, slice] | None],
-    rows: dict[str, tuple[np.ndarray, np.ndarray, int]] | None = None,
 ) -> Iterator[tuple[Background, JoinQuality | None]]:
     """The backgrounds that show ``backdrop`` in output order, each shown frame by frame once: per
     window, its join's morphed frames (with the join's quality) and then its recorded frames.
     ``before``: the key (:attr:`Still.key`) and one-frame background of the frame shown before the
     plan (the previous plan's last); the first join's frame is read from the database when it is
-    another one. ``rows``: the speaker's background rows, when the caller has read them."""
+    another one."""
     last = before
-    rows = speaker.background_rows() if rows is None else rows
     for w, join in zip(backdrop.windows, backdrop.joins, strict=True):
         skip = 0 if join is None else join.frames
-        piece = load_background(speaker, w.utterance, w.first + skip, w.frames - skip, rows)
+        piece = load_background(speaker, w.utterance, w.first + skip, w.frames - skip)
         if len(piece) != w.frames - skip:
             raise InputError(f"{w.utterance}: its video holds fewer frames than its background rows; rebuild")
         if join is not None and join.frames > 0:
             if last is None or last[0] != join.before.key:
                 last = (
                     join.before.key,
-                    load_background(speaker, join.before.utterance, join.before.row, 1, rows),
+                    load_background(speaker, join.before.utterance, join.before.row, 1),
                 )
             yield morph_piece(last[1], one_frame(piece, 0), join, face)
         yield piece, None

@@ -91,13 +91,10 @@ def camera_distance(rows: dict[str, tuple[np.ndarray, np.ndarray, int]]) -> floa
     return float(np.median(np.vstack(seen)[:, 5])) if seen else None
 
 
-def load_patterns(
-    speaker: Speaker, rows: dict[str, tuple[np.ndarray, np.ndarray, int]] | None = None
-) -> list[Pattern]:
-    """The patterns of ``speaker``'s database with the motion of their frames (``rows``: its
-    background rows, when the caller has read them)."""
+def load_patterns(speaker: Speaker) -> list[Pattern]:
+    """The patterns of ``speaker``'s database with the motion of their frames."""
     t = speaker.patterns().to_pydict()
-    rows = speaker.background_rows() if rows is None else rows
+    rows = speaker.background_rows()
     scenes = t.get(PATTERN_SCENE) or [-1] * len(t["tag"])
     distance = camera_distance(rows)
     if distance is None:

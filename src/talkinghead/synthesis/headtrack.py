@@ -49,7 +49,7 @@ class HeadTrack:
         self.speaker = speaker
         self.schedule = schedule
         self.rows = speaker.background_rows()
-        self.patterns = load_patterns(speaker, self.rows)
+        self.patterns = load_patterns(speaker)
         self.scenes = np.array([p.scene for p in self.patterns], np.int64)
         if (self.scenes < 0).any():
             self.scenes = self._scenes_now()
@@ -62,7 +62,7 @@ class HeadTrack:
         log.info("%s: labelling the scenes of its recordings (its build predates that; rebuild to skip this)",
                  self.speaker.path)  # fmt: skip
         utterances = sorted({p.utterance for p in self.patterns})
-        firsts = [load_background(self.speaker, u, 0, 1, self.rows).frames[0] for u in utterances]
+        firsts = [load_background(self.speaker, u, 0, 1).frames[0] for u in utterances]
         labels = dict(zip(utterances, scenes_of([background_video(self.speaker, u) for u in utterances], firsts),
                           strict=True))  # fmt: skip
         return np.array([labels[p.utterance] for p in self.patterns], np.int64)
@@ -132,7 +132,7 @@ class HeadTrack:
         """The pieces that show ``backdrop`` (:func:`backdrop_pieces`), continuing from the last frame
         shown; ``face(piece)`` the face box the joins' quality is measured on."""
         piece = None
-        for piece, quality in backdrop_pieces(self.speaker, backdrop, self._shown, face, self.rows):
+        for piece, quality in backdrop_pieces(self.speaker, backdrop, self._shown, face):
             yield piece, quality
         if piece is not None:
             self._shown = backdrop.last.key, one_frame(piece, len(piece) - 1)

@@ -142,7 +142,6 @@ def load_background(
     utterance: str | None = None,
     first: int = 0,
     count: int | None = None,
-    rows: dict[str, tuple[np.ndarray, np.ndarray, int]] | None = None,
 ) -> Background:
     """The background sequence of ``utterance`` (decoded from its source video), or by default the
     longest valid one: the utterance with a face in every frame and the most frames (else the one
@@ -150,10 +149,9 @@ def load_background(
     end) from the utterance's frame ``first`` on (a head-motion pattern's window). Its frames are read
     as the build read them (at the database's frame rate from the utterance's first frame,
     :func:`read_frames_at`), so each shows the picture its pose was measured on, whatever the video's
-    own rate. ``rows``: the speaker's :meth:`~talkinghead.database.store.Speaker.background_rows`, when
-    the caller has read them (they are read otherwise)."""
+    own rate."""
 
-    rows = speaker.background_rows() if rows is None else rows
+    rows = speaker.background_rows()
     if utterance is None:
         utterance = _longest_valid(speaker, rows)
     if utterance not in rows:
