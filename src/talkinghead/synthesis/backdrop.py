@@ -211,10 +211,11 @@ def one_frame(bg: Background, j: int) -> Background:
 
 
 def morph_piece(
-    a: Background, b: Background, join: Join, face: Callable[[Background], tuple[slice, slice] | None]
+    a: Background, b: Background, join: Join, face: tuple[slice, slice] | None
 ) -> tuple[Background, JoinQuality]:
     """The morphed frames of ``join`` between the one-frame backgrounds ``a`` and ``b`` (Eq. 4.15–4.21),
-    at the poses between theirs, and the join's quality on ``face(b)`` (the whole frame when None)."""
+    at the poses between theirs, and the join's quality on the ``face`` box of ``b`` (the whole frame
+    when None)."""
     fa, fb = a.frames[0], b.frames[0]
     forward, backward = optical_flow(fa, fb), optical_flow(fb, fa)
     frames = np.stack([morph_frames(fa, fb, float(t), forward, backward) for t in join.alpha])
@@ -222,7 +223,7 @@ def morph_piece(
     poses = a.poses[0] + t * (b.poses[0] - a.poses[0])
     valid = np.full(len(frames), bool(a.valid[0] and b.valid[0]))
     skin = None if a.skin is None or b.skin is None else np.repeat(np.minimum(a.skin, b.skin), len(frames), 0)
-    box = face(b) or (slice(None), slice(None))
+    box = face or (slice(None), slice(None))
     lce = float(np.mean(local_consistency_error(forward, backward)[box]))
     quality = psnr(warped_onto(fb, fa, backward)[box], fb[box])
     piece = replace(b, utterance=f"{a.utterance}>{b.utterance}", frames=frames, poses=poses, valid=valid,
@@ -240,7 +241,8 @@ def backdrop_pieces(
     window, its join's morphed frames (with the join's quality) and then its recorded frames.
     ``before``: the key (:attr:`Still.key`) and one-frame background of the frame shown before the
     plan (the previous plan's last); the first join's frame is read from the database when it is
-    another one."""
+    another one. ``face(piece)``: the face box in a window piece's first frame (the frame a join
+    morphs into)."""
     last = before
     for w, join in zip(backdrop.windows, backdrop.joins, strict=True):
         skip = 0 if join is None else join.frames
@@ -253,6 +255,6 @@ def backdrop_pieces(
                     join.before.key,
                     load_background(speaker, join.before.utterance, join.before.row, 1),
                 )
-            yield morph_piece(last[1], one_frame(piece, 0), join, face)
+            yield morph_piece(last[1], one_frame(piece, 0), join, face(piece))
         yield piece, None
         last = (w.utterance, w.first + w.frames - 1), one_frame(piece, len(piece) - 1)

@@ -370,9 +370,9 @@ class Synthesizer:
 
     def _face(self, background: Background) -> tuple[slice, slice] | None:
         """The face in ``background``'s first frame: the box pasting may change there (the lower face),
-        raised by its own height to take in the eyes."""
+        raised by its own height to take in the eyes. The frame's pasting data computed for it stays
+        in the renderer's cache for when the piece is shown (and forgotten with it)."""
         box = self.renderer.region(0, background)
-        self.renderer.forget(background)
         if box is None:
             return None
         rows, cols = box
