@@ -28,6 +28,7 @@ OPTIONS: dict[str, tuple[list[str], str]] = {
     "tts --fps": (["tts", "Hi", "-o", "{out}.wav", "--timing", "{out}.json"], "--fps"),
     "align --fps": (["align", "{out}.wav", "--text", "hi"], "--fps"),
     "say --fps": (["say", "Hi", "-o", "{out}.mp4"], "--fps"),
+    "say --expression-window": (["say", "Hi", "-o", "{out}.mp4"], "--expression-window"),
     "build --workers": (["build", "{out}", "-o", "{out}.spk"], "--workers"),
     "build --mouth-size": (["build", "{out}", "-o", "{out}.spk"], "--mouth-size"),
     "optimize --generations": (["optimize", "--speaker", "{out}", "-o", "{out}.json"], "--generations"),

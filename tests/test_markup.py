@@ -101,6 +101,13 @@ def test_words_keep_typographic_apostrophes_and_combining_marks() -> None:
     assert word_texts(script) == ["It’s", "cafe\u0301", "quoted", "naïve", "end"]
 
 
+def test_any_expression_a_database_may_hold_is_parsed() -> None:
+    """Expressions are the database's labels (``surprise``, ``smile_small``): the parser takes any
+    word, lower-cased; whether the speaker has it is checked by the synthesis."""
+    script = parse('a <prosody expression="Surprise">b</prosody> <prosody expression="smile_big">c</prosody>')
+    assert [(s.value, s.first_word) for s in script.spans] == [("surprise", 1), ("smile_big", 2)]
+
+
 def test_expression_span() -> None:
     source = 'I am <prosody expression="smile">very happy</prosody> today.'
     script = parse(source)
@@ -336,10 +343,11 @@ def test_longest_source_is_accepted() -> None:
         ('x <break strength="weak"/>', 1, 3, "allowed attributes: time"),
         ('x <head_motion_break time="1s"/>', 1, 3, "<head_motion_break> takes no attributes"),
         # bad values, naming what is allowed
-        ('x <prosody expression="happy">y</prosody>', 1, 3, "allowed values: smile, neutral"),
+        ('x <prosody expression="happy face">y</prosody>', 1, 3, "an expression is one word"),
+        ('x <prosody expression="2smile">y</prosody>', 1, 3, "an expression is one word"),
         ('x <prosody motion="wiggle">y</prosody>', 1, 3, "allowed values: strong, medium, nod, shake, idle"),
         ('x <smilepattern size="huge"/>', 1, 3, "allowed values: small, medium, large"),
-        ('x <prosody expression="">y</prosody>', 1, 3, 'bad value ""'),
+        ('x <prosody expression="">y</prosody>', 1, 3, "an expression is one word"),
         ('x <break time="0s"/>', 1, 3, 'time="500ms"'),
         ('x <break time="11s"/>', 1, 3, "at most 10 s"),
         ('x <break time="500"/>', 1, 3, "bad value"),

@@ -29,7 +29,7 @@ from typing import Any
 from tqdm import tqdm
 
 from talkinghead import __version__
-from talkinghead.app import numbers
+from talkinghead.app import numbers, say_arguments
 from talkinghead.errors import InputError
 from talkinghead.files import disk_error
 
@@ -185,6 +185,7 @@ def cmd_say(args: argparse.Namespace) -> int:
         speaker=Path(args.speaker) if args.speaker else None, rebuild_default=args.rebuild_default,
         voice=args.voice, fps=args.fps, weights=app("options").weights_file(args.weights), junctions=args.junctions,
         shape_corrected=not args.no_shape_correction, head_motion=args.head_motion, schedule=args.transition_alpha,
+        expression_window=args.expression_window,
     )  # fmt: skip
     files = say.SayFiles(
         *(Path(p) if p else None for p in (args.output, args.timeline, args.cues, args.debug_composite))
@@ -371,42 +372,7 @@ def _database_parsers(sub: Any) -> None:
 def _say_parser(sub: Any) -> None:
     p = sub.add_parser("say", help="make the talking head say a text (or lip-sync recorded speech)")
     _text_args(p)
-    p.add_argument("-o", "--output", default="talkinghead.mp4", help="MP4 to write (default talkinghead.mp4)")
-    p.add_argument(
-        "--speaker", help="speaker database folder (from talkinghead build; default: the built-in speaker)"
-    )
-    p.add_argument(
-        "--rebuild-default", action="store_true", help="render and analyse the built-in default speaker anew"
-    )
-    p.add_argument("--audio", help="drive the head with this recorded speech instead of the TTS")
-    p.add_argument("--transcript", help="with --audio: what is said (else phones are recognised)")
-    p.add_argument("--voice", default="joe", choices=["joe", "espeak"], help="TTS engine (default: joe)")
-    p.add_argument(
-        "--fps",
-        type=numbers.FPS,
-        help=numbers.FPS.help("output frame rate (default: the speaker's)"),
-    )
-    p.add_argument(
-        "--timeline", help="write the selected database frame, costs and junctions per frame (JSON)"
-    )
-    p.add_argument("--cues", help="write mouth cues in Rhubarb Lip Sync's format (.json or .tsv)")
-    p.add_argument("--junctions", default="morph", choices=["morph", "blend", "cut"],
-                   help="junctions of selected segments with a large visual difference: morph them (default), "
-                   "cross-dissolve them (blend, for comparison) or cut every junction")  # fmt: skip
-    p.add_argument("--weights", help="unit-selection weights file (from talkinghead optimize) to use")
-    p.add_argument("--debug-composite", metavar="DIR",
-                   help="write per frame the background view, the selected and relit mouth, the light gain and "
-                   "the pasting masks into this new folder (PNG, frames.jsonl)")  # fmt: skip
-    p.add_argument("--no-shape-correction", action="store_true",
-                   help="paste the selected mouths as recorded (by default nearly closed mouths are closed where "
-                   "a p, b or m must show closed lips, and recorded speech's heard lip heights are followed a little)")  # fmt: skip
-    p.add_argument("--head-motion", default="flexible", choices=["flexible", "repeated"],
-                   help="flexible (default): the head moves in recorded head-motion patterns, chosen as the "
-                   "<prosody motion> tags say and joined by morphs; repeated: one recorded background is played "
-                   "forwards and backwards (also where the database has no speaking patterns)")  # fmt: skip
-    p.add_argument("--transition-alpha", default="hermite", choices=["hermite", "sine", "linear"],
-                   help="how the head-motion morphs advance: along the two patterns' speeds (hermite, default), "
-                   "easing in and out (sine) or evenly (linear)")  # fmt: skip
+    say_arguments.add_say_options(p)
     p.set_defaults(func=cmd_say)
     p = sub.add_parser("plot-motion", help="plot the head motion say plans for a text (Fig. 4.10, 4.13)")
     _text_args(p)

@@ -109,5 +109,6 @@ PLAN_SENTENCES = Range(int, 1, 217, "sentences")
 this equal to ``len(talkinghead.studio.corpus.SENTENCES)``, which is too heavy to import here)."""
 PORT = Range(int, 1, 65_535, "")
 SWITCH_THRESHOLD = Range(float, 0.001, 1000, "PCA units")
+EXPRESSION_WINDOW = Range(int, 0, 20, "words")
 """``report-expressions --threshold``: the PCA distance below which a neutral and a smiling mouth are
 switchable (Eq. 3.1); the default speaker's is about 1."""

@@ -34,7 +34,8 @@ class SayRequest:
     speaker's), with ``weights`` (None: the speaker's), ``junctions`` morphed, blended or cut, the
     selected mouths ``shape_corrected`` (:mod:`talkinghead.synthesis.shape`), and the head moving in
     selected patterns (``head_motion`` flexible, its joins' ``α`` by ``schedule``) or replaying one
-    background (repeated)."""
+    background (repeated); the mouths switch expression within ``expression_window`` words of a
+    tagged change."""
 
     text: str | None = None
     audio: Path | None = None
@@ -48,6 +49,7 @@ class SayRequest:
     shape_corrected: bool = True
     head_motion: str = "flexible"
     schedule: str = "hermite"
+    expression_window: int = 1
 
 
 @dataclass(frozen=True)
@@ -113,7 +115,8 @@ def say_to_files(
     speaker = _speaker(request, notify)
     shape = DEFAULT_BOUNDS if request.shape_corrected else None
     synth = Synthesizer(speaker, request.weights, junctions=request.junctions, shape=shape,
-                        head_motion=request.head_motion, schedule=request.schedule)  # fmt: skip
+                        head_motion=request.head_motion, schedule=request.schedule,
+                        expression_window=request.expression_window)  # fmt: skip
     if voice_ready is not None:
         voice_ready.result()
     plans: Iterable[Plan]

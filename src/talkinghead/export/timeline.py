@@ -1,9 +1,10 @@
 """The ``say --timeline`` report: which database frame every output frame shows, and why.
 
-Per output frame the selected database row (its utterance and recorded frame), its target cost and
-its shape correction (the inner lip height shown before and after, view pixels, when reshaped);
+Per output frame the selected database row (its utterance and recorded frame), the expression it shows
+and the one its tags ask for, its target cost and its shape correction (the inner lip height shown before and after, view pixels, when reshaped);
 the segments of consecutive recorded frames; every junction with its visual, skip and
-concatenation cost (Eq. 2.3–2.5); the path's cost terms (Eq. 2.6–2.7). On a moving background, per
+concatenation cost (Eq. 2.3–2.5); every change of expression with its window and the junction it
+switched at (sec. 3.3); the path's cost terms (Eq. 2.6–2.7). On a moving background, per
 frame the head-motion window and recorded background frame it shows (or the join it is morphed in,
 with its ``α``), and every join with its length, pose step, local consistency error and PSNR on the
 face (Eq. 4.22, 4.25). A video synthesized in
@@ -31,6 +32,7 @@ class TimelineBuilder:
         self.costs = {"c1": 0.0, "c2": 0.0, "c3": 0.0, "total": 0.0}
         self.windows: list[dict[str, Any]] = []
         self.transitions: list[dict[str, Any]] = []
+        self.switches: list[dict[str, Any]] = []
 
     def add(self, plan: Any, joins: Sequence[Any] = ()) -> None:
         """Append the next part (a :class:`~talkinghead.synthesis.pipeline.Plan`) and the quality of its
@@ -46,7 +48,8 @@ class TimelineBuilder:
                     "frame": k,
                     "time": round(k / self.fps, 4),
                     "phone": plan.phones[i],
-                    "expression": plan.expression[i],
+                    "expression": str(f.expression[row]),
+                    "tagged_expression": plan.expression[i],
                     "row": row,
                     "utterance": str(f.utterance[row]),
                     "source_frame": int(f.frame[row]),
@@ -68,8 +71,27 @@ class TimelineBuilder:
             for i in range(len(sel.rows) - 1)
             if sel.skip[i] > 0 or sel.visual[i] > 0
         ]
+        self._add_switches(sel, start)
         for key, value in (("c1", sel.c1), ("c2", sel.c2), ("c3", sel.c3), ("total", sel.cost)):
             self.costs[key] += float(value)
+
+    def _add_switches(self, sel: Any, start: int) -> None:
+        """Every change of expression of a part's mouths: where the tags change, the window the switch
+        could land in, and each junction where the mouths switched for it with its costs (Eq. 2.3,
+        Eq. 3.1–3.2; two for a change through neutral)."""
+        stages = sel.stages
+        if stages is None or sel.stage is None:
+            return
+        for tag_at, (a, c) in zip(stages.boundaries, stages.windows, strict=True):
+            before, after = int(stages.tagged[tag_at - 1]), int(stages.tagged[tag_at])
+            landed = [int(t) for t in sel.switches.tolist() if before <= sel.stage[t - 1] < after]
+            self.switches.append({
+                "tag_frame": start + tag_at, "window": [start + a, start + c],
+                "from": stages.names[before], "to": stages.names[after],
+                "switched": [{"frame": start + t, "from": stages.names[sel.stage[t - 1]], "to": stages.names[sel.stage[t]],
+                              "concatenation": round(float(sel.concatenation[t - 1]), 5),
+                              "switching": round(float(sel.switching[t - 1]), 5)} for t in landed],
+            })  # fmt: skip
 
     def _add_motion(self, backdrop: Any, joins: Sequence[Any], start: int) -> None:
         """The windows and joins of a part's moving background, output frames counted from ``start``."""
@@ -99,6 +121,7 @@ class TimelineBuilder:
             "junctions": self.junctions,
             "costs": self.costs,
             "mean_segment_length": sum(lengths) / len(lengths) if lengths else 0.0,
+            "expression_switches": self.switches,
             **({"head_motion": {"windows": self.windows, "transitions": self.transitions}} if self.windows else {}),
         }
 

@@ -24,6 +24,9 @@ from talkinghead.markup.script import (
     error_at,
 )
 
+EXPRESSION_NAME = re.compile(r"[a-z][a-z_]*")
+"""What an expression label may be: a lower-case word of letters and ``_``."""
+
 _VOID_TAGS = frozenset(EVENT_KINDS)
 _ALLOWED_ATTRIBUTES: Mapping[str, tuple[str, ...]] = {
     "prosody": ("expression", "motion"),
@@ -321,9 +324,22 @@ def _choice(source: str, tag: _Tag, attribute: str, choices: tuple[str, ...]) ->
     return value
 
 
+def _expression(source: str, tag: _Tag) -> str | None:
+    """The ``expression`` attribute, lower-cased, if any: one word of letters (and ``_``), any label a
+    speaker database may hold (whether it holds it is for the synthesis to say)."""
+    written = tag.attributes.get("expression")
+    if written is None:
+        return None
+    value = written.strip().lower()
+    if not EXPRESSION_NAME.fullmatch(value):
+        raise error_at(source, tag.start, f'bad value "{written}" for expression in {tag.shown}: an expression '
+                       f"is one word of letters and _, e.g. {', '.join(EXPRESSIONS)}")  # fmt: skip
+    return value
+
+
 def _open_prosody(source: str, tag: _Tag, position: int) -> _Open:
     _check_attribute_names(source, tag)
-    expression = _choice(source, tag, "expression", EXPRESSIONS)
+    expression = _expression(source, tag)
     motion = _choice(source, tag, "motion", MOTIONS)
     if tag.self_closing:
         raise error_at(

@@ -99,6 +99,24 @@ class Weights:
     background; 0 turns it off. Its effect on the look is measured with ``benchmarks/composite.py``;
     figures in benchmarks/RESULTS.md."""
 
+    wex: float = 0.3
+    """Weight of the expression cost (sec. 3.3): inside the window around a change of expression, a
+    mouth of the other side of the change costs this much more target cost per frame, so the switch
+    stays near the tag unless a better junction lies further away. Chosen with
+    ``benchmarks/expressive.py``; figures in benchmarks/RESULTS.md."""
+    wsw: float = 0.5
+    """Weight of the switching cost (sec. 3.3, Eq. 3.1–3.2): a junction from one expression's mouth of
+    viseme ``v_i`` into another's of ``v_j`` costs ``wsw · (1 − p_{v_i,v_j})`` more, ``p`` the share of
+    the database's ``v_i`` images with a ``v_j`` image of the other expression as close as a natural
+    frame step: the switch goes where the database's images of the two expressions meet (the thesis
+    saw it at near-closed mouths)."""
+    wsc: float = 10.0
+    """Factor of the concatenation cost (Eq. 2.3) of the junction where the mouths switch expression,
+    added to it (not in the thesis): the two expressions' images differ more than two of one
+    expression, and the rest of the path would otherwise decide where the switch goes; with it the
+    switch lands at the best-matching junction of the window. Chosen with ``benchmarks/expressive.py``;
+    figures in benchmarks/RESULTS.md."""
+
     def __post_init__(self) -> None:
         for name in (
             "wtc",
@@ -110,6 +128,9 @@ class Weights:
             "heard_concatenation",
             "wbc",
             "wlc",
+            "wex",
+            "wsw",
+            "wsc",
         ):
             value = getattr(self, name)
             if not _real(value) or not 0.0 <= value <= 1e6:

@@ -11,7 +11,7 @@ The candidates leave out the frames of p/b/m segments whose lips never close
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -19,6 +19,8 @@ import numpy as np
 
 from talkinghead.database.store import Speaker
 from talkinghead.errors import InputError
+from talkinghead.markup import NEUTRAL
+from talkinghead.models.switching import switching_matrix
 from talkinghead.models.visual import visual_features
 from talkinghead.models.weights import Weights
 from talkinghead.speech.phones import PHONE_INDEX, PHONE_VISEME, SAPI_PHONES, VISEME_PHONES
@@ -64,6 +66,10 @@ class SelectionIndex:
     lips_apart: np.ndarray
     row_cost: np.ndarray | None = None
     """``(N,)`` a cost added to the target cost of every row (the lighting match), or ``None``."""
+    switching: Mapping[tuple[str, str], np.ndarray] = dataclasses.field(default_factory=dict)
+    """The switching ability (Eq. 3.1–3.2) from one expression to another, 22×22 by viseme (index
+    ``v − 1``), for the pairs the database holds (:func:`switch_abilities`); none: every switch is
+    judged by the visual cost alone."""
 
     def __len__(self) -> int:
         return len(self.phone)
@@ -82,12 +88,14 @@ class SelectionIndex:
         expression: Sequence[str] | np.ndarray | None = None,
         weights: Weights | None = None,
         lips_apart: np.ndarray | None = None,
+        switching: Mapping[tuple[str, str], np.ndarray] | None = None,
     ) -> SelectionIndex:
         """An index from per-frame arrays (rows of one utterance contiguous, in frame order).
 
         ``phones`` SAPI labels (or ``M`` row indices), ``features`` ``(N, D)``, ``kd`` ``(D,)``,
         ``matrix`` the 43×43 ``M`` in ``SAPI_PHONES`` order. ``expression`` defaults to ``"neutral"``,
-        ``lips_apart`` to all false (no bilabial closure cost).
+        ``lips_apart`` to all false (no bilabial closure cost), ``switching`` (see
+        :attr:`SelectionIndex.switching`) to none.
         """
         w = weights or Weights()
         ph = phone_indices(phones, "database phones")
@@ -136,6 +144,7 @@ class SelectionIndex:
             candidates={v: r for v, r in cands.items() if r.size},
             weights=w,
             lips_apart=apart,
+            switching=dict(switching or {}),
         )
 
     @staticmethod
@@ -165,6 +174,7 @@ class SelectionIndex:
             expression=f.expression,
             weights=w,
             lips_apart=~closed,
+            switching=switch_abilities(speaker, usable),
         ).with_row_cost(None if background is None else lighting_costs(speaker, background, w.wlc))
 
     def with_row_cost(self, cost: np.ndarray | None) -> SelectionIndex:
@@ -181,6 +191,28 @@ class SelectionIndex:
         if n == self.n:
             return self
         return dataclasses.replace(self, n=n, context=context_indices(self.phone, self.utterance, n))
+
+
+def switch_abilities(speaker: Speaker, usable: np.ndarray) -> dict[tuple[str, str], np.ndarray]:
+    """The switching ability (Eq. 3.1–3.2) between neutral and every other expression of ``speaker``'s
+    ``usable`` frames, both ways: the stored matrix where the database has one for the pair, else
+    computed from the frames' PCA coefficients with the threshold of a natural frame step
+    (:func:`~talkinghead.models.switching.natural_step`)."""
+    f = speaker.frames
+    present = set(np.unique(f.expression[usable]).astype(str).tolist())
+    if NEUTRAL not in present:
+        return {}
+    stored = speaker.switching()
+    out: dict[tuple[str, str], np.ndarray] = {}
+    for other in sorted(present - {NEUTRAL}):
+        if stored is not None and (stored.source, stored.target) == (NEUTRAL, other):
+            sw = stored
+        else:
+            sw = switching_matrix(f.pca, f.viseme, f.expression, source=NEUTRAL, target=other,
+                                  utterances=f.utterance, frames=f.frame, valid=usable)  # fmt: skip
+        out[(NEUTRAL, other)] = sw.forward
+        out[(other, NEUTRAL)] = sw.backward
+    return out
 
 
 def unclosed_bilabials(

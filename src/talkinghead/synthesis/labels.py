@@ -87,8 +87,19 @@ def frame_values(timing: Timing, word_values: Sequence[T] | None, n: int, fps: f
 
 
 def frame_expressions(timing: Timing, word_expr: list[str] | None, n: int, fps: float) -> list[str]:
-    """Expression per output frame (:func:`frame_values`, neutral before the first word)."""
-    return frame_values(timing, word_expr, n, fps, NEUTRAL)
+    """Expression per output frame (:func:`frame_values`); the frames before the first word show its
+    expression (a text that starts smiling smiles from its first frame)."""
+    return frame_values(timing, word_expr, n, fps, word_expr[0] if word_expr else NEUTRAL)
+
+
+def word_frames(timing: Timing, fps: float, n: int) -> list[tuple[int, int]]:
+    """The ``[start, stop)`` output frames of every spoken word of ``timing`` (of ``n`` frames): from
+    the first frame whose centre lies in it to the last."""
+    out = []
+    for w in timing.words:
+        a = min(n, max(0, round(w.start * fps)))
+        out.append((a, min(n, max(a + 1, round(w.end * fps)))))
+    return out
 
 
 def frame_motions(

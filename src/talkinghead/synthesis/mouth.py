@@ -26,6 +26,7 @@ import numpy as np
 
 from talkinghead.database.store import Speaker
 from talkinghead.errors import InputError
+from talkinghead.markup import NEUTRAL
 from talkinghead.models.weights import Weights
 from talkinghead.speech.phones import closest_viseme
 from talkinghead.speech.timing import Timing
@@ -36,6 +37,7 @@ from talkinghead.synthesis.costs import (
     target_costs,
     visual_costs,
 )
+from talkinghead.synthesis.expressive import ANY, ExpressionStages, expression_stages, switch_steps
 from talkinghead.synthesis.index import PHONE_VISEME_CODES, SelectionIndex, phone_indices
 from talkinghead.synthesis.targets import FeatureTarget, TargetTerms, bilabial_holds
 from talkinghead.synthesis.viterbi import viterbi
@@ -66,9 +68,29 @@ class Selection:
     segments: np.ndarray
     weights: Weights
     fallbacks: tuple[tuple[int, int], ...] = ()
+    stages: ExpressionStages | None = None
+    """The expression stages the track was selected through (:mod:`talkinghead.synthesis.expressive`)."""
+    stage: np.ndarray | None = None
+    """``(T,)`` the stage every selected mouth was chosen from."""
+    switching: np.ndarray | None = None
+    """``(T−1,)`` the switching cost of every junction (0 but where the mouths change expression)."""
 
     def __len__(self) -> int:
         return len(self.rows)
+
+    @property
+    def expressions(self) -> tuple[str, ...]:
+        """The expression every selected mouth was chosen as (``"*"``: any)."""
+        if self.stages is None or self.stage is None:
+            return ("*",) * len(self.rows)
+        return tuple(self.stages.names[s] for s in self.stage.tolist())
+
+    @property
+    def switches(self) -> np.ndarray:
+        """The output frames where the mouths change expression (the first frame of each new stage)."""
+        if self.stage is None:
+            return np.zeros(0, np.int64)
+        return np.flatnonzero(np.diff(self.stage) != 0) + 1
 
     @property
     def segment_lengths(self) -> np.ndarray:
@@ -84,14 +106,19 @@ def select_mouths(
     speaker_or_index: Speaker | SelectionIndex,
     phone_track: Sequence[str],
     weights: Weights | None = None,
-    expression: Sequence[str] | None = None,
+    expression: Sequence[str] | ExpressionStages | None = None,
     feature_target: FeatureTarget | None = None,
 ) -> Selection:
     """Select one database mouth per output frame for ``phone_track`` (one SAPI phone per frame).
 
     ``weights`` default to the index's (the speaker's ``speaker.json``); ``expression`` (one label per
-    frame, e.g. ``"smile"``) restricts the candidates to frames of that expression where the database
-    has them. A viseme without candidates falls back to the one that looks most alike
+    frame, e.g. ``"smile"``, or the :class:`~talkinghead.synthesis.expressive.ExpressionStages` of a
+    track with windows around its changes) restricts each frame's candidates to mouths of its
+    expression (sec. 3.3): an expression the database has no frames of is an :class:`InputError`
+    naming those it has (but ``neutral``, the untagged default, then takes any). Inside a window the
+    candidates of both sides compete, and the search switches once, where the expression cost
+    (:attr:`Weights.wex`), the switching cost (:attr:`Weights.wsw`, Eq. 3.1–3.2) and the
+    concatenation cost together are least. A viseme without candidates falls back to the one that looks most alike
     (:func:`~talkinghead.speech.phones.closest_viseme`; ``M`` knows nothing of a phone without
     frames), reported in :attr:`Selection.fallbacks`. Building a :class:`SelectionIndex` once and passing it is much faster than a ``Speaker``.
     ``feature_target`` (:class:`FeatureTarget`) adds a cost in feature space to the target cost.
@@ -122,6 +149,9 @@ class Candidates:
     concatenation: float = 1.0
     """The feature target's factor of ``wcc`` (:attr:`FeatureTarget.concatenation`; 1 without one),
     applied by the search."""
+    stage: tuple[np.ndarray, ...] = ()
+    """Per output frame the expression stage of every candidate."""
+    stages: ExpressionStages | None = None
 
     def __len__(self) -> int:
         return len(self.rows)
@@ -131,7 +161,7 @@ def candidate_lists(
     speaker_or_index: Speaker | SelectionIndex,
     phone_track: Sequence[str],
     weights: Weights | None = None,
-    expression: Sequence[str] | None = None,
+    expression: Sequence[str] | ExpressionStages | None = None,
     feature_target: FeatureTarget | None = None,
 ) -> Candidates:
     """The candidates of every output frame of ``phone_track`` (see :func:`select_mouths`)."""
@@ -145,7 +175,10 @@ def candidate_lists(
     t_count = len(track)
     if t_count == 0:
         raise InputError("the phone track is empty: give at least one phone per output frame")
-    expr_codes = _expression_codes(index, expression, t_count)
+    stages = expression if isinstance(expression, ExpressionStages) else expression_stages(expression, t_count)
+    if len(stages) != t_count:
+        raise InputError(f"expression stages of {len(stages)} frames for a track of {t_count}")
+    codes = stage_codes(index, stages.names)
     if feature_target is not None and (
         len(feature_target.database) != len(index) or len(feature_target.target) != t_count
     ):
@@ -158,46 +191,49 @@ def candidate_lists(
     v = w.context_weights(index.n)
     extra = TargetTerms(feature_target, bilabial_holds(track), index.lips_apart, w.wbc, index.row_cost)
 
-    # candidate lists: group output frames by (viseme, expression), score each group at once (Eq. 2.1)
+    # per stage, group its frames by viseme and score each group at once (Eq. 2.1), the K best kept
     visemes = PHONE_VISEME_CODES[track]
-    keys = visemes.astype(np.int64) * 1000 + expr_codes
-    cand_rows: list[np.ndarray] = [np.empty(0, np.int64)] * t_count
-    cand_cost: list[np.ndarray] = [np.empty(0)] * t_count
+    parts: list[list[tuple[np.ndarray, np.ndarray, int]]] = [[] for _ in range(t_count)]
     fallbacks: list[tuple[int, int]] = []
     used_viseme = visemes.astype(np.int8).copy()
-    k_best = w.candidates
-    for key in np.unique(keys):
-        at = np.flatnonzero(keys == key)
-        vis = int(key // 1000)
-        pool, used = _pool(index, vis, int(key % 1000), track[at])
-        if used != vis:
-            fallbacks.append((vis, used))
-            used_viseme[at] = used
-        tc = target_costs(tctx[at], index.context[pool], index.matrix, v)
-        extra.add(tc, at, pool)
-        if pool.size > k_best:
-            part = np.argpartition(tc, k_best - 1, axis=1)[:, :k_best]
-            part_cost = np.take_along_axis(tc, part, axis=1)
-        else:
-            part = np.broadcast_to(np.arange(pool.size), tc.shape)
-            part_cost = tc
-        order = np.argsort(part_cost, axis=1, kind="stable")
-        best = np.take_along_axis(part, order, axis=1)
-        best_cost = np.take_along_axis(part_cost, order, axis=1)
-        for j, i in enumerate(at):
-            cand_rows[i] = pool[best[j]]
-            cand_cost[i] = best_cost[j]
+    for s, code in enumerate(codes):
+        frames_s = np.flatnonzero(stages.allowed(s))
+        for vis in np.unique(visemes[frames_s]).tolist():
+            at = frames_s[visemes[frames_s] == vis]
+            pool, used = _pool(index, vis, code, track[at])
+            if used != vis:
+                fallbacks.append((vis, used))
+                used_viseme[at] = used
+            tc = target_costs(tctx[at], index.context[pool], index.matrix, v)
+            extra.add(tc, at, pool)
+            best, best_cost = _k_best(tc, w.candidates)
+            for j, i in enumerate(at):
+                parts[i].append((pool[best[j]], best_cost[j], s))
 
     if w.successors:
-        _add_successors(index, cand_rows, cand_cost, tctx, used_viseme, expr_codes, v, w.successors, extra)
+        _add_successors(index, parts, tctx, used_viseme, codes, v, w.successors, extra)
 
     return Candidates(
-        rows=tuple(cand_rows),
-        cost=tuple(cand_cost),
+        rows=tuple(np.concatenate([p[0] for p in ps]) for ps in parts),
+        cost=tuple(np.concatenate([p[1] for p in ps]) for ps in parts),
         fallbacks=tuple(sorted(set(fallbacks))),
         key=w.candidate_key(index.fps),
         concatenation=1.0 if feature_target is None else float(feature_target.concatenation),
+        stage=tuple(np.concatenate([np.full(len(p[0]), p[2], np.int64) for p in ps]) for ps in parts),
+        stages=stages,
     )
+
+
+def _k_best(tc: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per row of ``tc`` ``(Q, C)`` the columns of the ``k`` smallest costs, cheapest first, and their costs."""
+    if tc.shape[1] > k:
+        part = np.argpartition(tc, k - 1, axis=1)[:, :k]
+        part_cost = np.take_along_axis(tc, part, axis=1)
+    else:
+        part = np.broadcast_to(np.arange(tc.shape[1]), tc.shape)
+        part_cost = tc
+    order = np.argsort(part_cost, axis=1, kind="stable")
+    return np.take_along_axis(part, order, axis=1), np.take_along_axis(part_cost, order, axis=1)
 
 
 def search(index: SelectionIndex, candidates: Candidates, weights: Weights | None = None) -> Selection:
@@ -211,22 +247,42 @@ def search(index: SelectionIndex, candidates: Candidates, weights: Weights | Non
             f"the candidates were made with context/β1/K/successors/wat {candidates.key}, the weights have "
             f"{w.candidate_key(index.fps)}: make them again with candidate_lists"
         )
-    cand_rows, cand_cost, t_count = candidates.rows, candidates.cost, len(candidates)
+    cand_rows, t_count = candidates.rows, len(candidates)
     feats = [index.features[r] for r in cand_rows]
     utts = [index.utterance[r] for r in cand_rows]
     frames = [index.frame[r] for r in cand_rows]
     table = w.skip_table()
     kd = index.kd
+    stages = candidates.stages
+    staged = stages is not None and len(stages.names) > 1
+    cand_cost = list(candidates.cost)
+    if staged:
+        assert stages is not None
+        vis = [PHONE_VISEME_CODES[index.phone[r]].astype(np.int64) for r in cand_rows]
+        names = np.array(stages.names)
+        tagged = names[stages.tagged]
+        for t in range(t_count):  # the expression cost: a mouth of the other side of a change
+            cand_cost[t] = cand_cost[t] + w.wex * (names[candidates.stage[t]] != tagged[t])
 
-    def step(t: int) -> tuple[np.ndarray, np.ndarray]:
+    def step(t: int) -> tuple[np.ndarray, ...]:
         g = skip_costs(utts[t], frames[t], utts[t + 1], frames[t + 1], table)  # Eq. 2.5
         f = visual_costs(feats[t], feats[t + 1], kd)  # Eq. 2.4
         f[g == 0.0] = 0.0  # the next recorded frame: no concatenation (sec. 2.3.2)
-        return f, g
+        if not staged:
+            return f, g
+        assert stages is not None
+        sw = switch_steps(candidates.stage[t], candidates.stage[t + 1], vis[t], vis[t + 1],
+                          stages.names, index.switching, w.wsw, w.wsc * (w.wccf * f + w.wccg * g))  # fmt: skip
+        return f, g, sw
 
     terms = w.path_terms(candidates.concatenation)
     result = viterbi(cand_cost, step, terms)
     rows = np.array([cand_rows[t][result.path[t]] for t in range(t_count)], dtype=np.int64)
+    stage = (
+        np.array([candidates.stage[t][result.path[t]] for t in range(t_count)], dtype=np.int64)
+        if candidates.stage
+        else None
+    )
     return Selection(
         rows=rows,
         target_cost=result.target,
@@ -240,6 +296,9 @@ def search(index: SelectionIndex, candidates: Candidates, weights: Weights | Non
         segments=_segments(result.c3_steps == 0.0),
         weights=w,
         fallbacks=candidates.fallbacks,
+        stages=stages,
+        stage=stage,
+        switching=result.c4_steps,
     )
 
 
@@ -273,33 +332,35 @@ def select_for_timing(
 # --------------------------------------------------------------------------------------------------
 
 
-def _expression_codes(index: SelectionIndex, expression: Sequence[str] | None, count: int) -> np.ndarray:
-    """Per output frame the expression code, ``999`` for "any"."""
-    if expression is None:
-        return np.full(count, 999, dtype=np.int64)
-    labels = np.asarray(expression).astype(str)
-    if labels.shape != (count,):
-        raise InputError(f"expression has {labels.size} labels for {count} frames; give one per frame")
+ANY_CODE = 999
+"""The expression code of a stage that takes any expression."""
+
+
+def stage_codes(index: SelectionIndex, names: Sequence[str]) -> list[int]:
+    """The database's expression code of every stage name (:data:`ANY_CODE` for ``"*"``, and for
+    ``neutral`` where the database has no neutral frames); another expression the database has no
+    frames of is an :class:`InputError` naming those it has."""
     lookup = {e: i for i, e in enumerate(index.expression_names)}
-    codes = np.empty(count, dtype=np.int64)
-    for label in np.unique(labels):
-        code = lookup.get(str(label))
-        if code is None:
-            log.warning(
-                "the speaker database has no %r frames (it has: %s); using any expression",
-                str(label),
-                ", ".join(index.expression_names),
-            )
-            code = 999
-        codes[labels == label] = code
+    codes = []
+    for name in names:
+        code = lookup.get(name)
+        if code is None and name not in (ANY, NEUTRAL):
+            raise InputError(f'expression "{name}": the speaker database has no frames of it (it has: '
+                             f"{', '.join(index.expression_names)}); use one of those or build the "
+                             "database from recordings with it")  # fmt: skip
+        if code is None and name == NEUTRAL:
+            log.info("the speaker database has no neutral frames (it has: %s); neutral speech takes any",
+                     ", ".join(index.expression_names))  # fmt: skip
+        codes.append(ANY_CODE if code is None else code)
     return codes
 
 
 def _pool(index: SelectionIndex, vis: int, expr: int, targets: np.ndarray) -> tuple[np.ndarray, int]:
-    """Candidate rows of viseme ``vis`` (and expression code ``expr``, 999 = any) and the viseme used."""
+    """Candidate rows of viseme ``vis`` (and expression code ``expr``, :data:`ANY_CODE` = any) and the
+    viseme used."""
     used = vis if vis in index.candidates else closest_viseme(vis, index.candidates)
     pool = index.candidates[used]
-    if expr != 999:
+    if expr != ANY_CODE:
         sub = pool[index.expression[pool] == expr]
         if sub.size:
             return sub, used
@@ -313,38 +374,41 @@ def _pool(index: SelectionIndex, vis: int, expr: int, targets: np.ndarray) -> tu
 
 def _add_successors(
     index: SelectionIndex,
-    cand_rows: list[np.ndarray],
-    cand_cost: list[np.ndarray],
+    parts: list[list[tuple[np.ndarray, np.ndarray, int]]],
     tctx: np.ndarray,
     visemes: np.ndarray,
-    expr_codes: np.ndarray,
+    codes: Sequence[int],
     v: np.ndarray,
     limit: int,
     extra: TargetTerms,
 ) -> None:
     """Extend each frame's candidates (in place) by the next recorded frames of the previous frame's
-    candidates that are valid, of the frame's viseme (and expression), and not yet listed; at most
-    ``limit`` per frame, lowest target cost (Eq. 2.1 with the ``extra`` terms) first."""
+    candidates that are valid, of the frame's viseme, of the same stage (and its expression), and not
+    yet listed; at most ``limit`` per frame and stage, lowest target cost (Eq. 2.1 with the ``extra``
+    terms) first."""
     count = len(index)
     vis_of = PHONE_VISEME_CODES[index.phone]
-    for t in range(1, len(cand_rows)):
-        succ = cand_rows[t - 1] + 1
-        succ = succ[succ < count]
-        keep = (index.utterance[succ] == index.utterance[succ - 1]) & index.valid[succ]
-        keep &= vis_of[succ] == visemes[t]
-        if expr_codes[t] != 999:
-            keep &= index.expression[succ] == expr_codes[t]
-        succ = succ[keep]
-        succ = np.setdiff1d(succ, cand_rows[t], assume_unique=False)
-        if not succ.size:
-            continue
-        tc = pair_target_costs(tctx[t], index.context[succ], index.matrix, v)
-        extra.add(tc[None, :], np.array([t]), succ)
-        if succ.size > limit:
-            best = np.argsort(tc, kind="stable")[:limit]
-            succ, tc = succ[best], tc[best]
-        cand_rows[t] = np.concatenate([cand_rows[t], succ])
-        cand_cost[t] = np.concatenate([cand_cost[t], tc])
+    for t in range(1, len(parts)):
+        listed = {s: rows for rows, _, s in parts[t]}
+        for s, rows in listed.items():
+            prev = [r for r, _, ps in parts[t - 1] if ps == s]
+            if not prev:
+                continue
+            succ = np.concatenate(prev) + 1
+            succ = succ[succ < count]
+            keep = (index.utterance[succ] == index.utterance[succ - 1]) & index.valid[succ]
+            keep &= vis_of[succ] == visemes[t]
+            if codes[s] != ANY_CODE:
+                keep &= index.expression[succ] == codes[s]
+            succ = np.setdiff1d(succ[keep], rows, assume_unique=False)
+            if not succ.size:
+                continue
+            tc = pair_target_costs(tctx[t], index.context[succ], index.matrix, v)
+            extra.add(tc[None, :], np.array([t]), succ)
+            if succ.size > limit:
+                best = np.argsort(tc, kind="stable")[:limit]
+                succ, tc = succ[best], tc[best]
+            parts[t].append((succ, tc, s))
 
 
 def _segments(consecutive: np.ndarray) -> np.ndarray:

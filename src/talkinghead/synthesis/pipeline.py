@@ -33,6 +33,7 @@ from talkinghead.speech.phones import VISEME_PHONES
 from talkinghead.speech.timing import SILENCE, Segment, Timing
 from talkinghead.speech.tts import check_script, get_engine, speech_parts
 from talkinghead.synthesis.backdrop import Backdrop, JoinQuality
+from talkinghead.synthesis.expressive import expression_stages
 from talkinghead.synthesis.headmotion import motion_spans
 from talkinghead.synthesis.headtrack import HEAD_MOTIONS, HeadTrack
 from talkinghead.synthesis.index import SelectionIndex
@@ -44,9 +45,10 @@ from talkinghead.synthesis.labels import (
     script_word_motions,
     warn_unplaced,
     word_expressions,
+    word_frames,
 )
 from talkinghead.synthesis.morph import morphed_mouths
-from talkinghead.synthesis.mouth import Selection, select_mouths
+from talkinghead.synthesis.mouth import Selection, select_mouths, stage_codes
 from talkinghead.synthesis.render import Background, CompositeParts, Renderer
 from talkinghead.synthesis.shape import (
     DEFAULT_BOUNDS,
@@ -59,6 +61,9 @@ from talkinghead.synthesis.targets import heard_target
 from talkinghead.synthesis.transition import SCHEDULES
 
 log = logging.getLogger(__name__)
+
+EXPRESSION_WINDOW = 1
+"""Words either side of a tagged change of expression within which the mouths may switch (sec. 3.3)."""
 
 MAX_FRAMES = 25 * 60 * 30
 """Longest animation one call renders (30 minutes at 25 fps); longer texts should be streamed."""
@@ -107,18 +112,24 @@ class Synthesizer:
         shape: ShapeBounds | None = DEFAULT_BOUNDS,
         head_motion: str = "flexible",
         schedule: str = "hermite",
+        expression_window: int = EXPRESSION_WINDOW,
     ):
         """``junctions``: how large junctions are crossed (:data:`JUNCTIONS`); ``shape``: the bounds of
         the shape correction of the selected mouths (:mod:`talkinghead.synthesis.shape`), None for
         none; ``head_motion``: :data:`~talkinghead.synthesis.headtrack.HEAD_MOTIONS` (flexible falls back
         to repeated, with a warning, where the database has no speaking patterns), its joins' ``α``
-        by ``schedule`` (:data:`~talkinghead.synthesis.transition.SCHEDULES`)."""
+        by ``schedule`` (:data:`~talkinghead.synthesis.transition.SCHEDULES`); ``expression_window``:
+        how many words either side of a tagged change of expression the mouths may switch in
+        (:mod:`talkinghead.synthesis.expressive`; 0: exactly at the tag)."""
         if junctions not in JUNCTIONS:
             raise InputError(f"junctions must be one of {', '.join(JUNCTIONS)}, got {junctions!r}")
         if head_motion not in HEAD_MOTIONS:
             raise InputError(f"head motion must be one of {', '.join(HEAD_MOTIONS)}, got {head_motion!r}")
         if schedule not in SCHEDULES:
             raise InputError(f"transition schedule must be one of {', '.join(SCHEDULES)}, got {schedule!r}")
+        if isinstance(expression_window, bool) or not isinstance(expression_window, int) or expression_window < 0:
+            raise InputError(f"expression window {expression_window!r}: give a whole number of words >= 0")
+        self.expression_window = expression_window
         self.speaker = speaker
         self.junctions = junctions
         self.shape = shape
@@ -183,7 +194,7 @@ class Synthesizer:
         the spoken words before each part."""
 
         script = parse(source)
-        _check_motion_tags(script, self._fell_back)
+        _check_tags(script, self._fell_back, self.index)
         _log_inert_tags(script, self.track is not None)
         engine = get_engine(voice)
         spoken = check_script(script)
@@ -220,7 +231,7 @@ class Synthesizer:
         motion: tuple[list[str | None] | None, list[int]] = (None, [])
         if transcript is not None:
             script = parse(transcript)
-            _check_motion_tags(script, self._fell_back)
+            _check_tags(script, self._fell_back, self.index)
             _log_inert_tags(script, self.track is not None)
             timing = align_audio(audio, script.text, "audio")
             expression_words = word_expressions(script, timing.words)
@@ -260,13 +271,14 @@ class Synthesizer:
             )
         phones = timing.phones_at_frames(rate)
         expression = frame_expressions(timing, word_expr, n, rate)
+        stages = expression_stages(expression, n, word_frames(timing, rate, n), self.expression_window)
         target = predicted = None
         model = self.sound_lip_model if recognised else self.lip_model
         if heard and model is not None and self.weights.audio_weight(recognised) > 0:
             predicted = model.predict(audio, timing, rate, n)
             heights = lip_heights(self.speaker.frames)
             target = heard_target(heights, predicted, self.speaker.view_mouth_width, self.weights, recognised)
-        selection = select_mouths(self.index, phones, self.weights, expression, target)
+        selection = select_mouths(self.index, phones, self.weights, stages, target)
         warn_fallbacks(selection, self._warned)
         shape = None
         if self.shape is not None:
@@ -437,9 +449,11 @@ def _pad_to_frames(audio: Audio, timing: Timing, fps: float) -> tuple[Audio, Tim
     return Audio(padded, audio.rate), timing.extended(samples / audio.rate)
 
 
-def _check_motion_tags(script: Script, fell_back: frozenset[str] | None) -> None:
-    """Refuse motion tags where flexible head motion was asked for and the database cannot move as
+def _check_tags(script: Script, fell_back: frozenset[str] | None, index: SelectionIndex) -> None:
+    """Refuse, before any speech is made, expression tags the database has no frames of (naming those
+    it has) and motion tags where flexible head motion was asked for and the database cannot move as
     they say (it has no speaking patterns), naming the patterns it has."""
+    stage_codes(index, sorted({s.value for s in script.spans if s.kind == "expression"}))
     motions = sorted({s.value for s in script.spans if s.kind == "motion"})
     if fell_back is not None and motions:
         raise InputError(f"head motion {', '.join(motions)}: the speaker database cannot move its head as tagged "

@@ -16,9 +16,10 @@ import numpy as np
 
 from talkinghead.errors import InputError
 
-Transition = Callable[[int], tuple[np.ndarray, np.ndarray]]
-"""``step(t) -> (c2, c3)``: blocks ``(K_t, K_{t+1})`` of the two transition terms from frame ``t``
-to ``t + 1``."""
+Transition = Callable[[int], tuple[np.ndarray, ...]]
+"""``step(t) -> (c2, c3)`` or ``(c2, c3, c4)``: blocks ``(K_t, K_{t+1})`` of the transition terms from
+frame ``t`` to ``t + 1``; ``c4`` (optional) is added as it is, unweighted, and ``inf`` there forbids
+a junction (the expression stages of :mod:`talkinghead.synthesis.expressive`)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -27,7 +28,8 @@ class ViterbiResult:
 
     ``path`` ``(T,)`` candidate index per frame; ``target`` ``(T,)`` its target costs; ``c2_steps``,
     ``c3_steps`` ``(T−1,)`` the transition terms of its junctions; ``c1 c2 c3`` their sums (Eq. 2.7)
-    and ``cost`` the weighted total ``PC``.
+    and ``cost`` the weighted total ``PC`` (with the unweighted ``c4_steps`` of its junctions, zeros
+    where the steps gave none).
     """
 
     path: np.ndarray
@@ -38,6 +40,7 @@ class ViterbiResult:
     c2: float
     c3: float
     cost: float
+    c4_steps: np.ndarray | None = None
 
 
 def viterbi(
@@ -64,16 +67,20 @@ def viterbi(
     back: list[np.ndarray] = []
     kept2: list[np.ndarray] = []  # c2, c3 of each candidate's best incoming junction
     kept3: list[np.ndarray] = []
+    kept4: list[np.ndarray] = []
     for t in range(n - 1):
-        c2, c3 = step(t)
-        if c2.shape != (costs[t].size, costs[t + 1].size) or c3.shape != c2.shape:
+        c2, c3, *more = step(t)
+        shape = (costs[t].size, costs[t + 1].size)
+        if c2.shape != shape or c3.shape != shape or any(c.shape != shape for c in more):
             raise InputError(
-                f"viterbi: transition blocks at step {t} have shapes {c2.shape}, {c3.shape}; "
-                f"expected {(costs[t].size, costs[t + 1].size)}"
+                f"viterbi: transition blocks at step {t} have shapes {[c.shape for c in (c2, c3, *more)]}; "
+                f"expected {shape}"
             )
         total = np.multiply(c2, a2, dtype=np.float64)  # float64 whatever the blocks' dtype
         if a3:
             total += a3 * c3
+        if more:
+            total += more[0]
         total += acc[:, None]
         best = np.argmin(total, axis=0)
         cols = np.arange(total.shape[1])
@@ -81,15 +88,19 @@ def viterbi(
         back.append(best)
         kept2.append(c2[best, cols])
         kept3.append(c3[best, cols])
+        kept4.append(more[0][best, cols] if more else np.zeros(len(cols)))
     path = np.empty(n, dtype=np.int64)
     path[-1] = int(np.argmin(acc))
+    if not np.isfinite(acc[path[-1]]):
+        raise InputError("viterbi: the transition blocks forbid every path; allow at least one junction per step")
     for t in range(n - 2, -1, -1):
         path[t] = back[t][path[t + 1]]
     chosen = np.array([costs[t][path[t]] for t in range(n)])
     c2s = np.array([kept2[t][path[t + 1]] for t in range(n - 1)], dtype=np.float64)
     c3s = np.array([kept3[t][path[t + 1]] for t in range(n - 1)], dtype=np.float64)
+    c4s = np.array([kept4[t][path[t + 1]] for t in range(n - 1)], dtype=np.float64)
     c1, c2_sum, c3_sum = float(chosen.sum()), float(c2s.sum()), float(c3s.sum())
-    return ViterbiResult(path, chosen, c2s, c3s, c1, c2_sum, c3_sum, float(acc[path[-1]]))
+    return ViterbiResult(path, chosen, c2s, c3s, c1, c2_sum, c3_sum, float(acc[path[-1]]), c4s)
 
 
 def _as_callback(transition: Transition | tuple[np.ndarray, np.ndarray], n: int) -> Transition:

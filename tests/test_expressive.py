@@ -1,0 +1,119 @@
+"""Expressive unit selection (thesis sec. 3.3): the stages of a tagged track, the switch between
+expressions, and the refusal of an expression the database lacks."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from talkinghead.cli import main
+from talkinghead.errors import InputError
+from talkinghead.synthesis.expressive import expression_stages, switch_steps
+from talkinghead.synthesis.mouth import select_mouths
+from test_unit_selection import make_index
+
+N, S = "neutral", "smile"
+WORDS = [(0, 4), (5, 10), (10, 16), (16, 21), (21, 25)]
+
+
+def test_a_change_may_move_one_word_either_side() -> None:
+    st = expression_stages([N] * 10 + [S] * 15, 25, WORDS, window=1)
+    assert st.names == (N, S) and st.boundaries == (10,)
+    assert st.windows == ((5, 16),)  # from the word before the tag to the end of the first smiling one
+    assert st.lo.tolist() == [0] * 16 + [1] * 9
+    assert st.hi.tolist() == [0] * 5 + [1] * 20
+
+
+def test_without_a_window_the_switch_is_at_the_tag() -> None:
+    st = expression_stages([N] * 10 + [S] * 15, 25, WORDS, window=0)
+    assert (st.lo == st.tagged).all() and (st.hi == st.tagged).all()
+
+
+def test_two_expressions_other_than_neutral_pass_through_neutral() -> None:
+    st = expression_stages([S] * 10 + ["surprise"] * 15, 25, WORDS, window=0)
+    assert st.names == (S, N, "surprise")
+    assert st.hi[9] == 2 and st.lo[9] == 0  # the frame before the change may show the neutral stage
+    assert st.lo[10] == 2
+
+
+def test_switch_steps_go_forward_one_stage_at_a_time() -> None:
+    prev = np.array([0, 1, 2])
+    nxt = np.array([0, 1, 2])
+    vis = np.array([1, 1, 1])
+    ability = {(N, S): np.full((22, 22), 0.25)}
+    steps = switch_steps(prev, nxt, vis, vis, (N, S, N), ability, 2.0)
+    assert steps[0, 0] == 0 and steps[1, 1] == 0 and steps[2, 2] == 0
+    assert steps[0, 1] == pytest.approx(2.0 * 0.75)  # wsw · (1 − p), Eq. 3.1–3.2
+    assert steps[1, 2] == pytest.approx(2.0)  # no ability known for smile → neutral: the full weight
+    assert np.isinf(steps[1, 0]) and np.isinf(steps[0, 2])  # never back, never past a stage
+
+
+def _index():
+    track = ["sil", "m", "aa", "p", "iy", "t", "s", "ow", "m", "sil"]
+    utts = {f"{e}{k}": track for e in ("n", "s", "u") for k in range(3)}
+    labels = [lab for e, lab in (("n", N), ("s", S), ("u", "surprise")) for _ in range(3) for _ in track]
+    return make_index(utts, expression=labels), track
+
+
+def _shown(index, sel) -> list[str]:
+    return [index.expression_names[c] for c in index.expression[sel.rows]]
+
+
+def test_the_four_cases_of_section_3_3() -> None:
+    index, track = _index()
+    assert set(_shown(index, select_mouths(index, track, expression=[N] * 10))) == {N}  # case 1
+    assert set(_shown(index, select_mouths(index, track, expression=[S] * 10))) == {S}  # case 2
+    words = [(1, 3), (3, 6), (6, 9)]
+    for labels in ([N] * 5 + [S] * 5, [S] * 5 + [N] * 5):  # case 3, both directions
+        stages = expression_stages(labels, 10, words, window=1)
+        sel = select_mouths(index, track, expression=stages)
+        assert len(sel.switches) == 1
+        (a, c), s = stages.windows[0], int(sel.switches[0])
+        assert a <= s <= c
+        shown = _shown(index, sel)
+        assert shown[:a] == labels[:a] and shown[c:] == labels[c:]
+        assert sel.expressions == tuple(shown)
+        assert sel.switching[s - 1] > 0 and (np.delete(sel.switching, s - 1) == 0).all()
+
+
+def test_smile_to_surprise_shows_neutral_between() -> None:
+    index, track = _index()
+    sel = select_mouths(index, track, expression=expression_stages([S] * 5 + ["surprise"] * 5, 10))
+    shown = _shown(index, sel)
+    assert shown[0] == S and shown[-1] == "surprise" and N in shown
+    assert shown.index(N) < shown.index("surprise")
+    assert len(sel.switches) == 2
+
+
+def test_an_expression_the_database_lacks_is_refused_naming_those_it_has() -> None:
+    index, track = _index()
+    with pytest.raises(InputError, match=r'"anger".*it has: neutral, smile, surprise'):
+        select_mouths(index, track, expression=["anger"] * 10)
+    only_smiles = make_index({"s": track}, expression=[S] * 10)
+    assert set(_shown(only_smiles, select_mouths(only_smiles, track, expression=[N] * 10))) == {S}
+
+
+def test_say_switches_the_default_speakers_mouths_where_the_tag_says(tmp_path, capsys):
+    """``say`` end to end on the built-in speaker (neutral and smiling takes): the timeline names every
+    frame's expression and the switch, inside its window; an expression it lacks is refused (exit 2)."""
+    out, tl = tmp_path / "s.mp4", tmp_path / "s.json"
+    text = 'We met at noon. <prosody expression="smile">It was lovely to see you.</prosody> Goodbye now.'
+    assert main(["say", text, "-o", str(out), "--timeline", str(tl), "--head-motion", "repeated"]) == 0
+    report = json.loads(tl.read_text())
+    switches = report["expression_switches"]
+    assert [(s["from"], s["to"]) for s in switches] == [(N, S), (S, N)]
+    shown = [f["expression"] for f in report["frames"]]
+    for s in switches:
+        (a, c), (landed,) = s["window"], s["switched"]
+        assert a <= landed["frame"] <= c
+        assert shown[landed["frame"] - 1] == s["from"] and shown[landed["frame"]] == s["to"]
+    assert shown.count(S) > 20 and shown[0] == N and shown[-1] == N
+    assert {f["tagged_expression"] for f in report["frames"]} == {N, S}
+
+    capsys.readouterr()
+    bad = tmp_path / "bad.mp4"
+    assert main(["say", 'Hi <prosody expression="surprise">there</prosody>.', "-o", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert '"surprise"' in err and "neutral, smile" in err and not bad.exists()
