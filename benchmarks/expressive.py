@@ -16,6 +16,10 @@ part per sentence):
   neutral → smile and a fall after smile → neutral. ``--plot FILE`` draws the width around the
   switches, each direction's mean (like Fig. 5.4 c).
 
+With ``--smile-patterns DIR``, ``Thank you all for listening. <smilepattern size="…"/>`` is rendered for
+each size into ``DIR`` and the mouth width over the last 0.6 s is divided by its median over the spoken
+frames (the acceptance: small < medium < large).
+
 Prints one JSON object (progress on stderr). ``--wex``/``--wsw`` override the expression and switching
 weights (without rendering, to compare them quickly: ``--no-render``).
 
@@ -106,6 +110,24 @@ def width_change(w: np.ndarray, s: int) -> dict[str, Any]:
     return {"width_before": round(b, 4), "width_after": round(a, 4), "width_change": round(a - b, 4)}
 
 
+def smile_pattern_widths(speaker: str | None, weights: Any, work: Path) -> dict[str, Any]:
+    """Each smile-pattern size rendered after a short sentence: the mouth width over the pattern's second
+    half against the median over the spoken frames (both on the rendered video)."""
+    out = {}
+    for size in ("small", "medium", "large"):
+        video = work / f"smile_{size}.mp4"
+        text = f'Thank you all for listening. <smilepattern size="{size}"/>'
+        say_to_files(SayRequest(text=text, speaker=speaker and Path(speaker), weights=weights), SayFiles(video))
+        w = widths(video)
+        n = len(w)
+        spoken = w[: n - round(1.2 * 25)]
+        held = w[n - round(0.6 * 25) :]
+        out[size] = {"frames": n, "width_gain": round(float(np.nanmean(held) / np.nanmedian(spoken)), 4)}
+    gains = [out[s]["width_gain"] for s in ("small", "medium", "large")]
+    out["ordered"] = bool(gains[0] < gains[1] < gains[2])
+    return out
+
+
 def plot(path: Path, curves: dict[str, list[np.ndarray]]) -> None:
     # heavy: matplotlib only where a plot is asked for
     import matplotlib
@@ -140,6 +162,7 @@ def main() -> None:
     ap.add_argument("--window", type=int, default=1)
     ap.add_argument("--no-render", action="store_true")
     ap.add_argument("--plot", type=Path)
+    ap.add_argument("--smile-patterns", type=Path, metavar="DIR", help="also render each smile-pattern size into DIR")
     args = ap.parse_args()
 
     db: Speaker = open_speaker(args.speaker) if args.speaker else open_default_speaker()
@@ -188,6 +211,9 @@ def main() -> None:
         "mean_width_change": {d: round(float(np.mean([r["width_change"] for r in rows if r["direction"] == d and "width_change" in r] or [np.nan])), 4)
                               for d in curves},
     }  # fmt: skip
+    if args.smile_patterns:
+        args.smile_patterns.mkdir(parents=True, exist_ok=True)
+        summary["smile_patterns"] = smile_pattern_widths(args.speaker, weights, args.smile_patterns)
     print(json.dumps({"summary": summary, "sentences": rows}, indent=1))
 
 

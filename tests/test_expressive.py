@@ -10,8 +10,10 @@ import pytest
 
 from talkinghead.cli import main
 from talkinghead.errors import InputError
+from talkinghead.studio.default import open_default_speaker
 from talkinghead.synthesis.expressive import expression_stages, switch_steps
 from talkinghead.synthesis.mouth import select_mouths
+from talkinghead.synthesis.smiles import choose_pattern, smile_patterns
 from test_unit_selection import make_index
 
 N, S = "neutral", "smile"
@@ -117,3 +119,31 @@ def test_say_switches_the_default_speakers_mouths_where_the_tag_says(tmp_path, c
     assert main(["say", 'Hi <prosody expression="surprise">there</prosody>.', "-o", str(bad)]) == 2
     err = capsys.readouterr().err
     assert '"surprise"' in err and "neutral, smile" in err and not bad.exists()
+
+
+def test_smile_patterns_are_the_smiles_after_speaking_sized_by_their_width():
+    speaker = open_default_speaker(progress=False)
+    patterns = smile_patterns(speaker)
+    f = speaker.frames
+    assert patterns and all(str(f.utterance[p.rows[0]]).endswith("smile_after") for p in patterns)
+    assert all((np.diff(f.frame[p.rows]) >= 1).all() and (f.phone[p.rows] == "sil").all() for p in patterns)
+    by_size = {s: [p.gain for p in patterns if p.size == s] for s in ("small", "medium", "large")}
+    assert max(by_size["small"]) <= min(by_size["medium"]) and max(by_size["medium"]) <= min(by_size["large"])
+    with pytest.raises(InputError, match="smile_after"):
+        choose_pattern([], "small")
+
+
+def test_say_shows_a_smile_pattern_after_the_speech(tmp_path, capsys, grid4_speaker):
+    out, tl = tmp_path / "p.mp4", tmp_path / "p.json"
+    assert main(["say", 'Thank you. <smilepattern size="large"/>', "-o", str(out), "--timeline", str(tl)]) == 0
+    frames = json.loads(tl.read_text())["frames"]
+    tail = frames[-20:]
+    assert {fr["expression"] for fr in tail} == {S} and {fr["tagged_expression"] for fr in tail} == {S}
+    assert len({fr["utterance"] for fr in tail}) == 1 and tail[0]["utterance"].endswith("smile_after")
+    assert np.all(np.diff([fr["source_frame"] for fr in tail]) == 1)  # the recorded smile, in order
+    assert len(frames) / 25 >= 1.2  # the tag's pause
+
+    capsys.readouterr()
+    bad = tmp_path / "bad.mp4"
+    assert main(["say", 'Hi. <smilepattern size="small"/>', "--speaker", str(grid4_speaker), "-o", str(bad)]) == 2
+    assert "smile_after" in capsys.readouterr().err and not bad.exists()

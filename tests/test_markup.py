@@ -15,11 +15,13 @@ from talkinghead.errors import InputError
 from talkinghead.markup import (
     HEAD_MOTION_PAUSE,
     MAX_SOURCE_CHARS,
+    SMILE_PATTERN_PAUSE,
     MarkupError,
     Script,
     parse,
     strip_tags,
 )
+from talkinghead.markup.scanner import EXPRESSION_NAME
 
 
 def word_texts(script: Script) -> list[str]:
@@ -71,13 +73,12 @@ def check_invariants(script: Script) -> None:
 
     chunks = script.speech_chunks()
     pauses = sum(
-        e.seconds if e.kind == "break" else HEAD_MOTION_PAUSE
+        {"break": e.seconds, "head_motion_break": HEAD_MOTION_PAUSE}.get(e.kind, SMILE_PATTERN_PAUSE)
         for e in script.events
-        if e.kind in ("break", "head_motion_break")
     )
     assert sum(seconds for _, seconds in chunks) == pytest.approx(pauses, abs=1e-4)
     for i in range(len(words)):
-        assert script.expression_at(i) in ("smile", "neutral")
+        assert EXPRESSION_NAME.fullmatch(script.expression_at(i))  # any label a database may hold
         assert script.motion_at(i) in (None, "strong", "medium", "nod", "shake")
 
 
@@ -268,7 +269,7 @@ def test_speech_chunks_add_up_consecutive_pauses_and_leading_pause() -> None:
     script = parse(
         '<break time="200ms"/>Hi <break/><head_motion_break/><smilepattern/> <break time="1s"/>you'
     )
-    assert script.speech_chunks() == [("", 0.2), ("Hi", 1.8), ("you", 0.0)]
+    assert script.speech_chunks() == [("", 0.2), ("Hi", 0.5 + HEAD_MOTION_PAUSE + SMILE_PATTERN_PAUSE + 1.0), ("you", 0.0)]
 
 
 def test_speech_chunks_trailing_pause_and_no_pause() -> None:

@@ -20,6 +20,8 @@ MAX_SOURCE_CHARS = 1_000_000
 
 HEAD_MOTION_PAUSE = 0.3
 """Seconds of speech pause that :meth:`Script.speech_chunks` puts at a ``<head_motion_break/>``."""
+SMILE_PATTERN_PAUSE = 1.2
+"""Seconds a ``<smilepattern/>`` pauses the speech for the smile it shows (sec. 3.3, case 4)."""
 
 DEFAULT_BREAK = 0.5
 """Seconds of a ``<break/>`` without a ``time`` attribute."""
@@ -35,7 +37,7 @@ NEUTRAL = "neutral"
 
 KNOWN_TAGS = ("prosody", "smilepattern", "head_motion_break", "break")
 EVENT_KINDS = ("break", "head_motion_break", "smilepattern")
-PAUSE_KINDS = ("break", "head_motion_break")
+PAUSE_KINDS = ("break", "head_motion_break", "smilepattern")
 
 
 class MarkupError(InputError):
@@ -177,7 +179,8 @@ class Script:
     def speech_chunks(self) -> list[tuple[str, float]]:
         """The text cut at its pauses, for a TTS engine: ``(text, pause_after_seconds)`` pairs.
 
-        A ``<break>`` pauses for its time, a ``<head_motion_break/>`` for :data:`HEAD_MOTION_PAUSE`;
+        A ``<break>`` pauses for its time, a ``<head_motion_break/>`` for :data:`HEAD_MOTION_PAUSE`, a
+        ``<smilepattern/>`` for :data:`SMILE_PATTERN_PAUSE`;
         pauses with no word between them add up. A chunk without words (a leading pause) has the
         text ``""``; trailing text without words is dropped, as there is nothing to say in it.
         """
@@ -199,7 +202,9 @@ class Script:
             seconds = 0.0
             position = pauses[k].position
             while k < len(pauses) and pauses[k].before_word == group:
-                seconds += pauses[k].seconds if pauses[k].kind == "break" else HEAD_MOTION_PAUSE
+                seconds += {"break": pauses[k].seconds, "head_motion_break": HEAD_MOTION_PAUSE}.get(
+                    pauses[k].kind, SMILE_PATTERN_PAUSE
+                )
                 position = pauses[k].position
                 k += 1
             chunks.append((spoken(cut, position), round(seconds, 6)))

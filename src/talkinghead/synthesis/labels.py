@@ -13,7 +13,7 @@ import logging
 from collections.abc import Callable, Sequence
 from typing import TypeVar
 
-from talkinghead.markup import NEUTRAL, Script
+from talkinghead.markup import NEUTRAL, Event, Script
 from talkinghead.speech.text import normalize_words
 from talkinghead.speech.timing import Timing
 
@@ -42,10 +42,19 @@ def script_word_motions(script: Script) -> list[str | None]:
 
 def script_motion_breaks(script: Script) -> list[int]:
     """The spoken-word index before which each ``<head_motion_break/>`` stands."""
+    return [k for k, _ in _spoken_events(script, "head_motion_break")]
+
+
+def script_smile_patterns(script: Script) -> list[tuple[int, str]]:
+    """``(spoken-word index it stands before, size)`` of each ``<smilepattern/>``."""
+    return [(k, e.size or "medium") for k, e in _spoken_events(script, "smilepattern")]
+
+
+def _spoken_events(script: Script, kind: str) -> list[tuple[int, Event]]:
     spoken = [0]
     for w in script.words:
         spoken.append(spoken[-1] + len(normalize_words(w.text)))
-    return [spoken[e.before_word] for e in script.events if e.kind == "head_motion_break"]
+    return [(spoken[e.before_word], e) for e in script.events if e.kind == kind]
 
 
 def warn_unplaced(written: int, spoken: int, script: Script) -> None:

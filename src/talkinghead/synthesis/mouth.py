@@ -108,6 +108,7 @@ def select_mouths(
     weights: Weights | None = None,
     expression: Sequence[str] | ExpressionStages | None = None,
     feature_target: FeatureTarget | None = None,
+    pinned: np.ndarray | None = None,
 ) -> Selection:
     """Select one database mouth per output frame for ``phone_track`` (one SAPI phone per frame).
 
@@ -122,13 +123,15 @@ def select_mouths(
     (:func:`~talkinghead.speech.phones.closest_viseme`; ``M`` knows nothing of a phone without
     frames), reported in :attr:`Selection.fallbacks`. Building a :class:`SelectionIndex` once and passing it is much faster than a ``Speaker``.
     ``feature_target`` (:class:`FeatureTarget`) adds a cost in feature space to the target cost.
+    ``pinned`` ``(T,)``: the database row a frame must show (``-1``: free), e.g. a smile pattern's
+    (:mod:`talkinghead.synthesis.smiles`); the search joins the free frames to them.
 
     The same as :func:`search` of :func:`candidate_lists`; call those two to search one phone track
     with many weights of the path cost (the optimiser), which leave the candidates unchanged.
     """
     index = _as_index(speaker_or_index, weights)
     w = weights or index.weights
-    return search(index, candidate_lists(index, phone_track, w, expression, feature_target), w)
+    return search(index, candidate_lists(index, phone_track, w, expression, feature_target, pinned), w)
 
 
 @dataclass(frozen=True, eq=False)
@@ -163,6 +166,7 @@ def candidate_lists(
     weights: Weights | None = None,
     expression: Sequence[str] | ExpressionStages | None = None,
     feature_target: FeatureTarget | None = None,
+    pinned: np.ndarray | None = None,
 ) -> Candidates:
     """The candidates of every output frame of ``phone_track`` (see :func:`select_mouths`)."""
     index = _as_index(speaker_or_index, weights)
@@ -179,6 +183,9 @@ def candidate_lists(
     if len(stages) != t_count:
         raise InputError(f"expression stages of {len(stages)} frames for a track of {t_count}")
     codes = stage_codes(index, stages.names)
+    pin = np.full(t_count, -1, np.int64) if pinned is None else np.asarray(pinned, np.int64)
+    if pin.shape != (t_count,) or (pin >= len(index)).any():
+        raise InputError(f"pinned rows: give {t_count} database rows (or -1) of the {len(index)} there are")
     if feature_target is not None and (
         len(feature_target.database) != len(index) or len(feature_target.target) != t_count
     ):
@@ -196,8 +203,10 @@ def candidate_lists(
     parts: list[list[tuple[np.ndarray, np.ndarray, int]]] = [[] for _ in range(t_count)]
     fallbacks: list[tuple[int, int]] = []
     used_viseme = visemes.astype(np.int8).copy()
+    for t in np.flatnonzero(pin >= 0).tolist():
+        parts[t].append((pin[t : t + 1], np.zeros(1), int(stages.tagged[t])))
     for s, code in enumerate(codes):
-        frames_s = np.flatnonzero(stages.allowed(s))
+        frames_s = np.flatnonzero(stages.allowed(s) & (pin < 0))
         for vis in np.unique(visemes[frames_s]).tolist():
             at = frames_s[visemes[frames_s] == vis]
             pool, used = _pool(index, vis, code, track[at])
@@ -211,7 +220,7 @@ def candidate_lists(
                 parts[i].append((pool[best[j]], best_cost[j], s))
 
     if w.successors:
-        _add_successors(index, parts, tctx, used_viseme, codes, v, w.successors, extra)
+        _add_successors(index, parts, tctx, used_viseme, codes, v, w.successors, extra, pin < 0)
 
     return Candidates(
         rows=tuple(np.concatenate([p[0] for p in ps]) for ps in parts),
@@ -381,14 +390,15 @@ def _add_successors(
     v: np.ndarray,
     limit: int,
     extra: TargetTerms,
+    free: np.ndarray,
 ) -> None:
-    """Extend each frame's candidates (in place) by the next recorded frames of the previous frame's
+    """Extend each ``free`` frame's candidates (in place) by the next recorded frames of the previous frame's
     candidates that are valid, of the frame's viseme, of the same stage (and its expression), and not
     yet listed; at most ``limit`` per frame and stage, lowest target cost (Eq. 2.1 with the ``extra``
     terms) first."""
     count = len(index)
     vis_of = PHONE_VISEME_CODES[index.phone]
-    for t in range(1, len(parts)):
+    for t in np.flatnonzero(free[1:]) + 1:
         listed = {s: rows for rows, _, s in parts[t]}
         for s, rows in listed.items():
             prev = [r for r, _, ps in parts[t - 1] if ps == s]

@@ -9,14 +9,16 @@ phone recognition without one), and the lip heights its sound predicts (the data
 model, :mod:`talkinghead.speech.lipmodel`) join the target cost. :func:`frames` is a
 generator: a caller (the CLI's video writer, the server's stream) takes frames as they are ready.
 The head moves as the motion tags say (:mod:`talkinghead.synthesis.headtrack`, ch. 4) or replays one
-recorded background. Tags without an effect yet (smile patterns) are accepted and logged.
+recorded background; the mouths switch expression where the tags change it
+(:mod:`talkinghead.synthesis.expressive`) and show recorded smiles at ``<smilepattern/>`` tags
+(:mod:`talkinghead.synthesis.smiles`).
 """
 
 from __future__ import annotations
 
 import functools
 import logging
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
@@ -41,6 +43,7 @@ from talkinghead.synthesis.labels import (
     frame_expressions,
     frame_motions,
     script_motion_breaks,
+    script_smile_patterns,
     script_word_expressions,
     script_word_motions,
     warn_unplaced,
@@ -57,6 +60,7 @@ from talkinghead.synthesis.shape import (
     reshaped_mouths,
     selection_shape_plan,
 )
+from talkinghead.synthesis.smiles import SmilePattern, choose_pattern, pinned_rows, smile_patterns
 from talkinghead.synthesis.targets import heard_target
 from talkinghead.synthesis.transition import SCHEDULES
 
@@ -162,6 +166,11 @@ class Synthesizer:
         return track
 
     @functools.cached_property
+    def smile_patterns(self) -> list[SmilePattern]:
+        """The database's smiles recorded after speaking (:mod:`talkinghead.synthesis.smiles`)."""
+        return smile_patterns(self.speaker)
+
+    @functools.cached_property
     def lip_model(self) -> LipModel | None:
         """The database's audio lip model, read when recorded speech first needs it (text never does)."""
         return self.speaker.lip_model()
@@ -172,6 +181,14 @@ class Synthesizer:
         return self.speaker.lip_model(recognised=True)
 
     # -- planning -------------------------------------------------------------------------------
+
+    def _check_script(self, script: Script) -> None:
+        """Refuse, before any speech is made, tags this database cannot show (:func:`_check_tags`, and a
+        smile-pattern size it has no smile of), and log those without effect."""
+        _check_tags(script, self._fell_back, self.index)
+        for size in sorted({e.size or "medium" for e in script.events if e.kind == "smilepattern"}):
+            choose_pattern(self.smile_patterns, size)
+        _log_inert_tags(script, self.track is not None)
 
     def stream_text(
         self,
@@ -194,13 +211,13 @@ class Synthesizer:
         the spoken words before each part."""
 
         script = parse(source)
-        _check_tags(script, self._fell_back, self.index)
-        _log_inert_tags(script, self.track is not None)
+        self._check_script(script)
         engine = get_engine(voice)
         spoken = check_script(script)
         labels: list[str] | None = script_word_expressions(script)
         motions: list[str | None] | None = script_word_motions(script)
         breaks = script_motion_breaks(script)
+        smiles = script_smile_patterns(script)
         if len(labels) != len(spoken):
             warn_unplaced(len(labels), len(spoken), script)
             labels = motions = None
@@ -219,9 +236,10 @@ class Synthesizer:
                 part_labels = None if labels is None else labels[done : done + n]
                 part_motion = None if motions is None else motions[done : done + n]
                 part_breaks = [k - done for k in breaks if done <= k < done + n]
+                part_smiles = [(k - done, size) for k, size in smiles if done < k <= done + n or k == done == 0]
                 done += n
                 audio, timing = _pad_to_frames(speech.audio, speech.timing, rate)
-                yield self._plan(audio, timing, rate, part_labels, (part_motion, part_breaks))
+                yield self._plan(audio, timing, rate, part_labels, (part_motion, part_breaks), smiles=part_smiles)
         if progress is not None:
             progress(done, len(spoken))
 
@@ -229,10 +247,11 @@ class Synthesizer:
         """Drive the head with recorded speech: align ``transcript`` (or recognise phones)."""
 
         motion: tuple[list[str | None] | None, list[int]] = (None, [])
+        smiles: list[tuple[int, str]] = []
         if transcript is not None:
             script = parse(transcript)
-            _check_tags(script, self._fell_back, self.index)
-            _log_inert_tags(script, self.track is not None)
+            smiles = script_smile_patterns(script)
+            self._check_script(script)
             timing = align_audio(audio, script.text, "audio")
             expression_words = word_expressions(script, timing.words)
             if expression_words is not None:
@@ -243,7 +262,7 @@ class Synthesizer:
             timing = recognize_phones(audio, "audio")
             expression_words = None
         return self._plan(
-            audio, timing, fps, expression_words, motion, heard=True, recognised=transcript is None
+            audio, timing, fps, expression_words, motion, heard=True, recognised=transcript is None, smiles=smiles
         )
 
     def _plan(
@@ -256,12 +275,14 @@ class Synthesizer:
         *,
         heard: bool = False,
         recognised: bool = False,
+        smiles: Sequence[tuple[int, str]] = (),
     ) -> Plan:
         """``heard``: the audio is recorded speech, so the lip heights its sound predicts (the audio
         lip model, when the database has one; the sound-only one when its phones were
         ``recognised``) join the target cost; synthetic speech is another voice than the one the
         model learnt, and its phones are exact. ``motion``: the head-motion tag of every word (None:
-        untagged) and the words a ``<head_motion_break/>`` stands before."""
+        untagged) and the words a ``<head_motion_break/>`` stands before; ``smiles``: the word each
+        ``<smilepattern/>`` stands before, and its size (:mod:`talkinghead.synthesis.smiles`)."""
         rate = float(fps or self.speaker.fps)
         n = timing.frame_count(rate)
         if n > MAX_FRAMES:
@@ -271,6 +292,9 @@ class Synthesizer:
             )
         phones = timing.phones_at_frames(rate)
         expression = frame_expressions(timing, word_expr, n, rate)
+        pinned, shown = pinned_rows(timing, smiles, self.smile_patterns, rate, n)
+        for t, e in shown.items():
+            expression[t] = e
         stages = expression_stages(expression, n, word_frames(timing, rate, n), self.expression_window)
         target = predicted = None
         model = self.sound_lip_model if recognised else self.lip_model
@@ -278,7 +302,7 @@ class Synthesizer:
             predicted = model.predict(audio, timing, rate, n)
             heights = lip_heights(self.speaker.frames)
             target = heard_target(heights, predicted, self.speaker.view_mouth_width, self.weights, recognised)
-        selection = select_mouths(self.index, phones, self.weights, stages, target)
+        selection = select_mouths(self.index, phones, self.weights, stages, target, pinned)
         warn_fallbacks(selection, self._warned)
         shape = None
         if self.shape is not None:
@@ -464,11 +488,6 @@ def _check_tags(script: Script, fell_back: frozenset[str] | None, index: Selecti
 def _log_inert_tags(script: Script, moving: bool) -> None:
     motions = [s for s in script.spans if s.kind == "motion"]
     breaks = [e for e in script.events if e.kind == "head_motion_break"]
-    smiles = [e for e in script.events if e.kind == "smilepattern"]
     if (motions or breaks) and not moving:
         log.info("head motion tags are accepted; this background is repeated, so they have no effect "
                  "(%d motion spans, %d breaks)", len(motions), len(breaks))  # fmt: skip
-    if smiles:
-        log.info(
-            "smile-pattern tags are accepted; they take effect once smile patterns exist (%d)", len(smiles)
-        )
