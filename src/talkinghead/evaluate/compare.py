@@ -5,7 +5,9 @@ own models (:func:`~talkinghead.analysis.recording.analyse_recording`: the same 
 normalization, AAM and PCA as the build), drive the unit selection with its *real* audio and
 alignment (and, when the database has an audio lip model, the lip heights its sound predicts:
 :func:`~talkinghead.synthesis.targets.audio_target`, as ``say --audio`` does), and compare the
-trajectories of the mouths the rendered video shows
+trajectories of the mouths the rendered video shows, the recording's expression given as the tags
+of a user would give it (:mod:`talkinghead.evaluate.expressed`; the share of frames whose mouth has
+the recording's expression is reported too)
 (:func:`shown_trajectory`: the selected frames' measured features, blended where the renderer morphs
 across a junction) with the real ones (:mod:`talkinghead.evaluate.objective`). Two baselines run on
 the same input: the target cost of Eq. 2.1 alone (no concatenation cost, no audio target, as in the
@@ -29,6 +31,7 @@ from talkinghead.analysis.recordings import Recording, discover
 from talkinghead.database.store import Speaker
 from talkinghead.errors import InputError
 from talkinghead.evaluate.composite import RenderedLook
+from talkinghead.evaluate.expressed import AFTER, RecordingTags, expression_right, recording_tags
 from talkinghead.evaluate.objective import aggregate, score_utterance
 from talkinghead.evaluate.plots import plot_trajectories
 from talkinghead.evaluate.reanalysis import Remeasure
@@ -47,6 +50,7 @@ from talkinghead.synthesis.shape import (
     reshaped_mouths,
     selection_shape_plan,
 )
+from talkinghead.synthesis.smiles import smile_patterns
 from talkinghead.synthesis.targets import heard_target
 
 log = logging.getLogger(__name__)
@@ -147,15 +151,18 @@ class _Context:
             return None
         return selection_shape_plan(self.speaker, selection, phones, heard, self.shape, linked=self.linked)
 
-    def trajectories(self, real: Analysed, look: RenderedLook | None, video: Path) -> dict[str, Trajectories]:
-        """What each method shows for the recording ``real`` (the unit selection rendered into ``look``)."""
+    def trajectories(
+        self, real: Analysed, look: RenderedLook | None, video: Path, tags: RecordingTags
+    ) -> tuple[dict[str, Trajectories], Selection]:
+        """What each method shows for the recording ``real`` spoken with ``tags`` (the unit selection
+        rendered into ``look``), and the unit selection."""
         phones = list(real.timing.phones_at_frames(real.fps, len(real.valid)))
         w = self.weights
         target_only = replace(w, wcc=0.0)
         heard = heard_target(
             self.heights, real.heard_lips, self.speaker.view_mouth_width, w, real.phones_recognised
         )
-        chosen = select_mouths(self.index, phones, w, feature_target=heard)
+        chosen = select_mouths(self.index, phones, w, tags.stages, heard, tags.pinned)
         plan = self.shape_plan(chosen, phones, None if heard is None else real.heard_lips)
         shown = self.shown(chosen)
         if look is not None or plan is not None:  # rendered once, for the look and the measurement
@@ -166,12 +173,12 @@ class _Context:
                 shown = self.remeasure(chosen, plan, shown, mouths)
         return {
             "unit_selection": shown,
-            "target_only": self.shown(select_mouths(self.index, phones, target_only)),
+            "target_only": self.shown(select_mouths(self.index, phones, target_only, tags.stages, None, tags.pinned)),
             "viseme_images": viseme_trajectory(self.speaker, phones, self.images),
             "heard_target_only": self.shown(
-                select_mouths(self.index, phones, target_only, feature_target=heard)
+                select_mouths(self.index, phones, target_only, tags.stages, heard, tags.pinned)
             ),
-        }
+        }, chosen
 
 
 def evaluate(
@@ -200,6 +207,8 @@ def evaluate(
     per_method: dict[str, list[Any]] = {m: [] for m in METHODS}
     utterances: list[dict[str, Any]] = []
     skipped: list[str] = []
+    rights: list[tuple[float, int]] = []
+    patterns = smile_patterns(speaker) if any(r.expression.endswith(AFTER) for r in recordings) else []
     for rec in recordings:
         if progress:
             progress(rec.id)
@@ -209,8 +218,11 @@ def evaluate(
             skipped.append(f"{rec.id}: {exc}")
             continue
         phones = real.timing.phones_at_frames(real.fps, len(real.valid))
-        synth = ctx.trajectories(real, look, rec.video)
-        row: dict[str, Any] = {"utterance": rec.id, "frames": len(real.valid)}
+        tags = recording_tags(rec.expression, real.timing, len(real.valid), real.fps, patterns)
+        synth, chosen = ctx.trajectories(real, look, rec.video, tags)
+        row: dict[str, Any] = {"utterance": rec.id, "frames": len(real.valid), "expression": rec.expression,
+                               "expression_right": round(expression_right(chosen.expressions, tags.truth), 4)}  # fmt: skip
+        rights.append((row["expression_right"], len(real.valid)))
         real_t = real_trajectory(real)
         for m, traj in synth.items():
             scores = score_utterance(traj, real_t, phones, mouth_width, real.fps)
@@ -228,6 +240,7 @@ def evaluate(
         "recordings": len(utterances),
         "skipped": skipped,
         "summary": {m: _finite(aggregate(per_method[m])) for m in METHODS},
+        "expression_right": round(sum(r * n for r, n in rights) / sum(n for _, n in rights), 4),
         "composite": None if look is None else look.report(),
         "utterances": utterances,
     }
