@@ -62,13 +62,47 @@ def test_windows_are_joined_by_morphs_no_longer_than_the_next_window_allows():
     assert bd.frame_count == 71 and bd.starts == (0, 40, 70)
     join = bd.joins[1]
     assert bd.joins[0] is None and bd.joins[2] is None  # the first window, and a window of one frame: a cut
-    assert join is not None and 1 <= join.frames <= 29 and join.at == 40
+    assert join is not None and 1 <= join.frames <= 12 and 0 <= join.lead <= 6 and join.at == 40 - join.lead
     assert np.all(np.diff(join.alpha) > 0) and join.alpha[0] > 0 and join.alpha[-1] < 1
-    # the morphed frames' poses lie between the last frame of a (10°) and frame N of b (0°)
-    ry = np.degrees(bd.poses[40 : 40 + join.frames, 1])
-    assert np.all(np.diff(ry) < 0) and ry.max() < 10.0 and ry.min() > 0.0
-    assert bd.describe(40)["transition"] == ["a", 39, "b", join.frames]
-    assert bd.describe(40 + join.frames)["background_frame"] == join.frames
+    # the morphed frames' poses lie between the frame of a shown last (10° less its lead) and frame N of b (0°)
+    n = join.frames - join.lead
+    ry = np.degrees(bd.poses[join.at : 40 + n, 1])
+    start = np.degrees(bd.poses[join.at - 1, 1])
+    assert np.all(np.diff(ry) < 0) and ry.max() < start and ry.min() > 0.0
+    assert bd.describe(join.at - 1)["background_frame"] == 39 - join.lead
+    assert bd.describe(join.at)["transition"] == ["a", 39 - join.lead, "b", n]
+    assert bd.describe(40 + n)["background_frame"] == n
+
+
+def _largest_speed_change(poses_deg: np.ndarray, first: int, last: int) -> float:
+    """The largest ``|Δv|`` (deg/s per frame) of the rotations over output frames ``first … last``."""
+    v = np.diff(poses_deg[:, :3], axis=0) * FPS
+    return float(np.linalg.norm(np.diff(v, axis=0), axis=1)[first - 1 : last].max())
+
+
+def test_a_join_begins_early_where_the_head_moved_along_the_line_to_the_next(monkeypatch):
+    from talkinghead.synthesis import backdrop
+
+    turn = np.zeros((40, 6))
+    turn[:34, 1] = np.linspace(0.0, 11.0, 34)  # turns toward 12°, ...
+    turn[34:, 1] = 11.0
+    turn[34:, 0] = [1.0, 2.0, 2.5, 2.0, 1.0, 0.3]  # ... then nods across the way to the next window
+    v, a = motion(turn, FPS)
+    moving = Pattern("speaking", "m", 0, turn, v, a)
+    still = _pattern("speaking", np.full(30, 12.0), "s")
+    patterns = [moving, still]
+    rows = _rows(patterns)
+    rows["m"][0][:, 0] = np.radians(turn[:, 0])
+    windows = [Window(0, "m", 0, 40), Window(1, "s", 0, 30)]
+    early = plan_backdrop(patterns, windows, rows, FPS, "hermite")
+    monkeypatch.setattr(backdrop, "LEAD_MOST", 0)
+    at_start = plan_backdrop(patterns, windows, rows, FPS, "hermite")
+    j, k = early.joins[1], at_start.joins[1]
+    assert j is not None and k is not None and k.lead == 0 and j.lead > 0
+    assert j.at == 40 - j.lead and j.before.row == 39 - j.lead and early.frame_count == at_start.frame_count == 70
+    peaks = [_largest_speed_change(np.degrees(b.poses), x.at, x.at + x.frames) for b, x in ((early, j), (at_start, k))]
+    # joined at the window's end, the nod's speed across the line to the next window stops at once
+    assert peaks[0] < 0.25 * peaks[1]
 
 
 def test_hermite_alpha_keeps_the_speed_the_head_had():

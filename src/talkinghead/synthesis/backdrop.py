@@ -2,15 +2,19 @@
 
 :func:`plan_backdrop` lays the windows :func:`~talkinghead.synthesis.headmotion.select_patterns` chose
 end to end over a plan's output frames and decides each join (:class:`Join`): where one window ends
-(frame ``a``) and the next begins, its first ``N`` frames are replaced by frames morphed from ``a`` into
-the next window's frame ``N`` (frame ``b``), so the plan keeps its length and both ends of a morph are
-recorded frames. ``N`` (1 to 12 frames, at most the window's length less one) is the shortest whose
-planned change of speed (:func:`jerk`) is near the least (:func:`_smoothest`); a window of one frame
-is joined by a cut (the graceful end of a span shorter than any transition). ``α`` follows
-:func:`~talkinghead.synthesis.transition.alpha_schedule`; for the Hermite schedule (the default) the
-pose is taken along the direction from ``a`` to ``b``, with the two frames' speeds along it as the
-slopes, so the head keeps its speed through the join. The pose of a morphed frame, at which the mouth
-is pasted, is ``a``'s moved by ``α`` toward ``b``'s.
+and the next begins, the last ``k`` frames of the one (``lead``, 0 to :data:`LEAD_MOST`) and the first
+``n`` of the next are replaced by ``k + n`` frames morphed from the earlier window's frame ``a`` (shown
+last before the morph) into the next window's frame ``n`` (frame ``b``), so the plan keeps its length
+and both ends of a morph are recorded frames. A morph moves the head along the straight line from
+``a``'s pose to ``b``'s; where the head moves across that line at one end, the speed it had across it
+is lost at once, so ``k`` and ``n`` (together 1 to 12 frames) are the shortest whose planned change of
+speed (:func:`jerk`) is near the least (:func:`_smoothest`): ``a`` and ``b`` are frames whose speeds
+point along the line between them. A window of one frame is joined by a cut (the graceful end of a
+span shorter than any transition); a plan's first join starts at its first frame (the frames before
+may be shown already). ``α`` follows :func:`~talkinghead.synthesis.transition.alpha_schedule`; for the
+Hermite schedule (the default) the pose is taken along the direction from ``a`` to ``b``, with the two
+frames' speeds along it as the slopes, so the head keeps its speed through the join. The pose of a
+morphed frame, at which the mouth is pasted, is ``a``'s moved by ``α`` toward ``b``'s.
 
 :func:`backdrop_pieces` then decodes the windows and morphs the joins into
 :class:`~talkinghead.synthesis.render.Background` pieces in output order, with each join's local
@@ -44,8 +48,9 @@ from talkinghead.vision.motion import pose_distance
 @dataclass(frozen=True)
 class Still:
     """One recorded background frame in a backdrop: ``row`` of ``utterance``'s background rows, its
-    pose, speed and acceleration in motion units (:func:`~talkinghead.vision.motion.pose_units`) and
-    its raw pose ``raw`` (``rx ry rz tx ty tz``) for pasting."""
+    pose, speed and acceleration in motion units (:func:`~talkinghead.vision.motion.pose_units`), its
+    raw pose ``raw`` (``rx ry rz tx ty tz``) for pasting, and ``came``, the speed from the frame before
+    it in its pattern (its own speed at a pattern's first frame)."""
 
     utterance: str
     row: int
@@ -53,6 +58,7 @@ class Still:
     speed: np.ndarray
     accel: np.ndarray
     raw: np.ndarray
+    came: np.ndarray
 
     @property
     def key(self) -> tuple[str, int]:
@@ -62,8 +68,9 @@ class Still:
 @dataclass(frozen=True)
 class Join:
     """The transition into a window: ``frames`` morphed output frames from output frame ``at`` on,
-    from ``before`` (the frame shown just before) into ``after`` (shown just after), with ``alpha``
-    per morphed frame and the pose distance (Eq. 4.1) it crosses."""
+    the first ``lead`` of them in place of the last frames of the window before, from ``before`` (the
+    frame shown just before) into ``after`` (shown just after), with ``alpha`` per morphed frame and
+    the pose distance (Eq. 4.1) it crosses."""
 
     at: int
     frames: int
@@ -71,6 +78,7 @@ class Join:
     after: Still
     alpha: np.ndarray
     pose_step: float
+    lead: int = 0
 
 
 @dataclass(frozen=True)
@@ -105,6 +113,8 @@ class Backdrop:
         """What output frame ``i`` shows, for the timeline: its window (numbered from ``first_window``)
         and recorded frame, or its join."""
         k = int(np.searchsorted(self.starts, i, side="right")) - 1
+        if k + 1 < len(self.joins) and (ahead := self.joins[k + 1]) is not None and i >= ahead.at:
+            k += 1  # the morph into the next window, begun before it
         w, j, tag, start = self.windows[k], self.joins[k], self.tags[k], self.starts[k]
         k += first_window
         if j is not None and i < j.at + j.frames:
@@ -119,7 +129,9 @@ def _still(patterns: Sequence[Pattern], rows: dict, w: Window, k: int) -> Still:
     p = patterns[w.pattern]
     o = w.first - p.start + k
     raw = rows[w.utterance][0][w.first + k]
-    return Still(w.utterance, w.first + k, p.pose[o], p.speed[o], p.accel[o], np.asarray(raw, np.float64))
+    came = p.speed[o - 1] if o > 0 else p.speed[o]
+    pose, speed, accel = p.pose[o], p.speed[o], p.accel[o]
+    return Still(w.utterance, w.first + k, pose, speed, accel, np.asarray(raw, np.float64), came)
 
 
 def join_alpha(a: Still, b: Still, frames: int, fps: float, schedule: str) -> np.ndarray:
@@ -136,28 +148,38 @@ def join_alpha(a: Still, b: Still, frames: int, fps: float, schedule: str) -> np
 
 
 JERK_SLACK = 0.15
-"""A join's length may give up this share of the least change of speed to be shorter."""
+"""A join may give up this share of the least change of speed to be shorter."""
+LEAD_MOST = 6
+"""The most frames a join may begin before its window (in place of the last frames of the one
+before), a quarter of a second at 25 fps."""
 
 
 def jerk(a: Still, b: Still, alpha: np.ndarray, fps: float) -> float:
-    """The largest frame-to-frame change of the head's speed (Eq. 4.1 units per second) from ``a``'s
-    speed, through the morph at ``alpha`` from ``a`` to ``b``, into ``b``'s speed."""
+    """The largest frame-to-frame change of the head's speed (Eq. 4.1 units per second) from the
+    speed it came into ``a`` with, through the morph at ``alpha`` from ``a`` to ``b``, into ``b``'s
+    speed."""
     path = np.vstack([a.pose, a.pose + alpha[:, None] * (b.pose - a.pose), b.pose])
-    speeds = np.vstack([a.speed, np.diff(path, axis=0) * fps, b.speed])
+    speeds = np.vstack([a.came, np.diff(path, axis=0) * fps, b.speed])
     return float(np.max(pose_distance(speeds[1:], speeds[:-1]))) * fps
 
 
-def _smoothest(a: Still, window: Sequence[Still], fps: float) -> int:
-    """The join's length, 1 to :data:`~talkinghead.synthesis.transition.TRANSITION_MOST` frames
-    (within ``window``, the window's first frames, less its last), whose speed changes least with Hermite α (:func:`jerk`):
-    the frame it morphs into moves with the window, so a longer or shorter join can meet the head's
-    speed better; the shortest of those within :data:`JERK_SLACK` of the least, as during a join the
-    head moves along one line only (its small movements stop). Every schedule gets this length, so
-    schedules differ in α alone. ``window``: at least two frames."""
-    lo, hi = 1, min(len(window) - 1, TRANSITION_MOST)
-    scores = np.array([jerk(a, window[n], join_alpha(a, window[n], n, fps, "hermite"), fps)
-                       for n in range(lo, hi + 1)])  # fmt: skip
-    return lo + int(np.flatnonzero(scores <= scores.min() * (1.0 + JERK_SLACK) + 1e-9)[0])
+def _smoothest(ends: Sequence[Still], window: Sequence[Still], fps: float) -> tuple[int, int]:
+    """The join's ``(lead, n)``: it morphs from ``ends[lead]`` (``ends``: the frames the join may begin
+    after, the last shown first) into ``window[n]`` (``window``: the next window's first frames, less
+    its last; at least two) over ``lead + n`` frames, 1 to
+    :data:`~talkinghead.synthesis.transition.TRANSITION_MOST`, as the head's speed changes least
+    with Hermite α (:func:`jerk`): both ends move with their recordings, and the morph moves the
+    head along one line, so where it starts and ends decides how much of the head's speed is lost
+    across that line. The shortest of those within :data:`JERK_SLACK` of the least (the head's
+    small movements stop while it morphs). Every schedule gets this join, so schedules differ in α
+    alone."""
+    scored = [(jerk(a, window[n], join_alpha(a, window[n], lead + n, fps, "hermite"), fps), lead + n, lead, n)
+              for lead, a in enumerate(ends)
+              for n in range(1, min(len(window) - 1, TRANSITION_MOST - lead) + 1)]  # fmt: skip
+    least = min(s[0] for s in scored)
+    _, _, lead, n = min((frames, score, lead, n) for score, frames, lead, n in scored
+                        if score <= least * (1.0 + JERK_SLACK) + 1e-9)  # fmt: skip
+    return lead, n
 
 
 def plan_backdrop(
@@ -175,28 +197,28 @@ def plan_backdrop(
         raise InputError(f"transition schedule {schedule!r}: give one of {', '.join(SCHEDULES)}")
     if not windows:
         raise InputError("head motion: no windows to show; a plan needs at least one frame")
-    starts, joins, poses = [], [], []
+    starts, joins = [], []
+    poses = np.vstack([rows[w.utterance][0][w.first : w.first + w.frames] for w in windows]).astype(float)
     at = 0
-    prev = before
+    ends = [] if before is None else [before]  # the frames a join may begin after, the last shown first
     for w in windows:
         join = None
-        if prev is not None and w.frames > 1:
-            step = float(pose_distance(prev.pose, _still(patterns, rows, w, 0).pose))
+        if ends and w.frames > 1:
+            step = float(pose_distance(ends[0].pose, _still(patterns, rows, w, 0).pose))
             reach = min(w.frames, TRANSITION_MOST + 1)  # the frames a join may morph into
-            n = _smoothest(prev, [_still(patterns, rows, w, k) for k in range(reach)], fps)
-            b = _still(patterns, rows, w, n)
-            join = Join(at, n, prev, b, join_alpha(prev, b, n, fps, schedule), step)
-        seg = rows[w.utterance][0][w.first : w.first + w.frames].copy()
-        if join is not None:
-            seg[: join.frames] = prev.raw + join.alpha[:, None] * (join.after.raw - prev.raw)  # type: ignore[union-attr]
+            lead, n = _smoothest(ends, [_still(patterns, rows, w, k) for k in range(reach)], fps)
+            a, b = ends[lead], _still(patterns, rows, w, n)
+            join = Join(at - lead, lead + n, a, b, join_alpha(a, b, lead + n, fps, schedule), step, lead)
+            poses[join.at : join.at + join.frames] = a.raw + join.alpha[:, None] * (b.raw - a.raw)
         starts.append(at)
         joins.append(join)
-        poses.append(seg)
         at += w.frames
-        prev = _still(patterns, rows, w, w.frames - 1)
-    assert prev is not None
+        # the next join may begin up to LEAD_MOST frames early, after two frames of this window shown
+        shown = w.frames - (0 if join is None else join.frames - join.lead)
+        leads = range(max(0, min(LEAD_MOST, shown - 2)) + 1)
+        ends = [_still(patterns, rows, w, w.frames - 1 - k) for k in leads]
     return Backdrop(tuple(windows), tuple(patterns[w.pattern].tag for w in windows), tuple(starts),
-                    tuple(joins), np.vstack(poses), schedule, prev)  # fmt: skip
+                    tuple(joins), poses, schedule, ends[0])  # fmt: skip
 
 
 # --------------------------------------------------------------------------------------------------
@@ -238,16 +260,19 @@ def backdrop_pieces(
     face: Callable[[Background], tuple[slice, slice] | None],
 ) -> Iterator[tuple[Background, JoinQuality | None]]:
     """The backgrounds that show ``backdrop`` in output order, each shown frame by frame once: per
-    window, its join's morphed frames (with the join's quality) and then its recorded frames.
+    window, its join's morphed frames (with the join's quality) and then its recorded frames, less
+    the last :attr:`Join.lead` that the next join's morph shows in their place.
     ``before``: the key (:attr:`Still.key`) and one-frame background of the frame shown before the
     plan (the previous plan's last); the first join's frame is read from the database when it is
     another one. ``face(piece)``: the face box in a window piece's first frame (the frame a join
     morphs into)."""
     last = before
-    for w, join in zip(backdrop.windows, backdrop.joins, strict=True):
-        skip = 0 if join is None else join.frames
-        piece = load_background(speaker, w.utterance, w.first + skip, w.frames - skip)
-        if len(piece) != w.frames - skip:
+    ahead = (*backdrop.joins[1:], None)
+    for w, join, after in zip(backdrop.windows, backdrop.joins, ahead, strict=True):
+        skip = 0 if join is None else join.frames - join.lead  # the frames its join shows in its place
+        cut = 0 if after is None else after.lead  # the frames the next join shows in its place
+        piece = load_background(speaker, w.utterance, w.first + skip, w.frames - skip - cut)
+        if len(piece) != w.frames - skip - cut:
             raise InputError(f"{w.utterance}: its video holds fewer frames than its background rows; rebuild")
         if join is not None and join.frames > 0:
             if last is None or last[0] != join.before.key:
@@ -257,4 +282,4 @@ def backdrop_pieces(
                 )
             yield morph_piece(last[1], one_frame(piece, 0), join, face(piece))
         yield piece, None
-        last = (w.utterance, w.first + w.frames - 1), one_frame(piece, len(piece) - 1)
+        last = (w.utterance, w.first + w.frames - cut - 1), one_frame(piece, len(piece) - 1)
