@@ -170,6 +170,42 @@ def test_say_moves_the_default_speaker_as_tagged_and_names_every_frame(default_s
     assert first_join is None or first_join.before.key == synth.track._shown[0]
 
 
+def _join_peaks(track, spans) -> tuple[list[float], list]:
+    """Per join of ``track``'s plans of ``spans``, the largest planned ``|Δv|`` over its frames (rotation
+    in deg/s per frame, motion units as the patterns), and the backdrops."""
+    from talkinghead.synthesis.headmotion import camera_distance
+    from talkinghead.vision.motion import pose_units
+
+    backdrops = [track.plan(s) for s in spans]
+    units = pose_units(np.vstack([b.poses for b in backdrops]), camera_distance(track.rows))
+    dv = np.full(len(units), np.nan)
+    dv[1:-1] = np.linalg.norm(np.diff(units[:, :3], 2, axis=0), axis=1) * FPS
+    peaks, offset = [], 0
+    for b in backdrops:
+        peaks += [float(np.nanmax(dv[offset + j.at - 1 : offset + j.at + j.frames + 1])) for j in b.joins if j]
+        offset += b.frame_count
+    return peaks, backdrops
+
+
+def test_the_default_speakers_joins_begin_early_where_that_keeps_its_speed(default_speaker, monkeypatch):
+    from talkinghead.synthesis import backdrop
+    from talkinghead.synthesis.headtrack import HeadTrack
+
+    spans = [[(None, 31), ("medium", 31), (None, 30), ("medium", 31)], [(None, 200)], [(None, 186), ("medium", 152)]]
+    track = HeadTrack(default_speaker)
+    peaks, backdrops = _join_peaks(track, spans)
+    joins = [j for b in backdrops for j in b.joins if j is not None]
+    assert any(j.lead > 0 for j in joins) and all(b.joins[0] is None or b.joins[0].lead == 0 for b in backdrops)
+    monkeypatch.setattr(backdrop, "LEAD_MOST", 0)
+    at_start, _ = _join_peaks(HeadTrack(default_speaker), spans)
+    assert len(peaks) == len(at_start)  # the same windows: the selection does not see the joins
+    assert np.mean(peaks) < 0.95 * np.mean(at_start)
+    monkeypatch.undo()
+    # the pieces show every frame once: a window less the frames its next join begins in place of
+    pieces = list(track.pieces(backdrops[1], lambda piece: None))
+    assert sum(len(p) for p, _ in pieces) == backdrops[1].frame_count
+
+
 def test_a_motion_the_database_lacks_is_refused_naming_the_ones_it_has(grid4_speaker, tmp_path):
     from talkinghead.database.store import open_speaker
     from talkinghead.synthesis.headtrack import HeadTrack
