@@ -15,7 +15,8 @@ random choice: the two schedules select the same windows, which the JSON checks)
    ``v(i) = (p(i+1) − p(i))·fps`` and its change ``|Δv|(i) = ‖v(i) − v(i−1)‖`` (deg/s per frame for the
    rotation, hundredths of the distance per second per frame for the translation, separately). Per
    transition of the timeline the maximum of ``|Δv|`` over its frames ``first_frame − 1 … first_frame +
-   frames``; the reference is the 95th percentile of ``|Δv|`` inside the database's recorded patterns,
+   frames`` (``per_transition``: with its ``lead``, the frames it begins before its window, and the
+   same maxima of the planned poses, ``planned_max_dv``); the reference is the 95th percentile of ``|Δv|`` inside the database's recorded patterns,
    from its STORED poses: the build measured them with the same tracker and estimator on the recorded
    frames (``reference: stored``). A second reference, measured on the rendered video itself (its
    frames inside windows, at least 3 frames from any transition and the ends: recorded motion through
@@ -195,7 +196,8 @@ def smoothness(poses: np.ndarray, timeline: dict, distance: float, fps: float, r
         r, t = np.nanmax(rot[a : b + 1]), np.nanmax(trans[a : b + 1])
         mr.append(r)
         mt.append(t)
-        rows.append({"first_frame": tr["first_frame"], "frames": tr["frames"], "pose_step": tr["pose_step"],
+        rows.append({"first_frame": tr["first_frame"], "frames": tr["frames"], "lead": tr.get("lead", 0),
+                     "pose_step": tr["pose_step"],
                      "max_dv_rotation": _r(r, 2), "max_dv_translation": _r(t, 2),
                      "ok": bool(r <= p95r and t <= p95t)})  # fmt: skip
     mr_, mt_ = np.array(mr), np.array(mt)
@@ -303,6 +305,8 @@ def main() -> None:
             planned = smoothness(plan, timeline, distance, speaker.fps, ref)
             res[schedule]["planned_poses"] = {k: planned[k] for k in (
                 "share_at_or_below_p95", "transition_max_rotation_deg_s", "transition_max_translation_s")}  # fmt: skip
+            for row, p in zip(res[schedule]["per_transition"], planned["per_transition"], strict=True):
+                row["planned_max_dv"] = [p["max_dv_rotation"], p["max_dv_translation"]]
             n = min(len(plan), len(raw))
             noise = np.nan_to_num(raw[:n] - poses[:n])  # frames without a face: the plan alone
             through = rts_smooth(plan[:n] + noise, 2.0)  # the plan with the tracker's noise, smoothed

@@ -83,7 +83,7 @@ class TimelineBuilder:
                 continue
             q = quality.get(j.at)
             self.transitions.append({
-                "first_frame": start + j.at, "frames": j.frames, "pose_step": round(j.pose_step, 3),
+                "first_frame": start + j.at, "frames": j.frames, "lead": j.lead, "pose_step": round(j.pose_step, 3),
                 "schedule": backdrop.schedule,
                 "lce_px": None if q is None else round(q.lce, 4),
                 "psnr_db": None if q is None else round(q.psnr, 3),
