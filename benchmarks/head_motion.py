@@ -23,7 +23,10 @@ random choice: the two schedules select the same windows, which the JSON checks)
    the very same pipeline, re-encoding and pasted mouth included), is given as ``rendered_windows_p95``.
    The estimator's zero-lag smoothing (which the stored poses went through too) may soften an impulse:
    ``unsmoothed_poses`` gives the transition maxima and the in-video reference of the same landmarks
-   with ``smoothness=0``. ``planned_poses``: the same figures of the poses the plan pastes at (no video
+   with ``smoothness=0``. ``recorded_spans_at_or_below_p95``: how often the recorded motion itself
+   passes the test, the share of the stored patterns' stretches as long as a transition's range with
+   both maxima ≤ the p95 (mean over the transitions): the rate a join moving like recorded motion
+   would pass at. ``planned_poses``: the same figures of the poses the plan pastes at (no video
    involved: what the schedule itself gives); ``alpha_seen_error_mean``: how far the re-estimated pose
    of the morphed frames is from the ``α`` they were morphed at (its advance along the step);
    ``planned_through_estimator``: the planned poses plus the tracker's own noise in this video (its
@@ -173,6 +176,22 @@ def pattern_reference(speaker: Speaker) -> dict[str, Any]:
     return {"reference": "stored", "frames": len(r), **_quantiles(r, t)}
 
 
+def recorded_span_share(speaker: Speaker, timeline: dict, ref: dict) -> float | None:
+    """How often the recorded motion itself passes the transitions' test: per transition, the share of
+    the stretches of the stored patterns as long as its range (``frames + 2``) whose largest ``|Δv|``
+    of rotation and of translation are both ≤ the p95; the mean over the transitions."""
+    p95 = np.array([ref["rotation_deg_s"]["p95"], ref["translation_s"]["p95"]])
+    series = [np.stack(speed_change(p.pose, speaker.fps))[:, 1:-1] for p in load_patterns(speaker)]
+    shares = []
+    for tr in timeline["head_motion"]["transitions"]:
+        n = tr["frames"] + 2
+        ok = [(np.lib.stride_tricks.sliding_window_view(s, n, axis=1).max(axis=2) <= p95[:, None]).all(axis=0)
+              for s in series if s.shape[1] >= n]  # fmt: skip
+        if ok:
+            shares.append(float(np.concatenate(ok).mean()))
+    return _r(np.mean(shares)) if shares else None
+
+
 def _quantiles(r: np.ndarray, t: np.ndarray) -> dict[str, Any]:
     r, t = r[np.isfinite(r)], t[np.isfinite(t)]
     return {"rotation_deg_s": {"p50": _r(np.percentile(r, 50)), "p95": _r(np.percentile(r, 95)), "max": _r(r.max())},
@@ -305,6 +324,7 @@ def main() -> None:
             planned = smoothness(plan, timeline, distance, speaker.fps, ref)
             res[schedule]["planned_poses"] = {k: planned[k] for k in (
                 "share_at_or_below_p95", "transition_max_rotation_deg_s", "transition_max_translation_s")}  # fmt: skip
+            res[schedule]["recorded_spans_at_or_below_p95"] = recorded_span_share(speaker, timeline, ref)
             for row, p in zip(res[schedule]["per_transition"], planned["per_transition"], strict=True):
                 row["planned_max_dv"] = [p["max_dv_rotation"], p["max_dv_translation"]]
             n = min(len(plan), len(raw))
