@@ -15,14 +15,18 @@ random choice: the two schedules select the same windows, which the JSON checks)
    ``v(i) = (p(i+1) − p(i))·fps`` and its change ``|Δv|(i) = ‖v(i) − v(i−1)‖`` (deg/s per frame for the
    rotation, hundredths of the distance per second per frame for the translation, separately). Per
    transition of the timeline the maximum of ``|Δv|`` over its frames ``first_frame − 1 … first_frame +
-   frames``; the reference is the 95th percentile of ``|Δv|`` inside the database's recorded patterns,
+   frames`` (``per_transition``: with its ``lead``, the frames it begins before its window, and the
+   same maxima of the planned poses, ``planned_max_dv``); the reference is the 95th percentile of ``|Δv|`` inside the database's recorded patterns,
    from its STORED poses: the build measured them with the same tracker and estimator on the recorded
    frames (``reference: stored``). A second reference, measured on the rendered video itself (its
    frames inside windows, at least 3 frames from any transition and the ends: recorded motion through
    the very same pipeline, re-encoding and pasted mouth included), is given as ``rendered_windows_p95``.
    The estimator's zero-lag smoothing (which the stored poses went through too) may soften an impulse:
    ``unsmoothed_poses`` gives the transition maxima and the in-video reference of the same landmarks
-   with ``smoothness=0``. ``planned_poses``: the same figures of the poses the plan pastes at (no video
+   with ``smoothness=0``. ``recorded_spans_at_or_below_p95``: how often the recorded motion itself
+   passes the test, the share of the stored patterns' stretches as long as a transition's range with
+   both maxima ≤ the p95 (mean over the transitions): the rate a join moving like recorded motion
+   would pass at. ``planned_poses``: the same figures of the poses the plan pastes at (no video
    involved: what the schedule itself gives); ``alpha_seen_error_mean``: how far the re-estimated pose
    of the morphed frames is from the ``α`` they were morphed at (its advance along the step);
    ``planned_through_estimator``: the planned poses plus the tracker's own noise in this video (its
@@ -172,6 +176,22 @@ def pattern_reference(speaker: Speaker) -> dict[str, Any]:
     return {"reference": "stored", "frames": len(r), **_quantiles(r, t)}
 
 
+def recorded_span_share(speaker: Speaker, timeline: dict, ref: dict) -> float | None:
+    """How often the recorded motion itself passes the transitions' test: per transition, the share of
+    the stretches of the stored patterns as long as its range (``frames + 2``) whose largest ``|Δv|``
+    of rotation and of translation are both ≤ the p95; the mean over the transitions."""
+    p95 = np.array([ref["rotation_deg_s"]["p95"], ref["translation_s"]["p95"]])
+    series = [np.stack(speed_change(p.pose, speaker.fps))[:, 1:-1] for p in load_patterns(speaker)]
+    shares = []
+    for tr in timeline["head_motion"]["transitions"]:
+        n = tr["frames"] + 2
+        ok = [(np.lib.stride_tricks.sliding_window_view(s, n, axis=1).max(axis=2) <= p95[:, None]).all(axis=0)
+              for s in series if s.shape[1] >= n]  # fmt: skip
+        if ok:
+            shares.append(float(np.concatenate(ok).mean()))
+    return _r(np.mean(shares)) if shares else None
+
+
 def _quantiles(r: np.ndarray, t: np.ndarray) -> dict[str, Any]:
     r, t = r[np.isfinite(r)], t[np.isfinite(t)]
     return {"rotation_deg_s": {"p50": _r(np.percentile(r, 50)), "p95": _r(np.percentile(r, 95)), "max": _r(r.max())},
@@ -195,7 +215,8 @@ def smoothness(poses: np.ndarray, timeline: dict, distance: float, fps: float, r
         r, t = np.nanmax(rot[a : b + 1]), np.nanmax(trans[a : b + 1])
         mr.append(r)
         mt.append(t)
-        rows.append({"first_frame": tr["first_frame"], "frames": tr["frames"], "pose_step": tr["pose_step"],
+        rows.append({"first_frame": tr["first_frame"], "frames": tr["frames"], "lead": tr.get("lead", 0),
+                     "pose_step": tr["pose_step"],
                      "max_dv_rotation": _r(r, 2), "max_dv_translation": _r(t, 2),
                      "ok": bool(r <= p95r and t <= p95t)})  # fmt: skip
     mr_, mt_ = np.array(mr), np.array(mt)
@@ -303,6 +324,9 @@ def main() -> None:
             planned = smoothness(plan, timeline, distance, speaker.fps, ref)
             res[schedule]["planned_poses"] = {k: planned[k] for k in (
                 "share_at_or_below_p95", "transition_max_rotation_deg_s", "transition_max_translation_s")}  # fmt: skip
+            res[schedule]["recorded_spans_at_or_below_p95"] = recorded_span_share(speaker, timeline, ref)
+            for row, p in zip(res[schedule]["per_transition"], planned["per_transition"], strict=True):
+                row["planned_max_dv"] = [p["max_dv_rotation"], p["max_dv_translation"]]
             n = min(len(plan), len(raw))
             noise = np.nan_to_num(raw[:n] - poses[:n])  # frames without a face: the plan alone
             through = rts_smooth(plan[:n] + noise, 2.0)  # the plan with the tracker's noise, smoothed
