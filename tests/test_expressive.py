@@ -10,6 +10,8 @@ import pytest
 
 from talkinghead.cli import main
 from talkinghead.errors import InputError
+from talkinghead.evaluate.expressed import expression_right, recording_tags
+from talkinghead.speech.timing import Segment, Timing
 from talkinghead.studio.default import open_default_speaker
 from talkinghead.synthesis.expressive import expression_stages, switch_steps
 from talkinghead.synthesis.mouth import select_mouths
@@ -147,3 +149,19 @@ def test_say_shows_a_smile_pattern_after_the_speech(tmp_path, capsys, grid4_spea
     bad = tmp_path / "bad.mp4"
     assert main(["say", 'Hi. <smilepattern size="small"/>', "--speaker", str(grid4_speaker), "-o", str(bad)]) == 2
     assert "smile_after" in capsys.readouterr().err and not bad.exists()
+
+
+def test_a_left_out_take_is_tagged_as_it_was_spoken():
+    """``evaluate``'s tags of a recording (evaluate.expressed): a smiling take smiles throughout; a
+    smile-after take speaks neutral, then shows a smile pattern in the silence after its last word."""
+    speaker = open_default_speaker(progress=False)
+    patterns = smile_patterns(speaker)
+    timing = Timing(3.0, (Segment("hello", 0.2, 1.4),), (Segment("sil", 0.0, 0.2), Segment("hh", 0.2, 1.4),
+                                                          Segment("sil", 1.4, 3.0)))  # fmt: skip
+    smiling = recording_tags("smile", timing, 75, 25.0, patterns)
+    assert smiling.stages.names == (S,) and (smiling.pinned < 0).all() and set(smiling.truth) == {S}
+    after = recording_tags("smile_after", timing, 75, 25.0, patterns)
+    assert after.stages.labels[:35] == (N,) * 35 and set(after.stages.labels[35:]) == {S}
+    assert (after.pinned[:35] < 0).all() and (after.pinned[35:] >= 0).all()
+    assert list(after.truth[:35]) == [N] * 35 and set(after.truth[35:]) == {S}
+    assert expression_right([N] * 35 + [S] * 40, after.truth) == 1.0
