@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -30,6 +32,19 @@ def test_the_path_joins_windows_where_the_poses_meet():
     windows = select_patterns([start, end, away, back, nod], [(None, 30), ("nod", 20)])
     assert [w.frames for w in windows] == [30, 20]
     assert windows[0].utterance == "back" and windows[1].utterance == "nod"
+
+
+def test_a_smiling_span_moves_on_a_face_recorded_smiling():
+    """Windows come from recordings of the expression the mouths show over their span (cheeks and eyes
+    follow the mouth), though a neutral recording's motion would join better; any where none has it."""
+    still = replace(_pattern("speaking", np.zeros(40), "calm"), expression="neutral")
+    moving = replace(_pattern("speaking", np.r_[np.linspace(0, 6, 20), np.linspace(6, 0, 20)], "smiling"),
+                     expression="smile")  # fmt: skip
+    patterns, span = [still, moving], [(None, 30)]
+    assert [w.utterance for w in select_patterns(patterns, span)] == ["calm"]  # the calmer join, by Eq. 4.14
+    assert [w.utterance for w in select_patterns(patterns, span, expressions=["smile"])] == ["smiling"]
+    assert [w.utterance for w in select_patterns(patterns, span, expressions=["neutral"])] == ["calm"]
+    assert [w.utterance for w in select_patterns([still], span, expressions=["smile"])] == ["calm"]
 
 
 def test_a_span_longer_than_every_pattern_takes_several_windows():

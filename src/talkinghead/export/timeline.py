@@ -33,6 +33,7 @@ class TimelineBuilder:
         self.windows: list[dict[str, Any]] = []
         self.transitions: list[dict[str, Any]] = []
         self.switches: list[dict[str, Any]] = []
+        self._last: tuple[str, str] | None = None  # the last part's last frame: expression tagged, shown
 
     def add(self, plan: Any, joins: Sequence[Any] = ()) -> None:
         """Append the next part (a :class:`~talkinghead.synthesis.pipeline.Plan`) and the quality of its
@@ -78,10 +79,18 @@ class TimelineBuilder:
     def _add_switches(self, sel: Any, start: int) -> None:
         """Every change of expression of a part's mouths: where the tags change, the window the switch
         could land in, and each junction where the mouths switched for it with its costs (Eq. 2.3,
-        Eq. 3.1–3.2; two for a change through neutral)."""
+        Eq. 3.1–3.2; two for a change through neutral). A change where two parts of a long text meet
+        (a sentence boundary) switches at the part's first frame (``between_parts``)."""
         stages = sel.stages
         if stages is None or sel.stage is None:
             return
+        names = stages.names
+        first = (names[stages.tagged[0]], names[sel.stage[0]])
+        if self._last is not None and self._last[0] != first[0]:  # a change where two parts meet: a cut
+            self.switches.append({"tag_frame": start, "window": [start, start], "from": self._last[0], "to": first[0],
+                                  "switched": [{"frame": start, "from": self._last[1], "to": first[1],
+                                                "between_parts": True}]})  # fmt: skip
+        self._last = names[stages.tagged[-1]], names[sel.stage[-1]]
         for tag_at, (a, c) in zip(stages.boundaries, stages.windows, strict=True):
             before, after = int(stages.tagged[tag_at - 1]), int(stages.tagged[tag_at])
             landed = [int(t) for t in sel.switches.tolist() if before <= sel.stage[t - 1] < after]

@@ -17,7 +17,7 @@ by :mod:`talkinghead.synthesis.backdrop`.
 
 from __future__ import annotations
 
-from collections.abc import Collection, Sequence
+from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -46,6 +46,9 @@ W_V = 0.04
 """``w_v`` of Eq. 4.14, seconds: a speed difference of 25 units/s weighs like one unit of pose."""
 W_A = 0.0016
 """``w_a`` of Eq. 4.14, seconds²."""
+EXPRESSION_MISMATCH = 50.0
+"""What a window recorded with another expression than the mouths show costs more (Eq. 4.14 units:
+fifty degrees of pose): it is chosen only where no pattern of the right expression can show the span."""
 
 
 @dataclass(frozen=True)
@@ -59,6 +62,7 @@ class Pattern:
     speed: np.ndarray
     accel: np.ndarray
     scene: int = -1  # the scene of its recording (vision.scenes); -1: not labelled (an older build)
+    expression: str = ""  # the expression most of its frames show ("": not known)
 
     def __len__(self) -> int:
         return len(self.pose)
@@ -100,13 +104,32 @@ def load_patterns(speaker: Speaker) -> list[Pattern]:
     if distance is None:
         return []
     out = []
+    expression = _frame_expressions(speaker)
     for tag, u, a, b, scene in zip(t["tag"], t["utterance"], t["start"], t["end"], scenes, strict=True):
         p = pose_units(rows[u][0][a:b], distance)
         if len(p) < 2 or not np.isfinite(p).all():
             continue
         v, acc = motion(p, speaker.fps)
-        out.append(Pattern(tag, u, int(a), p, v, acc, int(scene)))
+        shown = expression(u, rows[u][2] + int(a), rows[u][2] + int(b))
+        out.append(Pattern(tag, u, int(a), p, v, acc, int(scene), shown))
     return out
+
+
+def _frame_expressions(speaker: Speaker) -> Callable[[str, int, int], str]:
+    """``expression(utterance, first, stop)``: the expression most of the utterance's mouth frames
+    numbered ``first`` to ``stop − 1`` show (``""`` without any)."""
+    f = speaker.frames
+    by_utterance = {str(u): np.flatnonzero(f.utterance == u) for u in np.unique(f.utterance)}
+
+    def expression(u: str, first: int, stop: int) -> str:
+        rows = by_utterance.get(u, np.zeros(0, np.int64))
+        labels = f.expression[rows[(f.frame[rows] >= first) & (f.frame[rows] < stop)]].astype(str)
+        if not len(labels):
+            return ""
+        names, counts = np.unique(labels, return_counts=True)
+        return str(names[int(np.argmax(counts))])
+
+    return expression
 
 
 def motion_spans(labels: Sequence[str | None], breaks: Sequence[int] = ()) -> list[tuple[str | None, int]]:
@@ -151,12 +174,12 @@ def pattern_kind(motion_tag: str | None, have: Collection[str]) -> str | None:
     return next((k for k in KINDS[motion_tag] if k in have), None)
 
 
-def _pieces(patterns: Sequence[Pattern], spans: Sequence[tuple[str | None, int]]) -> list[tuple[str, int]]:
-    """The spans as ``(pattern tag, frames)`` pieces no longer than the :data:`PIECE_PERCENTILE`
+def _pieces(patterns: Sequence[Pattern], spans: Sequence[tuple[str | None, int]]) -> list[tuple[str, int, int]]:
+    """The spans as ``(pattern tag, frames, span)`` pieces no longer than the :data:`PIECE_PERCENTILE`
     length of the tag's patterns, so that several patterns can show each piece."""
     have = sorted({p.tag for p in patterns})
     out = []
-    for motion_tag, frames in spans:
+    for span, (motion_tag, frames) in enumerate(spans):
         if motion_tag not in KINDS:
             raise InputError(f"head motion {motion_tag!r}: give one of {', '.join(k for k in KINDS if k)}")
         kind = pattern_kind(motion_tag, have)
@@ -168,28 +191,36 @@ def _pieces(patterns: Sequence[Pattern], spans: Sequence[tuple[str | None, int]]
         if frames < 1:
             raise InputError(f"head motion {motion_tag!r}: a span of {frames} frames; give at least one")
         n = -(-frames // longest)
-        out += [(kind, frames // n + (1 if k < frames % n else 0)) for k in range(n)]
+        out += [(kind, frames // n + (1 if k < frames % n else 0), span) for k in range(n)]
     return out
 
 
 def select_patterns(
-    patterns: Sequence[Pattern], spans: Sequence[tuple[str | None, int]], before: np.ndarray | None = None
+    patterns: Sequence[Pattern],
+    spans: Sequence[tuple[str | None, int]],
+    before: np.ndarray | None = None,
+    expressions: Sequence[str | None] | None = None,
 ) -> list[Window]:
     """The windows of ``patterns`` that show the ``spans`` ``(motion tag, frames)`` in order, chosen
     by Viterbi over Eq. 4.14 from a ``start`` pattern's last frame (or from ``before``, the
     :meth:`Pattern.state` of the frame shown just before, to continue a sequence) to an ``end``
     pattern's first. A window shown once is not shown again in the same call while another can take
-    its place (up to :data:`REPLAY_ROUNDS` rounds of selection): two windows taking turns are a loop."""
+    its place (up to :data:`REPLAY_ROUNDS` rounds of selection): two windows taking turns are a loop.
+    ``expressions``: the expression the mouths show over each span (None: any); a window of a pattern
+    recorded with another costs :data:`EXPRESSION_MISMATCH` more, so a smiling mouth is pasted on a
+    face recorded smiling (its cheeks, its eyes) wherever the database has one that moves right."""
     pieces = _pieces(patterns, spans)
     if not pieces:
         return []
     starts = [p.state(len(p) - 1) for p in patterns if p.tag == "start"] if before is None else [before]
     ends = [p.state(0) for p in patterns if p.tag == "end"]
-    layers = [_candidates(patterns, kind, frames) for kind, frames in pieces]
+    layers = [_candidates(patterns, kind, frames) for kind, frames, _ in pieces]
     first = [np.stack([patterns[i].state(o) for i, o in c]) for c in layers]
     last = [np.stack([patterns[i].state(o + f - 1) for i, o in c])
-            for c, (_, f) in zip(layers, pieces, strict=True)]  # fmt: skip
-    penalty = [np.zeros(len(c)) for c in layers]
+            for c, (_, f, _) in zip(layers, pieces, strict=True)]  # fmt: skip
+    wanted = [None if expressions is None else expressions[span] for _, _, span in pieces]
+    penalty = [np.array([0.0 if e is None or patterns[i].expression in ("", e) else EXPRESSION_MISMATCH
+                         for i, _ in c]) for c, e in zip(layers, wanted, strict=True)]  # fmt: skip
     path, _ = _viterbi(pieces, layers, first, last, starts, ends, penalty)
     for _ in range(REPLAY_ROUNDS):
         seen: dict[tuple[int, int], int] = {}
@@ -208,14 +239,14 @@ def select_patterns(
             break
         path = other
     out = []
-    for c, (_, frames), j in zip(layers, pieces, path, strict=True):
+    for c, (_, frames, _), j in zip(layers, pieces, path, strict=True):
         i, o = c[j]
         out.append(Window(i, patterns[i].utterance, patterns[i].start + o, frames))
     return out
 
 
 def _viterbi(
-    pieces: Sequence[tuple[str, int]],
+    pieces: Sequence[tuple[str, int, int]],
     layers: Sequence[list[tuple[int, int]]],
     first: Sequence[np.ndarray],
     last: Sequence[np.ndarray],

@@ -96,10 +96,13 @@ class HeadTrack:
         if self._scene is None:
             self._scene = self._choose_scene(set(motions) | {None})
 
-    def plan(self, spans: Sequence[tuple[str | None, int]]) -> Backdrop:
+    def plan(
+        self, spans: Sequence[tuple[str | None, int]], expressions: Sequence[str | None] | None = None
+    ) -> Backdrop:
         """The backdrop of the ``spans`` ``(motion tag, frames)`` of the next plan, continuing from the
-        last frame of the one before, in one scene (:mod:`talkinghead.vision.scenes`). A tag whose
-        kind the scene lacks raises :class:`InputError` naming the tags it has."""
+        last frame of the one before, in one scene (:mod:`talkinghead.vision.scenes`), of recordings
+        with the ``expressions`` the mouths show over each span where it has them. A tag whose kind the
+        scene lacks raises :class:`InputError` naming the tags it has."""
         self.expect({m for m, _ in spans})
         scene_tags = self.tags
         everywhere = {p.tag for p in self.patterns}
@@ -112,7 +115,8 @@ class HeadTrack:
         mine = [self.patterns[i] for i in index]
         last = self._last
         before = None if last is None else motion_state(last.pose, last.speed, last.accel)
-        windows = [replace(w, pattern=int(index[w.pattern])) for w in select_patterns(mine, spans, before)]
+        chosen = select_patterns(mine, spans, before, expressions)
+        windows = [replace(w, pattern=int(index[w.pattern])) for w in chosen]
         backdrop = plan_backdrop(self.patterns, windows, self.rows, self.speaker.fps, self.schedule, last)
         self._last = backdrop.last
         return backdrop

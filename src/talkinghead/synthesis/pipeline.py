@@ -35,7 +35,7 @@ from talkinghead.speech.phones import VISEME_PHONES
 from talkinghead.speech.timing import SILENCE, Segment, Timing
 from talkinghead.speech.tts import check_script, get_engine, speech_parts
 from talkinghead.synthesis.backdrop import Backdrop, JoinQuality
-from talkinghead.synthesis.expressive import expression_stages
+from talkinghead.synthesis.expressive import ANY, expression_stages
 from talkinghead.synthesis.headmotion import motion_spans
 from talkinghead.synthesis.headtrack import HEAD_MOTIONS, HeadTrack
 from talkinghead.synthesis.index import SelectionIndex
@@ -313,7 +313,10 @@ class Synthesizer:
         if self.track is not None:
             pause = "idle" if "idle" in self.track.tags else None
             motions, cuts = frame_motions(timing, motion[0], motion[1], n, rate, pause)
-            backdrop = self.track.plan(motion_spans(motions, cuts))
+            spans = motion_spans(motions, [*cuts, *selection.switches.tolist()])
+            firsts = np.cumsum([0] + [f for _, f in spans[:-1]])
+            shown = selection.expressions
+            backdrop = self.track.plan(spans, [None if shown[a] == ANY else shown[a] for a in firsts])
         return Plan(audio, timing, rate, tuple(phones), tuple(expression), selection, shape, backdrop)
 
     # -- rendering ------------------------------------------------------------------------------
