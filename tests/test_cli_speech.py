@@ -154,7 +154,7 @@ def test_tts_writes_wav_and_timing(tmp_path):
         ("", "empty"),
         ('<break time="1s"/>', "empty"),
         ("Say zxqvv now", "zxqvv"),
-        ('Hello <prosody expression="grin">you</prosody>', "column"),
+        ('Hello <prosody expression="big grin">you</prosody>', "column"),
         ("Hello <unknown>you</unknown>", "unknown tag"),
         ('Hello <prosody motion="nod">you', "line 1"),
     ],

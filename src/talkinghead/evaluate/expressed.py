@@ -17,9 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from talkinghead.analysis.write import frame_expressions
-from talkinghead.markup import NEUTRAL
 from talkinghead.speech.timing import Timing
-from talkinghead.synthesis.expressive import ExpressionStages, expression_stages
+from talkinghead.synthesis.expressive import NEUTRAL, ExpressionStages, expression_stages
 from talkinghead.synthesis.labels import word_frames
 from talkinghead.synthesis.smiles import SmilePattern, pinned_rows
 
