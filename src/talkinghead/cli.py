@@ -29,7 +29,7 @@ from typing import Any
 from tqdm import tqdm
 
 from talkinghead import __version__
-from talkinghead.app import numbers
+from talkinghead.app import arguments, numbers
 from talkinghead.errors import InputError
 from talkinghead.files import disk_error
 
@@ -92,7 +92,8 @@ def cmd_build(args: argparse.Namespace) -> int:
     library = app("library")
     prior = None if args.no_lip_prior else args.lip_prior
     report = library.build(args.recordings, args.output, mouth_size=args.mouth_size, av_sync=not args.no_av_sync,
-                           workers=args.workers, resume=args.resume, progress=True, lip_prior=prior)  # fmt: skip
+                           workers=args.workers, resume=args.resume, progress=True, lip_prior=prior,
+                           expressions=args.expressions)  # fmt: skip
     _err(f"{report.path}: {report.utterances} utterances, {report.frames} frames in {report.seconds:.0f} s "
          f"({report.frames_per_second:.1f} frames/s; {report.reused} utterances reused)")  # fmt: skip
     for w in report.warnings:
@@ -142,9 +143,9 @@ def cmd_info(args: argparse.Namespace) -> int:
     print(f"{data['path']}  (format {data['format_version']})")
     print(f"  {data['utterances']} utterances, {data['frames']} frames ({data['valid_frames']} with a face), "
           f"{data['fps']:g} fps")  # fmt: skip
-    print(
-        f"  mouth images {data['mouth_size'][0]}x{data['mouth_size'][1]}; expressions {data['expressions']}"
-    )
+    auto = (data.get("expression_detector") or {}).get("detected") or {}
+    print(f"  mouth images {data['mouth_size'][0]}x{data['mouth_size'][1]}; frames per expression {data['expressions']}"
+          + (f" ({len(auto)} utterances labelled by the smile detector)" if auto else ""))  # fmt: skip
     ev = data.get("pca_explained_variance") or []
     if ev:
         print(f"  PCA: {len(ev)} components, first 12 explain {100 * sum(ev[:12]):.1f} %")
@@ -349,15 +350,7 @@ def _database_parsers(sub: Any) -> None:
     p.add_argument("--resume", action="store_true", help="reuse what an interrupted build finished")
     p.add_argument("--mouth-size", type=_mouth_size, default=(128, 96),
                    help=f"normalized mouth image WxH (each from {numbers.MOUTH_SIDE.text()})")  # fmt: skip
-    p.add_argument("--no-av-sync", action="store_true",
-                   help="keep every recording's audio timing as it is (by default a clear audio–video offset, "
-                   "found from the lips and the loudness, is corrected and reported)")  # fmt: skip
-    p.add_argument("--lip-prior", default="package", metavar="PATH",
-                   help="speaker-independent lip model the audio lip models may adapt (default: the one "
-                   "shipped with the package; benchmarks/lip_prior.py --write makes others)")  # fmt: skip
-    p.add_argument(
-        "--no-lip-prior", action="store_true", help="fit the audio lip models on the speaker alone"
-    )
+    arguments.add_build_analysis(p)
     p.set_defaults(func=cmd_build)
     p = sub.add_parser("info", help="describe a speaker database")
     p.add_argument("speaker", help="speaker database folder")

@@ -15,8 +15,9 @@ output, so an interrupted build resumes (``resume=True``) without analysing a fi
 4. **aam** (once, :mod:`.lips`): ~40 diverse training mouths chosen automatically, the iterative
    refinement of sec. 2.3.1.
 5. **fit** (per utterance, :mod:`.lips`): the AAM fitted to every mouth image → sub-pixel lip landmarks.
-6. **store** (once, :mod:`.write`): PCA, geometry, teeth/tongue, the phone distance matrix M (Eq. 2.2),
-   the audio lip models, written atomically.
+6. **store** (once, :mod:`.write`): PCA, geometry, teeth/tongue, every frame's expression and smile
+   intensity (:mod:`.expressions`), the phone distance matrix M (Eq. 2.2), the audio lip models,
+   written atomically.
 
 A recording that cannot be used is skipped with its reason, and the build goes on; the report
 lists every skip. The work folder is removed once the database is committed.
@@ -39,7 +40,7 @@ from talkinghead.analysis.lips import fit_recording, train_aam
 from talkinghead.analysis.normalize import normalize_recording
 from talkinghead.analysis.patterns import read_motion_tags
 from talkinghead.analysis.recordings import Recording, discover
-from talkinghead.analysis.settings import BuildReport, BuildSettings, Skip, digest
+from talkinghead.analysis.settings import BuildReport, BuildSettings, Skip, check_expression_mode, digest
 from talkinghead.analysis.stages import Stage, StageRun, worker_pool
 from talkinghead.analysis.track import Track, load_track, save_track, track_path, track_recording
 from talkinghead.analysis.write import write_database
@@ -65,8 +66,13 @@ def build_speaker(
     resume: bool = False,
     progress: bool = True,
     lip_prior: str | os.PathLike | None = PACKAGE_PRIOR,
+    expressions: str = "auto",
 ) -> BuildReport:
     """Analyse ``inputs`` (folders, manifests, videos) into the speaker database ``out``.
+
+    ``expressions``: what every frame's expression label is
+    (:data:`~talkinghead.analysis.settings.EXPRESSION_MODES`; by default the manifests' labels, and
+    the smile detector's for recordings without one).
 
     ``lip_prior``: the speaker-independent lip model the audio lip models may adapt
     (:mod:`talkinghead.speech.lipprior`): ``"package"`` the one shipped with the package, a path
@@ -75,11 +81,11 @@ def build_speaker(
     One build at a time writes ``out`` (:func:`~talkinghead.database.lock.build_lock`: another one
     is refused), and what killed builds left beside it is removed first."""
     t_start = time.perf_counter()
+    check_expression_mode(expressions)
     target = check_target(out)
     with build_lock(target):
-        return _build(
-            list(inputs), target, settings or BuildSettings(), workers, resume, progress, lip_prior, t_start
-        )
+        return _build(list(inputs), target, settings or BuildSettings(), workers, resume, progress, lip_prior,
+                      t_start, expressions)  # fmt: skip
 
 
 def _build(
@@ -91,6 +97,7 @@ def _build(
     progress: bool,
     lip_prior: str | os.PathLike | None,
     t_start: float,
+    expressions: str,
 ) -> BuildReport:
     """:func:`build_speaker` holding the build lock of ``out``."""
     prior = None if lip_prior is None else load_lip_prior(lip_prior)
@@ -138,7 +145,7 @@ def _build(
         spectra = {u: tracks[u].spectra for u in order if tracks[u].spectra is not None}
         frames = write_database(
             out, order, paths, lips, mask, aam, settings, fps, spectra, prior, progress, warnings,
-            motion_tags=motion,
+            motion_tags=motion, expressions=expressions,
         )
     shutil.rmtree(work, ignore_errors=True)
     return BuildReport(

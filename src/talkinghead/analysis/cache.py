@@ -55,7 +55,7 @@ class UtteranceResult:
 
     utterance: str
     source: str
-    expression: str
+    expression: str | None  # None: not labelled (analysis.write labels it)
     kind: str
     fps: float
     time: np.ndarray

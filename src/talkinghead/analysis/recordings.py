@@ -4,6 +4,8 @@ A folder holds videos, each with an optional sidecar transcript and optional sid
 (``NAME.wav``, preferred over the video's own track). A manifest has one JSON object per line:
 ``{"video": "a/01.mp4", "audio": null, "text": "…", "expression": "neutral", "kind": "speech"}``
 with paths relative to the manifest; without ``"text"`` its video's sidecar transcript is used.
+A recording without ``"expression"`` (every video of a folder) is unlabelled: the build finds its
+smiles (``build --expressions auto``, :mod:`talkinghead.models.smiles`) or takes it as neutral.
 Without any transcript the build recognises phones.
 
 Sidecar transcripts, the first found counts (:func:`sidecar_transcript`): ``NAME.txt`` plain text,
@@ -75,7 +77,7 @@ class Recording:
     video: Path
     audio: Path | None  # None: the video's own audio track
     text: str | None  # None: no transcript, phones are recognised
-    expression: str = "neutral"
+    expression: str | None = None  # None: not labelled (the build detects smiles or takes it neutral)
     kind: str = "speech"
     timing: Path | None = None  # exact word/phone timing (JSON): used instead of aligning the audio
     start: float = 0.0
@@ -248,9 +250,9 @@ def _from_manifest(path: Path) -> list[Recording]:
         if unknown:
             known = sorted(MANIFEST_FIELDS | STUDIO_FIELDS)
             raise InputError(f"{where}: unknown fields {sorted(unknown)}; known: {known}")
-        expression = row.get("expression") or "neutral"
+        expression = row.get("expression") or None
         kind = row.get("kind") or "speech"
-        if expression not in EXPRESSIONS:
+        if expression is not None and expression not in EXPRESSIONS:
             raise InputError(f"{where}: expression {expression!r} is not one of {', '.join(EXPRESSIONS)}")
         if kind not in KINDS:
             raise InputError(f"{where}: kind {kind!r} is not one of {', '.join(KINDS)}")

@@ -8,6 +8,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from talkinghead.errors import InputError
 from talkinghead.vision.region import OUTLINE_MARGIN
 
 
@@ -28,6 +29,21 @@ class BuildSettings:
 
     def as_dict(self) -> dict[str, Any]:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
+
+
+EXPRESSION_MODES = ("auto", "manifest", "neutral")
+"""What ``build --expressions`` gives every frame: ``auto`` the manifest's label where it has one and
+the smile detector's (:mod:`talkinghead.models.smiles`) elsewhere; ``manifest`` the manifest's label,
+neutral where it has none; ``neutral`` neutral everywhere, the labels ignored (a one-expression
+database). Not part of :class:`BuildSettings`: the labels are made at the store stage, so changing
+the mode analyses nothing again."""
+
+
+def check_expression_mode(mode: str) -> str:
+    """``mode`` when it is one of :data:`EXPRESSION_MODES`, else an :class:`InputError` naming them."""
+    if mode not in EXPRESSION_MODES:
+        raise InputError(f"expressions {mode!r}: choose one of {', '.join(EXPRESSION_MODES)}")
+    return mode
 
 
 @dataclass(frozen=True)

@@ -1,7 +1,8 @@
 """Stage 6 of the build: the database's features and models from every analysed utterance, written
 atomically (:class:`~talkinghead.database.writer.SpeakerWriter`): PCA of the mouths, lip geometry,
-teeth and tongue, the phone distance matrix ``M`` (Eq. 2.2), the switching matrix (Eq. 3.1) when two
-expressions were recorded, each utterance's shading, the audio lip models, the AAM and the 3D mask."""
+teeth and tongue, every frame's expression and smile intensity (:mod:`.expressions`), the phone
+distance matrix ``M`` (Eq. 2.2), the switching matrix (Eq. 3.1) when two expressions are there,
+each utterance's shading, the audio lip models, the AAM and the 3D mask."""
 
 from __future__ import annotations
 
@@ -17,6 +18,14 @@ import numpy as np
 
 from talkinghead import __version__
 from talkinghead.analysis.cache import UtteranceResult, read_utterance
+from talkinghead.analysis.expressions import (
+    UNLABELLED,
+    FrameExpressions,
+    frame_expressions,
+    label_frames,
+    segments_of,
+    source_expression,
+)
 from talkinghead.analysis.lipmodels import fit_audio_lip_model
 from talkinghead.analysis.patterns import Recording, Tagged, extract_patterns
 from talkinghead.analysis.settings import BuildSettings
@@ -40,15 +49,6 @@ from talkinghead.vision.region import SHADING_GRID, lip_zone, paste_region, shad
 from talkinghead.vision.scenes import scenes_of
 from talkinghead.vision.video import read_frames_at
 from talkinghead.vision.visibility import Visibility, teeth_tongue
-
-
-def frame_expressions(expression: str, timing: Timing, n: int, fps: float) -> np.ndarray:
-    """Per-frame expression label: ``smile_after`` takes are neutral while speaking, smiling after."""
-    if expression != "smile_after":
-        return np.full(n, expression)
-    end = timing.words[-1].end if timing.words else 0.0
-    t = (np.arange(n) + 0.5) / fps
-    return np.where(t >= end, "smile", "neutral")
 
 
 def phone_segments(timing: Timing, time: np.ndarray, phone: np.ndarray, fps: float) -> np.ndarray:
@@ -96,14 +96,14 @@ def utterance_rows(result: UtteranceResult, expressions: np.ndarray | None = Non
         "word": result.word,
         "valid": result.valid,
         "pose": result.pose,
-        "expression": np.full(n, result.expression)
+        "expression": np.full(n, result.expression or "neutral")
         if expressions is None
         else np.asarray(expressions).astype(str),
     }
     return UtteranceRows(
         utterance=result.utterance,
         source=os.path.abspath(result.source),
-        expression=result.expression,
+        expression=result.expression or "neutral",
         kind=result.kind,
         fps=result.fps,
         timing=timing,
@@ -182,7 +182,8 @@ def shading_model(
 @dataclass(frozen=True, eq=False)
 class _Added:
     """What :func:`_add_utterances` wrote, in database order: each utterance's rows and phones, and
-    per row whether its lips were found, the AAM lips (0 where not) and MediaPipe's."""
+    per row whether its lips were found, the AAM lips (0 where not), MediaPipe's and the manifest's
+    expression (:data:`~talkinghead.analysis.expressions.UNLABELLED` where it has none)."""
 
     spans: dict[str, slice]
     phones: list[np.ndarray]
@@ -190,6 +191,7 @@ class _Added:
     found: np.ndarray
     landmarks: np.ndarray
     mediapipe: np.ndarray
+    given: np.ndarray
 
 
 def _add_utterances(
@@ -198,10 +200,12 @@ def _add_utterances(
     paths: dict[str, Path],
     lips: dict[str, np.ndarray],
     progress: bool,
+    mode: str,
 ) -> _Added:
-    """Every cached utterance into ``writer``, its frames valid only where the AAM found lips."""
+    """Every cached utterance into ``writer``, its frames valid only where the AAM found lips, its
+    expression as ``mode`` says (the frames of unlabelled ones neutral until they are labelled)."""
     bar = Progress(progress, len(order), "store")
-    spans, phones, valid, found, landmarks, mediapipe = {}, [], [], [], [], []
+    spans, phones, valid, found, landmarks, mediapipe, given = {}, [], [], [], [], [], []
     for uid in order:
         res = read_utterance(paths[uid])
         mediapipe.append(res.landmarks)
@@ -209,16 +213,20 @@ def _add_utterances(
         expr = frame_expressions(res.expression, res.timing_value(), len(res), res.fps)
         ok = np.isfinite(lips[uid]).all(axis=(1, 2))
         lm = np.nan_to_num(lips[uid])
+        stored = replace(
+            res, valid=res.valid & ok, landmarks=lm, expression=source_expression(res.expression, mode)
+        )
         spans[uid] = writer.add_utterance(
-            utterance_rows(replace(res, valid=res.valid & ok, landmarks=lm), expr)
+            utterance_rows(stored, np.where(expr == UNLABELLED, "neutral", expr))
         )
         valid.append(res.valid & ok)
         found.append(ok)
         landmarks.append(lm)
+        given.append(expr)
         bar.update(len(res))
     bar.close()
     return _Added(spans, phones, np.concatenate(valid), np.concatenate(found), np.concatenate(landmarks),
-                  np.concatenate(mediapipe))  # fmt: skip
+                  np.concatenate(mediapipe), np.concatenate(given))  # fmt: skip
 
 
 def _pattern_recording(rows: UtteranceRows) -> Recording:
@@ -251,15 +259,20 @@ def _features(
 
 
 def selection_models(
-    rows: Sequence[UtteranceRows], coefficients: np.ndarray, valid: np.ndarray
+    rows: Sequence[UtteranceRows],
+    coefficients: np.ndarray,
+    valid: np.ndarray,
+    expression: np.ndarray | None = None,
 ) -> tuple[PhoneDistances, SwitchingMatrix | None]:
     """The phone distance matrix ``M`` of the target cost (Eq. 2.2) from the rows' PCA ``coefficients``
-    over their ``valid`` frames and, when they hold both ``neutral`` and ``smile`` frames, the
-    switching matrix (Eq. 3.1–3.2)."""
+    over their ``valid`` frames and, when they hold both ``neutral`` and ``smile`` frames (by
+    ``expression`` per row, default the rows' own column), the switching matrix (Eq. 3.1–3.2)."""
     column = {
         k: np.concatenate([np.asarray(r.columns[k]) for r in rows])
         for k in ("phone", "viseme", "expression", "frame")
     }
+    if expression is not None:
+        column["expression"] = np.asarray(expression).astype(str)
     utterance = np.concatenate([np.full(len(r), r.utterance) for r in rows])
     pdist = phone_distance_matrix(column["phone"], coefficients, SAPI_PHONES, PHONE_VISEME, valid=valid)
     if not {"neutral", "smile"} <= set(np.unique(column["expression"][valid]).tolist()):
@@ -273,6 +286,24 @@ def selection_models(
         valid=valid,
     )
     return pdist, switching
+
+
+def _labels(
+    writer: SpeakerWriter, added: _Added, geometry: LipGeometry, coeffs: np.ndarray, fps: float, mode: str
+) -> FrameExpressions:
+    """Every row's expression and smile intensity (:mod:`.expressions`), handed to the writer, and what
+    the detector did in ``speaker.json`` ``analysis.expressions``."""
+    rows = writer.utterance_rows
+    utterance = np.concatenate([np.full(len(r), r.utterance) for r in rows])
+    frames = np.concatenate([np.asarray(r.columns["frame"]) for r in rows])
+    viseme = np.concatenate([np.asarray(r.columns["viseme"]) for r in rows])
+    segments = segments_of(np.concatenate([np.full(len(r), r.source) for r in rows]), frames)
+    labels = label_frames(
+        added.given, mode, geometry, added.landmarks, viseme, coeffs, added.valid, segments, fps
+    )
+    writer.set_expressions(labels.expression, labels.intensity)
+    writer.analysis["expressions"] = labels.summary(utterance, frames)
+    return labels
 
 
 def _add_lip_models(
@@ -322,23 +353,25 @@ def write_database(
     warnings_out: list[str],
     *,
     motion_tags: Mapping[str, Sequence[Tagged]] | None = None,
+    expressions: str = "auto",
 ) -> int:
     """Stage 6: the utterances ``order`` (cached at ``paths``, their AAM ``lips``), their features
     and every model into the database ``out``, atomically; returns its frame count. ``lip_prior``:
     the speaker-independent lip model the audio lip models may adapt (None: none); ``motion_tags``:
-    the head-motion patterns tagged by hand, per utterance (the others are cut from the poses)."""
+    the head-motion patterns tagged by hand, per utterance (the others are cut from the poses);
+    ``expressions``: the mode of the frames' labels (:data:`~talkinghead.analysis.settings.EXPRESSION_MODES`)."""
     aam_path, refinement = aam
     analysis = {"talkinghead_version": __version__, "settings": settings.as_dict(), "aam": refinement}
     weights = {"visual": dataclasses.asdict(VisualWeights())}
     with SpeakerWriter(
         out, fps=fps, mouth_size=settings.mouth_size, analysis=analysis, weights=weights
     ) as writer:
-        added = _add_utterances(writer, order, paths, lips, progress)
+        added = _add_utterances(writer, order, paths, lips, progress, expressions)
         pca, coeffs, geometry, visibility = _features(writer, added, settings)
         writer.set_features(pca=coeffs, geometry=geometry, visibility=visibility, landmarks=added.landmarks)
-        writer.set_models(
-            pca, *selection_models(writer.utterance_rows, coeffs.astype(np.float32), added.valid)
-        )
+        labels = _labels(writer, added, geometry, coeffs, fps, expressions)
+        writer.set_models(pca, *selection_models(writer.utterance_rows, coeffs.astype(np.float32), added.valid,
+                                                 labels.expression))  # fmt: skip
         writer.add_model(
             "shading", shading_model(writer, added.spans, added.valid, added.landmarks, mask, settings)
         )

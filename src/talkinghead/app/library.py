@@ -7,7 +7,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from talkinghead.analysis.build import build_speaker
-from talkinghead.analysis.settings import BuildReport, BuildSettings
+from talkinghead.analysis.settings import BuildReport, BuildSettings, check_expression_mode
 from talkinghead.app.numbers import MOUTH_SIDE, WORKERS
 from talkinghead.database.check import CheckReport, check_speaker
 from talkinghead.database.info import info, read_report
@@ -25,11 +25,14 @@ def build(
     resume: bool = False,
     progress: bool = True,
     lip_prior: str | os.PathLike | None = PACKAGE_PRIOR,
+    expressions: str = "auto",
 ) -> BuildReport:
     """Analyse ``recordings`` (folders, manifests, videos) into the speaker database ``output`` with
     mouth images of ``mouth_size`` (w, h), correcting audio–video offsets unless ``av_sync`` is off;
-    ``lip_prior`` as :func:`~talkinghead.analysis.build.build_speaker` takes it."""
+    ``lip_prior`` and ``expressions`` (:data:`~talkinghead.analysis.settings.EXPRESSION_MODES`) as
+    :func:`~talkinghead.analysis.build.build_speaker` takes them."""
     WORKERS.check(workers, "workers")
+    check_expression_mode(expressions)
     for side in mouth_size:
         MOUTH_SIDE.check(side, "mouth size")
     settings = BuildSettings(mouth_size=mouth_size, av_sync=av_sync)
@@ -41,6 +44,7 @@ def build(
         resume=resume,
         progress=progress,
         lip_prior=lip_prior,
+        expressions=expressions,
     )
 
 

@@ -11,7 +11,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 
-from talkinghead.database.layout import FRAME_SCHEMA, FRAMES, POSE_COLUMNS, damaged
+from talkinghead.database.layout import FRAME_SCHEMA, FRAMES, POSE_COLUMNS, SMILE_INTENSITY, damaged
 from talkinghead.speech.phones import PHONE_INDEX
 from talkinghead.vision.geometry import LipGeometry
 from talkinghead.vision.visibility import Visibility
@@ -45,6 +45,8 @@ class Frames:
     landmarks: np.ndarray
     """``(N, L, 2)`` float32."""
     image: np.ndarray
+    smile_intensity: np.ndarray | None = None
+    """How much each frame's lips smile, 0–1 (float32); None in a database built before it was stored."""
 
     def __len__(self) -> int:
         return len(self.frame)
@@ -110,6 +112,7 @@ def frames_from_table(table: pa.Table, path: Path = Path("?")) -> Frames:
         pca=_fixed_lists(table.column("pca"), "pca", path),
         landmarks=lm.reshape(len(lm), -1, 2),
         image=num("image", np.int32),
+        smile_intensity=num(SMILE_INTENSITY, np.float32) if SMILE_INTENSITY in table.column_names else None,
     )
 
 

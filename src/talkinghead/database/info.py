@@ -22,7 +22,8 @@ def info(speaker: Speaker) -> dict[str, Any]:
     ``SAPI_PHONES`` order) and per viseme 1–22; ``missing_phones`` have none (their row of ``M``
     is filled from their viseme, see :class:`~talkinghead.models.phone_distance.PhoneDistances`).
     ``av_offsets``: the recordings whose audio–video offset the build corrected, in seconds (the
-    sound after the mouth: positive). ``head_motion_patterns``: per tag, the count and total seconds
+    sound after the mouth: positive). ``expressions``: frames per expression label, and where the labels
+    came from (:func:`_expression_info`). ``head_motion_patterns``: per tag, the count and total seconds
     of the patterns (:mod:`talkinghead.analysis.patterns`); ``head_motion_scenes``: how many scenes
     their recordings form (None: not stored by the build).
     """
@@ -43,6 +44,7 @@ def info(speaker: Speaker) -> dict[str, Any]:
         "mouth_size": list(speaker.mouth_size),
         "duration": round(float(sum(s.duration for s in meta.sources)), 3),
         "expressions": {str(e): int(c) for e, c in zip(expr, expr_n, strict=True)},
+        **_expression_info(speaker),
         "phones": {p: int(c) for p, c in zip(SAPI_PHONES, counts, strict=True)},
         "visemes": {v: int(vis[v]) for v in range(1, 23)},
         "missing_phones": [p for p, c in zip(SAPI_PHONES, counts, strict=True) if c == 0],
@@ -55,6 +57,24 @@ def info(speaker: Speaker) -> dict[str, Any]:
         "head_motion_patterns": _pattern_info(speaker),
         "head_motion_scenes": _scene_count(speaker),
     }
+
+
+def _expression_info(speaker: Speaker) -> dict[str, Any]:
+    """Where the labels came from: ``expression_sources`` counts the utterances per ``speaker.json``
+    source label (``auto``: the smile detector's, :mod:`talkinghead.models.smiles`);
+    ``expression_detector`` is what the build says it did (mode, method, thresholds, the smiling frame
+    ranges per utterance it labelled; None for older builds); ``smile_intensity`` the mean intensity
+    of the valid frames per expression (None when the database does not store it)."""
+    f = speaker.frames
+    sources: dict[str, int] = {}
+    for s in speaker.meta.sources:
+        sources[s.expression] = sources.get(s.expression, 0) + 1
+    level = None
+    if f.smile_intensity is not None:
+        level = {str(e): round(float(f.smile_intensity[f.valid & (f.expression == e)].mean()), 3)
+                 for e in np.unique(f.expression[f.valid])}  # fmt: skip
+    return {"expression_sources": sources, "expression_detector": speaker.meta.analysis.get("expressions"),
+            "smile_intensity": level}  # fmt: skip
 
 
 def _pattern_info(speaker: Speaker) -> dict[str, dict[str, float]]:

@@ -5,7 +5,8 @@ One speaker is one directory::
     speakers/anna/
       speaker.json            format_version, fps, mouth_size [w, h], phone set, sources, backgrounds,
                               analysis settings, weights, models, mouths (image store description)
-      frames.parquet          one row per recorded frame (columns: FRAME_SCHEMA)
+      frames.parquet          one row per recorded frame (columns: FRAME_SCHEMA, and in newer
+                              builds SMILE_INTENSITY)
       timings.parquet         every utterance's timed words and phones (TIMING_SCHEMA); frames refer
                               to their phone by ``phone_seg``
       mouths.zarr/            zarr v3 group: ``images`` N×H×W×3 uint8, chunks of one image, zstd;
@@ -115,6 +116,10 @@ PATTERN_SCHEMA = pa.schema(
 PATTERN_SCENE = "scene"
 """An int32 column of ``patterns.parquet`` beside :data:`PATTERN_SCHEMA`: the scene of the pattern's
 recording (:mod:`talkinghead.vision.scenes`); databases built before it lack it."""
+SMILE_INTENSITY = "smile_intensity"
+"""A float32 column of ``frames.parquet`` beside :data:`FRAME_SCHEMA`: how much the frame's lips smile,
+0–1 (:mod:`talkinghead.models.smiles`), whatever its ``expression`` label; databases built before it
+lack it."""
 MODEL_NAME = re.compile(r"^[a-z][a-z0-9_]*$")
 
 

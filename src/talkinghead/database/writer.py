@@ -40,6 +40,7 @@ from talkinghead.database.layout import (
     PATTERNS,
     PHONE_SET,
     POSE_COLUMNS,
+    SMILE_INTENSITY,
     SPEAKER_JSON,
     TIMING_SCHEMA,
     TIMINGS,
@@ -173,6 +174,7 @@ class SpeakerWriter:
         self._spans: list[tuple[int, int]] = []
         self._rows = 0
         self._features: dict[str, np.ndarray] | None = None
+        self._expressions: tuple[np.ndarray, np.ndarray] | None = None
         self._models: dict[str, dict[str, np.ndarray]] = {}
         self._patterns: pa.Table = PATTERN_SCHEMA.empty_table()
 
@@ -293,6 +295,18 @@ class SpeakerWriter:
             raise ValueError("set_features: pca must be (N, C) and landmarks (N, L, 2)")
         self._features = cols
 
+    def set_expressions(self, expression: np.ndarray, intensity: np.ndarray) -> None:
+        """Every row's ``expression`` label, in place of the utterances' own, and its smile
+        ``intensity`` (0–1, :data:`~talkinghead.database.layout.SMILE_INTENSITY`)."""
+        self._check_open()
+        labels = np.asarray(expression).astype(str)
+        level = np.asarray(intensity, np.float32)
+        if len(labels) != self._rows or len(level) != self._rows:
+            raise ValueError(
+                f"set_expressions: {len(labels)} labels and {len(level)} intensities, {self._rows} rows"
+            )
+        self._expressions = (labels, level)
+
     def set_models(
         self, pca: MouthPCA, phone_distance: PhoneDistances, switching: SwitchingMatrix | None = None
     ) -> None:
@@ -383,7 +397,7 @@ class SpeakerWriter:
         columns: dict[str, Any] = {
             "utterance": utt,
             **{c: self._column(c) for c in scalar},
-            "expression": self._column("expression"),
+            "expression": self._column("expression") if self._expressions is None else self._expressions[0],
             "kind": self._per_row("kind"),
             "valid": self._column("valid"),
             **{c: pose[:, i] for i, c in enumerate(POSE_COLUMNS)},
@@ -397,7 +411,10 @@ class SpeakerWriter:
             for k, v in columns.items()
         ]
         tmp = self._tmp
-        pq.write_table(pa.Table.from_arrays(arrays, schema=FRAME_SCHEMA), tmp / FRAMES, compression="zstd")
+        table = pa.Table.from_arrays(arrays, schema=FRAME_SCHEMA)
+        if self._expressions is not None:
+            table = table.append_column(SMILE_INTENSITY, pa.array(self._expressions[1], pa.float32()))
+        pq.write_table(table, tmp / FRAMES, compression="zstd")
         pq.write_table(self._timings_table(), tmp / TIMINGS, compression="zstd")
         bg = {
             "utterance": utt,
@@ -477,7 +494,7 @@ class SpeakerWriter:
                 "backgrounds": BACKGROUND_POSES,
                 "patterns": PATTERNS,
             },
-            columns=tuple(FRAME_SCHEMA.names),
+            columns=(*FRAME_SCHEMA.names, *((SMILE_INTENSITY,) if self._expressions is not None else ())),
         )
 
 

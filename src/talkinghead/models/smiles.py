@@ -13,7 +13,8 @@ viseme a tenth of one) and labelled in stretches (:func:`stretches`: hysteresis,
   (or to the labelled neutral ones, when there are enough), and each residual is measured in units of
   its spread on the neutral side (the half below the median, which smiles do not reach). A stretch
   smiles where the mean of both passes :data:`ENTER_Z` and lasts until it falls below
-  :data:`LEAVE_Z`: a speaker who never smiles gets no smile.
+  :data:`LEAVE_Z`: a speaker who never smiles gets no smile. It needs :data:`MIN_UNSUPERVISED_S` of
+  valid frames to know the speaker's neutral mouth; less is all neutral.
 * **supervised** (labelled neutral and smiling takes, at least :data:`MIN_LABELLED` frames each): the
   baseline is fitted to the labelled neutral frames, and a linear discriminant (shrunk LDA) of both
   residuals and the first :data:`PCA_USED` PCA coefficients scores every frame; the score is
@@ -36,16 +37,20 @@ from talkinghead.errors import InputError
 
 SMOOTH_S = 0.5
 """Seconds of the moving mean of the per-frame evidence (a few visemes: speech averages out)."""
-MIN_STRETCH_S = 0.3
-"""No smile and no neutral gap between smiles is shorter than this."""
-ENTER_Z = 3.0
+MIN_STRETCH_S = 0.5
+"""No smile and no neutral gap between smiles is shorter than this (spread vowels, the "eight" of a
+GRID sentence, pass the unsupervised threshold for up to 0.45 s)."""
+ENTER_Z = 3.5
 """Unsupervised: a smile starts where the smoothed evidence passes this many neutral spreads …"""
 LEAVE_Z = 2.0
 """… and lasts until it falls below this many."""
 MIN_LABELLED = 50
 """Frames of each labelled expression the supervised detector needs (else unsupervised)."""
 MIN_FRAMES = 50
-"""Valid frames any detector needs: fewer are all neutral."""
+"""Valid frames the supervised detector needs: fewer are all neutral."""
+MIN_UNSUPERVISED_S = 20.0
+"""Seconds of valid frames the unsupervised detector needs to know a speaker's neutral mouth at every
+viseme: less is all neutral (method ``none``)."""
 PCA_USED = 8
 """PCA coefficients the supervised discriminant sees besides the two residuals."""
 FULL_QUANTILE = 90
@@ -256,10 +261,11 @@ def detect_smiles(
     lab = np.full(n, "") if labels is None else np.asarray(labels).astype(str)
     pos, neg = valid & (lab == "smile"), valid & (lab == "neutral")
     window, shortest = round(SMOOTH_S * fps), max(1, round(MIN_STRETCH_S * fps))
-    if valid.sum() < MIN_FRAMES:
+    supervised = pos.sum() >= MIN_LABELLED and neg.sum() >= MIN_LABELLED
+    if valid.sum() < (MIN_FRAMES if supervised else MIN_UNSUPERVISED_S * fps):
         zero = np.zeros(n)
         return SmileLabels(np.zeros(n, bool), zero.astype(np.float32), zero, "none", ENTER_Z, LEAVE_Z)
-    if pos.sum() >= MIN_LABELLED and neg.sum() >= MIN_LABELLED:
+    if supervised:
         score, enter = _supervised(f, valid, segments, window, pos, neg)
         leave, method = enter - (ENTER_Z - LEAVE_Z), "supervised"
     else:
