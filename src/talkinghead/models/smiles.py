@@ -10,7 +10,8 @@ viseme a tenth of one) and labelled in stretches (:func:`stretches`: hysteresis,
 :data:`MIN_STRETCH_S`).
 
 * **unsupervised** (no labelled smiles): the neutral baseline is fitted robustly to every frame
-  (or to the labelled neutral ones, when there are enough), and each residual is measured in units of
+  (then again without the smiles found; or to the labelled neutral frames, when there are
+  :data:`MIN_UNSUPERVISED_S` of them), and each residual is measured in units of
   its spread on the neutral side (the half below the median, which smiles do not reach). A stretch
   smiles where the mean of both passes :data:`ENTER_Z` and lasts until it falls below
   :data:`LEAVE_Z`: a speaker who never smiles gets no smile. It needs :data:`MIN_UNSUPERVISED_S` of
@@ -269,12 +270,13 @@ def detect_smiles(
         score, enter = _supervised(f, valid, segments, window, pos, neg)
         leave, method = enter - (ENTER_Z - LEAVE_Z), "supervised"
     else:
-        base = neg if neg.sum() >= MIN_LABELLED else valid
+        known = neg.sum() >= MIN_UNSUPERVISED_S * fps  # enough labelled neutral frames to be the baseline
+        base = neg if known else valid
         enter, leave, method = ENTER_Z, LEAVE_Z, "unsupervised"
         for _ in range(REFITS + 1):  # the baseline again without the smiles found
             score = _unsupervised(f, valid, segments, window, base)
             smile = stretches(score, segments, enter, leave, shortest)
-            if neg.sum() >= MIN_LABELLED or (valid & ~smile).sum() < MIN_FRAMES:
+            if known or (valid & ~smile).sum() < MIN_FRAMES:
                 break
             base = valid & ~smile
     smile = stretches(score, segments, enter, leave, shortest)
