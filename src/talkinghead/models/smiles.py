@@ -19,8 +19,8 @@ viseme a tenth of one) and labelled in stretches (:func:`stretches`: hysteresis,
 * **supervised** (labelled neutral and smiling takes, at least :data:`MIN_LABELLED` frames each): the
   baseline is fitted to the labelled neutral frames, and a linear discriminant (shrunk LDA) of both
   residuals and the first :data:`PCA_USED` PCA coefficients scores every frame; the score is
-  measured against the labelled neutral frames' spread, and the threshold is the one that tells the
-  labelled frames apart best.
+  measured against the labelled neutral frames' spread, and the threshold (to enter and to leave a
+  smile) is the one that tells the labelled frames apart best.
 
 The intensity (0–1) is the smoothed score between the neutral centre (0) and a full smile of this
 speaker (1: :data:`FULL_QUANTILE` of the smiling frames' scores). The module computes from arrays
@@ -268,7 +268,7 @@ def detect_smiles(
         return SmileLabels(np.zeros(n, bool), zero.astype(np.float32), zero, "none", ENTER_Z, LEAVE_Z)
     if supervised:
         score, enter = _supervised(f, valid, segments, window, pos, neg)
-        leave, method = enter - (ENTER_Z - LEAVE_Z), "supervised"
+        leave, method = enter, "supervised"  # the labels' own boundary: a gap below it only adds false smiles
     else:
         known = neg.sum() >= MIN_UNSUPERVISED_S * fps  # enough labelled neutral frames to be the baseline
         base = neg if known else valid
