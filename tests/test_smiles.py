@@ -229,14 +229,17 @@ def test_build_refuses_an_unknown_expression_mode_before_any_work(tmp_path: Path
 
 
 @pytest.mark.slow
-def test_andrew_smiles_in_the_first_clip(tmp_path: Path):
-    """A real, unlabelled speech (HDTF andrew_clip_1, 26 s): the broad smile around 12–13 s is found."""
-    src = data_path("hdtf", "andrew_clip_1.mp4")
+def test_andrew_smiles_in_the_first_clip_and_not_in_the_second(tmp_path: Path):
+    """Real, unlabelled speeches (HDTF andrew_clip_1 and _2, 52 s): the two broad smiles of the first
+    clip (about 7.4–8.0 s and 12–13 s) are found, the second clip (serious) has none. Clip 1 alone
+    (25 s, smiling much of the time) is not enough: its smiles become the baseline."""
     rec = tmp_path / "rec"
     rec.mkdir()
-    for suffix in (".mp4", ".wav"):
-        (rec / f"andrew_clip_1{suffix}").symlink_to(src.with_suffix(suffix))
+    for clip in ("andrew_clip_1", "andrew_clip_2"):
+        for suffix in (".mp4", ".wav"):
+            (rec / f"{clip}{suffix}").symlink_to(data_path("hdtf", f"{clip}{suffix}"))
     assert main(["build", str(rec), "-o", str(tmp_path / "spk"), "--workers", "2"]) == 0
     detected = info(open_speaker(tmp_path / "spk"))["expression_detector"]["detected"]
-    ranges = [r for rs in detected.values() for r in rs]
-    assert any(a <= 375 <= b for a, b in ranges), ranges
+    first = [r for u, rs in detected.items() if u.startswith("andrew_clip_1") for r in rs]
+    assert any(a <= 230 <= b for a, b in first) and any(a <= 375 <= b for a, b in first), first
+    assert not [r for u, rs in detected.items() if u.startswith("andrew_clip_2") for r in rs]
