@@ -74,6 +74,15 @@ def test_a_smile_while_speaking_is_found_in_one_stretch_with_its_intensity():
     assert r.intensity[420:530].mean() > 0.7 and r.intensity[:350].mean() < 0.2
 
 
+def test_a_single_short_smile_in_a_long_recording_is_left_neutral_but_measured():
+    n = 150 * int(FPS)
+    level = np.zeros(n)
+    level[1000:1018] = 1.0  # 0.7 s (with the smoothing 1.2 s, under 1 % of the frames)
+    r = detect_smiles(speaking(n, 4, level), np.ones(n, bool), np.zeros(n, int), FPS)
+    assert not r.smile.any() and r.dropped >= 12 and r.summary()["dropped_frames"] == r.dropped
+    assert r.intensity[1004:1014].mean() > 0.5
+
+
 def test_the_labelled_takes_train_the_detector_and_it_finds_the_unlabelled_smile():
     n = 40 * int(FPS)
     level = np.zeros(n)

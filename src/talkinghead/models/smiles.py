@@ -15,7 +15,8 @@ viseme a tenth of one) and labelled in stretches (:func:`stretches`: hysteresis,
   its spread on the neutral side (the half below the median, which smiles do not reach). A stretch
   smiles where the mean of both passes :data:`ENTER_Z` and lasts until it falls below
   :data:`LEAVE_Z`: a speaker who never smiles gets no smile. It needs :data:`MIN_UNSUPERVISED_S` of
-  valid frames to know the speaker's neutral mouth; less is all neutral.
+  valid frames to know the speaker's neutral mouth; less is all neutral, and so are smiles found in
+  fewer than :data:`MIN_SMILING_SHARE` of the frames.
 * **supervised** (labelled neutral and smiling takes, at least :data:`MIN_LABELLED` frames each): the
   baseline is fitted to the labelled neutral frames, and a linear discriminant (shrunk LDA) of both
   residuals and the first :data:`PCA_USED` PCA coefficients scores every frame; the score is
@@ -58,6 +59,10 @@ FULL_QUANTILE = 90
 """Percentile of the smiling frames' scores that is intensity 1."""
 SHRINK = 0.1
 """Shrinkage of the discriminant's within-class covariance towards its mean variance."""
+MIN_SMILING_SHARE = 0.01
+"""Unsupervised: stretches holding fewer than this share of the valid frames are left neutral: more
+likely false alarms than a speaker's smiles (GRID s1, a man reading without expression: 0.26 % of
+its 15 minutes), and too few to speak smiling with."""
 REFITS = 2
 """Unsupervised: times the neutral baseline is fitted again without the smiles found."""
 HUBER = 1.5
@@ -104,7 +109,8 @@ def corner_raise(landmarks: np.ndarray) -> np.ndarray:
 @dataclass(frozen=True, eq=False)
 class SmileLabels:
     """The detector's verdict per frame: ``smile`` (bool), ``intensity`` (0–1, float32) and the
-    smoothed ``score`` (neutral spreads above the neutral centre); the ``method`` (one of
+    smoothed ``score`` (neutral spreads above the neutral centre; the intensity follows it even where
+    :attr:`dropped` stretches are left neutral); the ``method`` (one of
     :data:`METHODS`) and the ``enter``/``leave`` thresholds of the score it used."""
 
     smile: np.ndarray
@@ -113,11 +119,15 @@ class SmileLabels:
     method: str
     enter: float
     leave: float
+    dropped: int = 0
+    """Unsupervised: frames of stretches found but left neutral, too few to be the speaker's smiles
+    (:data:`MIN_SMILING_SHARE`)."""
 
     def summary(self) -> dict:
         """What a build's report keeps of it: the method, thresholds and smiling share."""
         return {"method": self.method, "enter": round(self.enter, 3), "leave": round(self.leave, 3),
-                "smiling_frames": int(self.smile.sum()), "frames": len(self.smile)}  # fmt: skip
+                "smiling_frames": int(self.smile.sum()), "frames": len(self.smile),
+                "dropped_frames": self.dropped}  # fmt: skip
 
 
 def _design(f: LipFeatures) -> np.ndarray:
@@ -280,7 +290,11 @@ def detect_smiles(
                 break
             base = valid & ~smile
     smile = stretches(score, segments, enter, leave, shortest)
-    return SmileLabels(smile, _intensity(score, smile), score, method, enter, leave)
+    intensity = _intensity(score, smile)
+    dropped = 0
+    if method == "unsupervised" and smile[valid].mean() < MIN_SMILING_SHARE:
+        dropped, smile = int(smile.sum()), np.zeros(n, bool)
+    return SmileLabels(smile, intensity, score, method, enter, leave, dropped)
 
 
 def frame_ranges(smile: np.ndarray, frames: np.ndarray) -> list[tuple[int, int]]:
