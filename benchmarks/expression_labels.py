@@ -70,14 +70,14 @@ def default_speaker_report() -> dict:
     f = db.frames
     feats, seg = features(db)
     every = np.ones(len(f), bool)
-    trained = detect_smiles(feats, f.valid, seg, db.fps, f.expression)
-    hidden = detect_smiles(feats, f.valid, seg, db.fps, None)
+    trained = detect_smiles(feats, f.valid, seg, db.fps, f.expression, f.pose)
+    hidden = detect_smiles(feats, f.valid, seg, db.fps, None, f.pose)
     sentence = np.array([u.split("_", 1)[0] for u in f.utterance])
     names = sorted(set(sentence))
     held = np.zeros(len(f), bool)
     for fold in (0, 1):
         test = np.isin(sentence, names[fold::2])
-        r = detect_smiles(feats, f.valid, seg, db.fps, np.where(test, UNLABELLED, f.expression))
+        r = detect_smiles(feats, f.valid, seg, db.fps, np.where(test, UNLABELLED, f.expression), f.pose)
         held[test] = r.smile[test]
     truth_level = _truth_levels(db)
     ok = f.valid & np.isfinite(truth_level)
@@ -195,7 +195,7 @@ def main() -> None:
     for p in args.neutral:
         other = open_speaker(p)
         feats, seg = features(other)
-        r = detect_smiles(feats, other.frames.valid, seg, other.fps, None)
+        r = detect_smiles(feats, other.frames.valid, seg, other.fps, None, other.frames.pose)
         others[p] = {**r.summary(), "smiling_share": round(float(r.smile[other.frames.valid].mean()), 4)}
     if others:
         result["unlabelled_databases"] = others

@@ -83,6 +83,19 @@ def test_a_single_short_smile_in_a_long_recording_is_left_neutral_but_measured()
     assert r.intensity[1004:1014].mean() > 0.5
 
 
+def test_a_turned_head_is_not_judged():
+    """A wide mouth while the head is turned 50° (the normalized view of a profile) is no smile."""
+    n = 40 * int(FPS)
+    level = np.zeros(n)
+    level[400:550] = 1.0
+    pose = np.zeros((n, 6))
+    pose[400:550, 1] = np.radians(50)
+    r = detect_smiles(speaking(n, 1, level), np.ones(n, bool), np.zeros(n, int), FPS, pose=pose)
+    assert not r.smile.any()
+    with pytest.raises(InputError, match="pose must be"):
+        detect_smiles(speaking(n), np.ones(n, bool), np.zeros(n, int), FPS, pose=pose[:, :3])
+
+
 def test_the_labelled_takes_train_the_detector_and_it_finds_the_unlabelled_smile():
     n = 40 * int(FPS)
     level = np.zeros(n)

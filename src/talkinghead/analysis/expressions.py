@@ -88,14 +88,16 @@ def label_frames(
     valid: np.ndarray,
     segments: np.ndarray,
     fps: float,
+    pose: np.ndarray | None = None,
 ) -> FrameExpressions:
     """The final labels of rows whose manifest labels are ``given`` (:data:`UNLABELLED` where none)
     under ``mode``, and every row's smile intensity, from the rows' lip ``geometry``, AAM
-    ``landmarks`` ``(N, 20, 2)``, ``viseme``, ``pca`` coefficients and ``valid`` flags."""
+    ``landmarks`` ``(N, 20, 2)``, ``viseme``, ``pca`` coefficients, ``valid`` flags and head ``pose``
+    ``(N, 6)`` (a turned head's frames are not judged, :func:`~talkinghead.models.smiles.frontal`)."""
     given = np.asarray(given).astype(str)
     features = LipFeatures(geometry.mouth_width, geometry.outer_height, geometry.inner_height,
                            corner_raise(landmarks), viseme, pca)  # fmt: skip
-    detected = detect_smiles(features, valid, segments, fps, None if mode == "neutral" else given)
+    detected = detect_smiles(features, valid, segments, fps, None if mode == "neutral" else given, pose)
     unlabelled = given == UNLABELLED
     auto_rows = unlabelled if mode == AUTO else np.zeros(len(given), bool)
     if mode == "neutral":

@@ -298,9 +298,9 @@ def _labels(
     frames = np.concatenate([np.asarray(r.columns["frame"]) for r in rows])
     viseme = np.concatenate([np.asarray(r.columns["viseme"]) for r in rows])
     segments = segments_of(np.concatenate([np.full(len(r), r.source) for r in rows]), frames)
-    labels = label_frames(
-        added.given, mode, geometry, added.landmarks, viseme, coeffs, added.valid, segments, fps
-    )
+    pose = np.concatenate([np.asarray(r.columns["pose"]).reshape(-1, 6) for r in rows])
+    labels = label_frames(added.given, mode, geometry, added.landmarks, viseme, coeffs, added.valid, segments, fps,
+                          pose)  # fmt: skip
     writer.set_expressions(labels.expression, labels.intensity)
     writer.analysis["expressions"] = labels.summary(utterance, frames)
     return labels

@@ -63,6 +63,10 @@ MIN_SMILING_SHARE = 0.01
 """Unsupervised: stretches holding fewer than this share of the valid frames are left neutral: more
 likely false alarms than a speaker's smiles (GRID s1, a man reading without expression: 0.26 % of
 its 15 minutes), and too few to speak smiling with."""
+FRONTAL_DEG = (20.0, 30.0)
+"""Largest head pitch and yaw (degrees) at which a frame's lips are judged: beyond them the normalized
+mouth is a view of a turned head (VidTIMIT fadg0's head turns, yaw 50–58°, read as smiles), so such
+frames are neither evidence nor baseline, and never labelled smiling."""
 REFITS = 2
 """Unsupervised: times the neutral baseline is fitted again without the smiles found."""
 HUBER = 1.5
@@ -251,22 +255,35 @@ def _unsupervised(
     return (score - c) / s
 
 
+def frontal(pose: np.ndarray) -> np.ndarray:
+    """Frames whose head pose ``(N, 6)`` (``rx ry rz …``, radians) is within :data:`FRONTAL_DEG`."""
+    deg = np.degrees(np.abs(np.asarray(pose, np.float64)[:, :2]))
+    return (deg[:, 0] <= FRONTAL_DEG[0]) & (deg[:, 1] <= FRONTAL_DEG[1])
+
+
 def detect_smiles(
     f: LipFeatures,
     valid: np.ndarray,
     segments: np.ndarray,
     fps: float,
     labels: np.ndarray | None = None,
+    pose: np.ndarray | None = None,
 ) -> SmileLabels:
     """Smile label and intensity of every frame of ``f``. ``valid``: frames whose lips were found;
     ``segments``: an id per row, equal for the rows of one continuous recording (in time order);
     ``labels``: per row ``"neutral"``, ``"smile"`` or anything else (unlabelled). Supervised when the
-    valid labelled rows hold :data:`MIN_LABELLED` of both, else unsupervised (module docstring)."""
+    valid labelled rows hold :data:`MIN_LABELLED` of both, else unsupervised (module docstring).
+    ``pose``: the rows' head poses ``(N, 6)``; frames of a turned head (:func:`frontal`) are judged
+    as if their lips had not been found (their intensity follows their neighbours'), never smiling."""
     n = len(f)
     valid = np.asarray(valid, bool)
     segments = np.asarray(segments)
     if len(valid) != n or len(segments) != n or (labels is not None and len(labels) != n):
         raise InputError(f"detect_smiles: valid, segments and labels need {n} rows like the features")
+    if pose is not None and np.shape(pose) != (n, 6):
+        raise InputError(f"detect_smiles: pose must be ({n}, 6), got {np.shape(pose)}")
+    turned = np.zeros(n, bool) if pose is None else ~frontal(pose)
+    valid = valid & ~turned
     if fps <= 0:
         raise InputError(f"detect_smiles: fps must be positive, got {fps}")
     lab = np.full(n, "") if labels is None else np.asarray(labels).astype(str)
@@ -292,6 +309,7 @@ def detect_smiles(
     smile = stretches(score, segments, enter, leave, shortest)
     intensity = _intensity(score, smile)
     dropped = 0
+    smile &= ~turned
     if method == "unsupervised" and smile[valid].mean() < MIN_SMILING_SHARE:
         dropped, smile = int(smile.sum()), np.zeros(n, bool)
     return SmileLabels(smile, intensity, score, method, enter, leave, dropped)
