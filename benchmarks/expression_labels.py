@@ -123,11 +123,10 @@ def andrew_report(out: Path, workers: int) -> tuple[dict, Speaker]:
     db = open_speaker(db_path)
     f = db.frames
     summary = info(db)
-    clips: dict[str, list] = {}
-    for s in db.meta.sources:
-        a, b = s.rows
-        ranges = frame_ranges(f.expression[a:b] == "smile", f.frame[a:b])
-        clips.setdefault(Path(s.source).stem, []).extend(ranges)
+    rows: dict[str, list[int]] = {}
+    for s in db.meta.sources:  # the parts of a clip, in order: one stretch may run on across them
+        rows.setdefault(Path(s.source).stem, []).extend(range(*s.rows))
+    clips = {c: frame_ranges(f.expression[r] == "smile", f.frame[r]) for c, r in rows.items()}
     return {
         "database": str(db_path),
         "detector": summary["expression_detector"]["detector"],

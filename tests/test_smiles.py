@@ -71,6 +71,7 @@ def test_a_smile_while_speaking_is_found_in_one_stretch_with_its_intensity():
     assert len(ranges) == 1
     a, b = ranges[0]
     assert abs(a - 400) <= 8 and abs(b - 549) <= 8
+    assert r.method == "self-trained", "the smiles found train the discriminant"
     assert r.intensity[420:530].mean() > 0.7 and r.intensity[:350].mean() < 0.2
 
 
@@ -204,8 +205,8 @@ def test_on_the_default_speaker_both_detectors_agree_with_the_labelled_takes(def
     least = {"supervised": dict.fromkeys(("neutral", "smile", "smile_after", "conversation"), 0.95),
              "unsupervised": {"neutral": 0.95, "smile": 0.9, "smile_after": 0.7, "conversation": 0.95}}  # fmt: skip
     for labels, method in ((f.expression, "supervised"), (None, "unsupervised")):
-        r = detect_smiles(feats, f.valid, segments, default_speaker.fps, labels)
-        assert r.method == method
+        r = detect_smiles(feats, f.valid, segments, default_speaker.fps, labels, f.pose)
+        assert r.method == method or (method == "unsupervised" and r.method == "self-trained")
         for k, share in least[method].items():
             m = f.valid & (kind == k)
             assert (r.smile[m] == truth[m]).mean() >= share, (method, k)

@@ -17,6 +17,11 @@ viseme a tenth of one) and labelled in stretches (:func:`stretches`: hysteresis,
   :data:`LEAVE_Z`: a speaker who never smiles gets no smile. It needs :data:`MIN_UNSUPERVISED_S` of
   valid frames to know the speaker's neutral mouth; less is all neutral, and so are smiles found in
   fewer than :data:`MIN_SMILING_SHARE` of the frames.
+* **self-trained** (unsupervised, then): where the unsupervised stretches hold at least
+  :data:`MIN_LABELLED` frames and :data:`MIN_SMILING_SHARE` of them, they and the calm frames (score
+  under :data:`CALM_Z`) train the supervised discriminant below, which then labels every frame: it
+  sees the PCA of the mouth images too, and finds the milder smiles of a speaker whose broad ones
+  the lips alone found (HDTF andrew_clip_1: 3.8–5.3 s besides 7.1–8.0 s and 11.7–13.3 s).
 * **supervised** (labelled neutral and smiling takes, at least :data:`MIN_LABELLED` frames each): the
   baseline is fitted to the labelled neutral frames, and a linear discriminant (shrunk LDA) of both
   residuals and the first :data:`PCA_USED` PCA coefficients scores every frame; the score is
@@ -71,7 +76,10 @@ REFITS = 2
 """Unsupervised: times the neutral baseline is fitted again without the smiles found."""
 HUBER = 1.5
 """Robust baseline fit: residuals beyond this many spreads are down-weighted (Huber)."""
-METHODS = ("supervised", "unsupervised", "none")
+CALM_Z = 1.0
+"""Self-training: frames whose unsupervised score is below this (and not in a smile found) are the
+neutral side of the discriminant trained on the smiles found."""
+METHODS = ("supervised", "self-trained", "unsupervised", "none")
 
 
 @dataclass(frozen=True, eq=False)
@@ -255,6 +263,26 @@ def _unsupervised(
     return (score - c) / s
 
 
+def _found(
+    f: LipFeatures,
+    valid: np.ndarray,
+    segments: np.ndarray,
+    window: int,
+    shortest: int,
+    neutral: np.ndarray | None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The unsupervised score and its smiling stretches, the baseline fitted to the ``neutral`` frames
+    (labelled) or to every valid one, then again without the smiles found (:data:`REFITS`)."""
+    base = valid if neutral is None else neutral
+    for _ in range(REFITS + 1):
+        score = _unsupervised(f, valid, segments, window, base)
+        smile = stretches(score, segments, ENTER_Z, LEAVE_Z, shortest)
+        if neutral is not None or (valid & ~smile).sum() < MIN_FRAMES:
+            break
+        base = valid & ~smile
+    return score, smile
+
+
 def frontal(pose: np.ndarray) -> np.ndarray:
     """Frames whose head pose ``(N, 6)`` (``rx ry rz …``, radians) is within :data:`FRONTAL_DEG`."""
     deg = np.degrees(np.abs(np.asarray(pose, np.float64)[:, :2]))
@@ -297,20 +325,19 @@ def detect_smiles(
         score, enter = _supervised(f, valid, segments, window, pos, neg)
         leave, method = enter, "supervised"  # the labels' own boundary: a gap below it only adds false smiles
     else:
-        known = neg.sum() >= MIN_UNSUPERVISED_S * fps  # enough labelled neutral frames to be the baseline
-        base = neg if known else valid
+        score, found = _found(
+            f, valid, segments, window, shortest, neg if neg.sum() >= MIN_UNSUPERVISED_S * fps else None
+        )
         enter, leave, method = ENTER_Z, LEAVE_Z, "unsupervised"
-        for _ in range(REFITS + 1):  # the baseline again without the smiles found
-            score = _unsupervised(f, valid, segments, window, base)
-            smile = stretches(score, segments, enter, leave, shortest)
-            if known or (valid & ~smile).sum() < MIN_FRAMES:
-                break
-            base = valid & ~smile
+        if found[valid].mean() >= MIN_SMILING_SHARE and found.sum() >= MIN_LABELLED:
+            calm = (neg | (valid & (score < CALM_Z))) & ~found
+            score, enter = _supervised(f, valid, segments, window, valid & found, calm)
+            leave, method = enter, "self-trained"
     smile = stretches(score, segments, enter, leave, shortest)
     intensity = _intensity(score, smile)
     dropped = 0
     smile &= ~turned
-    if method == "unsupervised" and smile[valid].mean() < MIN_SMILING_SHARE:
+    if method != "supervised" and smile[valid].mean() < MIN_SMILING_SHARE:
         dropped, smile = int(smile.sum()), np.zeros(n, bool)
     return SmileLabels(smile, intensity, score, method, enter, leave, dropped)
 
