@@ -1,12 +1,31 @@
-"""The options of ``talkinghead say`` (argparse): what to say it with, where the results go, and how
-the mouths, the expressions and the head move. Kept beside :mod:`talkinghead.app.say`, whose
-:class:`~talkinghead.app.say.SayRequest` they fill, so the command module stays a list of commands."""
+"""Argument definitions of the commands whose options outgrew ``cli.py``: how ``build`` analyses
+(audio–video sync, the lip prior, the frames' expressions) and everything ``say`` takes besides its
+text (which fills :class:`~talkinghead.app.say.SayRequest`). Numbers are :class:`~talkinghead.app.numbers.Range`
+types, refused when parsed; other values are checked where they are used (``app.library``,
+``app.say``), so a bad one is an input error naming the choices."""
 
 from __future__ import annotations
 
 import argparse
 
 from talkinghead.app import numbers
+
+
+def add_build_analysis(p: argparse.ArgumentParser) -> None:
+    """``build``'s options of the analysis itself."""
+    p.add_argument("--no-av-sync", action="store_true",
+                   help="keep every recording's audio timing as it is (by default a clear audio–video offset, "
+                   "found from the lips and the loudness, is corrected and reported)")  # fmt: skip
+    p.add_argument("--lip-prior", default="package", metavar="PATH",
+                   help="speaker-independent lip model the audio lip models may adapt (default: the one "
+                   "shipped with the package; benchmarks/lip_prior.py --write makes others)")  # fmt: skip
+    p.add_argument(
+        "--no-lip-prior", action="store_true", help="fit the audio lip models on the speaker alone"
+    )
+    p.add_argument("--expressions", default="auto", metavar="MODE",
+                   help="every frame's expression: auto (default) the manifest's label, and where a recording "
+                   "has none the smile detector's; manifest the manifest's label, neutral where none; "
+                   "neutral every frame neutral")  # fmt: skip
 
 
 def add_say_options(p: argparse.ArgumentParser) -> None:
