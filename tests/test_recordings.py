@@ -9,11 +9,12 @@ import numpy as np
 import pytest
 
 from conftest import data_path
+from talkinghead.analysis.expressions import frame_expressions
 from talkinghead.analysis.recordings import SOUND_TOLERANCE_S, discover, read_grid_align, sound_for_video
 from talkinghead.analysis.track import track_recording
 from talkinghead.errors import InputError
 from talkinghead.speech.audio import Audio, load_audio, write_wav
-from talkinghead.speech.timing import Timing
+from talkinghead.speech.timing import Segment, Timing
 
 GRID_RATE = 25_000
 """GRID ``.align`` times are in 1/25000 s."""
@@ -137,3 +138,19 @@ def test_a_real_clip_with_a_cut_sound_file_is_refused_or_fitted(tmp_path):
     track = track_recording(rec, av_sync=False)
     n = len(track.points)
     assert track.timing["duration"] == pytest.approx(n / track.fps) and track.spectra.shape[0] == n
+
+
+def test_a_manifest_may_label_any_expression_and_one_shown_after_the_speech(tmp_path):
+    """Any lower-case word is an expression label (``surprise``; ``surprise_after``: neutral while
+    speaking, surprised after); anything else is refused naming the row."""
+    touch(tmp_path, "a.mp4", "b.mp4")
+    rows = [{"video": "a.mp4", "text": "hi", "expression": "surprise"},
+            {"video": "b.mp4", "text": "hi", "expression": "surprise_after"}]  # fmt: skip
+    (tmp_path / "m.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    assert [r.expression for r in discover([tmp_path / "m.jsonl"])] == ["surprise", "surprise_after"]
+    timing = Timing(2.0, (Segment("hi", 0.2, 1.0),), (Segment("hh", 0.2, 1.0),))
+    labels = frame_expressions("surprise_after", timing, 50, 25.0)
+    assert list(labels[:25]) == ["neutral"] * 25 and set(labels[25:]) == {"surprise"}
+    (tmp_path / "bad.jsonl").write_text(json.dumps({"video": "a.mp4", "expression": "Big smile"}) + "\n")
+    with pytest.raises(InputError, match=r"bad\.jsonl:1: expression 'Big smile' is not one lower-case word"):
+        discover([tmp_path / "bad.jsonl"])

@@ -24,16 +24,22 @@ UNLABELLED = ""
 """The per-frame label of a frame whose recording has none (before the detector or the mode decides)."""
 
 
+AFTER = "_after"
+"""The suffix of a take's expression shown after its speech: ``smile_after`` (the thesis' smiling
+after speaking), and so for any other expression (``surprise_after``)."""
+
+
 def frame_expressions(expression: str | None, timing: Timing, n: int, fps: float) -> np.ndarray:
-    """Per-frame expression label: ``smile_after`` takes are neutral while speaking, smiling after;
-    an unlabelled recording (None) is :data:`UNLABELLED` throughout."""
+    """Per-frame expression label: an ``X_after`` take is neutral while speaking and ``X`` after its
+    last word (``smile_after``: smiling after); any other label holds throughout; an unlabelled
+    recording (None) is :data:`UNLABELLED` throughout."""
     if expression is None:
         return np.full(n, UNLABELLED)
-    if expression != "smile_after":
+    if not expression.endswith(AFTER):
         return np.full(n, expression)
     end = timing.words[-1].end if timing.words else 0.0
     t = (np.arange(n) + 0.5) / fps
-    return np.where(t >= end, "smile", "neutral")
+    return np.where(t >= end, expression[: -len(AFTER)], "neutral")
 
 
 def source_expression(expression: str | None, mode: str) -> str:

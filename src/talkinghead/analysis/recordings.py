@@ -45,6 +45,9 @@ from talkinghead.speech.timing import Timing
 
 VIDEO_SUFFIXES = (".mp4", ".mpg", ".mpeg", ".avi", ".mov", ".mkv", ".webm", ".m4v")
 EXPRESSIONS = ("neutral", "smile", "smile_after")
+"""The thesis' takes; a manifest may label any other expression too (one lower-case word, e.g.
+``surprise``, or ``surprise_after`` for one shown after the speech): :data:`EXPRESSION_LABEL`."""
+EXPRESSION_LABEL = re.compile(r"[a-z][a-z_]*")
 KINDS = ("speech", "conversation")
 MANIFEST_FIELDS = frozenset({"video", "audio", "text", "timing", "expression", "kind", "id"})
 TIMING_SUFFIX = ".timing.json"
@@ -252,8 +255,9 @@ def _from_manifest(path: Path) -> list[Recording]:
             raise InputError(f"{where}: unknown fields {sorted(unknown)}; known: {known}")
         expression = row.get("expression") or None
         kind = row.get("kind") or "speech"
-        if expression is not None and expression not in EXPRESSIONS:
-            raise InputError(f"{where}: expression {expression!r} is not one of {', '.join(EXPRESSIONS)}")
+        if expression is not None and not (isinstance(expression, str) and EXPRESSION_LABEL.fullmatch(expression)):
+            raise InputError(f"{where}: expression {expression!r} is not one lower-case word; give e.g. "
+                             f"{', '.join(EXPRESSIONS)}")  # fmt: skip
         if kind not in KINDS:
             raise InputError(f"{where}: kind {kind!r} is not one of {', '.join(KINDS)}")
         video = (path.parent / row["video"]).resolve()

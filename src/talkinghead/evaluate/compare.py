@@ -31,7 +31,7 @@ from talkinghead.analysis.recordings import Recording, discover
 from talkinghead.database.store import Speaker
 from talkinghead.errors import InputError
 from talkinghead.evaluate.composite import RenderedLook
-from talkinghead.evaluate.expressed import AFTER, RecordingTags, expression_right, recording_tags
+from talkinghead.evaluate.expressed import AFTER, NEUTRAL, RecordingTags, expression_right, recording_tags
 from talkinghead.evaluate.objective import aggregate, score_utterance
 from talkinghead.evaluate.plots import plot_trajectories
 from talkinghead.evaluate.reanalysis import Remeasure
@@ -208,7 +208,7 @@ def evaluate(
     utterances: list[dict[str, Any]] = []
     skipped: list[str] = []
     rights: list[tuple[float, int]] = []
-    patterns = smile_patterns(speaker) if any(r.expression.endswith(AFTER) for r in recordings) else []
+    patterns = smile_patterns(speaker) if any((r.expression or "").endswith(AFTER) for r in recordings) else []
     for rec in recordings:
         if progress:
             progress(rec.id)
@@ -220,7 +220,7 @@ def evaluate(
         phones = real.timing.phones_at_frames(real.fps, len(real.valid))
         tags = recording_tags(rec.expression, real.timing, len(real.valid), real.fps, patterns)
         synth, chosen = ctx.trajectories(real, look, rec.video, tags)
-        row: dict[str, Any] = {"utterance": rec.id, "frames": len(real.valid), "expression": rec.expression,
+        row: dict[str, Any] = {"utterance": rec.id, "frames": len(real.valid), "expression": rec.expression or NEUTRAL,
                                "expression_right": round(expression_right(chosen.expressions, tags.truth), 4)}  # fmt: skip
         rights.append((row["expression_right"], len(real.valid)))
         real_t = real_trajectory(real)

@@ -16,14 +16,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from talkinghead.analysis.write import frame_expressions
+from talkinghead.analysis.expressions import AFTER, frame_expressions
 from talkinghead.speech.timing import Timing
 from talkinghead.synthesis.expressive import NEUTRAL, ExpressionStages, expression_stages
 from talkinghead.synthesis.labels import word_frames
 from talkinghead.synthesis.smiles import SmilePattern, pinned_rows
-
-AFTER = "_after"
-"""The suffix of a take's expression shown after its speech (``smile_after``)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -37,14 +34,16 @@ class RecordingTags:
 
 
 def recording_tags(
-    expression: str,
+    expression: str | None,
     timing: Timing,
     count: int,
     fps: float,
     patterns: Sequence[SmilePattern],
     window: int = 1,
 ) -> RecordingTags:
-    """The tags of a recording of ``expression`` (its manifest's) over ``count`` frames at ``fps``."""
+    """The tags of a recording of ``expression`` (its manifest's; None: unlabelled, spoken untagged)
+    over ``count`` frames at ``fps``."""
+    expression = expression or NEUTRAL
     truth = np.asarray(frame_expressions(expression, timing, count, fps)).astype(str)
     pinned = np.full(count, -1, np.int64)
     if expression.endswith(AFTER):
