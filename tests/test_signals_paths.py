@@ -340,3 +340,26 @@ def test_info_into_a_closed_pipe(grid4_speaker):
     finally:
         os.close(write)
     assert proc.stderr == "" and proc.returncode == 128 + signal.SIGPIPE, proc.stderr
+
+
+SHUTDOWN_FINALISER = """
+import sys
+from talkinghead.app import interrupts
+
+class HalfMade:  # like an archive numpy was opening when the signal came, over a file closed since
+    def __del__(self):
+        raise ValueError("I/O operation on closed file.")
+
+left = [HalfMade()]
+left.append(left)  # in a cycle: finalised by the collector as the interpreter exits
+if sys.argv[1] == "stopped":
+    interrupts.quiet_finalisers()
+"""
+
+
+@pytest.mark.parametrize("how", ["stopped", "finished"])
+def test_a_stopped_command_exits_without_finaliser_tracebacks(how):
+    """After a signal, the finalisers of what it cut off half made may fail as the interpreter exits;
+    a stopped command prints nothing of that (an unstopped one still shows such a bug)."""
+    err = subprocess.run([sys.executable, "-c", SHUTDOWN_FINALISER, how], capture_output=True, text=True).stderr
+    assert ("Traceback" in err) == (how == "finished"), err

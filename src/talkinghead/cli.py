@@ -548,6 +548,7 @@ def _run(args: argparse.Namespace) -> int:
         return 2
     except KeyboardInterrupt as exc:
         stopped = exc if isinstance(exc, interrupts.Interrupted) else interrupts.Interrupted(signal.SIGINT)
+        interrupts.quiet_finalisers()
         with contextlib.suppress(OSError):  # after SIGHUP the terminal may be gone
             print(f"talkinghead {args.command}: interrupted ({stopped.name})", file=sys.stderr)
         return stopped.exit_code

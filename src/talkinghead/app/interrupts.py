@@ -16,6 +16,7 @@ from __future__ import annotations
 import contextlib
 import multiprocessing
 import signal
+import sys
 import threading
 from collections.abc import Collection, Iterator
 from types import FrameType
@@ -68,6 +69,18 @@ def signal_guard() -> Iterator[None]:
         finally:
             for s, handler in previous.items():
                 signal.signal(s, handler)
+
+
+def quiet_finalisers() -> None:
+    """After a command was stopped mid-work, drop the errors of finalisers run as the interpreter
+    exits: the objects the signal cut off half made (an archive numpy was opening, a file already
+    closed under it) may fail to close then, which is expected and tells the user nothing; the
+    command has said it was interrupted."""
+    sys.unraisablehook = _ignore
+
+
+def _ignore(unraisable: object) -> None:
+    return None
 
 
 def stop_children(grace: float = GRACE, keep: Collection[int | None] = ()) -> None:
