@@ -21,7 +21,7 @@ viseme a tenth of one) and labelled in stretches (:func:`stretches`: hysteresis,
   :data:`MIN_LABELLED` frames and :data:`MIN_SMILING_SHARE` of them, they and the calm frames (score
   under :data:`CALM_Z`) train the supervised discriminant below, which then labels every frame: it
   sees the PCA of the mouth images too, and finds the milder smiles of a speaker whose broad ones
-  the lips alone found (HDTF andrew_clip_1: 3.8–5.3 s besides 7.1–8.0 s and 11.7–13.3 s).
+  the lips alone found.
 * **supervised** (labelled neutral and smiling takes, at least :data:`MIN_LABELLED` frames each): the
   baseline is fitted to the labelled neutral frames, and a linear discriminant (shrunk LDA) of both
   residuals and the first :data:`PCA_USED` PCA coefficients scores every frame; the score is
