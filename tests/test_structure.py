@@ -47,11 +47,12 @@ ALLOWED: dict[str, set[str]] = {
         "studio",
         "app",
     },
-    "cli": {"app"},
+    "cli": {"app", "server"},
+    "server": {"app"},
 }
 """Per package (or top-level module): the packages it may import besides :data:`BASE`. The data flows
 one way: speech and vision never import each other; the database stores, the analysis fills it;
-synthesis never looks at evaluation, optimisation or the studio; the shells (cli, app) are on top."""
+synthesis never looks at evaluation, optimisation or the studio; the shells (cli, server, app) are on top."""
 MAX_MODULE_LINES = 600
 MAX_FUNCTION_LINES = 80
 LONG_FUNCTION_NOTE = "# long:"

@@ -29,7 +29,7 @@ from typing import Any
 from tqdm import tqdm
 
 from talkinghead import __version__
-from talkinghead.app import numbers, say_arguments
+from talkinghead.app import numbers, say_arguments, serve_arguments
 from talkinghead.errors import InputError
 from talkinghead.files import disk_error
 
@@ -309,6 +309,11 @@ def cmd_studio_record(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_serve(args: argparse.Namespace) -> int:
+    importlib.import_module("talkinghead.server.run").serve(args, notify=_err)  # loads the web stack
+    return 0
+
+
 # -- parser --------------------------------------------------------------------------------------
 
 
@@ -454,6 +459,9 @@ def _studio_parser(sub: Any) -> None:
     q.add_argument("--host", default="127.0.0.1", help="address to serve on (the camera needs localhost)")
     q.add_argument("--no-browser", action="store_true", help="do not open a browser")
     q.set_defaults(func=cmd_studio_record)
+    p = sub.add_parser("serve", help="serve the speakers over HTTP: video or timeline of a text (REST, /docs)")
+    serve_arguments.add_serve_options(p)
+    p.set_defaults(func=cmd_serve)
 
 
 def build_parser() -> argparse.ArgumentParser:

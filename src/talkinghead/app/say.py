@@ -119,6 +119,20 @@ def say_to_files(
                         expression_window=request.expression_window)  # fmt: skip
     if voice_ready is not None:
         voice_ready.result()
+    return say_with(synth, request, files, progress=progress)
+
+
+def say_with(
+    synth: Synthesizer,
+    request: SayRequest,
+    files: SayFiles,
+    *,
+    progress: Callable[[int, int], None] | None = None,
+) -> SayResult:
+    """Speak ``request`` into ``files`` with a :class:`Synthesizer` made before (a server keeps one per
+    speaker: building it takes seconds); ``request.speaker`` and the synthesizer's options are not read
+    again. Check the request first (:func:`check_say`)."""
+    speaker = synth.speaker
     plans: Iterable[Plan]
     if request.audio is not None:
         plans = [synth.plan_audio(load_audio(request.audio, rate=None), request.transcript, request.fps)]
