@@ -76,6 +76,21 @@ def test_video_has_audio_of_the_same_length(tmp_path):
     assert abs(d["video"] - 2.0) < 0.05 and abs(d["audio"] - 2.0) < 0.05
 
 
+def test_webm_is_vp9_and_opus_of_the_same_length(tmp_path):
+    import av
+
+    out = tmp_path / "y.webm"
+    n = write_video(out, (np.full((48, 64, 3), i * 5, np.uint8) for i in range(50)), 25,
+                    Audio(np.zeros(22050 * 2, np.float32), 22050))  # fmt: skip
+    assert n == 50
+    with av.open(str(out)) as c:
+        assert [s.codec_context.name for s in c.streams] == ["vp9", "opus"]
+        frames = sum(1 for _ in c.decode(video=0))
+    with av.open(str(out)) as c:
+        seconds = sum(a.samples for a in c.decode(audio=0)) / c.streams.audio[0].rate
+    assert frames == 50 and abs(seconds - 2.0) < 0.04
+
+
 def test_video_writer_keeps_audio_in_sync_over_many_pieces(tmp_path):
     import av
 

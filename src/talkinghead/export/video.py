@@ -1,4 +1,5 @@
-"""Writing the talking head to a video file: H.264 + AAC in MP4 (PyAV, in process), atomically.
+"""Writing the talking head to a video file: H.264 + AAC in MP4 (or VP9 + Opus in WebM, for browsers
+that play no H.264), with PyAV in process, atomically.
 
 Audio and video start together at 0; the video has exactly as many frames as the audio needs at
 the frame rate, so they stay in sync to within one frame by construction.
@@ -41,6 +42,13 @@ X264_PARAMS = "aq-mode=0"
 a pasted mouth changes from frame to frame where the recorded face's does not, so the skin around it
 was coded a little differently every frame (the seam's colour flickered: VidTIMIT 1.19× the
 recording's, 1.14× without it; files of the same size)."""
+OPUS_RATE = 48_000
+"""Sample rate of a WebM's Opus sound track (the rate Opus works at inside)."""
+OPUS_FRAME = 960
+"""Samples per Opus frame at :data:`OPUS_RATE` (20 ms)."""
+VP9_OPTIONS = {"deadline": "realtime", "cpu-used": "8", "row-mt": "1", "crf": "30", "b": "0"}
+"""libvpx-vp9 in constant quality (``b`` 0) at its fastest setting: about as fast as the H.264 encoder here."""
+WEBM = (".webm",)
 QUEUE_FRAMES = 8
 """Frames (and audio pieces) waiting for the encoder thread at most: the bound on its memory."""
 
@@ -69,8 +77,9 @@ class VideoWriter:
         crf: int = CRF,
     ) -> None:
         self.path = Path(path)
-        if self.path.suffix.lower() not in (".mp4", ".mov", ".mkv", ".m4v"):
-            raise InputError(f"{self.path}: give an .mp4 (or .mov/.mkv) output file name")
+        if self.path.suffix.lower() not in (".mp4", ".mov", ".mkv", ".m4v", *WEBM):
+            raise InputError(f"{self.path}: give an .mp4 (or .mov/.mkv/.webm) output file name")
+        self._webm = self.path.suffix.lower() in WEBM
         self.rate = Fraction(fps).limit_denominator(1001)
         self.frames = 0
         self._want_audio = audio
@@ -93,7 +102,7 @@ class VideoWriter:
         # heavy: PyAV loads FFmpeg; only video input and output need it
         import av
 
-        fmt = "mp4" if self.path.suffix.lower() in (".mp4", ".m4v") else None
+        fmt = "mp4" if self.path.suffix.lower() in (".mp4", ".m4v") else "webm" if self._webm else None
         try:
             tmp = self._stack.enter_context(atomic_path(self.path))
             self._container = av.open(str(tmp), "w", format=fmt)
@@ -141,7 +150,7 @@ class VideoWriter:
         if not self._want_audio:
             raise InputError(f"{self.path}: this video was opened without audio")
         if self._rate is None:
-            self._rate = audio.rate if audio.rate in AAC_RATES else AUDIO_RATE
+            self._rate = OPUS_RATE if self._webm else audio.rate if audio.rate in AAC_RATES else AUDIO_RATE
         if audio.rate != self._rate:
             audio = resample(audio, self._rate)
         self._put("audio", np.clip(audio.samples, -1.0, 1.0).astype(np.float32))
@@ -209,14 +218,14 @@ class VideoWriter:
         self._encoded += 1
 
     def _open_streams(self, height: int, width: int) -> None:
-        vs = self._container.add_stream("libx264", rate=self.rate)
+        vs = self._container.add_stream("libvpx-vp9" if self._webm else "libx264", rate=self.rate)
         vs.width, vs.height, vs.pix_fmt = width - width % 2, height - height % 2, "yuv420p"
-        vs.options = self._options
+        vs.options = VP9_OPTIONS if self._webm else self._options
         self._video = vs
         if self._want_audio:
             if self._rate is None:  # audio comes after the first frame: the default rate
-                self._rate = AUDIO_RATE
-            self._audio = self._container.add_stream("aac", rate=self._rate)
+                self._rate = OPUS_RATE if self._webm else AUDIO_RATE
+            self._audio = self._container.add_stream("libopus" if self._webm else "aac", rate=self._rate)
             self._audio.layout = "mono"
             self._encode_pending()
 
@@ -226,9 +235,12 @@ class VideoWriter:
 
         data = np.concatenate([self._carry, *self._pending]) if self._pending else self._carry
         self._pending = []
-        whole = len(data) if flush else len(data) - len(data) % AAC_FRAME  # the last frame may be short
-        for i in range(0, whole, AAC_FRAME):
-            chunk = data[i : min(i + AAC_FRAME, whole)]
+        size = OPUS_FRAME if self._webm else AAC_FRAME
+        if flush and self._webm and len(data) % size:  # Opus takes whole frames only: pad the last with silence
+            data = np.concatenate([data, np.zeros(size - len(data) % size, np.float32)])
+        whole = len(data) if flush else len(data) - len(data) % size  # the last frame may be short
+        for i in range(0, whole, size):
+            chunk = data[i : min(i + size, whole)]
             frame = av.AudioFrame.from_ndarray(chunk.reshape(1, -1), format="fltp", layout="mono")
             frame.sample_rate = self._audio.rate
             frame.pts = self._samples
