@@ -4,6 +4,7 @@ speaker names, sizes, JSON, tags, a full queue) with its status, after which the
 
 from __future__ import annotations
 
+import asyncio
 import json
 import os
 import socket
@@ -232,6 +233,16 @@ def test_malformed_tags_are_a_422_with_their_line_and_column(
     assert_alive(server)
 
 
+def test_what_the_speaker_cannot_show_is_a_422_naming_what_it_has(server: Server):
+    with server.client() as c:
+        for route in ("/v1/say", "/v1/timeline"):
+            r = c.post(route, json={"text": 'Hello <prosody expression="grin">there</prosody>.'})
+            assert r.status_code == 422 and "grin" in r.json()["detail"] and "smile" in r.json()["detail"], (
+                r.text
+            )
+    assert_alive(server)
+
+
 def test_a_full_queue_answers_503_with_retry_after(server: Server):
     text = (
         f"{SECRET_WORD} is an island. It lies off the coast of east Africa. Many boats sail there every day."
@@ -328,3 +339,53 @@ def test_a_configured_database_is_served_by_its_name(
             for f in c.post("/v1/timeline", json={"text": "Bin blue."}).json()["timeline"]["frames"]
         }
     assert_alive(grid4_server)
+
+
+class BrokenSpeakers:
+    """Stands in for :class:`~talkinghead.app.service.Speakers`: a bug in every use of a speaker."""
+
+    names = ("default",)
+
+    def get(self, name: str):
+        raise RuntimeError("/secret/path/speaker.json is broken")
+
+    def describe(self):
+        raise KeyError("/secret/path")
+
+
+def test_a_bug_is_a_500_without_internals_and_its_traceback_goes_to_the_log(caplog):
+    from talkinghead.server.api import Limits, create_app
+
+    async def calls() -> list[httpx.Response]:
+        transport = httpx.ASGITransport(
+            app=create_app(BrokenSpeakers(), Limits()), raise_app_exceptions=False
+        )
+        async with httpx.AsyncClient(transport=transport, base_url="http://test") as c:
+            return [await c.get("/v1/speakers"), await c.post("/v1/say", json={"text": "Hello."}),
+                    await c.get("/healthz")]  # fmt: skip
+
+    *bad, health = asyncio.run(calls())
+    for r in bad:
+        assert r.status_code == 500
+        assert r.json() == {"detail": "internal error; the server's log has the details"}
+    assert health.status_code == 200
+    failed = [r for r in caplog.records if r.getMessage() == "request failed"]
+    assert len(failed) == 2 and failed[1].fields["error"] == "RuntimeError" and failed[1].exc_info
+
+
+def test_the_queue_admits_its_capacity_and_frees_slots():
+    from talkinghead.server.queue import Busy, RenderQueue
+
+    q = RenderQueue(workers=1, capacity=2)
+    gate = threading.Event()
+    first, second = q.submit(gate.wait, 10), q.submit(lambda: 7)
+    time.sleep(0.05)  # the first is running
+    with pytest.raises(Busy) as busy:
+        q.submit(lambda: 0)
+    assert busy.value.retry_after >= 1 and q.status()["waiting"] == 1
+    gate.set()
+    assert first.result(5) is True and second.result(5) == 7
+    time.sleep(0.05)
+    assert q.status() == {"running": 0, "waiting": 0, "capacity": 2, "workers": 1}
+    assert q.submit(lambda: 1).result(5) == 1
+    q.close()

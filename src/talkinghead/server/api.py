@@ -33,7 +33,7 @@ from talkinghead.app.service import (
     say_video,
 )
 from talkinghead.errors import InputError
-from talkinghead.server.guard import Guard
+from talkinghead.server.guard import INTERNAL, Guard
 from talkinghead.server.queue import Busy, RenderQueue
 
 MAX_BODY = 64 * 1024
@@ -139,6 +139,10 @@ def _handlers(api: FastAPI) -> None:
             where = ".".join(str(p) for p in e.get("loc", ()) if p != "body") or "body"
             problems.append(f"{where}: {e.get('msg', 'invalid')}")
         return JSONResponse({"detail": "; ".join(problems[:10])}, status_code=422)
+
+    @api.exception_handler(Exception)
+    async def bug(request: Request, exc: Exception) -> JSONResponse:  # the Guard logs it with its traceback
+        return JSONResponse({"detail": INTERNAL}, status_code=500)
 
     @api.exception_handler(Busy)
     async def busy(request: Request, exc: Busy) -> JSONResponse:

@@ -23,6 +23,8 @@ ASGIApp = Callable[[Scope, Receive, Send], Awaitable[None]]
 
 log = logging.getLogger("talkinghead.server")
 BODY_METHODS = frozenset({"POST", "PUT", "PATCH"})
+INTERNAL = "internal error; the server's log has the details"
+"""What a client hears of a bug."""
 LOGGED_STATE = ("speaker", "text_chars", "format", "frames")
 """What a handler may put in the request's state for the log line."""
 
@@ -86,7 +88,7 @@ class Guard:
         except Exception as exc:  # a bug: a 500 without details, the traceback to the log
             error = exc
             if not sent["status"]:
-                await _answer(send_seen, 500, "internal error; the server's log has the details")
+                await _answer(send_seen, 500, INTERNAL)
         fields = {"method": scope["method"], "path": scope["path"], "status": sent["status"] or 500,
                   "ms": round(1000 * (time.perf_counter() - start), 1),
                   **{k: state[k] for k in LOGGED_STATE if k in state}}  # fmt: skip
