@@ -27,6 +27,7 @@ from talkinghead.markup import parse
 from talkinghead.speech.phones import PHONE_VISEME
 from talkinghead.speech.tts import check_script, preload
 from talkinghead.studio.default import open_default_speaker
+from talkinghead.synthesis.headtrack import HeadTrack
 from talkinghead.synthesis.pipeline import Synthesizer
 
 DEFAULT = "default"
@@ -138,6 +139,7 @@ def say_video(voice: Voice, text: str, folder: Path, fmt: str = "mp4") -> tuple[
     files = SayFiles(folder / f"talkinghead.{fmt}")
     check_say(request, files)
     with voice.lock:
+        _afresh(voice.synth)
         return files.video, say_with(voice.synth, request, files)
 
 
@@ -154,6 +156,7 @@ def say_timeline(voice: Voice, text: str) -> dict[str, Any]:
     cues: list[Cue] = []
     duration = 0.0
     with voice.lock:
+        _afresh(synth)
         for plan in synth.stream_text(text):
             timeline.add(plan)
             t = plan.timing
@@ -163,6 +166,14 @@ def say_timeline(voice: Voice, text: str) -> dict[str, Any]:
             duration += plan.frame_count / fps
     return {"speaker": voice.name, "fps": fps, "duration": round(duration, 4), "words": words,
             "phones": phones, "mouth_cues": json.loads(cues_json(cues, duration)), "timeline": timeline.report()}  # fmt: skip
+
+
+def _afresh(synth: Synthesizer) -> None:
+    """Start the head anew: a synthesizer's head track continues from the last frame it planned (one
+    video in parts), and its scene is fixed by its first text, so each request gets a new track (a few
+    milliseconds) and is answered the same whatever came before."""
+    if synth.track is not None:
+        synth.track = HeadTrack(synth.speaker, synth.track.schedule)
 
 
 def _segment(s: Any, offset: float) -> dict[str, Any]:
