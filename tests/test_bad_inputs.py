@@ -42,6 +42,10 @@ OPTIONS: dict[str, tuple[list[str], str]] = {
     "report-expressions --threshold": (["report-expressions", "-o", "{out}"], "--threshold"),
     "studio plan -n": (["studio", "plan", "-o", "{out}.jsonl"], "-n"),
     "studio record --port": (["studio", "record", "{out}.jsonl", "-o", "{out}"], "--port"),
+    "serve --port": (["serve"], "--port"),
+    "serve --workers": (["serve"], "--workers"),
+    "serve --queue": (["serve"], "--queue"),
+    "serve --max-text": (["serve"], "--max-text"),
 }
 """Every numeric option of every command, with the rest of a command line that would otherwise run."""
 

@@ -186,6 +186,11 @@ def test_oversize_text_and_body_are_refused(server: Server):
             )
             assert r.status_code == 413 and "bytes" in r.json()["detail"]
             assert_alive(server)
+            r = c.post(
+                route, content=iter([b'{"text": "Hello."}']), headers={"content-type": "application/json"}
+            )
+            assert r.status_code == 411 and "Content-Length" in r.json()["detail"]  # a chunked body
+            assert_alive(server)
 
 
 @pytest.mark.parametrize(

@@ -16,6 +16,9 @@ from talkinghead.errors import InputError
 from talkinghead.server.api import MAX_BODY, Limits, create_app
 from talkinghead.server.guard import log_json
 
+LOCAL = ("127.0.0.1", "::1", "localhost")
+"""Addresses only this machine reaches."""
+
 
 def limits_of(args: argparse.Namespace) -> Limits:
     token = args.token or os.environ.get(ENV_TOKEN) or None
@@ -55,6 +58,8 @@ def serve(args: argparse.Namespace, notify: Callable[[str], None] = print) -> No
     check_port(args.host, args.port)
     speakers = Speakers(configured, default=not args.no_default, notify=notify)
     log_json(sys.stderr)
+    if limits.token is None and args.host not in LOCAL:
+        notify(f"warning: serving on {args.host} without --token: anyone who reaches the port may use it")
     shown = f"[{args.host}]" if ":" in args.host else args.host
     notify(f"serving {', '.join(speakers.names)} on http://{shown}:{args.port}/ (API docs at /docs)"
            f"{'; a bearer token is required' if limits.token else ''}; stop with Ctrl+C")  # fmt: skip
