@@ -165,6 +165,14 @@ class Synthesizer:
             return None
         return track
 
+    def start_afresh(self) -> None:
+        """Forget where the head was: the head track continues from the last frame planned (one video
+        in parts, a live stream) and keeps the scene its first text chose, so a new, separate video
+        (a server's next request) starts it anew, from a start pattern, answered the same whatever
+        came before (a few milliseconds)."""
+        if self.track is not None:
+            self.track = HeadTrack(self.speaker, self.track.schedule)
+
     @functools.cached_property
     def smile_patterns(self) -> list[SmilePattern]:
         """The database's smiles recorded after speaking (:mod:`talkinghead.synthesis.smiles`)."""
