@@ -124,7 +124,7 @@ class Backdrop:
                 "background_frame": w.first + i - start}  # fmt: skip
 
 
-def _still(patterns: Sequence[Pattern], rows: dict, w: Window, k: int) -> Still:
+def still_frame(patterns: Sequence[Pattern], rows: dict, w: Window, k: int) -> Still:
     """Frame ``k`` of window ``w`` as a :class:`Still`."""
     p = patterns[w.pattern]
     o = w.first - p.start + k
@@ -204,10 +204,10 @@ def plan_backdrop(
     for w in windows:
         join = None
         if ends and w.frames > 1:
-            step = float(pose_distance(ends[0].pose, _still(patterns, rows, w, 0).pose))
+            step = float(pose_distance(ends[0].pose, still_frame(patterns, rows, w, 0).pose))
             reach = min(w.frames, TRANSITION_MOST + 1)  # the frames a join may morph into
-            lead, n = _smoothest(ends, [_still(patterns, rows, w, k) for k in range(reach)], fps)
-            a, b = ends[lead], _still(patterns, rows, w, n)
+            lead, n = _smoothest(ends, [still_frame(patterns, rows, w, k) for k in range(reach)], fps)
+            a, b = ends[lead], still_frame(patterns, rows, w, n)
             join = Join(at - lead, lead + n, a, b, join_alpha(a, b, lead + n, fps, schedule), step, lead)
             poses[join.at : join.at + join.frames] = a.raw + join.alpha[:, None] * (b.raw - a.raw)
         starts.append(at)
@@ -216,7 +216,7 @@ def plan_backdrop(
         # the next join may begin up to LEAD_MOST frames early, after two frames of this window shown
         shown = w.frames - (0 if join is None else join.frames - join.lead)
         leads = range(max(0, min(LEAD_MOST, shown - 2)) + 1)
-        ends = [_still(patterns, rows, w, w.frames - 1 - k) for k in leads]
+        ends = [still_frame(patterns, rows, w, w.frames - 1 - k) for k in leads]
     return Backdrop(tuple(windows), tuple(patterns[w.pattern].tag for w in windows), tuple(starts),
                     tuple(joins), poses, schedule, ends[0])  # fmt: skip
 

@@ -25,6 +25,7 @@ from talkinghead.synthesis.backdrop import (
     backdrop_pieces,
     one_frame,
     plan_backdrop,
+    still_frame,
 )
 from talkinghead.synthesis.headmotion import KINDS, load_patterns, motion_state, pattern_kind, select_patterns
 from talkinghead.synthesis.render import Background, background_video, load_background
@@ -120,6 +121,16 @@ class HeadTrack:
         backdrop = plan_backdrop(self.patterns, windows, self.rows, self.speaker.fps, self.schedule, last)
         self._last = backdrop.last
         return backdrop
+
+    def continue_from(self, backdrop: Backdrop, frame: int) -> None:
+        """Continue from output ``frame`` of ``backdrop`` (the last one shown of a plan left there, as a
+        live stream leaves one at an interrupt) instead of its end; within a join's morph the window's
+        recorded frame at that time stands in (the next join starts a little off the morph)."""
+        frame = int(np.clip(frame, 0, backdrop.frame_count - 1))
+        i = int(np.searchsorted(backdrop.starts, frame, side="right")) - 1
+        w = backdrop.windows[i]
+        self._last = still_frame(self.patterns, self.rows, w, min(frame - backdrop.starts[i], w.frames - 1))
+        self._shown = None  # its one-frame background is read from the database when a join needs it
 
     def resting(self, frames: int) -> Backdrop:
         """The backdrop of ``frames`` frames of the speaker not speaking: listening patterns where the

@@ -431,6 +431,12 @@ class Synthesizer:
         blinks); where the database has only speaking patterns, those with the mouths unit selection
         picks for silence pasted on (a recorded speaking mouth would talk). Needs flexible head motion
         (:class:`InputError` on a repeated background)."""
+        return self.resting(frames)[1]
+
+    def resting(self, frames: int) -> tuple[Backdrop, Iterator[np.ndarray]]:
+        """:meth:`resting_frames` with their backdrop, planned at once (the frames are rendered as they
+        are taken): a live stream that leaves them part-way continues from the frame it showed last
+        (:meth:`stop_at`)."""
         if self.track is None:
             raise InputError(f"{self.speaker.path}: resting frames need head-motion patterns, and this "
                              "synthesizer replays one background; build the database from recordings "
@@ -438,12 +444,23 @@ class Synthesizer:
         if frames < 1:
             raise InputError(f"resting frames: {frames} asked for; give at least one")
         backdrop = self.track.resting(frames)
+        return backdrop, self._resting_shown(backdrop)
+
+    def _resting_shown(self, backdrop: Backdrop) -> Iterator[np.ndarray]:
         if "speaking" in backdrop.tags:
             yield from self.frames(self._silent_plan(backdrop))
             return
         for piece, _ in self._prepared_pieces(backdrop):
             yield from piece.frames
             self.renderer.forget(piece)
+
+    def stop_at(self, backdrop: Backdrop, frame: int) -> None:
+        """The head continues from output ``frame`` of ``backdrop`` (the last one shown of a plan, or of
+        resting frames, left there: an interrupt) instead of from its end, so what comes next joins
+        what was seen; the renderer drops the data of the pieces left unfinished."""
+        if self.track is not None:
+            self.track.continue_from(backdrop, frame)
+        self.renderer.forget_pieces()
 
     def _silent_plan(self, backdrop: Backdrop) -> Plan:
         """A plan of silence over ``backdrop``: resting mouths selected for ``sil`` frames."""

@@ -344,6 +344,12 @@ class Renderer:
         once)."""
         self._caches.pop(background, None)
 
+    def forget_pieces(self) -> None:
+        """Drop the per-frame data of every head-motion piece (those of plans left unfinished: a
+        finished piece forgets its own), keeping the default background's."""
+        for bg in [b for b in self._caches if b is not self._background]:
+            self._caches.pop(bg, None)
+
     def region(self, out_index: int, background: Background | None = None) -> tuple[slice, slice] | None:
         """Rows and columns of the output frame ``out_index`` that pasting may change (the lower
         face's bounding box at that background frame's pose), ``None`` when nothing is pasted."""
