@@ -15,6 +15,7 @@ ENV_TOKEN = "TALKINGHEAD_TOKEN"
 RENDERS = Range(int, 1, 64, "renders")
 ADMITTED = Range(int, 1, 1024, "requests")
 TEXT_CHARS = Range(int, 1, 100_000, "characters")
+SESSIONS = Range(int, 1, 64, "sessions")
 
 
 def add_serve_options(p: argparse.ArgumentParser) -> None:
@@ -36,3 +37,6 @@ def add_serve_options(p: argparse.ArgumentParser) -> None:
                    "--workers); more are answered 503 with Retry-After"))  # fmt: skip
     p.add_argument("--max-text", type=TEXT_CHARS, default=MAX_TEXT,
                    help=TEXT_CHARS.help(f"characters of a request's text at most (default {MAX_TEXT})"))  # fmt: skip
+    p.add_argument("--sessions", type=SESSIONS, default=2,
+                   help=SESSIONS.help("live sessions (WebRTC streams, POST /v1/sessions) open at once (default 2; "
+                   "each renders in real time on a core of its own); more are answered 503 with Retry-After"))  # fmt: skip

@@ -1,5 +1,6 @@
 """The routes of ``talkinghead serve`` (FastAPI): ``GET /healthz``, ``GET /v1/speakers``,
-``POST /v1/say`` (a video file), ``POST /v1/timeline`` (JSON); OpenAPI docs at ``/docs``.
+``POST /v1/say`` (a video file), ``POST /v1/timeline`` (JSON), the live sessions (``/v1/sessions``,
+:mod:`talkinghead.server.live`); OpenAPI docs at ``/docs``.
 
 Errors are JSON ``{"detail": message}`` and never a traceback: an unknown speaker 404 (naming those
 there are), a text over the limit 413, a body that is not the JSON asked for 422, bad tags 422 with
@@ -34,6 +35,7 @@ from talkinghead.app.service import (
 )
 from talkinghead.errors import InputError
 from talkinghead.server.guard import INTERNAL, Guard
+from talkinghead.server.live import add_live_routes
 from talkinghead.server.queue import Busy, RenderQueue
 
 MAX_BODY = 64 * 1024
@@ -50,6 +52,7 @@ class Limits:
     max_text: int = MAX_TEXT
     max_body: int = MAX_BODY
     token: str | None = None
+    sessions: int = 2
 
 
 class TextBody(BaseModel):
@@ -69,6 +72,7 @@ def create_app(speakers: Speakers, limits: Limits = Limits()) -> Any:
     queue = RenderQueue(limits.workers, limits.queue)
     api.state.queue = queue
     _handlers(api)
+    sessions = add_live_routes(api, speakers, limit=limits.sessions, max_text=limits.max_text, token=limits.token)
 
     def voice(body: TextBody, request: Request) -> Any:
         name = body.speaker if body.speaker is not None else speakers.names[0]
@@ -85,6 +89,7 @@ def create_app(speakers: Speakers, limits: Limits = Limits()) -> Any:
             "version": __version__,
             "speakers": len(speakers.names),
             "queue": queue.status(),
+            "sessions": sessions.status(),
         }
 
     @api.get("/v1/speakers", summary="the speakers a request may name")

@@ -27,7 +27,8 @@ def limits_of(args: argparse.Namespace) -> Limits:
             f"--queue {args.queue} is less than --workers {args.workers}; admit at least as many"
         )
     return Limits(workers=args.workers, queue=args.queue, max_text=args.max_text,
-                  max_body=max(MAX_BODY, 8 * args.max_text + 1024), token=token)  # fmt: skip
+                  max_body=max(MAX_BODY, 8 * args.max_text + 1024), token=token,
+                  sessions=args.sessions)  # fmt: skip
 
 
 def check_port(host: str, port: int) -> None:
@@ -64,4 +65,4 @@ def serve(args: argparse.Namespace, notify: Callable[[str], None] = print) -> No
     notify(f"serving {', '.join(speakers.names)} on http://{shown}:{args.port}/ (API docs at /docs)"
            f"{'; a bearer token is required' if limits.token else ''}; stop with Ctrl+C")  # fmt: skip
     uvicorn.run(create_app(speakers, limits), host=args.host, port=args.port, log_level="warning",
-                access_log=False, server_header=False)  # fmt: skip
+                access_log=False, server_header=False, ws_max_size=limits.max_body)  # fmt: skip

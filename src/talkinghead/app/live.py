@@ -1,0 +1,318 @@
+"""A live session (``talkinghead serve``'s ``/v1/sessions``), free of the web stack: one speaker's
+head as an endless sequence of :class:`Chunk` s, one per video frame, each with the audio of that
+frame's time (48 kHz mono), so whoever shows them keeps sound and picture on one clock.
+
+A worker thread renders ahead of the clock into a small bounded buffer (:data:`BUFFER` frames):
+resting frames (the speaker listening or idle, silence) in pieces of :data:`REST` frames while nothing
+is to be said, and the queued utterances (:meth:`LiveSession.say`) one after another, each starting
+from the frame shown before it (:mod:`talkinghead.app.live_head`). Speech waiting cuts the resting
+piece being rendered at once, so an utterance starts after the buffer's frames (a third of a second)
+and its planning, which overlaps them. :meth:`LiveSession.interrupt` keeps :data:`KEEP` buffered
+frames (their sound faded out), drops the rest and the queue, and the head rests from the last kept
+frame.
+
+Events (``started``, ``word``, ``finished``, ``error``) go to ``notify`` when the frame they belong to
+is taken (:meth:`LiveSession.take`, the media clock), so they reach a client with the picture, with
+the time on the session's clock (``time``: seconds from its first frame; ``pts``: the video frame's
+presentation time on a 90 kHz clock).
+"""
+
+from __future__ import annotations
+
+import collections
+import itertools
+import logging
+import threading
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from talkinghead.app.live_head import check_live, forget_pieces, resting, stop_at
+from talkinghead.app.serve_arguments import MAX_TEXT
+from talkinghead.app.service import Voice, check_text
+from talkinghead.errors import InputError
+from talkinghead.speech.audio import resample
+from talkinghead.synthesis.backdrop import Backdrop
+from talkinghead.synthesis.pipeline import Plan, Synthesizer
+
+log = logging.getLogger(__name__)
+
+AUDIO_RATE = 48_000
+"""The sound of a session: 48 kHz mono (what WebRTC's Opus carries)."""
+VIDEO_CLOCK = 90_000
+"""Video presentation times are on a 90 kHz clock (RTP's for video)."""
+BUFFER = 8
+"""Frames rendered ahead of the clock at most: 0.32 s at 25 fps, the head start an utterance's
+planning has before the stream would wait for it, and the least delay of its first frame."""
+REST = 25
+"""Resting frames planned at once (one second at 25 fps)."""
+KEEP = 3
+"""Buffered frames still shown after an interrupt (silent) while the first resting ones are rendered."""
+QUEUED = 16
+"""Utterances waiting at most (a ``say`` beyond them is an :class:`InputError`)."""
+FADE = 96
+"""Samples over which an interrupted utterance's sound fades out (2 ms)."""
+
+Event = dict[str, Any]
+
+
+@dataclass
+class Chunk:
+    """Frame ``index`` of the session: its RGB picture, its sound (float32 at :data:`AUDIO_RATE`), the
+    events to send when it is shown, whether it is speech, and where the head is (for cutting)."""
+
+    index: int
+    frame: np.ndarray
+    audio: np.ndarray
+    events: list[Event] = field(default_factory=list)
+    speaking: bool = False
+    at: tuple[Backdrop | None, int] = (None, 0)
+
+
+@dataclass
+class Utterance:
+    id: int
+    text: str
+
+
+def sample_at(index: int, fps: float) -> int:
+    """The first audio sample of frame ``index`` on the session clock."""
+    return round(index * AUDIO_RATE / fps)
+
+
+class LiveSession:
+    """One live talking head: ``synth`` (its own: the head track is the session's), events to ``notify``
+    (called from the worker or the clock's thread; it must not block)."""
+
+    def __init__(
+        self,
+        synth: Synthesizer,
+        notify: Callable[[Event], None] = lambda e: None,
+        *,
+        buffer: int = BUFFER,
+        rest: int = REST,
+        max_text: int = MAX_TEXT,
+    ) -> None:
+        check_live(synth)
+        self.synth = synth
+        self.fps = float(synth.speaker.fps)
+        self.notify = notify
+        self.max_text = max_text
+        self.rest = rest
+        self._buffer: collections.deque[Chunk] = collections.deque()
+        self._size = buffer
+        self._cond = threading.Condition()
+        self._queue: collections.deque[Utterance] = collections.deque()
+        self._ids = itertools.count(1)
+        self._gen = 0  # raised by an interrupt: what the worker renders for an earlier one is dropped
+        self._made = 0  # frames rendered (the index of the next)
+        self._taken = 0  # frames taken by the clock
+        self._resume: tuple[Backdrop | None, int] | None = (
+            None  # where the head rests from after an interrupt
+        )
+        self._current: int | None = None  # the utterance being rendered
+        self._shown_at: tuple[Backdrop | None, int] | None = (
+            None  # where the head was in the frame taken last
+        )
+        self.closed = False
+        self.failed: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, name="talkinghead-live", daemon=True)
+
+    def start(self) -> LiveSession:
+        self._thread.start()
+        return self
+
+    # -- the client's side ----------------------------------------------------------------------
+
+    def say(self, text: str) -> int:
+        """Queue ``text`` (tags allowed); its utterance id. A bad text is an :class:`InputError`."""
+        check_text(text, self.max_text)
+        with self._cond:
+            if len(self._queue) >= QUEUED:
+                raise InputError(f"{QUEUED} utterances are waiting already; interrupt or wait")
+            u = Utterance(next(self._ids), text)
+            self._queue.append(u)
+            self._cond.notify_all()
+        return u.id
+
+    def interrupt(self) -> list[int]:
+        """Stop the utterance being shown and drop the queued ones (their ids, each ``finished`` with
+        ``interrupted``); the head rests from the last frame kept."""
+        with self._cond:
+            stopped = [] if self._current is None else [self._current]
+            stopped += [u.id for u in self._queue]
+            self._queue.clear()
+            if self._current is None and not any(c.speaking for c in self._buffer):
+                return stopped
+            self._gen += 1
+            kept = list(itertools.islice(self._buffer, KEEP))
+            self._buffer.clear()
+            self._buffer.extend(kept)
+            for i, c in enumerate(kept):
+                c.events = [e for e in c.events if e["event"] not in ("word", "finished")]
+                c.audio = _faded(c.audio) if i == 0 else np.zeros_like(c.audio)
+            self._made = self._taken + len(kept)
+            self._resume = kept[-1].at if kept else self._shown_at
+            self._current = None
+            self._cond.notify_all()
+        for u in stopped:
+            self.notify(
+                stamped({"event": "finished", "utterance": u, "interrupted": True}, self._taken, self.fps)
+            )
+        return stopped
+
+    def take(self, timeout: float | None = None) -> Chunk | None:
+        """The next frame of the session (blocking until rendered; None after ``timeout`` seconds or
+        when the session has ended); its events go to ``notify``."""
+        with self._cond:
+            if not self._cond.wait_for(lambda: self._buffer or self.closed, timeout):
+                return None
+            if not self._buffer:
+                return None
+            chunk = self._buffer.popleft()
+            self._taken = chunk.index + 1
+            self._shown_at = chunk.at
+            self._cond.notify_all()
+        for e in chunk.events:
+            self.notify(stamped(e, chunk.index, self.fps))
+        return chunk
+
+    def status(self) -> dict[str, Any]:
+        with self._cond:
+            return {"frames": self._taken, "buffered": len(self._buffer), "queued": len(self._queue),
+                    "speaking": self._current is not None}  # fmt: skip
+
+    def close(self) -> None:
+        with self._cond:
+            self.closed = True
+            self._cond.notify_all()
+        if self._thread.is_alive() and threading.current_thread() is not self._thread:
+            self._thread.join(10)
+
+    # -- the worker -----------------------------------------------------------------------------
+
+    def _warm_up(self) -> None:
+        """Plan and render one short word once and forget it: the first utterance of a synthesizer
+        pays for what it loads on first use (about a quarter of a second), which would stall the stream."""
+        for plan in self.synth.stream_text("Hello."):
+            frames = self.synth.frames(plan)
+            next(frames, None)
+            frames.close()
+        self.synth.start_afresh()
+        forget_pieces(self.synth)
+
+    def _run(self) -> None:
+        try:
+            self._warm_up()
+            while not self.closed:
+                with self._cond:
+                    u = self._queue.popleft() if self._queue else None
+                    self._current = None if u is None else u.id
+                    gen = self._gen
+                if u is None:
+                    self._rest(gen)
+                else:
+                    self._speak(u, gen)
+        except BaseException as exc:  # a bug: the session ends, the client hears of it
+            log.exception("live session failed")
+            self.failed = exc
+            self.notify({"event": "error", "detail": "the session failed; open a new one", "fatal": True})
+            with self._cond:
+                self.closed = True
+                self._cond.notify_all()
+
+    def _put(self, chunk: Chunk, gen: int) -> bool:
+        """Add ``chunk`` when there is room; False (dropped) when the session moved on (an interrupt,
+        the end) meanwhile."""
+        with self._cond:
+            self._cond.wait_for(lambda: len(self._buffer) < self._size or self.closed or self._gen != gen)
+            if self.closed or self._gen != gen:
+                return False
+            chunk.index = self._made
+            self._made += 1
+            self._buffer.append(chunk)
+            self._cond.notify_all()
+            return True
+
+    def _resumed(self) -> None:
+        """After an interrupt: the head continues from the last frame kept."""
+        with self._cond:
+            at, self._resume = self._resume, None
+        if at is not None and at[0] is not None:
+            stop_at(self.synth, at[0], at[1])
+
+    def _rest(self, gen: int) -> None:
+        """Resting frames until speech is waiting (the piece cut at the last frame rendered)."""
+        self._resumed()
+        backdrop, frames = resting(self.synth, self.rest)
+        silence = np.zeros(sample_at(1, self.fps), np.float32)
+        k = -1
+        for k, frame in enumerate(frames):
+            if not self._put(Chunk(0, frame, silence, at=(backdrop, k)), gen):
+                break
+            if self._queue or self.closed:
+                break
+        else:
+            return
+        frames.close()
+        stop_at(self.synth, backdrop, k)
+
+    def _speak(self, u: Utterance, gen: int) -> None:
+        """The utterance's frames, part by part, each with its sound; ``started`` on its first frame,
+        ``word`` on each word's first, ``finished`` on its last (a frame is held back until the next
+        is made, so the last is known)."""
+        self._resumed()
+        held: Chunk | None = None
+        offset = 0.0  # seconds of the utterance before the part
+        first = True
+        try:
+            for plan in self.synth.stream_text(u.text):
+                for chunk in self._chunks(plan, u, offset, first):
+                    first = False
+                    if held is not None and not self._put(held, gen):
+                        return
+                    held = chunk
+                offset += plan.frame_count / self.fps
+        except InputError as exc:
+            self.notify({"event": "error", "utterance": u.id, "detail": str(exc)})
+        if held is not None:
+            held.events.append({"event": "finished", "utterance": u.id, "interrupted": False,
+                                "duration": round(offset, 3)})  # fmt: skip
+            self._put(held, gen)
+
+    def _chunks(self, plan: Plan, u: Utterance, offset: float, first: bool) -> Iterator[Chunk]:
+        n = plan.frame_count
+        sound = resample(plan.audio, AUDIO_RATE).samples
+        sound = np.pad(sound, (0, max(0, sample_at(n, self.fps) - len(sound))))
+        starts: dict[int, list[Event]] = collections.defaultdict(list)
+        for w in plan.timing.words:
+            starts[min(n - 1, int(w.start * self.fps))].append(
+                {"event": "word", "utterance": u.id, "word": w.label,
+                 "start": round(offset + w.start, 3), "end": round(offset + w.end, 3)})  # fmt: skip
+        for k, frame in enumerate(self.synth.frames(plan)):
+            events = list(starts.get(k, ()))
+            if first and k == 0:
+                events.insert(0, {"event": "started", "utterance": u.id, "text_chars": len(u.text)})
+            audio = sound[sample_at(k, self.fps) : sample_at(k + 1, self.fps)]
+            yield Chunk(0, frame, audio, events, speaking=True, at=(plan.backdrop, k))
+
+
+def stamped(event: Event, index: int, fps: float) -> Event:
+    """``event`` with its frame's time on the session clock (seconds and 90 kHz ``pts``)."""
+    return {**event, "time": round(index / fps, 3), "pts": round(index * VIDEO_CLOCK / fps)}
+
+
+def _faded(audio: np.ndarray) -> np.ndarray:
+    out = np.zeros_like(audio)
+    n = min(FADE, len(audio))
+    out[:n] = audio[:n] * np.linspace(1.0, 0.0, n, dtype=np.float32)
+    return out
+
+
+def open_live(voice: Voice, notify: Callable[[Event], None], max_text: int = MAX_TEXT) -> LiveSession:
+    """A session of ``voice``'s speaker (not started), with a synthesizer of its own (its own head
+    track; the speaker's database is opened once for all sessions: a tenth of a second)."""
+    base = voice.synth
+    return LiveSession(Synthesizer(base.speaker, base.weights), notify, max_text=max_text)
