@@ -16,13 +16,16 @@ there): a WebSocket without it is closed with code 4401.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import fractions
 import hmac
 import json
 import logging
 import secrets
 import time
+from collections.abc import AsyncIterator
 from dataclasses import dataclass, field
+from typing import Any
 
 import av
 import numpy as np
@@ -312,9 +315,15 @@ def add_live_routes(
             return
         await _control(ws, live)
 
-    @api.on_event("shutdown")
-    async def shutdown() -> None:
+    inner = api.router.lifespan_context
+
+    @contextlib.asynccontextmanager
+    async def lifespan(app: Any) -> AsyncIterator[Any]:
+        async with inner(app) as state:
+            yield state
         await sessions.close_all()
+
+    api.router.lifespan_context = lifespan
 
     return sessions
 
