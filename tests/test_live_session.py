@@ -5,6 +5,7 @@ events, the joins between resting and speech, and an interrupt."""
 from __future__ import annotations
 
 import itertools
+import time
 from collections.abc import Iterator
 
 import numpy as np
@@ -109,3 +110,23 @@ def test_an_interrupt_keeps_a_few_silent_frames_then_rests_from_them(session):
     # and it speaks again
     uid = s.say("Hello.")
     until(s, events, "finished", utterance=uid)
+
+
+def test_an_interrupt_of_an_utterance_rendered_but_not_yet_shown_still_finishes_it(speaker):
+    events: list[dict] = []
+    s = LiveSession(Synthesizer(speaker), events.append, buffer=60).start()  # room for all of it
+    try:
+        take(s, 5)
+        uid = s.say("Hi.")
+        until(s, events, "started", utterance=uid)
+        deadline = time.monotonic() + 30
+        while s.status()["speaking"] or s.status()["buffered"] < 40:  # rendered, resting rendered after it
+            assert time.monotonic() < deadline
+            time.sleep(0.05)
+        assert s.interrupt() == [uid]
+        take(s, 30)
+        finished = [e for e in events if e["event"] == "finished"]
+        assert len(finished) == 1 and finished[0]["utterance"] == uid and finished[0]["interrupted"]
+        assert s.interrupt() == [], "nothing to stop while resting"
+    finally:
+        s.close()

@@ -113,6 +113,7 @@ class LiveSession:
             None  # where the head rests from after an interrupt
         )
         self._current: int | None = None  # the utterance being rendered
+        self._showing: int | None = None  # the utterance of the frame taken last
         self._shown_at: tuple[Backdrop | None, int] | None = (
             None  # where the head was in the frame taken last
         )
@@ -141,10 +142,11 @@ class LiveSession:
         """Stop the utterance being shown and drop the queued ones (their ids, each ``finished`` with
         ``interrupted``); the head rests from the last frame kept."""
         with self._cond:
-            stopped = [] if self._current is None else [self._current]
+            stopped = list(dict.fromkeys(i for i in (self._showing, self._current) if i is not None))
             stopped += [u.id for u in self._queue]
             self._queue.clear()
-            if self._current is None and not any(c.speaking for c in self._buffer):
+            if self._showing is None and self._current is None:
+                self._notify_stopped(stopped)
                 return stopped
             self._gen += 1
             kept = list(itertools.islice(self._buffer, KEEP))
@@ -155,13 +157,16 @@ class LiveSession:
                 c.audio = _faded(c.audio) if i == 0 else np.zeros_like(c.audio)
             self._made = self._taken + len(kept)
             self._resume = kept[-1].at if kept else self._shown_at
-            self._current = None
+            self._current = self._showing = None
             self._cond.notify_all()
+        self._notify_stopped(stopped)
+        return stopped
+
+    def _notify_stopped(self, stopped: list[int]) -> None:
         for u in stopped:
             self.notify(
                 stamped({"event": "finished", "utterance": u, "interrupted": True}, self._taken, self.fps)
             )
-        return stopped
 
     def take(self, timeout: float | None = None) -> Chunk | None:
         """The next frame of the session (blocking until rendered; None after ``timeout`` seconds or
@@ -174,6 +179,11 @@ class LiveSession:
             chunk = self._buffer.popleft()
             self._taken = chunk.index + 1
             self._shown_at = chunk.at
+            for e in chunk.events:
+                if e["event"] == "started":
+                    self._showing = e["utterance"]
+                elif e["event"] == "finished" and e["utterance"] == self._showing:
+                    self._showing = None
             self._cond.notify_all()
         for e in chunk.events:
             self.notify(stamped(e, chunk.index, self.fps))
