@@ -160,6 +160,17 @@ def test_sessions_are_bounded_and_a_client_that_goes_frees_its_own(live: Server)
     run(go())
 
 
+def test_a_bad_offer_is_refused_and_holds_no_session(live: Server):
+    with httpx.Client(base_url=live.url, headers={"Authorization": f"Bearer {TOKEN}"}, timeout=30) as c:
+        r = c.post("/v1/sessions", json={"sdp": "v=0\r\nnot an offer\r\n", "type": "offer"})
+        assert r.status_code == 422 and r.json()["detail"]
+        r = c.post("/v1/sessions", json={"sdp": "v=0", "type": "offer", "speaker": "../etc"})
+        assert r.status_code == 404 and "default" in r.json()["detail"]
+        assert c.post("/v1/sessions", json={"type": "offer"}).status_code == 422
+        assert c.delete("/v1/sessions/nosuchsession").status_code == 404
+    assert open_sessions(live) == 0
+
+
 def test_the_server_still_serves_after_the_sessions(live: Server, tmp_path: Path):
     r = httpx.get(f"{live.url}/healthz", headers={"Authorization": f"Bearer {TOKEN}"})
     assert r.status_code == 200 and r.json()["sessions"] == {"open": 0, "limit": 1}
