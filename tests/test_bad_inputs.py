@@ -46,6 +46,7 @@ OPTIONS: dict[str, tuple[list[str], str]] = {
     "serve --workers": (["serve"], "--workers"),
     "serve --queue": (["serve"], "--queue"),
     "serve --max-text": (["serve"], "--max-text"),
+    "serve --sessions": (["serve"], "--sessions"),
 }
 """Every numeric option of every command, with the rest of a command line that would otherwise run."""
 
