@@ -18,7 +18,10 @@ says ``--utterances`` short sentences one after another (each after the one befo
   time its first word starts in the picture (``started.time`` + the word's start): the sound against
   the frames it belongs to (20 ms audio frames bound its resolution). Median and largest magnitude.
 
-    TALKINGHEAD_CACHE=/tmp/live-cache .venv/bin/python benchmarks/live.py [--clients 1] [--utterances 10]
+With ``--minutes M`` the clients go on saying sentences for M minutes, and the content offset of the
+last minute is printed too (does it drift?).
+
+    TALKINGHEAD_CACHE=/tmp/live-cache .venv/bin/python benchmarks/live.py [--clients 1] [--utterances 10] [--minutes 0]
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
@@ -54,7 +58,7 @@ def spread(values: list[float]) -> dict[str, float]:
     return {"median": round(statistics.median(values), 1), "max_abs": round(max(map(abs, values)), 1)}
 
 
-async def one_client(url: str, utterances: int) -> dict[str, list[float]]:
+async def one_client(url: str, utterances: int, minutes: float) -> dict[str, list[float]]:
     c = LiveClient(url, None)
     r = await c.offer()
     r.raise_for_status()
@@ -62,9 +66,12 @@ async def one_client(url: str, utterances: int) -> dict[str, list[float]]:
     await c.control()
     await c.event("ready")
     await asyncio.sleep(2.0)
-    out: dict[str, list[float]] = {"audio": [], "event": [], "content": []}
-    for i in range(utterances):
+    out: dict[str, list[float]] = {"audio": [], "event": [], "content": [], "late": []}
+    begun = time.monotonic()
+    i = 0
+    while i < utterances or time.monotonic() - begun < 60 * minutes:
         sent = await c.send({"say": TEXTS[i % len(TEXTS)]})
+        i += 1
         t_start, started = await c.event("started", sent)
         uid = started["utterance"]
         _, word = await c.event("word", sent, utterance=uid)
@@ -76,6 +83,8 @@ async def one_client(url: str, utterances: int) -> dict[str, list[float]]:
             out["audio"].append(1000 * (heard - sent))
             pts = next(p for t, p, rms in c.audio if t == heard and rms > LOUD)
             out["content"].append(1000 * (pts / 48_000 - (started["time"] + word["start"])))
+            if minutes and time.monotonic() - begun > 60 * (minutes - 1):
+                out["late"].append(out["content"][-1])
     await c.close()
     video, audio = c.video, c.audio
     out["fps"] = [(len(video) - 1) / (video[-1][0] - video[0][0])]
@@ -89,8 +98,8 @@ async def one_client(url: str, utterances: int) -> dict[str, list[float]]:
     return out
 
 
-async def run(url: str, clients: int, utterances: int) -> dict:
-    results = await asyncio.gather(*(one_client(url, utterances) for _ in range(clients)))
+async def run(url: str, clients: int, utterances: int, minutes: float) -> dict:
+    results = await asyncio.gather(*(one_client(url, utterances, minutes) for _ in range(clients)))
     merged = {k: [x for r in results for x in r[k]] for k in results[0]}
     return {
         "clients": clients,
@@ -100,6 +109,15 @@ async def run(url: str, clients: int, utterances: int) -> dict:
         "fps": [round(f, 2) for f in merged["fps"]],
         "av_arrival_skew_ms": spread(merged["skew"]),
         "av_content_offset_ms": spread(merged["content"]),
+        **(
+            {
+                "minutes": minutes,
+                "utterances": len(merged["content"]),
+                "av_content_offset_ms_last_minute": spread(merged["late"]),
+            }
+            if minutes
+            else {}
+        ),
     }
 
 
@@ -107,6 +125,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--clients", type=int, default=1, help="sessions at once (default 1)")
     ap.add_argument("--utterances", type=int, default=10, help="sentences each client says (default 10)")
+    ap.add_argument(
+        "--minutes", type=float, default=0, help="go on saying sentences this long (a soak; default 0)"
+    )
     args = ap.parse_args()
     port = free_port()
     url = f"http://127.0.0.1:{port}"
@@ -120,7 +141,7 @@ def main() -> None:
             )  # fmt: skip
         try:
             wait_healthy(url, process, log)
-            result = asyncio.run(run(url, args.clients, args.utterances))
+            result = asyncio.run(run(url, args.clients, args.utterances, args.minutes))
         finally:
             process.terminate()
             process.wait(30)
