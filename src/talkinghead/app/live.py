@@ -153,7 +153,7 @@ class LiveSession:
             self._buffer.clear()
             self._buffer.extend(kept)
             for i, c in enumerate(kept):
-                c.events = [e for e in c.events if e["event"] not in ("word", "finished")]
+                c.events = [e for e in c.events if e["event"] not in ("started", "word", "finished")]
                 c.audio = _faded(c.audio) if i == 0 else np.zeros_like(c.audio)
             self._made = self._taken + len(kept)
             self._resume = kept[-1].at if kept else self._shown_at
