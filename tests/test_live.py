@@ -97,8 +97,10 @@ def test_a_session_streams_rests_speaks_and_is_interrupted(live: Server):
         t_stop, stopped = await c.event("finished", asked, utterance=uid)
         assert stopped["interrupted"] is True and t_stop - asked < 0.2
         await asyncio.sleep(1.5)
-        late = [rms for t, _, rms in c.audio if t > asked + 0.3]
-        assert len(late) > 40 and max(late) < QUIET, "sound after the interrupt"
+        # on the stream's clock: silent from 200 ms after the frame shown at the interrupt (in
+        # arrival time the picture may wait a few tenths of a second for the first resting frames)
+        late = [rms for _, pts, rms in c.audio if pts / 48_000 > stopped["time"] + 0.2]
+        assert len(late) > 20 and max(late) < QUIET, "sound after the interrupt"
         assert not [e for t, e in c.events if t > asked and e.get("event") == "word"]
         rest = [v for t, _, v in c.video if t > asked + 0.3]
         assert len(rest) > 20 and changing(rest) > 0.8

@@ -277,16 +277,23 @@ class LiveSession:
         held: Chunk | None = None
         offset = 0.0  # seconds of the utterance before the part
         first = True
+        plans = self.synth.stream_text(u.text)
         try:
-            for plan in self.synth.stream_text(u.text):
-                for chunk in self._chunks(plan, u, offset, first):
-                    first = False
-                    if held is not None and not self._put(held, gen):
-                        return
-                    held = chunk
+            for plan in plans:
+                chunks = self._chunks(plan, u, offset, first)
+                try:
+                    for chunk in chunks:
+                        first = False
+                        if held is not None and not self._put(held, gen):
+                            return
+                        held = chunk
+                finally:
+                    chunks.close()  # its pieces' preparation ends here, before the head rests
                 offset += plan.frame_count / self.fps
         except InputError as exc:
             self.notify({"event": "error", "utterance": u.id, "detail": str(exc)})
+        finally:
+            _close_aside(plans)
         if held is not None:
             held.events.append({"event": "finished", "utterance": u.id, "interrupted": False,
                                 "duration": round(offset, 3)})  # fmt: skip
@@ -312,6 +319,12 @@ class LiveSession:
 def stamped(event: Event, index: int, fps: float) -> Event:
     """``event`` with its frame's time on the session clock (seconds and 90 kHz ``pts``)."""
     return {**event, "time": round(index / fps, 3), "pts": round(index * VIDEO_CLOCK / fps)}
+
+
+def _close_aside(plans: Iterator[Plan]) -> None:
+    """Close an abandoned utterance's plans in a thread of its own: closing waits for the speech of
+    its next part (a few hundred milliseconds of TTS), which the resting frames must not wait for."""
+    threading.Thread(target=plans.close, name="talkinghead-live-close", daemon=True).start()
 
 
 def _faded(audio: np.ndarray) -> np.ndarray:

@@ -71,7 +71,15 @@ class MediaClock:
         self.chunks: dict[int, Chunk] = {}
         self.next = 0
         self.last: Chunk | None = None
+        self.heard = -1  # the frame whose sound the audio track read last
         self._lock = asyncio.Lock()
+
+    def silence_ahead(self) -> None:
+        """Mute the frames taken but not yet heard (an interrupt: the audio track may be behind the
+        video one, which took them)."""
+        for n, c in self.chunks.items():
+            if n > self.heard and c.speaking:
+                c.audio = np.zeros_like(c.audio)
 
     async def until(self, seconds: float) -> None:
         """Wait until ``seconds`` on the session clock (which starts at the first call)."""
@@ -83,7 +91,10 @@ class MediaClock:
             await asyncio.sleep(delay)
 
     async def chunk(self, n: int) -> Chunk:
-        """Frame ``n`` (the last one again when the session can give no more: it ended)."""
+        """Frame ``n`` (the last one again when the session can give no more: it ended). A frame taken
+        already is answered at once (the audio track never waits behind the video one's next)."""
+        if n in self.chunks:
+            return self.chunks[n]
         async with self._lock:
             loop = asyncio.get_running_loop()
             while self.next <= n:
@@ -111,6 +122,7 @@ class MediaClock:
             while n > 0 and sample_at(n, self.fps) > s:
                 n -= 1
             c = await self.chunk(n)
+            self.heard = max(self.heard, n)
             a = s - sample_at(n, self.fps)
             take = min(first + count - s, len(c.audio) - a)
             if take <= 0:
@@ -167,6 +179,7 @@ class Live:
     speaker: str
     pc: RTCPeerConnection
     session: LiveSession
+    clock: MediaClock
     listeners: set[asyncio.Queue[Event]] = field(default_factory=set)
     opened: float = field(default_factory=time.monotonic)
 
@@ -208,8 +221,8 @@ class Sessions:
 
         session = await loop.run_in_executor(None, open_live, voice, notify, self.max_text)
         pc = RTCPeerConnection()
-        live = Live(secrets.token_urlsafe(12), name, pc, session)
         clock = MediaClock(session)
+        live = Live(secrets.token_urlsafe(12), name, pc, session, clock)
         try:
             await pc.setRemoteDescription(RTCSessionDescription(sdp=offer.sdp, type="offer"))
             kinds = {t.kind for t in pc.getTransceivers()}
@@ -346,7 +359,7 @@ async def _control(ws: WebSocket, live: Live) -> None:
     try:
         while True:
             raw = await ws.receive_text()
-            reply = _command(live.session, raw)
+            reply = _command(live, raw)
             if reply is not None:
                 events.put_nowait(reply)
     except (WebSocketDisconnect, RuntimeError):
@@ -356,8 +369,9 @@ async def _control(ws: WebSocket, live: Live) -> None:
         sender.cancel()
 
 
-def _command(session: LiveSession, raw: str) -> Event | None:
+def _command(live: Live, raw: str) -> Event | None:
     """One command; the event answering it at once (queued, or an error), if any."""
+    session = live.session
     try:
         msg = json.loads(raw)
     except ValueError:
@@ -370,5 +384,6 @@ def _command(session: LiveSession, raw: str) -> Event | None:
             return {"event": "error", "detail": str(exc), **extra}
     if msg == {"interrupt": True}:
         session.interrupt()
+        live.clock.silence_ahead()
         return None
     return {"event": "error", "detail": 'unknown command: send {"say": text} or {"interrupt": true}'}
