@@ -17,7 +17,7 @@ from talkinghead.synthesis.pipeline import Synthesizer
 
 JUMP = 5.0
 """Mean absolute change (0-255) of a picture at most where speech and rest meet. Resting on from the
-end of the interrupted plan instead of the frame shown (no ``live_head.stop_at``) changed it by 7.8-17.6
+end of the interrupted plan instead of the frame shown (no ``Synthesizer.stop_at``) changed it by 7.8-17.6
 in three tries; with it, 1.3-2.3; consecutive frames of speech change by 1-8."""
 
 

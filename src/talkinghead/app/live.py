@@ -5,9 +5,9 @@ frame's time (48 kHz mono), so whoever shows them keeps sound and picture on one
 A worker thread renders ahead of the clock into a small bounded buffer (:data:`BUFFER` frames):
 resting frames (the speaker listening or idle, silence) in pieces of :data:`REST` frames while nothing
 is to be said, and the queued utterances (:meth:`LiveSession.say`) one after another, each starting
-from the frame shown before it (:mod:`talkinghead.app.live_head`). Speech waiting cuts the resting
-piece being rendered at once, so an utterance starts after the buffer's frames (a third of a second)
-and its planning, which overlaps them. :meth:`LiveSession.interrupt` keeps :data:`KEEP` buffered
+from the frame shown before it (:meth:`~talkinghead.synthesis.pipeline.Synthesizer.stop_at`). Speech
+waiting cuts the resting piece being rendered at once, so an utterance starts after the buffer's frames
+(a third of a second) and its planning, which overlaps them. :meth:`LiveSession.interrupt` keeps :data:`KEEP` buffered
 frames (their sound faded out), drops the rest and the queue, and the head rests from the last kept
 frame.
 
@@ -29,7 +29,6 @@ from typing import Any
 
 import numpy as np
 
-from talkinghead.app.live_head import check_live, forget_pieces, resting, stop_at
 from talkinghead.app.serve_arguments import MAX_TEXT
 from talkinghead.app.service import Voice, check_text
 from talkinghead.errors import InputError
@@ -95,7 +94,10 @@ class LiveSession:
         rest: int = REST,
         max_text: int = MAX_TEXT,
     ) -> None:
-        check_live(synth)
+        if synth.track is None:
+            raise InputError("this speaker cannot rest between utterances (it has no head-motion patterns and "
+                             "replays one background); a live session needs a speaker built from recordings "
+                             "with head motion")  # fmt: skip
         self.synth = synth
         self.fps = float(synth.speaker.fps)
         self.notify = notify
@@ -211,7 +213,7 @@ class LiveSession:
             next(frames, None)
             frames.close()
         self.synth.start_afresh()
-        forget_pieces(self.synth)
+        self.synth.renderer.forget_pieces()
 
     def _run(self) -> None:
         try:
@@ -251,12 +253,12 @@ class LiveSession:
         with self._cond:
             at, self._resume = self._resume, None
         if at is not None and at[0] is not None:
-            stop_at(self.synth, at[0], at[1])
+            self.synth.stop_at(at[0], at[1])
 
     def _rest(self, gen: int) -> None:
         """Resting frames until speech is waiting (the piece cut at the last frame rendered)."""
         self._resumed()
-        backdrop, frames = resting(self.synth, self.rest)
+        backdrop, frames = self.synth.resting(self.rest)
         silence = np.zeros(sample_at(1, self.fps), np.float32)
         k = -1
         for k, frame in enumerate(frames):
@@ -267,7 +269,7 @@ class LiveSession:
         else:
             return
         frames.close()
-        stop_at(self.synth, backdrop, k)
+        self.synth.stop_at(backdrop, k)
 
     def _speak(self, u: Utterance, gen: int) -> None:
         """The utterance's frames, part by part, each with its sound; ``started`` on its first frame,
