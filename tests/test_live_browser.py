@@ -59,3 +59,10 @@ def test_the_embedding_example_plays_and_speaks_in_chromium(live: Server):
             assert kinds[kinds.index("queued") :] == ["queued", "started", "word", "word", "finished"], kinds
         finally:
             browser.close()
+
+
+def test_the_readme_shows_this_very_page():
+    """The README's embedding snippet is the page the test above runs, so it stays true."""
+    readme = (Path(__file__).parents[1] / "README.md").read_text()
+    block = readme.split("```html\n", 1)[1].split("```", 1)[0]
+    assert block == PAGE.read_text()
