@@ -162,8 +162,8 @@ def test_a_missing_or_wrong_token_is_refused_on_every_route(server: Server, head
 
 
 @pytest.mark.parametrize(
-    "name", ["../x", "/etc", "..", "default/../../etc/passwd", "/tmp/serve-cache", "", "x" * 500]
-)
+    "name", ["../x", "/etc", "..", "default/../../etc/passwd", str(Path(__file__).parent), "", "x" * 500]
+)  # a real folder among them: this test's own
 def test_a_speaker_name_is_one_of_the_configured(server: Server, name: str):
     with server.client() as c:
         for route in ("/v1/say", "/v1/timeline"):
@@ -304,12 +304,12 @@ def test_webm_is_vp9_and_opus(server: Server, tmp_path: Path):
     assert frames == int(r.headers["x-frames"])
 
 
-def test_bad_serve_options_exit_2(capsys):
+def test_bad_serve_options_exit_2(capsys, tmp_path):
     assert main(["serve", "--workers", "2", "--queue", "1"]) == 2
     assert "--queue 1 is less than --workers 2" in capsys.readouterr().err
     assert main(["serve", "--speaker", "anna"]) == 2
     assert "NAME=DIR" in capsys.readouterr().err
-    assert main(["serve", "--speaker", "../x=/tmp"]) == 2
+    assert main(["serve", "--speaker", f"../x={tmp_path}"]) == 2
     assert "a name is" in capsys.readouterr().err
     with socket.socket() as taken:
         taken.bind(("127.0.0.1", 0))
