@@ -54,6 +54,11 @@ class HeadTrack:
         self.scenes = np.array([p.scene for p in self.patterns], np.int64)
         if (self.scenes < 0).any():
             self.scenes = self._scenes_now()
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget where the head was and which scene it moves in: the next plan starts from a start
+        pattern, in the scene its text's tags choose."""
         self._scene: int | None = None
         self._last: Still | None = None
         self._shown: tuple[tuple[str, int], Background] | None = None

@@ -169,9 +169,9 @@ class Synthesizer:
         """Forget where the head was: the head track continues from the last frame planned (one video
         in parts, a live stream) and keeps the scene its first text chose, so a new, separate video
         (a server's next request) starts it anew, from a start pattern, answered the same whatever
-        came before (a few milliseconds)."""
+        came before (the patterns and their scenes are kept: nothing is read again)."""
         if self.track is not None:
-            self.track = HeadTrack(self.speaker, self.track.schedule)
+            self.track.reset()
 
     @functools.cached_property
     def smile_patterns(self) -> list[SmilePattern]:
