@@ -29,18 +29,15 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
-import os
 import statistics
-import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 from live_client import LiveClient
-from serve import SRC, free_port, wait_healthy
+from serve import served
 
 TEXTS = ["Hello there.", "How are you today?", "Nice to meet you.", "It is a lovely day.", "Thank you."]
 LOUD = 300.0
@@ -129,22 +126,8 @@ def main() -> None:
         "--minutes", type=float, default=0, help="go on saying sentences this long (a soak; default 0)"
     )
     args = ap.parse_args()
-    port = free_port()
-    url = f"http://127.0.0.1:{port}"
-    env = {**os.environ, "PYTHONPATH": f"{SRC}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
-    with tempfile.TemporaryDirectory() as d:
-        log = Path(d) / "server.log"
-        with log.open("w") as err:
-            process = subprocess.Popen(
-                [sys.executable, "-m", "talkinghead.cli", "serve", "--port", str(port), "--sessions", str(args.clients)],
-                stdout=err, stderr=subprocess.STDOUT, env=env,
-            )  # fmt: skip
-        try:
-            wait_healthy(url, process, log)
-            result = asyncio.run(run(url, args.clients, args.utterances, args.minutes))
-        finally:
-            process.terminate()
-            process.wait(30)
+    with served("--sessions", str(args.clients)) as (url, _):
+        result = asyncio.run(run(url, args.clients, args.utterances, args.minutes))
     print(json.dumps(result, indent=1))
 
 

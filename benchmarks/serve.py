@@ -12,6 +12,7 @@ p95 and max latency in milliseconds, with the video's seconds and bytes.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import socket
@@ -20,6 +21,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import httpx
@@ -62,10 +64,10 @@ def latencies(client: httpx.Client, route: str, body: dict, n: int) -> dict:
     return out
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--requests", type=int, default=10)
-    args = ap.parse_args()
+@contextlib.contextmanager
+def served(*options: str) -> Iterator[tuple[str, float]]:
+    """``talkinghead serve`` with ``options`` on a free port of 127.0.0.1, its log in a temporary
+    folder: the URL and the seconds until it answered ``/healthz``; stopped on leaving."""
     port = free_port()
     url = f"http://127.0.0.1:{port}"
     env = {**os.environ, "PYTHONPATH": f"{SRC}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
@@ -73,23 +75,29 @@ def main() -> None:
         log = Path(d) / "server.log"
         with log.open("w") as err:
             t0 = time.perf_counter()
-            process = subprocess.Popen([sys.executable, "-m", "talkinghead.cli", "serve", "--port", str(port)],
+            process = subprocess.Popen([sys.executable, "-m", "talkinghead.cli", "serve", "--port", str(port), *options],
                                        stdout=err, stderr=subprocess.STDOUT, env=env)  # fmt: skip
         try:
             wait_healthy(url, process, log)
-            started = time.perf_counter() - t0
-            with httpx.Client(base_url=url, timeout=300) as c:
-                result = {
-                    "text": TEXT,
-                    "speaker": "default",
-                    "server_start_s": round(started, 1),
-                    "say_mp4": latencies(c, "/v1/say", {"text": TEXT}, args.requests),
-                    "say_webm": latencies(c, "/v1/say", {"text": TEXT, "format": "webm"}, args.requests),
-                    "timeline": latencies(c, "/v1/timeline", {"text": TEXT}, args.requests),
-                }
+            yield url, time.perf_counter() - t0
         finally:
             process.terminate()
             process.wait(30)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--requests", type=int, default=10)
+    args = ap.parse_args()
+    with served() as (url, started), httpx.Client(base_url=url, timeout=300) as c:
+        result = {
+            "text": TEXT,
+            "speaker": "default",
+            "server_start_s": round(started, 1),
+            "say_mp4": latencies(c, "/v1/say", {"text": TEXT}, args.requests),
+            "say_webm": latencies(c, "/v1/say", {"text": TEXT, "format": "webm"}, args.requests),
+            "timeline": latencies(c, "/v1/timeline", {"text": TEXT}, args.requests),
+        }
     print(json.dumps(result, indent=1))
 
 
