@@ -5,7 +5,7 @@
    flexible head motion through the library (:class:`~talkinghead.synthesis.pipeline.Synthesizer`),
    and every frame the renderer pastes is measured against the background frame it was pasted on
    (``Renderer.render_frame`` is wrapped, so exactly what ``say`` renders is seen; a background piece
-   is a morph when its utterance is ``a>b``, :func:`~talkinghead.synthesis.backdrop.morph_piece`).
+   is a morph when its utterance is ``a>b``, :func:`~talkinghead.synthesis.backdrop.morph_pieces`).
    Residuals per frame, then their means over the morphed (transition) frames, over the recorded
    frames of the same render (``recorded``) and over the recorded frames within 6 output frames of
    a morphed one (``recorded_near``: the same windows, just before or after a join); morphed /

@@ -6,11 +6,16 @@ Each of ``--clients`` clients (at once, each its own session) opens a session, r
 says ``--utterances`` short sentences one after another (each after the one before has finished and
 1 s of rest). Printed as one JSON object:
 
+- ``latency_video_ms``: from sending ``say`` to the arrival of the utterance's first picture (the
+  first received with a pts at or after the ``started`` event's): the first speaking frame received.
+  Median, p95, max.
 - ``latency_audio_ms``: from sending ``say`` to the arrival of the first audio frame louder than
   resting (s16 RMS > 300; resting is digital silence): what a listener hears. Median, p95, max.
 - ``latency_event_ms``: from sending ``say`` to the arrival of the ``started`` event, which is sent
   when its frame is taken by the media clock (the picture follows through the encoder and network).
 - ``fps``: pictures received per second over each whole session (the speaker's rate is 25).
+- ``stalls``: per session, the longest wait between two pictures (ms) and how many waits were over
+  120 ms (three frames); ``audio_continuity``: audio frames received over those due (50 a second).
 - ``av_arrival_skew_ms``: at each picture's arrival, the newest audio pts minus that picture's pts
   (both as seconds on the receiver's clocks, which start at the session's first frame): how far
   ahead the sound is delivered. Median and the largest magnitude.
@@ -19,9 +24,13 @@ says ``--utterances`` short sentences one after another (each after the one befo
   the frames it belongs to (20 ms audio frames bound its resolution). Median and largest magnitude.
 
 With ``--minutes M`` the clients go on saying sentences for M minutes, and the content offset of the
-last minute is printed too (does it drift?).
+last minute is printed too (does it drift?). With ``--extra N``, N more clients offer while the
+sessions stream (the server admits ``--clients``): ``over_capacity`` counts their answers (503 with
+``Retry-After`` expected) and the stalls above show whether the admitted ones noticed.
+``--speaker NAME=DIR`` serves that database (as well as the default speaker) and the clients ask for it.
 
-    TALKINGHEAD_CACHE=/tmp/live-cache .venv/bin/python benchmarks/live.py [--clients 1] [--utterances 10] [--minutes 0]
+    TALKINGHEAD_CACHE=/tmp/live-cache .venv/bin/python benchmarks/live.py [--clients 1] [--utterances 20] \
+        [--minutes 0] [--extra 0] [--speaker NAME=DIR]
 """
 
 from __future__ import annotations
@@ -33,6 +42,8 @@ import statistics
 import sys
 import time
 from pathlib import Path
+
+import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
@@ -55,15 +66,15 @@ def spread(values: list[float]) -> dict[str, float]:
     return {"median": round(statistics.median(values), 1), "max_abs": round(max(map(abs, values)), 1)}
 
 
-async def one_client(url: str, utterances: int, minutes: float) -> dict[str, list[float]]:
+async def one_client(url: str, utterances: int, minutes: float, speaker: str | None) -> dict[str, list[float]]:
     c = LiveClient(url, None)
-    r = await c.offer()
+    r = await c.offer(speaker)
     r.raise_for_status()
     await c.receiving()
     await c.control()
     await c.event("ready")
     await asyncio.sleep(2.0)
-    out: dict[str, list[float]] = {"audio": [], "event": [], "content": [], "late": []}
+    out: dict[str, list[float]] = {"audio": [], "event": [], "video": [], "content": [], "late": []}
     begun = time.monotonic()
     i = 0
     while i < utterances or time.monotonic() - begun < 60 * minutes:
@@ -76,6 +87,9 @@ async def one_client(url: str, utterances: int, minutes: float) -> dict[str, lis
         await asyncio.sleep(1.0)
         heard = c.loud_after(sent, LOUD)
         out["event"].append(1000 * (t_start - sent))
+        shown = next((t for t, pts, _ in c.video if t >= sent and pts >= started["pts"]), None)
+        if shown is not None:
+            out["video"].append(1000 * (shown - sent))
         if heard is not None:
             out["audio"].append(1000 * (heard - sent))
             pts = next(p for t, p, rms in c.audio if t == heard and rms > LOUD)
@@ -85,6 +99,10 @@ async def one_client(url: str, utterances: int, minutes: float) -> dict[str, lis
     await c.close()
     video, audio = c.video, c.audio
     out["fps"] = [(len(video) - 1) / (video[-1][0] - video[0][0])]
+    waits = np.diff([t for t, _, _ in video])
+    out["stall_max"] = [1000 * float(waits.max())]
+    out["stalls"] = [float((waits > 0.12).sum())]
+    out["audio_continuity"] = [len(audio) / (50 * (audio[-1][0] - audio[0][0]) + 1)]
     skew, k = [], 0
     for t, pts, _ in video:
         while k + 1 < len(audio) and audio[k + 1][0] <= t:
@@ -95,15 +113,34 @@ async def one_client(url: str, utterances: int, minutes: float) -> dict[str, lis
     return out
 
 
-async def run(url: str, clients: int, utterances: int, minutes: float) -> dict:
-    results = await asyncio.gather(*(one_client(url, utterances, minutes) for _ in range(clients)))
+async def over_capacity(url: str, extra: int, speaker: str | None) -> list[dict]:
+    """``extra`` more offers, one after another, while the sessions stream: their status and Retry-After."""
+    await asyncio.sleep(5.0)
+    answers = []
+    for _ in range(extra):
+        c = LiveClient(url, None)
+        r = await c.offer(speaker)
+        answers.append({"status": r.status_code, "retry_after": r.headers.get("Retry-After")})
+        await c.close()
+        await asyncio.sleep(1.0)
+    return answers
+
+
+async def run(url: str, clients: int, utterances: int, minutes: float, extra: int, speaker: str | None) -> dict:
+    tasks = [one_client(url, utterances, minutes, speaker) for _ in range(clients)]
+    *results, refused = await asyncio.gather(*tasks, over_capacity(url, extra, speaker))
     merged = {k: [x for r in results for x in r[k]] for k in results[0]}
     return {
         "clients": clients,
+        "speaker": speaker or "default",
         "utterances_each": utterances,
+        "latency_video_ms": summary(merged["video"]),
         "latency_audio_ms": summary(merged["audio"]),
         "latency_event_ms": summary(merged["event"]),
         "fps": [round(f, 2) for f in merged["fps"]],
+        "stalls": [{"longest_ms": round(m), "over_120ms": int(n)} for m, n in zip(merged["stall_max"], merged["stalls"], strict=True)],
+        "audio_continuity": [round(a, 3) for a in merged["audio_continuity"]],
+        **({"over_capacity": refused} if extra else {}),
         "av_arrival_skew_ms": spread(merged["skew"]),
         "av_content_offset_ms": spread(merged["content"]),
         **(
@@ -121,13 +158,20 @@ async def run(url: str, clients: int, utterances: int, minutes: float) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--clients", type=int, default=1, help="sessions at once (default 1)")
-    ap.add_argument("--utterances", type=int, default=10, help="sentences each client says (default 10)")
+    ap.add_argument("--utterances", type=int, default=20, help="sentences each client says (default 20)")
     ap.add_argument(
         "--minutes", type=float, default=0, help="go on saying sentences this long (a soak; default 0)"
     )
+    ap.add_argument("--extra", type=int, default=0, help="more clients than sessions, offering meanwhile")
+    ap.add_argument("--speaker", help="NAME=DIR: serve this database and speak with it")
     args = ap.parse_args()
-    with served("--sessions", str(args.clients)) as (url, _):
-        result = asyncio.run(run(url, args.clients, args.utterances, args.minutes))
+    options = ["--sessions", str(args.clients)]
+    name = None
+    if args.speaker:
+        options += ["--speaker", args.speaker]
+        name = args.speaker.split("=", 1)[0]
+    with served(*options) as (url, _):
+        result = asyncio.run(run(url, args.clients, args.utterances, args.minutes, args.extra, name))
     print(json.dumps(result, indent=1))
 
 

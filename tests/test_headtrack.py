@@ -244,3 +244,65 @@ def test_a_database_built_before_scenes_gets_them_from_its_first_frames(grid4_sp
 
     assert info(open_speaker(old))["head_motion_scenes"] is None
     assert info(open_speaker(grid4_speaker))["head_motion_scenes"] == len(set(built.scenes.tolist()))
+
+
+def test_a_join_is_morphed_in_growing_pieces_with_the_frames_of_one_morph():
+    from talkinghead.synthesis.backdrop import Join, morph_pieces
+    from talkinghead.synthesis.render import Background
+    from talkinghead.synthesis.transition import morph_frames, optical_flow
+
+    rng = np.random.default_rng(3)
+    a_frame = (rng.random((48, 40, 3)) * 255).astype(np.uint8)
+    b_frame = np.roll(a_frame, 2, axis=1)
+
+    def bg(frame: np.ndarray, name: str) -> Background:
+        return Background(name, frame[None], np.zeros((1, 6)), np.ones(1, bool), 50.0, np.array([20.0, 24.0]))
+
+    a, b = bg(a_frame, "a"), bg(b_frame, "b")
+    alpha = np.linspace(0.1, 0.9, 9)
+    join = Join(4, 9, None, None, alpha, 1.0)  # type: ignore[arg-type]
+    pieces = list(morph_pieces(a, b, join, None))
+    assert [len(p) for p, _ in pieces] == [1, 2, 4, 2]
+    assert pieces[0][1] is not None and pieces[0][1].at == 4 and all(q is None for _, q in pieces[1:])
+    forward, backward = optical_flow(a_frame, b_frame), optical_flow(b_frame, a_frame)
+    whole = np.concatenate([p.frames for p, _ in pieces])
+    for t, frame in zip(alpha, whole, strict=True):
+        assert np.array_equal(frame, morph_frames(a_frame, b_frame, float(t), forward, backward))
+    assert all(p.utterance == "a>b" for p, _ in pieces)
+
+
+def test_a_stopped_head_carries_on_its_pattern_into_the_next_plan(default_speaker, monkeypatch):
+    """``stop_at(..., carry)``: the next plan first shows the recorded frames after the one shown
+    (decoded already, not read again), joins its own windows only after all of them; within a morph
+    it joins at once."""
+    from talkinghead.synthesis import backdrop as backdrop_module
+    from talkinghead.synthesis.pipeline import Synthesizer
+    from talkinghead.synthesis.render import load_background
+
+    synth = Synthesizer(default_speaker)
+    track = synth.track
+    rest, frames = synth.resting(50)
+    shown = [f for _, f in zip(range(30), frames, strict=False)]
+    frames.close()
+    k = next(k for k in range(len(shown) - 1, 0, -1) if not rest.morphed(k))
+    w = rest.windows[int(np.searchsorted(rest.starts, k, side="right")) - 1]
+    row = w.first + k - rest.starts[rest.windows.index(w)]
+    pattern = track.patterns[w.pattern]
+    if pattern.start + len(pattern) - (row + 1) < 8:
+        pytest.skip("the resting frame chosen lies near its pattern's end")
+    synth.stop_at(rest, k, carry=8)
+    read: list = []
+    monkeypatch.setattr(backdrop_module, "load_background", lambda *a: read.append(a[1:]) or load_background(*a))
+    plan = next(synth.stream_text("Hello there, how are you?"))
+    carried = plan.backdrop.windows[0]
+    assert (carried.pattern, carried.utterance, carried.first, carried.frames) == (w.pattern, w.utterance, row + 1, 8)
+    assert plan.backdrop.joins[0] is None
+    assert plan.backdrop.joins[1] is None or plan.backdrop.joins[1].at >= 8  # not begun inside it
+    first, _ = next(track.pieces(plan.backdrop, lambda piece: None))
+    assert (w.utterance, row + 1, 8) not in read, "the carried frames were decoded again"
+    assert np.array_equal(first.frames, load_background(default_speaker, w.utterance, row + 1, 8).frames)
+    morphed = next((i for i in range(plan.backdrop.frame_count) if plan.backdrop.morphed(i)), None)
+    if morphed is not None:
+        synth.stop_at(plan.backdrop, morphed, carry=8)
+        again = next(synth.stream_text("And again."))
+        assert again.backdrop.joins[0] is not None  # from inside a morph: joined at once

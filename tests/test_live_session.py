@@ -130,3 +130,25 @@ def test_an_interrupt_of_an_utterance_rendered_but_not_yet_shown_still_finishes_
         assert s.interrupt() == [], "nothing to stop while resting"
     finally:
         s.close()
+
+
+def test_speech_said_to_a_resting_head_waits_behind_only_the_frames_its_start_needs(speaker):
+    """A full buffer of resting frames is cut to those covering the utterance's lead (the longest of
+    the last few, and a frame); buffered speech not yet shown is kept; the head rests on from the
+    last frame kept. The session is not started: its buffer is filled by hand."""
+    s = LiveSession(Synthesizer(speaker))
+    picture, silence = np.zeros((4, 4, 3), np.uint8), np.zeros(sample_at(1, 25), np.float32)
+    s._buffer.extend(Chunk(i, picture, silence, at=(None, i)) for i in range(8))
+    s._made = 8
+    s._leads.extend([0.05, 0.09])  # 0.09 s: 3 frames, and one more
+    s.say("Hello.")
+    assert [c.index for c in s._buffer] == [0, 1, 2, 3] and s._made == 4 and s._resume == (None, 3)
+    s._queue.clear()
+    s._buffer.extend(Chunk(i, picture, silence, speaking=i < 6, at=(None, i)) for i in range(4, 8))
+    s._made = 8
+    s.say("Hello again.")
+    assert [c.index for c in s._buffer] == [0, 1, 2, 3, 4, 5]  # the speech is kept, the rest after it cut
+    s._queue.clear()
+    s._current = 7  # rendering an utterance: nothing is cut behind it
+    s.say("And again.")
+    assert len(s._buffer) == 6

@@ -22,7 +22,9 @@ from __future__ import annotations
 import collections
 import itertools
 import logging
+import math
 import threading
+import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
@@ -45,8 +47,16 @@ VIDEO_CLOCK = 90_000
 BUFFER = 8
 """Frames rendered ahead of the clock at most: 0.32 s at 25 fps, the head start an utterance's
 planning has before the stream would wait for it, and the least delay of its first frame."""
-REST = 25
-"""Resting frames planned at once (one second at 25 fps)."""
+REST = 50
+"""Resting frames planned at once (two seconds at 25 fps): each plan joins into new patterns, and a
+join is a morph (costly, and a soft frame) where the recorded motion would have gone on."""
+LEADS = 8
+"""Utterances whose lead (from being taken up to their first frame buffered) a session remembers: the
+longest of them, and a frame more, is how many resting frames a new utterance keeps before it."""
+CARRY = 12
+"""Frames of the resting motion an utterance's head carries on before its own patterns: its first
+frames need no join (whose flows are the slowest part of a first frame), and the join into its
+patterns, made while they are shown, may begin after half of them (:data:`~talkinghead.synthesis.backdrop.LEAD_MOST`)."""
 KEEP = 3
 """Buffered frames still shown after an interrupt (silent) while the first resting ones are rendered."""
 QUEUED = 16
@@ -72,8 +82,11 @@ class Chunk:
 
 @dataclass
 class Utterance:
+    """A queued text; ``said``: when it was said to a resting head (its lead is measured from then)."""
+
     id: int
     text: str
+    said: float | None = None
 
 
 def sample_at(index: int, fps: float) -> int:
@@ -119,6 +132,7 @@ class LiveSession:
         self._shown_at: tuple[Backdrop | None, int] | None = (
             None  # where the head was in the frame taken last
         )
+        self._leads: collections.deque[float] = collections.deque(maxlen=LEADS)
         self.closed = False
         self.failed: BaseException | None = None
         self._thread = threading.Thread(target=self._run, name="talkinghead-live", daemon=True)
@@ -137,8 +151,30 @@ class LiveSession:
                 raise InputError(f"{QUEUED} utterances are waiting already; interrupt or wait")
             u = Utterance(next(self._ids), text)
             self._queue.append(u)
+            if len(self._queue) == 1 and self._current is None:
+                u.said = time.monotonic()
+                self._cut_rest()
             self._cond.notify_all()
         return u.id
+
+    def _cut_rest(self) -> None:
+        """Drop the buffered resting frames an utterance would wait behind beyond those that cover its
+        planning and first frame (the longest lead of the last :data:`LEADS`, and a frame), so it is
+        shown as soon as it is rendered; the head rests from the last frame kept, and speech not yet
+        shown is kept. Called with the lock held."""
+        need = math.ceil(max(self._leads, default=self._size / self.fps) * self.fps) + 1
+        speech = max((i + 1 for i, c in enumerate(self._buffer) if c.speaking), default=0)
+        keep = max(need, speech)
+        while keep < len(self._buffer) and _morphed(self._buffer[keep - 1]):
+            keep += 1  # a join's morph is shown to its end: the utterance's head carries on from a recorded frame
+        if keep >= len(self._buffer):
+            return
+        kept = list(itertools.islice(self._buffer, keep))
+        self._buffer.clear()
+        self._buffer.extend(kept)
+        self._gen += 1
+        self._made = self._taken + len(kept)
+        self._resume = kept[-1].at
 
     def interrupt(self) -> list[int]:
         """Stop the utterance being shown and drop the queued ones (their ids, each ``finished`` with
@@ -205,19 +241,8 @@ class LiveSession:
 
     # -- the worker -----------------------------------------------------------------------------
 
-    def _warm_up(self) -> None:
-        """Plan and render one short word once and forget it: the first utterance of a synthesizer
-        pays for what it loads on first use (about a quarter of a second), which would stall the stream."""
-        for plan in self.synth.stream_text("Hello."):
-            frames = self.synth.frames(plan)
-            next(frames, None)
-            frames.close()
-        self.synth.start_afresh()
-        self.synth.renderer.forget_pieces()
-
     def _run(self) -> None:
         try:
-            self._warm_up()
             while not self.closed:
                 with self._cond:
                     u = self._queue.popleft() if self._queue else None
@@ -248,12 +273,13 @@ class LiveSession:
             self._cond.notify_all()
             return True
 
-    def _resumed(self) -> None:
-        """After an interrupt: the head continues from the last frame kept."""
+    def _resumed(self, carry: int = 0) -> None:
+        """After an interrupt or a cut rest: the head continues from the last frame kept (``carry``:
+        its motion carried on into the next plan's first frames)."""
         with self._cond:
             at, self._resume = self._resume, None
         if at is not None and at[0] is not None:
-            self.synth.stop_at(at[0], at[1])
+            self.synth.stop_at(at[0], at[1], carry)
 
     def _rest(self, gen: int) -> None:
         """Resting frames until speech is waiting (the piece cut at the last frame rendered)."""
@@ -269,13 +295,13 @@ class LiveSession:
         else:
             return
         frames.close()
-        self.synth.stop_at(backdrop, k)
+        self.synth.stop_at(backdrop, k, CARRY if self._queue else 0)
 
     def _speak(self, u: Utterance, gen: int) -> None:
         """The utterance's frames, part by part, each with its sound; ``started`` on its first frame,
         ``word`` on each word's first, ``finished`` on its last (a frame is held back until the next
         is made, so the last is known)."""
-        self._resumed()
+        self._resumed(CARRY)
         held: Chunk | None = None
         offset = 0.0  # seconds of the utterance before the part
         first = True
@@ -288,6 +314,9 @@ class LiveSession:
                         first = False
                         if held is not None and not self._put(held, gen):
                             return
+                        if held is not None and u.said is not None:
+                            self._leads.append(time.monotonic() - u.said)
+                            u.said = None
                         held = chunk
                 finally:
                     chunks.close()  # its pieces' preparation ends here, before the head rests
@@ -318,6 +347,26 @@ class LiveSession:
             yield Chunk(0, frame, audio, events, speaking=True, at=(plan.backdrop, k))
 
 
+def warm_up(voice: Voice) -> None:
+    """Rest a frame of ``voice``'s speaker, then plan and render the first two frames of one short
+    word from there with their sound, on a synthesizer of its own: what a live session's first
+    utterance would load on first use (the voice, the flows of a join, the resampler of its sound:
+    about a second, a stall of the stream) is loaded once, for every session of the process."""
+    synth = Synthesizer(voice.synth.speaker, voice.synth.weights)
+    if synth.track is None:
+        return
+    session = LiveSession(synth)
+    backdrop, rest = synth.resting(2)
+    next(rest, None)
+    rest.close()
+    synth.stop_at(backdrop, 0, CARRY)
+    for plan in synth.stream_text("Hello."):
+        chunks = session._chunks(plan, Utterance(0, "Hello."), 0.0, True)
+        next(chunks, None)
+        next(chunks, None)
+        chunks.close()
+
+
 def stamped(event: Event, index: int, fps: float) -> Event:
     """``event`` with its frame's time on the session clock (seconds and 90 kHz ``pts``)."""
     return {**event, "time": round(index / fps, 3), "pts": round(index * VIDEO_CLOCK / fps)}
@@ -327,6 +376,11 @@ def _close_aside(plans: Iterator[Plan]) -> None:
     """Close an abandoned utterance's plans in a thread of its own: closing waits for the speech of
     its next part (a few hundred milliseconds of TTS), which the resting frames must not wait for."""
     threading.Thread(target=plans.close, name="talkinghead-live-close", daemon=True).start()
+
+
+def _morphed(chunk: Chunk) -> bool:
+    backdrop, k = chunk.at
+    return backdrop is not None and backdrop.morphed(k)
 
 
 def _faded(audio: np.ndarray) -> np.ndarray:

@@ -22,6 +22,7 @@ import hmac
 import json
 import logging
 import secrets
+import threading
 import time
 from collections.abc import AsyncIterator
 from dataclasses import dataclass, field
@@ -35,7 +36,16 @@ from fastapi import FastAPI, Request, WebSocket, WebSocketDisconnect
 from fastapi.responses import JSONResponse, Response
 from pydantic import BaseModel, ConfigDict, Field
 
-from talkinghead.app.live import AUDIO_RATE, VIDEO_CLOCK, Chunk, Event, LiveSession, open_live, sample_at
+from talkinghead.app.live import (
+    AUDIO_RATE,
+    VIDEO_CLOCK,
+    Chunk,
+    Event,
+    LiveSession,
+    open_live,
+    sample_at,
+    warm_up,
+)
 from talkinghead.app.service import Speakers, Voice
 from talkinghead.errors import InputError
 
@@ -82,10 +92,12 @@ class MediaClock:
                 c.audio = np.zeros_like(c.audio)
 
     async def until(self, seconds: float) -> None:
-        """Wait until ``seconds`` on the session clock (which starts at the first call)."""
-        now = time.monotonic()
+        """Wait until ``seconds`` on the session clock, which starts when the session's first frame
+        is ready (not when it was first asked for: frames due meanwhile would all be sent at once)."""
         if self.start is None:
-            self.start = now
+            await self.chunk(0)
+            self.start = self.start or time.monotonic()
+        now = time.monotonic()
         delay = self.start + seconds - now
         if delay > 0:
             await asyncio.sleep(delay)
@@ -188,10 +200,21 @@ class Sessions:
     """The open sessions, at most ``limit``."""
 
     def __init__(self, speakers: Speakers, limit: int, max_text: int) -> None:
+        """The speakers are warmed up for live sessions in a thread of their own meanwhile
+        (:func:`~talkinghead.app.live.warm_up`): the first session's first utterance would stall."""
         self.speakers, self.limit, self.max_text = speakers, limit, max_text
         self.open: dict[str, Live] = {}
         self._pending = 0  # admitted, still being set up
         self._closing: set[asyncio.Future[bool]] = set()
+        if limit > 0:
+            threading.Thread(target=self._warm, name="talkinghead-warm-up", daemon=True).start()
+
+    def _warm(self) -> None:
+        for name in self.speakers.names:
+            try:
+                warm_up(self.speakers.get(name))
+            except Exception:  # a bug: the sessions still work, their first utterance is slower
+                log.exception("warming up speaker %s for live sessions failed", name)
 
     def status(self) -> dict[str, int]:
         return {"open": len(self.open), "limit": self.limit}

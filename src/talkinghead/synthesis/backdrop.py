@@ -109,6 +109,10 @@ class Backdrop:
     def frame_count(self) -> int:
         return len(self.poses)
 
+    def morphed(self, i: int) -> bool:
+        """Whether output frame ``i`` is a join's morphed frame (not a recorded one)."""
+        return "transition" in self.describe(i)
+
     def describe(self, i: int, first_window: int = 0) -> dict[str, object]:
         """What output frame ``i`` shows, for the timeline: its window (numbered from ``first_window``)
         and recorded frame, or its join."""
@@ -189,10 +193,12 @@ def plan_backdrop(
     fps: float,
     schedule: str = "hermite",
     before: Still | None = None,
+    hold: int = 2,
 ) -> Backdrop:
     """The :class:`Backdrop` of ``windows`` (consecutive, as selected) of ``patterns``; ``rows`` the
     database's :meth:`~talkinghead.database.store.Speaker.background_rows`; ``before``: the frame shown
-    just before (the previous plan's :attr:`Backdrop.last`), joined into the first window."""
+    just before (the previous plan's :attr:`Backdrop.last`), joined into the first window; ``hold``:
+    the first window's frames shown before the join out of it may begin (a carried window's all)."""
     if schedule not in SCHEDULES:
         raise InputError(f"transition schedule {schedule!r}: give one of {', '.join(SCHEDULES)}")
     if not windows:
@@ -201,7 +207,7 @@ def plan_backdrop(
     poses = np.vstack([rows[w.utterance][0][w.first : w.first + w.frames] for w in windows]).astype(float)
     at = 0
     ends = [] if before is None else [before]  # the frames a join may begin after, the last shown first
-    for w in windows:
+    for i, w in enumerate(windows):
         join = None
         if ends and w.frames > 1:
             step = float(pose_distance(ends[0].pose, still_frame(patterns, rows, w, 0).pose))
@@ -215,7 +221,7 @@ def plan_backdrop(
         at += w.frames
         # the next join may begin up to LEAD_MOST frames early, after two frames of this window shown
         shown = w.frames - (0 if join is None else join.frames - join.lead)
-        leads = range(max(0, min(LEAD_MOST, shown - 2)) + 1)
+        leads = range(max(0, min(LEAD_MOST, shown - (hold if i == 0 else 2))) + 1)
         ends = [still_frame(patterns, rows, w, w.frames - 1 - k) for k in leads]
     return Backdrop(tuple(windows), tuple(patterns[w.pattern].tag for w in windows), tuple(starts),
                     tuple(joins), poses, schedule, ends[0])  # fmt: skip
@@ -227,30 +233,47 @@ def plan_backdrop(
 
 def one_frame(bg: Background, j: int) -> Background:
     """Frame ``j`` of ``bg`` as a background of one frame."""
-    skin = None if bg.skin is None else bg.skin[j : j + 1].copy()
-    return replace(bg, frames=bg.frames[j : j + 1].copy(), poses=bg.poses[j : j + 1], valid=bg.valid[j : j + 1],
-                   skin=skin)  # fmt: skip
+    return frames_of(bg, j, j + 1)
 
 
-def morph_piece(
+def frames_of(bg: Background, lo: int, hi: int) -> Background:
+    """Frames ``lo`` to ``hi`` (excluded) of ``bg`` as a background of their own (copies, so ``bg``'s
+    memory is not held by them)."""
+    skin = None if bg.skin is None else bg.skin[lo:hi].copy()
+    return replace(bg, frames=bg.frames[lo:hi].copy(), poses=bg.poses[lo:hi], valid=bg.valid[lo:hi], skin=skin)
+
+
+FIRST_MORPHED = 1
+"""Frames of a join's first morphed piece; each later piece of the join is twice as long. The first
+frame of a join is then out after its two flows and one warp, not after all its frames: a live
+stream's speech starts on a join, and its first frame is what the listener waits for."""
+
+
+def morph_pieces(
     a: Background, b: Background, join: Join, face: tuple[slice, slice] | None
-) -> tuple[Background, JoinQuality]:
+) -> Iterator[tuple[Background, JoinQuality | None]]:
     """The morphed frames of ``join`` between the one-frame backgrounds ``a`` and ``b`` (Eq. 4.15–4.21),
-    at the poses between theirs, and the join's quality on the ``face`` box of ``b`` (the whole frame
-    when None)."""
+    at the poses between theirs, in pieces of :data:`FIRST_MORPHED`, twice that, and so on (the
+    flows are computed once); the first comes with the join's quality on the ``face`` box of ``b``
+    (the whole frame when None)."""
     fa, fb = a.frames[0], b.frames[0]
     forward, backward = optical_flow(fa, fb), optical_flow(fb, fa)
-    frames = np.stack([morph_frames(fa, fb, float(t), forward, backward) for t in join.alpha])
-    t = join.alpha[:, None]
-    poses = a.poses[0] + t * (b.poses[0] - a.poses[0])
-    valid = np.full(len(frames), bool(a.valid[0] and b.valid[0]))
-    skin = None if a.skin is None or b.skin is None else np.repeat(np.minimum(a.skin, b.skin), len(frames), 0)
     box = face or (slice(None), slice(None))
     lce = float(np.mean(local_consistency_error(forward, backward)[box]))
-    quality = psnr(warped_onto(fb, fa, backward)[box], fb[box])
-    piece = replace(b, utterance=f"{a.utterance}>{b.utterance}", frames=frames, poses=poses, valid=valid,
-                    skin=skin)  # fmt: skip
-    return piece, JoinQuality(join.at, lce, quality)
+    quality: JoinQuality | None = JoinQuality(join.at, lce, psnr(warped_onto(fb, fa, backward)[box], fb[box]))
+    valid = bool(a.valid[0] and b.valid[0])
+    skin = None if a.skin is None or b.skin is None else np.minimum(a.skin, b.skin)
+    lo, size = 0, FIRST_MORPHED
+    while lo < len(join.alpha):
+        alpha = join.alpha[lo : lo + size]
+        frames = np.stack([morph_frames(fa, fb, float(t), forward, backward) for t in alpha])
+        poses = a.poses[0] + alpha[:, None] * (b.poses[0] - a.poses[0])
+        piece = replace(b, utterance=f"{a.utterance}>{b.utterance}", frames=frames, poses=poses,
+                        valid=np.full(len(frames), valid),
+                        skin=None if skin is None else np.repeat(skin, len(frames), 0))  # fmt: skip
+        yield piece, quality
+        quality = None
+        lo, size = lo + len(alpha), 2 * size
 
 
 def backdrop_pieces(
@@ -258,28 +281,35 @@ def backdrop_pieces(
     backdrop: Backdrop,
     before: tuple[tuple[str, int], Background] | None,
     face: Callable[[Background], tuple[slice, slice] | None],
-) -> Iterator[tuple[Background, JoinQuality | None]]:
+    decoded: Callable[[str, int, int], Background | None] = lambda utterance, first, count: None,
+) -> Iterator[tuple[Background, JoinQuality | None, int | None]]:
     """The backgrounds that show ``backdrop`` in output order, each shown frame by frame once: per
-    window, its join's morphed frames (with the join's quality) and then its recorded frames, less
-    the last :attr:`Join.lead` that the next join's morph shows in their place.
+    window, its join's morphed frames (:func:`morph_pieces`, the first with the join's quality) and
+    then its recorded frames, less the last :attr:`Join.lead` that the next join's morph shows in
+    their place; with each, the window's background row its first frame is (None: morphed).
     ``before``: the key (:attr:`Still.key`) and one-frame background of the frame shown before the
     plan (the previous plan's last); the first join's frame is read from the database when it is
-    another one. ``face(piece)``: the face box in a window piece's first frame (the frame a join
-    morphs into)."""
+    another one. ``face(frame)``: the face box in the one-frame background a join morphs into. That
+    frame is read on its own before its window, so a join's first frames come before the window's
+    decoding. ``decoded(utterance, first, count)``: those frames where they were decoded already
+    (None: read them)."""
     last = before
     ahead = (*backdrop.joins[1:], None)
     for w, join, after in zip(backdrop.windows, backdrop.joins, ahead, strict=True):
         skip = 0 if join is None else join.frames - join.lead  # the frames its join shows in its place
         cut = 0 if after is None else after.lead  # the frames the next join shows in its place
-        piece = load_background(speaker, w.utterance, w.first + skip, w.frames - skip - cut)
-        if len(piece) != w.frames - skip - cut:
-            raise InputError(f"{w.utterance}: its video holds fewer frames than its background rows; rebuild")
+        first, count = w.first + skip, w.frames - skip - cut
         if join is not None and join.frames > 0:
             if last is None or last[0] != join.before.key:
                 last = (
                     join.before.key,
                     load_background(speaker, join.before.utterance, join.before.row, 1),
                 )
-            yield morph_piece(last[1], one_frame(piece, 0), join, face(piece))
-        yield piece, None
-        last = (w.utterance, w.first + w.frames - cut - 1), one_frame(piece, len(piece) - 1)
+            into = load_background(speaker, w.utterance, first, 1)
+            for morphed, quality in morph_pieces(last[1], into, join, face(into)):
+                yield morphed, quality, None
+        piece = decoded(w.utterance, first, count) or load_background(speaker, w.utterance, first, count)
+        if len(piece) != count:
+            raise InputError(f"{w.utterance}: its video holds fewer frames than its background rows; rebuild")
+        yield piece, None, first
+        last = (w.utterance, first + count - 1), one_frame(piece, len(piece) - 1)

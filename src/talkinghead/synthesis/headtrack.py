@@ -10,6 +10,7 @@ live stream) uses one track, so speech, listening and idle frames follow one ano
 
 from __future__ import annotations
 
+import collections
 import logging
 from collections.abc import Callable, Collection, Iterator, Sequence
 from dataclasses import replace
@@ -23,11 +24,19 @@ from talkinghead.synthesis.backdrop import (
     JoinQuality,
     Still,
     backdrop_pieces,
+    frames_of,
     one_frame,
     plan_backdrop,
     still_frame,
 )
-from talkinghead.synthesis.headmotion import KINDS, load_patterns, motion_state, pattern_kind, select_patterns
+from talkinghead.synthesis.headmotion import (
+    KINDS,
+    Window,
+    load_patterns,
+    motion_state,
+    pattern_kind,
+    select_patterns,
+)
 from talkinghead.synthesis.render import Background, background_video, load_background
 from talkinghead.vision.scenes import scenes_of
 
@@ -36,6 +45,13 @@ log = logging.getLogger(__name__)
 HEAD_MOTIONS = ("flexible", "repeated")
 """``flexible``: selected head-motion patterns joined by morphs (ch. 4, the default where the database
 has speaking patterns); ``repeated``: one recorded background played forwards and backwards."""
+DECODED_KEPT = 3
+"""Recorded pieces a track keeps after decoding them (utterance, first row, frames): a live stream
+stops a few frames behind the one rendered last, in that piece or the one before (the one after is
+decoded ahead), and the next join starts from the frame shown there without decoding it again."""
+CARRY_LEAST = 6
+"""Frames a carry (:meth:`HeadTrack.continue_from`) shows at least: fewer left in the pattern, and the
+next plan joins at once (its join would be needed before it could be made)."""
 RESTING = {"listening": "medium", "idle": "idle", "speaking": None}
 """The pattern tags the head shows while the speaker is silent, in order of preference, with the
 motion tag that selects each (:data:`~talkinghead.synthesis.headmotion.KINDS`)."""
@@ -62,6 +78,8 @@ class HeadTrack:
         self._scene: int | None = None
         self._last: Still | None = None
         self._shown: tuple[tuple[str, int], Background] | None = None
+        self._decoded: collections.deque[tuple[str, int, Background]] = collections.deque(maxlen=DECODED_KEPT)
+        self._carry: Window | None = None  # frames the next plan shows on before its own (continue_from)
 
     def _scenes_now(self) -> np.ndarray:
         """The scene of every pattern, from the first frame of its recording (slow: one decode each)."""
@@ -119,23 +137,56 @@ class HeadTrack:
                                  f"{', '.join(sorted(scene_tags))}; tag the text with those")  # fmt: skip
         index = np.flatnonzero(self.scenes == self._scene)
         mine = [self.patterns[i] for i in index]
-        last = self._last
+        carried, self._carry = self._carry, None
+        if carried is not None and spans and spans[0][1] >= carried.frames + 2:
+            spans = [(spans[0][0], spans[0][1] - carried.frames), *spans[1:]]
+            last: Still | None = still_frame(self.patterns, self.rows, carried, carried.frames - 1)
+        else:
+            carried, last = None, self._last
         before = None if last is None else motion_state(last.pose, last.speed, last.accel)
         chosen = select_patterns(mine, spans, before, expressions)
         windows = [replace(w, pattern=int(index[w.pattern])) for w in chosen]
-        backdrop = plan_backdrop(self.patterns, windows, self.rows, self.speaker.fps, self.schedule, last)
+        if carried is not None:  # shown on from the frame before, so no join into it, and all of it
+            backdrop = plan_backdrop(self.patterns, [carried, *windows], self.rows, self.speaker.fps, self.schedule,
+                                     hold=carried.frames)  # fmt: skip
+        else:
+            backdrop = plan_backdrop(self.patterns, windows, self.rows, self.speaker.fps, self.schedule, last)
         self._last = backdrop.last
         return backdrop
 
-    def continue_from(self, backdrop: Backdrop, frame: int) -> None:
+    def continue_from(self, backdrop: Backdrop, frame: int, carry: int = 0) -> None:
         """Continue from output ``frame`` of ``backdrop`` (the last one shown of a plan left there, as a
         live stream leaves one at an interrupt) instead of its end; within a join's morph the window's
-        recorded frame at that time stands in (the next join starts a little off the morph)."""
+        recorded frame at that time stands in (the next join starts a little off the morph). The
+        frame is taken from the pieces decoded last when it is in one (a live stream stops inside
+        what it has just shown), else read from the database when a join needs it.
+
+        ``carry``: the next plan first shows that many more recorded frames of the pattern shown
+        there, where it has them (and the plan is longer by two), and joins its own windows after
+        them: its first frames need no flow, the slowest part of a join, so a live utterance starts
+        a fifth of a second sooner, and the join is made while they are shown."""
         frame = int(np.clip(frame, 0, backdrop.frame_count - 1))
         i = int(np.searchsorted(backdrop.starts, frame, side="right")) - 1
         w = backdrop.windows[i]
-        self._last = still_frame(self.patterns, self.rows, w, min(frame - backdrop.starts[i], w.frames - 1))
-        self._shown = None  # its one-frame background is read from the database when a join needs it
+        k = min(frame - backdrop.starts[i], w.frames - 1)
+        self._last = still = still_frame(self.patterns, self.rows, w, k)
+        self._shown = next(
+            ((still.key, one_frame(bg, still.row - row)) for u, row, bg in list(self._decoded)
+             if u == still.utterance and row <= still.row < row + len(bg)),
+            None,
+        )  # fmt: skip
+        p = self.patterns[w.pattern]
+        left = p.start + len(p) - (still.row + 1)  # recorded frames of the pattern after the one shown
+        self._carry = None
+        if carry > 0 and not backdrop.morphed(frame) and left >= min(carry, CARRY_LEAST):
+            self._carry = Window(w.pattern, w.utterance, still.row + 1, min(carry, left))
+
+    def _decoded_frames(self, utterance: str, first: int, count: int) -> Background | None:
+        """``count`` frames of ``utterance`` from row ``first`` where one piece decoded last holds them."""
+        for u, row, bg in list(self._decoded):
+            if u == utterance and row <= first and first + count <= row + len(bg):
+                return frames_of(bg, first - row, first - row + count)
+        return None
 
     def resting(self, frames: int) -> Backdrop:
         """The backdrop of ``frames`` frames of the speaker not speaking: listening patterns where the
@@ -150,9 +201,12 @@ class HeadTrack:
         self, backdrop: Backdrop, face: Callable[[Background], tuple[slice, slice] | None]
     ) -> Iterator[tuple[Background, JoinQuality | None]]:
         """The pieces that show ``backdrop`` (:func:`backdrop_pieces`), continuing from the last frame
-        shown; ``face(piece)`` the face box the joins' quality is measured on."""
+        shown; ``face(frame)`` the face box the joins' quality is measured on. The last
+        :data:`DECODED_KEPT` recorded pieces are kept for :meth:`continue_from`."""
         piece = None
-        for piece, quality in backdrop_pieces(self.speaker, backdrop, self._shown, face):
+        for piece, quality, row in backdrop_pieces(self.speaker, backdrop, self._shown, face, self._decoded_frames):
+            if row is not None:
+                self._decoded.append((piece.utterance, row, piece))
             yield piece, quality
         if piece is not None:
             self._shown = backdrop.last.key, one_frame(piece, len(piece) - 1)

@@ -377,7 +377,8 @@ class Synthesizer:
     def _prepared_pieces(self, backdrop: Backdrop) -> Iterator[tuple[Background, JoinQuality | None]]:
         """The track's pieces of ``backdrop``, each decoded (or morphed) and its frames' pasting data
         computed in a worker thread while the piece before it is rendered (OpenCV, NumPy and the
-        decoder leave the interpreter free)."""
+        decoder leave the interpreter free). Left part-way (a live stream's next utterance), it does
+        not wait for the piece being prepared: that one is finished aside and dropped."""
         assert self.track is not None
         pieces = self.track.pieces(backdrop, self._face)
 
@@ -387,11 +388,14 @@ class Synthesizer:
                 self.renderer.prepare(item[0])
             return item
 
-        with ThreadPoolExecutor(max_workers=1, thread_name_prefix="talkinghead-backdrop") as pool:
+        pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="talkinghead-backdrop")
+        try:
             pending = pool.submit(ready)
             while (item := pending.result()) is not None:
                 pending = pool.submit(ready)
                 yield item
+        finally:
+            pool.shutdown(wait=False, cancel_futures=True)
 
     def _debug(
         self,
@@ -416,10 +420,11 @@ class Synthesizer:
             debug(frame, int(plan.selection.rows[i]), parts)
 
     def _face(self, background: Background) -> tuple[slice, slice] | None:
-        """The face in ``background``'s first frame: the box pasting may change there (the lower face),
-        raised by its own height to take in the eyes. The frame's pasting data computed for it stays
-        in the renderer's cache for when the piece is shown (and forgotten with it)."""
+        """The face in ``background`` (the one frame a join morphs into): the box pasting may change
+        there (the lower face), raised by its own height to take in the eyes. The frame is read on
+        its own, so its pasting data is not kept."""
         box = self.renderer.region(0, background)
+        self.renderer.forget(background)
         if box is None:
             return None
         rows, cols = box
@@ -454,12 +459,14 @@ class Synthesizer:
             yield from piece.frames
             self.renderer.forget(piece)
 
-    def stop_at(self, backdrop: Backdrop, frame: int) -> None:
+    def stop_at(self, backdrop: Backdrop, frame: int, carry: int = 0) -> None:
         """The head continues from output ``frame`` of ``backdrop`` (the last one shown of a plan, or of
         resting frames, left there: an interrupt) instead of from its end, so what comes next joins
-        what was seen; the renderer drops the data of the pieces left unfinished."""
+        what was seen; the renderer drops the data of the pieces left unfinished. ``carry``: the
+        next plan's first frames carry on the motion shown there
+        (:meth:`~talkinghead.synthesis.headtrack.HeadTrack.continue_from`)."""
         if self.track is not None:
-            self.track.continue_from(backdrop, frame)
+            self.track.continue_from(backdrop, frame, carry)
         self.renderer.forget_pieces()
 
     def _silent_plan(self, backdrop: Backdrop) -> Plan:

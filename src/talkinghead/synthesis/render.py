@@ -347,7 +347,8 @@ class Renderer:
     def forget_pieces(self) -> None:
         """Drop the per-frame data of every head-motion piece (those of plans left unfinished: a
         finished piece forgets its own), keeping the default background's."""
-        for bg in [b for b in self._caches if b is not self._background]:
+        for bg in [b for b in list(self._caches) if b is not self._background]:  # a copy: a piece being
+            # prepared aside (a stream left part-way) may add its own meanwhile
             self._caches.pop(bg, None)
 
     def region(self, out_index: int, background: Background | None = None) -> tuple[slice, slice] | None:
