@@ -5,11 +5,12 @@ frame's time (48 kHz mono), so whoever shows them keeps sound and picture on one
 A worker thread renders ahead of the clock into a small bounded buffer (:data:`BUFFER` frames):
 resting frames (the speaker listening or idle, silence) in pieces of :data:`REST` frames while nothing
 is to be said, and the queued utterances (:meth:`LiveSession.say`) one after another, each starting
-from the frame shown before it (:meth:`~talkinghead.synthesis.pipeline.Synthesizer.stop_at`). Speech
-waiting cuts the resting piece being rendered at once, so an utterance starts after the buffer's frames
-(a third of a second) and its planning, which overlaps them. :meth:`LiveSession.interrupt` keeps :data:`KEEP` buffered
-frames (their sound faded out), drops the rest and the queue, and the head rests from the last kept
-frame.
+from the frame shown before it (:meth:`~talkinghead.synthesis.pipeline.Synthesizer.stop_at`). Text said
+to a resting head cuts the buffered rest to the frames that cover its planning and first frame (as
+long as that took lately, :data:`LEADS`), so it is shown as soon as it is rendered, and its head
+carries on the resting motion for :data:`CARRY` frames before its own patterns (its first frame needs
+no optical flow). :meth:`LiveSession.interrupt` keeps :data:`KEEP` buffered frames (their sound faded
+out), drops the rest and the queue, and the head rests from the last kept frame, carrying on likewise.
 
 Events (``started``, ``word``, ``finished``, ``error``) go to ``notify`` when the frame they belong to
 is taken (:meth:`LiveSession.take`, the media clock), so they reach a client with the picture, with
@@ -283,7 +284,7 @@ class LiveSession:
 
     def _rest(self, gen: int) -> None:
         """Resting frames until speech is waiting (the piece cut at the last frame rendered)."""
-        self._resumed()
+        self._resumed(CARRY)
         backdrop, frames = self.synth.resting(self.rest)
         silence = np.zeros(sample_at(1, self.fps), np.float32)
         k = -1

@@ -17,15 +17,17 @@ by :mod:`talkinghead.synthesis.backdrop`.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial.distance import cdist
 
 from talkinghead.database.layout import PATTERN_SCENE
 from talkinghead.database.store import Speaker
 from talkinghead.errors import InputError
-from talkinghead.vision.motion import motion, pose_distance, pose_units
+from talkinghead.vision.motion import motion, pose_units
 
 KINDS: dict[str | None, tuple[str, ...]] = {
     None: ("speaking",), "strong": ("speaking",), "medium": ("listening", "idle"), "idle": ("idle", "listening"),
@@ -69,7 +71,12 @@ class Pattern:
 
     def state(self, k: int) -> np.ndarray:
         """``(18,)`` pose, speed and acceleration of frame ``k``, weighted for Eq. 4.14."""
-        return motion_state(self.pose[k], self.speed[k], self.accel[k])
+        return self.states[k]
+
+    @functools.cached_property
+    def states(self) -> np.ndarray:
+        """``(n, 18)`` :meth:`state` of every frame (computed once)."""
+        return np.concatenate([self.pose, W_V * self.speed, W_A * self.accel], axis=1)
 
 
 @dataclass(frozen=True)
@@ -147,10 +154,12 @@ def motion_spans(labels: Sequence[str | None], breaks: Sequence[int] = ()) -> li
 
 def _cost(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Eq. 4.14 between every state of ``a`` ``(I, 18)`` and of ``b`` ``(J, 18)``, :meth:`Pattern.state`:
-    the pose distance of Eq. 4.1 plus ``w_v·‖Δv‖ + w_a·‖Δa‖``, as ``(I, J)``."""
-    d = a[:, None, :] - b[None, :, :]
-    pose = pose_distance(a[:, None, :6], b[None, :, :6], W_RT)
-    return pose + np.linalg.norm(d[..., 6:12], axis=-1) + np.linalg.norm(d[..., 12:18], axis=-1)
+    the pose distance of Eq. 4.1 (:func:`~talkinghead.vision.motion.pose_distance`) plus
+    ``w_v·‖Δv‖ + w_a·‖Δa‖``, as ``(I, J)``; each block's distances by ``cdist`` (no ``(I, J, 18)``
+    array: a database's thousands of candidate windows are joined in milliseconds)."""
+    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+    return (W_RT * cdist(a[:, :3], b[:, :3]) + cdist(a[:, 3:6], b[:, 3:6]) + cdist(a[:, 6:12], b[:, 6:12])
+            + cdist(a[:, 12:18], b[:, 12:18]))  # fmt: skip
 
 
 def _replay(before: list[tuple[int, int]], frames: int, after: list[tuple[int, int]]) -> np.ndarray:
@@ -215,9 +224,11 @@ def select_patterns(
     starts = [p.state(len(p) - 1) for p in patterns if p.tag == "start"] if before is None else [before]
     ends = [p.state(0) for p in patterns if p.tag == "end"]
     layers = [_candidates(patterns, kind, frames) for kind, frames, _ in pieces]
-    first = [np.stack([patterns[i].state(o) for i, o in c]) for c in layers]
-    last = [np.stack([patterns[i].state(o + f - 1) for i, o in c])
-            for c, (_, f, _) in zip(layers, pieces, strict=True)]  # fmt: skip
+    states = np.concatenate([p.states for p in patterns])
+    offsets = np.cumsum([0] + [len(p) for p in patterns[:-1]])
+    rows = [offsets[np.array([i for i, _ in c])] + np.array([o for _, o in c]) for c in layers]
+    first = [states[r] for r in rows]
+    last = [states[r + f - 1] for r, (_, f, _) in zip(rows, pieces, strict=True)]
     wanted = [None if expressions is None else expressions[span] for _, _, span in pieces]
     penalty = [np.array([0.0 if e is None or patterns[i].expression in ("", e) else EXPRESSION_MISMATCH
                          for i, _ in c]) for c, e in zip(layers, wanted, strict=True)]  # fmt: skip

@@ -11,6 +11,7 @@ live stream) uses one track, so speech, listening and idle frames follow one ano
 from __future__ import annotations
 
 import collections
+import functools
 import logging
 from collections.abc import Callable, Collection, Iterator, Sequence
 from dataclasses import replace
@@ -94,8 +95,15 @@ class HeadTrack:
     @property
     def tags(self) -> frozenset[str]:
         """The pattern tags the head can show: of its scene once it has moved, else of any scene."""
-        return frozenset(p.tag for p, s in zip(self.patterns, self.scenes, strict=True)
-                         if self._scene is None or s == self._scene)  # fmt: skip
+        return self._tags[self._scene]
+
+    @functools.cached_property
+    def _tags(self) -> dict[int | None, frozenset[str]]:
+        """The pattern tags of each scene, and (None) of all."""
+        out: dict[int | None, frozenset[str]] = {None: frozenset(p.tag for p in self.patterns)}
+        for scene in set(self.scenes.tolist()):
+            out[scene] = frozenset(p.tag for p, s in zip(self.patterns, self.scenes, strict=True) if s == scene)
+        return out
 
     @property
     def usable(self) -> bool:
