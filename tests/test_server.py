@@ -161,6 +161,25 @@ def test_a_missing_or_wrong_token_is_refused_on_every_route(server: Server, head
     assert_alive(server)
 
 
+def test_the_demo_page_needs_no_token_and_everything_else_still_does(server: Server):
+    """``GET /`` is the page (no secret, no data: it asks for the token); nothing else is open."""
+    with server.client(auth=False) as c:
+        r = c.get("/")
+        assert r.status_code == 200 and r.headers["content-type"].startswith("text/html")
+        assert "<title>talkinghead — live demo</title>" in r.text and TOKEN not in r.text
+        policy = r.headers["content-security-policy"]
+        assert "default-src 'none'" in policy and "connect-src 'self'" in policy and "'sha256-" in policy
+        assert r.headers["cache-control"] == "no-store" and r.headers["referrer-policy"] == "no-referrer"
+        assert c.get("/", params={"token": "x"}).status_code == 200  # the same page
+        for refused in (c.get("/v1/speakers"), c.head("/"), c.post("/", json={}), c.get("/index.html"),
+                        c.get("/healthz")):  # fmt: skip
+            assert refused.status_code == 401, (refused.request.method, refused.request.url)
+    with server.client() as c:
+        assert c.get("/").text == r.text and c.get("/v1/speakers").status_code == 200
+    line = [x for x in server.log_lines() if x.get("path") == "/" and x["status"] == 200][-1]
+    assert line["method"] == "GET"
+
+
 @pytest.mark.parametrize(
     "name", ["../x", "/etc", "..", "default/../../etc/passwd", str(Path(__file__).parent), "", "x" * 500]
 )  # a real folder among them: this test's own

@@ -1,6 +1,7 @@
 """The routes of ``talkinghead serve`` (FastAPI): ``GET /healthz``, ``GET /v1/speakers``,
 ``POST /v1/say`` (a video file), ``POST /v1/timeline`` (JSON), the live sessions (``/v1/sessions``,
-:mod:`talkinghead.server.live`); OpenAPI docs at ``/docs``.
+:mod:`talkinghead.server.live`), the demo page at ``/`` (:mod:`talkinghead.server.demo`); OpenAPI docs
+at ``/docs``.
 
 Errors are JSON ``{"detail": message}`` and never a traceback: an unknown speaker 404 (naming those
 there are), a text over the limit 413, a body that is not the JSON asked for 422, bad tags 422 with
@@ -34,6 +35,7 @@ from talkinghead.app.service import (
     say_video,
 )
 from talkinghead.errors import InputError
+from talkinghead.server.demo import add_demo_route
 from talkinghead.server.guard import INTERNAL, Guard
 from talkinghead.server.live import add_live_routes
 from talkinghead.server.queue import Busy, RenderQueue
@@ -72,6 +74,7 @@ def create_app(speakers: Speakers, limits: Limits = Limits()) -> Any:
     queue = RenderQueue(limits.workers, limits.queue)
     api.state.queue = queue
     _handlers(api)
+    add_demo_route(api)
     sessions = add_live_routes(api, speakers, limit=limits.sessions, max_text=limits.max_text, token=limits.token)
 
     def voice(body: TextBody, request: Request) -> Any:

@@ -1,6 +1,7 @@
 """What every request passes first (a plain ASGI middleware around the whole application): the bearer
-token, the request size limit, the one JSON log line per request, and a last catch that answers an
-unexpected error with a 500 naming no internals (its traceback goes to the log only).
+token (on every request but the demo page's, :data:`PUBLIC`), the request size limit, the one JSON log
+line per request, and a last catch that answers an unexpected error with a 500 naming no internals (its
+traceback goes to the log only).
 
 The log line holds the method, the path, the status, the milliseconds, the speaker and the text's
 length (a handler puts them in the request's state); never a text or a token."""
@@ -27,6 +28,12 @@ INTERNAL = "internal error; the server's log has the details"
 """What a client hears of a bug."""
 LOGGED_STATE = ("speaker", "text_chars", "format", "frames")
 """What a handler may put in the request's state for the log line."""
+PUBLIC = ("GET", "/")
+"""The one request served without the token: the demo page (:mod:`talkinghead.server.demo`). A browser
+cannot add an ``Authorization`` header to a page it navigates to, so the page must load without one; it
+holds no secret and no data (one static file, the same for everyone), and every call it makes (speakers,
+sessions, videos) carries the token the user types in, or finds in the URL's fragment, which a browser
+never sends. Exactly this method and path: ``HEAD /``, ``POST /`` or ``/index.html`` still need the token."""
 
 
 class JsonFormatter(logging.Formatter):
@@ -57,8 +64,8 @@ def log_json(stream: Any = None) -> None:
 
 
 class Guard:
-    """``token``: the bearer token every request must carry (None: none needed); ``max_body``: bytes a
-    request body may have (a body needs a ``Content-Length``)."""
+    """``token``: the bearer token every request but :data:`PUBLIC` must carry (None: none needed);
+    ``max_body``: bytes a request body may have (a body needs a ``Content-Length``)."""
 
     def __init__(self, app: ASGIApp, *, token: str | None, max_body: int) -> None:
         self.app = app
@@ -101,7 +108,7 @@ class Guard:
     def _refusal(self, scope: Scope) -> tuple[int, str, dict[str, str]] | None:
         """Why the request is refused before the application sees it (status, message, headers)."""
         headers = {k.decode("latin-1").lower(): v for k, v in scope["headers"]}
-        if self.token is not None:
+        if self.token is not None and (scope["method"], scope["path"]) != PUBLIC:
             scheme, _, given = headers.get("authorization", b"").partition(b" ")
             if scheme.lower() != b"bearer" or not hmac.compare_digest(given.strip(), self.token):
                 return (
