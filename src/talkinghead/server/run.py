@@ -62,7 +62,7 @@ def serve(args: argparse.Namespace, notify: Callable[[str], None] = print) -> No
     if limits.token is None and args.host not in LOCAL:
         notify(f"warning: serving on {args.host} without --token: anyone who reaches the port may use it")
     shown = f"[{args.host}]" if ":" in args.host else args.host
-    notify(f"serving {', '.join(speakers.names)} on http://{shown}:{args.port}/ (API docs at /docs)"
+    notify(f"serving {', '.join(speakers.names)} on http://{shown}:{args.port}/ (the demo page; API docs at /docs)"
            f"{'; a bearer token is required' if limits.token else ''}; stop with Ctrl+C")  # fmt: skip
     uvicorn.run(create_app(speakers, limits), host=args.host, port=args.port, log_level="warning",
                 access_log=False, server_header=False, ws_max_size=limits.max_body)  # fmt: skip
