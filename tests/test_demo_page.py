@@ -2,7 +2,8 @@
 with a token and one live session: the token from the URL's fragment, the speaker picker, a tag button,
 Speak (the stream plays, its frames change, its sound carries speech and rests silent, the page shows
 the latency), a bad tag's line and column, Interrupt (silence soon after), and the ``/v1/say`` file
-playing in the same page. Loopback only; the page is the one the server serves."""
+playing in the same page, Reconnect, and a second page told that the one session is taken. Loopback
+only; the page is the one the server serves."""
 
 from __future__ import annotations
 
@@ -18,7 +19,11 @@ from test_live_browser import ARGS, CHROMIUM
 from test_server import TOKEN, Server, start_server
 
 MOUTH = (100, 185, 120, 70)
-"""x, y, width, height of the default speaker's mouth and chin in the 320 × 352 picture."""
+"""x, y, width, height of the default speaker's mouth and chin in the 320 × 352 picture ..."""
+FACE = (80, 100, 160, 180)
+"""... and of the face."""
+OPEN = 10
+"""Mean difference (of 255) of the mouth region from the resting one that is an open, speaking mouth."""
 GRAB = """([x, y, w, h]) => {
   const c = document.createElement("canvas");
   c.width = live.videoWidth; c.height = live.videoHeight;
@@ -93,11 +98,22 @@ def mouth(page) -> np.ndarray:
     return np.array(page.evaluate(GRAB, list(MOUTH)), np.float64).reshape(h, w, 4)[..., :3]
 
 
-def face(png: Path) -> np.ndarray:
-    """The middle of a screenshot of the video element (the face), as float RGB."""
-    image = cv2.imread(str(png)).astype(np.float64)
-    h, w = image.shape[:2]
-    return image[int(0.3 * h) : int(0.8 * h), int(0.25 * w) : int(0.75 * w)]
+def screenshot(page) -> tuple[bytes, np.ndarray]:
+    """A screenshot of the page (PNG), and the video element in it (float BGR)."""
+    png = page.screenshot()
+    box = page.locator("#live").bounding_box()
+    image = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR).astype(np.float64)
+    x, y, w, h = (round(box[k]) for k in ("x", "y", "width", "height"))
+    return png, image[y : y + h, x : x + w]
+
+
+def region(video: np.ndarray, area: tuple[int, int, int, int]) -> np.ndarray:
+    """``area`` (x, y, width, height in the 320 × 352 picture) of the video element's screenshot."""
+    h, w = video.shape[:2]
+    x, y, aw, ah = area
+    return video[
+        round(y * h / 352) : round((y + ah) * h / 352), round(x * w / 320) : round((x + aw) * w / 320)
+    ]
 
 
 def test_the_demo_page_speaks_measures_interrupts_and_plays_the_file(served: Server, tmp_path: Path):
@@ -129,6 +145,7 @@ def test_the_demo_page_speaks_measures_interrupts_and_plays_the_file(served: Ser
             a_bad_tag_is_shown_with_its_line_and_column(page)
             interrupt(page)
             download(page)
+            reconnect(page)
             assert not problems, problems
             a_second_page_hears_that_the_one_session_is_taken(browser, served)
         finally:
@@ -154,20 +171,27 @@ def rest(page, tmp_path: Path) -> dict:
     assert 18 <= rate <= 30, (before, after)  # about 25 a second
     quiet = levels(page, before[1], after[1])
     assert len(quiet) > 40 and quiet.max() < SILENCE, quiet.max()
-    page.locator("#live").screenshot(path=tmp_path / "resting.png")
-    return {"mouth": mouth(page), "png": tmp_path / "resting.png"}
+    png, video = screenshot(page)
+    (tmp_path / "resting.png").write_bytes(png)
+    return {"mouth": mouth(page), "video": video}
 
 
 def speak(page, tmp_path: Path, rested: dict) -> None:
-    """Speak: the mouth moves, the sound is speech, the screenshot shows it, the latency is on the page."""
+    """Speak: the mouth moves, the sound is speech, a screenshot shows it, the latency is on the page."""
     page.click("#speak")
     started = wait_events(page, "started", 1)
     page.wait_for_timeout(300)
     first = mouth(page)
     page.wait_for_timeout(160)
     second = mouth(page)
-    page.locator("#live").screenshot(path=tmp_path / "speaking.png")
-    page.screenshot(path=tmp_path / "demo-speaking.png")
+    opened, shot = 0.0, None
+    for _ in range(40):  # the screenshot when the mouth opens (a cheap look at it first)
+        opened = max(opened, np.abs(mouth(page) - rested["mouth"]).mean())
+        if opened > OPEN:
+            shot = screenshot(page)
+            break
+        page.wait_for_timeout(30)
+    assert shot is not None, f"the mouth never opened: {opened:.1f}"
     finished = wait_events(page, "finished", 1)
     assert not finished["interrupted"]
     assert np.abs(first - second).mean() > 1.0  # the picture moves while speaking
@@ -175,9 +199,11 @@ def speak(page, tmp_path: Path, rested: dict) -> None:
     loud = levels(page, started["received"] + 200, finished["received"])
     assert loud.max() > SPEECH, loud.max()
 
-    speaking, resting = face(tmp_path / "speaking.png"), face(rested["png"])
-    assert speaking.std() > 20  # a face, not a blank
-    assert np.abs(speaking - resting).mean() > 1.0
+    png, video = shot
+    (tmp_path / "speaking.png").write_bytes(png)
+    assert region(video, FACE).std() > 20  # a face, not a blank
+    moved = np.abs(region(video, MOUTH) - region(rested["video"], MOUTH)).mean()
+    assert moved > 6, moved  # its mouth unlike the resting one: speaking
 
     page.wait_for_function("() => /^\\d+$/.test(document.getElementById('latency-last').textContent)")
     latency = int(page.inner_text("#latency-last"))
@@ -236,6 +262,17 @@ def download(page) -> None:
     t2 = page.evaluate("() => document.getElementById('file').currentTime")
     assert t2 > t1, (t1, t2)
     assert page.get_attribute("#file-link", "download") in ("talkinghead.mp4", "talkinghead.webm")
+
+
+def reconnect(page) -> None:
+    """Reconnect (what another speaker does too): the old session is ended first, so the one place is free."""
+    old = page.evaluate("() => demo.session.id")
+    page.click("#connect")
+    page.wait_for_function(
+        f"() => demo.session && demo.session.ready && demo.session.id !== {old!r} && live.videoWidth > 0",
+        timeout=30_000,
+    )
+    assert page.inner_text("#latency-count") == "0"  # the median is the session's
 
 
 def a_second_page_hears_that_the_one_session_is_taken(browser, served: Server) -> None:
