@@ -4,9 +4,9 @@ to receive) and answers it with a stream of one speaker (:class:`~talkinghead.ap
 session's events; ``DELETE /v1/sessions/{id}`` ends it.
 
 Both tracks read one :class:`MediaClock`: frame ``n`` of the session is due ``n / fps`` seconds after
-the first frame was asked for, video with ``pts`` on a 90 kHz clock, audio in 20 ms frames (48 kHz,
-s16, mono) with ``pts`` in samples, each cut from the frames' own sound, so picture and sound cannot
-drift apart. At most ``sessions`` are open at once (one more: 503 with ``Retry-After``); a session
+the first frame was ready (later by as long as the session fell behind, :data:`LATE`), video with
+``pts`` on a 90 kHz clock, audio in 20 ms frames (48 kHz, s16, mono) with ``pts`` in samples, each cut
+from the frames' own sound, so picture and sound cannot drift apart. At most ``sessions`` are open at once (one more: 503 with ``Retry-After``); a session
 ends when its peer connection fails or closes, when it is not connected within
 :data:`CONNECT_SECONDS`, or on ``DELETE``. The bearer token is checked on the offer (by the guard)
 and on the WebSocket (an ``Authorization`` header, or ``?token=`` as browsers cannot set headers
@@ -59,6 +59,10 @@ RETRY_AFTER = 30
 """Seconds a client refused for want of a free session is told to wait."""
 UNAUTHORIZED = 4401
 """The WebSocket close code for a missing or wrong token."""
+LATE = 0.1
+"""Seconds the media clock may fall behind (a frame rendered late) and catch up by sending what is due
+at once; later than that it goes on from now. Caught up, a burst of frames would play the pictures at
+once in a browser but queue their sound, which would then lag the picture by as long as the stall."""
 KEPT_CHUNKS = 50
 """Frames the clock keeps after taking them, for the track that reads them later."""
 
@@ -99,7 +103,9 @@ class MediaClock:
             self.start = self.start or time.monotonic()
         now = time.monotonic()
         delay = self.start + seconds - now
-        if delay > 0:
+        if delay < -LATE:  # the session fell behind: go on from now, for both tracks
+            self.start -= delay
+        elif delay > 0:
             await asyncio.sleep(delay)
 
     async def chunk(self, n: int) -> Chunk:
