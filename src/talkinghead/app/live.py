@@ -45,9 +45,13 @@ AUDIO_RATE = 48_000
 """The sound of a session: 48 kHz mono (what WebRTC's Opus carries)."""
 VIDEO_CLOCK = 90_000
 """Video presentation times are on a 90 kHz clock (RTP's for video)."""
-BUFFER = 8
-"""Frames rendered ahead of the clock at most: 0.32 s at 25 fps, the head start an utterance's
-planning has before the stream would wait for it, and the least delay of its first frame."""
+BUFFER = 12
+"""Frames rendered ahead of the clock at most: 0.48 s at 25 fps, what a slow piece (a join's flows
+while another session renders too) may take before the stream waits for it. Speech said to a resting
+head does not wait behind them all (:meth:`LiveSession._cut_rest`)."""
+FIRST_LEAD = 0.3
+"""Seconds an utterance is expected to take from being said to its first frame before any has been
+measured (:data:`LEADS`)."""
 REST = 50
 """Resting frames planned at once (two seconds at 25 fps): each plan joins into new patterns, and a
 join is a morph (costly, and a soft frame) where the recorded motion would have gone on."""
@@ -163,7 +167,7 @@ class LiveSession:
         planning and first frame (the longest lead of the last :data:`LEADS`, and a frame), so it is
         shown as soon as it is rendered; the head rests from the last frame kept, and speech not yet
         shown is kept. Called with the lock held."""
-        need = math.ceil(max(self._leads, default=self._size / self.fps) * self.fps) + 1
+        need = math.ceil(max(self._leads, default=FIRST_LEAD) * self.fps) + 1
         speech = max((i + 1 for i, c in enumerate(self._buffer) if c.speaking), default=0)
         keep = max(need, speech)
         while keep < len(self._buffer) and _morphed(self._buffer[keep - 1]):
@@ -348,14 +352,11 @@ class LiveSession:
             yield Chunk(0, frame, audio, events, speaking=True, at=(plan.backdrop, k))
 
 
-def warm_up(voice: Voice) -> None:
-    """Rest a frame of ``voice``'s speaker, then plan and render the first two frames of one short
-    word from there with their sound, on a synthesizer of its own: what a live session's first
-    utterance would load on first use (the voice, the flows of a join, the resampler of its sound:
-    about a second, a stall of the stream) is loaded once, for every session of the process."""
-    synth = Synthesizer(voice.synth.speaker, voice.synth.weights)
-    if synth.track is None:
-        return
+def warm_up(synth: Synthesizer) -> None:
+    """Rest a frame of ``synth``'s speaker, then plan and render the first two frames of one short word
+    from there with their sound, and forget them: what a live session's first utterance would load on
+    first use (the voice, the flows of a join, the resampler of its sound, the synthesizer's own
+    buffers: half a second to a second, a stall of the stream) is loaded before it streams."""
     session = LiveSession(synth)
     backdrop, rest = synth.resting(2)
     next(rest, None)
@@ -366,6 +367,8 @@ def warm_up(voice: Voice) -> None:
         next(chunks, None)
         next(chunks, None)
         chunks.close()
+    synth.start_afresh()
+    synth.renderer.forget_pieces()
 
 
 def stamped(event: Event, index: int, fps: float) -> Event:
@@ -393,6 +396,9 @@ def _faded(audio: np.ndarray) -> np.ndarray:
 
 def open_live(voice: Voice, notify: Callable[[Event], None], max_text: int = MAX_TEXT) -> LiveSession:
     """A session of ``voice``'s speaker (not started), with a synthesizer of its own (its own head
-    track; the speaker's database is opened once for all sessions: a tenth of a second)."""
+    track; the speaker's database is opened once for all sessions: a tenth of a second), warmed up
+    (:func:`warm_up`: half a second)."""
     base = voice.synth
-    return LiveSession(Synthesizer(base.speaker, base.weights), notify, max_text=max_text)
+    session = LiveSession(Synthesizer(base.speaker, base.weights), notify, max_text=max_text)
+    warm_up(session.synth)
+    return session

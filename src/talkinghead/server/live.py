@@ -4,7 +4,7 @@ to receive) and answers it with a stream of one speaker (:class:`~talkinghead.ap
 session's events; ``DELETE /v1/sessions/{id}`` ends it.
 
 Both tracks read one :class:`MediaClock`: frame ``n`` of the session is due ``n / fps`` seconds after
-the first frame was ready (later by as long as the session fell behind, :data:`LATE`), video with
+the first frame was ready (later by as long as the session fell far behind, :data:`LATE`), video with
 ``pts`` on a 90 kHz clock, audio in 20 ms frames (48 kHz, s16, mono) with ``pts`` in samples, each cut
 from the frames' own sound, so picture and sound cannot drift apart. At most ``sessions`` are open at once (one more: 503 with ``Retry-After``); a session
 ends when its peer connection fails or closes, when it is not connected within
@@ -25,6 +25,7 @@ import secrets
 import threading
 import time
 from collections.abc import AsyncIterator
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -44,7 +45,6 @@ from talkinghead.app.live import (
     LiveSession,
     open_live,
     sample_at,
-    warm_up,
 )
 from talkinghead.app.service import Speakers, Voice
 from talkinghead.errors import InputError
@@ -59,10 +59,11 @@ RETRY_AFTER = 30
 """Seconds a client refused for want of a free session is told to wait."""
 UNAUTHORIZED = 4401
 """The WebSocket close code for a missing or wrong token."""
-LATE = 0.1
-"""Seconds the media clock may fall behind (a frame rendered late) and catch up by sending what is due
-at once; later than that it goes on from now. Caught up, a burst of frames would play the pictures at
-once in a browser but queue their sound, which would then lag the picture by as long as the stall."""
+LATE = 0.5
+"""Seconds the media clock may fall behind (frames rendered late: the machine busy) and catch up by
+sending what is due at once, so the stream keeps its rate; later than that it goes on from now. A
+browser shows a burst of pictures at once but queues its sound, so the sound may lag the picture by
+as much as this until the browser's audio buffer has caught up."""
 KEPT_CHUNKS = 50
 """Frames the clock keeps after taking them, for the track that reads them later."""
 
@@ -87,6 +88,12 @@ class MediaClock:
         self.last: Chunk | None = None
         self.heard = -1  # the frame whose sound the audio track read last
         self._lock = asyncio.Lock()
+        # its own thread for the blocking take: the loop's default executor encodes every session's
+        # frames, and a take waiting there for a late frame would hold up the others' encoding
+        self._taker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="talkinghead-clock")
+
+    def close(self) -> None:
+        self._taker.shutdown(wait=False, cancel_futures=True)
 
     def silence_ahead(self) -> None:
         """Mute the frames taken but not yet heard (an interrupt: the audio track may be behind the
@@ -116,7 +123,7 @@ class MediaClock:
         async with self._lock:
             loop = asyncio.get_running_loop()
             while self.next <= n:
-                got = await loop.run_in_executor(None, self.session.take, 1.0)
+                got = await loop.run_in_executor(self._taker, self.session.take, 1.0)
                 if got is None:
                     if self.session.closed:
                         raise MediaStreamError("the session ended")
@@ -206,8 +213,8 @@ class Sessions:
     """The open sessions, at most ``limit``."""
 
     def __init__(self, speakers: Speakers, limit: int, max_text: int) -> None:
-        """The speakers are warmed up for live sessions in a thread of their own meanwhile
-        (:func:`~talkinghead.app.live.warm_up`): the first session's first utterance would stall."""
+        """The speakers are warmed up for live sessions in a thread of their own meanwhile (one
+        session opened and closed: :func:`~talkinghead.app.live.warm_up`, the first one's is longer)."""
         self.speakers, self.limit, self.max_text = speakers, limit, max_text
         self.open: dict[str, Live] = {}
         self._pending = 0  # admitted, still being set up
@@ -218,7 +225,7 @@ class Sessions:
     def _warm(self) -> None:
         for name in self.speakers.names:
             try:
-                warm_up(self.speakers.get(name))
+                open_live(self.speakers.get(name), lambda event: None).close()
             except Exception:  # a bug: the sessions still work, their first utterance is slower
                 log.exception("warming up speaker %s for live sessions failed", name)
 
@@ -265,6 +272,7 @@ class Sessions:
         except Exception as exc:
             await pc.close()
             session.close()
+            clock.close()
             if isinstance(exc, InputError):
                 raise
             raise InputError(f"the offer could not be answered: {exc}") from None
@@ -296,6 +304,7 @@ class Sessions:
         _broadcast(live, {"event": "closed"})
         await live.pc.close()
         await asyncio.get_running_loop().run_in_executor(None, live.session.close)
+        live.clock.close()
         log.info("live session closed", extra={"fields": {"session": sid, "seconds": round(time.monotonic() - live.opened, 1)}})  # fmt: skip
         return True
 
