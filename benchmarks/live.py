@@ -28,9 +28,12 @@ last minute is printed too (does it drift?). With ``--extra N``, N more clients 
 sessions stream (the server admits ``--clients``): ``over_capacity`` counts their answers (503 with
 ``Retry-After`` expected) and the stalls above show whether the admitted ones noticed.
 ``--speaker NAME=DIR`` serves that database (as well as the default speaker) and the clients ask for it.
+``--interrupts N``: each client then says N long sentences and interrupts each 1.2 s after it started:
+the time to its ``finished`` event, the longest wait between pictures after it (a stall while the head
+goes back to rest), and how long loud sound went on after the frame shown at the interrupt.
 
     TALKINGHEAD_CACHE=/tmp/live-cache .venv/bin/python benchmarks/live.py [--clients 1] [--utterances 20] \
-        [--minutes 0] [--extra 0] [--speaker NAME=DIR]
+        [--minutes 0] [--extra 0] [--speaker NAME=DIR] [--interrupts 0]
 """
 
 from __future__ import annotations
@@ -50,6 +53,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from live_client import LiveClient
 from serve import served
 
+LONG = "This is a long sentence that is going to be interrupted well before its end, I promise you."
 TEXTS = ["Hello there.", "How are you today?", "Nice to meet you.", "It is a lovely day.", "Thank you."]
 LOUD = 300.0
 
@@ -66,7 +70,9 @@ def spread(values: list[float]) -> dict[str, float]:
     return {"median": round(statistics.median(values), 1), "max_abs": round(max(map(abs, values)), 1)}
 
 
-async def one_client(url: str, utterances: int, minutes: float, speaker: str | None) -> dict[str, list[float]]:
+async def one_client(
+    url: str, utterances: int, minutes: float, speaker: str | None, interrupting: int = 0
+) -> dict[str, list[float]]:
     c = LiveClient(url, None)
     r = await c.offer(speaker)
     r.raise_for_status()
@@ -96,6 +102,7 @@ async def one_client(url: str, utterances: int, minutes: float, speaker: str | N
             out["content"].append(1000 * (pts / 48_000 - (started["time"] + word["start"])))
             if minutes and time.monotonic() - begun > 60 * (minutes - 1):
                 out["late"].append(out["content"][-1])
+    out["stop"], out["after_stop"], out["quiet"] = await interrupts(c, interrupting)
     await c.close()
     video, audio = c.video, c.audio
     out["fps"] = [(len(video) - 1) / (video[-1][0] - video[0][0])]
@@ -113,6 +120,27 @@ async def one_client(url: str, utterances: int, minutes: float, speaker: str | N
     return out
 
 
+async def interrupts(c: LiveClient, n: int) -> tuple[list[float], list[float], list[float]]:
+    """``n`` long sentences, each interrupted 1.2 s after it started: the ms from ``interrupt`` sent
+    to its ``finished`` event, the longest wait between two pictures in the 1.5 s after it, and the
+    ms (on the stream's clock) from the frame shown at the interrupt to the last loud audio frame."""
+    stop, after, quiet = [], [], []
+    for _ in range(n):
+        sent = await c.send({"say": LONG})
+        _, started = await c.event("started", sent)
+        await asyncio.sleep(1.2)
+        asked = await c.send({"interrupt": True})
+        t_stop, stopped = await c.event("finished", asked, utterance=started["utterance"])
+        await asyncio.sleep(1.5)
+        stop.append(1000 * (t_stop - asked))
+        arrivals = [t for t, _, _ in c.video if t > asked]
+        after.append(1000 * float(np.diff(arrivals).max()))
+        loud = [pts / 48_000 for t, pts, rms in c.audio if t > asked - 0.5 and rms > LOUD]
+        quiet.append(1000 * max(0.0, max(loud, default=stopped["time"]) - stopped["time"]))
+        await asyncio.sleep(0.5)
+    return stop, after, quiet
+
+
 async def over_capacity(url: str, extra: int, speaker: str | None) -> list[dict]:
     """``extra`` more offers, one after another, while the sessions stream: their status and Retry-After."""
     await asyncio.sleep(5.0)
@@ -126,8 +154,10 @@ async def over_capacity(url: str, extra: int, speaker: str | None) -> list[dict]
     return answers
 
 
-async def run(url: str, clients: int, utterances: int, minutes: float, extra: int, speaker: str | None) -> dict:
-    tasks = [one_client(url, utterances, minutes, speaker) for _ in range(clients)]
+async def run(
+    url: str, clients: int, utterances: int, minutes: float, extra: int, speaker: str | None, interrupting: int = 0
+) -> dict:
+    tasks = [one_client(url, utterances, minutes, speaker, interrupting) for _ in range(clients)]
     *results, refused = await asyncio.gather(*tasks, over_capacity(url, extra, speaker))
     merged = {k: [x for r in results for x in r[k]] for k in results[0]}
     return {
@@ -141,6 +171,15 @@ async def run(url: str, clients: int, utterances: int, minutes: float, extra: in
         "stalls": [{"longest_ms": round(m), "over_120ms": int(n)} for m, n in zip(merged["stall_max"], merged["stalls"], strict=True)],
         "audio_continuity": [round(a, 3) for a in merged["audio_continuity"]],
         **({"over_capacity": refused} if extra else {}),
+        **(
+            {
+                "interrupt_to_finished_ms": summary(merged["stop"]),
+                "longest_picture_wait_after_interrupt_ms": summary(merged["after_stop"]),
+                "sound_after_interrupt_ms": summary(merged["quiet"]),
+            }
+            if interrupting
+            else {}
+        ),
         "av_arrival_skew_ms": spread(merged["skew"]),
         "av_content_offset_ms": spread(merged["content"]),
         **(
@@ -164,6 +203,7 @@ def main() -> None:
     )
     ap.add_argument("--extra", type=int, default=0, help="more clients than sessions, offering meanwhile")
     ap.add_argument("--speaker", help="NAME=DIR: serve this database and speak with it")
+    ap.add_argument("--interrupts", type=int, default=0, help="long sentences each client interrupts at the end")
     args = ap.parse_args()
     options = ["--sessions", str(args.clients)]
     name = None
@@ -171,7 +211,7 @@ def main() -> None:
         options += ["--speaker", args.speaker]
         name = args.speaker.split("=", 1)[0]
     with served(*options) as (url, _):
-        result = asyncio.run(run(url, args.clients, args.utterances, args.minutes, args.extra, name))
+        result = asyncio.run(run(url, args.clients, args.utterances, args.minutes, args.extra, name, args.interrupts))
     print(json.dumps(result, indent=1))
 
 
