@@ -7,6 +7,7 @@ from __future__ import annotations
 import asyncio
 import json
 import os
+import signal
 import socket
 import subprocess
 import sys
@@ -413,3 +414,13 @@ def test_the_queue_admits_its_capacity_and_frees_slots():
     assert q.status() == {"running": 0, "waiting": 0, "capacity": 2, "workers": 1}
     assert q.submit(lambda: 1).result(5) == 1
     q.close()
+
+
+def test_sigterm_stops_the_server_cleanly_with_exit_0(tmp_path):
+    """A service manager stops it with SIGTERM: it ends (open connections closed) with 0, no traceback."""
+    servers = start_server(tmp_path, "--token", TOKEN)
+    running = next(servers)
+    running.process.send_signal(signal.SIGTERM)
+    assert running.process.wait(30) == 0
+    assert "Traceback" not in running.log.read_text()
+    servers.close()
