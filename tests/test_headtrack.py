@@ -281,6 +281,11 @@ def test_a_stopped_head_carries_on_its_pattern_into_the_next_plan(default_speake
 
     synth = Synthesizer(default_speaker)
     track = synth.track
+    begun, frames = synth.resting(2)
+    next(frames)
+    frames.close()
+    assert not track._decoded, "a video made in one go keeps what it decoded"
+    synth.stop_at(begun, 0)  # a stream from here on
     rest, frames = synth.resting(50)
     shown = [f for _, f in zip(range(30), frames, strict=False)]
     frames.close()

@@ -56,12 +56,13 @@ REST = 50
 """Resting frames planned at once (two seconds at 25 fps): each plan joins into new patterns, and a
 join is a morph (costly, and a soft frame) where the recorded motion would have gone on."""
 LEADS = 8
-"""Utterances whose lead (from being taken up to their first frame buffered) a session remembers: the
-longest of them, and a frame more, is how many resting frames a new utterance keeps before it."""
+"""Utterances whose lead (from being said to a resting head to their first frame buffered) a session
+remembers: the longest of them, and a frame more, is how many resting frames a new utterance keeps
+before it."""
 CARRY = 12
 """Frames of the resting motion an utterance's head carries on before its own patterns: its first
 frames need no join (whose flows are the slowest part of a first frame), and the join into its
-patterns, made while they are shown, may begin after half of them (:data:`~talkinghead.synthesis.backdrop.LEAD_MOST`)."""
+patterns is made while they are shown (it does not begin inside them)."""
 KEEP = 3
 """Buffered frames still shown after an interrupt (silent) while the first resting ones are rendered."""
 QUEUED = 16

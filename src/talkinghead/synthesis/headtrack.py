@@ -71,6 +71,7 @@ class HeadTrack:
         self.scenes = np.array([p.scene for p in self.patterns], np.int64)
         if (self.scenes < 0).any():
             self.scenes = self._scenes_now()
+        self._streaming = False  # stopped part-way once (continue_from): it keeps what it decodes
         self.reset()
 
     def reset(self) -> None:
@@ -177,6 +178,7 @@ class HeadTrack:
         i = int(np.searchsorted(backdrop.starts, frame, side="right")) - 1
         w = backdrop.windows[i]
         k = min(frame - backdrop.starts[i], w.frames - 1)
+        self._streaming = True
         self._last = still = still_frame(self.patterns, self.rows, w, k)
         self._shown = next(
             ((still.key, one_frame(bg, still.row - row)) for u, row, bg in list(self._decoded)
@@ -209,11 +211,12 @@ class HeadTrack:
         self, backdrop: Backdrop, face: Callable[[Background], tuple[slice, slice] | None]
     ) -> Iterator[tuple[Background, JoinQuality | None]]:
         """The pieces that show ``backdrop`` (:func:`backdrop_pieces`), continuing from the last frame
-        shown; ``face(frame)`` the face box the joins' quality is measured on. The last
-        :data:`DECODED_KEPT` recorded pieces are kept for :meth:`continue_from`."""
+        shown; ``face(frame)`` the face box the joins' quality is measured on. Once the track has
+        been stopped part-way (a live stream), the last :data:`DECODED_KEPT` recorded pieces are kept
+        for :meth:`continue_from` (a video made in one go keeps none: its frames may be large)."""
         piece = None
         for piece, quality, row in backdrop_pieces(self.speaker, backdrop, self._shown, face, self._decoded_frames):
-            if row is not None:
+            if row is not None and self._streaming:
                 self._decoded.append((piece.utterance, row, piece))
             yield piece, quality
         if piece is not None:
