@@ -374,17 +374,20 @@ class Synthesizer:
                 i += 1
             self.renderer.forget(piece)
 
-    def _prepared_pieces(self, backdrop: Backdrop) -> Iterator[tuple[Background, JoinQuality | None]]:
-        """The track's pieces of ``backdrop``, each decoded (or morphed) and its frames' pasting data
-        computed in a worker thread while the piece before it is rendered (OpenCV, NumPy and the
-        decoder leave the interpreter free). Left part-way (a live stream's next utterance), it does
-        not wait for the piece being prepared: that one is finished aside and dropped."""
+    def _prepared_pieces(
+        self, backdrop: Backdrop, pasted: bool = True
+    ) -> Iterator[tuple[Background, JoinQuality | None]]:
+        """The track's pieces of ``backdrop``, each decoded (or morphed) and, where mouths are
+        ``pasted`` on it, its frames' pasting data computed, in a worker thread while the piece before
+        it is rendered (OpenCV, NumPy and the decoder leave the interpreter free). Left part-way (a
+        live stream's next utterance), it does not wait for the piece being prepared: that one is
+        finished aside and dropped."""
         assert self.track is not None
         pieces = self.track.pieces(backdrop, self._face)
 
         def ready() -> tuple[Background, JoinQuality | None] | None:
             item = next(pieces, None)
-            if item is not None:
+            if item is not None and pasted:
                 self.renderer.prepare(item[0])
             return item
 
@@ -455,9 +458,8 @@ class Synthesizer:
         if "speaking" in backdrop.tags:
             yield from self.frames(self._silent_plan(backdrop))
             return
-        for piece, _ in self._prepared_pieces(backdrop):
+        for piece, _ in self._prepared_pieces(backdrop, pasted=False):  # shown as recorded
             yield from piece.frames
-            self.renderer.forget(piece)
 
     def stop_at(self, backdrop: Backdrop, frame: int, carry: int = 0) -> None:
         """The head continues from output ``frame`` of ``backdrop`` (the last one shown of a plan, or of
