@@ -52,9 +52,10 @@ SIDE = 12
 """Frames either side of a switch whose mouth width is averaged."""
 
 
-def tagged_sentences(count: int, recorded: set[str]) -> list[tuple[str, str]]:
-    """``count`` (direction, tagged text) of corpus sentences of 7+ words not in ``recorded``."""
-    pool = [s for s in corpus.SENTENCES if s not in recorded and len(s.split()) >= 7][:count]
+def tagged_sentences(count: int, recorded: set[str], skip: int = 0) -> list[tuple[str, str]]:
+    """``count`` (direction, tagged text) of corpus sentences of 7+ words not in ``recorded``, after the
+    first ``skip`` of them (the acceptance's are the first 20; tune on others)."""
+    pool = [s for s in corpus.SENTENCES if s not in recorded and len(s.split()) >= 7][skip : skip + count]
     out = []
     for i, s in enumerate(pool):
         w = s.split()
@@ -160,6 +161,8 @@ def main() -> None:
     ap.add_argument("--wex", type=float)
     ap.add_argument("--wsw", type=float)
     ap.add_argument("--window", type=int, default=1)
+    ap.add_argument("--skip", type=int, default=0, help="leave out the first SKIP sentences (tune with --skip 20)")
+    ap.add_argument("--wsc", type=float)
     ap.add_argument("--no-render", action="store_true")
     ap.add_argument("--plot", type=Path)
     ap.add_argument("--smile-patterns", type=Path, metavar="DIR", help="also render each smile-pattern size into DIR")
@@ -167,14 +170,14 @@ def main() -> None:
 
     db: Speaker = open_speaker(args.speaker) if args.speaker else open_default_speaker()
     weights = db.meta.selection_weights()
-    change = {k: v for k, v in (("wex", args.wex), ("wsw", args.wsw)) if v is not None}
+    change = {k: v for k, v in (("wex", args.wex), ("wsw", args.wsw), ("wsc", args.wsc)) if v is not None}
     weights = dataclasses.replace(weights, **change)
     synth = Synthesizer(db, weights, expression_window=args.window)
     recorded = set(session_sentences(DefaultSession.from_env()))
     rows = []
     curves: dict[str, list[np.ndarray]] = {"neutral>smile": [], "smile>neutral": []}
     with tempfile.TemporaryDirectory() as tmp:
-        for k, (direction, text) in enumerate(tagged_sentences(args.sentences, recorded)):
+        for k, (direction, text) in enumerate(tagged_sentences(args.sentences, recorded, args.skip)):
             plan = next(synth.stream_text(text, words=500, first_words=500))
             row = {"direction": direction, "text": text, **switch_figures(plan, db.frames.inner_height)}
             if not args.no_render and row["switch"] is not None:
@@ -199,7 +202,8 @@ def main() -> None:
     falls = [r["width_change"] < 0 for r in rows if r["direction"] == "smile>neutral" and "width_change" in r]
     summary = {
         "sentences": len(rows),
-        "weights": {"wex": weights.wex, "wsw": weights.wsw, "window_words": args.window},
+        "weights": {"wex": weights.wex, "wsw": weights.wsw, "wsc": weights.wsc, "window_words": args.window},
+        "skipped": args.skip,
         "switch_inside_window": sum(r["inside"] for r in rows),
         "one_switch": sum(r["switches"] == 1 for r in rows),
         "cc_at_switch_le_median": sum(ok_cc),
