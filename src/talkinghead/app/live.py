@@ -245,6 +245,24 @@ class LiveSession:
         if self._thread.is_alive() and threading.current_thread() is not self._thread:
             self._thread.join(10)
 
+    def warm_up(self) -> None:
+        """Rest a frame, then plan and render the first two frames of one short word from there with
+        their sound, and forget them: what the first utterance would load on first use (the voice, the
+        flows of a join, the resampler of its sound, the synthesizer's own buffers: half a second to a
+        second, a stall of the stream) is loaded before the session streams."""
+        synth = self.synth
+        backdrop, rest = synth.resting(2)
+        next(rest, None)
+        rest.close()
+        synth.stop_at(backdrop, 0, CARRY)
+        for plan in synth.stream_text("Hello."):
+            chunks = self._chunks(plan, Utterance(0, "Hello."), 0.0, True)
+            next(chunks, None)
+            next(chunks, None)
+            chunks.close()
+        synth.start_afresh()
+        synth.renderer.forget_pieces()
+
     # -- the worker -----------------------------------------------------------------------------
 
     def _run(self) -> None:
@@ -353,25 +371,6 @@ class LiveSession:
             yield Chunk(0, frame, audio, events, speaking=True, at=(plan.backdrop, k))
 
 
-def warm_up(synth: Synthesizer) -> None:
-    """Rest a frame of ``synth``'s speaker, then plan and render the first two frames of one short word
-    from there with their sound, and forget them: what a live session's first utterance would load on
-    first use (the voice, the flows of a join, the resampler of its sound, the synthesizer's own
-    buffers: half a second to a second, a stall of the stream) is loaded before it streams."""
-    session = LiveSession(synth)
-    backdrop, rest = synth.resting(2)
-    next(rest, None)
-    rest.close()
-    synth.stop_at(backdrop, 0, CARRY)
-    for plan in synth.stream_text("Hello."):
-        chunks = session._chunks(plan, Utterance(0, "Hello."), 0.0, True)
-        next(chunks, None)
-        next(chunks, None)
-        chunks.close()
-    synth.start_afresh()
-    synth.renderer.forget_pieces()
-
-
 def stamped(event: Event, index: int, fps: float) -> Event:
     """``event`` with its frame's time on the session clock (seconds and 90 kHz ``pts``)."""
     return {**event, "time": round(index / fps, 3), "pts": round(index * VIDEO_CLOCK / fps)}
@@ -398,8 +397,8 @@ def _faded(audio: np.ndarray) -> np.ndarray:
 def open_live(voice: Voice, notify: Callable[[Event], None], max_text: int = MAX_TEXT) -> LiveSession:
     """A session of ``voice``'s speaker (not started), with a synthesizer of its own (its own head
     track; the speaker's database is opened once for all sessions: a tenth of a second), warmed up
-    (:func:`warm_up`: half a second)."""
+    (:meth:`LiveSession.warm_up`: half a second)."""
     base = voice.synth
     session = LiveSession(Synthesizer(base.speaker, base.weights), notify, max_text=max_text)
-    warm_up(session.synth)
+    session.warm_up()
     return session

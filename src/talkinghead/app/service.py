@@ -9,7 +9,6 @@ request at a time uses a speaker's synthesizer (a lock each); the server bounds 
 
 from __future__ import annotations
 
-import json
 import re
 import threading
 from collections.abc import Callable, Mapping
@@ -21,7 +20,7 @@ from talkinghead.app.say import SayFiles, SayRequest, SayResult, check_say, say_
 from talkinghead.app.serve_arguments import MAX_TEXT
 from talkinghead.database.store import open_speaker
 from talkinghead.errors import InputError
-from talkinghead.export.cues import Cue, cues_json, mouth_cues
+from talkinghead.export.cues import Cue, cues_data, mouth_cues
 from talkinghead.export.timeline import TimelineBuilder
 from talkinghead.markup import parse
 from talkinghead.speech.phones import PHONE_VISEME
@@ -164,7 +163,7 @@ def say_timeline(voice: Voice, text: str) -> dict[str, Any]:
             cues += [replace(c, start=c.start + duration, end=c.end + duration) for c in mouth_cues(t)]
             duration += plan.frame_count / fps
     return {"speaker": voice.name, "fps": fps, "duration": round(duration, 4), "words": words,
-            "phones": phones, "mouth_cues": json.loads(cues_json(cues, duration)), "timeline": timeline.report()}  # fmt: skip
+            "phones": phones, "mouth_cues": cues_data(cues, duration), "timeline": timeline.report()}  # fmt: skip
 
 
 def _segment(s: Any, offset: float) -> dict[str, Any]:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass
+from typing import Any
 
 from talkinghead.speech.phones import PHONE_VISEME
 from talkinghead.speech.timing import Timing
@@ -40,13 +41,17 @@ def mouth_cues(timing: Timing) -> list[Cue]:
     return cues
 
 
-def cues_json(cues: list[Cue], duration: float, sound_file: str = "") -> str:
-    """Rhubarb's JSON export: ``{"metadata": {...}, "mouthCues": [{"start", "end", "value"}]}``."""
-    data = {
+def cues_data(cues: list[Cue], duration: float, sound_file: str = "") -> dict[str, Any]:
+    """Rhubarb's JSON export as data: ``{"metadata": {...}, "mouthCues": [{"start", "end", "value"}]}``."""
+    return {
         "metadata": {"soundFile": sound_file, "duration": round(duration, 2)},
         "mouthCues": [{"start": round(c.start, 2), "end": round(c.end, 2), "value": c.shape} for c in cues],
     }
-    return json.dumps(data, indent=2) + "\n"
+
+
+def cues_json(cues: list[Cue], duration: float, sound_file: str = "") -> str:
+    """Rhubarb's JSON export (:func:`cues_data`) as text."""
+    return json.dumps(cues_data(cues, duration, sound_file), indent=2) + "\n"
 
 
 def cues_tsv(cues: list[Cue]) -> str:

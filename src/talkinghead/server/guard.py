@@ -108,14 +108,13 @@ class Guard:
     def _refusal(self, scope: Scope) -> tuple[int, str, dict[str, str]] | None:
         """Why the request is refused before the application sees it (status, message, headers)."""
         headers = {k.decode("latin-1").lower(): v for k, v in scope["headers"]}
-        if self.token is not None and (scope["method"], scope["path"]) != PUBLIC:
-            scheme, _, given = headers.get("authorization", b"").partition(b" ")
-            if scheme.lower() != b"bearer" or not hmac.compare_digest(given.strip(), self.token):
-                return (
-                    401,
-                    "a valid bearer token is needed: send 'Authorization: Bearer TOKEN'",
-                    {"www-authenticate": 'Bearer realm="talkinghead"'},
-                )
+        public = (scope["method"], scope["path"]) == PUBLIC
+        if self.token is not None and not public and not bearer_ok(headers.get("authorization", b""), self.token):
+            return (
+                401,
+                "a valid bearer token is needed: send 'Authorization: Bearer TOKEN'",
+                {"www-authenticate": 'Bearer realm="talkinghead"'},
+            )
         if scope["method"] in BODY_METHODS:
             length = headers.get("content-length")
             if length is None:
@@ -123,6 +122,12 @@ class Guard:
             if not length.isdigit() or int(length) > self.max_body:
                 return 413, f"the request body is over {self.max_body} bytes", {}
         return None
+
+
+def bearer_ok(authorization: bytes, token: bytes) -> bool:
+    """Whether an ``Authorization`` header's value is ``Bearer TOKEN`` (compared in constant time)."""
+    scheme, _, given = authorization.partition(b" ")
+    return scheme.lower() == b"bearer" and hmac.compare_digest(given.strip(), token)
 
 
 async def _answer(send: Send, status: int, message: str, headers: dict[str, str] | None = None) -> None:

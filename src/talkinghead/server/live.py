@@ -18,11 +18,9 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import fractions
-import hmac
 import json
 import logging
 import secrets
-import threading
 import time
 from collections.abc import AsyncIterator
 from concurrent.futures import ThreadPoolExecutor
@@ -48,6 +46,7 @@ from talkinghead.app.live import (
 )
 from talkinghead.app.service import Speakers, Voice
 from talkinghead.errors import InputError
+from talkinghead.server.guard import bearer_ok
 
 log = logging.getLogger("talkinghead.server")
 
@@ -85,7 +84,6 @@ class MediaClock:
         self.start: float | None = None
         self.chunks: dict[int, Chunk] = {}
         self.next = 0
-        self.last: Chunk | None = None
         self.heard = -1  # the frame whose sound the audio track read last
         self._lock = asyncio.Lock()
         # its own thread for the blocking take: the loop's default executor encodes every session's
@@ -158,17 +156,26 @@ class MediaClock:
         return out
 
 
-class VideoTrack(MediaStreamTrack):
-    kind = "video"
+class ClockTrack(MediaStreamTrack):
+    """A track of the session's :class:`MediaClock`: its frames are numbered, each due at its time."""
 
     def __init__(self, clock: MediaClock) -> None:
         super().__init__()
         self.clock = clock
-        self.n = 0
+        self.count = 0
+
+    async def _next_due(self, seconds_each: float) -> int:
+        """The number of this track's next frame, once it is due."""
+        k, self.count = self.count, self.count + 1
+        await self.clock.until(k * seconds_each)
+        return k
+
+
+class VideoTrack(ClockTrack):
+    kind = "video"
 
     async def recv(self) -> av.VideoFrame:
-        n, self.n = self.n, self.n + 1
-        await self.clock.until(n / self.clock.fps)
+        n = await self._next_due(1.0 / self.clock.fps)
         c = await self.clock.chunk(n)
         frame = av.VideoFrame.from_ndarray(c.frame, format="rgb24")
         frame.pts = round(n * VIDEO_CLOCK / self.clock.fps)
@@ -176,17 +183,11 @@ class VideoTrack(MediaStreamTrack):
         return frame
 
 
-class AudioTrack(MediaStreamTrack):
+class AudioTrack(ClockTrack):
     kind = "audio"
 
-    def __init__(self, clock: MediaClock) -> None:
-        super().__init__()
-        self.clock = clock
-        self.m = 0
-
     async def recv(self) -> av.AudioFrame:
-        m, self.m = self.m, self.m + 1
-        await self.clock.until(m * AUDIO_SAMPLES / AUDIO_RATE)
+        m = await self._next_due(AUDIO_SAMPLES / AUDIO_RATE)
         x = await self.clock.samples(m * AUDIO_SAMPLES, AUDIO_SAMPLES)
         pcm = (np.clip(x, -1.0, 1.0) * 32767).astype(np.int16)
         frame = av.AudioFrame.from_ndarray(pcm[None, :], format="s16", layout="mono")
@@ -213,21 +214,10 @@ class Sessions:
     """The open sessions, at most ``limit``."""
 
     def __init__(self, speakers: Speakers, limit: int, max_text: int) -> None:
-        """The speakers are warmed up for live sessions in a thread of their own meanwhile (one
-        session opened and closed: :func:`~talkinghead.app.live.warm_up`, the first one's is longer)."""
         self.speakers, self.limit, self.max_text = speakers, limit, max_text
         self.open: dict[str, Live] = {}
         self._pending = 0  # admitted, still being set up
         self._closing: set[asyncio.Future[bool]] = set()
-        if limit > 0:
-            threading.Thread(target=self._warm, name="talkinghead-warm-up", daemon=True).start()
-
-    def _warm(self) -> None:
-        for name in self.speakers.names:
-            try:
-                open_live(self.speakers.get(name), lambda event: None).close()
-            except Exception:  # a bug: the sessions still work, their first utterance is slower
-                log.exception("warming up speaker %s for live sessions failed", name)
 
     def status(self) -> dict[str, int]:
         return {"open": len(self.open), "limit": self.limit}
@@ -323,12 +313,14 @@ def _broadcast(live: Live, event: Event) -> None:
 
 
 def token_ok(ws: WebSocket, token: str | None) -> bool:
+    """The bearer token of a WebSocket: its ``Authorization`` header, or ``?token=`` (browsers cannot
+    set headers there)."""
     if token is None:
         return True
-    scheme, _, given = ws.headers.get("authorization", "").partition(" ")
-    if scheme.lower() != "bearer":
-        given = ws.query_params.get("token", "")
-    return hmac.compare_digest(given.strip().encode(), token.encode())
+    given = ws.headers.get("authorization", "").encode("latin-1")
+    if given.partition(b" ")[0].lower() != b"bearer":
+        given = b"Bearer " + ws.query_params.get("token", "").encode()
+    return bearer_ok(given, token.encode())
 
 
 def add_live_routes(

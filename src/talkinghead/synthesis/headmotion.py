@@ -76,7 +76,7 @@ class Pattern:
     @functools.cached_property
     def states(self) -> np.ndarray:
         """``(n, 18)`` :meth:`state` of every frame (computed once)."""
-        return np.concatenate([self.pose, W_V * self.speed, W_A * self.accel], axis=1)
+        return motion_state(self.pose, self.speed, self.accel)
 
 
 @dataclass(frozen=True)
@@ -90,8 +90,9 @@ class Window:
 
 
 def motion_state(pose: np.ndarray, speed: np.ndarray, accel: np.ndarray) -> np.ndarray:
-    """``(18,)`` a frame's pose, speed and acceleration weighted for Eq. 4.14."""
-    return np.concatenate([pose, W_V * speed, W_A * accel])
+    """``(18,)`` a frame's pose, speed and acceleration weighted for Eq. 4.14 (``(n, 18)`` of ``n``
+    frames')."""
+    return np.concatenate([pose, W_V * speed, W_A * accel], axis=-1)
 
 
 def camera_distance(rows: dict[str, tuple[np.ndarray, np.ndarray, int]]) -> float | None:

@@ -180,11 +180,8 @@ class HeadTrack:
         k = min(frame - backdrop.starts[i], w.frames - 1)
         self._streaming = True
         self._last = still = still_frame(self.patterns, self.rows, w, k)
-        self._shown = next(
-            ((still.key, one_frame(bg, still.row - row)) for u, row, bg in list(self._decoded)
-             if u == still.utterance and row <= still.row < row + len(bg)),
-            None,
-        )  # fmt: skip
+        frame_shown = self._decoded_frames(still.utterance, still.row, 1)
+        self._shown = None if frame_shown is None else (still.key, frame_shown)
         p = self.patterns[w.pattern]
         left = p.start + len(p) - (still.row + 1)  # recorded frames of the pattern after the one shown
         self._carry = None

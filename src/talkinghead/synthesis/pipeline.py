@@ -323,8 +323,8 @@ class Synthesizer:
             motions, cuts = frame_motions(timing, motion[0], motion[1], n, rate, pause)
             spans = motion_spans(motions, [*cuts, *selection.switches.tolist()])
             firsts = np.cumsum([0] + [f for _, f in spans[:-1]])
-            shown = selection.expressions
-            backdrop = self.track.plan(spans, [None if shown[a] == ANY else shown[a] for a in firsts])
+            mouths = selection.expressions
+            backdrop = self.track.plan(spans, [None if mouths[a] == ANY else mouths[a] for a in firsts])
         return Plan(audio, timing, rate, tuple(phones), tuple(expression), selection, shape, backdrop)
 
     # -- rendering ------------------------------------------------------------------------------
