@@ -14,17 +14,24 @@ says ``--utterances`` short sentences one after another (each after the one befo
 - ``latency_event_ms``: from sending ``say`` to the arrival of the ``started`` event, which is sent
   when its frame is taken by the media clock (the picture follows through the encoder and network).
 - ``fps``: pictures received per second over each whole session (the speaker's rate is 25).
-- ``stalls``: per session, the longest wait between two pictures (ms) and how many waits were over
-  120 ms (three frames); ``audio_continuity``: audio frames received over those due (50 a second).
+- ``stalls``: per session, the longest wait between two pictures (ms), how many waits were over
+  120 ms (three frames), and how many were freezes as WebRTC's statistics count them (webrtc-stats
+  ``freezeCount``, :func:`freezes`: a wait of at least three times the mean of the 30 before it and
+  at least that mean + 150 ms; 190 ms at 25 frames/s), here on arrival, before any jitter buffer;
+  ``audio_continuity``: audio frames received over those due (50 a second).
 - ``av_arrival_skew_ms``: at each picture's arrival, the newest audio pts minus that picture's pts
   (both as seconds on the receiver's clocks, which start at the session's first frame): how far
   ahead the sound is delivered. Median and the largest magnitude.
 - ``av_content_offset_ms``: per utterance, the receiver pts of the first loud audio frame minus the
   time its first word starts in the picture (``started.time`` + the word's start): the sound against
   the frames it belongs to (20 ms audio frames bound its resolution). Median and largest magnitude.
+- ``av_onset_offset_ms``: per utterance, the receiver pts of its first loud sample (s16 ≥ 1024, to the
+  sample) minus the server's time for it (``started.sound``, on the clock the pictures' pts count):
+  how far the sound lands from where the server put it among the pictures. Opus delays it by a few
+  ms. Median and largest magnitude.
 
-With ``--minutes M`` the clients go on saying sentences for M minutes, and the content offset of the
-last minute is printed too (does it drift?). With ``--extra N``, N more clients offer while the
+With ``--minutes M`` the clients go on saying sentences for M minutes, and both offsets of the last
+minute are printed too (do they drift?). With ``--extra N``, N more clients offer while the
 sessions stream (the server admits ``--clients``): ``over_capacity`` counts their answers (503 with
 ``Retry-After`` expected) and the stalls above show whether the admitted ones noticed.
 ``--speaker NAME=DIR`` serves that database (as well as the default speaker) and the clients ask for it.
@@ -66,6 +73,18 @@ def summary(values: list[float]) -> dict[str, float]:
             "max": round(v[-1], 1)}  # fmt: skip
 
 
+def freezes(arrivals: list[float]) -> int:
+    """Waits between pictures that are freezes by the webrtc-stats definition of ``freezeCount``: at
+    least max(3·m, m + 150 ms), m the mean of the last 30 waits (the wait itself among them, as
+    libwebrtc counts), judged once 5 waits are known."""
+    waits = np.diff(arrivals)
+    count = 0
+    for k in range(5, len(waits)):
+        m = float(waits[max(0, k - 29) : k + 1].mean())
+        count += bool(waits[k] >= max(3 * m, m + 0.150))
+    return count
+
+
 def spread(values: list[float]) -> dict[str, float]:
     return {"median": round(statistics.median(values), 1), "max_abs": round(max(map(abs, values)), 1)}
 
@@ -80,7 +99,7 @@ async def one_client(
     await c.control()
     await c.event("ready")
     await asyncio.sleep(2.0)
-    out: dict[str, list[float]] = {"audio": [], "event": [], "video": [], "content": [], "late": []}
+    out: dict[str, list[float]] = {"audio": [], "event": [], "video": [], "content": [], "late": [], "onset": [], "late_onset": []}
     begun = time.monotonic()
     i = 0
     while i < utterances or time.monotonic() - begun < 60 * minutes:
@@ -93,6 +112,9 @@ async def one_client(
         await asyncio.sleep(1.0)
         heard = c.loud_after(sent, LOUD)
         out["event"].append(1000 * (t_start - sent))
+        onset = c.onset_after(started["sound"])
+        if onset is not None:
+            out["onset"].append(1000 * (onset - started["sound"]))
         shown = next((t for t, pts, _ in c.video if t >= sent and pts >= started["pts"]), None)
         if shown is not None:
             out["video"].append(1000 * (shown - sent))
@@ -102,6 +124,8 @@ async def one_client(
             out["content"].append(1000 * (pts / 48_000 - (started["time"] + word["start"])))
             if minutes and time.monotonic() - begun > 60 * (minutes - 1):
                 out["late"].append(out["content"][-1])
+                if onset is not None:
+                    out["late_onset"].append(out["onset"][-1])
     out["stop"], out["after_stop"], out["quiet"] = await interrupts(c, interrupting)
     await c.close()
     video, audio = c.video, c.audio
@@ -109,6 +133,7 @@ async def one_client(
     waits = np.diff([t for t, _, _ in video])
     out["stall_max"] = [1000 * float(waits.max())]
     out["stalls"] = [float((waits > 0.12).sum())]
+    out["freezes"] = [float(freezes([t for t, _, _ in video]))]
     out["audio_continuity"] = [len(audio) / (50 * (audio[-1][0] - audio[0][0]) + 1)]
     skew, k = [], 0
     for t, pts, _ in video:
@@ -168,7 +193,8 @@ async def run(
         "latency_audio_ms": summary(merged["audio"]),
         "latency_event_ms": summary(merged["event"]),
         "fps": [round(f, 2) for f in merged["fps"]],
-        "stalls": [{"longest_ms": round(m), "over_120ms": int(n)} for m, n in zip(merged["stall_max"], merged["stalls"], strict=True)],
+        "stalls": [{"longest_ms": round(m), "over_120ms": int(n), "freezes": int(f)}
+                   for m, n, f in zip(merged["stall_max"], merged["stalls"], merged["freezes"], strict=True)],
         "audio_continuity": [round(a, 3) for a in merged["audio_continuity"]],
         **({"over_capacity": refused} if extra else {}),
         **(
@@ -182,11 +208,13 @@ async def run(
         ),
         "av_arrival_skew_ms": spread(merged["skew"]),
         "av_content_offset_ms": spread(merged["content"]),
+        "av_onset_offset_ms": spread(merged["onset"]),
         **(
             {
                 "minutes": minutes,
                 "utterances": len(merged["content"]),
                 "av_content_offset_ms_last_minute": spread(merged["late"]),
+                "av_onset_offset_ms_last_minute": spread(merged["late_onset"]),
             }
             if minutes
             else {}

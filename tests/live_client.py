@@ -15,6 +15,10 @@ import numpy as np
 import websockets
 from aiortc import RTCPeerConnection, RTCSessionDescription
 
+SILENT = 1024
+"""An s16 sample below this is not yet the sound of an utterance: the server's level (``AUDIBLE``,
+1/32 of full scale) for the ``sound`` time of its ``started`` event."""
+
 
 class LiveClient:
     def __init__(self, url: str, token: str | None) -> None:
@@ -22,6 +26,7 @@ class LiveClient:
         self.pc = RTCPeerConnection()
         self.video: list[tuple[float, int, np.ndarray]] = []  # arrival, pts (90 kHz), picture / 8
         self.audio: list[tuple[float, int, float]] = []  # arrival, pts (48 kHz), RMS (of s16)
+        self.sound: dict[int, int] = {}  # pts of an audio frame that is not silent → its first sample that is not
         self.events: list[tuple[float, dict[str, Any]]] = []  # arrival, event
         self.answer: dict[str, Any] = {}
         self.ws: Any = None
@@ -82,6 +87,9 @@ class LiveClient:
                 f = await track.recv()
                 x = f.to_ndarray().astype(np.float64)
                 self.audio.append((time.monotonic(), f.pts, float(np.sqrt((x**2).mean()))))
+                heard = np.flatnonzero(np.abs(x[0]) >= SILENT)
+                if len(heard):
+                    self.sound[f.pts] = int(heard[0])
 
     async def control(self, token: str | None = "same", query: bool = False, listen: bool = True) -> Any:
         """Open the control socket (the token as a header, or ``?token=``); events are kept when
@@ -125,6 +133,13 @@ class LiveClient:
         if self.ws is not None:
             await self.ws.close()
         await self.pc.close()
+
+    def onset_after(self, seconds: float, rate: int = 48_000) -> float | None:
+        """The stream time (s, from the audio pts) of the first sample received that is not silent
+        (:data:`SILENT`), at or after ``seconds`` less one audio frame."""
+        first = round((seconds - 0.02) * rate)
+        heard = sorted(p + i for p, i in self.sound.items() if p + i >= first)
+        return heard[0] / rate if heard else None
 
     def loud_after(self, since: float, level: float = 300.0) -> float | None:
         """Arrival of the first audio frame after ``since`` louder than ``level`` (s16 RMS)."""

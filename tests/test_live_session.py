@@ -11,7 +11,7 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 
-from talkinghead.app.live import AUDIO_RATE, KEEP, Chunk, LiveSession, sample_at
+from talkinghead.app.live import AUDIBLE, AUDIO_RATE, KEEP, LIVE_FLOW, Chunk, LiveSession, sample_at
 from talkinghead.studio.default import open_default_speaker
 from talkinghead.synthesis.pipeline import Synthesizer
 
@@ -29,7 +29,7 @@ def speaker():
 @pytest.fixture
 def session(speaker) -> Iterator[tuple[LiveSession, list[dict]]]:
     events: list[dict] = []
-    s = LiveSession(Synthesizer(speaker), events.append).start()
+    s = LiveSession(Synthesizer(speaker, flow=LIVE_FLOW), events.append).start()
     yield s, events
     s.close()
 
@@ -73,6 +73,11 @@ def test_resting_speech_and_resting_again_on_one_clock(session):
     assert started["pts"] == round(started["time"] * 90_000)
     speech = [c for c in shown if c.speaking]
     assert speech and speech[0].index == round(started["time"] * 25)
+    # `sound`: where on the clock the utterance's first loud sample is
+    sound = np.concatenate([c.audio for c in speech])
+    loud = np.flatnonzero(np.abs(sound) > AUDIBLE)[0]
+    assert started["sound"] == pytest.approx(started["time"] + loud / AUDIO_RATE, abs=1e-4)
+    assert started["time"] <= started["sound"] < started["time"] + 0.5
     assert max(float(np.sqrt((c.audio**2).mean())) for c in speech) > 0.01
     assert not any(c.audio.any() for c in shown if not c.speaking)
     every = rest + shown

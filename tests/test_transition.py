@@ -8,6 +8,7 @@ import pytest
 from conftest import data_path
 from talkinghead.errors import InputError
 from talkinghead.synthesis.transition import (
+    FLOWS,
     alpha_schedule,
     local_consistency_error,
     morph_frames,
@@ -51,15 +52,18 @@ def test_a_morph_moves_the_frame_along_its_flow():
     assert psnr(half[inner], a[inner]) < psnr(half[inner], _texture(2.0)[inner])
     with pytest.raises(InputError):
         morph_frames(a, b, 1.6, forward, backward)
+    with pytest.raises(InputError, match="fine, fast"):
+        optical_flow(a, b, "coarse")
 
 
-def test_a_recorded_head_turn_is_followed_by_the_flow():
+@pytest.mark.parametrize("detail", list(FLOWS))
+def test_a_recorded_head_turn_is_followed_by_the_flow(detail):
     from talkinghead.vision.video import read_frames
 
     video = data_path("vidtimit_fadg0", "head2.mp4")
     frames = [f for k, f in zip(range(60), read_frames(video), strict=False) if k in (40, 43)]
     a, b = frames
-    forward, backward = optical_flow(a, b), optical_flow(b, a)
+    forward, backward = optical_flow(a, b, detail), optical_flow(b, a, detail)
     h, w = a.shape[:2]
     face = (slice(h // 4, 3 * h // 4), slice(w // 4, 3 * w // 4))
     assert np.isfinite(local_consistency_error(forward, backward)[face]).all()

@@ -15,7 +15,9 @@ out), drops the rest and the queue, and the head rests from the last kept frame,
 Events (``started``, ``word``, ``finished``, ``error``) go to ``notify`` when the frame they belong to
 is taken (:meth:`LiveSession.take`, the media clock), so they reach a client with the picture, with
 the time on the session's clock (``time``: seconds from its first frame; ``pts``: the video frame's
-presentation time on a 90 kHz clock).
+presentation time on a 90 kHz clock). ``started`` also says where on that clock the utterance's
+sound begins (``sound``: its first sample louder than :data:`AUDIBLE`; the speech opens with some
+quiet milliseconds), so a client can check that the sound it plays lines up with the pictures.
 """
 
 from __future__ import annotations
@@ -69,6 +71,14 @@ QUEUED = 16
 """Utterances waiting at most (a ``say`` beyond them is an :class:`InputError`)."""
 FADE = 96
 """Samples over which an interrupted utterance's sound fades out (2 ms)."""
+AUDIBLE = 1 / 32
+"""The level (of full scale, −30 dB) at which an utterance's sound has begun. A quieter start (the
+breath before a word) a lossy codec such as Opus does not keep in time, so a receiver could not
+find it where it was sent."""
+LIVE_FLOW = "fast"
+"""The optical flow of a live head's joins (:data:`~talkinghead.synthesis.transition.FLOWS`): the
+joins' flows are most of a session's work, and the full-resolution ones left two sessions on two
+cores short of time (frames late, the stream held up) for 1–2 dB of PSNR at the joins."""
 
 Event = dict[str, Any]
 
@@ -363,17 +373,24 @@ class LiveSession:
             starts[min(n - 1, int(w.start * self.fps))].append(
                 {"event": "word", "utterance": u.id, "word": w.label,
                  "start": round(offset + w.start, 3), "end": round(offset + w.end, 3)})  # fmt: skip
+        heard = np.flatnonzero(np.abs(sound[: AUDIO_RATE if first else 0]) > AUDIBLE)
+        lead = (heard[0] if len(heard) else 0) / AUDIO_RATE
         for k, frame in enumerate(self.synth.frames(plan)):
             events = list(starts.get(k, ()))
             if first and k == 0:
-                events.insert(0, {"event": "started", "utterance": u.id, "text_chars": len(u.text)})
+                events.insert(0, {"event": "started", "utterance": u.id, "text_chars": len(u.text),
+                                  "sound_lead": round(lead, 4)})  # fmt: skip
             audio = sound[sample_at(k, self.fps) : sample_at(k + 1, self.fps)]
             yield Chunk(0, frame, audio, events, speaking=True, at=(plan.backdrop, k))
 
 
 def stamped(event: Event, index: int, fps: float) -> Event:
-    """``event`` with its frame's time on the session clock (seconds and 90 kHz ``pts``)."""
-    return {**event, "time": round(index / fps, 3), "pts": round(index * VIDEO_CLOCK / fps)}
+    """``event`` with its frame's time on the session clock (seconds and 90 kHz ``pts``); a
+    ``started`` event's ``sound_lead`` becomes ``sound``, the time its sound begins."""
+    out = {**event, "time": round(index / fps, 3), "pts": round(index * VIDEO_CLOCK / fps)}
+    if "sound_lead" in out:
+        out["sound"] = round(index / fps + out.pop("sound_lead"), 4)
+    return out
 
 
 def _close_aside(plans: Iterator[Plan]) -> None:
@@ -397,8 +414,10 @@ def _faded(audio: np.ndarray) -> np.ndarray:
 def open_live(voice: Voice, notify: Callable[[Event], None], max_text: int = MAX_TEXT) -> LiveSession:
     """A session of ``voice``'s speaker (not started), with a synthesizer of its own (its own head
     track; the speaker's database is opened once for all sessions: a tenth of a second), warmed up
-    (:meth:`LiveSession.warm_up`: half a second)."""
+    (:meth:`LiveSession.warm_up`: half a second). Its head's joins use the fast optical flow
+    (:data:`LIVE_FLOW`)."""
     base = voice.synth
-    session = LiveSession(Synthesizer(base.speaker, base.weights), notify, max_text=max_text)
+    synth = Synthesizer(base.speaker, base.weights, flow=LIVE_FLOW)
+    session = LiveSession(synth, notify, max_text=max_text)
     session.warm_up()
     return session

@@ -250,14 +250,14 @@ stream's speech starts on a join, and its first frame is what the listener waits
 
 
 def morph_pieces(
-    a: Background, b: Background, join: Join, face: tuple[slice, slice] | None
+    a: Background, b: Background, join: Join, face: tuple[slice, slice] | None, flow: str = "fine"
 ) -> Iterator[tuple[Background, JoinQuality | None]]:
     """The morphed frames of ``join`` between the one-frame backgrounds ``a`` and ``b`` (Eq. 4.15–4.21),
     at the poses between theirs, in pieces of :data:`FIRST_MORPHED`, twice that, and so on (the
-    flows are computed once); the first comes with the join's quality on the ``face`` box of ``b``
-    (the whole frame when None)."""
+    flows are computed once, in the detail ``flow`` names: :data:`~talkinghead.synthesis.transition.FLOWS`);
+    the first comes with the join's quality on the ``face`` box of ``b`` (the whole frame when None)."""
     fa, fb = a.frames[0], b.frames[0]
-    forward, backward = optical_flow(fa, fb), optical_flow(fb, fa)
+    forward, backward = optical_flow(fa, fb, flow), optical_flow(fb, fa, flow)
     box = face or (slice(None), slice(None))
     lce = float(np.mean(local_consistency_error(forward, backward)[box]))
     quality: JoinQuality | None = JoinQuality(join.at, lce, psnr(warped_onto(fb, fa, backward)[box], fb[box]))
@@ -282,6 +282,7 @@ def backdrop_pieces(
     before: tuple[tuple[str, int], Background] | None,
     face: Callable[[Background], tuple[slice, slice] | None],
     decoded: Callable[[str, int, int], Background | None] = lambda utterance, first, count: None,
+    flow: str = "fine",
 ) -> Iterator[tuple[Background, JoinQuality | None, int | None]]:
     """The backgrounds that show ``backdrop`` in output order, each shown frame by frame once: per
     window, its join's morphed frames (:func:`morph_pieces`, the first with the join's quality) and
@@ -292,7 +293,7 @@ def backdrop_pieces(
     another one. ``face(frame)``: the face box in the one-frame background a join morphs into. That
     frame is read on its own before its window, so a join's first frames come before the window's
     decoding. ``decoded(utterance, first, count)``: those frames where they were decoded already
-    (None: read them)."""
+    (None: read them). ``flow``: the joins' optical-flow detail (:func:`morph_pieces`)."""
     last = before
     ahead = (*backdrop.joins[1:], None)
     for w, join, after in zip(backdrop.windows, backdrop.joins, ahead, strict=True):
@@ -306,7 +307,7 @@ def backdrop_pieces(
                     load_background(speaker, join.before.utterance, join.before.row, 1),
                 )
             into = load_background(speaker, w.utterance, first, 1)
-            for morphed, quality in morph_pieces(last[1], into, join, face(into)):
+            for morphed, quality in morph_pieces(last[1], into, join, face(into), flow):
                 yield morphed, quality, None
         piece = decoded(w.utterance, first, count) or load_background(speaker, w.utterance, first, count)
         if len(piece) != count:

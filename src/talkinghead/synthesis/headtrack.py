@@ -39,6 +39,7 @@ from talkinghead.synthesis.headmotion import (
     select_patterns,
 )
 from talkinghead.synthesis.render import Background, background_video, load_background
+from talkinghead.synthesis.transition import FLOWS
 from talkinghead.vision.scenes import scenes_of
 
 log = logging.getLogger(__name__)
@@ -61,11 +62,16 @@ motion tag that selects each (:data:`~talkinghead.synthesis.headmotion.KINDS`)."
 class HeadTrack:
     """The head motion of one talking head: patterns, and the frame it shows last."""
 
-    def __init__(self, speaker: Speaker, schedule: str = "hermite"):
+    def __init__(self, speaker: Speaker, schedule: str = "hermite", flow: str = "fine"):
         """Reads the patterns and their scenes (a database built before scenes were stored: from
-        the first frame of every recording that holds a pattern)."""
+        the first frame of every recording that holds a pattern). ``schedule``: the joins' ``α``
+        (:data:`~talkinghead.synthesis.transition.SCHEDULES`); ``flow``: their optical flow's detail
+        (:data:`~talkinghead.synthesis.transition.FLOWS`)."""
+        if flow not in FLOWS:
+            raise InputError(f"optical flow detail {flow!r}: give one of {', '.join(FLOWS)}")
         self.speaker = speaker
         self.schedule = schedule
+        self.flow = flow
         self.rows = speaker.background_rows()
         self.patterns = load_patterns(speaker)
         self.scenes = np.array([p.scene for p in self.patterns], np.int64)
@@ -212,7 +218,9 @@ class HeadTrack:
         been stopped part-way (a live stream), the last :data:`DECODED_KEPT` recorded pieces are kept
         for :meth:`continue_from` (a video made in one go keeps none: its frames may be large)."""
         piece = None
-        for piece, quality, row in backdrop_pieces(self.speaker, backdrop, self._shown, face, self._decoded_frames):
+        for piece, quality, row in backdrop_pieces(
+            self.speaker, backdrop, self._shown, face, self._decoded_frames, self.flow
+        ):
             if row is not None and self._streaming:
                 self._decoded.append((piece.utterance, row, piece))
             yield piece, quality

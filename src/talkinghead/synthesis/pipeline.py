@@ -62,7 +62,7 @@ from talkinghead.synthesis.shape import (
 )
 from talkinghead.synthesis.smiles import SmilePattern, choose_pattern, pinned_rows, smile_patterns
 from talkinghead.synthesis.targets import heard_target
-from talkinghead.synthesis.transition import SCHEDULES
+from talkinghead.synthesis.transition import FLOWS, SCHEDULES
 
 log = logging.getLogger(__name__)
 
@@ -117,12 +117,14 @@ class Synthesizer:
         head_motion: str = "flexible",
         schedule: str = "hermite",
         expression_window: int = EXPRESSION_WINDOW,
+        flow: str = "fine",
     ):
         """``junctions``: how large junctions are crossed (:data:`JUNCTIONS`); ``shape``: the bounds of
         the shape correction of the selected mouths (:mod:`talkinghead.synthesis.shape`), None for
         none; ``head_motion``: :data:`~talkinghead.synthesis.headtrack.HEAD_MOTIONS` (flexible falls back
         to repeated, with a warning, where the database has no speaking patterns), its joins' ``α``
-        by ``schedule`` (:data:`~talkinghead.synthesis.transition.SCHEDULES`); ``expression_window``:
+        by ``schedule`` (:data:`~talkinghead.synthesis.transition.SCHEDULES`) with optical flow of the
+        detail ``flow`` names (:data:`~talkinghead.synthesis.transition.FLOWS`); ``expression_window``:
         how many words either side of a tagged change of expression the mouths may switch in
         (:mod:`talkinghead.synthesis.expressive`; 0: exactly at the tag)."""
         if junctions not in JUNCTIONS:
@@ -131,6 +133,8 @@ class Synthesizer:
             raise InputError(f"head motion must be one of {', '.join(HEAD_MOTIONS)}, got {head_motion!r}")
         if schedule not in SCHEDULES:
             raise InputError(f"transition schedule must be one of {', '.join(SCHEDULES)}, got {schedule!r}")
+        if flow not in FLOWS:
+            raise InputError(f"optical flow detail must be one of {', '.join(FLOWS)}, got {flow!r}")
         if isinstance(expression_window, bool) or not isinstance(expression_window, int) or expression_window < 0:
             raise InputError(f"expression window {expression_window!r}: give a whole number of words >= 0")
         self.expression_window = expression_window
@@ -148,16 +152,16 @@ class Synthesizer:
                 speaker.path,
             )
         self.weights = weights or self.index.weights
-        self.track = self._track(head_motion, schedule)
+        self.track = self._track(head_motion, schedule, flow)
         self._warned: set[tuple[int, int]] = set()  # viseme fallbacks already reported
 
-    def _track(self, head_motion: str, schedule: str) -> HeadTrack | None:
+    def _track(self, head_motion: str, schedule: str, flow: str) -> HeadTrack | None:
         """The head's track for ``flexible`` head motion, None for the repeated background (also
         where the database has no speaking patterns; :attr:`_fell_back` then holds its tags)."""
         self._fell_back: frozenset[str] | None = None
         if head_motion != "flexible":
             return None
-        track = HeadTrack(self.speaker, schedule)
+        track = HeadTrack(self.speaker, schedule, flow)
         if not track.usable:
             self._fell_back = track.tags
             log.warning("%s holds no speaking head-motion patterns (it has: %s); the head replays one "

@@ -31,18 +31,27 @@ a little (α < 0) before it turns, as a recorded head does, instead of stopping 
 """The ``α`` schedules of :func:`alpha_schedule`, the default first."""
 
 
-def optical_flow(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+FLOWS = {"fine": 0, "fast": 1}
+"""How much detail :func:`optical_flow` computes, by name: DIS medium's finest pyramid scale. ``fine``
+refines down to full resolution: at the joins of real renders 1.1–1.9 dB more PSNR than ``fast``
+(half resolution), at about four times the time (`benchmarks/flows.py`). A video made in one go
+can afford ``fine``; a live stream, which must make its frames as fast as it shows them on a
+machine it shares with other sessions, uses ``fast``."""
+
+
+def optical_flow(a: np.ndarray, b: np.ndarray, detail: str = "fine") -> np.ndarray:
     """Dense flow ``(H, W, 2)`` float32 from frame ``a`` to frame ``b`` (RGB uint8, one size): pixel
-    ``x`` of ``a`` shows what ``x + d(x)`` of ``b`` shows (OpenCV's DIS, medium preset refined down to
-    full resolution: at the joins of real renders 1.5–1.9 dB more PSNR than the preset's half-resolution
-    finest scale, at four times the time, `benchmarks/flows.py`)."""
+    ``x`` of ``a`` shows what ``x + d(x)`` of ``b`` shows (OpenCV's DIS, medium preset, down to the
+    finest scale ``detail`` names in :data:`FLOWS`)."""
     if a.shape != b.shape or a.ndim != 3 or a.dtype != np.uint8:
         raise InputError(
             f"optical flow: expected two RGB uint8 frames of one size, got {a.shape} and {b.shape}"
         )
+    if detail not in FLOWS:
+        raise InputError(f"optical flow detail {detail!r}: give one of {', '.join(FLOWS)}")
     ga, gb = (cv2.cvtColor(x, cv2.COLOR_RGB2GRAY) for x in (a, b))
     dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
-    dis.setFinestScale(0)
+    dis.setFinestScale(FLOWS[detail])
     return dis.calc(ga, gb, None)
 
 
