@@ -32,8 +32,9 @@ says ``--utterances`` short sentences one after another (each after the one befo
 
 With ``--minutes M`` the clients go on saying sentences for M minutes, and both offsets of the last
 minute are printed too (do they drift?). With ``--extra N``, N more clients offer while the
-sessions stream (the server admits ``--clients``): ``over_capacity`` counts their answers (503 with
-``Retry-After`` expected) and the stalls above show whether the admitted ones noticed.
+sessions stream (the server admits ``--clients``): ``over_capacity`` gives their answers (503 with
+``Retry-After`` expected) and, for each, the longest wait between pictures any admitted session had
+from the offer until a second after its answer (did they notice?).
 ``--speaker NAME=DIR`` serves that database (as well as the default speaker) and the clients ask for it.
 ``--interrupts N``: each client then says N long sentences and interrupts each 1.2 s after it started:
 the time to its ``finished`` event, the longest wait between pictures after it (a stall while the head
@@ -134,6 +135,7 @@ async def one_client(
     out["stall_max"] = [1000 * float(waits.max())]
     out["stalls"] = [float((waits > 0.12).sum())]
     out["freezes"] = [float(freezes([t for t, _, _ in video]))]
+    out["arrivals"] = [t for t, _, _ in video]
     out["audio_continuity"] = [len(audio) / (50 * (audio[-1][0] - audio[0][0]) + 1)]
     skew, k = [], 0
     for t, pts, _ in video:
@@ -167,16 +169,26 @@ async def interrupts(c: LiveClient, n: int) -> tuple[list[float], list[float], l
 
 
 async def over_capacity(url: str, extra: int, speaker: str | None) -> list[dict]:
-    """``extra`` more offers, one after another, while the sessions stream: their status and Retry-After."""
+    """``extra`` more offers, one after another, while the sessions stream: their status, Retry-After
+    and when each was sent and answered."""
     await asyncio.sleep(5.0)
     answers = []
     for _ in range(extra):
         c = LiveClient(url, None)
+        sent = time.monotonic()
         r = await c.offer(speaker)
-        answers.append({"status": r.status_code, "retry_after": r.headers.get("Retry-After")})
+        answers.append({"status": r.status_code, "retry_after": r.headers.get("Retry-After"),
+                        "during": (sent, time.monotonic() + 1.0)})  # fmt: skip
         await c.close()
         await asyncio.sleep(1.0)
     return answers
+
+
+def longest_wait(arrivals: list[float], during: tuple[float, float]) -> float:
+    """The longest wait (ms) between pictures that ends within ``during``."""
+    t = np.array(arrivals)
+    k = np.flatnonzero((t[1:] >= during[0]) & (t[1:] <= during[1])) + 1
+    return round(1000 * float((t[k] - t[k - 1]).max()), 1) if len(k) else float("nan")
 
 
 async def run(
@@ -184,7 +196,10 @@ async def run(
 ) -> dict:
     tasks = [one_client(url, utterances, minutes, speaker, interrupting) for _ in range(clients)]
     *results, refused = await asyncio.gather(*tasks, over_capacity(url, extra, speaker))
-    merged = {k: [x for r in results for x in r[k]] for k in results[0]}
+    for answer in refused:
+        during = answer.pop("during")
+        answer["admitted_longest_wait_ms"] = max(longest_wait(r["arrivals"], during) for r in results)
+    merged = {k: [x for r in results for x in r[k]] for k in results[0] if k != "arrivals"}
     return {
         "clients": clients,
         "speaker": speaker or "default",
