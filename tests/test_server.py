@@ -424,3 +424,18 @@ def test_sigterm_stops_the_server_cleanly_with_exit_0(tmp_path):
     assert running.process.wait(30) == 0
     assert "Traceback" not in running.log.read_text()
     servers.close()
+
+
+def test_what_the_server_loaded_is_kept_out_of_full_collections():
+    import gc
+
+    from talkinghead.server.run import settle_heap
+
+    try:
+        settle_heap()
+        frozen = gc.get_freeze_count()
+        assert frozen > 10_000  # the libraries at least
+        gc.collect()
+        assert gc.get_freeze_count() == frozen  # a collection leaves them be
+    finally:
+        gc.unfreeze()

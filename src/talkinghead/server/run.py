@@ -1,10 +1,12 @@
 """``talkinghead serve`` running: its options (:mod:`talkinghead.app.serve_arguments`) made limits, the
-port checked, the speakers opened once, then uvicorn until interrupted."""
+port checked, the speakers opened once (and kept out of the garbage collector's full collections),
+then uvicorn until interrupted."""
 
 from __future__ import annotations
 
 import argparse
 import errno
+import gc
 import os
 import socket
 import sys
@@ -64,5 +66,15 @@ def serve(args: argparse.Namespace, notify: Callable[[str], None] = print) -> No
     shown = f"[{args.host}]" if ":" in args.host else args.host
     notify(f"serving {', '.join(speakers.names)} on http://{shown}:{args.port}/ (the demo page; API docs at /docs)"
            f"{'; a bearer token is required' if limits.token else ''}; stop with Ctrl+C")  # fmt: skip
-    uvicorn.run(create_app(speakers, limits), host=args.host, port=args.port, log_level="warning",
+    app = create_app(speakers, limits)
+    settle_heap()
+    uvicorn.run(app, host=args.host, port=args.port, log_level="warning",
                 access_log=False, server_header=False, ws_max_size=limits.max_body)  # fmt: skip
+
+
+def settle_heap() -> None:
+    """Put everything loaded so far (the libraries, the speakers) out of the garbage collector's
+    sight: it lives as long as the server, and a full collection over it holds every thread for a
+    tenth of a second, which a live stream shows as a frozen picture."""
+    gc.collect()
+    gc.freeze()
