@@ -16,8 +16,9 @@ says ``--utterances`` short sentences one after another (each after the one befo
 - ``fps``: pictures received per second over each whole session (the speaker's rate is 25).
 - ``stalls``: per session, the longest wait between two pictures (ms), how many waits were over
   120 ms (three frames), and how many were freezes as WebRTC's statistics count them (webrtc-stats
-  ``freezeCount``, :func:`freezes`: a wait of at least three times the mean of the 30 before it and
-  at least that mean + 150 ms; 190 ms at 25 frames/s), here on arrival, before any jitter buffer;
+  ``freezeCount``, :func:`freezes`: a wait of at least three times the mean of the last 30 waits, it
+  among them, and at least that mean + 150 ms: about 195 ms at 25 frames/s), here on arrival, before
+  any jitter buffer;
   ``audio_continuity``: audio frames received over those due (50 a second).
 - ``av_arrival_skew_ms``: at each picture's arrival, the newest audio pts minus that picture's pts
   (both as seconds on the receiver's clocks, which start at the session's first frame): how far
