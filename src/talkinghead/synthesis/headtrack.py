@@ -39,7 +39,7 @@ from talkinghead.synthesis.headmotion import (
     select_patterns,
 )
 from talkinghead.synthesis.render import Background, background_video, load_background
-from talkinghead.synthesis.transition import FLOWS
+from talkinghead.synthesis.transition import check_flow
 from talkinghead.vision.scenes import scenes_of
 
 log = logging.getLogger(__name__)
@@ -67,8 +67,7 @@ class HeadTrack:
         the first frame of every recording that holds a pattern). ``schedule``: the joins' ``α``
         (:data:`~talkinghead.synthesis.transition.SCHEDULES`); ``flow``: their optical flow's detail
         (:data:`~talkinghead.synthesis.transition.FLOWS`)."""
-        if flow not in FLOWS:
-            raise InputError(f"optical flow detail {flow!r}: give one of {', '.join(FLOWS)}")
+        check_flow(flow)
         self.speaker = speaker
         self.schedule = schedule
         self.flow = flow

@@ -62,7 +62,7 @@ from talkinghead.synthesis.shape import (
 )
 from talkinghead.synthesis.smiles import SmilePattern, choose_pattern, pinned_rows, smile_patterns
 from talkinghead.synthesis.targets import heard_target
-from talkinghead.synthesis.transition import FLOWS, SCHEDULES
+from talkinghead.synthesis.transition import SCHEDULES, check_flow
 
 log = logging.getLogger(__name__)
 
@@ -133,8 +133,7 @@ class Synthesizer:
             raise InputError(f"head motion must be one of {', '.join(HEAD_MOTIONS)}, got {head_motion!r}")
         if schedule not in SCHEDULES:
             raise InputError(f"transition schedule must be one of {', '.join(SCHEDULES)}, got {schedule!r}")
-        if flow not in FLOWS:
-            raise InputError(f"optical flow detail must be one of {', '.join(FLOWS)}, got {flow!r}")
+        check_flow(flow)
         if isinstance(expression_window, bool) or not isinstance(expression_window, int) or expression_window < 0:
             raise InputError(f"expression window {expression_window!r}: give a whole number of words >= 0")
         self.expression_window = expression_window

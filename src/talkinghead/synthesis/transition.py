@@ -39,6 +39,12 @@ can afford ``fine``; a live stream, which must make its frames as fast as it sho
 machine it shares with other sessions, uses ``fast``."""
 
 
+def check_flow(detail: str) -> None:
+    """Refuse an optical-flow detail that is not one of :data:`FLOWS`."""
+    if detail not in FLOWS:
+        raise InputError(f"optical flow detail {detail!r}: give one of {', '.join(FLOWS)}")
+
+
 def optical_flow(a: np.ndarray, b: np.ndarray, detail: str = "fine") -> np.ndarray:
     """Dense flow ``(H, W, 2)`` float32 from frame ``a`` to frame ``b`` (RGB uint8, one size): pixel
     ``x`` of ``a`` shows what ``x + d(x)`` of ``b`` shows (OpenCV's DIS, medium preset, down to the
@@ -47,8 +53,7 @@ def optical_flow(a: np.ndarray, b: np.ndarray, detail: str = "fine") -> np.ndarr
         raise InputError(
             f"optical flow: expected two RGB uint8 frames of one size, got {a.shape} and {b.shape}"
         )
-    if detail not in FLOWS:
-        raise InputError(f"optical flow detail {detail!r}: give one of {', '.join(FLOWS)}")
+    check_flow(detail)
     ga, gb = (cv2.cvtColor(x, cv2.COLOR_RGB2GRAY) for x in (a, b))
     dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
     dis.setFinestScale(FLOWS[detail])
