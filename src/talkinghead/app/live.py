@@ -373,13 +373,11 @@ class LiveSession:
             starts[min(n - 1, int(w.start * self.fps))].append(
                 {"event": "word", "utterance": u.id, "word": w.label,
                  "start": round(offset + w.start, 3), "end": round(offset + w.end, 3)})  # fmt: skip
-        heard = np.flatnonzero(np.abs(sound[: AUDIO_RATE if first else 0]) > AUDIBLE)
-        lead = (heard[0] if len(heard) else 0) / AUDIO_RATE
         for k, frame in enumerate(self.synth.frames(plan)):
             events = list(starts.get(k, ()))
             if first and k == 0:
                 events.insert(0, {"event": "started", "utterance": u.id, "text_chars": len(u.text),
-                                  "sound_lead": round(lead, 4)})  # fmt: skip
+                                  "sound_lead": round(_sound_lead(sound), 4)})  # fmt: skip
             audio = sound[sample_at(k, self.fps) : sample_at(k + 1, self.fps)]
             yield Chunk(0, frame, audio, events, speaking=True, at=(plan.backdrop, k))
 
@@ -397,6 +395,12 @@ def _close_aside(plans: Iterator[Plan]) -> None:
     """Close an abandoned utterance's plans in a thread of its own: closing waits for the speech of
     its next part (a few hundred milliseconds of TTS), which the resting frames must not wait for."""
     threading.Thread(target=plans.close, name="talkinghead-live-close", daemon=True).start()
+
+
+def _sound_lead(sound: np.ndarray) -> float:
+    """Seconds into ``sound`` (48 kHz) of its first sample louder than :data:`AUDIBLE` (0 if none is)."""
+    heard = np.flatnonzero(np.abs(sound) > AUDIBLE)
+    return (heard[0] if len(heard) else 0) / AUDIO_RATE
 
 
 def _morphed(chunk: Chunk) -> bool:
