@@ -131,12 +131,13 @@ async def one_client(
     out["stop"], out["after_stop"], out["quiet"] = await interrupts(c, interrupting)
     await c.close()
     video, audio = c.video, c.audio
-    out["fps"] = [(len(video) - 1) / (video[-1][0] - video[0][0])]
-    waits = np.diff([t for t, _, _ in video])
+    arrivals = [t for t, _, _ in video]
+    out["fps"] = [(len(video) - 1) / (arrivals[-1] - arrivals[0])]
+    waits = np.diff(arrivals)
     out["stall_max"] = [1000 * float(waits.max())]
     out["stalls"] = [float((waits > 0.12).sum())]
-    out["freezes"] = [float(freezes([t for t, _, _ in video]))]
-    out["arrivals"] = [t for t, _, _ in video]
+    out["freezes"] = [float(freezes(arrivals))]
+    out["arrivals"] = arrivals
     out["audio_continuity"] = [len(audio) / (50 * (audio[-1][0] - audio[0][0]) + 1)]
     skew, k = [], 0
     for t, pts, _ in video:

@@ -138,8 +138,8 @@ class LiveClient:
         """The stream time (s, from the audio pts) of the first sample received that is not silent
         (:data:`SILENT`), at or after ``seconds`` less one audio frame."""
         first = round((seconds - 0.02) * rate)
-        heard = sorted(p + i for p, i in self.sound.items() if p + i >= first)
-        return heard[0] / rate if heard else None
+        heard = min((p + i for p, i in self.sound.items() if p + i >= first), default=None)
+        return None if heard is None else heard / rate
 
     def loud_after(self, since: float, level: float = 300.0) -> float | None:
         """Arrival of the first audio frame after ``since`` louder than ``level`` (s16 RMS)."""
