@@ -11,7 +11,7 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 
-from talkinghead.app.live import AUDIBLE, AUDIO_RATE, KEEP, LIVE_FLOW, Chunk, LiveSession, sample_at
+from talkinghead.app.live import AUDIBLE, AUDIO_RATE, BUFFER, KEEP, LIVE_FLOW, Chunk, LiveSession, sample_at
 from talkinghead.studio.default import open_default_speaker
 from talkinghead.synthesis.pipeline import Synthesizer
 
@@ -137,23 +137,43 @@ def test_an_interrupt_of_an_utterance_rendered_but_not_yet_shown_still_finishes_
         s.close()
 
 
-def test_speech_said_to_a_resting_head_waits_behind_only_the_frames_its_start_needs(speaker):
-    """A full buffer of resting frames is cut to those covering the utterance's lead (the longest of
-    the last few, and a frame); buffered speech not yet shown is kept; the head rests on from the
-    last frame kept. The session is not started: its buffer is filled by hand."""
+def test_planned_speech_waits_behind_only_the_frames_its_start_needs(speaker):
+    """Once an utterance's speech is planned, a full buffer of resting frames is cut to those covering
+    its lead (the longest of the last few, and a frame); buffered speech not yet shown is kept; the
+    head rests on from the last frame kept. The session is not started: its buffer is filled by hand."""
     s = LiveSession(Synthesizer(speaker))
     picture, silence = np.zeros((4, 4, 3), np.uint8), np.zeros(sample_at(1, 25), np.float32)
     s._buffer.extend(Chunk(i, picture, silence, at=(None, i)) for i in range(8))
     s._made = 8
     s._leads.extend([0.05, 0.09])  # 0.09 s: 3 frames, and one more
-    s.say("Hello.")
+    assert s._cut_rest()
     assert [c.index for c in s._buffer] == [0, 1, 2, 3] and s._made == 4 and s._resume == (None, 3)
-    s._queue.clear()
     s._buffer.extend(Chunk(i, picture, silence, speaking=i < 6, at=(None, i)) for i in range(4, 8))
     s._made = 8
-    s.say("Hello again.")
+    assert s._cut_rest()
     assert [c.index for c in s._buffer] == [0, 1, 2, 3, 4, 5]  # the speech is kept, the rest after it cut
-    s._queue.clear()
-    s._current = 7  # rendering an utterance: nothing is cut behind it
-    s.say("And again.")
-    assert len(s._buffer) == 6
+    assert not s._cut_rest(), "nothing beyond what the start needs"
+
+
+def test_the_head_rests_on_while_the_speech_is_planned(speaker, monkeypatch):
+    """A voice that takes a second and a half to speak does not hold up the stream: resting frames go
+    on being rendered meanwhile (far more than a buffer's worth), and the speech follows them."""
+    events: list[dict] = []
+    synth = Synthesizer(speaker, flow=LIVE_FLOW)
+    spoken = synth.stream_text
+
+    def slow(*args, **kwargs):
+        time.sleep(1.5)
+        yield from spoken(*args, **kwargs)
+
+    monkeypatch.setattr(synth, "stream_text", slow)
+    s = LiveSession(synth, events.append).start()
+    try:
+        take(s, 5)
+        uid = s.say("Hello.")
+        before = until(s, events, "started", most=2000, utterance=uid)
+        assert len(before) > 3 * BUFFER and not any(c.speaking for c in before[:-1]), len(before)
+        assert before[-1].speaking
+        until(s, events, "finished", utterance=uid)
+    finally:
+        s.close()

@@ -3,14 +3,16 @@ head as an endless sequence of :class:`Chunk` s, one per video frame, each with 
 frame's time (48 kHz mono), so whoever shows them keeps sound and picture on one clock.
 
 A worker thread renders ahead of the clock into a small bounded buffer (:data:`BUFFER` frames):
-resting frames (the speaker listening or idle, silence) in pieces of :data:`REST` frames while nothing
-is to be said, and the queued utterances (:meth:`LiveSession.say`) one after another, each starting
-from the frame shown before it (:meth:`~talkinghead.synthesis.pipeline.Synthesizer.stop_at`). Text said
-to a resting head cuts the buffered rest to the frames that cover its planning and first frame (as
-long as that took lately, :data:`LEADS`), so it is shown as soon as it is rendered, and its head
-carries on the resting motion for :data:`CARRY` frames before its own patterns (its first frame needs
-no optical flow). :meth:`LiveSession.interrupt` keeps :data:`KEEP` buffered frames (their sound faded
-out), drops the rest and the queue, and the head rests from the last kept frame, carrying on likewise.
+resting frames (the speaker listening or idle, silence) in pieces of :data:`REST` frames, and the
+queued utterances (:meth:`LiveSession.say`) one after another, each starting from the frame shown
+before it (:meth:`~talkinghead.synthesis.pipeline.Synthesizer.stop_at`). An utterance's speech is
+planned (spoken, its mouths selected) in a thread of its own while the head rests on, so the stream
+never waits for the voice; once it is planned, the buffered rest is cut to the frames that cover the
+planning of its head and its first frame (as long as that took lately, :data:`LEADS`), so it is shown
+as soon as it is rendered, and its head carries on the resting motion for :data:`CARRY` frames before
+its own patterns (its first frame needs no optical flow). :meth:`LiveSession.interrupt` keeps
+:data:`KEEP` buffered frames (their sound faded out), drops the rest and the queue, and the head rests
+from the last kept frame, carrying on likewise.
 
 Events (``started``, ``word``, ``finished``, ``error``) go to ``notify`` when the frame they belong to
 is taken (:meth:`LiveSession.take`, the media clock), so they reach a client with the picture, with
@@ -51,14 +53,14 @@ BUFFER = 12
 """Frames rendered ahead of the clock at most: 0.48 s at 25 fps, what a slow piece (a join's flows
 while another session renders too) may take before the stream waits for it. Speech said to a resting
 head does not wait behind them all (:meth:`LiveSession._cut_rest`)."""
-FIRST_LEAD = 0.3
-"""Seconds an utterance is expected to take from being said to its first frame before any has been
-measured (:data:`LEADS`)."""
+FIRST_LEAD = 0.2
+"""Seconds an utterance is expected to take from its speech planned to its first frame rendered (its
+head planned, its first frames decoded and composited) before any has been measured (:data:`LEADS`)."""
 REST = 50
 """Resting frames planned at once (two seconds at 25 fps): each plan joins into new patterns, and a
 join is a morph (costly, and a soft frame) where the recorded motion would have gone on."""
 LEADS = 8
-"""Utterances whose lead (from being said to a resting head to their first frame buffered) a session
+"""Utterances whose lead (from their speech planned to their first frame buffered) a session
 remembers: the longest of them, and a frame more, is how many resting frames a new utterance keeps
 before it."""
 CARRY = 12
@@ -98,11 +100,24 @@ class Chunk:
 
 @dataclass
 class Utterance:
-    """A queued text; ``said``: when it was said to a resting head (its lead is measured from then)."""
+    """A queued text; ``ready``: when its speech was planned and the rest cut for it (its lead, to its
+    first frame rendered, is measured from then)."""
 
     id: int
     text: str
-    said: float | None = None
+    ready: float | None = None
+
+
+@dataclass(eq=False)
+class Prepared:
+    """An utterance's speech being planned while the head rests (:meth:`LiveSession._prepare`): its
+    plans (heads not placed), the first of them, or what refused it; ``done`` once it is known."""
+
+    utterance: Utterance
+    plans: Iterator[Plan] | None = None
+    first: Plan | None = None
+    error: BaseException | None = None
+    done: bool = False
 
 
 def sample_at(index: int, fps: float) -> int:
@@ -167,30 +182,28 @@ class LiveSession:
                 raise InputError(f"{QUEUED} utterances are waiting already; interrupt or wait")
             u = Utterance(next(self._ids), text)
             self._queue.append(u)
-            if len(self._queue) == 1 and self._current is None:
-                u.said = time.monotonic()
-                self._cut_rest()
             self._cond.notify_all()
         return u.id
 
-    def _cut_rest(self) -> None:
-        """Drop the buffered resting frames an utterance would wait behind beyond those that cover its
-        planning and first frame (the longest lead of the last :data:`LEADS`, and a frame), so it is
-        shown as soon as it is rendered; the head rests from the last frame kept, and speech not yet
-        shown is kept. Called with the lock held."""
+    def _cut_rest(self) -> bool:
+        """Drop the buffered resting frames a planned utterance would wait behind beyond those that
+        cover the planning of its head and its first frame (the longest lead of the last
+        :data:`LEADS`, and a frame), so it is shown as soon as it is rendered; the head rests from the
+        last frame kept, and speech not yet shown is kept. Called with the lock held."""
         need = math.ceil(max(self._leads, default=FIRST_LEAD) * self.fps) + 1
         speech = max((i + 1 for i, c in enumerate(self._buffer) if c.speaking), default=0)
         keep = max(need, speech)
         while keep < len(self._buffer) and _morphed(self._buffer[keep - 1]):
             keep += 1  # a join's morph is shown to its end: the utterance's head carries on from a recorded frame
         if keep >= len(self._buffer):
-            return
+            return False
         kept = list(itertools.islice(self._buffer, keep))
         self._buffer.clear()
         self._buffer.extend(kept)
         self._gen += 1
         self._made = self._taken + len(kept)
         self._resume = kept[-1].at
+        return True
 
     def interrupt(self) -> list[int]:
         """Stop the utterance being shown and drop the queued ones (their ids, each ``finished`` with
@@ -277,15 +290,23 @@ class LiveSession:
 
     def _run(self) -> None:
         try:
+            prep: Prepared | None = None
             while not self.closed:
+                prep = self._rest(prep)
+                if prep is None or not prep.done:
+                    continue
                 with self._cond:
-                    u = self._queue.popleft() if self._queue else None
-                    self._current = None if u is None else u.id
-                    gen = self._gen
-                if u is None:
-                    self._rest(gen)
-                else:
-                    self._speak(u, gen)
+                    ours = bool(self._queue) and self._queue[0] is prep.utterance
+                    if ours:
+                        self._queue.popleft()
+                        self._current = prep.utterance.id
+                if ours:
+                    self._speak(prep)
+                elif prep.plans is not None:  # interrupted while it was planned
+                    _close_aside(prep.plans)
+                with self._cond:
+                    self._current = None
+                prep = None
         except BaseException as exc:  # a bug: the session ends, the client hears of it
             log.exception("live session failed")
             self.failed = exc
@@ -294,13 +315,18 @@ class LiveSession:
                 self.closed = True
                 self._cond.notify_all()
 
-    def _put(self, chunk: Chunk, gen: int) -> bool:
-        """Add ``chunk`` when there is room; False (dropped) when the session moved on (an interrupt,
-        the end) meanwhile."""
+    def _room(self, gen: int, ready: Callable[[], bool]) -> bool:
+        """Wait until the buffer has room for a frame or ``ready()``; False when the session moved on
+        (an interrupt, the end) meanwhile."""
         with self._cond:
-            self._cond.wait_for(lambda: len(self._buffer) < self._size or self.closed or self._gen != gen)
-            if self.closed or self._gen != gen:
-                return False
+            self._cond.wait_for(lambda: len(self._buffer) < self._size or self.closed or self._gen != gen or ready())
+            return not (self.closed or self._gen != gen)
+
+    def _put(self, chunk: Chunk, gen: int) -> bool:
+        """Add ``chunk`` when there is room; False (dropped) when the session moved on meanwhile."""
+        if not self._room(gen, lambda: False):
+            return False
+        with self._cond:
             chunk.index = self._made
             self._made += 1
             self._buffer.append(chunk)
@@ -315,42 +341,94 @@ class LiveSession:
         if at is not None and at[0] is not None:
             self.synth.stop_at(at[0], at[1], carry)
 
-    def _rest(self, gen: int) -> None:
-        """Resting frames until speech is waiting (the piece cut at the last frame rendered)."""
+    def _rest(self, prep: Prepared | None) -> Prepared | None:
+        """Resting frames (one piece of :data:`REST`) while the first queued utterance is planned
+        (:meth:`_prepare`, begun here when it is queued): the piece ends when it is planned, cut at the
+        last frame rendered or, where more are buffered than its start needs, at the last one kept
+        (:meth:`_cut_rest`). The planning, done or still going (None: nothing was queued)."""
         self._resumed(CARRY)
+        with self._cond:
+            gen = self._gen
         backdrop, frames = self.synth.resting(self.rest)
         silence = np.zeros(sample_at(1, self.fps), np.float32)
-        k = -1
-        for k, frame in enumerate(frames):
-            if not self._put(Chunk(0, frame, silence, at=(backdrop, k)), gen):
-                break
-            if self._queue or self.closed:
-                break
-        else:
-            return
-        frames.close()
-        self.synth.stop_at(backdrop, k, CARRY if self._queue else 0)
 
-    def _speak(self, u: Utterance, gen: int) -> None:
+        def ready() -> bool:
+            return prep.done if prep is not None else bool(self._queue)
+
+        k = -1
+        while self._room(gen, ready):
+            if prep is None:
+                prep = self._prepare()
+            if prep is not None and prep.done:
+                break
+            frame = next(frames, None)
+            if frame is None:
+                return prep
+            if not self._put(Chunk(0, frame, silence, at=(backdrop, k + 1)), gen):
+                break
+            k += 1
+        frames.close()
+        planned = prep is not None and prep.done and prep.first is not None
+        with self._cond:
+            cut = planned and gen == self._gen and self._cut_rest()
+            if planned:
+                prep.utterance.ready = time.monotonic()
+        if not cut:
+            self.synth.stop_at(backdrop, k, CARRY if planned else 0)
+        return prep
+
+    def _prepare(self) -> Prepared | None:
+        """Begin planning the first queued utterance's speech (its first part spoken, its mouths
+        selected; its head is placed once it is known where the rest ends) in a thread of its own,
+        so the head rests on meanwhile whatever the voice takes; None when nothing is queued. The
+        worker is woken when it is done."""
+        with self._cond:
+            if not self._queue:
+                return None
+            prep = Prepared(self._queue[0])
+
+        def plan() -> None:
+            try:
+                prep.plans = self.synth.stream_text(prep.utterance.text, place=False)
+                prep.first = next(prep.plans, None)
+            except BaseException as exc:  # the worker reports it (an InputError) or fails with it
+                prep.error = exc
+            with self._cond:
+                prep.done = True
+                self._cond.notify_all()
+
+        threading.Thread(target=plan, name="talkinghead-live-plan", daemon=True).start()
+        return prep
+
+    def _speak(self, prep: Prepared) -> None:
         """The utterance's frames, part by part, each with its sound; ``started`` on its first frame,
         ``word`` on each word's first, ``finished`` on its last (a frame is held back until the next
         is made, so the last is known)."""
+        u = prep.utterance
+        if isinstance(prep.error, InputError):
+            self.notify({"event": "error", "utterance": u.id, "detail": str(prep.error)})
+            return
+        if prep.error is not None:
+            raise prep.error
+        assert prep.plans is not None
+        with self._cond:
+            gen = self._gen
         self._resumed(CARRY)
         held: Chunk | None = None
         offset = 0.0  # seconds of the utterance before the part
         first = True
-        plans = self.synth.stream_text(u.text)
+        plans = itertools.chain([] if prep.first is None else [prep.first], prep.plans)
         try:
             for plan in plans:
-                chunks = self._chunks(plan, u, offset, first)
+                chunks = self._chunks(self.synth.placed(plan), u, offset, first)
                 try:
                     for chunk in chunks:
                         first = False
                         if held is not None and not self._put(held, gen):
                             return
-                        if held is not None and u.said is not None:
-                            self._leads.append(time.monotonic() - u.said)
-                            u.said = None
+                        if held is not None and u.ready is not None:
+                            self._leads.append(time.monotonic() - u.ready)
+                            u.ready = None
                         held = chunk
                 finally:
                     chunks.close()  # its pieces' preparation ends here, before the head rests
@@ -358,7 +436,7 @@ class LiveSession:
         except InputError as exc:
             self.notify({"event": "error", "utterance": u.id, "detail": str(exc)})
         finally:
-            _close_aside(plans)
+            _close_aside(prep.plans)
         if held is not None:
             held.events.append({"event": "finished", "utterance": u.id, "interrupted": False,
                                 "duration": round(offset, 3)})  # fmt: skip

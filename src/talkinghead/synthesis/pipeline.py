@@ -20,7 +20,7 @@ import functools
 import logging
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -73,6 +73,15 @@ MAX_FRAMES = 25 * 60 * 30
 """Longest animation one call renders (30 minutes at 25 fps); longer texts should be streamed."""
 
 
+@dataclass(frozen=True)
+class HeadSpans:
+    """What a plan asks of the head: its motion spans ``(tag, frames)`` and the expression of the mouth
+    each begins with (None: any), planned into a backdrop by :meth:`Synthesizer.placed`."""
+
+    spans: tuple[tuple[str | None, int], ...]
+    expressions: tuple[str | None, ...]
+
+
 @dataclass(frozen=True, eq=False)
 class Plan:
     """Everything decided before the first frame is rendered."""
@@ -85,6 +94,7 @@ class Plan:
     selection: Selection
     shape: ShapePlan | None = None  # the selected mouths' shape corrections (synthesis.shape); None: none
     backdrop: Backdrop | None = None  # the moving background (synthesis.backdrop); None: the repeated one
+    motion: HeadSpans | None = None  # what the head track plans the backdrop from (Synthesizer.placed)
 
     @property
     def frame_count(self) -> int:
@@ -210,6 +220,7 @@ class Synthesizer:
         words: int = STREAM_WORDS,
         first_words: int = FIRST_WORDS,
         progress: Callable[[int, int], None] | None = None,
+        place: bool = True,
     ) -> Iterator[Plan]:
         """Speak ``source`` in parts of whole sentences of about ``words`` words (the first of about
         ``first_words``, doubling from there), yielding each part's plan as soon as it is spoken and
@@ -219,7 +230,9 @@ class Synthesizer:
         next one is spoken in a worker thread (the voice's ONNX session leaves the interpreter
         free). Each part's audio is padded with silence to a whole number of frames, so parts played
         one after another keep audio and video in sync. ``progress(done, total)`` is called with
-        the spoken words before each part."""
+        the spoken words before each part. ``place=False``: the plans come without their head, for
+        the caller to place each in turn (:meth:`placed`) once it knows where the head will be (a
+        live stream plans the speech of its next utterance while the head rests on)."""
 
         script = parse(source)
         self._check_script(script)
@@ -250,7 +263,9 @@ class Synthesizer:
                 part_smiles = [(k - done, size) for k, size in smiles if done < k <= done + n or k == done == 0]
                 done += n
                 audio, timing = _pad_to_frames(speech.audio, speech.timing, rate)
-                yield self._plan(audio, timing, rate, part_labels, (part_motion, part_breaks), smiles=part_smiles)
+                yield self._plan(
+                    audio, timing, rate, part_labels, (part_motion, part_breaks), smiles=part_smiles, place=place
+                )
         if progress is not None:
             progress(done, len(spoken))
 
@@ -287,13 +302,15 @@ class Synthesizer:
         heard: bool = False,
         recognised: bool = False,
         smiles: Sequence[tuple[int, str]] = (),
+        place: bool = True,
     ) -> Plan:
         """``heard``: the audio is recorded speech, so the lip heights its sound predicts (the audio
         lip model, when the database has one; the sound-only one when its phones were
         ``recognised``) join the target cost; synthetic speech is another voice than the one the
         model learnt, and its phones are exact. ``motion``: the head-motion tag of every word (None:
         untagged) and the words a ``<head_motion_break/>`` stands before; ``smiles``: the word each
-        ``<smilepattern/>`` stands before, and its size (:mod:`talkinghead.synthesis.smiles`)."""
+        ``<smilepattern/>`` stands before, and its size (:mod:`talkinghead.synthesis.smiles`);
+        ``place``: plan the head too (else the caller does, :meth:`placed`)."""
         rate = float(fps or self.speaker.fps)
         n = timing.frame_count(rate)
         if n > MAX_FRAMES:
@@ -320,15 +337,24 @@ class Synthesizer:
             shape = selection_shape_plan(
                 self.speaker, selection, phones, predicted, self.shape, morphed=self.junctions != "cut"
             )
-        backdrop = None
+        head = None
         if self.track is not None:
             pause = "idle" if "idle" in self.track.tags else None
             motions, cuts = frame_motions(timing, motion[0], motion[1], n, rate, pause)
             spans = motion_spans(motions, [*cuts, *selection.switches.tolist()])
             firsts = np.cumsum([0] + [f for _, f in spans[:-1]])
             mouths = selection.expressions
-            backdrop = self.track.plan(spans, [None if mouths[a] == ANY else mouths[a] for a in firsts])
-        return Plan(audio, timing, rate, tuple(phones), tuple(expression), selection, shape, backdrop)
+            head = HeadSpans(tuple(spans), tuple(None if mouths[a] == ANY else mouths[a] for a in firsts))
+        plan = Plan(audio, timing, rate, tuple(phones), tuple(expression), selection, shape, motion=head)
+        return self.placed(plan) if place else plan
+
+    def placed(self, plan: Plan) -> Plan:
+        """``plan`` with its head planned (its backdrop), continuing from where the head track was
+        left; plans are placed in the order they are shown. A plan placed already, or of a head that
+        replays its background, is returned as it is."""
+        if self.track is None or plan.motion is None or plan.backdrop is not None:
+            return plan
+        return replace(plan, backdrop=self.track.plan(plan.motion.spans, plan.motion.expressions))
 
     # -- rendering ------------------------------------------------------------------------------
 
