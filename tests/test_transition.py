@@ -54,6 +54,24 @@ def test_a_morph_moves_the_frame_along_its_flow():
         morph_frames(a, b, 1.6, forward, backward)
     with pytest.raises(InputError, match="fine, fast"):
         optical_flow(a, b, "coarse")
+    with pytest.raises(InputError, match="fine, fast"):
+        morph_frames(a, b, 0.5, forward, backward, "coarse")
+
+
+def test_a_fast_morph_cross_dissolves_plainly_and_lands_as_the_fine_one():
+    """``fast`` blends the two warped frames plainly; ``fine`` keeps their texture (it differs from the
+    plain blend where the two do not line up), and both land halfway."""
+    a, b = _texture(0.0), _texture(4.0)
+    forward, backward = optical_flow(a, b, "fast"), optical_flow(b, a, "fast")
+    inner = (slice(12, -12), slice(12, -12))
+    fast, fine = (morph_frames(a, b, 0.5, forward, backward, d) for d in ("fast", "fine"))
+    for half in (fast, fine):
+        assert psnr(half[inner], _texture(2.0)[inner]) > 30
+    noisy = np.random.default_rng(0).integers(0, 255, a.shape, np.uint8)
+    zero = np.zeros((*a.shape[:2], 2), np.float32)
+    plain = morph_frames(a, noisy, 0.5, zero, zero, "fast")
+    assert np.abs(plain.astype(int) - (a.astype(int) + noisy) / 2).max() <= 1
+    assert np.abs(morph_frames(a, noisy, 0.5, zero, zero, "fine").astype(int) - plain).mean() > 1
 
 
 @pytest.mark.parametrize("detail", list(FLOWS))

@@ -49,10 +49,12 @@ AUDIO_RATE = 48_000
 """The sound of a session: 48 kHz mono (what WebRTC's Opus carries)."""
 VIDEO_CLOCK = 90_000
 """Video presentation times are on a 90 kHz clock (RTP's for video)."""
-BUFFER = 12
-"""Frames rendered ahead of the clock at most: 0.48 s at 25 fps, what a slow piece (a join's flows
-while another session renders too) may take before the stream waits for it. Speech said to a resting
-head does not wait behind them all (:meth:`LiveSession._cut_rest`)."""
+BUFFER = 25
+"""Frames rendered ahead of the clock at most: a second at 25 fps, what a slow piece may take before
+the stream waits for it. The slowest is the first resting piece after speech (a recorded window read
+from its keyframe, then joined by a morph: a tenth of a second alone, half a second while another
+session renders too); the worker renders faster than the clock, so it is mostly a full buffer that
+meets it. Speech planned for a resting head does not wait behind them all (:meth:`LiveSession._cut_rest`)."""
 FIRST_LEAD = 0.2
 """Seconds an utterance is expected to take from its speech planned to its first frame rendered (its
 head planned, its first frames decoded and composited) before any has been measured (:data:`LEADS`)."""
@@ -78,9 +80,10 @@ AUDIBLE = 1 / 32
 breath before a word) a lossy codec such as Opus does not keep in time, so a receiver could not
 find it where it was sent."""
 LIVE_FLOW = "fast"
-"""The optical flow of a live head's joins (:data:`~talkinghead.synthesis.transition.FLOWS`): the
-joins' flows are most of a session's work, and the full-resolution ones left two sessions on two
-cores short of time (frames late, the stream held up) for 1–2 dB of PSNR at the joins."""
+"""The detail of a live head's joins (:data:`~talkinghead.synthesis.transition.FLOWS`): half-resolution
+flows and a plain cross-dissolve. The joins are most of a session's work: full-resolution flows and
+the detail-keeping blend left two sessions on two cores short of time (frames late, the stream held
+up at the joins into and out of speech) for 1–2 dB of PSNR and a little sharpness there."""
 
 Event = dict[str, Any]
 
@@ -359,6 +362,8 @@ class LiveSession:
         while self._room(gen, ready):
             if prep is None:
                 prep = self._prepare()
+                if prep is not None:
+                    continue  # on waiting for room, or for its planning
             if prep is not None and prep.done:
                 break
             frame = next(frames, None)

@@ -254,7 +254,8 @@ def morph_pieces(
 ) -> Iterator[tuple[Background, JoinQuality | None]]:
     """The morphed frames of ``join`` between the one-frame backgrounds ``a`` and ``b`` (Eq. 4.15–4.21),
     at the poses between theirs, in pieces of :data:`FIRST_MORPHED`, twice that, and so on (the
-    flows are computed once, in the detail ``flow`` names: :data:`~talkinghead.synthesis.transition.FLOWS`);
+    flows are computed once; the flows and the blend in the detail ``flow`` names:
+    :data:`~talkinghead.synthesis.transition.FLOWS`);
     the first comes with the join's quality on the ``face`` box of ``b`` (the whole frame when None)."""
     fa, fb = a.frames[0], b.frames[0]
     forward, backward = optical_flow(fa, fb, flow), optical_flow(fb, fa, flow)
@@ -266,7 +267,7 @@ def morph_pieces(
     lo, size = 0, FIRST_MORPHED
     while lo < len(join.alpha):
         alpha = join.alpha[lo : lo + size]
-        frames = np.stack([morph_frames(fa, fb, float(t), forward, backward) for t in alpha])
+        frames = np.stack([morph_frames(fa, fb, float(t), forward, backward, flow) for t in alpha])
         poses = a.poses[0] + alpha[:, None] * (b.poses[0] - a.poses[0])
         piece = replace(b, utterance=f"{a.utterance}>{b.utterance}", frames=frames, poses=poses,
                         valid=np.full(len(frames), valid),

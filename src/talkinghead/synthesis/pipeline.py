@@ -17,9 +17,10 @@ recorded background; the mouths switch expression where the tags change it
 from __future__ import annotations
 
 import functools
+import itertools
 import logging
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -393,8 +394,11 @@ class Synthesizer:
                 yield self.renderer.render_frame(start + i, rgb, alpha)
             return
         assert self.track is not None
+        pieces = self._prepared_pieces(plan.backdrop)  # the first piece is decoded from here on
+        first = next(shown, None)  # read while it is: the first frame waits for neither in turn
+        shown = itertools.chain(() if first is None else [first], shown)
         i = 0
-        for piece, quality in self._prepared_pieces(plan.backdrop):
+        for piece, quality in pieces:
             if quality is not None and joins is not None:
                 joins.append(quality)
             for j, (rgb, alpha) in zip(range(len(piece)), shown, strict=False):
@@ -403,31 +407,24 @@ class Synthesizer:
                 i += 1
             self.renderer.forget(piece)
 
-    def _prepared_pieces(
-        self, backdrop: Backdrop, pasted: bool = True
-    ) -> Iterator[tuple[Background, JoinQuality | None]]:
+    def _prepared_pieces(self, backdrop: Backdrop, pasted: bool = True) -> Iterator[Piece]:
         """The track's pieces of ``backdrop``, each decoded (or morphed) and, where mouths are
         ``pasted`` on it, its frames' pasting data computed, in a worker thread while the piece before
-        it is rendered (OpenCV, NumPy and the decoder leave the interpreter free). Left part-way (a
-        live stream's next utterance), it does not wait for the piece being prepared: that one is
-        finished aside and dropped."""
+        it is rendered (OpenCV, NumPy and the decoder leave the interpreter free). The first piece
+        is decoded from the call on and given out as soon as it is, its pasting data computed frame
+        by frame as it is rendered, so the first frame waits for its own data only. Left part-way (a live stream's next utterance), it
+        does not wait for the piece being prepared: that one is finished aside and dropped."""
         assert self.track is not None
         pieces = self.track.pieces(backdrop, self._face)
 
-        def ready() -> tuple[Background, JoinQuality | None] | None:
+        def ready(prepared: bool) -> Piece | None:
             item = next(pieces, None)
-            if item is not None and pasted:
+            if item is not None and pasted and prepared:
                 self.renderer.prepare(item[0])
             return item
 
         pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="talkinghead-backdrop")
-        try:
-            pending = pool.submit(ready)
-            while (item := pending.result()) is not None:
-                pending = pool.submit(ready)
-                yield item
-        finally:
-            pool.shutdown(wait=False, cancel_futures=True)
+        return _pieces_of(pool, pool.submit(ready, False), ready)
 
     def _debug(
         self,
@@ -510,6 +507,23 @@ class Synthesizer:
         audio = Audio(np.zeros(round(n / rate * 16000), np.float32), 16000)
         timing = Timing(n / rate, (), (Segment(SILENCE, 0.0, n / rate),))
         return Plan(audio, timing, rate, tuple(phones), tuple(expression), selection, None, backdrop)
+
+
+Piece = tuple[Background, JoinQuality | None]
+"""A piece of a moving background, and the quality of the join it is (None: recorded frames)."""
+
+
+def _pieces_of(
+    pool: ThreadPoolExecutor, pending: Future[Piece | None], ready: Callable[[bool], Piece | None]
+) -> Iterator[Piece]:
+    """The piece ``pending`` gives, then those ``ready(True)`` gives, each asked for in ``pool`` while
+    the one before is rendered (see :meth:`Synthesizer._prepared_pieces`)."""
+    try:
+        while (item := pending.result()) is not None:
+            pending = pool.submit(ready, True)
+            yield item
+    finally:
+        pool.shutdown(wait=False, cancel_futures=True)
 
 
 def warn_fallbacks(selection: Selection, warned: set[tuple[int, int]]) -> None:

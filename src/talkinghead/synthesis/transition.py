@@ -32,11 +32,15 @@ a little (α < 0) before it turns, as a recorded head does, instead of stopping 
 
 
 FLOWS = {"fine": 0, "fast": 1}
-"""How much detail :func:`optical_flow` computes, by name: DIS medium's finest pyramid scale. ``fine``
-refines down to full resolution: at the joins of real renders 1.1–1.9 dB more PSNR than ``fast``
-(half resolution), at about four times the time (`benchmarks/flows.py`). A video made in one go
-can afford ``fine``; a live stream, which must make its frames as fast as it shows them on a
-machine it shares with other sessions, uses ``fast``."""
+"""How much detail a join is morphed with, by name: DIS medium's finest pyramid scale for
+:func:`optical_flow`, and for :func:`morph_frames` whether the fine texture is kept. ``fine`` refines
+the flow down to full resolution (at the joins of real renders 1.1–1.9 dB more PSNR than half
+resolution, at about four times the time: `benchmarks/flows.py`) and keeps each frame's detail
+(:func:`~talkinghead.synthesis.morph.detail_preserving_blend`: 21 ms of the 25 a morphed 320×352
+frame takes); ``fast`` stops at half resolution and cross-dissolves plainly (4 ms a frame; the
+morphed frames are softer). A video made in one go can
+afford ``fine``; a live stream, which must make its frames as fast as it shows them on a machine it
+shares with other sessions, uses ``fast``."""
 
 
 def check_flow(detail: str) -> None:
@@ -69,7 +73,7 @@ def _sample(img: np.ndarray, flow: np.ndarray, scale: float) -> np.ndarray:
 
 
 def morph_frames(
-    a: np.ndarray, b: np.ndarray, alpha: float, forward: np.ndarray, backward: np.ndarray
+    a: np.ndarray, b: np.ndarray, alpha: float, forward: np.ndarray, backward: np.ndarray, detail: str = "fine"
 ) -> np.ndarray:
     """The frame at ``alpha`` between ``a`` and ``b`` (Eq. 4.21): ``a`` moved by ``alpha`` along
     ``forward`` (a → b), ``b`` moved by ``1 − alpha`` along ``backward`` (b → a), blended (by ``alpha``
@@ -77,12 +81,17 @@ def morph_frames(
     past an end along the flow, as its speed there says) with
     each frame's fine detail kept (:func:`~talkinghead.synthesis.morph.detail_preserving_blend`: a
     plain cross-dissolve of two frames whose skin grain and hair do not line up exactly leaves a
-    morphed frame visibly softer than the recorded ones around it)."""
+    morphed frame visibly softer than the recorded ones around it); plainly with ``detail`` ``fast``
+    (:data:`FLOWS`)."""
     if not -OVERSHOOT <= alpha <= 1.0 + OVERSHOOT:
         raise InputError(f"transition: alpha must be in [{-OVERSHOOT}, {1 + OVERSHOOT}], got {alpha}")
+    check_flow(detail)
     fa = _sample(a, forward, alpha)
     fb = _sample(b, backward, 1.0 - alpha)
-    return detail_preserving_blend(fa, fb, min(max(alpha, 0.0), 1.0))
+    t = min(max(alpha, 0.0), 1.0)
+    if detail == "fast":
+        return cv2.addWeighted(fa, 1.0 - t, fb, t, 0.0)
+    return detail_preserving_blend(fa, fb, t)
 
 
 def local_consistency_error(forward: np.ndarray, backward: np.ndarray) -> np.ndarray:
