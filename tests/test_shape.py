@@ -124,7 +124,13 @@ def test_warped_points_land_where_the_warp_maps_them():
     assert np.allclose(moved[0], pts[0], atol=0.5)  # far from the lips: hardly moved
 
 
-def test_say_closes_the_held_bilabials_and_evaluate_measures_them_closed(grid4_speaker):
+def test_say_closes_the_held_bilabials_and_evaluate_measures_them_closed(grid4_speaker, monkeypatch):
+    # a voice of its own, loaded (and seeded) afresh: the speech a new process gives, whatever the tests
+    # before this one had the shared voice say
+    import talkinghead.synthesis.pipeline as pipeline
+    from talkinghead.speech.engines import PiperEngine
+
+    monkeypatch.setattr(pipeline, "get_engine", lambda name="joe": PiperEngine())
     speaker = open_speaker(grid4_speaker)
     synth = Synthesizer(speaker)
     plan = next(synth.stream_text("Bob and Pam bought a map. Bin blue at b please."))
