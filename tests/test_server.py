@@ -299,10 +299,13 @@ def test_the_log_is_one_json_line_per_request_without_texts(server: Server):
     with server.client() as c:
         c.post("/v1/timeline", json={"text": f"Say {SECRET_WORD}."})
         c.get("/nothing")
+    for _ in range(100):  # a request's line is written once its answer has gone out: wait for it
+        requests = [x for x in server.log_lines() if x.get("message") == "request"]
+        if requests and requests[-1]["path"] == "/nothing":
+            break
+        time.sleep(0.05)
     log = server.log.read_text()
     assert SECRET_WORD not in log and TOKEN not in log
-    lines = server.log_lines()
-    requests = [x for x in lines if x.get("message") == "request"]
     assert requests[-1]["path"] == "/nothing" and requests[-1]["status"] == 404
     assert requests[-2]["path"] == "/v1/timeline" and requests[-2]["text_chars"] == len(f"Say {SECRET_WORD}.")
     assert all({"method", "path", "status", "ms", "time", "level"} <= set(x) for x in requests)
