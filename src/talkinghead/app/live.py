@@ -51,10 +51,10 @@ VIDEO_CLOCK = 90_000
 """Video presentation times are on a 90 kHz clock (RTP's for video)."""
 BUFFER = 25
 """Frames rendered ahead of the clock at most: a second at 25 fps, what a slow piece may take before
-the stream waits for it. The slowest is the first resting piece after speech (a recorded window read
-from its keyframe, then joined by a morph: a tenth of a second alone, half a second while another
-session renders too); the worker renders faster than the clock, so it is mostly a full buffer that
-meets it. Speech planned for a resting head does not wait behind them all (:meth:`LiveSession._cut_rest`)."""
+the stream waits for it. The slowest are the first resting pieces after speech (the frame a join
+morphs into, decoded from its keyframe, and two flows: a tenth of a second alone, up to a third
+while another session renders too; then its window, decoded from the keyframe again); the worker
+renders faster than the clock, so it is mostly a full buffer that meets them. Speech planned for a resting head does not wait behind them all (:meth:`LiveSession._cut_rest`)."""
 FIRST_LEAD = 0.2
 """Seconds an utterance is expected to take from its speech planned to its first frame rendered (its
 head planned, its first frames decoded and composited) before any has been measured (:data:`LEADS`)."""

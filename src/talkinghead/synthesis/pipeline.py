@@ -412,8 +412,9 @@ class Synthesizer:
         ``pasted`` on it, its frames' pasting data computed, in a worker thread while the piece before
         it is rendered (OpenCV, NumPy and the decoder leave the interpreter free). The first piece
         is decoded from the call on and given out as soon as it is, its pasting data computed frame
-        by frame as it is rendered, so the first frame waits for its own data only. Left part-way (a live stream's next utterance), it
-        does not wait for the piece being prepared: that one is finished aside and dropped."""
+        by frame as it is rendered, so the first frame waits for its own data only. Left part-way (a
+        live stream's next utterance), it does not wait for the piece being prepared: that one is
+        finished aside and dropped."""
         assert self.track is not None
         pieces = self.track.pieces(backdrop, self._face)
 
