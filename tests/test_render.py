@@ -13,6 +13,7 @@ from talkinghead.synthesis.render import (
     background_frame_index,
     cross_dissolve,
     load_background,
+    read_background,
 )
 from talkinghead.vision.landmarks import EYE_INNER, EYE_OUTER, FOREHEAD, MOUTH_CORNERS
 from talkinghead.vision.pose import project
@@ -145,3 +146,17 @@ def test_default_background_is_a_valid_recording(speaker):
     bg = load_background(speaker)
     assert bg.utterance in CLIPS and bg.valid.all()
     assert bg.frames.shape[1:] == (288, 360, 3)
+
+
+def test_a_window_is_read_in_two_goes_from_one_decoding(speaker, background):
+    """``read_background`` gives a window's first frame, then the whole window, each as
+    ``load_background`` reads it; a window of one frame comes once."""
+    first, count = 20, 15
+    head, whole = list(read_background(speaker, CLIPS[0], first, count))
+    assert len(head) == 1 and np.array_equal(head.frames[0], background.frames[first])
+    assert np.array_equal(whole.frames, background.frames[first : first + count])
+    assert np.array_equal(whole.poses, background.poses[first : first + count], equal_nan=True)
+    (one,) = read_background(speaker, CLIPS[0], first, 1)
+    assert np.array_equal(one.frames, head.frames)
+    with pytest.raises(InputError, match="no frames from"):
+        next(read_background(speaker, CLIPS[0], len(background), 3))

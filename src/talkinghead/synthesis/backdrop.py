@@ -31,7 +31,7 @@ import numpy as np
 from talkinghead.database.store import Speaker
 from talkinghead.errors import InputError
 from talkinghead.synthesis.headmotion import Pattern, Window
-from talkinghead.synthesis.render import Background, load_background
+from talkinghead.synthesis.render import Background, load_background, read_background
 from talkinghead.synthesis.transition import (
     SCHEDULES,
     TRANSITION_MOST,
@@ -292,8 +292,9 @@ def backdrop_pieces(
     ``before``: the key (:attr:`Still.key`) and one-frame background of the frame shown before the
     plan (the previous plan's last); the first join's frame is read from the database when it is
     another one. ``face(frame)``: the face box in the one-frame background a join morphs into. That
-    frame is read on its own before its window, so a join's first frames come before the window's
-    decoding. ``decoded(utterance, first, count)``: those frames where they were decoded already
+    frame is decoded first, and the rest of its window after the morph, from the same decoding
+    (:func:`~talkinghead.synthesis.render.read_background`): a join's first frames come before the
+    window's decoding, and the video is decoded from its keyframe once. ``decoded(utterance, first, count)``: those frames where they were decoded already
     (None: read them). ``flow``: the joins' optical-flow detail (:func:`morph_pieces`)."""
     last = before
     ahead = (*backdrop.joins[1:], None)
@@ -301,16 +302,27 @@ def backdrop_pieces(
         skip = 0 if join is None else join.frames - join.lead  # the frames its join shows in its place
         cut = 0 if after is None else after.lead  # the frames the next join shows in its place
         first, count = w.first + skip, w.frames - skip - cut
+        cached, reading = decoded(w.utterance, first, count), None
         if join is not None and join.frames > 0:
             if last is None or last[0] != join.before.key:
                 last = (
                     join.before.key,
                     load_background(speaker, join.before.utterance, join.before.row, 1),
                 )
-            into = load_background(speaker, w.utterance, first, 1)
+            if cached is not None:
+                into = one_frame(cached, 0)
+            else:
+                reading = read_background(speaker, w.utterance, first, count)
+                into = next(reading)
             for morphed, quality in morph_pieces(last[1], into, join, face(into), flow):
                 yield morphed, quality, None
-        piece = decoded(w.utterance, first, count) or load_background(speaker, w.utterance, first, count)
+        if cached is not None:
+            piece = cached
+        elif reading is not None:
+            piece = into if count == 1 else next(reading)
+            reading.close()
+        else:
+            piece = load_background(speaker, w.utterance, first, count)
         if len(piece) != count:
             raise InputError(f"{w.utterance}: its video holds fewer frames than its background rows; rebuild")
         yield piece, None, first

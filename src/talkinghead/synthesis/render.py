@@ -150,35 +150,58 @@ def load_background(
     as the build read them (at the database's frame rate from the utterance's first frame,
     :func:`read_frames_at`), so each shows the picture its pose was measured on, whatever the video's
     own rate."""
-
-    rows = speaker.background_rows()
     if utterance is None:
-        utterance = _longest_valid(speaker, rows)
+        utterance = _longest_valid(speaker, speaker.background_rows())
+    *_, whole = read_background(speaker, utterance, first, count)
+    return whole
+
+
+def read_background(
+    speaker: Speaker, utterance: str, first: int = 0, count: int | None = None
+) -> Iterator[Background]:
+    """:func:`load_background` of ``utterance`` in two goes from one decoding: its first frame (a
+    background of one), then all ``count`` frames (the first not decoded twice; one background only
+    when ``count`` is 1). A head-motion join morphs into a window's first frame before the window is
+    shown, and the window's video is decoded from the keyframe before it once, not twice."""
+    rows = speaker.background_rows()
     if utterance not in rows:
         raise InputError(
             f"{speaker.path}: no background sequence {utterance!r}; see `talkinghead info {speaker.path}`"
         )
     video = background_video(speaker, utterance)
-    poses, valid, start = rows[utterance]
+    poses, _, start = rows[utterance]
     stop = len(poses) if count is None else min(len(poses), first + count)
     if not 0 <= first < stop:
         raise InputError(f"background {utterance!r}: no frames from {first} on (it has {len(poses)})")
     n = stop - first
     frames: np.ndarray | None = None
     got = 0
-    for frame in read_frames_at(video, speaker.fps, (start + first) / speaker.fps):
-        if got >= n:
-            break
-        if frames is None:
-            frames = np.empty((n, *frame.shape), np.uint8)
-        frames[got] = frame
-        got += 1
+    decoding = read_frames_at(video, speaker.fps, (start + first) / speaker.fps)
+    try:
+        for frame in decoding:
+            if frames is None:
+                frames = np.empty((n, *frame.shape), np.uint8)
+            frames[got] = frame
+            got += 1
+            if got == 1 and n > 1:
+                yield _background(speaker, utterance, frames[:1].copy(), first)
+            if got >= n:
+                break
+    finally:
+        decoding.close()
     if frames is None or got == 0:
         raise InputError(f"{video}: holds no frames; the background of {utterance!r} is unusable")
+    yield _background(speaker, utterance, frames[:got], first)
+
+
+def _background(speaker: Speaker, utterance: str, frames: np.ndarray, first: int) -> Background:
+    """``frames`` of ``utterance`` from its frame ``first`` on, with their poses and skin."""
+    poses, valid, start = speaker.background_rows()[utterance]
+    got = len(frames)
     h, w = frames.shape[1:3]
     return Background(
         utterance=utterance,
-        frames=frames[:got],
+        frames=frames,
         poses=poses[first : first + got],
         valid=valid[first : first + got],
         focal=focal_length((w, h)),
