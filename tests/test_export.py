@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import json
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -159,3 +162,50 @@ def test_video_writer_raises_the_encoders_error_and_drops_the_file(tmp_path, mon
     with pytest.raises(InputError, match="H×W×3 uint8"), VideoWriter(tmp_path / "bad.mp4", 25) as video:
         video.add_frame(np.zeros((48, 64), np.uint8))
     assert list(tmp_path.iterdir()) == []
+
+
+def test_x264_params_leave_out_avx512_only():
+    import av  # noqa: F401 (loads the libx264 whose flags are read)
+
+    from talkinghead.export.video import X264_AVX512, X264_PARAMS, x264_params
+
+    params = x264_params()
+    assert params.startswith(X264_PARAMS)
+    if ":asm=" in params:  # a CPU with AVX-512: every other instruction set it has stays on
+        mask = int(params.rsplit(":asm=", 1)[1])
+        assert mask and not mask & X264_AVX512
+
+
+_ENCODE_ONCE = """
+import hashlib, sys
+import numpy as np
+from talkinghead.export.video import write_video
+rng = np.random.default_rng(0)
+tex = rng.integers(0, 256, (128, 384, 3), dtype=np.uint8)
+frames = []
+for i in range(50):  # 32-pixel tiles, each moving on its own: B-frames and MB-tree at work
+    f = np.empty((64, 320, 3), np.uint8)
+    for y in range(0, 64, 32):
+        for x in range(0, 320, 32):
+            dy, dx = 16 + int(8 * np.sin(i / 4 + x / 50)), 16 + int(8 * np.cos(i / 5 + y / 40))
+            f[y : y + 32, x : x + 32] = tex[y + dy : y + dy + 32, x + dx : x + dx + 32]
+    frames.append(f)
+write_video(sys.argv[1], frames, 25.0)
+print(hashlib.sha256(open(sys.argv[1], "rb").read()).hexdigest())
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="MALLOC_PERTURB_ is glibc's")
+def test_the_same_frames_make_the_same_file_whatever_the_heap_held(tmp_path):
+    """x264's AVX-512 MB-tree code read memory it never wrote, so a 320-pixel-wide video depended on
+    what the heap held (the default speaker's frames differed from one run to the next); glibc's
+    ``MALLOC_PERTURB_`` fills fresh and freed memory with another byte in each child."""
+    digests = set()
+    for perturb in ("0", "1", "165"):
+        proc = subprocess.run(
+            [sys.executable, "-c", _ENCODE_ONCE, str(tmp_path / f"p{perturb}.mp4")],
+            capture_output=True, text=True, timeout=120, env={**os.environ, "MALLOC_PERTURB_": perturb},
+        )  # fmt: skip
+        assert proc.returncode == 0, proc.stderr
+        digests.add(proc.stdout.strip())
+    assert len(digests) == 1

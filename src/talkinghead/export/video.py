@@ -8,7 +8,10 @@ the frame rate, so they stay in sync to within one frame by construction.
 from __future__ import annotations
 
 import contextlib
+import ctypes
+import functools
 import os
+import platform
 import queue
 import threading
 from collections.abc import Iterable
@@ -42,6 +45,8 @@ X264_PARAMS = "aq-mode=0"
 a pasted mouth changes from frame to frame where the recorded face's does not, so the skin around it
 was coded a little differently every frame (the seam's colour flickered: VidTIMIT 1.19× the
 recording's, 1.14× without it; files of the same size)."""
+X264_AVX512 = 1 << 16
+"""x264's flag of its AVX-512 code (``X264_CPU_AVX512`` in x264.h, on x86), left out by :func:`x264_params`."""
 OPUS_RATE = 48_000
 """Sample rate of a WebM's Opus sound track (the rate Opus works at inside)."""
 OPUS_FRAME = 960
@@ -51,6 +56,45 @@ VP9_OPTIONS = {"deadline": "realtime", "cpu-used": "8", "row-mt": "1", "crf": "3
 WEBM = (".webm",)
 QUEUE_FRAMES = 8
 """Frames (and audio pieces) waiting for the encoder thread at most: the bound on its memory."""
+
+
+@functools.cache
+def x264_params() -> str:
+    """:data:`X264_PARAMS`, and where libx264 would use its AVX-512 code, ``asm`` set to the instruction sets it
+    detects but that one: so that the same frames make the same file, run after run.
+
+    Its AVX-512 code for the MB-tree (with B-frames; here at widths of 320, 336 and 360 pixels, not 256 or 384)
+    reads memory it never wrote, and the rate control follows what it read: the same frames were encoded
+    differently whenever the heap held something else there (``say`` on the default speaker, 320 × 352, gave
+    frames differing by ~1.4 grey levels from one run to the next, as thread timing left the heap; under
+    ``MALLOC_PERTURB_`` every value gave another file; with ``mbtree=0`` or ``bframes=0`` one file). Its AVX2 code
+    gives the file of the frames alone, of the same size and PSNR (the seam flicker of ``mbtree=0`` is higher).
+    Reads the flags from the libx264 FFmpeg loaded (``import av`` first), through its own ``x264_cpu_detect``;
+    elsewhere (another CPU, no libx264 found) the parameters as they are."""
+    if platform.machine().lower() not in ("x86_64", "amd64"):
+        return X264_PARAMS
+    lib = _loaded_x264()
+    if lib is None:
+        return X264_PARAMS
+    detect = lib.x264_cpu_detect
+    detect.restype, detect.argtypes = ctypes.c_uint32, []
+    cpu = int(detect())
+    return f"{X264_PARAMS}:asm={cpu & ~X264_AVX512}" if cpu & X264_AVX512 else X264_PARAMS
+
+
+def _loaded_x264() -> ctypes.CDLL | None:
+    """The libx264 loaded in this process (Linux: named in ``/proc/self/maps``), None when there is none."""
+    try:
+        with open("/proc/self/maps") as fh:
+            paths = {part[5].strip() for part in (line.split(None, 5) for line in fh) if len(part) == 6}
+    except OSError:
+        return None
+    for path in sorted(p for p in paths if os.path.basename(p).startswith("libx264")):
+        with contextlib.suppress(OSError):
+            lib = ctypes.CDLL(path)
+            if hasattr(lib, "x264_cpu_detect"):
+                return lib
+    return None
 
 
 class VideoWriter:
@@ -83,7 +127,7 @@ class VideoWriter:
         self.rate = Fraction(fps).limit_denominator(1001)
         self.frames = 0
         self._want_audio = audio
-        self._options = {"preset": preset, "crf": str(crf), "x264-params": X264_PARAMS}
+        self._options = {"preset": preset, "crf": str(crf)}  # and x264_params(), once PyAV is loaded
         self._container: Any = None
         self._video: Any = None
         self._audio: Any = None
@@ -220,7 +264,7 @@ class VideoWriter:
     def _open_streams(self, height: int, width: int) -> None:
         vs = self._container.add_stream("libvpx-vp9" if self._webm else "libx264", rate=self.rate)
         vs.width, vs.height, vs.pix_fmt = width - width % 2, height - height % 2, "yuv420p"
-        vs.options = VP9_OPTIONS if self._webm else self._options
+        vs.options = VP9_OPTIONS if self._webm else {**self._options, "x264-params": x264_params()}
         self._video = vs
         if self._want_audio:
             if self._rate is None:  # audio comes after the first frame: the default rate
