@@ -294,7 +294,8 @@ def backdrop_pieces(
     another one. ``face(frame)``: the face box in the one-frame background a join morphs into. That
     frame is decoded first, and the rest of its window after the morph, from the same decoding
     (:func:`~talkinghead.synthesis.render.read_background`): a join's first frames come before the
-    window's decoding, and the video is decoded from its keyframe once. ``decoded(utterance, first, count)``: those frames where they were decoded already
+    window's decoding, and the video is decoded from its keyframe once.
+    ``decoded(utterance, first, count)``: those frames where they were decoded already
     (None: read them). ``flow``: the joins' optical-flow detail (:func:`morph_pieces`)."""
     last = before
     ahead = (*backdrop.joins[1:], None)

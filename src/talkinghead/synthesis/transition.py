@@ -37,10 +37,10 @@ FLOWS = {"fine": 0, "fast": 1}
 the flow down to full resolution (at the joins of real renders 1.1–1.9 dB more PSNR than half
 resolution, at about four times the time: `benchmarks/flows.py`) and keeps each frame's detail
 (:func:`~talkinghead.synthesis.morph.detail_preserving_blend`: 21 ms of the 25 a morphed 320×352
-frame takes); ``fast`` stops at half resolution and cross-dissolves plainly (4 ms a frame; the
-morphed frames are softer). A video made in one go can
-afford ``fine``; a live stream, which must make its frames as fast as it shows them on a machine it
-shares with other sessions, uses ``fast``."""
+frame takes); ``fast`` stops at half resolution and cross-dissolves plainly (4 ms a frame; softer
+where the two frames' texture does not line up). A video made in one go can afford ``fine``; a live
+stream, which must make its frames as fast as it shows them on a machine it shares with other
+sessions, uses ``fast``."""
 
 
 def check_flow(detail: str) -> None:
