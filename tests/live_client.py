@@ -15,7 +15,9 @@ import numpy as np
 import websockets
 from aiortc import RTCPeerConnection, RTCSessionDescription
 
-SILENT = 1024
+from talkinghead.app.live import AUDIBLE
+
+SILENT = round(AUDIBLE * 32768)
 """An s16 sample below this is not yet the sound of an utterance: the server's level (``AUDIBLE``,
 1/32 of full scale) for the ``sound`` time of its ``started`` event."""
 

@@ -51,10 +51,11 @@ VIDEO_CLOCK = 90_000
 """Video presentation times are on a 90 kHz clock (RTP's for video)."""
 BUFFER = 25
 """Frames rendered ahead of the clock at most: a second at 25 fps, what a slow piece may take before
-the stream waits for it. The slowest are the first resting pieces after speech (the frame a join
+the stream waits for it. The slowest is the first resting piece after speech (the frame its join
 morphs into, decoded from its keyframe, and two flows: a tenth of a second alone, up to a third
-while another session renders too; then its window, decoded from the keyframe again); the worker
-renders faster than the clock, so it is mostly a full buffer that meets them. Speech planned for a resting head does not wait behind them all (:meth:`LiveSession._cut_rest`)."""
+while another session renders too); the worker renders faster than the clock, so it is mostly a full
+buffer that meets it. Speech planned for a resting head does not wait behind them all
+(:meth:`LiveSession._cut_rest`)."""
 FIRST_LEAD = 0.2
 """Seconds an utterance is expected to take from its speech planned to its first frame rendered (its
 head planned, its first frames decoded and composited) before any has been measured (:data:`LEADS`)."""
@@ -322,14 +323,18 @@ class LiveSession:
         """Wait until the buffer has room for a frame or ``ready()``; False when the session moved on
         (an interrupt, the end) meanwhile."""
         with self._cond:
-            self._cond.wait_for(lambda: len(self._buffer) < self._size or self.closed or self._gen != gen or ready())
-            return not (self.closed or self._gen != gen)
+            return self._waited(gen, ready)
+
+    def _waited(self, gen: int, ready: Callable[[], bool]) -> bool:
+        """:meth:`_room`, with the lock held."""
+        self._cond.wait_for(lambda: len(self._buffer) < self._size or self.closed or self._gen != gen or ready())
+        return not (self.closed or self._gen != gen)
 
     def _put(self, chunk: Chunk, gen: int) -> bool:
         """Add ``chunk`` when there is room; False (dropped) when the session moved on meanwhile."""
-        if not self._room(gen, lambda: False):
-            return False
         with self._cond:
+            if not self._waited(gen, lambda: False):
+                return False
             chunk.index = self._made
             self._made += 1
             self._buffer.append(chunk)

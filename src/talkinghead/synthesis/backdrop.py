@@ -320,7 +320,7 @@ def backdrop_pieces(
         if cached is not None:
             piece = cached
         elif reading is not None:
-            piece = into if count == 1 else next(reading)
+            piece = next(reading, into)  # a one-frame window is its first frame
             reading.close()
         else:
             piece = load_background(speaker, w.utterance, first, count)

@@ -23,6 +23,7 @@ import numpy as np
 
 from talkinghead.errors import InputError
 from talkinghead.synthesis.morph import detail_preserving_blend, pixel_grid
+from talkinghead.synthesis.render import cross_dissolve
 
 SCHEDULES = ("hermite", "sine", "linear")
 OVERSHOOT = 0.25
@@ -90,7 +91,7 @@ def morph_frames(
     fb = _sample(b, backward, 1.0 - alpha)
     t = min(max(alpha, 0.0), 1.0)
     if detail == "fast":
-        return cv2.addWeighted(fa, 1.0 - t, fb, t, 0.0)
+        return cross_dissolve(fa, fb, t)
     return detail_preserving_blend(fa, fb, t)
 
 
