@@ -74,6 +74,37 @@ def test_windows_are_joined_by_morphs_no_longer_than_the_next_window_allows():
     assert bd.describe(40 + n)["background_frame"] == n
 
 
+def test_a_window_a_few_frames_on_in_the_same_recording_plays_on_from_the_one_before():
+    """No morph between two frames of one recording a few frames apart: the recording goes on."""
+    turn = _pattern("speaking", np.linspace(0.0, 12.0, 80), "m")
+    patterns = [turn]
+    rows = _rows(patterns)
+    bd = plan_backdrop(patterns, [Window(0, "m", 0, 30), Window(0, "m", 33, 30)], rows, FPS, "hermite")
+    assert bd.joins == (None, None) and bd.windows[1].first == 30
+    assert np.allclose(np.diff(bd.poses[:, 1]), np.diff(rows["m"][0][:60, 1]))  # as recorded: no stop
+    far = plan_backdrop(patterns, [Window(0, "m", 0, 30), Window(0, "m", 45, 30)], rows, FPS, "hermite")
+    assert far.joins[1] is not None and far.windows[1].first == 45  # too far on: joined by a morph
+    back = plan_backdrop(patterns, [Window(0, "m", 0, 30), Window(0, "m", 20, 30)], rows, FPS, "hermite")
+    assert back.joins[1] is not None and back.windows[1].first == 20  # it would show frames again: a morph
+
+
+def test_selection_prefers_a_window_the_head_can_be_morphed_into_along_its_motion():
+    """Eq. 4.14 plus the speed a join loses across its line: of two windows as near in pose and speed,
+    the one the head moves toward is joined, not the one beside its path."""
+    from talkinghead.synthesis.headmotion import select_patterns
+
+    coming = np.zeros((30, 6))
+    coming[:, 1] = np.linspace(0.0, 6.0, 30)  # turning at 5°/s
+    v, a = motion(coming, FPS)
+    first = Pattern("speaking", "first", 0, coming, v, a)
+    ahead, beside = np.zeros((30, 6)), np.zeros((30, 6))
+    ahead[:, 1] = 7.0  # further along the turn
+    beside[:, 1], beside[:, 0] = 6.0, 1.0  # as far from the last pose, off to the side
+    nexts = [Pattern("listening", u, 0, p, *motion(p, FPS)) for u, p in (("beside", beside), ("ahead", ahead))]
+    windows = select_patterns([first, *nexts], [(None, 30), ("medium", 30)])
+    assert [w.utterance for w in windows] == ["first", "ahead"]
+
+
 def _largest_speed_change(poses_deg: np.ndarray, first: int, last: int) -> float:
     """The largest ``|Δv|`` (deg/s per frame) of the rotations over output frames ``first … last``."""
     v = np.diff(poses_deg[:, :3], axis=0) * FPS

@@ -9,7 +9,9 @@ and both ends of a morph are recorded frames. A morph moves the head along the s
 ``a``'s pose to ``b``'s; where the head moves across that line at one end, the speed it had across it
 is lost at once, so ``k`` and ``n`` (together 1 to 12 frames) are the shortest whose planned change of
 speed (:func:`jerk`) is near the least (:func:`_smoothest`): ``a`` and ``b`` are frames whose speeds
-point along the line between them. A window of one frame is joined by a cut (the graceful end of a
+point along the line between them. A window that starts a few frames after the one before in the same
+recording is moved back to go on from it (:func:`continued`): the recording plays on, with no join.
+A window of one frame is joined by a cut (the graceful end of a
 span shorter than any transition); a plan's first join starts at its first frame (the frames before
 may be shown already). ``α`` follows :func:`~talkinghead.synthesis.transition.alpha_schedule`; for the
 Hermite schedule (the default) the pose is taken along the direction from ``a`` to ``b``, with the two
@@ -129,9 +131,10 @@ class Backdrop:
 
 
 def still_frame(patterns: Sequence[Pattern], rows: dict, w: Window, k: int) -> Still:
-    """Frame ``k`` of window ``w`` as a :class:`Still`."""
+    """Frame ``k`` of window ``w`` as a :class:`Still`; a frame of a window moved back before its
+    pattern's start (:func:`continued`) has the motion of the pattern's first frame, a few frames on."""
     p = patterns[w.pattern]
-    o = w.first - p.start + k
+    o = min(max(w.first - p.start + k, 0), len(p) - 1)
     raw = rows[w.utterance][0][w.first + k]
     came = p.speed[o - 1] if o > 0 else p.speed[o]
     pose, speed, accel = p.pose[o], p.speed[o], p.accel[o]
@@ -186,6 +189,31 @@ def _smoothest(ends: Sequence[Still], window: Sequence[Still], fps: float) -> tu
     return lead, n
 
 
+CONTINUE_MOST = LEAD_MOST
+"""The most recorded frames between two windows of one recording over which the second is moved back to
+go on from the first: the recording plays on instead of a morph between two of its own frames."""
+
+
+def _continues(before: Window, w: Window) -> bool:
+    return w.utterance == before.utterance and w.first == before.first + before.frames
+
+
+def continued(windows: Sequence[Window]) -> list[Window]:
+    """``windows`` with each that starts at most :data:`CONTINUE_MOST` frames after the one before ends,
+    in the same recording, moved back to start where it ends: the recording goes on from one to the
+    other as recorded (a morph between two frames of one recording a few frames apart is a dissolve
+    of the head's own motion, with its speed lost across the morph's line). A window that would then
+    show frames the one before showed, or leave its pattern by more than that, is left where it is."""
+    out = list(windows[:1])
+    for w in windows[1:]:
+        end = out[-1].first + out[-1].frames
+        gap = w.first - end
+        if w.utterance == out[-1].utterance and 0 < gap <= CONTINUE_MOST and w.frames > LEAD_MOST + gap:
+            w = replace(w, first=end)
+        out.append(w)
+    return out
+
+
 def plan_backdrop(
     patterns: Sequence[Pattern],
     windows: Sequence[Window],
@@ -203,13 +231,15 @@ def plan_backdrop(
         raise InputError(f"transition schedule {schedule!r}: give one of {', '.join(SCHEDULES)}")
     if not windows:
         raise InputError("head motion: no windows to show; a plan needs at least one frame")
+    windows = continued(windows)
     starts, joins = [], []
     poses = np.vstack([rows[w.utterance][0][w.first : w.first + w.frames] for w in windows]).astype(float)
     at = 0
     ends = [] if before is None else [before]  # the frames a join may begin after, the last shown first
     for i, w in enumerate(windows):
         join = None
-        if ends and w.frames > 1:
+        goes_on = i > 0 and _continues(windows[i - 1], w)
+        if ends and w.frames > 1 and not goes_on:
             step = float(pose_distance(ends[0].pose, still_frame(patterns, rows, w, 0).pose))
             reach = min(w.frames, TRANSITION_MOST + 1)  # the frames a join may morph into
             lead, n = _smoothest(ends, [still_frame(patterns, rows, w, k) for k in range(reach)], fps)

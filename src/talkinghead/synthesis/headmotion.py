@@ -4,7 +4,9 @@ The input is a list of spans, each a head-motion tag of Table 4.1 (``strong``: s
 ``medium``: listening, ``idle``, ``nod``, ``shake``; None: speech without a tag, which moves as
 speaking) and a length in frames. Every pattern of a span's kind offers windows of the span's length
 (moved over it in steps of :data:`WINDOW_STEP` frames); consecutive windows cost the pose and motion
-difference between the last frame of one and the first of the next (Eq. 4.14), and Viterbi finds the
+difference between the last frame of one and the first of the next (Eq. 4.14), plus the speed their
+join would lose across the line between the two poses (a morph moves the head along that line only:
+:func:`_speed_across`), and Viterbi finds the
 cheapest path from the database's ``start`` patterns (or the frame shown last) to its ``end`` patterns
 (when it has them). A long span is covered by several windows in a row (:data:`PIECE_PERCENTILE`); a
 pattern follows itself only where its next window continues the last, and a window shown once is not
@@ -48,6 +50,11 @@ W_V = 0.04
 """``w_v`` of Eq. 4.14, seconds: a speed difference of 25 units/s weighs like one unit of pose."""
 W_A = 0.0016
 """``w_a`` of Eq. 4.14, seconds²."""
+W_ACROSS = 1.0
+"""Weight of the speed a join loses across its line (:func:`_speed_across`), as of a speed difference
+(which it is: the head's speed changes by that much at once)."""
+ACROSS_EPS = 0.5
+"""Pose distance (Eq. 4.1 units) below which two poses count as one for :func:`_speed_across`."""
 EXPRESSION_MISMATCH = 50.0
 """What a window recorded with another expression than the mouths show costs more (Eq. 4.14 units:
 fifty degrees of pose): it is chosen only where no pattern of the right expression can show the span."""
@@ -156,11 +163,26 @@ def motion_spans(labels: Sequence[str | None], breaks: Sequence[int] = ()) -> li
 def _cost(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Eq. 4.14 between every state of ``a`` ``(I, 18)`` and of ``b`` ``(J, 18)``, :meth:`Pattern.state`:
     the pose distance of Eq. 4.1 (:func:`~talkinghead.vision.motion.pose_distance`) plus
-    ``w_v·‖Δv‖ + w_a·‖Δa‖``, as ``(I, J)``; each block's distances by ``cdist`` (no ``(I, J, 18)``
-    array: a database's thousands of candidate windows are joined in milliseconds)."""
+    ``w_v·‖Δv‖ + w_a·‖Δa‖``, and :data:`W_ACROSS` times :func:`_speed_across`, as ``(I, J)``; each
+    block's distances by ``cdist`` (no ``(I, J, 18)`` array: a database's thousands of candidate
+    windows are joined in milliseconds)."""
     a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
     return (W_RT * cdist(a[:, :3], b[:, :3]) + cdist(a[:, 3:6], b[:, 3:6]) + cdist(a[:, 6:12], b[:, 6:12])
-            + cdist(a[:, 12:18], b[:, 12:18]))  # fmt: skip
+            + cdist(a[:, 12:18], b[:, 12:18]) + W_ACROSS * _speed_across(a, b))  # fmt: skip
+
+
+def _speed_across(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``(I, J)`` the weighted speed of ``a``'s and of ``b``'s states across the line between their
+    poses, summed: a join morphs the head along that line, so this much of its speed is lost at
+    once at the join's two ends (all of it where the poses are one). From dot products alone (no
+    ``(I, J, 6)`` array)."""
+    pa, va, pb, vb = a[:, :6], a[:, 6:12], b[:, :6], b[:, 6:12]
+    gap = (pa * pa).sum(1)[:, None] + (pb * pb).sum(1)[None, :] - 2.0 * pa @ pb.T + ACROSS_EPS**2
+    along_a = va @ pb.T - (va * pa).sum(1)[:, None]
+    along_b = (vb * pb).sum(1)[None, :] - pa @ vb.T
+    across_a = (va * va).sum(1)[:, None] - along_a**2 / gap
+    across_b = (vb * vb).sum(1)[None, :] - along_b**2 / gap
+    return np.sqrt(np.maximum(across_a, 0.0)) + np.sqrt(np.maximum(across_b, 0.0))
 
 
 def _replay(before: list[tuple[int, int]], frames: int, after: list[tuple[int, int]]) -> np.ndarray:

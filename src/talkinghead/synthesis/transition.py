@@ -12,8 +12,8 @@ should come home) and :func:`psnr` (Eq. 4.25) of the first frame warped onto the
 
 The schedule of ``α`` over the ``N`` frames of a transition: linear (Eq. 4.26), sine (Eq. 4.27) or
 cubic Hermite from the pose trajectories (Eq. 4.28–4.39), which starts and ends at the speeds of the
-two patterns, so the head neither jumps nor stops at the join. Nothing renders transitions yet (``say``
-replays one background).
+two patterns, so the head neither jumps nor stops at the join. Where the joins are and between which
+frames is decided by :mod:`talkinghead.synthesis.backdrop`.
 """
 
 from __future__ import annotations
@@ -26,10 +26,10 @@ from talkinghead.synthesis.morph import detail_preserving_blend, pixel_grid
 from talkinghead.synthesis.render import cross_dissolve
 
 SCHEDULES = ("hermite", "sine", "linear")
+"""The ``α`` schedules of :func:`alpha_schedule`, the default first."""
 OVERSHOOT = 0.25
 """How far a Hermite ``α`` may leave [0, 1]: a head moving away from where a join must take it goes on
 a little (α < 0) before it turns, as a recorded head does, instead of stopping dead."""
-"""The ``α`` schedules of :func:`alpha_schedule`, the default first."""
 
 
 FLOWS = {"fine": 0, "fast": 1}
