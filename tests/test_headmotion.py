@@ -81,3 +81,25 @@ def test_patterns_of_a_built_database_can_be_selected(grid4_speaker):
     for w in windows:
         p = patterns[w.pattern]
         assert w.utterance in names and p.start <= w.first and w.first + w.frames <= p.start + len(p)
+
+
+def test_a_database_keeps_how_far_the_eyes_are_open_in_every_background_frame(grid4_speaker, tmp_path):
+    """A build stores each background frame's eye openness; a database built before it reads as not known."""
+    import shutil
+
+    import pyarrow.parquet as pq
+
+    from talkinghead.database.layout import BACKGROUND_EYES, BACKGROUND_POSES
+
+    speaker = open_speaker(grid4_speaker)
+    eyes, rows = speaker.background_eyes(), speaker.background_rows()
+    assert set(eyes) == set(rows)
+    for u, (poses, ok, _) in rows.items():
+        assert len(eyes[u]) == len(poses) and np.isfinite(eyes[u][ok]).all()
+    assert 0.15 < np.median(np.concatenate(list(eyes.values()))) < 0.5  # open eyes: lids a quarter of the eye apart
+    older = tmp_path / "older"
+    shutil.copytree(grid4_speaker, older)
+    table = pq.read_table(older / BACKGROUND_POSES)
+    pq.write_table(table.drop_columns([BACKGROUND_EYES]), older / BACKGROUND_POSES)
+    before = open_speaker(older).background_eyes()
+    assert set(before) == set(rows) and all(np.isnan(e).all() for e in before.values())

@@ -105,6 +105,32 @@ def test_selection_prefers_a_window_the_head_can_be_morphed_into_along_its_motio
     assert [w.utterance for w in windows] == ["first", "ahead"]
 
 
+def test_a_join_begins_and_ends_on_frames_with_open_eyes():
+    """A morph into a blink would close the eyes slowly over the join: its two frames have open eyes
+    where the windows offer them, and any frames where none has (or where nothing is known)."""
+    from talkinghead.synthesis.backdrop import eyes_against_typical
+
+    a = _pattern("speaking", np.linspace(0.0, 10.0, 40), "a")
+    b = _pattern("speaking", np.zeros(40), "b")
+    patterns, rows = [a, b], _rows([a, b])
+    windows = [Window(0, "a", 0, 40), Window(1, "b", 0, 30)]
+    free = plan_backdrop(patterns, windows, rows, FPS, "hermite").joins[1]
+    assert free is not None
+    eyes = {"a": np.full(40, 0.3), "b": np.full(40, 0.3)}
+    eyes["a"][39 - free.lead] = eyes["b"][free.frames - free.lead] = 0.05  # a blink on both of its frames
+    eyes["a"][:30], eyes["b"][20:] = 0.31, 0.29  # the typical frame's
+    rel = eyes_against_typical(eyes)
+    assert np.isclose(np.median(np.concatenate(list(rel.values()))), 1.0)
+    join = plan_backdrop(patterns, windows, rows, FPS, "hermite", eyes=rel).joins[1]
+    assert join is not None and (join.lead, join.frames) != (free.lead, free.frames)
+    assert join.before.eyes >= 0.7 and join.after.eyes >= 0.7
+    shut = {u: np.full(40, 0.1) for u in rel}  # no frame has open eyes: the join is as without them
+    closed = plan_backdrop(patterns, windows, rows, FPS, "hermite", eyes=shut).joins[1]
+    assert closed is not None and (closed.lead, closed.frames) == (free.lead, free.frames)
+    unknown = eyes_against_typical({u: np.full(40, np.nan) for u in rel})
+    assert all(np.isnan(e).all() for e in unknown.values())
+
+
 def _largest_speed_change(poses_deg: np.ndarray, first: int, last: int) -> float:
     """The largest ``|Δv|`` (deg/s per frame) of the rotations over output frames ``first … last``."""
     v = np.diff(poses_deg[:, :3], axis=0) * FPS

@@ -25,6 +25,7 @@ from talkinghead.vision.landmarks import (
     FaceTrack,
     LandmarkDetector,
     closed_mouth,
+    eye_openness,
 )
 from talkinghead.vision.mask import build_mask
 from talkinghead.vision.normalize import Normalizer, ViewSpec
@@ -112,6 +113,17 @@ def test_landmarks_found_on_grid(grid_dev: Path) -> None:
     assert 25 < np.median(width) < 60  # GRID s1: a ~40 px mouth
     # the tracker is smooth on a steady head: rigid points move < 2 px frame to frame
     assert np.median(np.abs(np.diff(p[:, RIGID, :2], axis=0))) < 1.0
+
+
+def test_eye_openness_falls_in_a_blink(vidtimit: Path) -> None:
+    """VidTIMIT fadg0 blinks at the start of sa1 (frames 5–8, lids shut at 6–7): there the openness
+    falls to under a third of her open eyes' (frames 0–3, 11–13), and it is free of the face's size."""
+    track = _track(vidtimit / "sa1.mp4", 14)
+    eyes = eye_openness(track.points)
+    open_eyes = np.median(eyes[[0, 1, 2, 3, 11, 12, 13]])
+    assert 0.2 < open_eyes < 0.5 and eyes[6] < open_eyes / 3 and eyes[7] < open_eyes / 3
+    assert np.allclose(eye_openness(track.points * 2.0), eyes)
+    assert np.isnan(eye_openness(np.full((1, N_LANDMARKS, 3), np.nan))).all()
 
 
 def test_frames_without_a_face_are_invalid_not_fatal(grid_dev: Path) -> None:

@@ -20,7 +20,7 @@ from talkinghead.files import atomic_path
 from talkinghead.npz import DamagedFile, check_npz, read_npz, write_npz
 from talkinghead.speech.timing import Timing
 
-CACHE_VERSION = 1
+CACHE_VERSION = 2
 """Version of the per-utterance cache; part of every cache key, so a new version re-analyses."""
 T = TypeVar("T")
 
@@ -48,7 +48,8 @@ class UtteranceResult:
     ``valid`` (face found), ``pose`` ``(N, 6)`` (``rx ry rz tx ty tz``), ``landmarks`` ``(N, L, D)``
     float32 (the 478×3 face mesh or lip points only), ``mouths`` ``(N, H, W, 3)`` uint8 normalized
     mouth images with ``alpha`` ``(N, H, W)`` uint8, ``frame`` (index in the recording; default
-    ``0 … N−1``). ``timing`` is ``Timing.to_dict()`` of the utterance, on the video's clock;
+    ``0 … N−1``), ``eyes`` how far the eyes are open (:func:`~talkinghead.vision.landmarks.eye_openness`,
+float32, NaN where unknown). ``timing`` is ``Timing.to_dict()`` of the utterance, on the video's clock;
     ``av_offset`` how much later the recording's sound came than its mouth (s; the build moved the
     timing by it, :mod:`talkinghead.analysis.avsync`; 0 when in sync).
     """
@@ -69,6 +70,7 @@ class UtteranceResult:
     timing: dict
     frame: np.ndarray | None = None
     av_offset: float = 0.0
+    eyes: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         n = len(np.asarray(self.time))
@@ -84,6 +86,7 @@ class UtteranceResult:
             "frame": np.arange(n, dtype=np.int32)
             if self.frame is None
             else np.asarray(self.frame, dtype=np.int32),
+            "eyes": np.full(n, np.nan, np.float32) if self.eyes is None else np.asarray(self.eyes, np.float32),
         }
         for name, value in conv.items():
             if len(value) != n:
@@ -122,7 +125,7 @@ class CacheEntry:
     frames: int
 
 
-_ARRAYS = ("time", "phone", "word", "valid", "pose", "landmarks", "mouths", "alpha", "frame")
+_ARRAYS = ("time", "phone", "word", "valid", "pose", "landmarks", "mouths", "alpha", "frame", "eyes")
 
 
 def cache_key(source: str | os.PathLike, settings: Mapping[str, Any]) -> str:

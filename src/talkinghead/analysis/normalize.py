@@ -13,7 +13,7 @@ from talkinghead.analysis.settings import BuildSettings
 from talkinghead.analysis.track import Track
 from talkinghead.speech.timing import Timing
 from talkinghead.vision.aam.scheme import lips_from_mediapipe
-from talkinghead.vision.landmarks import FACE_OVAL, LIPS_INNER, LIPS_OUTER, FaceTrack
+from talkinghead.vision.landmarks import FACE_OVAL, LIPS_INNER, LIPS_OUTER, FaceTrack, eye_openness
 from talkinghead.vision.mask import FaceMask
 from talkinghead.vision.normalize import Normalizer, ViewSpec
 from talkinghead.vision.pose import estimate_poses
@@ -70,4 +70,5 @@ def normalize_recording(rec: Recording, t: Track, mask: FaceMask, settings: Buil
         alpha=alpha,
         timing=t.timing,
         av_offset=t.av_offset,
+        eyes=np.where(valid, eye_openness(t.points), np.nan),
     )

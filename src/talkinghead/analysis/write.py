@@ -96,6 +96,7 @@ def utterance_rows(result: UtteranceResult, expressions: np.ndarray | None = Non
         "word": result.word,
         "valid": result.valid,
         "pose": result.pose,
+        "eyes": result.eyes,
         "expression": np.full(n, result.expression or "neutral")
         if expressions is None
         else np.asarray(expressions).astype(str),

@@ -18,7 +18,8 @@ One speaker is one directory::
                               aam.npz, mask3d.npz, lips_audio.npz and lips_sound.npz (the audio lip
                               models), shading.npz (each utterance's lighting), … (arrays handed over
                               by their builders)
-      backgrounds/poses.parquet   per-frame head pose of every recorded utterance (BACKGROUND_SCHEMA);
+      backgrounds/poses.parquet   per-frame head pose of every recorded utterance (BACKGROUND_SCHEMA,
+                              and in newer builds BACKGROUND_EYES);
                               the videos themselves stay where they are: ``speaker.json``
                               ``backgrounds[].video`` is their path
       patterns.parquet        head-motion patterns (PATTERN_SCHEMA; may be empty)
@@ -116,6 +117,10 @@ PATTERN_SCHEMA = pa.schema(
 PATTERN_SCENE = "scene"
 """An int32 column of ``patterns.parquet`` beside :data:`PATTERN_SCHEMA`: the scene of the pattern's
 recording (:mod:`talkinghead.vision.scenes`); databases built before it lack it."""
+BACKGROUND_EYES = "eyes"
+"""A float32 column of ``backgrounds/poses.parquet`` beside :data:`BACKGROUND_SCHEMA`: how far the eyes are
+open in the frame (:func:`~talkinghead.vision.landmarks.eye_openness`, NaN without a face); databases
+built before it lack it."""
 SMILE_INTENSITY = "smile_intensity"
 """A float32 column of ``frames.parquet`` beside :data:`FRAME_SCHEMA`: how much the frame's lips smile,
 0–1 (:mod:`talkinghead.models.smiles`), whatever its ``expression`` label; databases built before it

@@ -23,6 +23,7 @@ import pyarrow.parquet as pq
 from talkinghead.database.chunks import CheckedZarr, direct_chunks
 from talkinghead.database.frames import Frames, frames_from_table
 from talkinghead.database.layout import (
+    BACKGROUND_EYES,
     BACKGROUND_POSES,
     BACKGROUND_SCHEMA,
     FRAMES,
@@ -220,6 +221,27 @@ class Speaker:
             sel = sel[np.argsort(frame[sel], kind="stable")]
             ok = valid[sel] & np.isfinite(poses[sel]).all(axis=1)
             out[str(u)] = (poses[sel], ok, int(frame[sel[0]]))
+        return out
+
+    def background_eyes(self) -> dict[str, np.ndarray]:
+        """Per utterance, in the frame order of :meth:`background_rows`: how far the eyes are open in
+        each frame (:data:`~talkinghead.database.layout.BACKGROUND_EYES`; all NaN in a database built
+        before it, or without a face). Read once and kept, like :meth:`background_rows`."""
+        return self._background_eyes
+
+    @functools.cached_property
+    def _background_eyes(self) -> dict[str, np.ndarray]:
+        t = self.backgrounds()
+        rows = self.background_rows()
+        if BACKGROUND_EYES not in t.column_names:
+            return {u: np.full(len(poses), np.nan) for u, (poses, _, _) in rows.items()}
+        utt = np.asarray(t.column("utterance").to_numpy(zero_copy_only=False)).astype(str)
+        frame = np.asarray(t.column("frame").to_numpy(), np.int64)
+        eyes = np.asarray(t.column(BACKGROUND_EYES).to_numpy(zero_copy_only=False), np.float64)
+        out = {}
+        for u in rows:
+            sel = np.flatnonzero(utt == u)
+            out[u] = eyes[sel[np.argsort(frame[sel], kind="stable")]]
         return out
 
     def patterns(self) -> pa.Table:

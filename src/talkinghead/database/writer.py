@@ -27,6 +27,7 @@ import pyarrow.parquet as pq
 from talkinghead import __version__
 from talkinghead.database.frames import list_array
 from talkinghead.database.layout import (
+    BACKGROUND_EYES,
     BACKGROUND_POSES,
     BACKGROUND_SCHEMA,
     FORMAT_VERSION,
@@ -71,7 +72,8 @@ class UtteranceRows:
     """One analysed utterance as the database stores it: its :class:`~talkinghead.database.meta.Source`
     facts, its ``timing`` (on the video's clock), its mouth images ``(N, H, W, 3)`` uint8 with
     ``alpha`` ``(N, H, W)`` uint8, and ``columns``: every name of :data:`FRAME_COLUMNS` → an
-    ``(N,)`` array (``pose`` ``(N, 6)``)."""
+    ``(N,)`` array (``pose`` ``(N, 6)``); and optionally ``eyes`` (N,), stored as
+    :data:`~talkinghead.database.layout.BACKGROUND_EYES` when every utterance has it."""
 
     utterance: str
     source: str
@@ -423,8 +425,11 @@ class SpeakerWriter:
             "valid": columns["valid"],
             **{c: pose[:, i] for i, c in enumerate(POSE_COLUMNS)},
         }
+        table = pa.table(bg).cast(BACKGROUND_SCHEMA)
+        if all("eyes" in u.columns for u in self._utts):
+            table = table.append_column(BACKGROUND_EYES, pa.array(self._column("eyes"), pa.float32()))
         (tmp / BACKGROUND_POSES).parent.mkdir()
-        pq.write_table(pa.table(bg).cast(BACKGROUND_SCHEMA), tmp / BACKGROUND_POSES, compression="zstd")
+        pq.write_table(table, tmp / BACKGROUND_POSES, compression="zstd")
         pq.write_table(self._patterns, tmp / PATTERNS, compression="zstd")
 
     def _timings_table(self) -> pa.Table:

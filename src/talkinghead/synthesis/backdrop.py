@@ -51,8 +51,9 @@ from talkinghead.vision.motion import pose_distance
 class Still:
     """One recorded background frame in a backdrop: ``row`` of ``utterance``'s background rows, its
     pose, speed and acceleration in motion units (:func:`~talkinghead.vision.motion.pose_units`), its
-    raw pose ``raw`` (``rx ry rz tx ty tz``) for pasting, and ``came``, the speed from the frame before
-    it in its pattern (its own speed at a pattern's first frame)."""
+    raw pose ``raw`` (``rx ry rz tx ty tz``) for pasting, ``came``, the speed from the frame before
+    it in its pattern (its own speed at a pattern's first frame), and ``eyes``, how far its eyes are
+    open against the speaker's typical frame (:func:`eyes_against_typical`; NaN: not known)."""
 
     utterance: str
     row: int
@@ -61,6 +62,7 @@ class Still:
     accel: np.ndarray
     raw: np.ndarray
     came: np.ndarray
+    eyes: float = float("nan")
 
     @property
     def key(self) -> tuple[str, int]:
@@ -130,15 +132,40 @@ class Backdrop:
                 "background_frame": w.first + i - start}  # fmt: skip
 
 
-def still_frame(patterns: Sequence[Pattern], rows: dict, w: Window, k: int) -> Still:
-    """Frame ``k`` of window ``w`` as a :class:`Still`; a frame of a window moved back before its
-    pattern's start (:func:`continued`) has the motion of the pattern's first frame, a few frames on."""
+def still_frame(
+    patterns: Sequence[Pattern], rows: dict, w: Window, k: int, eyes: dict[str, np.ndarray] | None = None
+) -> Still:
+    """Frame ``k`` of window ``w`` as a :class:`Still` (``eyes``: :func:`eyes_against_typical` of the
+    database); a frame of a window moved back before its pattern's start (:func:`continued`) has the
+    motion of the pattern's first frame, a few frames on."""
     p = patterns[w.pattern]
     o = min(max(w.first - p.start + k, 0), len(p) - 1)
     raw = rows[w.utterance][0][w.first + k]
     came = p.speed[o - 1] if o > 0 else p.speed[o]
     pose, speed, accel = p.pose[o], p.speed[o], p.accel[o]
-    return Still(w.utterance, w.first + k, pose, speed, accel, np.asarray(raw, np.float64), came)
+    seen = float("nan") if eyes is None else float(eyes[w.utterance][w.first + k])
+    return Still(w.utterance, w.first + k, pose, speed, accel, np.asarray(raw, np.float64), came, seen)
+
+
+EYES_OPEN = 0.7
+"""A join begins and ends on frames whose eyes are at least this open against the speaker's typical
+frame, where it can: a morph from open eyes into closed ones (a blink, a look down) closes them
+slowly over the join, which is seen as drowsiness, not as a blink, and the face tracker reads the
+half-closed lids as a turn of the head."""
+
+
+def eyes_against_typical(eyes: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """A database's :meth:`~talkinghead.database.store.Speaker.background_eyes` over their median: 1 for
+    the speaker's typical frame, toward 0 in a blink (NaN where unknown)."""
+    seen = np.concatenate([e[np.isfinite(e)] for e in eyes.values()] or [np.zeros(0)])
+    typical = float(np.median(seen)) if len(seen) else float("nan")
+    if not typical > 0:
+        return {u: np.full(len(e), np.nan) for u, e in eyes.items()}
+    return {u: e / typical for u, e in eyes.items()}
+
+
+def _eyes_open(s: Still) -> bool:
+    return not s.eyes < EYES_OPEN  # NaN (not known) counts as open
 
 
 def join_alpha(a: Still, b: Still, frames: int, fps: float, schedule: str) -> np.ndarray:
@@ -178,11 +205,12 @@ def _smoothest(ends: Sequence[Still], window: Sequence[Still], fps: float) -> tu
     with Hermite α (:func:`jerk`): both ends move with their recordings, and the morph moves the
     head along one line, so where it starts and ends decides how much of the head's speed is lost
     across that line. The shortest of those within :data:`JERK_SLACK` of the least (the head's
-    small movements stop while it morphs). Every schedule gets this join, so schedules differ in α
-    alone."""
-    scored = [(jerk(a, window[n], join_alpha(a, window[n], lead + n, fps, "hermite"), fps), lead + n, lead, n)
-              for lead, a in enumerate(ends)
-              for n in range(1, min(len(window) - 1, TRANSITION_MOST - lead) + 1)]  # fmt: skip
+    small movements stop while it morphs). Only frames with open eyes (:data:`EYES_OPEN`) where
+    there are such pairs. Every schedule gets this join, so schedules differ in α alone."""
+    pairs = [(lead, n) for lead in range(len(ends)) for n in range(1, min(len(window) - 1, TRANSITION_MOST - lead) + 1)]
+    open_eyes = [(lead, n) for lead, n in pairs if _eyes_open(ends[lead]) and _eyes_open(window[n])]
+    scored = [(jerk(ends[lead], window[n], join_alpha(ends[lead], window[n], lead + n, fps, "hermite"), fps),
+               lead + n, lead, n) for lead, n in (open_eyes or pairs)]  # fmt: skip
     least = min(s[0] for s in scored)
     _, _, lead, n = min((frames, score, lead, n) for score, frames, lead, n in scored
                         if score <= least * (1.0 + JERK_SLACK) + 1e-9)  # fmt: skip
@@ -222,11 +250,13 @@ def plan_backdrop(
     schedule: str = "hermite",
     before: Still | None = None,
     hold: int = 2,
+    eyes: dict[str, np.ndarray] | None = None,
 ) -> Backdrop:
     """The :class:`Backdrop` of ``windows`` (consecutive, as selected) of ``patterns``; ``rows`` the
     database's :meth:`~talkinghead.database.store.Speaker.background_rows`; ``before``: the frame shown
     just before (the previous plan's :attr:`Backdrop.last`), joined into the first window; ``hold``:
-    the first window's frames shown before the join out of it may begin (a carried window's all)."""
+    the first window's frames shown before the join out of it may begin (a carried window's all);
+    ``eyes``: :func:`eyes_against_typical` of the database (None: not known)."""
     if schedule not in SCHEDULES:
         raise InputError(f"transition schedule {schedule!r}: give one of {', '.join(SCHEDULES)}")
     if not windows:
@@ -242,8 +272,8 @@ def plan_backdrop(
         if ends and w.frames > 1 and not goes_on:
             step = float(pose_distance(ends[0].pose, still_frame(patterns, rows, w, 0).pose))
             reach = min(w.frames, TRANSITION_MOST + 1)  # the frames a join may morph into
-            lead, n = _smoothest(ends, [still_frame(patterns, rows, w, k) for k in range(reach)], fps)
-            a, b = ends[lead], still_frame(patterns, rows, w, n)
+            lead, n = _smoothest(ends, [still_frame(patterns, rows, w, k, eyes) for k in range(reach)], fps)
+            a, b = ends[lead], still_frame(patterns, rows, w, n, eyes)
             join = Join(at - lead, lead + n, a, b, join_alpha(a, b, lead + n, fps, schedule), step, lead)
             poses[join.at : join.at + join.frames] = a.raw + join.alpha[:, None] * (b.raw - a.raw)
         starts.append(at)
@@ -252,7 +282,7 @@ def plan_backdrop(
         # the next join may begin up to LEAD_MOST frames early, after two frames of this window shown
         shown = w.frames - (0 if join is None else join.frames - join.lead)
         leads = range(max(0, min(LEAD_MOST, shown - (hold if i == 0 else 2))) + 1)
-        ends = [still_frame(patterns, rows, w, w.frames - 1 - k) for k in leads]
+        ends = [still_frame(patterns, rows, w, w.frames - 1 - k, eyes) for k in leads]
     return Backdrop(tuple(windows), tuple(patterns[w.pattern].tag for w in windows), tuple(starts),
                     tuple(joins), poses, schedule, ends[0])  # fmt: skip
 

@@ -25,6 +25,7 @@ from talkinghead.synthesis.backdrop import (
     JoinQuality,
     Still,
     backdrop_pieces,
+    eyes_against_typical,
     frames_of,
     one_frame,
     plan_backdrop,
@@ -72,6 +73,7 @@ class HeadTrack:
         self.schedule = schedule
         self.flow = flow
         self.rows = speaker.background_rows()
+        self.eyes = eyes_against_typical(speaker.background_eyes())
         self.patterns = load_patterns(speaker)
         self.scenes = np.array([p.scene for p in self.patterns], np.int64)
         if (self.scenes < 0).any():
@@ -154,7 +156,7 @@ class HeadTrack:
         carried, self._carry = self._carry, None
         if carried is not None and spans and spans[0][1] >= carried.frames + 2:
             spans = [(spans[0][0], spans[0][1] - carried.frames), *spans[1:]]
-            last: Still | None = still_frame(self.patterns, self.rows, carried, carried.frames - 1)
+            last: Still | None = still_frame(self.patterns, self.rows, carried, carried.frames - 1, self.eyes)
         else:
             carried, last = None, self._last
         before = None if last is None else motion_state(last.pose, last.speed, last.accel)
@@ -162,9 +164,10 @@ class HeadTrack:
         windows = [replace(w, pattern=int(index[w.pattern])) for w in chosen]
         if carried is not None:  # shown on from the frame before, so no join into it, and all of it
             backdrop = plan_backdrop(self.patterns, [carried, *windows], self.rows, self.speaker.fps, self.schedule,
-                                     hold=carried.frames)  # fmt: skip
+                                     hold=carried.frames, eyes=self.eyes)  # fmt: skip
         else:
-            backdrop = plan_backdrop(self.patterns, windows, self.rows, self.speaker.fps, self.schedule, last)
+            backdrop = plan_backdrop(self.patterns, windows, self.rows, self.speaker.fps, self.schedule, last,
+                                     eyes=self.eyes)  # fmt: skip
         self._last = backdrop.last
         return backdrop
 
@@ -184,7 +187,7 @@ class HeadTrack:
         w = backdrop.windows[i]
         k = min(frame - backdrop.starts[i], w.frames - 1)
         self._streaming = True
-        self._last = still = still_frame(self.patterns, self.rows, w, k)
+        self._last = still = still_frame(self.patterns, self.rows, w, k, self.eyes)
         frame_shown = self._decoded_frames(still.utterance, still.row, 1)
         self._shown = None if frame_shown is None else (still.key, frame_shown)
         p = self.patterns[w.pattern]

@@ -100,6 +100,24 @@ CLOSED_GAP = 0.01
 above it)."""
 
 
+EYELIDS = np.array([[33, 160, 158, 133, 153, 144], [362, 385, 387, 263, 373, 380]], np.intp)
+"""Per eye (left, right): its corner, two upper-lid points, the other corner, two lower-lid points,
+as :func:`eye_openness` reads them."""
+
+
+def eye_openness(points: np.ndarray) -> np.ndarray:
+    """(N, 478, ≥2) landmarks → (N,) how far the eyes are open: per eye the mean of its two lid gaps
+    over its corner distance (in the image plane, so free of the face's size; a blink takes it toward
+    0), the mean of the two eyes (NaN where undefined)."""
+    p = np.asarray(points, np.float64)[..., :2]
+    e = p[:, EYELIDS]  # (N, 2, 6, 2)
+    gaps = np.linalg.norm(e[:, :, 1] - e[:, :, 5], axis=-1) + np.linalg.norm(e[:, :, 2] - e[:, :, 4], axis=-1)
+    width = np.linalg.norm(e[:, :, 0] - e[:, :, 3], axis=-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = (gaps / (2.0 * width)).mean(axis=1)
+    return np.where(np.isfinite(out), out, np.nan)
+
+
 def closed_mouth(points: np.ndarray) -> np.ndarray:
     """(N, 478, ≥2) landmarks → (N,) bool: the lips are closed (inner gap < :data:`CLOSED_GAP`
     of the eye-corner distance; scale and pose free)."""
