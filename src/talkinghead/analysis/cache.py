@@ -48,8 +48,9 @@ class UtteranceResult:
     ``valid`` (face found), ``pose`` ``(N, 6)`` (``rx ry rz tx ty tz``), ``landmarks`` ``(N, L, D)``
     float32 (the 478×3 face mesh or lip points only), ``mouths`` ``(N, H, W, 3)`` uint8 normalized
     mouth images with ``alpha`` ``(N, H, W)`` uint8, ``frame`` (index in the recording; default
-    ``0 … N−1``), ``eyes`` how far the eyes are open (:func:`~talkinghead.vision.landmarks.eye_openness`,
-float32, NaN where unknown). ``timing`` is ``Timing.to_dict()`` of the utterance, on the video's clock;
+    ``0 … N−1``), ``eyes`` how far the eyes are open (float32,
+    :func:`~talkinghead.vision.landmarks.eye_openness`; NaN where not known). ``timing`` is
+    ``Timing.to_dict()`` of the utterance, on the video's clock;
     ``av_offset`` how much later the recording's sound came than its mouth (s; the build moved the
     timing by it, :mod:`talkinghead.analysis.avsync`; 0 when in sync).
     """

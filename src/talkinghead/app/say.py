@@ -20,6 +20,7 @@ from talkinghead.markup import parse
 from talkinghead.models.weights import Weights
 from talkinghead.speech.audio import check_audio_input, load_audio
 from talkinghead.speech.tts import check_script, preload
+from talkinghead.studio.default import open_default_speaker
 from talkinghead.synthesis.backdrop import JoinQuality
 from talkinghead.synthesis.pipeline import Plan, Synthesizer
 from talkinghead.synthesis.shape import DEFAULT_BOUNDS
@@ -144,10 +145,6 @@ def say_with(
 
 def _speaker(request: SayRequest, notify: Callable[[str], None] | None) -> Speaker:
     if request.speaker is None:  # the built-in synthetic speaker, built once and cached
-        # imported here: its build machinery (the analysis pipeline) takes a third of a second to
-        # import, which a `say` with a speaker of its own need not pay
-        from talkinghead.studio.default import open_default_speaker
-
         return open_default_speaker(rebuild=request.rebuild_default, notify=notify)
     return open_speaker(request.speaker)
 

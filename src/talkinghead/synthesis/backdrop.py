@@ -230,8 +230,9 @@ def continued(windows: Sequence[Window]) -> list[Window]:
     """``windows`` with each that starts at most :data:`CONTINUE_MOST` frames after the one before ends,
     in the same recording, moved back to start where it ends: the recording goes on from one to the
     other as recorded (a morph between two frames of one recording a few frames apart is a dissolve
-    of the head's own motion, with its speed lost across the morph's line). A window that would then
-    show frames the one before showed, or leave its pattern by more than that, is left where it is."""
+    of the head's own motion, with its speed lost across the morph's line). Only forward: a window that
+    starts on frames the one before showed is joined as it is, and so is one too short to keep its
+    last :data:`LEAD_MOST` frames (where the next join may begin) inside its pattern once moved."""
     out = list(windows[:1])
     for w in windows[1:]:
         end = out[-1].first + out[-1].frames

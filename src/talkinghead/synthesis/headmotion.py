@@ -54,7 +54,8 @@ W_ACROSS = 1.0
 """Weight of the speed a join loses across its line (:func:`_speed_across`), as of a speed difference
 (which it is: the head's speed changes by that much at once)."""
 ACROSS_EPS = 0.5
-"""Pose distance (Eq. 4.1 units) below which two poses count as one for :func:`_speed_across`."""
+"""Pose distance (Eq. 4.1 units) that softens the line between two poses in :func:`_speed_across`: for
+poses much nearer than this the line has no direction, and all of the speed counts as lost."""
 EXPRESSION_MISMATCH = 50.0
 """What a window recorded with another expression than the mouths show costs more (Eq. 4.14 units:
 fifty degrees of pose): it is chosen only where no pattern of the right expression can show the span."""
