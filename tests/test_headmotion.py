@@ -83,8 +83,9 @@ def test_patterns_of_a_built_database_can_be_selected(grid4_speaker):
         assert w.utterance in names and p.start <= w.first and w.first + w.frames <= p.start + len(p)
 
 
-def test_a_database_keeps_how_far_the_eyes_are_open_in_every_background_frame(grid4_speaker, tmp_path):
-    """A build stores each background frame's eye openness; a database built before it reads as not known."""
+def test_a_database_keeps_how_far_the_eyes_are_open_in_every_background_frame(grid4_speaker, tmp_path, capsys):
+    """A build stores each background frame's eye openness; a database built before it reads as not known,
+    and ``info`` says to rebuild it."""
     import shutil
 
     import pyarrow.parquet as pq
@@ -103,3 +104,11 @@ def test_a_database_keeps_how_far_the_eyes_are_open_in_every_background_frame(gr
     pq.write_table(table.drop_columns([BACKGROUND_EYES]), older / BACKGROUND_POSES)
     before = open_speaker(older).background_eyes()
     assert set(before) == set(rows) and all(np.isnan(e).all() for e in before.values())
+    from talkinghead.cli import main
+    from talkinghead.database.info import info
+
+    assert info(speaker)["eyes_stored"] and not info(open_speaker(older))["eyes_stored"]
+    capsys.readouterr()
+    assert main(["info", str(older)]) == 0
+    assert "rebuild so that joins begin and end on open eyes" in capsys.readouterr().out
+    assert main(["info", str(grid4_speaker)]) == 0 and "open eyes" not in capsys.readouterr().out

@@ -161,6 +161,9 @@ def cmd_info(args: argparse.Namespace) -> int:
     scenes = data.get("head_motion_scenes") or 0
     print("  head-motion patterns: " + (", ".join(f"{t} {p['count']} ({p['seconds']:.1f} s)" for t, p in moves.items())
           or "none (the head replays one recording)") + (f"; in {scenes} scenes (a text moves in one)" if scenes > 1 else ""))  # fmt: skip
+    if moves and not data.get("eyes_stored", True):
+        print("  joins between patterns: on any frames (built before the eyes' openness was stored; rebuild so that "
+              "joins begin and end on open eyes)")  # fmt: skip
     for line in _capability_lines(data.get("capability")):
         print(line)
     return 0

@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from talkinghead.database.layout import LIP_MODEL, LIP_SOUND_MODEL, PATTERN_SCENE, REPORT
+from talkinghead.database.layout import BACKGROUND_EYES, LIP_MODEL, LIP_SOUND_MODEL, PATTERN_SCENE, REPORT
 from talkinghead.database.store import Speaker
 from talkinghead.speech.lipmodel import LipModel
 from talkinghead.speech.phones import SAPI_PHONES
@@ -25,7 +25,8 @@ def info(speaker: Speaker) -> dict[str, Any]:
     sound after the mouth: positive). ``expressions``: frames per expression label, and where the labels
     came from (:func:`_expression_info`). ``head_motion_patterns``: per tag, the count and total seconds
     of the patterns (:mod:`talkinghead.analysis.patterns`); ``head_motion_scenes``: how many scenes
-    their recordings form (None: not stored by the build).
+    their recordings form (None: not stored by the build); ``eyes_stored``: whether the build stored how
+    far the eyes are open in its background frames (a join begins and ends on open eyes only then).
     """
     f = speaker.frames
     ok = f.valid
@@ -56,6 +57,7 @@ def info(speaker: Speaker) -> dict[str, Any]:
         "av_offsets": {s.utterance: s.av_offset_s for s in meta.sources if s.av_offset_s},
         "head_motion_patterns": _pattern_info(speaker),
         "head_motion_scenes": _scene_count(speaker),
+        "eyes_stored": BACKGROUND_EYES in speaker.backgrounds().column_names,
     }
 
 
