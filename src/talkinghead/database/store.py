@@ -198,8 +198,25 @@ class Speaker:
         return Timing(duration=src.duration, words=words, phones=phones)
 
     def backgrounds(self) -> pa.Table:
-        """Per-frame head poses of the background sequences (``backgrounds/poses.parquet``)."""
+        """Per-frame head poses of the background sequences (``backgrounds/poses.parquet``), read once
+        and kept (Arrow tables do not change)."""
+        return self._backgrounds
+
+    @functools.cached_property
+    def _backgrounds(self) -> pa.Table:
         return self._table(BACKGROUND_POSES, BACKGROUND_SCHEMA)
+
+    @functools.cached_property
+    def _background_order(self) -> dict[str, np.ndarray]:
+        """Per utterance, the rows of :meth:`backgrounds` that are its frames, in frame order."""
+        t = self.backgrounds()
+        utt = np.asarray(t.column("utterance").to_numpy(zero_copy_only=False)).astype(str)
+        frame = np.asarray(t.column("frame").to_numpy(), np.int64)
+        out = {}
+        for u in np.unique(utt):
+            sel = np.flatnonzero(utt == u)
+            out[str(u)] = sel[np.argsort(frame[sel], kind="stable")]
+        return out
 
     def background_rows(self) -> dict[str, tuple[np.ndarray, np.ndarray, int]]:
         """Per utterance: poses (F, 6) and valid flags of :meth:`backgrounds` in frame order (valid
@@ -211,16 +228,13 @@ class Speaker:
     @functools.cached_property
     def _background_rows(self) -> dict[str, tuple[np.ndarray, np.ndarray, int]]:
         t = self.backgrounds()
-        utt = np.asarray(t.column("utterance").to_numpy(zero_copy_only=False)).astype(str)
         frame = np.asarray(t.column("frame").to_numpy(), np.int64)
         valid = np.asarray(t.column("valid").to_numpy(zero_copy_only=False), bool)
         poses = np.stack([np.asarray(t.column(c).to_numpy(), np.float64) for c in POSE_COLUMNS], 1)
         out = {}
-        for u in np.unique(utt):
-            sel = np.flatnonzero(utt == u)
-            sel = sel[np.argsort(frame[sel], kind="stable")]
+        for u, sel in self._background_order.items():
             ok = valid[sel] & np.isfinite(poses[sel]).all(axis=1)
-            out[str(u)] = (poses[sel], ok, int(frame[sel[0]]))
+            out[u] = (poses[sel], ok, int(frame[sel[0]]))
         return out
 
     def background_eyes(self) -> dict[str, np.ndarray]:
@@ -232,17 +246,11 @@ class Speaker:
     @functools.cached_property
     def _background_eyes(self) -> dict[str, np.ndarray]:
         t = self.backgrounds()
-        rows = self.background_rows()
+        order = self._background_order
         if BACKGROUND_EYES not in t.column_names:
-            return {u: np.full(len(poses), np.nan) for u, (poses, _, _) in rows.items()}
-        utt = np.asarray(t.column("utterance").to_numpy(zero_copy_only=False)).astype(str)
-        frame = np.asarray(t.column("frame").to_numpy(), np.int64)
+            return {u: np.full(len(sel), np.nan) for u, sel in order.items()}
         eyes = np.asarray(t.column(BACKGROUND_EYES).to_numpy(zero_copy_only=False), np.float64)
-        out = {}
-        for u in rows:
-            sel = np.flatnonzero(utt == u)
-            out[u] = eyes[sel[np.argsort(frame[sel], kind="stable")]]
-        return out
+        return {u: eyes[sel] for u, sel in order.items()}
 
     def patterns(self) -> pa.Table:
         return self._table(PATTERNS, PATTERN_SCHEMA)
