@@ -144,18 +144,20 @@ def synthesize_script(script: Script, engine: TTSEngine) -> Speech:
     return concatenate(parts, engine.sample_rate, engine.name)
 
 
-def speak(source: str, voice: str = DEFAULT_VOICE) -> Speech:
-    """Speak tagged text (see :mod:`talkinghead.markup`) with ``voice``."""
-    return speak_script(parse(source), voice)
+def speak(source: str, voice: str = DEFAULT_VOICE, engine: TTSEngine | None = None) -> Speech:
+    """Speak tagged text (see :mod:`talkinghead.markup`) with ``voice`` (or ``engine``: :func:`speak_script`)."""
+    return speak_script(parse(source), voice, engine)
 
 
-def speak_script(script: Script, voice: str = DEFAULT_VOICE) -> Speech:
-    """Speak a parsed script with ``voice``.
+def speak_script(script: Script, voice: str = DEFAULT_VOICE, engine: TTSEngine | None = None) -> Speech:
+    """Speak a parsed script with ``voice``, the process's shared engine of it (:func:`get_engine`), or
+    with ``engine`` when given: piper's speech varies with its noise, which goes on from one call of an
+    engine to the next, so what must come out the same in any process speaks with an engine of its own.
 
     Every word is checked first (unknown voice, empty text, more than :data:`~talkinghead.speech.sentences.MAX_WORDS` words or
     an unpronounceable word raise :class:`InputError`), so nothing is synthesised in vain.
     """
-    engine = get_engine(voice)
+    engine = engine or get_engine(voice)
     check_length(check_script(script))
     return synthesize_script(script, engine)
 

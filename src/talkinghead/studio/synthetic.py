@@ -35,8 +35,9 @@ from talkinghead.files import atomic_path, write_text_atomic
 from talkinghead.markup import strip_tags
 from talkinghead.npz import DamagedFile, read_npz, write_npz
 from talkinghead.speech.audio import Audio
+from talkinghead.speech.engines import PiperEngine
 from talkinghead.speech.timing import Timing
-from talkinghead.speech.tts import Speech, speak
+from talkinghead.speech.tts import Speech, TTSEngine, speak
 from talkinghead.speech.utterance import concatenate, silence
 from talkinghead.studio import rig
 from talkinghead.studio.inner_mouth import MouthPoints, draw_inner_mouth
@@ -159,10 +160,10 @@ class Truth:
 # --- one take -------------------------------------------------------------------------------------
 
 
-def _speech(take: Take, rng: np.random.Generator):
+def _speech(take: Take, rng: np.random.Generator, engine: TTSEngine):
     """The take's audio and exact timing: TTS speech with ``lead``/``tail`` pauses and room tone."""
 
-    spoken = speak(take.text)
+    spoken = speak(take.text, engine=engine)
     rate = spoken.audio.rate
     parts = [silence(take.lead, rate, spoken.engine), spoken, silence(take.tail, rate, spoken.engine)]
     whole = concatenate(parts, rate, spoken.engine)
@@ -240,16 +241,24 @@ def inner_gap(landmarks: np.ndarray) -> np.ndarray:
 
 
 def render_take(
-    take: Take, folder: str | os.PathLike, fps: float = FPS, seed: int = 0, face: rig.Face | None = None
+    take: Take,
+    folder: str | os.PathLike,
+    fps: float = FPS,
+    seed: int = 0,
+    face: rig.Face | None = None,
+    engine: TTSEngine | None = None,
 ) -> Truth:
-    """Render ``take`` into ``folder``: ``NAME.mp4``, ``NAME.txt``, ``NAME.truth.npz``; its truth."""
+    """Render ``take`` into ``folder``: ``NAME.mp4``, ``NAME.txt``, ``NAME.truth.npz``; its truth.
+    ``engine``: the voice that speaks it (None: one of its own, loaded afresh), not the process's
+    shared one, so the take is the same whatever the process said before (piper's noise goes on from
+    call to call of one engine)."""
 
     if fps <= 0:
         raise InputError(f"fps must be > 0, not {fps}")
     face = face or rig.load_face()
     folder = Path(folder)
     rng = np.random.default_rng([seed, *take.name.encode()])
-    speech = _speech(take, rng)
+    speech = _speech(take, rng, engine or PiperEngine())
     tracks = take_tracks(take, speech.timing, fps, rng)
     points = posed_shapes(face, tracks["controls"], tracks["angles"], tracks["translation"])
     frames = render_frames(face, points, tracks["angles"], tracks["translation"])
@@ -354,12 +363,13 @@ def render_session(
         raise InputError("the session has no takes")
     out = check_session_folder(folder)
     face = rig.load_face()
+    engine = PiperEngine()  # the session's own voice: the same takes in any process
     bar = None
     if progress is True:
         bar = tqdm(total=len(takes), desc="render", unit="take", dynamic_ncols=True)
     lines, timed = [], []
     for k, take in enumerate(takes):
-        truth = render_take(take, out, fps=fps, seed=seed, face=face)
+        truth = render_take(take, out, fps=fps, seed=seed, face=face, engine=engine)
         row = {"video": f"{take.name}.mp4", "text": truth.meta.get("text") or _plain(take.text),
                "expression": take.expression, "kind": take.kind}  # fmt: skip
         lines.append(json.dumps(row))
