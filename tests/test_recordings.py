@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -154,3 +155,35 @@ def test_a_manifest_may_label_any_expression_and_one_shown_after_the_speech(tmp_
     (tmp_path / "bad.jsonl").write_text(json.dumps({"video": "a.mp4", "expression": "Big smile"}) + "\n")
     with pytest.raises(InputError, match=r"bad\.jsonl:1: expression 'Big smile' is not one lower-case word"):
         discover([tmp_path / "bad.jsonl"])
+
+
+def test_a_manifest_may_say_where_a_take_changes_expression(tmp_path):
+    """``changes`` gives the expression from each second on; the frames whose centre has passed a change
+    show it (also in a part of a long recording, by its frame numbers); bad changes are refused naming
+    the row and the change."""
+    touch(tmp_path, "a.mp4")
+    row = {"video": "a.mp4", "text": "hi there", "expression": "neutral", "changes": [[0.5, "smile"], [1.2, "neutral"]]}
+    (tmp_path / "m.jsonl").write_text(json.dumps(row) + "\n")
+    (rec,) = discover([tmp_path / "m.jsonl"])
+    assert rec.changes == ((0.5, "smile"), (1.2, "neutral"))
+    assert replace(rec, changes=()).key() != rec.key()  # new labels: the take is analysed again
+    timing = Timing(2.0, (Segment("hi", 0.2, 1.0),), (Segment("hh", 0.2, 1.0),))
+    labels = frame_expressions("neutral", timing, 50, 25.0, rec.changes)
+    assert list(labels) == ["neutral"] * 12 + ["smile"] * 18 + ["neutral"] * 20
+    part = frame_expressions("neutral", timing, 10, 25.0, rec.changes, frames=np.arange(25, 35))
+    assert list(part) == ["smile"] * 5 + ["neutral"] * 5
+    assert list(frame_expressions(None, timing, 20, 25.0, rec.changes)[10:14]) == ["", "", "smile", "smile"]
+    bad = [
+        ({"changes": "smile"}, "is not a list"),
+        ({"changes": [[0.5]]}, r"change \[0\.5\] is not \[seconds, expression\]"),
+        ({"changes": [[0.5, "Smile"]]}, "is not"),
+        ({"changes": [[1.0, "smile"], [0.5, "neutral"]]}, "must be >= 0 and rise"),
+        ({"changes": [[0.5, "neutral"]]}, "shows 'neutral' already"),
+        ({"changes": [[0.5, "smile_after"]]}, "is a take's label"),
+        ({"expression": "smile_after", "changes": [[0.5, "neutral"]]}, "shows after the speech already"),
+    ]
+    for k, (fields, message) in enumerate(bad):
+        path = tmp_path / f"bad{k}.jsonl"
+        path.write_text(json.dumps({"video": "a.mp4", "text": "hi", **fields}) + "\n")
+        with pytest.raises(InputError, match=rf"bad{k}\.jsonl:1: .*{message}"):
+            discover([path])

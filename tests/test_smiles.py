@@ -16,6 +16,7 @@ import pytest
 from conftest import data_path
 from talkinghead.analysis.expressions import (
     AUTO,
+    CHANGING,
     UNLABELLED,
     frame_expressions,
     label_frames,
@@ -152,6 +153,8 @@ def test_labels_per_mode_and_what_speaker_json_says():
     ]
     assert [source_expression(e, m) for e, m in ((None, "auto"), (None, "manifest"), ("smile", "neutral"),
                                                  ("smile", "auto"))] == [AUTO, "neutral", "neutral", "smile"]  # fmt: skip
+    changes = ((1.0, "smile"),)
+    assert [source_expression("neutral", m, changes) for m in ("auto", "manifest", "neutral")] == [CHANGING, CHANGING, "neutral"]
     n = 40 * int(FPS)
     level = np.zeros(n)
     level[600:700] = 1.0
@@ -217,7 +220,7 @@ def test_the_default_speaker_stores_every_frames_smile_intensity(default_speaker
     assert f.smile_intensity is not None and f.smile_intensity.shape == (len(f),)
     summary = info(default_speaker)
     assert summary["expression_detector"]["detector"]["method"] == "supervised"
-    assert summary["expression_sources"] == {"neutral": 11, "smile": 4, "smile_after": 4}
+    assert summary["expression_sources"] == {"neutral": 11, "smile": 4, "smile_after": 4, CHANGING: 8}
     assert summary["smile_intensity"]["smile"] > 0.5 > summary["smile_intensity"]["neutral"]
 
 

@@ -52,7 +52,8 @@ class UtteranceResult:
     :func:`~talkinghead.vision.landmarks.eye_openness`; NaN where not known). ``timing`` is
     ``Timing.to_dict()`` of the utterance, on the video's clock;
     ``av_offset`` how much later the recording's sound came than its mouth (s; the build moved the
-    timing by it, :mod:`talkinghead.analysis.avsync`; 0 when in sync).
+    timing by it, :mod:`talkinghead.analysis.avsync`; 0 when in sync). ``changes`` the manifest's
+    changes of expression while the take goes on (:attr:`~talkinghead.analysis.recordings.Recording.changes`).
     """
 
     utterance: str
@@ -72,6 +73,7 @@ class UtteranceResult:
     frame: np.ndarray | None = None
     av_offset: float = 0.0
     eyes: np.ndarray | None = None
+    changes: tuple[tuple[float, str], ...] = ()
 
     def __post_init__(self) -> None:
         n = len(np.asarray(self.time))
@@ -107,6 +109,7 @@ class UtteranceResult:
             raise ValueError(f"UtteranceResult {self.utterance!r}: landmarks must be (N, L, D)")
         object.__setattr__(self, "fps", float(self.fps))
         object.__setattr__(self, "timing", dict(self.timing))
+        object.__setattr__(self, "changes", tuple((float(t), str(e)) for t, e in self.changes))
 
     def __len__(self) -> int:
         return len(self.time)
@@ -163,6 +166,7 @@ def save_utterance(
         "frames": len(result),
         "timing": result.timing,
         "av_offset": result.av_offset,
+        "changes": [list(c) for c in result.changes],
         "settings": settings,
     }
     arrays = {name: getattr(result, name) for name in _ARRAYS}
@@ -209,6 +213,7 @@ def read_utterance(path: str | os.PathLike) -> UtteranceResult:
             fps=meta["fps"],
             timing=meta["timing"],
             av_offset=float(meta.get("av_offset", 0.0)),
+            changes=tuple(meta.get("changes", ())),
             **arrays,
         )
     except (ValueError, KeyError, TypeError) as e:

@@ -20,6 +20,9 @@ from talkinghead.vision.geometry import LipGeometry
 
 AUTO = "auto"
 """``speaker.json`` ``sources[].expression`` of an utterance whose labels the detector gave."""
+CHANGING = "changing"
+"""``speaker.json`` ``sources[].expression`` of a take whose manifest gives ``changes``: its expression
+changes while it is spoken (``frames.parquet`` holds each frame's)."""
 UNLABELLED = ""
 """The per-frame label of a frame whose recording has none (before the detector or the mode decides)."""
 
@@ -29,24 +32,42 @@ AFTER = "_after"
 after speaking), and so for any other expression (``surprise_after``)."""
 
 
-def frame_expressions(expression: str | None, timing: Timing, n: int, fps: float) -> np.ndarray:
+def frame_expressions(
+    expression: str | None,
+    timing: Timing,
+    n: int,
+    fps: float,
+    changes: Sequence[tuple[float, str]] = (),
+    frames: np.ndarray | None = None,
+) -> np.ndarray:
     """Per-frame expression label: an ``X_after`` take is neutral while speaking and ``X`` after its
-    last word (``smile_after``: smiling after); any other label holds throughout; an unlabelled
-    recording (None) is :data:`UNLABELLED` throughout."""
+    last word (``smile_after``: smiling after); any other label holds throughout, up to the first of
+    the take's ``changes`` (seconds on the recording's clock, the expression from then on: a frame
+    shows the one its centre has passed; ``frames`` the frames' numbers in the recording, default
+    ``0 … n−1``); an unlabelled recording (None) is :data:`UNLABELLED` before any change."""
     if expression is None:
-        return np.full(n, UNLABELLED)
-    if not expression.endswith(AFTER):
-        return np.full(n, expression)
-    end = timing.words[-1].end if timing.words else 0.0
-    t = (np.arange(n) + 0.5) / fps
-    return np.where(t >= end, expression[: -len(AFTER)], "neutral")
+        out = np.full(n, UNLABELLED, dtype=object)
+    elif not expression.endswith(AFTER):
+        out = np.full(n, expression, dtype=object)
+    else:
+        end = timing.words[-1].end if timing.words else 0.0
+        t = (np.arange(n) + 0.5) / fps
+        out = np.where(t >= end, expression[: -len(AFTER)], "neutral").astype(object)
+    if changes:
+        at = ((np.arange(n) if frames is None else np.asarray(frames, np.float64)) + 0.5) / fps
+        for start, label in changes:
+            out[at >= start] = label
+    return out.astype(str)
 
 
-def source_expression(expression: str | None, mode: str) -> str:
-    """What ``speaker.json`` says of an utterance's expression: the manifest's label, :data:`AUTO`
-    where the detector labels it, ``neutral`` where nothing does (or every label is ignored)."""
+def source_expression(expression: str | None, mode: str, changes: Sequence[tuple[float, str]] = ()) -> str:
+    """What ``speaker.json`` says of an utterance's expression: the manifest's label, :data:`CHANGING`
+    for a take with ``changes``, :data:`AUTO` where the detector labels it, ``neutral`` where nothing
+    does (or every label is ignored)."""
     if mode == "neutral":
         return "neutral"
+    if changes:
+        return CHANGING
     if expression is None:
         return AUTO if mode == AUTO else "neutral"
     return expression

@@ -57,6 +57,7 @@ def normalize_recording(rec: Recording, t: Track, mask: FaceMask, settings: Buil
         utterance=rec.id,
         source=str(rec.video),
         expression=rec.expression,
+        changes=rec.changes,
         kind=rec.kind if t.has_speech else "conversation",
         fps=t.fps,
         time=np.arange(n) / t.fps,

@@ -5,7 +5,11 @@ A folder holds videos, each with an optional sidecar transcript and optional sid
 ``{"video": "a/01.mp4", "audio": null, "text": "…", "expression": "neutral", "kind": "speech"}``
 with paths relative to the manifest; without ``"text"`` its video's sidecar transcript is used.
 A recording without ``"expression"`` (every video of a folder) is unlabelled: the build finds its
-smiles (``build --expressions auto``, :mod:`talkinghead.models.smiles`) or takes it as neutral.
+smiles (``build --expressions auto``, :mod:`talkinghead.models.smiles`) or takes it as neutral. A take
+whose expression changes while it is spoken says where in ``"changes"``: ``[[2.16, "smile"], [3.9,
+"neutral"]]``, the expression from each second of the recording on (``"expression"`` is the one before
+the first change); the selection can then switch expression inside that recording (thesis sec. 3.2.1:
+smiles begin between words and clauses, or before the last syllable).
 Without any transcript the build recognises phones.
 
 Sidecar transcripts, the first found counts (:func:`sidecar_transcript`): ``NAME.txt`` plain text,
@@ -36,6 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
+from talkinghead.analysis.expressions import AFTER
 from talkinghead.analysis.subtitles import SUBTITLE_SUFFIXES, read_subtitles, transcript
 from talkinghead.errors import InputError
 from talkinghead.files import jsonl_rows
@@ -49,7 +54,7 @@ EXPRESSIONS = ("neutral", "smile", "smile_after")
 ``surprise``, or ``surprise_after`` for one shown after the speech): :data:`EXPRESSION_LABEL`."""
 EXPRESSION_LABEL = re.compile(r"[a-z][a-z_]*")
 KINDS = ("speech", "conversation")
-MANIFEST_FIELDS = frozenset({"video", "audio", "text", "timing", "expression", "kind", "id"})
+MANIFEST_FIELDS = frozenset({"video", "audio", "text", "timing", "expression", "changes", "kind", "id"})
 TIMING_SUFFIX = ".timing.json"
 """Sidecar with the exact word and phone timing of a video (the JSON of ``talkinghead tts --timing``)."""
 TRANSCRIPT_SUFFIXES = (".txt", ".align", ".TextGrid", *SUBTITLE_SUFFIXES)
@@ -85,6 +90,7 @@ class Recording:
     timing: Path | None = None  # exact word/phone timing (JSON): used instead of aligning the audio
     start: float = 0.0
     end: float | None = None  # None: to the end of the recording
+    changes: tuple[tuple[float, str], ...] = ()  # (s on the recording's clock, expression from then on)
 
     @property
     def whole(self) -> bool:
@@ -99,6 +105,8 @@ class Recording:
                 st = p.stat()
                 h.update(f"{p.resolve()}|{st.st_size}|{st.st_mtime_ns}".encode())
         h.update(f"|{self.text}|{self.expression}|{self.kind}".encode())
+        if self.changes:
+            h.update(f"|{self.changes!r}".encode())
         if not self.whole:
             h.update(f"|{self.start!r}|{self.end!r}".encode())
         return h.hexdigest()[:16]
@@ -260,6 +268,7 @@ def _from_manifest(path: Path) -> list[Recording]:
                              f"{', '.join(EXPRESSIONS)}")  # fmt: skip
         if kind not in KINDS:
             raise InputError(f"{where}: kind {kind!r} is not one of {', '.join(KINDS)}")
+        changes = expression_changes(row.get("changes"), expression, where)
         video = (path.parent / row["video"]).resolve()
         audio = (path.parent / row["audio"]).resolve() if row.get("audio") else None
         text = row.get("text")
@@ -277,9 +286,39 @@ def _from_manifest(path: Path) -> list[Recording]:
                 expression=expression,
                 kind=kind,
                 timing=timing,
+                changes=changes,
             )
         )
     return out
+
+
+def expression_changes(raw: object, expression: str | None, where: str) -> tuple[tuple[float, str], ...]:
+    """A manifest's ``"changes"`` (None: none) as ``((seconds, expression), …)``, checked: each a pair of
+    a time ≥ 0 and an expression label, the times rising, each a change from the one before."""
+    if raw is None:
+        return ()
+    hint = 'give [[seconds, "expression"], ...], e.g. [[2.16, "smile"], [3.9, "neutral"]]'
+    if not isinstance(raw, list):
+        raise InputError(f"{where}: changes {raw!r} is not a list; {hint}")
+    if expression is not None and expression.endswith(AFTER):
+        raise InputError(f"{where}: expression {expression!r} shows after the speech already; give changes "
+                         f"with a plain expression (e.g. neutral), or no changes")  # fmt: skip
+    out: list[tuple[float, str]] = []
+    before = expression or "neutral"
+    for item in raw:
+        ok = isinstance(item, list) and len(item) == 2 and isinstance(item[0], (int, float))
+        if not ok or not isinstance(item[1], str) or not EXPRESSION_LABEL.fullmatch(item[1]):
+            raise InputError(f"{where}: change {item!r} is not [seconds, expression]; {hint}")
+        t, label = float(item[0]), item[1]
+        if label.endswith(AFTER):
+            raise InputError(f"{where}: change {item!r}: {label!r} is a take's label; give the expression shown")
+        if t < 0 or (out and t <= out[-1][0]):
+            raise InputError(f"{where}: change {item!r}: the times must be >= 0 and rise; {hint}")
+        if label == before:
+            raise InputError(f"{where}: change {item!r}: the take shows {label!r} already; drop that change")
+        out.append((t, label))
+        before = label
+    return tuple(out)
 
 
 def discover(inputs: list[str | Path]) -> list[Recording]:

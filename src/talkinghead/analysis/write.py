@@ -211,11 +211,11 @@ def _add_utterances(
         res = read_utterance(paths[uid])
         mediapipe.append(res.landmarks)
         phones.append(res.phone)
-        expr = frame_expressions(res.expression, res.timing_value(), len(res), res.fps)
+        expr = frame_expressions(res.expression, res.timing_value(), len(res), res.fps, res.changes, res.frame)
         ok = np.isfinite(lips[uid]).all(axis=(1, 2))
         lm = np.nan_to_num(lips[uid])
         stored = replace(
-            res, valid=res.valid & ok, landmarks=lm, expression=source_expression(res.expression, mode)
+            res, valid=res.valid & ok, landmarks=lm, expression=source_expression(res.expression, mode, res.changes)
         )
         spans[uid] = writer.add_utterance(
             utterance_rows(stored, np.where(expr == UNLABELLED, "neutral", expr))

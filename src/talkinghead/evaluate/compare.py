@@ -218,7 +218,8 @@ def evaluate(
             skipped.append(f"{rec.id}: {exc}")
             continue
         phones = real.timing.phones_at_frames(real.fps, len(real.valid))
-        tags = recording_tags(rec.expression, real.timing, len(real.valid), real.fps, patterns)
+        tags = recording_tags(rec.expression, real.timing, len(real.valid), real.fps, patterns,
+                              changes=rec.changes, first_frame=round(rec.start * real.fps))  # fmt: skip
         synth, chosen = ctx.trajectories(real, look, rec.video, tags)
         row: dict[str, Any] = {"utterance": rec.id, "frames": len(real.valid), "expression": rec.expression or NEUTRAL,
                                "expression_right": round(expression_right(chosen.expressions, tags.truth), 4)}  # fmt: skip

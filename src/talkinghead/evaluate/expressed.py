@@ -4,7 +4,8 @@ A recording left out of the database is driven by its real audio; its expression
 user would write for it: a take smiling while speaking is all inside ``<prosody
 expression="smile">``; a take smiling after speaking (``smile_after``) is neutral speech followed by a
 ``<smilepattern/>`` in the silence after its last word, as ``say`` shows it
-(:mod:`talkinghead.synthesis.smiles`); any other take is its label throughout. The truth the selection
+(:mod:`talkinghead.synthesis.smiles`); any other take is its label throughout, and a take whose
+manifest gives ``changes`` has each stretch inside tags of its expression. The truth the selection
 is scored against is the build's labelling of the same recording
 (:func:`~talkinghead.analysis.write.frame_expressions`).
 """
@@ -40,11 +41,15 @@ def recording_tags(
     fps: float,
     patterns: Sequence[SmilePattern],
     window: int = 1,
+    changes: Sequence[tuple[float, str]] = (),
+    first_frame: int = 0,
 ) -> RecordingTags:
     """The tags of a recording of ``expression`` (its manifest's; None: unlabelled, spoken untagged)
-    over ``count`` frames at ``fps``."""
+    over ``count`` frames at ``fps``, with the manifest's ``changes`` (seconds on the recording's clock;
+    ``first_frame`` the number of its first frame there)."""
     expression = expression or NEUTRAL
-    truth = np.asarray(frame_expressions(expression, timing, count, fps)).astype(str)
+    frames = first_frame + np.arange(count)
+    truth = np.asarray(frame_expressions(expression, timing, count, fps, changes, frames)).astype(str)
     pinned = np.full(count, -1, np.int64)
     if expression.endswith(AFTER):
         tagged = [NEUTRAL] * count
