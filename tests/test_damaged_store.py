@@ -280,7 +280,7 @@ def test_an_interrupted_rebuild_of_the_default_speaker_keeps_the_old_one(
         tmp_path
         / "cache"
         / FOLDER
-        / cache_key(DefaultSession(sentences=1, smile=1, smile_after=1), list(SENTENCES))
+        / cache_key(DefaultSession(sentences=1, smile=1, smile_after=1, switch=1), list(SENTENCES))
     )
     old = shutil.copytree(grid4_speaker, final / "speaker")
     before = (old / "speaker.json").read_bytes()

@@ -29,7 +29,7 @@ def test_session_size_from_the_environment(monkeypatch):
     assert default.DefaultSession.from_env() == default.DefaultSession()
     monkeypatch.setenv(default.ENV_SENTENCES, "3")
     s = default.DefaultSession.from_env()
-    assert (s.sentences, s.smile, s.smile_after) == (3, 2, 2)
+    assert (s.sentences, s.smile, s.smile_after, s.switch) == (3, 2, 2, 2)
     for bad in ("0", "many"):
         monkeypatch.setenv(default.ENV_SENTENCES, bad)
         with pytest.raises(InputError, match=default.ENV_SENTENCES):

@@ -266,3 +266,37 @@ def test_run_middles_pick_the_middle_frame_of_each_run():
     frames = ["sil", "m", "ae", "p", "p", "iy", "b", "b", "b", "m"]
     assert run_middles(frames, ("p", "b", "m")).tolist() == [1, 4, 7, 9]
     assert run_middles([], ("p",)).tolist() == []
+
+
+def test_a_switch_take_changes_expression_inside_its_words():
+    """``smile_words`` spans make a smile rise and fall in the middle of a word's longest phone; the
+    session's switch takes change every SWITCH_EVERY words, starting neutral and smiling in turn, and
+    their manifest rows give each change at the frame the label changes."""
+    from talkinghead.speech.timing import Segment, Timing
+    from talkinghead.studio.synthetic import SWITCH_EVERY, Take, expression_changes, plan_session, take_tracks
+
+    t = np.arange(100) / 25.0
+    rising = smile_track(t, "smile", 0.65, 4.0, spans=[(2.0, None)])
+    assert rising[t < 1.85].max() == 0.0 and rising[t > 2.15].min() == pytest.approx(0.65)
+    twice = smile_track(t, "smile", 0.65, 4.0, spans=[(None, 1.0), (3.0, None)])
+    assert twice[0] == pytest.approx(0.65) and twice[(t > 1.15) & (t < 2.85)].max() == 0.0 and twice[-1] > 0.6
+    words = tuple(Segment(w, 0.3 + 0.5 * i, 0.7 + 0.5 * i) for i, w in enumerate(["one", "two", "three", "four"]))
+    phones = (Segment("sil", 0.0, 0.3), *(Segment(x, 0.3 + 0.5 * i + o, 0.3 + 0.5 * i + o + d)
+              for i in range(4) for x, o, d in (("w", 0.0, 0.1), ("ah", 0.1, 0.2), ("n", 0.3, 0.1))))  # fmt: skip
+    timing = Timing(2.6, words, phones)
+    take = Take("x", "one two three four", "smile", smile_words=((2, None),))
+    labels = take_tracks(take, timing, 25.0, np.random.default_rng(0))["expression"]
+    first = int(np.argmax(labels == "smile"))
+    assert set(labels[:first]) == {"neutral"} and set(labels[first:]) == {"smile"}
+    assert 1.4 <= first / 25.0 <= 1.6  # inside the "ah" of "three" (1.4–1.6 s), at its middle
+    assert expression_changes(labels, 25.0) == [[first / 25.0, "smile"]]
+    sentences = ["a b c d e f g h i j.", "k l m n o p q.", "r s."]
+    takes = plan_session(sentences, smile=1, smile_after=0, switch=2)
+    switches = [(x.name, x.smile_words) for x in takes if x.smile_words]
+    assert SWITCH_EVERY == 3 and switches == [("s001_switch", ((3, 6),)), ("s002_switch", ((0, None),))]
+    with pytest.raises(InputError, match="needs a smile take"):
+        Take("y", "Hi there.", "neutral", smile_words=((1, None),))
+    with pytest.raises(InputError, match="needs a smile take"):
+        Take("y", "Hi there.", "smile", smile_words=((2, 1),))
+    with pytest.raises(InputError, match="for 4 spoken words"):
+        take_tracks(Take("z", "a b c d", "smile", smile_words=((4, None),)), timing, 25.0, np.random.default_rng(0))

@@ -62,8 +62,10 @@ class DefaultSession:
     """Size of the default speaker's synthetic session.
 
     ``sentences`` read neutral (chosen from the corpus for phone and viseme coverage), the first
-    ``smile`` of them also smiling while speaking and ``smile_after`` smiling after, and one
-    conversation take. The default (10 + 4 + 4 + 1 takes, ≈ 75 s of video) is enough for every
+    ``smile`` of them also smiling while speaking and ``smile_after`` smiling after, ``switch`` more
+    that change expression every few words (starting neutral and smiling in turn: a switch while
+    speaking can then be a recorded one), and one conversation take. The default (10 + 4 + 4 + 8 + 1
+    takes, ≈ 117 s of video) is enough for every
     viseme with context and smooth selection, and small enough to render and analyse within a few
     minutes on two cores (``benchmarks/default_speaker.py`` times the first run and checks the
     lip sync; figures in benchmarks/RESULTS.md)."""
@@ -71,12 +73,13 @@ class DefaultSession:
     sentences: int = 10
     smile: int = 4
     smile_after: int = 4
+    switch: int = 8
     conversation: bool = True
     fps: float = 25.0
     seed: int = 0
 
     def __post_init__(self) -> None:
-        if self.sentences < 1 or self.smile < 0 or self.smile_after < 0:
+        if self.sentences < 1 or min(self.smile, self.smile_after, self.switch) < 0:
             raise InputError("the default session needs at least one sentence and no negative counts")
 
     @staticmethod
@@ -92,7 +95,7 @@ class DefaultSession:
         if n < 1:
             raise InputError(f"{ENV_SENTENCES}={raw!r}: give at least 1")
         k = math.ceil(0.4 * n)
-        return DefaultSession(sentences=n, smile=k, smile_after=k)
+        return DefaultSession(sentences=n, smile=k, smile_after=k, switch=k)
 
 
 def session_sentences(session: DefaultSession) -> list[str]:
@@ -233,6 +236,7 @@ def _session(final: Path, session: DefaultSession, progress: bool, fresh: bool =
         session_sentences(session),
         smile=session.smile,
         smile_after=session.smile_after,
+        switch=session.switch,
         conversation=session.conversation,
     )
     render_session(takes, tmp, fps=session.fps, seed=session.seed, progress=progress)

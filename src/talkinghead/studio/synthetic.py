@@ -61,6 +61,9 @@ aligning, so every database frame has the phone the actor articulated (the defau
 TRUTH_SUFFIX = ".truth.npz"
 EXPRESSIONS = ("neutral", "smile", "smile_after")
 KINDS = ("speech", "conversation")
+SWITCH_EVERY = 3
+"""Words between the changes of expression of a switch take: a change every 0.6–1 s, so a take of ten
+words holds three, each in a word of its own."""
 ROOM_TONE = 3e-4
 """RMS of the faint noise under the pauses (digital silence sounds, and aligns, unnaturally)."""
 
@@ -70,7 +73,11 @@ class Take:
     """One take of the session: what is said (text, may hold ``<break>`` tags), how, and for how long
     around it (``lead``/``tail`` seconds of silence). ``smile_size`` is a key of
     :data:`~talkinghead.studio.trajectories.SMILE_SIZES`; ``gestures`` are the conversation's head
-    movements."""
+    movements. ``smile_words`` ``((first, stop), …)`` (a ``smile`` take only): the smile covers the
+    spoken words ``first … stop − 1`` of each span (stop None: to the end), so the expression changes
+    while the take is spoken (its manifest row gives the ``changes``). Each change is centred in the
+    longest phone of the word it happens at (``first``; ``stop`` for a fall): the frames either side
+    of it show one phone, so a selection can use the recorded change wherever that viseme lasts."""
 
     name: str
     text: str
@@ -80,6 +87,7 @@ class Take:
     gestures: tuple[Gesture, ...] = ()
     lead: float = 0.3
     tail: float = 0.4
+    smile_words: tuple[tuple[int, int | None], ...] = ()
 
     def __post_init__(self) -> None:
         if not self.name or any(c in self.name for c in "/\\") or self.name.startswith("."):
@@ -94,6 +102,13 @@ class Take:
             )
         if self.lead < 0 or self.tail < 0:
             raise InputError(f"take {self.name}: lead and tail must be >= 0 s")
+        if self.smile_words:
+            edges = [x for a, b in self.smile_words for x in (a, b) if x is not None]
+            ok = self.expression == "smile" and edges[0] >= 0 and all(np.diff(edges) > 0)
+            ok = ok and all(b is not None for _, b in self.smile_words[:-1])
+            if not ok:
+                raise InputError(f"take {self.name}: smile_words {self.smile_words} needs a smile take and rising "
+                                 "spans (first, stop) of words, 0 <= first < stop (the last stop None: to the end)")  # fmt: skip
 
 
 @dataclass(frozen=True, eq=False)
@@ -178,7 +193,8 @@ def take_tracks(take: Take, timing: Timing, fps: float, rng: np.random.Generator
     times = (np.arange(n) + 0.5) / fps
     speech_end = timing.words[-1].end if timing.words else 0.0
     size = SMILE_SIZES[take.smile_size]
-    smile = smile_track(times, take.expression, size, speech_end)
+    spans = [(_change_time(take, timing, a), _change_time(take, timing, b)) for a, b in take.smile_words]
+    smile = smile_track(times, take.expression, size, speech_end, spans=spans)
     controls = articulation(timing, times, smile)
     controls[:, rig.C["smile"]] = smile
     controls[:, rig.C["blink"]] = blink_track(times, rng)
@@ -198,6 +214,28 @@ def take_tracks(take: Take, timing: Timing, fps: float, rng: np.random.Generator
         "expression": expression,
         "phones": np.array(timing.phones_at_frames(fps, n)),
     }
+
+
+def _change_time(take: Take, timing: Timing, word: int | None) -> float | None:
+    """When a take's smile changes at spoken ``word`` (None, or the first word: not at all): the
+    middle of the word's longest phone."""
+    words = timing.words
+    if word is None or word == 0:
+        return None
+    if word >= len(words):
+        raise InputError(f"take {take.name}: smile_words {take.smile_words} for {len(words)} spoken words")
+    w = words[word]
+    inside = [p for p in timing.phones if p.start >= w.start - 1e-6 and p.end <= w.end + 1e-6] or [w]
+    longest = max(inside, key=lambda p: p.end - p.start)
+    return (longest.start + longest.end) / 2
+
+
+def expression_changes(expression: np.ndarray, fps: float) -> list[list]:
+    """A take's changes of expression for its manifest row (``[[seconds, expression], …]``): each
+    frame whose label differs from the one before, at the time its frame begins."""
+    e = np.asarray(expression).astype(str)
+    at = np.flatnonzero(e[1:] != e[:-1]) + 1
+    return [[round(float(i) / fps, 4), str(e[i])] for i in at.tolist()]
 
 
 def posed_shapes(
@@ -298,14 +336,21 @@ def plan_session(
     *,
     smile: int | None = None,
     smile_after: int | None = None,
+    switch: int = 0,
     conversation: bool = True,
 ) -> list[Take]:
     """The recording protocol over ``sentences``: every sentence neutral; the first ``smile``
     (default: all) also smiling while speaking and the first ``smile_after`` (default: all) smiling
-    after speaking, with the three smile sizes in turn; plus one conversation take (speaking with
-    pauses, nods, a shake and a turn) when ``conversation``."""
+    after speaking, with the three smile sizes in turn; one conversation take (speaking with pauses,
+    nods, a shake and a turn) when ``conversation``; then ``switch`` sentences after the smiling ones
+    once more, changing expression every :data:`SWITCH_EVERY` words, starting neutral and smiling in
+    turn (the thesis saw smiles begin and end while speaking, sec. 3.2.1; here each inside a word, so
+    a selection can switch as recorded). The takes are in the order they are rendered, and a voice's
+    noise goes on from take to take: takes added at the end leave the ones before as they were."""
     if not sentences:
         raise InputError("the session needs at least one sentence")
+    if switch < 0:
+        raise InputError(f"switch takes: {switch}; give a number >= 0")
     sizes = tuple(SMILE_SIZES)
     n_s = len(sentences) if smile is None else min(smile, len(sentences))
     n_a = len(sentences) if smile_after is None else min(smile_after, len(sentences))
@@ -329,6 +374,13 @@ def plan_session(
             Gesture("nod", 4.6, 0.8, 10.0),
         )
         takes.append(Take("conversation", text, kind="conversation", gestures=gestures, lead=0.6, tail=1.6))
+    for k in range(min(switch, len(sentences))):
+        i = (n_s + k) % len(sentences)
+        n = len(strip_tags(sentences[i]).split())
+        edges = list(range(SWITCH_EVERY if k % 2 == 0 else 0, n, SWITCH_EVERY))
+        edges += [n] * (len(edges) % 2)
+        spans = tuple((a, b if b < n else None) for a, b in zip(edges[::2], edges[1::2], strict=True))
+        takes.append(Take(f"s{i:03d}_switch", sentences[i], "smile", smile_size=sizes[(k + 1) % 3], smile_words=spans))
     return takes
 
 
@@ -372,6 +424,8 @@ def render_session(
         truth = render_take(take, out, fps=fps, seed=seed, face=face, engine=engine)
         row = {"video": f"{take.name}.mp4", "text": truth.meta.get("text") or _plain(take.text),
                "expression": take.expression, "kind": take.kind}  # fmt: skip
+        if take.smile_words:
+            row.update(expression=str(truth.expression[0]), changes=expression_changes(truth.expression, fps))
         lines.append(json.dumps(row))
         timed.append(json.dumps({**row, "timing": f"{take.name}{TIMING_SUFFIX}"}))
         if bar is not None:

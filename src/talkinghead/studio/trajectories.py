@@ -9,7 +9,8 @@
   they are held in contact over the whole of every p/b/m (and :data:`CLOSURE_MARGIN` around it),
   whatever the neighbours.
 * **Smiles** of three sizes (``small``, ``medium``, ``large``: 0.35, 0.65, 1.0 of the photo's smile)
-  for whole takes (smiling while speaking) or rising after the last word (smiling after speaking).
+  for whole takes (smiling while speaking), rising after the last word (smiling after speaking), or
+  rising or falling within a word (changes of expression while speaking).
 * **Blinks** at random intervals (2–6 s), 70 ms closing and 130 ms opening.
 * **Head motion**: idle sway (a few slow sinusoids per axis with random phases), small nods at word
   onsets while speaking, and the gestures of the conversation takes: nods (pitch oscillation under
@@ -138,16 +139,35 @@ def articulation(timing: Timing, times: np.ndarray, smile: np.ndarray | None = N
 
 
 def smile_track(
-    times: np.ndarray, expression: str, size: float, speech_end: float, ramp: float = 0.3
+    times: np.ndarray,
+    expression: str,
+    size: float,
+    speech_end: float,
+    ramp: float = 0.3,
+    spans: Sequence[tuple[float | None, float | None]] = (),
 ) -> np.ndarray:
     """(N,) smile level: 0 for ``neutral``; ``size`` throughout (after a ``ramp`` in) for ``smile``;
-    for ``smile_after`` 0 while speaking, rising over ``ramp`` from ``speech_end`` to ``size``."""
+    for ``smile_after`` 0 while speaking, rising over ``ramp`` from ``speech_end`` to ``size``.
+    ``spans`` ``((on, off), …)`` seconds (None: from the start, to the end): a ``smile`` only over
+    them, each rise and fall a ramp centred at its time (changes of expression while speaking)."""
     t = np.asarray(times, np.float64)
     if expression == "neutral":
         return np.zeros_like(t)
+    if spans:
+        level = np.zeros_like(t)
+        for on, off in spans:
+            up = np.ones_like(t) if on is None else _smoothstep((t - on) / ramp + 0.5)
+            down = np.ones_like(t) if off is None else 1.0 - _smoothstep((t - off) / ramp + 0.5)
+            level = np.maximum(level, np.minimum(up, down))
+        return size * level
     start = 0.0 if expression == "smile" else speech_end
-    x = np.clip((t - start) / ramp, 0.0, 1.0)
-    return size * x * x * (3 - 2 * x)
+    return size * _smoothstep((t - start) / ramp)
+
+
+def _smoothstep(x: np.ndarray) -> np.ndarray:
+    """0 below 0, 1 above 1, ``3x² − 2x³`` between (a ramp with no jump in speed)."""
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * (3 - 2 * x)
 
 
 def blink_track(
