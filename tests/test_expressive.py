@@ -4,6 +4,7 @@ expressions, and the refusal of an expression the database lacks."""
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -12,7 +13,8 @@ from talkinghead.cli import main
 from talkinghead.errors import InputError
 from talkinghead.evaluate.expressed import expression_right, recording_tags
 from talkinghead.speech.timing import Segment, Timing
-from talkinghead.studio.default import open_default_speaker
+from talkinghead.studio.default import DefaultSession, open_default_speaker
+from talkinghead.studio.synthetic import load_truth
 from talkinghead.synthesis.expressive import expression_stages, switch_steps
 from talkinghead.synthesis.mouth import select_mouths
 from talkinghead.synthesis.smiles import choose_pattern, smile_patterns
@@ -80,6 +82,39 @@ def test_the_four_cases_of_section_3_3() -> None:
         assert shown[:a] == labels[:a] and shown[c:] == labels[c:]
         assert sel.expressions == tuple(shown)
         assert sel.switching[s - 1] > 0 and (np.delete(sel.switching, s - 1) == 0).all()
+
+
+def test_a_recording_that_changes_expression_gives_a_recorded_switch() -> None:
+    """Where a recording changes expression while speaking, the next stage takes its next frame as a
+    candidate (a successor across the change): the switch is then the recorded one, with no junction
+    at all. Without successors the only smiling candidates are another recording's, and the switch
+    joins two recordings."""
+    track = ["sil", "m", "aa", "p", "iy", "t", "s", "ow", "m", "sil"] * 2
+    index = make_index({"s0": track, "w": track}, expression=[S] * 20 + [N] * 10 + [S] * 10)
+    stages = expression_stages([N] * 10 + [S] * 10, 20, [(1, 5), (6, 9), (11, 15), (16, 19)], window=1)
+    w = index.weights
+    shown = select_mouths(index, track, replace(w, candidates=1), expression=stages)
+    s = int(shown.switches[0])
+    assert set(index.utterance[shown.rows].tolist()) == {index.utterance[20]}  # all of "w", in order
+    assert s == 10 and shown.skip[s - 1] == 0 and shown.concatenation[s - 1] == 0
+    joined = select_mouths(index, track, replace(w, candidates=1, successors=0), expression=stages)
+    t = int(joined.switches[0])
+    assert index.utterance[joined.rows[t - 1]] != index.utterance[joined.rows[t]] and joined.skip[t - 1] > 0
+
+
+def test_the_default_speakers_switch_takes_change_expression_where_the_actor_did():
+    """The built-in speaker's switch takes (a manifest's ``changes``) are stored with the expression the
+    actor showed in every frame, changing while it speaks."""
+    speaker = open_default_speaker(progress=False)
+    f = speaker.frames
+    takes = [src for src in speaker.meta.sources if src.utterance.endswith("_switch")]
+    assert len(takes) == DefaultSession().switch
+    for src in takes:
+        rows = np.arange(*src.rows)
+        truth = load_truth(src.source).expression[f.frame[rows]]
+        stored = f.expression[rows].astype(str)
+        assert (stored == truth).all() and (stored[1:] != stored[:-1]).sum() >= 2, src.utterance
+        assert set(f.phone[rows][np.flatnonzero(stored[1:] != stored[:-1])].tolist()) - {"sil"}
 
 
 def test_smile_to_surprise_shows_neutral_between() -> None:

@@ -393,15 +393,16 @@ def _add_successors(
     free: np.ndarray,
 ) -> None:
     """Extend each ``free`` frame's candidates (in place) by the next recorded frames of the previous frame's
-    candidates that are valid, of the frame's viseme, of the same stage (and its expression), and not
-    yet listed; at most ``limit`` per frame and stage, lowest target cost (Eq. 2.1 with the ``extra``
-    terms) first."""
+    candidates that are valid, of the frame's viseme, of a stage's expression, and not yet listed; at
+    most ``limit`` per frame and stage, lowest target cost (Eq. 2.1 with the ``extra`` terms) first.
+    A stage takes the successors of its own candidates and of those of the stage before: where a
+    recording changes expression while it is spoken, the selection can switch as it was recorded."""
     count = len(index)
     vis_of = PHONE_VISEME_CODES[index.phone]
     for t in np.flatnonzero(free[1:]) + 1:
         listed = {s: rows for rows, _, s in parts[t]}
         for s, rows in listed.items():
-            prev = [r for r, _, ps in parts[t - 1] if ps == s]
+            prev = [r for r, _, ps in parts[t - 1] if ps in (s, s - 1)]
             if not prev:
                 continue
             succ = np.concatenate(prev) + 1
