@@ -9,7 +9,7 @@ import pytest
 
 from talkinghead.database.store import open_speaker
 from talkinghead.errors import InputError
-from talkinghead.synthesis.headmotion import Pattern, load_patterns, select_patterns
+from talkinghead.synthesis.headmotion import Pattern, load_patterns, pattern_kinds, select_patterns
 from talkinghead.vision.motion import motion
 
 FPS = 25.0
@@ -52,6 +52,19 @@ def test_a_span_longer_than_every_pattern_takes_several_windows():
     windows = select_patterns(patterns, [("medium", 100)])
     assert sum(w.frames for w in windows) == 100 and len(windows) == 3
     assert all(w.frames <= 40 for w in windows)
+
+
+def test_a_kind_with_few_patterns_is_shown_with_the_next_of_its_list():
+    """``medium`` prefers listening patterns; with one only (a single stretch would loop), the idle ones
+    join it; with three or more, listening alone."""
+    one = [_pattern("listening", np.sin(np.arange(40) / 6.0), "l0")]
+    idle = [_pattern("idle", np.sin(np.arange(40) / 7.0), f"i{k}") for k in range(2)]
+    assert pattern_kinds("medium", one + idle) == ("listening", "idle")
+    windows = select_patterns(one + idle, [("medium", 30)] * 3)
+    assert {w.utterance for w in windows} == {"l0", "i0", "i1"}  # no window twice
+    many = [_pattern("listening", np.sin(np.arange(40) / (6.0 + k)), f"l{k}") for k in range(3)]
+    assert pattern_kinds("medium", many + idle) == ("listening",)
+    assert pattern_kinds("idle", one + idle) == ("idle", "listening") and pattern_kinds("nod", idle) == ()
 
 
 def test_a_pattern_is_not_replayed_while_another_can_follow():

@@ -20,6 +20,7 @@ by :mod:`talkinghead.synthesis.backdrop`.
 from __future__ import annotations
 
 import functools
+from collections import Counter
 from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass
 
@@ -35,11 +36,15 @@ KINDS: dict[str | None, tuple[str, ...]] = {
     None: ("speaking",), "strong": ("speaking",), "medium": ("listening", "idle"), "idle": ("idle", "listening"),
     "nod": ("nod",), "shake": ("shake",),
 }  # fmt: skip
-"""The pattern tags each span's motion tag selects from (Table 4.1), the first the database has: a head
-that listens and one at rest both move without speech, and a database may hold only one of them."""
+"""The pattern tags each span's motion tag selects from (Table 4.1), the first the database has (and the
+next where it has few of those, :func:`pattern_kinds`): a head that listens and one at rest both move
+without speech, and a database may hold only one of them."""
 PIECE_PERCENTILE = 75
 """A long span is cut into pieces no longer than this percentile of its kind's pattern lengths: cut at
 the longest pattern, only that one pattern could show them, again and again."""
+FEW_PATTERNS = 3
+"""A span's first pattern kind with fewer patterns than this is shown together with the next kind of
+its list (:func:`pattern_kinds`)."""
 REPLAY_ROUNDS = 4
 """Rounds of selection that move a window shown twice in one call to another candidate."""
 WINDOW_STEP = 5
@@ -195,9 +200,9 @@ def _replay(before: list[tuple[int, int]], frames: int, after: list[tuple[int, i
     return np.where(same, np.inf, 0.0)
 
 
-def _candidates(patterns: Sequence[Pattern], kind: str, frames: int) -> list[tuple[int, int]]:
-    """``(pattern, first)`` of every window of ``frames`` frames in the patterns of ``kind``."""
-    return [(i, o) for i, p in enumerate(patterns) if p.tag == kind and len(p) >= frames
+def _candidates(patterns: Sequence[Pattern], kinds: Collection[str], frames: int) -> list[tuple[int, int]]:
+    """``(pattern, first)`` of every window of ``frames`` frames in the patterns of ``kinds``."""
+    return [(i, o) for i, p in enumerate(patterns) if p.tag in kinds and len(p) >= frames
             for o in range(0, len(p) - frames + 1, WINDOW_STEP)]  # fmt: skip
 
 
@@ -207,24 +212,36 @@ def pattern_kind(motion_tag: str | None, have: Collection[str]) -> str | None:
     return next((k for k in KINDS[motion_tag] if k in have), None)
 
 
-def _pieces(patterns: Sequence[Pattern], spans: Sequence[tuple[str | None, int]]) -> list[tuple[str, int, int]]:
-    """The spans as ``(pattern tag, frames, span)`` pieces no longer than the :data:`PIECE_PERCENTILE`
-    length of the tag's patterns, so that several patterns can show each piece."""
+def pattern_kinds(motion_tag: str | None, patterns: Sequence[Pattern]) -> tuple[str, ...]:
+    """The pattern tags a span of ``motion_tag`` is shown with: the first of :data:`KINDS` the
+    ``patterns`` hold, and the next ones too while those so far hold fewer than :data:`FEW_PATTERNS`
+    (one recorded stretch of listening would play again and again; the head at rest moves alike)."""
+    counts = Counter(p.tag for p in patterns)
+    out: list[str] = []
+    for k in KINDS[motion_tag]:
+        if counts[k] and sum(counts[x] for x in out) < FEW_PATTERNS:
+            out.append(k)
+    return tuple(out)
+
+
+def _pieces(patterns: Sequence[Pattern], spans: Sequence[tuple[str | None, int]]) -> list[tuple[tuple[str, ...], int, int]]:
+    """The spans as ``(pattern tags, frames, span)`` pieces no longer than the :data:`PIECE_PERCENTILE`
+    length of the tags' patterns, so that several patterns can show each piece."""
     have = sorted({p.tag for p in patterns})
     out = []
     for span, (motion_tag, frames) in enumerate(spans):
         if motion_tag not in KINDS:
             raise InputError(f"head motion {motion_tag!r}: give one of {', '.join(k for k in KINDS if k)}")
-        kind = pattern_kind(motion_tag, have)
-        if kind is None:
+        kinds = pattern_kinds(motion_tag, patterns)
+        if not kinds:
             raise InputError(f"head motion {motion_tag or 'speaking'!r}: the speaker database has no "
                              f"{' or '.join(KINDS[motion_tag])} patterns; it has {', '.join(have) or 'none'}")  # fmt: skip
-        lengths = [len(p) for p in patterns if p.tag == kind]
+        lengths = [len(p) for p in patterns if p.tag in kinds]
         longest = max(int(np.percentile(lengths, PIECE_PERCENTILE)), 1)
         if frames < 1:
             raise InputError(f"head motion {motion_tag!r}: a span of {frames} frames; give at least one")
         n = -(-frames // longest)
-        out += [(kind, frames // n + (1 if k < frames % n else 0), span) for k in range(n)]
+        out += [(kinds, frames // n + (1 if k < frames % n else 0), span) for k in range(n)]
     return out
 
 
@@ -247,7 +264,7 @@ def select_patterns(
         return []
     starts = [p.state(len(p) - 1) for p in patterns if p.tag == "start"] if before is None else [before]
     ends = [p.state(0) for p in patterns if p.tag == "end"]
-    layers = [_candidates(patterns, kind, frames) for kind, frames, _ in pieces]
+    layers = [_candidates(patterns, kinds, frames) for kinds, frames, _ in pieces]
     states = np.concatenate([p.states for p in patterns])
     offsets = np.cumsum([0] + [len(p) for p in patterns[:-1]])
     rows = [offsets[np.array([i for i, _ in c])] + np.array([o for _, o in c]) for c in layers]
@@ -281,7 +298,7 @@ def select_patterns(
 
 
 def _viterbi(
-    pieces: Sequence[tuple[str, int, int]],
+    pieces: Sequence[tuple[tuple[str, ...], int, int]],
     layers: Sequence[list[tuple[int, int]]],
     first: Sequence[np.ndarray],
     last: Sequence[np.ndarray],
