@@ -9,8 +9,10 @@ part per sentence):
   the window the tags allow (:attr:`ExpressionStages.windows`), the concatenation cost ``CC`` of that
   junction (Eq. 2.3) against the median ``CC`` of the sentence's junctions between segments (the
   acceptance: ≤), its switching cost and the mouths' inner lip height there;
-* with ``--render`` (the default), the video as ``say`` writes it, its faces tracked again by the
-  analysis pipeline's landmark detector (MediaPipe), and the mouth width (corners 61–291) divided by
+* with ``--render`` (the default), the video of that very plan as ``say`` renders it (the synthesizer
+  made with ``say``'s defaults; the same plan, so the switch measured is the one shown: piper's voice
+  noise goes on from call to call, so speaking the text again could time it otherwise), its faces
+  tracked again by the analysis pipeline's landmark detector (MediaPipe), and the mouth width (corners 61–291) divided by
   the distance of the outer eye corners (33–263) in every frame: its mean over the 12 frames before
   the switch and the 12 after (leaving out the two frames at it); the acceptance is a rise after
   neutral → smile and a fall after smile → neutral. ``--plot FILE`` draws the width around the
@@ -40,9 +42,11 @@ import numpy as np
 
 from talkinghead.app.say import SayFiles, SayRequest, say_to_files
 from talkinghead.database.store import Speaker, open_speaker
+from talkinghead.export.video import VideoWriter
 from talkinghead.studio import corpus
 from talkinghead.studio.default import DefaultSession, open_default_speaker, session_sentences
 from talkinghead.synthesis.pipeline import Synthesizer
+from talkinghead.synthesis.shape import DEFAULT_BOUNDS
 from talkinghead.vision.landmarks import LandmarkDetector
 from talkinghead.vision.video import read_frames
 
@@ -172,7 +176,9 @@ def main() -> None:
     weights = db.meta.selection_weights()
     change = {k: v for k, v in (("wex", args.wex), ("wsw", args.wsw), ("wsc", args.wsc)) if v is not None}
     weights = dataclasses.replace(weights, **change)
-    synth = Synthesizer(db, weights, expression_window=args.window)
+    say = SayRequest(text="")
+    synth = Synthesizer(db, weights, junctions=say.junctions, shape=DEFAULT_BOUNDS if say.shape_corrected else None,
+                        head_motion=say.head_motion, schedule=say.schedule, expression_window=args.window)  # fmt: skip
     recorded = set(session_sentences(DefaultSession.from_env()))
     rows = []
     curves: dict[str, list[np.ndarray]] = {"neutral>smile": [], "smile>neutral": []}
@@ -182,9 +188,10 @@ def main() -> None:
             row = {"direction": direction, "text": text, **switch_figures(plan, db.frames.inner_height)}
             if not args.no_render and row["switch"] is not None:
                 video = Path(tmp) / f"s{k}.mp4"
-                request = SayRequest(text=text, speaker=args.speaker and Path(args.speaker), weights=weights,
-                                     expression_window=args.window)  # fmt: skip
-                say_to_files(request, SayFiles(video))
+                with VideoWriter(video, plan.fps) as out:
+                    out.add_audio(plan.audio)
+                    for frame in synth.frames(plan):
+                        out.add_frame(frame)
                 w = widths(video)
                 s = row["switch"]
                 row.update(width_change(w, s))
