@@ -178,6 +178,8 @@ def test_say_shows_a_smile_pattern_after_the_speech(tmp_path, capsys, grid4_spea
     assert {fr["expression"] for fr in tail} == {S} and {fr["tagged_expression"] for fr in tail} == {S}
     assert len({fr["utterance"] for fr in tail}) == 1 and tail[0]["utterance"].endswith("smile_after")
     assert np.all(np.diff([fr["source_frame"] for fr in tail]) == 1)  # the recorded smile, in order
+    for fr in frames[-10:]:  # and its own head: cheeks, eyes and pose as recorded with that smile
+        assert (fr["background"]["utterance"], fr["background"]["background_frame"]) == (fr["utterance"], fr["source_frame"])
     assert len(frames) / 25 >= 1.2  # the tag's pause
 
     capsys.readouterr()

@@ -9,7 +9,13 @@ import pytest
 
 from talkinghead.database.store import open_speaker
 from talkinghead.errors import InputError
-from talkinghead.synthesis.headmotion import Pattern, load_patterns, pattern_kinds, select_patterns
+from talkinghead.synthesis.headmotion import (
+    Pattern,
+    fixed_windows,
+    load_patterns,
+    pattern_kinds,
+    select_patterns,
+)
 from talkinghead.vision.motion import motion
 
 FPS = 25.0
@@ -65,6 +71,19 @@ def test_a_kind_with_few_patterns_is_shown_with_the_next_of_its_list():
     many = [_pattern("listening", np.sin(np.arange(40) / (6.0 + k)), f"l{k}") for k in range(3)]
     assert pattern_kinds("medium", many + idle) == ("listening",)
     assert pattern_kinds("idle", one + idle) == ("idle", "listening") and pattern_kinds("nod", idle) == ()
+
+
+def test_a_fixed_span_shows_the_recorded_frames_asked_for_where_a_pattern_holds_them():
+    calm = _pattern("speaking", np.zeros(60), "calm")
+    other = _pattern("idle", np.r_[np.linspace(0, 8, 30), np.linspace(8, 0, 30)], "smiling", start=10)
+    spans = [(None, 20), (None, 25)]
+    assert [w.utterance for w in select_patterns([calm, other], spans)] == ["calm", "calm"]
+    windows = select_patterns([calm, other], spans, fixed=[None, ("smiling", 30)])
+    assert (windows[1].utterance, windows[1].first, windows[1].frames) == ("smiling", 30, 25)  # any tag, one piece
+    assert fixed_windows([calm, other], "smiling", 30, 25) == [(1, 20)]
+    assert fixed_windows([calm, other], "smiling", 50, 25) == []  # past its pattern: chosen as usual
+    unheld = select_patterns([calm, other], spans, fixed=[None, ("smiling", 50)])
+    assert [w.utterance for w in unheld] == ["calm", "calm"]
 
 
 def test_a_pattern_is_not_replayed_while_another_can_follow():

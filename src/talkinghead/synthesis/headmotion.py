@@ -224,9 +224,19 @@ def pattern_kinds(motion_tag: str | None, patterns: Sequence[Pattern]) -> tuple[
     return tuple(out)
 
 
-def _pieces(patterns: Sequence[Pattern], spans: Sequence[tuple[str | None, int]]) -> list[tuple[tuple[str, ...], int, int]]:
+def fixed_windows(patterns: Sequence[Pattern], utterance: str, first: int, frames: int) -> list[tuple[int, int]]:
+    """``(pattern, offset)`` of the stored patterns (any tag) that hold ``frames`` frames of
+    ``utterance`` from background row ``first`` on: the windows that show exactly those frames."""
+    return [(i, first - p.start) for i, p in enumerate(patterns)
+            if p.utterance == utterance and p.start <= first and first + frames <= p.start + len(p)]  # fmt: skip
+
+
+def _pieces(
+    patterns: Sequence[Pattern], spans: Sequence[tuple[str | None, int]], whole: Collection[int] = ()
+) -> list[tuple[tuple[str, ...], int, int]]:
     """The spans as ``(pattern tags, frames, span)`` pieces no longer than the :data:`PIECE_PERCENTILE`
-    length of the tags' patterns, so that several patterns can show each piece."""
+    length of the tags' patterns, so that several patterns can show each piece; the spans in ``whole``
+    stay one piece."""
     have = sorted({p.tag for p in patterns})
     out = []
     for span, (motion_tag, frames) in enumerate(spans):
@@ -240,7 +250,7 @@ def _pieces(patterns: Sequence[Pattern], spans: Sequence[tuple[str | None, int]]
         longest = max(int(np.percentile(lengths, PIECE_PERCENTILE)), 1)
         if frames < 1:
             raise InputError(f"head motion {motion_tag!r}: a span of {frames} frames; give at least one")
-        n = -(-frames // longest)
+        n = 1 if span in whole else -(-frames // longest)
         out += [(kinds, frames // n + (1 if k < frames % n else 0), span) for k in range(n)]
     return out
 
@@ -250,6 +260,7 @@ def select_patterns(
     spans: Sequence[tuple[str | None, int]],
     before: np.ndarray | None = None,
     expressions: Sequence[str | None] | None = None,
+    fixed: Sequence[tuple[str, int] | None] | None = None,
 ) -> list[Window]:
     """The windows of ``patterns`` that show the ``spans`` ``(motion tag, frames)`` in order, chosen
     by Viterbi over Eq. 4.14 from a ``start`` pattern's last frame (or from ``before``, the
@@ -258,19 +269,27 @@ def select_patterns(
     its place (up to :data:`REPLAY_ROUNDS` rounds of selection): two windows taking turns are a loop.
     ``expressions``: the expression the mouths show over each span (None: any); a window of a pattern
     recorded with another costs :data:`EXPRESSION_MISMATCH` more, so a smiling mouth is pasted on a
-    face recorded smiling (its cheeks, its eyes) wherever the database has one that moves right."""
-    pieces = _pieces(patterns, spans)
+    face recorded smiling (its cheeks, its eyes) wherever the database has one that moves right.
+    ``fixed``: per span, the recorded frames it must show where a pattern holds them, ``(utterance,
+    first background row)`` (a smile pattern's own head, :func:`fixed_windows`), or None."""
+    held = {k for k, f in enumerate(fixed or ()) if f is not None}
+    pieces = _pieces(patterns, spans, held)
     if not pieces:
         return []
     starts = [p.state(len(p) - 1) for p in patterns if p.tag == "start"] if before is None else [before]
     ends = [p.state(0) for p in patterns if p.tag == "end"]
     layers = [_candidates(patterns, kinds, frames) for kinds, frames, _ in pieces]
+    for k, (_, frames, span) in enumerate(pieces):
+        shown = None if fixed is None else fixed[span]
+        mine = [] if shown is None else fixed_windows(patterns, shown[0], shown[1], frames)
+        if mine:
+            layers[k] = mine
     states = np.concatenate([p.states for p in patterns])
     offsets = np.cumsum([0] + [len(p) for p in patterns[:-1]])
     rows = [offsets[np.array([i for i, _ in c])] + np.array([o for _, o in c]) for c in layers]
     first = [states[r] for r in rows]
     last = [states[r + f - 1] for r, (_, f, _) in zip(rows, pieces, strict=True)]
-    wanted = [None if expressions is None else expressions[span] for _, _, span in pieces]
+    wanted = [None if expressions is None or span in held else expressions[span] for _, _, span in pieces]
     penalty = [np.array([0.0 if e is None or patterns[i].expression in ("", e) else EXPRESSION_MISMATCH
                          for i, _ in c]) for c, e in zip(layers, wanted, strict=True)]  # fmt: skip
     path, _ = _viterbi(pieces, layers, first, last, starts, ends, penalty)

@@ -137,12 +137,17 @@ class HeadTrack:
             self._scene = self._choose_scene(set(motions) | {None})
 
     def plan(
-        self, spans: Sequence[tuple[str | None, int]], expressions: Sequence[str | None] | None = None
+        self,
+        spans: Sequence[tuple[str | None, int]],
+        expressions: Sequence[str | None] | None = None,
+        fixed: Sequence[tuple[str, int] | None] | None = None,
     ) -> Backdrop:
         """The backdrop of the ``spans`` ``(motion tag, frames)`` of the next plan, continuing from the
         last frame of the one before, in one scene (:mod:`talkinghead.vision.scenes`), of recordings
-        with the ``expressions`` the mouths show over each span where it has them. A tag whose kind the
-        scene lacks raises :class:`InputError` naming the tags it has."""
+        with the ``expressions`` the mouths show over each span where it has them; a span ``fixed`` to
+        ``(utterance, recording frame)`` shows that recording from there where a pattern holds it (the
+        head of the smile pattern the mouths show). A tag whose kind the scene lacks raises
+        :class:`InputError` naming the tags it has."""
         self.expect({m for m, _ in spans})
         scene_tags = self.tags
         everywhere = {p.tag for p in self.patterns}
@@ -154,13 +159,15 @@ class HeadTrack:
         index = np.flatnonzero(self.scenes == self._scene)
         mine = [self.patterns[i] for i in index]
         carried, self._carry = self._carry, None
-        if carried is not None and spans and spans[0][1] >= carried.frames + 2:
+        rows = [None if f is None or f[0] not in self.rows else (f[0], f[1] - int(self.rows[f[0]][2]))
+                for f in (fixed or [None] * len(spans))]  # fmt: skip
+        if carried is not None and spans and spans[0][1] >= carried.frames + 2 and rows[0] is None:
             spans = [(spans[0][0], spans[0][1] - carried.frames), *spans[1:]]
             last: Still | None = still_frame(self.patterns, self.rows, carried, carried.frames - 1, self.eyes)
         else:
             carried, last = None, self._last
         before = None if last is None else motion_state(last.pose, last.speed, last.accel)
-        chosen = select_patterns(mine, spans, before, expressions)
+        chosen = select_patterns(mine, spans, before, expressions, rows)
         windows = [replace(w, pattern=int(index[w.pattern])) for w in chosen]
         if carried is not None:  # shown on from the frame before, so no join into it, and all of it
             backdrop = plan_backdrop(self.patterns, [carried, *windows], self.rows, self.speaker.fps, self.schedule,

@@ -76,11 +76,14 @@ MAX_FRAMES = 25 * 60 * 30
 
 @dataclass(frozen=True)
 class HeadSpans:
-    """What a plan asks of the head: its motion spans ``(tag, frames)`` and the expression of the mouth
-    each begins with (None: any), planned into a backdrop by :meth:`Synthesizer.placed`."""
+    """What a plan asks of the head: its motion spans ``(tag, frames)``, the expression of the mouth
+    each begins with (None: any), and the recording a span must show where it can (a smile pattern's
+    own frames, so cheeks, eyes and head move as they did with that smile), planned into a backdrop by
+    :meth:`Synthesizer.placed`."""
 
     spans: tuple[tuple[str | None, int], ...]
     expressions: tuple[str | None, ...]
+    fixed: tuple[tuple[str, int] | None, ...] | None = None  # (utterance, recording frame) a span shows
 
 
 @dataclass(frozen=True, eq=False)
@@ -342,10 +345,14 @@ class Synthesizer:
         if self.track is not None:
             pause = "idle" if "idle" in self.track.tags else None
             motions, cuts = frame_motions(timing, motion[0], motion[1], n, rate, pause)
-            spans = motion_spans(motions, [*cuts, *selection.switches.tolist()])
-            firsts = np.cumsum([0] + [f for _, f in spans[:-1]])
+            held = pinned >= 0  # a smile pattern's frames: its own head where a pattern holds it
+            ends = np.flatnonzero(np.diff(held.astype(np.int8))) + 1
+            spans = motion_spans(motions, [*cuts, *selection.switches.tolist(), *ends.tolist()])
+            firsts = np.cumsum([0] + [f for _, f in spans[:-1]]).astype(np.int64)
             mouths = selection.expressions
-            head = HeadSpans(tuple(spans), tuple(None if mouths[a] == ANY else mouths[a] for a in firsts))
+            f = self.speaker.frames
+            fixed = tuple((str(f.utterance[pinned[a]]), int(f.frame[pinned[a]])) if held[a] else None for a in firsts)
+            head = HeadSpans(tuple(spans), tuple(None if mouths[a] == ANY else mouths[a] for a in firsts), fixed)
         plan = Plan(audio, timing, rate, tuple(phones), tuple(expression), selection, shape, motion=head)
         return self.placed(plan) if place else plan
 
@@ -355,7 +362,7 @@ class Synthesizer:
         replays its background, is returned as it is."""
         if self.track is None or plan.motion is None or plan.backdrop is not None:
             return plan
-        return replace(plan, backdrop=self.track.plan(plan.motion.spans, plan.motion.expressions))
+        return replace(plan, backdrop=self.track.plan(plan.motion.spans, plan.motion.expressions, plan.motion.fixed))
 
     # -- rendering ------------------------------------------------------------------------------
 
