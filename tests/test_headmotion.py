@@ -84,6 +84,8 @@ def test_a_fixed_span_shows_the_recorded_frames_asked_for_where_a_pattern_holds_
     assert fixed_windows([calm, other], "smiling", 50, 25) == []  # past its pattern: chosen as usual
     unheld = select_patterns([calm, other], spans, fixed=[None, ("smiling", 50)])
     assert [w.utterance for w in unheld] == ["calm", "calm"]
+    long = select_patterns([calm, other], [(None, 20), (None, 100)], fixed=[None, ("smiling", 50)])
+    assert sum(w.frames for w in long) == 120 and len(long) > 2  # not held: cut into pieces as usual
 
 
 def test_a_pattern_is_not_replayed_while_another_can_follow():

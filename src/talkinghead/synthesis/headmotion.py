@@ -272,18 +272,17 @@ def select_patterns(
     face recorded smiling (its cheeks, its eyes) wherever the database has one that moves right.
     ``fixed``: per span, the recorded frames it must show where a pattern holds them, ``(utterance,
     first background row)`` (a smile pattern's own head, :func:`fixed_windows`), or None."""
-    held = {k for k, f in enumerate(fixed or ()) if f is not None}
-    pieces = _pieces(patterns, spans, held)
+    held: dict[int, list[tuple[int, int]]] = {}
+    for k, shown in enumerate(fixed or ()):
+        mine = [] if shown is None else fixed_windows(patterns, shown[0], shown[1], spans[k][1])
+        if mine:
+            held[k] = mine
+    pieces = _pieces(patterns, spans, set(held))
     if not pieces:
         return []
     starts = [p.state(len(p) - 1) for p in patterns if p.tag == "start"] if before is None else [before]
     ends = [p.state(0) for p in patterns if p.tag == "end"]
-    layers = [_candidates(patterns, kinds, frames) for kinds, frames, _ in pieces]
-    for k, (_, frames, span) in enumerate(pieces):
-        shown = None if fixed is None else fixed[span]
-        mine = [] if shown is None else fixed_windows(patterns, shown[0], shown[1], frames)
-        if mine:
-            layers[k] = mine
+    layers = [held.get(span) or _candidates(patterns, kinds, frames) for kinds, frames, span in pieces]
     states = np.concatenate([p.states for p in patterns])
     offsets = np.cumsum([0] + [len(p) for p in patterns[:-1]])
     rows = [offsets[np.array([i for i, _ in c])] + np.array([o for _, o in c]) for c in layers]
