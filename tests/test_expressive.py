@@ -202,3 +202,7 @@ def test_a_left_out_take_is_tagged_as_it_was_spoken():
     assert (after.pinned[:35] < 0).all() and (after.pinned[35:] >= 0).all()
     assert list(after.truth[:35]) == [N] * 35 and set(after.truth[35:]) == {S}
     assert expression_right([N] * 35 + [S] * 40, after.truth) == 1.0
+    changing = recording_tags(N, timing, 75, 25.0, patterns, changes=((1.0, S), (2.0, N)))
+    assert list(changing.truth) == [N] * 25 + [S] * 25 + [N] * 25 == list(changing.stages.labels)
+    later = recording_tags(N, timing, 75, 25.0, patterns, changes=((1.0, S),), first_frame=25)  # a part from 1 s on
+    assert set(later.truth) == {S}
