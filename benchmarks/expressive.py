@@ -10,7 +10,7 @@ part per sentence):
   junction (Eq. 2.3) against the median ``CC`` of the sentence's junctions between segments (the
   acceptance: ≤), its switching cost and the mouths' inner lip height there;
 * with ``--render`` (the default), the video of that very plan as ``say`` renders it (the synthesizer
-  made with ``say``'s defaults; the same plan, so the switch measured is the one shown: piper's voice
+  ``say`` makes, :func:`~talkinghead.app.say.say_synthesizer`; the same plan, so the switch measured is the one shown: piper's voice
   noise goes on from call to call, so speaking the text again could time it otherwise), its faces
   tracked again by the analysis pipeline's landmark detector (MediaPipe), and the mouth width (corners 61–291) divided by
   the distance of the outer eye corners (33–263) in every frame: its mean over the 12 frames before
@@ -40,13 +40,11 @@ from typing import Any
 
 import numpy as np
 
-from talkinghead.app.say import SayFiles, SayRequest, say_to_files
+from talkinghead.app.say import SayFiles, SayRequest, say_synthesizer, say_to_files
 from talkinghead.database.store import Speaker, open_speaker
 from talkinghead.export.video import VideoWriter
 from talkinghead.studio import corpus
 from talkinghead.studio.default import DefaultSession, open_default_speaker, session_sentences
-from talkinghead.synthesis.pipeline import Synthesizer
-from talkinghead.synthesis.shape import DEFAULT_BOUNDS
 from talkinghead.vision.landmarks import LandmarkDetector
 from talkinghead.vision.video import read_frames
 
@@ -176,9 +174,7 @@ def main() -> None:
     weights = db.meta.selection_weights()
     change = {k: v for k, v in (("wex", args.wex), ("wsw", args.wsw), ("wsc", args.wsc)) if v is not None}
     weights = dataclasses.replace(weights, **change)
-    say = SayRequest(text="")
-    synth = Synthesizer(db, weights, junctions=say.junctions, shape=DEFAULT_BOUNDS if say.shape_corrected else None,
-                        head_motion=say.head_motion, schedule=say.schedule, expression_window=args.window)  # fmt: skip
+    synth = say_synthesizer(db, SayRequest(text="", weights=weights, expression_window=args.window))
     recorded = set(session_sentences(DefaultSession.from_env()))
     rows = []
     curves: dict[str, list[np.ndarray]] = {"neutral>smile": [], "smile>neutral": []}

@@ -273,7 +273,7 @@ def test_a_switch_take_changes_expression_inside_its_words():
     session's switch takes change every SWITCH_EVERY words, starting neutral and smiling in turn, and
     their manifest rows give each change at the frame the label changes."""
     from talkinghead.speech.timing import Segment, Timing
-    from talkinghead.studio.synthetic import SWITCH_EVERY, Take, expression_changes, plan_session, take_tracks
+    from talkinghead.studio.synthetic import SWITCH_EVERY, Take, label_changes, plan_session, take_tracks
 
     t = np.arange(100) / 25.0
     rising = smile_track(t, "smile", 0.65, 4.0, spans=[(2.0, None)])
@@ -289,7 +289,7 @@ def test_a_switch_take_changes_expression_inside_its_words():
     first = int(np.argmax(labels == "smile"))
     assert set(labels[:first]) == {"neutral"} and set(labels[first:]) == {"smile"}
     assert 1.4 <= first / 25.0 <= 1.6  # inside the "ah" of "three" (1.4–1.6 s), at its middle
-    assert expression_changes(labels, 25.0) == [[first / 25.0, "smile"]]
+    assert label_changes(labels, 25.0) == [[first / 25.0, "smile"]]
     sentences = ["a b c d e f g h i j.", "k l m n o p q.", "r s."]
     takes = plan_session(sentences, smile=1, smile_after=0, switch=2)
     switches = [(x.name, x.smile_words) for x in takes if x.smile_words]

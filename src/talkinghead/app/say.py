@@ -112,14 +112,19 @@ def say_to_files(
     speaker's first build."""
     check_say(request, files)
     voice_ready = preload(request.voice) if request.audio is None else None  # loads while the speaker opens
-    speaker = _speaker(request, notify)
-    shape = DEFAULT_BOUNDS if request.shape_corrected else None
-    synth = Synthesizer(speaker, request.weights, junctions=request.junctions, shape=shape,
-                        head_motion=request.head_motion, schedule=request.schedule,
-                        expression_window=request.expression_window)  # fmt: skip
+    synth = say_synthesizer(_speaker(request, notify), request)
     if voice_ready is not None:
         voice_ready.result()
     return say_with(synth, request, files, progress=progress)
+
+
+def say_synthesizer(speaker: Speaker, request: SayRequest) -> Synthesizer:
+    """The :class:`Synthesizer` of ``speaker`` with ``request``'s options (weights, junctions, shape
+    correction, head motion and its schedule, expression window), as ``say`` makes it."""
+    shape = DEFAULT_BOUNDS if request.shape_corrected else None
+    return Synthesizer(speaker, request.weights, junctions=request.junctions, shape=shape,
+                       head_motion=request.head_motion, schedule=request.schedule,
+                       expression_window=request.expression_window)  # fmt: skip
 
 
 def say_with(

@@ -230,7 +230,7 @@ def _change_time(take: Take, timing: Timing, word: int | None) -> float | None:
     return (longest.start + longest.end) / 2
 
 
-def expression_changes(expression: np.ndarray, fps: float) -> list[list]:
+def label_changes(expression: np.ndarray, fps: float) -> list[list]:
     """A take's changes of expression for its manifest row (``[[seconds, expression], …]``): each
     frame whose label differs from the one before, at the time its frame begins."""
     e = np.asarray(expression).astype(str)
@@ -425,7 +425,7 @@ def render_session(
         row = {"video": f"{take.name}.mp4", "text": truth.meta.get("text") or _plain(take.text),
                "expression": take.expression, "kind": take.kind}  # fmt: skip
         if take.smile_words:
-            row.update(expression=str(truth.expression[0]), changes=expression_changes(truth.expression, fps))
+            row.update(expression=str(truth.expression[0]), changes=label_changes(truth.expression, fps))
         lines.append(json.dumps(row))
         timed.append(json.dumps({**row, "timing": f"{take.name}{TIMING_SUFFIX}"}))
         if bar is not None:

@@ -29,6 +29,7 @@ import numpy as np
 from talkinghead.errors import InputError
 from talkinghead.speech.timing import BILABIALS, SILENCE, Timing
 from talkinghead.studio.rig import CONTROLS, PRESS, C
+from talkinghead.vision.region import smoothstep
 
 SMILE_SIZES = {"small": 0.35, "medium": 0.65, "large": 1.0}
 """Smile sizes of the tag language (``<smilepattern size=…>``) as fractions of the photo's smile."""
@@ -156,18 +157,12 @@ def smile_track(
     if spans:
         level = np.zeros_like(t)
         for on, off in spans:
-            up = np.ones_like(t) if on is None else _smoothstep((t - on) / ramp + 0.5)
-            down = np.ones_like(t) if off is None else 1.0 - _smoothstep((t - off) / ramp + 0.5)
+            up = np.ones_like(t) if on is None else smoothstep((t - on) / ramp + 0.5)
+            down = np.ones_like(t) if off is None else 1.0 - smoothstep((t - off) / ramp + 0.5)
             level = np.maximum(level, np.minimum(up, down))
         return size * level
     start = 0.0 if expression == "smile" else speech_end
-    return size * _smoothstep((t - start) / ramp)
-
-
-def _smoothstep(x: np.ndarray) -> np.ndarray:
-    """0 below 0, 1 above 1, ``3x² − 2x³`` between (a ramp with no jump in speed)."""
-    x = np.clip(x, 0.0, 1.0)
-    return x * x * (3 - 2 * x)
+    return size * smoothstep((t - start) / ramp)
 
 
 def blink_track(

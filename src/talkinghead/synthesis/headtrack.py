@@ -159,15 +159,15 @@ class HeadTrack:
         index = np.flatnonzero(self.scenes == self._scene)
         mine = [self.patterns[i] for i in index]
         carried, self._carry = self._carry, None
-        rows = [None if f is None or f[0] not in self.rows else (f[0], f[1] - int(self.rows[f[0]][2]))
+        fixed_rows = [None if f is None or f[0] not in self.rows else (f[0], f[1] - int(self.rows[f[0]][2]))
                 for f in (fixed or [None] * len(spans))]  # fmt: skip
-        if carried is not None and spans and spans[0][1] >= carried.frames + 2 and rows[0] is None:
+        if carried is not None and spans and spans[0][1] >= carried.frames + 2 and fixed_rows[0] is None:
             spans = [(spans[0][0], spans[0][1] - carried.frames), *spans[1:]]
             last: Still | None = still_frame(self.patterns, self.rows, carried, carried.frames - 1, self.eyes)
         else:
             carried, last = None, self._last
         before = None if last is None else motion_state(last.pose, last.speed, last.accel)
-        chosen = select_patterns(mine, spans, before, expressions, rows)
+        chosen = select_patterns(mine, spans, before, expressions, fixed_rows)
         windows = [replace(w, pattern=int(index[w.pattern])) for w in chosen]
         if carried is not None:  # shown on from the frame before, so no join into it, and all of it
             backdrop = plan_backdrop(self.patterns, [carried, *windows], self.rows, self.speaker.fps, self.schedule,
