@@ -10,8 +10,7 @@ part per sentence):
   junction (Eq. 2.3) against the median ``CC`` of the sentence's junctions between segments (the
   acceptance: ≤), its switching cost and the mouths' inner lip height there;
 * with ``--render`` (the default), the video of that very plan as ``say`` renders it (the synthesizer
-  ``say`` makes, :func:`~talkinghead.app.say.say_synthesizer`; the same plan, so the switch measured is the one shown: piper's voice
-  noise goes on from call to call, so speaking the text again could time it otherwise), its faces
+  ``say`` makes, :func:`~talkinghead.app.say.say_synthesizer`; the same plan, so the switch measured is the one shown), its faces
   tracked again by the analysis pipeline's landmark detector (MediaPipe), and the mouth width (corners 61–291) divided by
   the distance of the outer eye corners (33–263) in every frame: its mean over the 12 frames before
   the switch and the 12 after (leaving out the two frames at it); the acceptance is a rise after

@@ -13,8 +13,8 @@ A voice is always run from the cached graph (the first call writes it, then load
 later call), so the speech is the same on the first and the later calls. Without a writable cache
 the voice is patched in memory each time, as piper does it.
 
-Loading seeds onnxruntime's random generator (:data:`SEED`), so the speech of a process is
-reproducible.
+The graph's noise is drawn from a seed of each phrase (:mod:`talkinghead.speech.voice_noise`), so a
+phrase sounds the same whatever was spoken before it, in any process.
 """
 
 from __future__ import annotations
@@ -30,16 +30,20 @@ from pathlib import Path
 from typing import Any
 
 from talkinghead.cache import cache_root
+from talkinghead.speech.voice_noise import SeededSession, seed_noise
 
 log = logging.getLogger(__name__)
 
 FOLDER = "voices"
 """Sub-folder of the cache holding the optimised voice graphs."""
 SEED = 0
-"""Seed of onnxruntime's random generator, set when a voice is loaded. The VITS graph draws noise
-for the phoneme durations and the waveform, so without it a process speaks a text differently each
-time; with it a process speaking the same texts in the same order says them the same way (the same
-``say`` command gives the same video)."""
+"""Mixed into every phrase's noise seed (:func:`~talkinghead.speech.voice_noise.phrase_seed`). The VITS
+graph draws noise for the phoneme durations and the waveform; seeded by the phrase, a text is spoken
+the same way every time (the same ``say`` command gives the same video, and a server the same voice
+for the same request)."""
+GRAPH_PATCH = "alignments+phrase-noise"
+"""What :func:`_patched` changes in the graph; part of the cached file's name, so a graph patched
+otherwise is made again."""
 
 
 def _options(optimised: Path | None = None) -> Any:
@@ -71,13 +75,15 @@ def cached_graph(model: Path, cache: Path) -> Path:
         onnxruntime.__version__,
         version("piper-tts"),
         platform.machine(),
+        GRAPH_PATCH,
     ]
     key = hashlib.sha256(json.dumps(payload).encode()).hexdigest()[:16]
     return cache / FOLDER / f"{model.stem}-{key}.onnx"
 
 
 def _patched(model: Path) -> bytes:
-    """``model`` with the alignment output added (piper's own patch), serialised."""
+    """``model`` with the alignment output added (piper's own patch) and its noise made inputs
+    (:func:`~talkinghead.speech.voice_noise.seed_noise`), serialised."""
     # heavy: the ONNX protobuf library, needed only to patch a voice graph
     import onnx
 
@@ -89,6 +95,7 @@ def _patched(model: Path) -> bytes:
         add_alignment_output(graph)
     except ValueError as e:  # already patched: piper uses it as it is
         log.debug("voice %s not patched: %s", model, e)
+    seed_noise(graph)
     return graph.SerializeToString()
 
 
@@ -112,8 +119,8 @@ def _write_graph(model: Path, target: Path) -> None:
 
 def load_voice(model: str | os.PathLike, config: str | os.PathLike, cache: Path | None = None) -> Any:
     """A :class:`piper.PiperVoice` of ``model`` and ``config`` whose session also returns phoneme
-    alignments, loaded from the cached optimised graph (written first when missing). ``cache``
-    defaults to :func:`talkinghead.cache.cache_root`."""
+    alignments and draws each phrase's noise from that phrase's seed, loaded from the cached optimised
+    graph (written first when missing). ``cache`` defaults to :func:`talkinghead.cache.cache_root`."""
     # heavy: loads the ONNX runtime only when a voice is used
     import onnxruntime
 
@@ -135,8 +142,7 @@ def load_voice(model: str | os.PathLike, config: str | os.PathLike, cache: Path 
     except OSError as e:
         log.warning("cannot cache the optimised voice (%s); patching it in memory", e)
         source = _patched(model)
-    onnxruntime.set_seed(SEED)
     session = onnxruntime.InferenceSession(
         source, sess_options=_options(), providers=["CPUExecutionProvider"]
     )
-    return PiperVoice(config=settings, session=session)
+    return PiperVoice(config=settings, session=SeededSession(session, SEED))

@@ -287,9 +287,8 @@ def render_take(
     engine: TTSEngine | None = None,
 ) -> Truth:
     """Render ``take`` into ``folder``: ``NAME.mp4``, ``NAME.txt``, ``NAME.truth.npz``; its truth.
-    ``engine``: the voice that speaks it (None: one of its own, loaded afresh), not the process's
-    shared one, so the take is the same whatever the process said before (piper's noise goes on from
-    call to call of one engine)."""
+    ``engine``: the voice that speaks it (None: one loaded afresh); any engine speaks a phrase the
+    same way (its noise is seeded by the phrase), so the take is the same whatever was said before."""
 
     if fps <= 0:
         raise InputError(f"fps must be > 0, not {fps}")
@@ -345,8 +344,9 @@ def plan_session(
     nods, a shake and a turn) when ``conversation``; then ``switch`` sentences after the smiling ones
     once more, changing expression every :data:`SWITCH_EVERY` words, starting neutral and smiling in
     turn (the thesis saw smiles begin and end while speaking, sec. 3.2.1; here each inside a word, so
-    a selection can switch as recorded). The takes are in the order they are rendered, and a voice's
-    noise goes on from take to take: takes added at the end leave the ones before as they were."""
+    a selection can switch as recorded). The takes are in the order they are rendered; each take's
+    sound and motion are its own (seeded by its text and name), so adding takes leaves the others as
+    they were."""
     if not sentences:
         raise InputError("the session needs at least one sentence")
     if switch < 0:
