@@ -94,6 +94,20 @@ def test_heard_heights_are_followed_within_the_bounds_and_closed_mouths_never_op
     )
 
 
+def test_a_sound_of_touching_lips_closes_a_nearly_shut_speaking_mouth():
+    lm = np.stack([lips(2.5), lips(2.5), lips(2.5), lips(5.0), lips(2.5)])
+    heard = np.array([1.0, 1.0, 6.0, 1.0, -2.0])  # under 0.04 × 60 = 2.4 px: the lips touch
+    speaking = np.array([True, False, True, True, True])
+    plan = shape_plan(lm, np.zeros(5, bool), heard, WIDTH, ShapeBounds(), speaking)
+    closed = inner(plan.target) < 1e-6
+    # closed: a speaking frame heard touching with a gap of at most 0.05 × 60 = 3 px; not in silence,
+    # not where the sound says open, not a 5 px gap (only followed)
+    assert closed.tolist() == [True, False, False, False, True]
+    assert inner(plan.target)[3] == pytest.approx(3.0)  # halfway from 5 px to the heard 1 px
+    off = shape_plan(lm, np.zeros(5, bool), heard, WIDTH, ShapeBounds(heard_close=0.0), speaking)
+    assert not (inner(off.target) < 1e-6).any()
+
+
 def test_bad_bounds_and_shapes_are_refused():
     with pytest.raises(InputError, match="follow"):
         ShapeBounds(follow=1.5)

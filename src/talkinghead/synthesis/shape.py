@@ -14,7 +14,12 @@ Two rules give the target of an output frame, the first winning:
 1. **Hold**: a frame that must show closed lips (:func:`~talkinghead.synthesis.targets.bilabial_holds`)
    and whose mouth is nearly closed (inner gap at most :attr:`ShapeBounds.close_gap` of the mouth
    width) is closed. A wider mouth is left as selected: squeezing an open mouth shut would fold its
-   teeth and cavity into a dark seam.
+   teeth and cavity into a dark seam. Where recorded speech drives the selection, so is a speaking
+   frame whose sound says the lips touch (a heard inner height under :attr:`ShapeBounds.heard_close`
+   of the mouth width: an /f/ or /v/, or a brief closure the phones do not mark) and whose mouth is
+   closer still (at most :attr:`ShapeBounds.heard_gap`): the sound is weaker evidence than a /p/, so
+   it closes only the mouths that are nearly shut already. Silences keep the resting mouths selected
+   for them; ``heard_close`` 0 turns the rule off.
 2. **Heard**: where recorded speech drives the selection, the inner gap moves a share
    (:attr:`ShapeBounds.follow`) of the way to the height its sound predicts, never losing more than
    :attr:`ShapeBounds.max_close` of itself and never growing by more than :attr:`ShapeBounds.max_open`
@@ -38,6 +43,7 @@ import numpy as np
 from talkinghead.database.store import Speaker
 from talkinghead.errors import InputError
 from talkinghead.speech.lipmodel import OUTPUTS
+from talkinghead.speech.timing import SILENCE
 from talkinghead.synthesis.morph import feature_warp, junction_plan, linked_rows, morphed_features, warp_maps
 from talkinghead.synthesis.mouth import Selection
 from talkinghead.synthesis.targets import bilabial_holds
@@ -57,7 +63,12 @@ moves as a whole, so its thickness stays."""
 
 @dataclass(frozen=True)
 class ShapeBounds:
-    """How far a selected mouth may be reshaped (see the module docstring for the rules and why)."""
+    """How far a selected mouth may be reshaped (see the module docstring for the rules and why).
+
+    ``heard_close`` 0.04 and ``heard_gap`` 0.05 were chosen on corpus sentences the default speaker
+    never read and on GRID s1 dev: a wider gap closes more of the actor's /f/ and /v/ frames but
+    moves more of GRID's turning points (``benchmarks/shape_correction.py``,
+    ``benchmarks/expressive_eval.py``; figures in benchmarks/RESULTS.md)."""
 
     close_gap: float = 0.1
     follow: float = 0.5
@@ -65,9 +76,12 @@ class ShapeBounds:
     max_open: float = 0.25
     open_from: float = 0.025
     upper_share: float = 0.3
+    heard_close: float = 0.04
+    heard_gap: float = 0.05
 
     def __post_init__(self) -> None:
-        for name in ("close_gap", "follow", "max_close", "max_open", "open_from", "upper_share"):
+        names = ("close_gap", "follow", "max_close", "max_open", "open_from", "upper_share", "heard_close", "heard_gap")
+        for name in names:
             v = getattr(self, name)
             if not (
                 np.isfinite(v)
@@ -137,11 +151,13 @@ def shape_plan(
     heard_inner: np.ndarray | None,
     mouth_width: float,
     bounds: ShapeBounds = DEFAULT_BOUNDS,
+    speaking: np.ndarray | None = None,
 ) -> ShapePlan:
     """The corrections of the output frames showing ``shown`` ``(T, 20, 2)`` (:func:`shown_landmarks`):
     closed at the ``holds`` ``(T,)`` that are nearly closed, and with ``heard_inner`` ``(T,)`` (the
     inner lip heights predicted from recorded speech, view pixels; None for text) followed within
-    the bounds (module docstring)."""
+    the bounds, and closed where it says the lips touch on the ``speaking`` ``(T,)`` frames (default:
+    all; module docstring)."""
     lm = np.asarray(shown, dtype=np.float64)
     holds = np.asarray(holds, bool)
     if lm.shape[1:] != (N_POINTS, 2) or holds.shape != (len(lm),):
@@ -156,7 +172,11 @@ def shape_plan(
         follow = gap + bounds.follow * (np.where(np.isfinite(h), h, gap) - gap)
         top = np.where(gap < bounds.open_from * w, gap, gap * (1.0 + bounds.max_open))
         wanted = np.clip(follow, gap * (1.0 - bounds.max_close), top)
-    closing = holds & (gap <= bounds.close_gap * w)
+        touching = (bounds.heard_close > 0) & (h < bounds.heard_close * w) & (gap <= bounds.heard_gap * w)
+        heard_closed = touching if speaking is None else touching & np.asarray(speaking, bool)
+    else:
+        heard_closed = np.zeros(len(gap), bool)
+    closing = (holds & (gap <= bounds.close_gap * w)) | heard_closed
     wanted[closing] = 0.0
     scale = np.where(gap > 1e-6, wanted / np.maximum(gap, 1e-6), 1.0)
     corrected = np.abs(wanted - gap) > 0.05  # under a twentieth of a pixel: not worth a warp
@@ -184,7 +204,8 @@ def selection_shape_plan(
     linked = linked_rows(speaker) if linked is None else linked
     shown = shown_landmarks(speaker.frames.landmarks, selection, linked, morphed)
     heard_inner = None if heard is None else np.asarray(heard)[:, OUTPUTS.index("inner_height")]
-    return shape_plan(shown, bilabial_holds(list(phones)), heard_inner, speaker.view_mouth_width, bounds)
+    speaking = np.array([p != SILENCE for p in phones], bool)
+    return shape_plan(shown, bilabial_holds(list(phones)), heard_inner, speaker.view_mouth_width, bounds, speaking)
 
 
 def corrected_mouth(image: np.ndarray, plan: ShapePlan, k: int) -> np.ndarray:
