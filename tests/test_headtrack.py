@@ -346,12 +346,18 @@ def test_a_stopped_head_carries_on_its_pattern_into_the_next_plan(default_speake
     rest, frames = synth.resting(50)
     shown = [f for _, f in zip(range(30), frames, strict=False)]
     frames.close()
-    k = next(k for k in range(len(shown) - 1, 0, -1) if not rest.morphed(k))
-    w = rest.windows[int(np.searchsorted(rest.starts, k, side="right")) - 1]
-    row = w.first + k - rest.starts[rest.windows.index(w)]
-    pattern = track.patterns[w.pattern]
-    if pattern.start + len(pattern) - (row + 1) < 8:
-        pytest.skip("the resting frame chosen lies near its pattern's end")
+
+    def recorded(k: int) -> tuple:
+        w = rest.windows[int(np.searchsorted(rest.starts, k, side="right")) - 1]
+        row = w.first + k - rest.starts[rest.windows.index(w)]
+        pattern = track.patterns[w.pattern]
+        return w, row, min(pattern.start + len(pattern), w.first + w.frames) - (row + 1)
+
+    # the last recorded (not morphed) frame shown with at least 8 frames of its window (decoded with it) after it
+    k = next((k for k in range(len(shown) - 1, 0, -1) if not rest.morphed(k) and recorded(k)[2] >= 8), None)
+    if k is None:
+        pytest.skip("every resting frame shown lies in a morph or near its window's end")
+    w, row, _ = recorded(k)
     synth.stop_at(rest, k, carry=8)
     read: list = []
     monkeypatch.setattr(backdrop_module, "load_background", lambda *a: read.append(a[1:]) or load_background(*a))
@@ -368,3 +374,32 @@ def test_a_stopped_head_carries_on_its_pattern_into_the_next_plan(default_speake
         synth.stop_at(plan.backdrop, morphed, carry=8)
         again = next(synth.stream_text("And again."))
         assert again.backdrop.joins[0] is not None  # from inside a morph: joined at once
+
+
+def test_a_stream_stopped_inside_a_morph_goes_on_from_the_end_its_picture_is_nearer(default_speaker):
+    """A live stream stopped on a morph's first frames shows nearly the frame before it: what comes
+    next joins that frame, not the window's own frame at that time (a whole pose step away)."""
+    from talkinghead.synthesis.headtrack import HeadTrack
+
+    track = HeadTrack(default_speaker)
+    track.plan([("medium", 50)])
+    second = track.plan([("medium", 50)])  # joined from the first one's end
+    join = next(j for j in second.joins if j is not None and j.frames >= 4)
+    assert second.nearer_end(join.at) is join.before and second.nearer_end(join.at + join.frames - 1) is join.after
+    assert second.nearer_end(join.at + join.frames) is None  # a recorded frame
+    track.continue_from(second, join.at)
+    shown_next = track.plan([(None, 40)])
+    first = shown_next.joins[0]
+    assert first is not None and first.before is join.before
+
+
+def test_the_part_of_a_run_a_stored_pattern_holds_is_found_from_its_end():
+    from talkinghead.synthesis.headmotion import held_from
+
+    a = Pattern("idle", "take", 10, np.zeros((20, 6)), np.zeros((20, 6)), np.zeros((20, 6)))  # rows 10-29
+    b = Pattern("end", "take", 20, np.zeros((15, 6)), np.zeros((15, 6)), np.zeros((15, 6)))  # rows 20-34
+    assert held_from([a, b], "take", 12, 10) == 0  # rows 12-21: all in a
+    assert held_from([a, b], "take", 5, 20) == 5  # rows 5-24: a holds them from row 10 on
+    assert held_from([a, b], "take", 8, 25) == 12  # rows 8-32: only b holds their end, from row 20
+    assert held_from([a, b], "take", 30, 10) is None  # rows 30-39: none holds the last
+    assert held_from([a, b], "other", 12, 10) is None

@@ -69,7 +69,7 @@ def plot_motion(
     backdrops = [p.backdrop for p in synth.stream_text(text, voice=voice) if p.backdrop is not None]
     distance = camera_distance(track.rows)
     assert distance is not None  # the track has patterns, so valid rows
-    series = motion_series(backdrops, track.patterns, track.rows, db.fps, distance)
+    series = motion_series(backdrops, track.patterns, track.rows, db.fps, distance, track.eyes)
     return MotionPlots(folder, _write(folder, series), series, tuple(backdrops))
 
 

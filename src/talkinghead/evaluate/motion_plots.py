@@ -97,10 +97,13 @@ def motion_series(
     rows: dict[str, tuple[np.ndarray, np.ndarray, int]],
     fps: float,
     distance: float,
+    eyes: dict[str, np.ndarray] | None = None,
 ) -> MotionSeries:
     """The :class:`MotionSeries` of consecutive plans' ``backdrops`` (laid out from ``patterns`` and the
     database's background ``rows`` at ``fps``; ``distance``: the camera distance of
-    :func:`~talkinghead.synthesis.headmotion.camera_distance`)."""
+    :func:`~talkinghead.synthesis.headmotion.camera_distance`; ``eyes``: the eye openness the plans'
+    joins were chosen with, :func:`~talkinghead.synthesis.backdrop.eyes_against_typical`, so each
+    schedule is laid over the very same joins)."""
     if not backdrops:
         raise InputError("head-motion plots: no plans with a moving background to plot")
     if fps <= 0 or not np.isfinite(distance) or distance <= 0:
@@ -111,7 +114,7 @@ def motion_series(
     for i, b in enumerate(backdrops):
         before = backdrops[i - 1].last if i else None
         for schedule in SCHEDULES:
-            laid[schedule].append(plan_backdrop(patterns, b.windows, rows, fps, schedule, before).poses)
+            laid[schedule].append(plan_backdrop(patterns, b.windows, rows, fps, schedule, before, eyes=eyes).poses)
         laid["cut"].append(np.vstack([rows[w.utterance][0][w.first : w.first + w.frames] for w in b.windows]))
         plans.append((offset, b.frame_count))
         for w, j, tag, start in zip(b.windows, b.joins, b.tags, b.starts, strict=True):

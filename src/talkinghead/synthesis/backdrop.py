@@ -117,6 +117,14 @@ class Backdrop:
         """Whether output frame ``i`` is a join's morphed frame (not a recorded one)."""
         return "transition" in self.describe(i)
 
+    def nearer_end(self, i: int) -> Still | None:
+        """The end of the morph output frame ``i`` is in that its picture is nearer: the frame before
+        while ``α`` < ½, else the frame after (None: ``i`` is a recorded frame)."""
+        for j in self.joins:
+            if j is not None and j.at <= i < j.at + j.frames:
+                return j.before if j.alpha[i - j.at] < 0.5 else j.after
+        return None
+
     def describe(self, i: int, first_window: int = 0) -> dict[str, object]:
         """What output frame ``i`` shows, for the timeline: its window (numbered from ``first_window``)
         and recorded frame, or its join."""

@@ -231,6 +231,17 @@ def fixed_windows(patterns: Sequence[Pattern], utterance: str, first: int, frame
             if p.utterance == utterance and p.start <= first and first + frames <= p.start + len(p)]  # fmt: skip
 
 
+def held_from(patterns: Sequence[Pattern], utterance: str, first: int, frames: int) -> int | None:
+    """The least offset ``d`` from which one stored pattern holds the ``frames`` frames of ``utterance``
+    from background row ``first`` on to their end (:func:`fixed_windows` of the last ``frames − d``), or
+    None when none holds even the last: the part of a smile pattern that can show its own head."""
+    ends = [p.start + len(p) for p in patterns if p.utterance == utterance]
+    starts = [p.start for p in patterns if p.utterance == utterance]
+    held = [max(0, start - first) for start, end in zip(starts, ends, strict=True)
+            if start < first + frames <= end]  # fmt: skip
+    return min(held) if held else None
+
+
 def _pieces(
     patterns: Sequence[Pattern], spans: Sequence[tuple[str | None, int]], whole: Collection[int] = ()
 ) -> list[tuple[tuple[str, ...], int, int]]:

@@ -34,6 +34,7 @@ from talkinghead.synthesis.backdrop import (
 from talkinghead.synthesis.headmotion import (
     KINDS,
     Window,
+    held_from,
     load_patterns,
     motion_state,
     pattern_kind,
@@ -130,6 +131,15 @@ class HeadTrack:
 
         return max(sorted(set(self.scenes.tolist())), key=score)
 
+    def held_from(self, utterance: str, frame: int, frames: int) -> int | None:
+        """The least offset from which one stored pattern (of the head's scene, once it has one) holds
+        the ``frames`` recorded frames of ``utterance`` from recording ``frame`` on to their end; None
+        when none holds even the last (:func:`~talkinghead.synthesis.headmotion.held_from`)."""
+        if utterance not in self.rows:
+            return None
+        mine = [p for p, s in zip(self.patterns, self.scenes, strict=True) if self._scene in (None, s)]
+        return held_from(mine, utterance, frame - int(self.rows[utterance][2]), frames)
+
     def expect(self, motions: Collection[str | None]) -> None:
         """Say which motion tags the coming plans use (a whole text's), so the scene the head moves
         in has patterns for them all where one has; only before the first plan."""
@@ -180,10 +190,12 @@ class HeadTrack:
 
     def continue_from(self, backdrop: Backdrop, frame: int, carry: int = 0) -> None:
         """Continue from output ``frame`` of ``backdrop`` (the last one shown of a plan left there, as a
-        live stream leaves one at an interrupt) instead of its end; within a join's morph the window's
-        recorded frame at that time stands in (the next join starts a little off the morph). The
-        frame is taken from the pieces decoded last when it is in one (a live stream stops inside
-        what it has just shown), else read from the database when a join needs it.
+        live stream leaves one at an interrupt) instead of its end; within a join's morph the end of
+        the morph the picture is nearer stands in (its frame before up to ``α`` ½, its frame after
+        from there: the next join starts at most half the morph off; the window's own frame at that
+        time could be the whole step away while the morph has barely begun). The frame is taken from
+        the pieces decoded last when it is in one (a live stream stops inside what it has just
+        shown), else read from the database when a join needs it.
 
         ``carry``: the next plan first shows that many more recorded frames of the pattern shown
         there, where it has them (and the plan is longer by two), and joins its own windows after
@@ -194,7 +206,7 @@ class HeadTrack:
         w = backdrop.windows[i]
         k = min(frame - backdrop.starts[i], w.frames - 1)
         self._streaming = True
-        self._last = still = still_frame(self.patterns, self.rows, w, k, self.eyes)
+        self._last = still = backdrop.nearer_end(frame) or still_frame(self.patterns, self.rows, w, k, self.eyes)
         frame_shown = self._decoded_frames(still.utterance, still.row, 1)
         self._shown = None if frame_shown is None else (still.key, frame_shown)
         p = self.patterns[w.pattern]
