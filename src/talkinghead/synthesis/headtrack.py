@@ -206,13 +206,14 @@ class HeadTrack:
         w = backdrop.windows[i]
         k = min(frame - backdrop.starts[i], w.frames - 1)
         self._streaming = True
-        self._last = still = backdrop.nearer_end(frame) or still_frame(self.patterns, self.rows, w, k, self.eyes)
+        in_morph = backdrop.nearer_end(frame)
+        self._last = still = in_morph or still_frame(self.patterns, self.rows, w, k, self.eyes)
         frame_shown = self._decoded_frames(still.utterance, still.row, 1)
         self._shown = None if frame_shown is None else (still.key, frame_shown)
         p = self.patterns[w.pattern]
         left = p.start + len(p) - (still.row + 1)  # recorded frames of the pattern after the one shown
         self._carry = None
-        if carry > 0 and not backdrop.morphed(frame) and left >= min(carry, CARRY_LEAST):
+        if carry > 0 and in_morph is None and not backdrop.morphed(frame) and left >= min(carry, CARRY_LEAST):
             self._carry = Window(w.pattern, w.utterance, still.row + 1, min(carry, left))
 
     def _decoded_frames(self, utterance: str, first: int, count: int) -> Background | None:

@@ -345,12 +345,12 @@ class Synthesizer:
         if self.track is not None:
             pause = "idle" if "idle" in self.track.tags else None
             motions, cuts = frame_motions(timing, motion[0], motion[1], n, rate, pause)
-            f = self.speaker.frames
             held = pinned >= 0  # a smile pattern's frames: its own head where a pattern holds it
             ends = [*self._held_cuts(pinned, held)]
             spans = motion_spans(motions, [*cuts, *selection.switches.tolist(), *ends])
             firsts = np.cumsum([0] + [f for _, f in spans[:-1]]).astype(np.int64)
             mouths = selection.expressions
+            f = self.speaker.frames
             fixed = tuple((str(f.utterance[pinned[a]]), int(f.frame[pinned[a]])) if held[a] else None for a in firsts)
             head = HeadSpans(tuple(spans), tuple(None if mouths[a] == ANY else mouths[a] for a in firsts), fixed)
         plan = Plan(audio, timing, rate, tuple(phones), tuple(expression), selection, shape, motion=head)
@@ -366,7 +366,7 @@ class Synthesizer:
         yield from edges.tolist()
         bounds = np.concatenate([[0], edges, [len(held)]])
         for a, b in itertools.pairwise(bounds.tolist()):
-            if held[a]:
+            if a < b and held[a]:
                 d = self.track.held_from(str(f.utterance[pinned[a]]), int(f.frame[pinned[a]]), b - a)
                 if d is not None and 0 < d < b - a:
                     yield a + d
