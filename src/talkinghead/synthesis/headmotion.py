@@ -235,11 +235,33 @@ def held_from(patterns: Sequence[Pattern], utterance: str, first: int, frames: i
     """The least offset ``d`` from which one stored pattern holds the ``frames`` frames of ``utterance``
     from background row ``first`` on to their end (:func:`fixed_windows` of the last ``frames − d``), or
     None when none holds even the last: the part of a smile pattern that can show its own head."""
-    ends = [p.start + len(p) for p in patterns if p.utterance == utterance]
-    starts = [p.start for p in patterns if p.utterance == utterance]
-    held = [max(0, start - first) for start, end in zip(starts, ends, strict=True)
-            if start < first + frames <= end]  # fmt: skip
+    held = [max(0, p.start - first) for p in patterns
+            if p.utterance == utterance and p.start < first + frames <= p.start + len(p)]  # fmt: skip
     return min(held) if held else None
+
+
+def _held_tails(
+    patterns: Sequence[Pattern],
+    spans: Sequence[tuple[str | None, int]],
+    expressions: Sequence[str | None] | None,
+    fixed: Sequence[tuple[str, int] | None],
+) -> tuple[list[tuple[str | None, int]], list[str | None] | None, list[tuple[str, int] | None]]:
+    """``spans`` (with their ``expressions`` and ``fixed`` frames) with each fixed span whose end alone
+    a stored pattern holds cut where that part begins (:func:`held_from`): the rest shows its recorded
+    frames, the part before too where another pattern holds it (else it moves as any span)."""
+    out_spans, out_expr, out_fixed = [], [], []
+    for k, (span, shown) in enumerate(zip(spans, fixed, strict=True)):
+        e = None if expressions is None else expressions[k]
+        d = None if shown is None else held_from(patterns, shown[0], shown[1], span[1])
+        if d:
+            out_spans += [(span[0], d), (span[0], span[1] - d)]
+            out_expr += [e, e]
+            out_fixed += [shown, (shown[0], shown[1] + d)]
+        else:
+            out_spans.append(span)
+            out_expr.append(e)
+            out_fixed.append(shown)
+    return out_spans, None if expressions is None else out_expr, out_fixed
 
 
 def _pieces(
@@ -282,7 +304,10 @@ def select_patterns(
     recorded with another costs :data:`EXPRESSION_MISMATCH` more, so a smiling mouth is pasted on a
     face recorded smiling (its cheeks, its eyes) wherever the database has one that moves right.
     ``fixed``: per span, the recorded frames it must show where a pattern holds them, ``(utterance,
-    first background row)`` (a smile pattern's own head, :func:`fixed_windows`), or None."""
+    first background row)`` (a smile pattern's own head, :func:`fixed_windows`; where a pattern holds
+    only its end, from where it does: :func:`held_from`), or None."""
+    if fixed:
+        spans, expressions, fixed = _held_tails(patterns, spans, expressions, fixed)
     held: dict[int, list[tuple[int, int]]] = {}
     for k, shown in enumerate(fixed or ()):
         mine = [] if shown is None else fixed_windows(patterns, shown[0], shown[1], spans[k][1])

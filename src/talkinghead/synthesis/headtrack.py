@@ -34,7 +34,6 @@ from talkinghead.synthesis.backdrop import (
 from talkinghead.synthesis.headmotion import (
     KINDS,
     Window,
-    held_from,
     load_patterns,
     motion_state,
     pattern_kind,
@@ -131,15 +130,6 @@ class HeadTrack:
 
         return max(sorted(set(self.scenes.tolist())), key=score)
 
-    def held_from(self, utterance: str, frame: int, frames: int) -> int | None:
-        """The least offset from which one stored pattern (of the head's scene, once it has one) holds
-        the ``frames`` recorded frames of ``utterance`` from recording ``frame`` on to their end; None
-        when none holds even the last (:func:`~talkinghead.synthesis.headmotion.held_from`)."""
-        if utterance not in self.rows:
-            return None
-        mine = [p for p, s in zip(self.patterns, self.scenes, strict=True) if self._scene in (None, s)]
-        return held_from(mine, utterance, frame - int(self.rows[utterance][2]), frames)
-
     def expect(self, motions: Collection[str | None]) -> None:
         """Say which motion tags the coming plans use (a whole text's), so the scene the head moves
         in has patterns for them all where one has; only before the first plan."""
@@ -213,7 +203,7 @@ class HeadTrack:
         p = self.patterns[w.pattern]
         left = p.start + len(p) - (still.row + 1)  # recorded frames of the pattern after the one shown
         self._carry = None
-        if carry > 0 and in_morph is None and not backdrop.morphed(frame) and left >= min(carry, CARRY_LEAST):
+        if carry > 0 and in_morph is None and left >= min(carry, CARRY_LEAST):
             self._carry = Window(w.pattern, w.utterance, still.row + 1, min(carry, left))
 
     def _decoded_frames(self, utterance: str, first: int, count: int) -> Background | None:

@@ -346,8 +346,8 @@ class Synthesizer:
             pause = "idle" if "idle" in self.track.tags else None
             motions, cuts = frame_motions(timing, motion[0], motion[1], n, rate, pause)
             held = pinned >= 0  # a smile pattern's frames: its own head where a pattern holds it
-            ends = [*self._held_cuts(pinned, held)]
-            spans = motion_spans(motions, [*cuts, *selection.switches.tolist(), *ends])
+            ends = np.flatnonzero(np.diff(held.astype(np.int8))) + 1
+            spans = motion_spans(motions, [*cuts, *selection.switches.tolist(), *ends.tolist()])
             firsts = np.cumsum([0] + [f for _, f in spans[:-1]]).astype(np.int64)
             mouths = selection.expressions
             f = self.speaker.frames
@@ -355,21 +355,6 @@ class Synthesizer:
             head = HeadSpans(tuple(spans), tuple(None if mouths[a] == ANY else mouths[a] for a in firsts), fixed)
         plan = Plan(audio, timing, rate, tuple(phones), tuple(expression), selection, shape, motion=head)
         return self.placed(plan) if place else plan
-
-    def _held_cuts(self, pinned: np.ndarray, held: np.ndarray) -> Iterator[int]:
-        """Where the head's spans are cut for the smile patterns' frames (``pinned`` rows, ``held`` where
-        there are some): at each run's ends, and where the part a stored pattern holds begins, when one
-        holds only its end (that part shows its own head, the rest moves as any span)."""
-        assert self.track is not None
-        f = self.speaker.frames
-        edges = np.flatnonzero(np.diff(held.astype(np.int8))) + 1
-        yield from edges.tolist()
-        bounds = np.concatenate([[0], edges, [len(held)]])
-        for a, b in itertools.pairwise(bounds.tolist()):
-            if a < b and held[a]:
-                d = self.track.held_from(str(f.utterance[pinned[a]]), int(f.frame[pinned[a]]), b - a)
-                if d is not None and 0 < d < b - a:
-                    yield a + d
 
     def placed(self, plan: Plan) -> Plan:
         """``plan`` with its head planned (its backdrop), continuing from where the head track was
