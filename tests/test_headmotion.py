@@ -9,6 +9,7 @@ import pytest
 
 from talkinghead.database.store import open_speaker
 from talkinghead.errors import InputError
+from talkinghead.synthesis import headmotion
 from talkinghead.synthesis.headmotion import (
     Pattern,
     fixed_windows,
@@ -146,3 +147,16 @@ def test_a_database_keeps_how_far_the_eyes_are_open_in_every_background_frame(gr
     assert main(["info", str(older)]) == 0
     assert "rebuild so that joins begin and end on open eyes" in capsys.readouterr().out
     assert main(["info", str(grid4_speaker)]) == 0 and "open eyes" not in capsys.readouterr().out
+
+
+def test_a_join_into_a_fast_movement_is_avoided(monkeypatch):
+    """A window that starts inside a fast turn joins by Eq. 4.14 alone better than one that starts
+    still but further away; no morph of a join's length can reach the turn's speed without a jolt, so
+    the selection takes the still one (W_JERK)."""
+    still = _pattern("speaking", np.zeros(40), "still")
+    turning = _pattern("nod", 3.0 + 2.4 * np.arange(30), "turning")  # 60 deg/s from its first frame
+    resting = _pattern("nod", np.full(30, 6.0), "resting")
+    spans = [(None, 30), ("nod", 20)]
+    assert [w.utterance for w in select_patterns([still, turning, resting], spans)] == ["still", "resting"]
+    monkeypatch.setattr(headmotion, "W_JERK", 0.0)
+    assert [w.utterance for w in select_patterns([still, turning, resting], spans)] == ["still", "turning"]

@@ -33,6 +33,7 @@ import numpy as np
 from talkinghead.database.store import Speaker
 from talkinghead.errors import InputError
 from talkinghead.synthesis.headmotion import Pattern, Window
+from talkinghead.synthesis.join_speed import BLOCKS, recorded_speed_change
 from talkinghead.synthesis.render import Background, load_background, read_background
 from talkinghead.synthesis.transition import (
     SCHEDULES,
@@ -196,29 +197,30 @@ LEAD_MOST = 6
 before), a quarter of a second at 25 fps."""
 
 
-def jerk(a: Still, b: Still, alpha: np.ndarray, fps: float) -> float:
-    """The largest frame-to-frame change of the head's speed (Eq. 4.1 units per second) from the
-    speed it came into ``a`` with, through the morph at ``alpha`` from ``a`` to ``b``, into ``b``'s
-    speed."""
+def jerk(a: Still, b: Still, alpha: np.ndarray, fps: float) -> np.ndarray:
+    """``(2,)`` the largest frame-to-frame change of the head's rotation and translation speed (Eq.
+    4.1 units per second, per frame) from the speed it came into ``a`` with, through the morph at
+    ``alpha`` from ``a`` to ``b``, into ``b``'s speed."""
     path = np.vstack([a.pose, a.pose + alpha[:, None] * (b.pose - a.pose), b.pose])
-    speeds = np.vstack([a.came, np.diff(path, axis=0) * fps, b.speed])
-    return float(np.max(pose_distance(speeds[1:], speeds[:-1]))) * fps
+    change = np.diff(np.vstack([a.came, np.diff(path, axis=0) * fps, b.speed]), axis=0)
+    return np.array([np.linalg.norm(change[:, k], axis=1).max() for k in BLOCKS])
 
 
-def _smoothest(ends: Sequence[Still], window: Sequence[Still], fps: float) -> tuple[int, int]:
+def _smoothest(ends: Sequence[Still], window: Sequence[Still], fps: float, bound: np.ndarray) -> tuple[int, int]:
     """The join's ``(lead, n)``: it morphs from ``ends[lead]`` (``ends``: the frames the join may begin
     after, the last shown first) into ``window[n]`` (``window``: the next window's first frames, less
     its last; at least two) over ``lead + n`` frames, 1 to
     :data:`~talkinghead.synthesis.transition.TRANSITION_MOST`, as the head's speed changes least
-    with Hermite α (:func:`jerk`): both ends move with their recordings, and the morph moves the
+    with Hermite α (:func:`jerk`, rotation and translation each against its ``bound``, the recorded
+    patterns' 95th percentile): both ends move with their recordings, and the morph moves the
     head along one line, so where it starts and ends decides how much of the head's speed is lost
     across that line. The shortest of those within :data:`JERK_SLACK` of the least (the head's
     small movements stop while it morphs). Only frames with open eyes (:data:`EYES_OPEN`) where
     there are such pairs. Every schedule gets this join, so schedules differ in α alone."""
     pairs = [(lead, n) for lead in range(len(ends)) for n in range(1, min(len(window) - 1, TRANSITION_MOST - lead) + 1)]
     open_eyes = [(lead, n) for lead, n in pairs if _eyes_open(ends[lead]) and _eyes_open(window[n])]
-    scored = [(jerk(ends[lead], window[n], join_alpha(ends[lead], window[n], lead + n, fps, "hermite"), fps),
-               lead + n, lead, n) for lead, n in (open_eyes or pairs)]  # fmt: skip
+    scored = [(float(np.max(jerk(ends[lead], window[n], join_alpha(ends[lead], window[n], lead + n, fps, "hermite"),
+                                 fps) / bound)), lead + n, lead, n) for lead, n in (open_eyes or pairs)]  # fmt: skip
     least = min(s[0] for s in scored)
     _, _, lead, n = min((frames, score, lead, n) for score, frames, lead, n in scored
                         if score <= least * (1.0 + JERK_SLACK) + 1e-9)  # fmt: skip
@@ -271,6 +273,8 @@ def plan_backdrop(
     if not windows:
         raise InputError("head motion: no windows to show; a plan needs at least one frame")
     windows = continued(windows)
+    bound = recorded_speed_change([p.speed for p in patterns])
+    bound = np.where(np.isfinite(bound) & (bound > 0), bound, 1.0)  # patterns without motion: unscaled
     starts, joins = [], []
     poses = np.vstack([rows[w.utterance][0][w.first : w.first + w.frames] for w in windows]).astype(float)
     at = 0
@@ -281,7 +285,7 @@ def plan_backdrop(
         if ends and w.frames > 1 and not goes_on:
             step = float(pose_distance(ends[0].pose, still_frame(patterns, rows, w, 0).pose))
             reach = min(w.frames, TRANSITION_MOST + 1)  # the frames a join may morph into
-            lead, n = _smoothest(ends, [still_frame(patterns, rows, w, k, eyes) for k in range(reach)], fps)
+            lead, n = _smoothest(ends, [still_frame(patterns, rows, w, k, eyes) for k in range(reach)], fps, bound)
             a, b = ends[lead], still_frame(patterns, rows, w, n, eyes)
             join = Join(at - lead, lead + n, a, b, join_alpha(a, b, lead + n, fps, schedule), step, lead)
             poses[join.at : join.at + join.frames] = a.raw + join.alpha[:, None] * (b.raw - a.raw)

@@ -6,9 +6,10 @@ speaking) and a length in frames. Every pattern of a span's kind offers windows 
 (moved over it in steps of :data:`WINDOW_STEP` frames); consecutive windows cost the pose and motion
 difference between the last frame of one and the first of the next (Eq. 4.14), plus the speed their
 join would lose across the line between the two poses (a morph moves the head along that line only:
-:func:`_speed_across`), and Viterbi finds the
-cheapest path from the database's ``start`` patterns (or the frame shown last) to its ``end`` patterns
-(when it has them). A long span is covered by several windows in a row (:data:`PIECE_PERCENTILE`); a
+:func:`_speed_across`), plus the change of speed the join's Hermite morph would show beyond what the
+recorded patterns show (:func:`_join_over`: a window that begins or ends inside a fast movement cannot
+be joined in the frames a morph has without a jolt), and Viterbi finds the cheapest path from the
+database's ``start`` patterns (or the frame shown last) to its ``end`` patterns (when it has them). A long span is covered by several windows in a row (:data:`PIECE_PERCENTILE`); a
 pattern follows itself only where its next window continues the last, and a window shown once is not
 shown again while another can take its place (a replayed movement is seen as a loop).
 
@@ -30,6 +31,8 @@ from scipy.spatial.distance import cdist
 from talkinghead.database.layout import PATTERN_SCENE
 from talkinghead.database.store import Speaker
 from talkinghead.errors import InputError
+from talkinghead.synthesis.join_speed import join_speed_change, recorded_speed_change
+from talkinghead.synthesis.transition import TRANSITION_MOST
 from talkinghead.vision.motion import motion, pose_units
 
 KINDS: dict[str | None, tuple[str, ...]] = {
@@ -61,6 +64,11 @@ W_ACROSS = 1.0
 ACROSS_EPS = 0.5
 """Pose distance (Eq. 4.1 units) that softens the line between two poses in :func:`_speed_across`: for
 poses much nearer than this the line has no direction, and all of the speed counts as lost."""
+W_JERK = 4.0
+"""Weight of the change of speed a join's morph would show beyond what the recorded patterns show
+(:func:`_jerk_over`; per deg/s, or hundredth of the distance per second, per frame over their 95th
+percentile): a join into or out of a fast movement cannot keep the head's speed in the frames a
+morph has, and is seen as a jolt."""
 EXPRESSION_MISMATCH = 50.0
 """What a window recorded with another expression than the mouths show costs more (Eq. 4.14 units:
 fifty degrees of pose): it is chosen only where no pattern of the right expression can show the span."""
@@ -191,6 +199,97 @@ def _speed_across(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.sqrt(np.maximum(across_a, 0.0)) + np.sqrt(np.maximum(across_b, 0.0))
 
 
+JOIN_LEADS = (0, 2, 4, 6)
+"""Frames before a window's end a join may begin at, as the selection tries them (a subset of the
+backdrop's 0 to :data:`~talkinghead.synthesis.backdrop.LEAD_MOST`)."""
+JOIN_INTO = (2, 5, 8, 11)
+"""Frames into the next window a join may end at, as the selection tries them."""
+
+
+def _jerk_over(a: np.ndarray, came: np.ndarray, b: np.ndarray, bound: np.ndarray, fps: float, frames: int) -> np.ndarray:
+    """``(I, J)`` how far the change of speed of a Hermite join of ``frames`` frames from each state of
+    ``a`` (which the head came into at the speeds ``came``) into each of ``b`` would exceed ``bound``
+    (rotation, translation: :func:`~talkinghead.synthesis.join_speed.recorded_speed_change`), summed
+    over the two (:func:`~talkinghead.synthesis.join_speed.join_speed_change`)."""
+    change = join_speed_change(a[:, :6], came, a[:, 6:12] / W_V, b[:, :6], b[:, 6:12] / W_V, fps, frames)
+    return np.maximum(change - bound, 0.0).sum(axis=2)
+
+
+def _leaving(states: np.ndarray, first: np.ndarray, frames: int) -> list[tuple[int, np.ndarray, np.ndarray]]:
+    """``(lead, states, came)`` of the frames a join may begin after in windows of ``frames`` frames
+    from state rows ``first``: :data:`JOIN_LEADS` frames before their end (after two frames shown),
+    with the speeds the head came into them with."""
+    out = []
+    for lead in JOIN_LEADS:
+        if lead > max(frames - 3, 0):
+            break
+        came = states[first + max(frames - 2 - lead, 0), 6:12] / W_V
+        out.append((lead, states[first + frames - 1 - lead], came))
+    return out
+
+
+def _join_over(
+    leaving: Sequence[tuple[int, np.ndarray, np.ndarray]],
+    states: np.ndarray,
+    first: np.ndarray,
+    frames: int,
+    bound: np.ndarray,
+    fps: float,
+) -> np.ndarray:
+    """``(I, J)`` the least :func:`_jerk_over` of the joins the backdrop could make from the frames
+    ``leaving`` (:func:`_leaving`) into windows of ``frames`` frames from state rows ``first``,
+    ending :data:`JOIN_INTO` frames in (as far as the windows are long)."""
+    best = None
+    for lead, a, came in leaving:
+        for n in JOIN_INTO:
+            n = min(n, max(frames - 2, 1))
+            if lead + n > TRANSITION_MOST:
+                break
+            over = _jerk_over(a, came, states[first + n], bound, fps, lead + n)
+            best = over if best is None else np.minimum(best, over)
+    assert best is not None
+    return best
+
+
+def _join_costs(
+    patterns: Sequence[Pattern],
+    pieces: Sequence[tuple[tuple[str, ...], int, int]],
+    layers: Sequence[list[tuple[int, int]]],
+    before: np.ndarray | None,
+    fps: float,
+) -> tuple[np.ndarray, list[np.ndarray], np.ndarray]:
+    """The Viterbi's costs of the candidate windows in ``layers``: of entering each first one (from
+    ``before``, or the nearest ``start`` pattern's last frame), ``(I, J)`` of every join between
+    consecutive layers, and of leaving each last one for an ``end`` pattern's first frame (toward
+    a forward-looking head, from which the next plan goes on; 0 without end patterns). Each is
+    Eq. 4.14 (:func:`_cost`) plus :data:`W_JERK` times the join's change of speed over the
+    patterns' 95th percentile (:func:`_join_over`; not from a start pattern, which is not shown)."""
+    states = np.concatenate([p.states for p in patterns])
+    offsets = np.cumsum([0] + [len(p) for p in patterns[:-1]])
+    rows = [offsets[np.array([i for i, _ in c])] + np.array([o for _, o in c]) for c in layers]
+    frames = [f for _, f, _ in pieces]
+    last = [states[r + f - 1] for r, f in zip(rows, frames, strict=True)]
+    bound = recorded_speed_change([p.speed for p in patterns])
+
+    def over(k: int, into: np.ndarray, f_into: int) -> np.ndarray:
+        return W_JERK * _join_over(_leaving(states, rows[k], frames[k]), states, into, f_into, bound, fps)
+
+    links = [_cost(last[k - 1], states[rows[k]]) + over(k - 1, rows[k], frames[k]) for k in range(1, len(layers))]
+    if before is not None:
+        came = before[None, 6:12] / W_V
+        entry = (_cost(before[None], states[rows[0]])
+                 + W_JERK * _join_over([(0, before[None], came)], states, rows[0], frames[0], bound, fps))[0]  # fmt: skip
+    else:
+        starts = [p.state(len(p) - 1) for p in patterns if p.tag == "start"]
+        entry = _cost(np.stack(starts), states[rows[0]]).min(axis=0) if starts else np.zeros(len(layers[0]))
+    ends = np.array([o for o, p in zip(offsets, patterns, strict=True) if p.tag == "end"], np.int64)
+    if not len(ends):
+        return entry, links, np.zeros(len(layers[-1]))
+    shortest = min(len(p) for p in patterns if p.tag == "end")
+    leave = (_cost(last[-1], states[ends]) + over(len(layers) - 1, ends, shortest)).min(axis=1)
+    return entry, links, leave
+
+
 def _replay(before: list[tuple[int, int]], frames: int, after: list[tuple[int, int]]) -> np.ndarray:
     """``(I, J)`` infinite where window ``j`` shows again frames of the pattern window ``i`` came from
     without continuing it (a replayed movement is seen as a loop), else 0."""
@@ -294,6 +393,7 @@ def select_patterns(
     before: np.ndarray | None = None,
     expressions: Sequence[str | None] | None = None,
     fixed: Sequence[tuple[str, int] | None] | None = None,
+    fps: float = 25.0,
 ) -> list[Window]:
     """The windows of ``patterns`` that show the ``spans`` ``(motion tag, frames)`` in order, chosen
     by Viterbi over Eq. 4.14 from a ``start`` pattern's last frame (or from ``before``, the
@@ -305,7 +405,9 @@ def select_patterns(
     face recorded smiling (its cheeks, its eyes) wherever the database has one that moves right.
     ``fixed``: per span, the recorded frames it must show where a pattern holds them, ``(utterance,
     first background row)`` (a smile pattern's own head, :func:`fixed_windows`; where a pattern holds
-    only its end, from where it does: :func:`held_from`), or None."""
+    only its end, from where it does: :func:`held_from`), or None. ``fps``: the frame rate the joins
+    morph at; a join whose morph would change the head's speed more than the patterns do costs
+    :data:`W_JERK` more (from ``before``, and between windows)."""
     if fixed:
         spans, expressions, fixed = _held_tails(patterns, spans, expressions, fixed)
     held: dict[int, list[tuple[int, int]]] = {}
@@ -316,18 +418,12 @@ def select_patterns(
     pieces = _pieces(patterns, spans, set(held))
     if not pieces:
         return []
-    starts = [p.state(len(p) - 1) for p in patterns if p.tag == "start"] if before is None else [before]
-    ends = [p.state(0) for p in patterns if p.tag == "end"]
     layers = [held.get(span) or _candidates(patterns, kinds, frames) for kinds, frames, span in pieces]
-    states = np.concatenate([p.states for p in patterns])
-    offsets = np.cumsum([0] + [len(p) for p in patterns[:-1]])
-    rows = [offsets[np.array([i for i, _ in c])] + np.array([o for _, o in c]) for c in layers]
-    first = [states[r] for r in rows]
-    last = [states[r + f - 1] for r, (_, f, _) in zip(rows, pieces, strict=True)]
+    entry, links, exit_cost = _join_costs(patterns, pieces, layers, before, fps)
     wanted = [None if expressions is None or span in held else expressions[span] for _, _, span in pieces]
     penalty = [np.array([0.0 if e is None or patterns[i].expression in ("", e) else EXPRESSION_MISMATCH
                          for i, _ in c]) for c, e in zip(layers, wanted, strict=True)]  # fmt: skip
-    path, _ = _viterbi(pieces, layers, first, last, starts, ends, penalty)
+    path, _ = _viterbi(pieces, layers, entry, links, exit_cost, penalty)
     for _ in range(REPLAY_ROUNDS):
         seen: dict[tuple[int, int], int] = {}
         shown_again = []
@@ -340,7 +436,7 @@ def select_patterns(
             break
         for k, j in shown_again:
             penalty[k][j] = np.inf
-        other, clean = _viterbi(pieces, layers, first, last, starts, ends, penalty)
+        other, clean = _viterbi(pieces, layers, entry, links, exit_cost, penalty)
         if not clean:  # nothing else can take their places without a worse replay: keep them
             break
         path = other
@@ -354,31 +450,30 @@ def select_patterns(
 def _viterbi(
     pieces: Sequence[tuple[tuple[str, ...], int, int]],
     layers: Sequence[list[tuple[int, int]]],
-    first: Sequence[np.ndarray],
-    last: Sequence[np.ndarray],
-    starts: Sequence[np.ndarray],
-    ends: Sequence[np.ndarray],
+    entry: np.ndarray,
+    links: Sequence[np.ndarray],
+    exit_cost: np.ndarray,
     penalty: Sequence[np.ndarray],
 ) -> tuple[list[int], bool]:
-    """The cheapest path of candidate indices through ``layers`` (Eq. 4.14; ``first`` and ``last``:
-    the states of each candidate window's first and last frame), each candidate's ``penalty`` added
-    (inf: not while any other path is finite), and whether it is finite: no replay and no penalised
-    candidate on it."""
-    total = _cost(np.stack(starts), first[0]).min(axis=0) if starts else np.zeros(len(layers[0]))
+    """The cheapest path of candidate indices through ``layers``: ``entry`` the cost of each first
+    candidate, ``links[k − 1]`` ``(I, J)`` of each join from layer ``k − 1`` into layer ``k`` (Eq. 4.14
+    and the join's change of speed), ``exit_cost`` of each last candidate (its join into an end
+    pattern), each candidate's ``penalty`` added (inf: not while any other path is finite); and
+    whether it is finite: no replay and no penalised candidate on it."""
+    total = entry
     clean = bool(np.isfinite(total + penalty[0]).any())
     total = _penalised(total, penalty[0])
     back = []
     for k in range(1, len(layers)):
-        join = total[:, None] + _cost(last[k - 1], first[k]) + penalty[k][None, :]
+        join = total[:, None] + links[k - 1] + penalty[k][None, :]
         step = join + _replay(layers[k - 1], pieces[k - 1][1], layers[k])
         if not np.isfinite(step).any():  # one pattern of the kind only: it must play again
             step, clean = join, False
         if not np.isfinite(step).any():  # every candidate penalised: the cost alone decides
-            step, clean = total[:, None] + _cost(last[k - 1], first[k]), False
+            step, clean = total[:, None] + links[k - 1], False
         back.append(np.argmin(step, axis=0))
         total = step[back[-1], np.arange(step.shape[1])]
-    if ends:
-        total = total + _cost(last[-1], np.stack(ends)).min(axis=1)
+    total = total + exit_cost
     j = int(np.argmin(total))
     clean = clean and bool(np.isfinite(total[j]))
     path = [j]

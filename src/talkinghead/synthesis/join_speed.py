@@ -1,0 +1,91 @@
+"""How much a join changes the head's speed, estimated for every pair of candidate windows at once.
+
+A join morphs the head along the straight line from the last frame ``a`` of one window to the first
+frame ``b`` of the next, with Hermite ``α`` (Eq. 4.28–4.39; :func:`~talkinghead.synthesis.backdrop.join_alpha`):
+the pose along the line with ``a``'s and ``b``'s speeds along it as slopes. Its frame-to-frame change of
+speed ``|Δv|`` (the quantity the recorded patterns' 95th percentile bounds) is largest at one of four
+places: from the speed the head came into ``a`` with to the morph's first step, at the first and the
+last inner step (the cubic's second difference is linear in the step, so its extremes lie at the
+ends), and from the morph's last step into ``b``'s speed. :func:`join_speed_change` gives that
+maximum for the rotation and the translation of every ``(a, b)`` pair from dot products of ``(I, 6)``
+and ``(J, 6)`` arrays: a selection weighs thousands of candidate joins without laying out one.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from talkinghead.synthesis.transition import TRANSITION_MOST
+
+BLOCKS = (slice(0, 3), slice(3, 6))
+"""The rotation (degrees) and translation (hundredths of the camera distance) of a pose in motion units."""
+
+
+def _hermite(x: float) -> tuple[float, float, float]:
+    """The cubic Hermite basis at ``x`` on [0, 1] for a path from 0 to 1: ``h01`` (the end's value)
+    and ``h10``, ``h11`` (the start's and end's slopes)."""
+    return 3 * x**2 - 2 * x**3, x**3 - 2 * x**2 + x, x**3 - x**2
+
+
+def _alpha_terms(steps: int) -> np.ndarray:
+    """``(4, 3)``: rows the first step ``α(1/N)``, the first inner second difference, the last one,
+    and the last step ``1 − α((N−1)/N)``, of ``α = h01 + c0·h10 + c1·h11`` over ``N = steps``
+    intervals, as coefficients of ``(1, c0, c1)``."""
+    h = np.array([_hermite(k / steps) for k in range(steps + 1)])  # (N + 1, 3)
+    first = h[1] - h[0]
+    inner_first = h[2] - 2 * h[1] + h[0]
+    inner_last = h[-1] - 2 * h[-2] + h[-3]
+    last = h[-1] - h[-2]
+    return np.array([first, inner_first, inner_last, last])
+
+
+def join_speed_change(
+    pa: np.ndarray,
+    came: np.ndarray,
+    va: np.ndarray,
+    pb: np.ndarray,
+    vb: np.ndarray,
+    fps: float,
+    frames: int = TRANSITION_MOST,
+) -> np.ndarray:
+    """``(I, J, 2)`` the largest ``|Δv|`` (rotation, translation; units per second, per frame) of a
+    Hermite join over ``frames`` morphed frames from each ``a`` (pose ``pa`` ``(I, 6)``, the speed it
+    came in with ``came`` and its own ``va``) into each ``b`` (pose ``pb`` ``(J, 6)``, speed ``vb``).
+    ``α`` is not clipped to its overshoot here, and ``a`` and ``b`` are the windows' own end frames
+    (a join may begin and end a few frames off them): an estimate for selection, not the plan."""
+    steps = frames + 1
+    span = steps / fps
+    gap2 = (pa * pa).sum(1)[:, None] + (pb * pb).sum(1)[None, :] - 2.0 * pa @ pb.T  # ‖d‖², d = pb − pa
+    gap2 = np.maximum(gap2, 1e-12)
+    # slopes of the pose along d per transition, over its length: c = (v·d)/‖d‖² · span
+    c0 = (va @ pb.T - (va * pa).sum(1)[:, None]) / gap2 * span
+    c1 = ((vb * pb).sum(1)[None, :] - pa @ vb.T) / gap2 * span
+    terms = _alpha_terms(steps)
+    first, inner_first, inner_last, last = (t[0] + t[1] * c0 + t[2] * c1 for t in terms)
+    out = np.empty((*gap2.shape, 2))
+    for k, b in enumerate(BLOCKS):
+        db2 = np.maximum((pa[:, b] * pa[:, b]).sum(1)[:, None] + (pb[:, b] * pb[:, b]).sum(1)[None, :]
+                         - 2.0 * pa[:, b] @ pb[:, b].T, 0.0)  # fmt: skip
+        db = np.sqrt(db2)
+        # ‖first·fps·d − came‖² and ‖vb − last·fps·d‖² by their dot products
+        d_came = came[:, b] @ pb[:, b].T - (came[:, b] * pa[:, b]).sum(1)[:, None]
+        d_vb = (vb[:, b] * pb[:, b]).sum(1)[None, :] - pa[:, b] @ vb[:, b].T
+        s0, s1 = first * fps, last * fps
+        into = s0**2 * db2 - 2.0 * s0 * d_came + (came[:, b] ** 2).sum(1)[:, None]
+        out_of = s1**2 * db2 - 2.0 * s1 * d_vb + (vb[:, b] ** 2).sum(1)[None, :]
+        inner = np.maximum(np.abs(inner_first), np.abs(inner_last)) * fps * db
+        out[..., k] = np.maximum(np.sqrt(np.maximum(np.maximum(into, out_of), 0.0)), inner)
+    return out
+
+
+def recorded_speed_change(speeds: Sequence[np.ndarray], percentile: float = 95.0) -> np.ndarray:
+    """``(2,)`` the ``percentile`` of ``|Δv|`` (rotation, translation) between consecutive frames inside
+    the recorded ``speeds`` (each ``(n, 6)``, one pattern's): how fast a recorded head changes its
+    speed, what a join should stay within."""
+    changes = [np.diff(s, axis=0) for s in speeds if len(s) > 1]
+    if not changes:
+        return np.full(2, np.inf)
+    d = np.concatenate(changes)
+    return np.array([np.percentile(np.linalg.norm(d[:, b], axis=1), percentile) for b in BLOCKS])
