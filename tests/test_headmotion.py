@@ -160,3 +160,18 @@ def test_a_join_into_a_fast_movement_is_avoided(monkeypatch):
     assert [w.utterance for w in select_patterns([still, turning, resting], spans)] == ["still", "resting"]
     monkeypatch.setattr(headmotion, "W_JERK", 0.0)
     assert [w.utterance for w in select_patterns([still, turning, resting], spans)] == ["still", "turning"]
+
+
+def test_a_window_ending_in_a_blink_is_judged_by_the_join_with_open_eyes():
+    """A join begins on open eyes where it can (synthesis.eyes): a window that ends still but with
+    its eyes shut joins from the frames before its blink, here a fast turn, so the selection takes
+    a window that ends with open eyes, though its pose is a little further off."""
+    ry = np.r_[np.zeros(20), np.linspace(0.0, 6.0, 7), np.full(3, 6.0)]  # a turn at 25 deg/s, then still
+    blinking = _pattern("speaking", ry, "blinking")
+    open_eyed = _pattern("speaking", np.full(30, 6.5), "open")
+    nod = _pattern("nod", np.full(30, 6.0), "nod")
+    spans = [(None, 30), ("nod", 20)]
+    eyes = {"blinking": np.r_[np.ones(27), np.full(3, 0.1)], "open": np.ones(30), "nod": np.ones(30)}
+    patterns = [blinking, open_eyed, nod]
+    assert [w.utterance for w in select_patterns(patterns, spans)] == ["blinking", "nod"]
+    assert [w.utterance for w in select_patterns(patterns, spans, eyes=eyes)] == ["open", "nod"]

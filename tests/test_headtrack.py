@@ -108,7 +108,7 @@ def test_selection_prefers_a_window_the_head_can_be_morphed_into_along_its_motio
 def test_a_join_begins_and_ends_on_frames_with_open_eyes():
     """A morph into a blink would close the eyes slowly over the join: its two frames have open eyes
     where the windows offer them, and any frames where none has (or where nothing is known)."""
-    from talkinghead.synthesis.backdrop import eyes_against_typical
+    from talkinghead.synthesis.eyes import eyes_against_typical
 
     a = _pattern("speaking", np.linspace(0.0, 10.0, 40), "a")
     b = _pattern("speaking", np.zeros(40), "b")

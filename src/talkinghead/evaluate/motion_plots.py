@@ -102,7 +102,7 @@ def motion_series(
     """The :class:`MotionSeries` of consecutive plans' ``backdrops`` (laid out from ``patterns`` and the
     database's background ``rows`` at ``fps``; ``distance``: the camera distance of
     :func:`~talkinghead.synthesis.headmotion.camera_distance`; ``eyes``: the eye openness the plans'
-    joins were chosen with, :func:`~talkinghead.synthesis.backdrop.eyes_against_typical`, so each
+    joins were chosen with, :func:`~talkinghead.synthesis.eyes.eyes_against_typical`, so each
     schedule is laid over the very same joins)."""
     if not backdrops:
         raise InputError("head-motion plots: no plans with a moving background to plot")

@@ -32,6 +32,7 @@ import numpy as np
 
 from talkinghead.database.store import Speaker
 from talkinghead.errors import InputError
+from talkinghead.synthesis.eyes import eyes_open
 from talkinghead.synthesis.headmotion import Pattern, Window
 from talkinghead.synthesis.join_speed import BLOCKS, recorded_speed_change
 from talkinghead.synthesis.render import Background, load_background, read_background
@@ -54,7 +55,8 @@ class Still:
     pose, speed and acceleration in motion units (:func:`~talkinghead.vision.motion.pose_units`), its
     raw pose ``raw`` (``rx ry rz tx ty tz``) for pasting, ``came``, the speed from the frame before
     it in its pattern (its own speed at a pattern's first frame), and ``eyes``, how far its eyes are
-    open against the speaker's typical frame (:func:`eyes_against_typical`; NaN: not known)."""
+    open against the speaker's typical frame
+    (:func:`~talkinghead.synthesis.eyes.eyes_against_typical`; NaN: not known)."""
 
     utterance: str
     row: int
@@ -144,7 +146,8 @@ class Backdrop:
 def still_frame(
     patterns: Sequence[Pattern], rows: dict, w: Window, k: int, eyes: dict[str, np.ndarray] | None = None
 ) -> Still:
-    """Frame ``k`` of window ``w`` as a :class:`Still` (``eyes``: :func:`eyes_against_typical` of the
+    """Frame ``k`` of window ``w`` as a :class:`Still` (``eyes``:
+    :func:`~talkinghead.synthesis.eyes.eyes_against_typical` of the
     database); a frame of a window moved back before its pattern's start (:func:`continued`) has the
     motion of the pattern's first frame, a few frames on."""
     p = patterns[w.pattern]
@@ -156,25 +159,8 @@ def still_frame(
     return Still(w.utterance, w.first + k, pose, speed, accel, np.asarray(raw, np.float64), came, seen)
 
 
-EYES_OPEN = 0.7
-"""A join begins and ends on frames whose eyes are at least this open against the speaker's typical
-frame, where it can: a morph from open eyes into closed ones (a blink, a look down) closes them
-slowly over the join, which is seen as drowsiness, not as a blink, and the face tracker reads the
-half-closed lids as a turn of the head."""
-
-
-def eyes_against_typical(eyes: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-    """A database's :meth:`~talkinghead.database.store.Speaker.background_eyes` over their median: 1 for
-    the speaker's typical frame, toward 0 in a blink (NaN where unknown)."""
-    seen = np.concatenate([e[np.isfinite(e)] for e in eyes.values()] or [np.zeros(0)])
-    typical = float(np.median(seen)) if len(seen) else float("nan")
-    if not typical > 0:
-        return {u: np.full(len(e), np.nan) for u, e in eyes.items()}
-    return {u: e / typical for u, e in eyes.items()}
-
-
 def _eyes_open(s: Still) -> bool:
-    return not s.eyes < EYES_OPEN  # NaN (not known) counts as open
+    return bool(eyes_open(s.eyes))
 
 
 def join_alpha(a: Still, b: Still, frames: int, fps: float, schedule: str) -> np.ndarray:
@@ -215,7 +201,8 @@ def _smoothest(ends: Sequence[Still], window: Sequence[Still], fps: float, bound
     patterns' 95th percentile): both ends move with their recordings, and the morph moves the
     head along one line, so where it starts and ends decides how much of the head's speed is lost
     across that line. The shortest of those within :data:`JERK_SLACK` of the least (the head's
-    small movements stop while it morphs). Only frames with open eyes (:data:`EYES_OPEN`) where
+    small movements stop while it morphs). Only frames with open eyes
+    (:data:`~talkinghead.synthesis.eyes.EYES_OPEN`) where
     there are such pairs. Every schedule gets this join, so schedules differ in α alone."""
     pairs = [(lead, n) for lead in range(len(ends)) for n in range(1, min(len(window) - 1, TRANSITION_MOST - lead) + 1)]
     open_eyes = [(lead, n) for lead, n in pairs if _eyes_open(ends[lead]) and _eyes_open(window[n])]
@@ -267,7 +254,8 @@ def plan_backdrop(
     database's :meth:`~talkinghead.database.store.Speaker.background_rows`; ``before``: the frame shown
     just before (the previous plan's :attr:`Backdrop.last`), joined into the first window; ``hold``:
     the first window's frames shown before the join out of it may begin (a carried window's all);
-    ``eyes``: :func:`eyes_against_typical` of the database (None: not known)."""
+    ``eyes``: :func:`~talkinghead.synthesis.eyes.eyes_against_typical` of the database (None: not
+    known)."""
     if schedule not in SCHEDULES:
         raise InputError(f"transition schedule {schedule!r}: give one of {', '.join(SCHEDULES)}")
     if not windows:

@@ -31,6 +31,7 @@ from scipy.spatial.distance import cdist
 from talkinghead.database.layout import PATTERN_SCENE
 from talkinghead.database.store import Speaker
 from talkinghead.errors import InputError
+from talkinghead.synthesis.eyes import eyes_open
 from talkinghead.synthesis.join_speed import join_speed_change, recorded_speed_change
 from talkinghead.synthesis.transition import TRANSITION_MOST
 from talkinghead.vision.motion import motion, pose_units
@@ -215,22 +216,27 @@ def _jerk_over(a: np.ndarray, came: np.ndarray, b: np.ndarray, bound: np.ndarray
     return np.maximum(change - bound, 0.0).sum(axis=2)
 
 
-def _leaving(states: np.ndarray, first: np.ndarray, frames: int) -> list[tuple[int, np.ndarray, np.ndarray]]:
-    """``(lead, states, came)`` of the frames a join may begin after in windows of ``frames`` frames
-    from state rows ``first``: :data:`JOIN_LEADS` frames before their end (after two frames shown),
-    with the speeds the head came into them with."""
+def _leaving(
+    states: np.ndarray, shut: np.ndarray, first: np.ndarray, frames: int
+) -> list[tuple[int, np.ndarray, np.ndarray, np.ndarray]]:
+    """``(lead, states, came, shut)`` of the frames a join may begin after in windows of ``frames``
+    frames from state rows ``first``: :data:`JOIN_LEADS` frames before their end (after two frames
+    shown), with the speeds the head came into them with and whether their eyes are closed
+    (``shut`` per state row)."""
     out = []
     for lead in JOIN_LEADS:
         if lead > max(frames - 3, 0):
             break
         came = states[first + max(frames - 2 - lead, 0), 6:12] / W_V
-        out.append((lead, states[first + frames - 1 - lead], came))
+        at = first + frames - 1 - lead
+        out.append((lead, states[at], came, shut[at]))
     return out
 
 
 def _join_over(
-    leaving: Sequence[tuple[int, np.ndarray, np.ndarray]],
+    leaving: Sequence[tuple[int, np.ndarray, np.ndarray, np.ndarray]],
     states: np.ndarray,
+    shut: np.ndarray,
     first: np.ndarray,
     frames: int,
     bound: np.ndarray,
@@ -238,17 +244,20 @@ def _join_over(
 ) -> np.ndarray:
     """``(I, J)`` the least :func:`_jerk_over` of the joins the backdrop could make from the frames
     ``leaving`` (:func:`_leaving`) into windows of ``frames`` frames from state rows ``first``,
-    ending :data:`JOIN_INTO` frames in (as far as the windows are long)."""
-    best = None
-    for lead, a, came in leaving:
+    ending :data:`JOIN_INTO` frames in (as far as the windows are long): of those with open eyes at
+    both ends where a pair has them, as the backdrop lays joins out
+    (:mod:`talkinghead.synthesis.eyes`)."""
+    best = np.full((len(leaving[0][1]), len(first)), np.inf)
+    best_open = best.copy()
+    for lead, a, came, a_shut in leaving:
         for n in JOIN_INTO:
             n = min(n, max(frames - 2, 1))
             if lead + n > TRANSITION_MOST:
                 break
             over = _jerk_over(a, came, states[first + n], bound, fps, lead + n)
-            best = over if best is None else np.minimum(best, over)
-    assert best is not None
-    return best
+            best = np.minimum(best, over)
+            best_open = np.minimum(best_open, np.where(a_shut[:, None] | shut[first + n][None, :], np.inf, over))
+    return np.where(np.isfinite(best_open), best_open, best)
 
 
 def _join_costs(
@@ -257,14 +266,18 @@ def _join_costs(
     layers: Sequence[list[tuple[int, int]]],
     before: np.ndarray | None,
     fps: float,
+    eyes: dict[str, np.ndarray] | None,
 ) -> tuple[np.ndarray, list[np.ndarray], np.ndarray]:
     """The Viterbi's costs of the candidate windows in ``layers``: of entering each first one (from
     ``before``, or the nearest ``start`` pattern's last frame), ``(I, J)`` of every join between
     consecutive layers, and of leaving each last one for an ``end`` pattern's first frame (toward
     a forward-looking head, from which the next plan goes on; 0 without end patterns). Each is
     Eq. 4.14 (:func:`_cost`) plus :data:`W_JERK` times the join's change of speed over the
-    patterns' 95th percentile (:func:`_join_over`; not from a start pattern, which is not shown)."""
+    patterns' 95th percentile (:func:`_join_over`; not from a start pattern, which is not shown);
+    ``eyes``: :func:`~talkinghead.synthesis.eyes.eyes_against_typical` (None: not known)."""
     states = np.concatenate([p.states for p in patterns])
+    shut = np.concatenate([~eyes_open(eyes[p.utterance][p.start : p.start + len(p)]) if eyes and p.utterance in eyes
+                           else np.zeros(len(p), bool) for p in patterns])  # fmt: skip
     offsets = np.cumsum([0] + [len(p) for p in patterns[:-1]])
     rows = [offsets[np.array([i for i, _ in c])] + np.array([o for _, o in c]) for c in layers]
     frames = [f for _, f, _ in pieces]
@@ -272,13 +285,14 @@ def _join_costs(
     bound = recorded_speed_change([p.speed for p in patterns])
 
     def over(k: int, into: np.ndarray, f_into: int) -> np.ndarray:
-        return W_JERK * _join_over(_leaving(states, rows[k], frames[k]), states, into, f_into, bound, fps)
+        leaving = _leaving(states, shut, rows[k], frames[k])
+        return W_JERK * _join_over(leaving, states, shut, into, f_into, bound, fps)
 
     links = [_cost(last[k - 1], states[rows[k]]) + over(k - 1, rows[k], frames[k]) for k in range(1, len(layers))]
     if before is not None:
         came = before[None, 6:12] / W_V
-        entry = (_cost(before[None], states[rows[0]])
-                 + W_JERK * _join_over([(0, before[None], came)], states, rows[0], frames[0], bound, fps))[0]  # fmt: skip
+        entry = (_cost(before[None], states[rows[0]]) + W_JERK * _join_over(
+            [(0, before[None], came, np.zeros(1, bool))], states, shut, rows[0], frames[0], bound, fps))[0]  # fmt: skip
     else:
         starts = [p.state(len(p) - 1) for p in patterns if p.tag == "start"]
         entry = _cost(np.stack(starts), states[rows[0]]).min(axis=0) if starts else np.zeros(len(layers[0]))
@@ -394,6 +408,7 @@ def select_patterns(
     expressions: Sequence[str | None] | None = None,
     fixed: Sequence[tuple[str, int] | None] | None = None,
     fps: float = 25.0,
+    eyes: dict[str, np.ndarray] | None = None,
 ) -> list[Window]:
     """The windows of ``patterns`` that show the ``spans`` ``(motion tag, frames)`` in order, chosen
     by Viterbi over Eq. 4.14 from a ``start`` pattern's last frame (or from ``before``, the
@@ -407,7 +422,9 @@ def select_patterns(
     first background row)`` (a smile pattern's own head, :func:`fixed_windows`; where a pattern holds
     only its end, from where it does: :func:`held_from`), or None. ``fps``: the frame rate the joins
     morph at; a join whose morph would change the head's speed more than the patterns do costs
-    :data:`W_JERK` more (from ``before``, and between windows)."""
+    :data:`W_JERK` more (from ``before``, and between windows), its frames with open ``eyes`` where
+    there are such (:func:`~talkinghead.synthesis.eyes.eyes_against_typical` by utterance and
+    background row; None: not known)."""
     if fixed:
         spans, expressions, fixed = _held_tails(patterns, spans, expressions, fixed)
     held: dict[int, list[tuple[int, int]]] = {}
@@ -419,7 +436,7 @@ def select_patterns(
     if not pieces:
         return []
     layers = [held.get(span) or _candidates(patterns, kinds, frames) for kinds, frames, span in pieces]
-    entry, links, exit_cost = _join_costs(patterns, pieces, layers, before, fps)
+    entry, links, exit_cost = _join_costs(patterns, pieces, layers, before, fps, eyes)
     wanted = [None if expressions is None or span in held else expressions[span] for _, _, span in pieces]
     penalty = [np.array([0.0 if e is None or patterns[i].expression in ("", e) else EXPRESSION_MISMATCH
                          for i, _ in c]) for c, e in zip(layers, wanted, strict=True)]  # fmt: skip

@@ -25,12 +25,12 @@ from talkinghead.synthesis.backdrop import (
     JoinQuality,
     Still,
     backdrop_pieces,
-    eyes_against_typical,
     frames_of,
     one_frame,
     plan_backdrop,
     still_frame,
 )
+from talkinghead.synthesis.eyes import eyes_against_typical
 from talkinghead.synthesis.headmotion import (
     KINDS,
     Window,
@@ -167,7 +167,7 @@ class HeadTrack:
         else:
             carried, last = None, self._last
         before = None if last is None else motion_state(last.pose, last.speed, last.accel)
-        chosen = select_patterns(mine, spans, before, expressions, fixed_rows, self.speaker.fps)
+        chosen = select_patterns(mine, spans, before, expressions, fixed_rows, self.speaker.fps, self.eyes)
         windows = [replace(w, pattern=int(index[w.pattern])) for w in chosen]
         if carried is not None:  # shown on from the frame before, so no join into it, and all of it
             backdrop = plan_backdrop(self.patterns, [carried, *windows], self.rows, self.speaker.fps, self.schedule,
