@@ -38,7 +38,9 @@ random choice: the two schedules select the same windows, which the JSON checks)
    region at the second frame's pose; the flow is measured on the recorded frames, whose own mouth the
    pasted one replaces).
 
-Prints one JSON object (about 3 minutes with the default speaker cached).
+Prints one JSON object (about 3 minutes with the default speaker cached). ``--text-file`` renders
+another tagged text instead (settings are chosen on such a one, and reported on the built-in text);
+``--schedules hermite`` renders the Hermite schedule alone.
 
     TALKINGHEAD_CACHE=/tmp/wtA-cache PYTHONPATH=src .venv/bin/python benchmarks/head_motion.py \\
         --vidtimit /tmp/i18/db_fadg0_prior --work /tmp/hm20 [--sheets /tmp/hm20/sheets]
@@ -84,12 +86,12 @@ MARGIN = 3
 """Frames between a transition (or an end of the video) and the window frames of the in-video reference."""
 
 
-def render(speaker: str | None, schedule: str, work: Path, name: str, reuse: bool) -> tuple[Path, dict]:
-    """``say`` the text; the video and its timeline."""
+def render(speaker: str | None, schedule: str, work: Path, name: str, reuse: bool, words: str) -> tuple[Path, dict]:
+    """``say`` the text ``words``; the video and its timeline."""
     video, timeline = work / f"{name}_{schedule}.mp4", work / f"{name}_{schedule}.json"
     if not (reuse and video.exists() and timeline.exists()):
         text = work / "text.txt"
-        text.write_text(TEXT + "\n", encoding="utf-8")
+        text.write_text(words + "\n", encoding="utf-8")
         cmd = [str(Path(sys.executable).with_name("talkinghead")), "say", "--text-file", str(text), "-o", str(video),
                "--timeline", str(timeline), "--transition-alpha", schedule]  # fmt: skip
         if speaker is not None:
@@ -294,10 +296,14 @@ def main() -> None:
     ap.add_argument("--work", default="/tmp/hm20", help="folder for the rendered videos and timelines")
     ap.add_argument("--reuse", action="store_true", help="keep videos already rendered into --work")
     ap.add_argument("--sheets", help="write PNG contact sheets of the first transitions into this folder")
+    ap.add_argument("--text-file", help="another tagged text than the built-in one (to choose settings on)")
+    ap.add_argument("--schedules", default=",".join(SCHEDULES), help="α schedules to render (default: both)")
     args = ap.parse_args()
+    words = TEXT if args.text_file is None else Path(args.text_file).read_text(encoding="utf-8").strip()
+    schedules = tuple(args.schedules.split(","))
     work = Path(args.work)
     work.mkdir(parents=True, exist_ok=True)
-    out: dict[str, Any] = {"benchmark": "head_motion", "text_words": len(TEXT.split())}
+    out: dict[str, Any] = {"benchmark": "head_motion", "text_words": len(words.split()), "text_file": args.text_file}
     for name, db in (("default", None), ("vidtimit", args.vidtimit)):
         if db is None:
             from talkinghead.studio.default import open_default_speaker
@@ -310,9 +316,9 @@ def main() -> None:
         res: dict[str, Any] = {"path": str(speaker.path), "fps": speaker.fps, "distance": _r(distance, 2),
                                "patterns_dv": ref}  # fmt: skip
         windows = {}
-        for schedule in SCHEDULES:
+        for schedule in schedules:
             t0 = time.perf_counter()
-            video, timeline = render(db, schedule, work, name, args.reuse)
+            video, timeline = render(db, schedule, work, name, args.reuse, words)
             t1 = time.perf_counter()
             poses, raw, box = retrack(video, speaker)
             t2 = time.perf_counter()
@@ -345,7 +351,8 @@ def main() -> None:
             if args.sheets:
                 Path(args.sheets).mkdir(parents=True, exist_ok=True)
                 contact_sheet(video, timeline, box, Path(args.sheets) / f"{name}_{schedule}.png")
-        res["same_windows"] = windows["hermite"] == windows["linear"]
+        if len(windows) > 1:
+            res["same_windows"] = len({json.dumps(w) for w in windows.values()}) == 1
         out[name] = res
     print(json.dumps(out, indent=1))
 

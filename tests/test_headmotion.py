@@ -65,7 +65,7 @@ def test_a_kind_with_few_patterns_is_shown_with_the_next_of_its_list():
     """``medium`` prefers listening patterns; with one only (a single stretch would loop), the idle ones
     join it; with three or more, listening alone."""
     one = [_pattern("listening", np.sin(np.arange(40) / 6.0), "l0")]
-    idle = [_pattern("idle", np.sin(np.arange(40) / 7.0), f"i{k}") for k in range(2)]
+    idle = [_pattern("idle", np.sin(np.arange(40) / (7.0 + k)), f"i{k}") for k in range(2)]
     assert pattern_kinds("medium", one + idle) == ("listening", "idle")
     windows = select_patterns(one + idle, [("medium", 30)] * 3)
     assert {w.utterance for w in windows} == {"l0", "i0", "i1"}  # no window twice

@@ -25,22 +25,24 @@ def _laid_out(a: Still, b: Still, frames: int) -> np.ndarray:
 
 def test_the_estimate_is_the_join_the_backdrop_lays_out():
     rng = np.random.default_rng(3)
-    pa, pb = rng.normal(0, 3, (4, 6)), rng.normal(0, 3, (3, 6))
-    va, vb, came = rng.normal(0, 2, (4, 6)), rng.normal(0, 2, (3, 6)), rng.normal(0, 2, (4, 6))
+    pa, pb = rng.normal(0, 3, (12, 6)), rng.normal(0, 3, (12, 6))
+    va, vb, came = rng.normal(0, 2, (12, 6)), rng.normal(0, 2, (12, 6)), rng.normal(0, 2, (12, 6))
+    compared = 0
     for frames in (4, 12):
         est = join_speed_change(pa, came, va, pb, vb, FPS, frames)
-        assert est.shape == (4, 3, 2)
-        for i in range(4):
-            for j in range(3):
-                a, b = _still(pa[i], va[i], came[i]), _still(pb[j], vb[j], vb[j])
-                alpha = join_alpha(a, b, frames, FPS, "hermite")
-                if alpha.min() > -0.25 and alpha.max() < 1.25:  # within the overshoot the backdrop clips to
-                    np.testing.assert_allclose(est[i, j], _laid_out(a, b, frames), rtol=1e-9, atol=1e-9)
+        assert est.shape == (12, 2)
+        for m in range(12):
+            a, b = _still(pa[m], va[m], came[m]), _still(pb[m], vb[m], vb[m])
+            alpha = join_alpha(a, b, frames, FPS, "hermite")
+            if alpha.min() > -0.25 and alpha.max() < 1.25:  # within the overshoot the backdrop clips to
+                np.testing.assert_allclose(est[m], _laid_out(a, b, frames), rtol=1e-9, atol=1e-9)
+                compared += 1
+    assert compared >= 12
 
 
 def test_a_longer_join_changes_the_speed_less():
     pa, pb, zero = np.zeros((1, 6)), np.array([[4.0, 0, 0, 2.0, 0, 0]]), np.zeros((1, 6))
-    short, long = (join_speed_change(pa, zero, zero, pb, zero, FPS, n)[0, 0] for n in (3, 12))
+    short, long = (join_speed_change(pa, zero, zero, pb, zero, FPS, n)[0] for n in (3, 12))
     assert (long < short).all() and (long > 0).all()
 
 

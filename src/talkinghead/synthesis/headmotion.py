@@ -7,7 +7,7 @@ speaking) and a length in frames. Every pattern of a span's kind offers windows 
 difference between the last frame of one and the first of the next (Eq. 4.14), plus the speed their
 join would lose across the line between the two poses (a morph moves the head along that line only:
 :func:`_speed_across`), plus the change of speed the join's Hermite morph would show beyond what the
-recorded patterns show (:func:`_join_over`: a window that begins or ends inside a fast movement cannot
+recorded patterns show (:class:`_Jolts`: a window that begins or ends inside a fast movement cannot
 be joined in the frames a morph has without a jolt), and Viterbi finds the cheapest path from the
 database's ``start`` patterns (or the frame shown last) to its ``end`` patterns (when it has them). A long span is covered by several windows in a row (:data:`PIECE_PERCENTILE`); a
 pattern follows itself only where its next window continues the last, and a window shown once is not
@@ -67,9 +67,9 @@ ACROSS_EPS = 0.5
 poses much nearer than this the line has no direction, and all of the speed counts as lost."""
 W_JERK = 4.0
 """Weight of the change of speed a join's morph would show beyond what the recorded patterns show
-(:func:`_jerk_over`; per deg/s, or hundredth of the distance per second, per frame over their 95th
-percentile): a join into or out of a fast movement cannot keep the head's speed in the frames a
-morph has, and is seen as a jolt."""
+(:class:`_Jolts`; per deg/s, or hundredth of the distance per second, per frame over their
+:data:`JOLT_PERCENTILE`): a join into or out of a fast movement cannot keep the head's speed in the
+frames a morph has, and is seen as a jolt."""
 EXPRESSION_MISMATCH = 50.0
 """What a window recorded with another expression than the mouths show costs more (Eq. 4.14 units:
 fifty degrees of pose): it is chosen only where no pattern of the right expression can show the span."""
@@ -200,108 +200,149 @@ def _speed_across(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.sqrt(np.maximum(across_a, 0.0)) + np.sqrt(np.maximum(across_b, 0.0))
 
 
-JOIN_LEADS = (0, 2, 4, 6)
+JOLT_PERCENTILE = 95.0
+"""The percentile of the recorded patterns' frame-to-frame changes of speed up to which a join's
+change of speed is free (beyond it, :data:`W_JERK`): a join may move the head as abruptly as all but
+the most abrupt twentieth of recorded motion does."""
+JOIN_LEADS = (0, 3, 6)
 """Frames before a window's end a join may begin at, as the selection tries them (a subset of the
 backdrop's 0 to :data:`~talkinghead.synthesis.backdrop.LEAD_MOST`)."""
-JOIN_INTO = (2, 5, 8, 11)
+JOIN_INTO = (3, 7, 11)
 """Frames into the next window a join may end at, as the selection tries them."""
+BEAM = 16
+"""The joins into each candidate window whose change of speed the selection weighs: from the
+candidates before it that are cheapest by Eq. 4.14 so far (the others are not taken): a database of
+thousands of windows is joined in a fraction of a second."""
 
 
-def _jerk_over(a: np.ndarray, came: np.ndarray, b: np.ndarray, bound: np.ndarray, fps: float, frames: int) -> np.ndarray:
-    """``(I, J)`` how far the change of speed of a Hermite join of ``frames`` frames from each state of
-    ``a`` (which the head came into at the speeds ``came``) into each of ``b`` would exceed ``bound``
-    (rotation, translation: :func:`~talkinghead.synthesis.join_speed.recorded_speed_change`), summed
-    over the two (:func:`~talkinghead.synthesis.join_speed.join_speed_change`)."""
-    change = join_speed_change(a[:, :6], came, a[:, 6:12] / W_V, b[:, :6], b[:, 6:12] / W_V, fps, frames)
-    return np.maximum(change - bound, 0.0).sum(axis=2)
+@dataclass(frozen=True)
+class _Jolts:
+    """The change of speed joins between candidate windows would show beyond ``bound`` (rotation,
+    translation; the recorded patterns' :data:`JOLT_PERCENTILE`), weighted by :data:`W_JERK`, from
+    the frames' ``states`` (all patterns' :attr:`Pattern.states`, concatenated) and whether their
+    eyes are ``shut``."""
+
+    states: np.ndarray
+    shut: np.ndarray
+    bound: np.ndarray
+    fps: float
+
+    def over(self, a_rows: np.ndarray | None, a_frames: int, b_rows: np.ndarray, b_frames: int,
+             before: np.ndarray | None = None, came: np.ndarray | None = None) -> np.ndarray:  # fmt: skip
+        """``(M,)`` for the joins from the windows of ``a_frames`` frames at state rows ``a_rows`` into
+        those at ``b_rows``, row by row (or from the one state ``before``, which the head came into
+        at the speed ``came``, its own where not given, and where no lead can be taken): the least
+        over where a join may begin (:data:`JOIN_LEADS` frames before the end, after two frames
+        shown) and end (:data:`JOIN_INTO` frames in), of the pairs with open eyes at both ends where
+        there are such, as the backdrop lays joins out (:mod:`talkinghead.synthesis.eyes`)."""
+        s, m = self.states, len(b_rows)
+        if a_rows is None:
+            assert before is not None
+            own = before[6:12] / W_V if came is None else np.asarray(came, np.float64)
+            leaving = [(0, np.broadcast_to(before, (m, len(before))), np.broadcast_to(own, (m, 6)), np.zeros(m, bool))]
+        else:
+            leaving = [(lead, s[a_rows + a_frames - 1 - lead], s[a_rows + max(a_frames - 2 - lead, 0), 6:12] / W_V,
+                        self.shut[a_rows + a_frames - 1 - lead])
+                       for lead in JOIN_LEADS if lead <= max(a_frames - 3, 0)]  # fmt: skip
+        best, best_open = np.full(m, np.inf), np.full(m, np.inf)
+        for lead, a, a_came, a_shut in leaving:
+            for n in sorted({min(n, max(b_frames - 2, 1)) for n in JOIN_INTO}):
+                if lead + n > TRANSITION_MOST:
+                    break
+                b = s[b_rows + n]
+                change = join_speed_change(a[:, :6], a_came, a[:, 6:12] / W_V, b[:, :6], b[:, 6:12] / W_V, self.fps,
+                                           lead + n)  # fmt: skip
+                over = np.maximum(change - self.bound, 0.0).sum(axis=1)
+                best = np.minimum(best, over)
+                best_open = np.minimum(best_open, np.where(a_shut | self.shut[b_rows + n], np.inf, over))
+        return W_JERK * np.where(np.isfinite(best_open), best_open, best)
 
 
-def _leaving(
-    states: np.ndarray, shut: np.ndarray, first: np.ndarray, frames: int
-) -> list[tuple[int, np.ndarray, np.ndarray, np.ndarray]]:
-    """``(lead, states, came, shut)`` of the frames a join may begin after in windows of ``frames``
-    frames from state rows ``first``: :data:`JOIN_LEADS` frames before their end (after two frames
-    shown), with the speeds the head came into them with and whether their eyes are closed
-    (``shut`` per state row)."""
-    out = []
-    for lead in JOIN_LEADS:
-        if lead > max(frames - 3, 0):
-            break
-        came = states[first + max(frames - 2 - lead, 0), 6:12] / W_V
-        at = first + frames - 1 - lead
-        out.append((lead, states[at], came, shut[at]))
+class _PairMemo:
+    """Values of ``(i, j)`` candidate pairs of one join layer, each computed once (rounds of selection
+    ask for mostly the same pairs): sorted keys ``i · width + j`` and their values."""
+
+    def __init__(self, width: int):
+        self.width = width
+        self.keys = np.zeros(0, np.int64)
+        self.values = np.zeros(0)
+
+    def get(self, i: np.ndarray, j: np.ndarray, compute: Callable[[np.ndarray, np.ndarray], np.ndarray]) -> np.ndarray:
+        """The values of the pairs ``(i[m], j[m])``, ``compute(i, j)`` of those not known yet."""
+        want = i.astype(np.int64) * self.width + j
+        pos = np.searchsorted(self.keys, want)
+        known = pos < len(self.keys)
+        known[known] = self.keys[pos[known]] == want[known]
+        new, first = np.unique(want[~known], return_index=True)
+        if len(new):
+            keys = np.concatenate([self.keys, new])
+            values = np.concatenate([self.values, compute(i[~known][first], j[~known][first])])
+            order = np.argsort(keys, kind="stable")
+            self.keys, self.values = keys[order], values[order]
+        return self.values[np.searchsorted(self.keys, want)]
+
+
+def _with_jolts(step: np.ndarray, jolts: Callable[[np.ndarray, np.ndarray], np.ndarray]) -> np.ndarray:
+    """``step`` ``(I, J)`` with ``jolts(i, j)`` added to the :data:`BEAM` cheapest rows of each column,
+    infinite elsewhere."""
+    if step.shape[0] > BEAM:
+        rows = np.argpartition(step, BEAM - 1, axis=0)[:BEAM]
+    else:
+        rows = np.broadcast_to(np.arange(step.shape[0])[:, None], step.shape)
+    cols = np.broadcast_to(np.arange(step.shape[1])[None, :], rows.shape)
+    out = np.full(step.shape, np.inf)
+    picked = step[rows, cols]
+    out[rows, cols] = picked + jolts(rows.ravel(), cols.ravel()).reshape(rows.shape)
     return out
 
 
-def _join_over(
-    leaving: Sequence[tuple[int, np.ndarray, np.ndarray, np.ndarray]],
-    states: np.ndarray,
-    shut: np.ndarray,
-    first: np.ndarray,
-    frames: int,
-    bound: np.ndarray,
-    fps: float,
-) -> np.ndarray:
-    """``(I, J)`` the least :func:`_jerk_over` of the joins the backdrop could make from the frames
-    ``leaving`` (:func:`_leaving`) into windows of ``frames`` frames from state rows ``first``,
-    ending :data:`JOIN_INTO` frames in (as far as the windows are long): of those with open eyes at
-    both ends where a pair has them, as the backdrop lays joins out
-    (:mod:`talkinghead.synthesis.eyes`)."""
-    best = np.full((len(leaving[0][1]), len(first)), np.inf)
-    best_open = best.copy()
-    for lead, a, came, a_shut in leaving:
-        for n in JOIN_INTO:
-            n = min(n, max(frames - 2, 1))
-            if lead + n > TRANSITION_MOST:
-                break
-            over = _jerk_over(a, came, states[first + n], bound, fps, lead + n)
-            best = np.minimum(best, over)
-            best_open = np.minimum(best_open, np.where(a_shut[:, None] | shut[first + n][None, :], np.inf, over))
-    return np.where(np.isfinite(best_open), best_open, best)
-
-
-def _join_costs(
+def _join_model(
     patterns: Sequence[Pattern],
     pieces: Sequence[tuple[tuple[str, ...], int, int]],
     layers: Sequence[list[tuple[int, int]]],
     before: np.ndarray | None,
+    came: np.ndarray | None,
     fps: float,
     eyes: dict[str, np.ndarray] | None,
-) -> tuple[np.ndarray, list[np.ndarray], np.ndarray]:
-    """The Viterbi's costs of the candidate windows in ``layers``: of entering each first one (from
-    ``before``, or the nearest ``start`` pattern's last frame), ``(I, J)`` of every join between
-    consecutive layers, and of leaving each last one for an ``end`` pattern's first frame (toward
-    a forward-looking head, from which the next plan goes on; 0 without end patterns). Each is
-    Eq. 4.14 (:func:`_cost`) plus :data:`W_JERK` times the join's change of speed over the
-    patterns' 95th percentile (:func:`_join_over`; not from a start pattern, which is not shown);
-    ``eyes``: :func:`~talkinghead.synthesis.eyes.eyes_against_typical` (None: not known)."""
+) -> tuple[np.ndarray, list[np.ndarray], list[np.ndarray], Callable[[int], Callable], np.ndarray]:
+    """What the Viterbi weighs of the candidate windows in ``layers``: the cost of entering each first
+    one (Eq. 4.14 from ``before``, with its join's jolt from the speed ``came``, or from the nearest
+    ``start`` pattern's last frame, which is not shown), the states of each layer's first and last frames, ``jolts(k)``: the
+    jolt of joins from layer ``k − 1`` into layer ``k`` by candidate indices (:class:`_Jolts`), and
+    the cost of leaving each last one for an ``end`` pattern's first frame (Eq. 4.14 and the jolt, the
+    best of the :data:`BEAM` nearest: toward a forward-looking head, from which the next plan goes on;
+    0 without end patterns). ``eyes``: :func:`~talkinghead.synthesis.eyes.eyes_against_typical`
+    (None: not known)."""
     states = np.concatenate([p.states for p in patterns])
     shut = np.concatenate([~eyes_open(eyes[p.utterance][p.start : p.start + len(p)]) if eyes and p.utterance in eyes
                            else np.zeros(len(p), bool) for p in patterns])  # fmt: skip
+    model = _Jolts(states, shut, recorded_speed_change([p.speed for p in patterns], JOLT_PERCENTILE), fps)
     offsets = np.cumsum([0] + [len(p) for p in patterns[:-1]])
     rows = [offsets[np.array([i for i, _ in c])] + np.array([o for _, o in c]) for c in layers]
     frames = [f for _, f, _ in pieces]
+    first = [states[r] for r in rows]
     last = [states[r + f - 1] for r, f in zip(rows, frames, strict=True)]
-    bound = recorded_speed_change([p.speed for p in patterns])
 
-    def over(k: int, into: np.ndarray, f_into: int) -> np.ndarray:
-        leaving = _leaving(states, shut, rows[k], frames[k])
-        return W_JERK * _join_over(leaving, states, shut, into, f_into, bound, fps)
+    memos = [_PairMemo(len(r)) for r in rows]
 
-    links = [_cost(last[k - 1], states[rows[k]]) + over(k - 1, rows[k], frames[k]) for k in range(1, len(layers))]
+    def jolts(k: int) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+        def of(i: np.ndarray, j: np.ndarray) -> np.ndarray:
+            return model.over(rows[k - 1][i], frames[k - 1], rows[k][j], frames[k])
+
+        return lambda i, j: memos[k].get(i, j, of)
+
     if before is not None:
-        came = before[None, 6:12] / W_V
-        entry = (_cost(before[None], states[rows[0]]) + W_JERK * _join_over(
-            [(0, before[None], came, np.zeros(1, bool))], states, shut, rows[0], frames[0], bound, fps))[0]  # fmt: skip
+        entry = _cost(before[None], first[0])[0] + model.over(None, 1, rows[0], frames[0], before, came)
     else:
         starts = [p.state(len(p) - 1) for p in patterns if p.tag == "start"]
-        entry = _cost(np.stack(starts), states[rows[0]]).min(axis=0) if starts else np.zeros(len(layers[0]))
+        entry = _cost(np.stack(starts), first[0]).min(axis=0) if starts else np.zeros(len(layers[0]))
     ends = np.array([o for o, p in zip(offsets, patterns, strict=True) if p.tag == "end"], np.int64)
     if not len(ends):
-        return entry, links, np.zeros(len(layers[-1]))
+        return entry, first, last, jolts, np.zeros(len(layers[-1]))
     shortest = min(len(p) for p in patterns if p.tag == "end")
-    leave = (_cost(last[-1], states[ends]) + over(len(layers) - 1, ends, shortest)).min(axis=1)
-    return entry, links, leave
+    to_end = _with_jolts(_cost(states[ends], last[-1]),
+                         lambda e, i: model.over(rows[-1][i], frames[-1], ends[e], shortest))  # fmt: skip
+    return entry, first, last, jolts, to_end.min(axis=0)
 
 
 def _replay(before: list[tuple[int, int]], frames: int, after: list[tuple[int, int]]) -> np.ndarray:
@@ -409,6 +450,7 @@ def select_patterns(
     fixed: Sequence[tuple[str, int] | None] | None = None,
     fps: float = 25.0,
     eyes: dict[str, np.ndarray] | None = None,
+    came: np.ndarray | None = None,
 ) -> list[Window]:
     """The windows of ``patterns`` that show the ``spans`` ``(motion tag, frames)`` in order, chosen
     by Viterbi over Eq. 4.14 from a ``start`` pattern's last frame (or from ``before``, the
@@ -424,7 +466,8 @@ def select_patterns(
     morph at; a join whose morph would change the head's speed more than the patterns do costs
     :data:`W_JERK` more (from ``before``, and between windows), its frames with open ``eyes`` where
     there are such (:func:`~talkinghead.synthesis.eyes.eyes_against_typical` by utterance and
-    background row; None: not known)."""
+    background row; None: not known); ``came``: the speed (motion units per second) the head came into
+    ``before`` with (its own speed where not given)."""
     if fixed:
         spans, expressions, fixed = _held_tails(patterns, spans, expressions, fixed)
     held: dict[int, list[tuple[int, int]]] = {}
@@ -436,24 +479,18 @@ def select_patterns(
     if not pieces:
         return []
     layers = [held.get(span) or _candidates(patterns, kinds, frames) for kinds, frames, span in pieces]
-    entry, links, exit_cost = _join_costs(patterns, pieces, layers, before, fps, eyes)
+    entry, first, last, jolts, exit_cost = _join_model(patterns, pieces, layers, before, came, fps, eyes)
     wanted = [None if expressions is None or span in held else expressions[span] for _, _, span in pieces]
     penalty = [np.array([0.0 if e is None or patterns[i].expression in ("", e) else EXPRESSION_MISMATCH
                          for i, _ in c]) for c, e in zip(layers, wanted, strict=True)]  # fmt: skip
-    path, _ = _viterbi(pieces, layers, entry, links, exit_cost, penalty)
+    path, _ = _viterbi(pieces, layers, entry, first, last, jolts, exit_cost, penalty)
     for _ in range(REPLAY_ROUNDS):
-        seen: dict[tuple[int, int], int] = {}
-        shown_again = []
-        for k, j in enumerate(path):
-            key = layers[k][j]
-            if key in seen and seen[key] < k - 1:
-                shown_again.append((k, j))
-            seen.setdefault(key, k)
+        shown_again = _shown_again(path, layers)
         if not shown_again:
             break
         for k, j in shown_again:
             penalty[k][j] = np.inf
-        other, clean = _viterbi(pieces, layers, entry, links, exit_cost, penalty)
+        other, clean = _viterbi(pieces, layers, entry, first, last, jolts, exit_cost, penalty)
         if not clean:  # nothing else can take their places without a worse replay: keep them
             break
         path = other
@@ -464,30 +501,47 @@ def select_patterns(
     return out
 
 
+def _shown_again(path: Sequence[int], layers: Sequence[list[tuple[int, int]]]) -> list[tuple[int, int]]:
+    """``(layer, candidate)`` of the windows on ``path`` shown already by an earlier window than the one
+    just before (which a window of its pattern can only continue)."""
+    seen: dict[tuple[int, int], int] = {}
+    out = []
+    for k, j in enumerate(path):
+        key = layers[k][j]
+        if key in seen and seen[key] < k - 1:
+            out.append((k, j))
+        seen.setdefault(key, k)
+    return out
+
+
 def _viterbi(
     pieces: Sequence[tuple[tuple[str, ...], int, int]],
     layers: Sequence[list[tuple[int, int]]],
     entry: np.ndarray,
-    links: Sequence[np.ndarray],
+    first: Sequence[np.ndarray],
+    last: Sequence[np.ndarray],
+    jolts: Callable[[int], Callable[[np.ndarray, np.ndarray], np.ndarray]],
     exit_cost: np.ndarray,
     penalty: Sequence[np.ndarray],
 ) -> tuple[list[int], bool]:
     """The cheapest path of candidate indices through ``layers``: ``entry`` the cost of each first
-    candidate, ``links[k − 1]`` ``(I, J)`` of each join from layer ``k − 1`` into layer ``k`` (Eq. 4.14
-    and the join's change of speed), ``exit_cost`` of each last candidate (its join into an end
-    pattern), each candidate's ``penalty`` added (inf: not while any other path is finite); and
-    whether it is finite: no replay and no penalised candidate on it."""
+    candidate, Eq. 4.14 between the states of each window's ``last`` frame and the next one's
+    ``first``, and ``jolts(k)`` of the joins into layer ``k`` (:func:`_with_jolts`), ``exit_cost`` of
+    each last candidate, each candidate's ``penalty`` added (inf: not while any other path is finite);
+    and whether it is finite: no replay and no penalised candidate on it."""
     total = entry
     clean = bool(np.isfinite(total + penalty[0]).any())
     total = _penalised(total, penalty[0])
     back = []
     for k in range(1, len(layers)):
-        join = total[:, None] + links[k - 1] + penalty[k][None, :]
+        cost = _cost(last[k - 1], first[k])
+        join = total[:, None] + cost + penalty[k][None, :]
         step = join + _replay(layers[k - 1], pieces[k - 1][1], layers[k])
         if not np.isfinite(step).any():  # one pattern of the kind only: it must play again
             step, clean = join, False
         if not np.isfinite(step).any():  # every candidate penalised: the cost alone decides
-            step, clean = total[:, None] + links[k - 1], False
+            step, clean = total[:, None] + cost, False
+        step = _with_jolts(step, jolts(k))
         back.append(np.argmin(step, axis=0))
         total = step[back[-1], np.arange(step.shape[1])]
     total = total + exit_cost

@@ -167,7 +167,8 @@ class HeadTrack:
         else:
             carried, last = None, self._last
         before = None if last is None else motion_state(last.pose, last.speed, last.accel)
-        chosen = select_patterns(mine, spans, before, expressions, fixed_rows, self.speaker.fps, self.eyes)
+        chosen = select_patterns(mine, spans, before, expressions, fixed_rows, self.speaker.fps, self.eyes,
+                                 None if last is None else last.came)  # fmt: skip
         windows = [replace(w, pattern=int(index[w.pattern])) for w in chosen]
         if carried is not None:  # shown on from the frame before, so no join into it, and all of it
             backdrop = plan_backdrop(self.patterns, [carried, *windows], self.rows, self.speaker.fps, self.schedule,

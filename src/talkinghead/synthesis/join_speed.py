@@ -1,14 +1,13 @@
-"""How much a join changes the head's speed, estimated for every pair of candidate windows at once.
+"""How much a join changes the head's speed, estimated for many pairs of candidate windows at once.
 
-A join morphs the head along the straight line from the last frame ``a`` of one window to the first
-frame ``b`` of the next, with Hermite ``α`` (Eq. 4.28–4.39; :func:`~talkinghead.synthesis.backdrop.join_alpha`):
-the pose along the line with ``a``'s and ``b``'s speeds along it as slopes. Its frame-to-frame change of
-speed ``|Δv|`` (the quantity the recorded patterns' 95th percentile bounds) is largest at one of four
+A join morphs the head along the straight line from a frame ``a`` of one window to a frame ``b`` of the
+next, with Hermite ``α`` (Eq. 4.28–4.39; :func:`~talkinghead.synthesis.backdrop.join_alpha`): the pose
+along the line with ``a``'s and ``b``'s speeds along it as slopes. Its frame-to-frame change of speed ``|Δv|`` (the quantity the recorded patterns' 95th percentile bounds) is largest at one of four
 places: from the speed the head came into ``a`` with to the morph's first step, at the first and the
 last inner step (the cubic's second difference is linear in the step, so its extremes lie at the
 ends), and from the morph's last step into ``b``'s speed. :func:`join_speed_change` gives that
-maximum for the rotation and the translation of every ``(a, b)`` pair from dot products of ``(I, 6)``
-and ``(J, 6)`` arrays: a selection weighs thousands of candidate joins without laying out one.
+maximum for the rotation and the translation of many ``(a, b)`` pairs at once, in closed form: a
+selection weighs thousands of candidate joins without laying out one.
 """
 
 from __future__ import annotations
@@ -41,6 +40,10 @@ def _alpha_terms(steps: int) -> np.ndarray:
     return np.array([first, inner_first, inner_last, last])
 
 
+def _dot(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    return np.einsum("ij,ij->i", x, y)
+
+
 def join_speed_change(
     pa: np.ndarray,
     came: np.ndarray,
@@ -50,33 +53,24 @@ def join_speed_change(
     fps: float,
     frames: int = TRANSITION_MOST,
 ) -> np.ndarray:
-    """``(I, J, 2)`` the largest ``|Δv|`` (rotation, translation; units per second, per frame) of a
-    Hermite join over ``frames`` morphed frames from each ``a`` (pose ``pa`` ``(I, 6)``, the speed it
-    came in with ``came`` and its own ``va``) into each ``b`` (pose ``pb`` ``(J, 6)``, speed ``vb``).
-    ``α`` is not clipped to its overshoot here, and ``a`` and ``b`` are the windows' own end frames
-    (a join may begin and end a few frames off them): an estimate for selection, not the plan."""
+    """``(M, 2)`` the largest ``|Δv|`` (rotation, translation; units per second, per frame) of a
+    Hermite join over ``frames`` morphed frames from each ``a`` (pose ``pa`` ``(M, 6)``, the speed it
+    came in with ``came`` and its own ``va``) into the ``b`` of the same row (pose ``pb`` ``(M, 6)``,
+    speed ``vb``). ``α`` is not clipped to its overshoot here: an estimate for selection, exact where
+    ``α`` stays within it."""
     steps = frames + 1
-    span = steps / fps
-    gap2 = (pa * pa).sum(1)[:, None] + (pb * pb).sum(1)[None, :] - 2.0 * pa @ pb.T  # ‖d‖², d = pb − pa
-    gap2 = np.maximum(gap2, 1e-12)
+    d = pb - pa
+    gap2 = np.maximum(_dot(d, d), 1e-12)
     # slopes of the pose along d per transition, over its length: c = (v·d)/‖d‖² · span
-    c0 = (va @ pb.T - (va * pa).sum(1)[:, None]) / gap2 * span
-    c1 = ((vb * pb).sum(1)[None, :] - pa @ vb.T) / gap2 * span
-    terms = _alpha_terms(steps)
-    first, inner_first, inner_last, last = (t[0] + t[1] * c0 + t[2] * c1 for t in terms)
-    out = np.empty((*gap2.shape, 2))
+    span = steps / fps
+    c0, c1 = _dot(va, d) / gap2 * span, _dot(vb, d) / gap2 * span
+    first, inner_first, inner_last, last = (t[0] + t[1] * c0 + t[2] * c1 for t in _alpha_terms(steps))
+    inner = np.maximum(np.abs(inner_first), np.abs(inner_last)) * fps
+    out = np.empty((len(d), 2))
     for k, b in enumerate(BLOCKS):
-        db2 = np.maximum((pa[:, b] * pa[:, b]).sum(1)[:, None] + (pb[:, b] * pb[:, b]).sum(1)[None, :]
-                         - 2.0 * pa[:, b] @ pb[:, b].T, 0.0)  # fmt: skip
-        db = np.sqrt(db2)
-        # ‖first·fps·d − came‖² and ‖vb − last·fps·d‖² by their dot products
-        d_came = came[:, b] @ pb[:, b].T - (came[:, b] * pa[:, b]).sum(1)[:, None]
-        d_vb = (vb[:, b] * pb[:, b]).sum(1)[None, :] - pa[:, b] @ vb[:, b].T
-        s0, s1 = first * fps, last * fps
-        into = s0**2 * db2 - 2.0 * s0 * d_came + (came[:, b] ** 2).sum(1)[:, None]
-        out_of = s1**2 * db2 - 2.0 * s1 * d_vb + (vb[:, b] ** 2).sum(1)[None, :]
-        inner = np.maximum(np.abs(inner_first), np.abs(inner_last)) * fps * db
-        out[..., k] = np.maximum(np.sqrt(np.maximum(np.maximum(into, out_of), 0.0)), inner)
+        into = np.linalg.norm(first[:, None] * fps * d[:, b] - came[:, b], axis=1)  # came → the first step
+        out_of = np.linalg.norm(vb[:, b] - last[:, None] * fps * d[:, b], axis=1)  # the last step → b's speed
+        out[:, k] = np.maximum(np.maximum(into, out_of), inner * np.linalg.norm(d[:, b], axis=1))
     return out
 
 
