@@ -209,7 +209,7 @@ JOIN_LEADS = (0, 3, 6)
 backdrop's 0 to :data:`~talkinghead.synthesis.backdrop.LEAD_MOST`)."""
 JOIN_INTO = (3, 7, 11)
 """Frames into the next window a join may end at, as the selection tries them."""
-BEAM = 16
+BEAM = 8
 """The joins into each candidate window whose change of speed the selection weighs: from the
 candidates before it that are cheapest by Eq. 4.14 so far (the others are not taken): a database of
 thousands of windows is joined in a fraction of a second."""

@@ -78,8 +78,12 @@ def recorded_speed_change(speeds: Sequence[np.ndarray], percentile: float = 95.0
     """``(2,)`` the ``percentile`` of ``|Δv|`` (rotation, translation) between consecutive frames inside
     the recorded ``speeds`` (each ``(n, 6)``, one pattern's): how fast a recorded head changes its
     speed, what a join should stay within."""
-    changes = [np.diff(s, axis=0) for s in speeds if len(s) > 1]
-    if not changes:
+    lengths = np.array([len(s) for s in speeds], np.int64)
+    if not (lengths > 1).any():
         return np.full(2, np.inf)
-    d = np.concatenate(changes)
+    d = np.diff(np.concatenate(list(speeds)), axis=0)
+    inside = np.ones(len(d), bool)
+    ends = np.cumsum(lengths)[:-1] - 1
+    inside[ends[(ends >= 0) & (ends < len(d))]] = False  # not from one pattern's last frame to the next's first
+    d = d[inside]
     return np.array([np.percentile(np.linalg.norm(d[:, b], axis=1), percentile) for b in BLOCKS])
