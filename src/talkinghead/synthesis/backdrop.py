@@ -202,8 +202,8 @@ def _smoothest(ends: Sequence[Still], window: Sequence[Still], fps: float, bound
     head along one line, so where it starts and ends decides how much of the head's speed is lost
     across that line. The shortest of those within :data:`JERK_SLACK` of the least (the head's
     small movements stop while it morphs). Only frames with open eyes
-    (:data:`~talkinghead.synthesis.eyes.EYES_OPEN`) where
-    there are such pairs. Every schedule gets this join, so schedules differ in α alone."""
+    (:data:`~talkinghead.synthesis.eyes.EYES_OPEN`) where there are such pairs. Every schedule gets
+    this join, so schedules differ in α alone."""
     pairs = [(lead, n) for lead in range(len(ends)) for n in range(1, min(len(window) - 1, TRANSITION_MOST - lead) + 1)]
     open_eyes = [(lead, n) for lead, n in pairs if _eyes_open(ends[lead]) and _eyes_open(window[n])]
     scored = [(float(np.max(jerk(ends[lead], window[n], join_alpha(ends[lead], window[n], lead + n, fps, "hermite"),

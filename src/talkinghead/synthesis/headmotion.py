@@ -9,9 +9,10 @@ join would lose across the line between the two poses (a morph moves the head al
 :func:`_speed_across`), plus the change of speed the join's Hermite morph would show beyond what the
 recorded patterns show (:class:`_Jolts`: a window that begins or ends inside a fast movement cannot
 be joined in the frames a morph has without a jolt), and Viterbi finds the cheapest path from the
-database's ``start`` patterns (or the frame shown last) to its ``end`` patterns (when it has them). A long span is covered by several windows in a row (:data:`PIECE_PERCENTILE`); a
-pattern follows itself only where its next window continues the last, and a window shown once is not
-shown again while another can take its place (a replayed movement is seen as a loop).
+database's ``start`` patterns (or the frame shown last) to its ``end`` patterns (when it has them). A
+long span is covered by several windows in a row (:data:`PIECE_PERCENTILE`); a pattern follows itself
+only where its next window continues the last, and a window shown once is not shown again while
+another can take its place (a replayed movement is seen as a loop).
 
 Poses, speeds and accelerations are those of :mod:`talkinghead.analysis.patterns` (degrees and
 hundredths of the camera distance, per second and per second²). The windows are laid out and joined

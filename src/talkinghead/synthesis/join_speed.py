@@ -1,8 +1,9 @@
 """How much a join changes the head's speed, estimated for many pairs of candidate windows at once.
 
-A join morphs the head along the straight line from a frame ``a`` of one window to a frame ``b`` of the
-next, with Hermite ``α`` (Eq. 4.28–4.39; :func:`~talkinghead.synthesis.backdrop.join_alpha`): the pose
-along the line with ``a``'s and ``b``'s speeds along it as slopes. Its frame-to-frame change of speed ``|Δv|`` (the quantity the recorded patterns' 95th percentile bounds) is largest at one of four
+A join morphs the head along the straight line from a frame ``a`` of one window to a frame ``b`` of
+the next, with Hermite ``α`` (Eq. 4.28–4.39; :func:`~talkinghead.synthesis.backdrop.join_alpha`): the
+pose along the line with ``a``'s and ``b``'s speeds along it as slopes. Its frame-to-frame change of
+speed ``|Δv|`` (the quantity the recorded patterns' 95th percentile bounds) is largest at one of four
 places: from the speed the head came into ``a`` with to the morph's first step, at the first and the
 last inner step (the cubic's second difference is linear in the step, so its extremes lie at the
 ends), and from the morph's last step into ``b``'s speed. :func:`join_speed_change` gives that
