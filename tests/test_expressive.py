@@ -166,6 +166,9 @@ def test_smile_patterns_are_the_smiles_after_speaking_sized_by_their_width():
     assert all((np.diff(f.frame[p.rows]) >= 1).all() and (f.phone[p.rows] == "sil").all() for p in patterns)
     by_size = {s: [p.gain for p in patterns if p.size == s] for s in ("small", "medium", "large")}
     assert max(by_size["small"]) <= min(by_size["medium"]) and max(by_size["medium"]) <= min(by_size["large"])
+    typical = np.median(f.mouth_width[(f.expression == "neutral") & f.valid])  # the speaker's, not the take's
+    for p in patterns:
+        assert np.isclose(p.gain, np.mean(f.mouth_width[p.rows[len(p.rows) // 2 :]]) / typical)
     with pytest.raises(InputError, match="smile_after"):
         choose_pattern([], "small")
 

@@ -175,3 +175,16 @@ def test_a_window_ending_in_a_blink_is_judged_by_the_join_with_open_eyes():
     patterns = [blinking, open_eyed, nod]
     assert [w.utterance for w in select_patterns(patterns, spans)] == ["blinking", "nod"]
     assert [w.utterance for w in select_patterns(patterns, spans, eyes=eyes)] == ["open", "nod"]
+
+
+def test_no_window_shows_the_frames_a_held_span_shows():
+    """A smile pattern's own head is shown once: the speech before it moves in other frames, though the
+    held take's frames run on into its first one (a replay the rule against loops would not see, with
+    another window between)."""
+    held_take = _pattern("speaking", np.r_[np.zeros(30), np.linspace(0.0, 6.0, 10), np.full(40, 6.0)], "smile_after")
+    other = _pattern("speaking", np.full(60, 6.0), "other")
+    spans = [(None, 30), (None, 4), (None, 25)]
+    windows = select_patterns([held_take, other], spans, fixed=[None, None, ("smile_after", 40)])
+    assert (windows[2].utterance, windows[2].first) == ("smile_after", 40)
+    for w in windows[:2]:
+        assert w.utterance != "smile_after" or w.first + w.frames <= 40 or w.first >= 65

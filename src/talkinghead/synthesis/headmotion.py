@@ -484,6 +484,11 @@ def select_patterns(
     wanted = [None if expressions is None or span in held else expressions[span] for _, _, span in pieces]
     penalty = [np.array([0.0 if e is None or patterns[i].expression in ("", e) else EXPRESSION_MISMATCH
                          for i, _ in c]) for c, e in zip(layers, wanted, strict=True)]  # fmt: skip
+    shown = [(patterns[c[0][0]].utterance, patterns[c[0][0]].start + c[0][1], f)
+             for c, (_, f, span) in zip(layers, pieces, strict=True) if span in held]  # fmt: skip
+    for c, (_, f, span), pen in zip(layers, pieces, penalty, strict=True):
+        if shown and span not in held:
+            pen[_shows_held(patterns, c, f, shown)] = np.inf
     path, _ = _viterbi(pieces, layers, entry, first, last, jolts, exit_cost, penalty)
     for _ in range(REPLAY_ROUNDS):
         shown_again = _shown_again(path, layers)
@@ -499,6 +504,20 @@ def select_patterns(
     for c, (_, frames, _), j in zip(layers, pieces, path, strict=True):
         i, o = c[j]
         out.append(Window(i, patterns[i].utterance, patterns[i].start + o, frames))
+    return out
+
+
+def _shows_held(
+    patterns: Sequence[Pattern], candidates: list[tuple[int, int]], frames: int, held: Sequence[tuple[str, int, int]]
+) -> np.ndarray:
+    """Which ``candidates`` (windows of ``frames`` frames) show recorded frames a held span shows
+    (``held``: utterance, first background row, frames): a smile pattern's own head shown before or
+    after it too would be seen twice."""
+    out = np.zeros(len(candidates), bool)
+    for k, (i, o) in enumerate(candidates):
+        p = patterns[i]
+        a = p.start + o
+        out[k] = any(u == p.utterance and a < b + n and b < a + frames for u, b, n in held)
     return out
 
 

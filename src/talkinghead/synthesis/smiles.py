@@ -4,7 +4,9 @@ A database's smile patterns are the smiles its speaker recorded after speaking (
 takes: neutral while reading, then a smile held in the silence after): in every recording, the run of
 frames of one expression other than neutral that ends it, after its last spoken phone, with neutral
 frames before it. Their *size* is measured, not taken from a label: the mean mouth width of the
-pattern's second half over the median width of the recording's neutral frames. The patterns of one
+pattern's second half over the median width of the speaker's neutral frames, of all its recordings (a
+pattern is shown after any speech, so it looks as wide as it is against the speaker's usual mouth, not
+against the one of the take it was cut from). The patterns of one
 expression are ranked by it and cut in three equal groups: small, medium and large (with fewer than
 three patterns, the sizes share them: the smallest is small, the largest large).
 
@@ -31,7 +33,7 @@ from talkinghead.speech.timing import SILENCE, Timing
 @dataclass(frozen=True, eq=False)
 class SmilePattern:
     """One recorded smile without speaking: database ``rows`` in frame order, its ``expression``, its
-    ``gain`` (mouth width over the recording's neutral one) and ``size`` (:data:`SMILE_SIZES`)."""
+    ``gain`` (mouth width over the speaker's neutral one) and ``size`` (:data:`SMILE_SIZES`)."""
 
     utterance: str
     rows: np.ndarray
@@ -44,6 +46,10 @@ def smile_patterns(speaker: Speaker) -> list[SmilePattern]:
     """The smile patterns of ``speaker``'s recordings, sized (see the module's docstring)."""
     f = speaker.frames
     found: list[SmilePattern] = []
+    neutral = (f.expression.astype(str) == NEUTRAL) & f.valid
+    if not neutral.any():
+        return []
+    typical = float(np.median(f.mouth_width[neutral]))
     ends = np.flatnonzero(np.r_[f.utterance[1:] != f.utterance[:-1], True])
     starts = np.r_[0, ends[:-1] + 1]
     for a, b in zip(starts.tolist(), (ends + 1).tolist(), strict=True):
@@ -59,10 +65,9 @@ def smile_patterns(speaker: Speaker) -> list[SmilePattern]:
             continue
         rows = np.arange(a + first, b)
         rows = rows[f.valid[rows]]
-        neutral = np.arange(a, b)[(expr == NEUTRAL) & f.valid[a:b]]
-        if len(rows) < 4 or not len(neutral):
+        if len(rows) < 4:
             continue
-        gain = float(np.mean(f.mouth_width[rows[len(rows) // 2 :]]) / np.median(f.mouth_width[neutral]))
+        gain = float(np.mean(f.mouth_width[rows[len(rows) // 2 :]]) / typical)
         found.append(SmilePattern(str(f.utterance[a]), rows, last, gain))
     return _sized(found)
 
