@@ -168,6 +168,20 @@ def warp_points(
     return d0 + ub[:, None] * (d_tri[best, 1] - d0) + vb[:, None] * (d_tri[best, 2] - d0)
 
 
+def _inverse_rows(tri: np.ndarray) -> np.ndarray:
+    """``(n, 3, 3)`` the inverse of each triangle's matrix of rows ``[x y 1]`` (``tri`` ``(n, 3, 2)``,
+    none degenerate), by its adjugate: a per-triangle LAPACK call costs little alone but stalls on
+    the BLAS threads while the pipeline's other threads work."""
+    (x0, y0), (x1, y1), (x2, y2) = tri[:, 0].T, tri[:, 1].T, tri[:, 2].T
+    det = x0 * (y1 - y2) + x1 * (y2 - y0) + x2 * (y0 - y1)
+    adj = np.stack([
+        np.stack([y1 - y2, y2 - y0, y0 - y1], axis=1),
+        np.stack([x2 - x1, x0 - x2, x1 - x0], axis=1),
+        np.stack([x1 * y2 - x2 * y1, x2 * y0 - x0 * y2, x0 * y1 - x1 * y0], axis=1),
+    ], axis=1)  # fmt: skip
+    return adj / det[:, None, None]
+
+
 def warp_maps(
     height: int, width: int, src_pts: np.ndarray, dst_pts: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -175,9 +189,7 @@ def warp_maps(
     ``dst_pts`` (lip landmarks ``(20, 2)``; the image border stays fixed). Each output pixel is mapped
     through the affine map of the triangle of the destination shape that holds it."""
     s_tri, d_tri = warp_triangles(height, width, src_pts, dst_pts)
-    # affine dst → src per triangle: M (2×3) with M·[x y 1]ᵀ = src
-    d_h = np.concatenate([d_tri, np.ones((len(d_tri), 3, 1))], axis=2)  # (n, 3, 3) rows [x y 1]
-    m = np.linalg.solve(d_h, s_tri).transpose(0, 2, 1)  # (n, 2, 3)
+    m = np.einsum("nij,njk->nki", _inverse_rows(d_tri), s_tri)  # affine dst → src, (n, 2, 3): M·[x y 1]ᵀ = src
     m = np.concatenate([m, [[[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]]])  # last: identity for uncovered pixels
     label = np.full((height, width), -1, np.int32)
     shift = 4

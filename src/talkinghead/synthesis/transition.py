@@ -144,9 +144,9 @@ def alpha_schedule(
         return n / big_n
     if schedule == "sine":
         return 0.5 * (1.0 + np.sin(np.pi * n / big_n - np.pi / 2))
-    # Eq. 4.36–4.37 on x0 = 0, x1 = 1: p(x) = a x³ + b x² + c x + d
-    m = np.array([[0, 0, 0, 1], [1, 1, 1, 1], [0, 0, 1, 0], [3, 2, 1, 0]], dtype=np.float64)
-    a, b, c, d = np.linalg.solve(m, [y0, y1, t0, t1])
+    # Eq. 4.36–4.37 on x0 = 0, x1 = 1: p(x) = a x³ + b x² + c x + d with p(0) = y0, p(1) = y1,
+    # p'(0) = t0, p'(1) = t1, solved in closed form
+    a, b, c, d = 2 * (y0 - y1) + t0 + t1, 3 * (y1 - y0) - 2 * t0 - t1, t0, y0
     x = n / big_n
     p = ((a * x + b) * x + c) * x + d
     return np.clip((p - y0) / (y1 - y0), -OVERSHOOT, 1.0 + OVERSHOOT)
