@@ -33,7 +33,7 @@ import numpy as np
 from talkinghead.database.store import Speaker
 from talkinghead.errors import InputError
 from talkinghead.synthesis.eyes import eyes_open
-from talkinghead.synthesis.headmotion import Pattern, Window
+from talkinghead.synthesis.headmotion import JOLT_PERCENTILE, Pattern, Window
 from talkinghead.synthesis.join_speed import BLOCKS, recorded_speed_change
 from talkinghead.synthesis.render import Background, load_background, read_background
 from talkinghead.synthesis.transition import (
@@ -159,10 +159,6 @@ def still_frame(
     return Still(w.utterance, w.first + k, pose, speed, accel, np.asarray(raw, np.float64), came, seen)
 
 
-def _eyes_open(s: Still) -> bool:
-    return bool(eyes_open(s.eyes))
-
-
 def join_alpha(a: Still, b: Still, frames: int, fps: float, schedule: str) -> np.ndarray:
     """``α`` of the ``frames`` morphed frames from ``a`` to ``b`` (:func:`alpha_schedule`); for Hermite
     the pose along ``a → b`` with the speeds along it as slopes (per the join's duration)."""
@@ -198,14 +194,14 @@ def _smoothest(ends: Sequence[Still], window: Sequence[Still], fps: float, bound
     its last; at least two) over ``lead + n`` frames, 1 to
     :data:`~talkinghead.synthesis.transition.TRANSITION_MOST`, as the head's speed changes least
     with Hermite α (:func:`jerk`, rotation and translation each against its ``bound``, the recorded
-    patterns' 95th percentile): both ends move with their recordings, and the morph moves the
+    patterns' :data:`~talkinghead.synthesis.headmotion.JOLT_PERCENTILE`): both ends move with their recordings, and the morph moves the
     head along one line, so where it starts and ends decides how much of the head's speed is lost
     across that line. The shortest of those within :data:`JERK_SLACK` of the least (the head's
     small movements stop while it morphs). Only frames with open eyes
     (:data:`~talkinghead.synthesis.eyes.EYES_OPEN`) where there are such pairs. Every schedule gets
     this join, so schedules differ in α alone."""
     pairs = [(lead, n) for lead in range(len(ends)) for n in range(1, min(len(window) - 1, TRANSITION_MOST - lead) + 1)]
-    open_eyes = [(lead, n) for lead, n in pairs if _eyes_open(ends[lead]) and _eyes_open(window[n])]
+    open_eyes = [(lead, n) for lead, n in pairs if eyes_open(ends[lead].eyes) and eyes_open(window[n].eyes)]
     scored = [(float(np.max(jerk(ends[lead], window[n], join_alpha(ends[lead], window[n], lead + n, fps, "hermite"),
                                  fps) / bound)), lead + n, lead, n) for lead, n in (open_eyes or pairs)]  # fmt: skip
     least = min(s[0] for s in scored)
@@ -261,7 +257,7 @@ def plan_backdrop(
     if not windows:
         raise InputError("head motion: no windows to show; a plan needs at least one frame")
     windows = continued(windows)
-    bound = recorded_speed_change([p.speed for p in patterns])
+    bound = recorded_speed_change([p.speed for p in patterns], JOLT_PERCENTILE)
     bound = np.where(np.isfinite(bound) & (bound > 0), bound, 1.0)  # patterns without motion: unscaled
     starts, joins = [], []
     poses = np.vstack([rows[w.utterance][0][w.first : w.first + w.frames] for w in windows]).astype(float)

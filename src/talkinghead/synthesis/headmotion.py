@@ -513,11 +513,11 @@ def _shows_held(
     """Which ``candidates`` (windows of ``frames`` frames) show recorded frames a held span shows
     (``held``: utterance, first background row, frames): a smile pattern's own head shown before or
     after it too would be seen twice."""
+    utterance = np.array([patterns[i].utterance for i, _ in candidates])
+    first = np.array([patterns[i].start + o for i, o in candidates])
     out = np.zeros(len(candidates), bool)
-    for k, (i, o) in enumerate(candidates):
-        p = patterns[i]
-        a = p.start + o
-        out[k] = any(u == p.utterance and a < b + n and b < a + frames for u, b, n in held)
+    for u, b, n in held:
+        out |= (utterance == u) & (first < b + n) & (b < first + frames)
     return out
 
 

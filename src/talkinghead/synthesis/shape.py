@@ -35,7 +35,7 @@ benchmarks/RESULTS.md.
 from __future__ import annotations
 
 from collections.abc import Iterable, Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import cv2
 import numpy as np
@@ -65,10 +65,9 @@ moves as a whole, so its thickness stays."""
 class ShapeBounds:
     """How far a selected mouth may be reshaped (see the module docstring for the rules and why).
 
-    ``heard_close`` 0.04 and ``heard_gap`` 0.05 were chosen on corpus sentences the default speaker
-    never read and on GRID s1 dev: a wider gap closes more of the actor's /f/ and /v/ frames but
-    moves more of GRID's turning points (``benchmarks/shape_correction.py``,
-    ``benchmarks/expressive_eval.py``; figures in benchmarks/RESULTS.md)."""
+    ``heard_gap`` is kept tight (0.05 of the width) because a wider one closes more heard /f/ and /v/
+    frames but flattens other speakers' turning points next to them (``benchmarks/shape_correction.py``,
+    ``benchmarks/expressive_eval.py``)."""
 
     close_gap: float = 0.1
     follow: float = 0.5
@@ -80,8 +79,7 @@ class ShapeBounds:
     heard_gap: float = 0.05
 
     def __post_init__(self) -> None:
-        names = ("close_gap", "follow", "max_close", "max_open", "open_from", "upper_share", "heard_close", "heard_gap")
-        for name in names:
+        for name in (f.name for f in fields(self)):
             v = getattr(self, name)
             if not (
                 np.isfinite(v)
