@@ -12,6 +12,9 @@ number of source frames (the database's source videos in order) and libx264 ``ul
 * ``decode_ms``, ``encode_ms``, ``render_ms``: per frame.
 * ``ratio_render_to_floor``: render time / (decode + encode time) (target ≤ 2).
 * ``colour_match_off_fps``: render speed without the colour match.
+* ``feature_warp_ms``: median time of one lip-shape warp of a mouth image
+  (:func:`~talkinghead.synthesis.morph.feature_warp`, the shape correction's and the morphs' warp),
+  the database's first mouth with its lower lip 3 px lower, 30 calls.
 * ``seam_error_edge_band``: mean |rendered − background frame| (grey levels) in the feathered edge
   of the pasted region, without (``plain``) and with (``matched``) the colour match: mouths of other
   utterances, whose lighting differs, pasted onto the background (the background's own skin is the
@@ -37,7 +40,8 @@ from pathlib import Path
 
 import numpy as np
 
-from talkinghead.database.store import open_speaker
+from talkinghead.database.store import Speaker, open_speaker
+from talkinghead.synthesis.morph import feature_warp
 from talkinghead.synthesis.render import Renderer, background_frame_index
 
 
@@ -98,6 +102,20 @@ def seam_errors(
     return {k: round(float(np.mean(v)), 3) for k, v in errs.items()}
 
 
+def feature_warp_seconds(speaker: Speaker, calls: int = 30) -> float:
+    """Median seconds of :func:`feature_warp` of the first mouth image, its lower lip 3 px lower."""
+    image = speaker.mouths(0)[0][0]
+    src = np.asarray(speaker.frames.landmarks[0], np.float64)
+    dst = src + np.where(src[:, 1:] > src[:, 1].mean(), [0.0, 3.0], 0.0)
+    feature_warp(image, src, dst)
+    times = []
+    for _ in range(calls):
+        t0 = time.perf_counter()
+        feature_warp(image, src, dst)
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--speaker", default="/tmp/talkinghead-bench/grid_train")
@@ -136,6 +154,7 @@ def main(argv: list[str] | None = None) -> int:
     plain_frames = list(plain.render(rows))
     no_match = time.perf_counter() - t0
     seam = seam_errors(renderer, frames, plain_frames, rows)
+    warp = feature_warp_seconds(speaker)
 
     videos = [s.source for s in speaker.meta.sources]
     decode, decoded = decode_seconds(videos, len(frames))
@@ -156,6 +175,7 @@ def main(argv: list[str] | None = None) -> int:
         "decode_ms": round(1000 * decode / max(decoded, 1), 3),
         "encode_ms": round(1000 * encode / n, 3),
         "seam_error_edge_band": seam,
+        "feature_warp_ms": round(1000 * warp, 3),
         "ratio_render_to_floor": round(render / (decode * n / max(decoded, 1) + encode), 3),
     }
     print(json.dumps(result))

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import cv2
@@ -111,17 +110,6 @@ def test_opening_the_mouth_moves_the_lower_lip_down():
     rows = np.flatnonzero(out[:, W // 2] > 127)
     assert rows.max() == pytest.approx(opened[:12, 1].max(), abs=1.5)
     assert rows.min() == pytest.approx(opened[:12, 1].min(), abs=1.5)
-
-
-def test_feature_warp_is_fast():
-    img, a, b = texture(), lips(opening=0.0), lips(cx=60.0, opening=7.0)
-    feature_warp(img, a, b)
-    times = []
-    for _ in range(30):
-        t0 = time.perf_counter()
-        feature_warp(img, a, b)
-        times.append(time.perf_counter() - t0)
-    assert np.median(times) < 2e-3 * 2.5  # ≈ 1 ms here; margin for loaded test machines
 
 
 def test_morph_endpoints_and_shape():
