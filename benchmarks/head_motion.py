@@ -39,8 +39,10 @@ random choice: the two schedules select the same windows, which the JSON checks)
    pasted one replaces).
 
 Prints one JSON object (about 3 minutes with the default speaker cached). ``--text-file`` renders
-another tagged text instead (settings are chosen on such a one, and reported on the built-in text);
-``--schedules hermite`` renders the Hermite schedule alone.
+another tagged text instead: settings are chosen on the texts of ``benchmarks/head_motion_texts/``
+(other sentences, the same tags) and reported on the built-in text. One text's joins are few and the
+tracker's reading of each is noisy (a one-frame slip at a pasted mouth, a bump inside a morph), so a
+change is judged on all of them. ``--schedules hermite`` renders the Hermite schedule alone.
 
     TALKINGHEAD_CACHE=/tmp/wtA-cache PYTHONPATH=src .venv/bin/python benchmarks/head_motion.py \\
         --vidtimit /tmp/i18/db_fadg0_prior --work /tmp/hm20 [--sheets /tmp/hm20/sheets]
