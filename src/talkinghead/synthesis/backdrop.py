@@ -33,7 +33,7 @@ import numpy as np
 from talkinghead.database.store import Speaker
 from talkinghead.errors import InputError
 from talkinghead.synthesis.eyes import eyes_open
-from talkinghead.synthesis.headmotion import JOLT_PERCENTILE, Pattern, Window
+from talkinghead.synthesis.headmotion import Pattern, Window
 from talkinghead.synthesis.join_speed import BLOCKS, recorded_speed_change
 from talkinghead.synthesis.render import Background, load_background, read_background
 from talkinghead.synthesis.transition import (
@@ -194,7 +194,7 @@ def _smoothest(ends: Sequence[Still], window: Sequence[Still], fps: float, bound
     its last; at least two) over ``lead + n`` frames, 1 to
     :data:`~talkinghead.synthesis.transition.TRANSITION_MOST`, as the head's speed changes least
     with Hermite α (:func:`jerk`, rotation and translation each against its ``bound``, the recorded
-    patterns' :data:`~talkinghead.synthesis.headmotion.JOLT_PERCENTILE`): both ends move with their recordings, and the morph moves the
+    patterns' :data:`~talkinghead.synthesis.join_speed.JOLT_PERCENTILE`): both ends move with their recordings, and the morph moves the
     head along one line, so where it starts and ends decides how much of the head's speed is lost
     across that line. The shortest of those within :data:`JERK_SLACK` of the least (the head's
     small movements stop while it morphs). Only frames with open eyes
@@ -257,7 +257,7 @@ def plan_backdrop(
     if not windows:
         raise InputError("head motion: no windows to show; a plan needs at least one frame")
     windows = continued(windows)
-    bound = recorded_speed_change([p.speed for p in patterns], JOLT_PERCENTILE)
+    bound = recorded_speed_change([p.speed for p in patterns])
     bound = np.where(np.isfinite(bound) & (bound > 0), bound, 1.0)  # patterns without motion: unscaled
     starts, joins = [], []
     poses = np.vstack([rows[w.utterance][0][w.first : w.first + w.frames] for w in windows]).astype(float)

@@ -69,7 +69,7 @@ poses much nearer than this the line has no direction, and all of the speed coun
 W_JERK = 4.0
 """Weight of the change of speed a join's morph would show beyond what the recorded patterns show
 (:class:`_Jolts`; per deg/s, or hundredth of the distance per second, per frame over their
-:data:`JOLT_PERCENTILE`): a join into or out of a fast movement cannot keep the head's speed in the
+:data:`~talkinghead.synthesis.join_speed.JOLT_PERCENTILE`): a join into or out of a fast movement cannot keep the head's speed in the
 frames a morph has, and is seen as a jolt."""
 EXPRESSION_MISMATCH = 50.0
 """What a window recorded with another expression than the mouths show costs more (Eq. 4.14 units:
@@ -201,10 +201,6 @@ def _speed_across(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.sqrt(np.maximum(across_a, 0.0)) + np.sqrt(np.maximum(across_b, 0.0))
 
 
-JOLT_PERCENTILE = 95.0
-"""The percentile of the recorded patterns' frame-to-frame changes of speed up to which a join's
-change of speed is free (beyond it, :data:`W_JERK`): a join may move the head as abruptly as all but
-the most abrupt twentieth of recorded motion does."""
 JOIN_LEADS = (0, 3, 6)
 """Frames before a window's end a join may begin at, as the selection tries them (a subset of the
 backdrop's 0 to :data:`~talkinghead.synthesis.backdrop.LEAD_MOST`)."""
@@ -219,7 +215,7 @@ thousands of windows is joined in a fraction of a second."""
 @dataclass(frozen=True)
 class _Jolts:
     """The change of speed joins between candidate windows would show beyond ``bound`` (rotation,
-    translation; the recorded patterns' :data:`JOLT_PERCENTILE`), weighted by :data:`W_JERK`, from
+    translation; the recorded patterns' :data:`~talkinghead.synthesis.join_speed.JOLT_PERCENTILE`), weighted by :data:`W_JERK`, from
     the frames' ``states`` (all patterns' :attr:`Pattern.states`, concatenated) and whether their
     eyes are ``shut``."""
 
@@ -317,7 +313,7 @@ def _join_model(
     states = np.concatenate([p.states for p in patterns])
     shut = np.concatenate([~eyes_open(eyes[p.utterance][p.start : p.start + len(p)]) if eyes and p.utterance in eyes
                            else np.zeros(len(p), bool) for p in patterns])  # fmt: skip
-    model = _Jolts(states, shut, recorded_speed_change([p.speed for p in patterns], JOLT_PERCENTILE), fps)
+    model = _Jolts(states, shut, recorded_speed_change([p.speed for p in patterns]), fps)
     offsets = np.cumsum([0] + [len(p) for p in patterns[:-1]])
     rows = [offsets[np.array([i for i, _ in c])] + np.array([o for _, o in c]) for c in layers]
     frames = [f for _, f, _ in pieces]

@@ -17,23 +17,21 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from talkinghead.synthesis.transition import TRANSITION_MOST
+from talkinghead.synthesis.transition import TRANSITION_MOST, hermite_basis
 
+JOLT_PERCENTILE = 95.0
+"""The percentile of the recorded patterns' frame-to-frame changes of speed up to which a join's
+change of speed is free (the selection weighs what lies beyond it): a join may move the head as
+abruptly as all but the most abrupt twentieth of recorded motion does."""
 BLOCKS = (slice(0, 3), slice(3, 6))
 """The rotation (degrees) and translation (hundredths of the camera distance) of a pose in motion units."""
-
-
-def _hermite(x: float) -> tuple[float, float, float]:
-    """The cubic Hermite basis at ``x`` on [0, 1] for a path from 0 to 1: ``h01`` (the end's value)
-    and ``h10``, ``h11`` (the start's and end's slopes)."""
-    return 3 * x**2 - 2 * x**3, x**3 - 2 * x**2 + x, x**3 - x**2
 
 
 def _alpha_terms(steps: int) -> np.ndarray:
     """``(4, 3)``: rows the first step ``α(1/N)``, the first inner second difference, the last one,
     and the last step ``1 − α((N−1)/N)``, of ``α = h01 + c0·h10 + c1·h11`` over ``N = steps``
     intervals, as coefficients of ``(1, c0, c1)``."""
-    h = np.array([_hermite(k / steps) for k in range(steps + 1)])  # (N + 1, 3)
+    h = np.stack(hermite_basis(np.arange(steps + 1) / steps), axis=1)  # (N + 1, 3)
     first = h[1] - h[0]
     inner_first = h[2] - 2 * h[1] + h[0]
     inner_last = h[-1] - 2 * h[-2] + h[-3]
@@ -75,7 +73,7 @@ def join_speed_change(
     return out
 
 
-def recorded_speed_change(speeds: Sequence[np.ndarray], percentile: float = 95.0) -> np.ndarray:
+def recorded_speed_change(speeds: Sequence[np.ndarray], percentile: float = JOLT_PERCENTILE) -> np.ndarray:
     """``(2,)`` the ``percentile`` of ``|Δv|`` (rotation, translation) between consecutive frames inside
     the recorded ``speeds`` (each ``(n, 6)``, one pattern's): how fast a recorded head changes its
     speed, what a join should stay within."""

@@ -144,12 +144,16 @@ def alpha_schedule(
         return n / big_n
     if schedule == "sine":
         return 0.5 * (1.0 + np.sin(np.pi * n / big_n - np.pi / 2))
-    # Eq. 4.36–4.37 on x0 = 0, x1 = 1: p(x) = a x³ + b x² + c x + d with p(0) = y0, p(1) = y1,
-    # p'(0) = t0, p'(1) = t1, solved in closed form
-    a, b, c, d = 2 * (y0 - y1) + t0 + t1, 3 * (y1 - y0) - 2 * t0 - t1, t0, y0
-    x = n / big_n
-    p = ((a * x + b) * x + c) * x + d
-    return np.clip((p - y0) / (y1 - y0), -OVERSHOOT, 1.0 + OVERSHOOT)
+    # Eq. 4.36–4.37 on x0 = 0, x1 = 1: p(x) − y0 = (y1 − y0)·h01 + t0·h10 + t1·h11
+    h01, h10, h11 = hermite_basis(n / big_n)
+    return np.clip(h01 + (t0 * h10 + t1 * h11) / (y1 - y0), -OVERSHOOT, 1.0 + OVERSHOOT)
+
+
+def hermite_basis(x: np.ndarray | float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The cubic Hermite basis at ``x`` on [0, 1] (Eq. 4.36–4.37): ``h01`` (the weight of the end's
+    value; the start's is ``1 − h01``) and ``h10``, ``h11`` (of the start's and the end's slopes)."""
+    x = np.asarray(x, np.float64)
+    return 3 * x**2 - 2 * x**3, x**3 - 2 * x**2 + x, x**3 - x**2
 
 
 TRANSITION_MOST = 12
