@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from talkinghead.synthesis.backdrop import Still, join_alpha
+from talkinghead.synthesis.backdrop import Still, jerk, join_alpha
 from talkinghead.synthesis.join_speed import join_speed_change, recorded_speed_change
 
 FPS = 25.0
@@ -12,15 +12,6 @@ FPS = 25.0
 
 def _still(pose: np.ndarray, speed: np.ndarray, came: np.ndarray) -> Still:
     return Still("u", 0, pose, speed, np.zeros(6), pose, came)
-
-
-def _laid_out(a: Still, b: Still, frames: int) -> np.ndarray:
-    """(2,) the largest |Δv| of the join as the backdrop lays it out (its α, unclipped here)."""
-    alpha = join_alpha(a, b, frames, FPS, "hermite")
-    path = np.vstack([a.pose, a.pose + alpha[:, None] * (b.pose - a.pose), b.pose])
-    speeds = np.vstack([a.came, np.diff(path, axis=0) * FPS, b.speed])
-    dv = np.diff(speeds, axis=0)
-    return np.array([np.linalg.norm(dv[:, :3], axis=1).max(), np.linalg.norm(dv[:, 3:], axis=1).max()])
 
 
 def test_the_estimate_is_the_join_the_backdrop_lays_out():
@@ -35,7 +26,7 @@ def test_the_estimate_is_the_join_the_backdrop_lays_out():
             a, b = _still(pa[m], va[m], came[m]), _still(pb[m], vb[m], vb[m])
             alpha = join_alpha(a, b, frames, FPS, "hermite")
             if alpha.min() > -0.25 and alpha.max() < 1.25:  # within the overshoot the backdrop clips to
-                np.testing.assert_allclose(est[m], _laid_out(a, b, frames), rtol=1e-9, atol=1e-9)
+                np.testing.assert_allclose(est[m], jerk(a, b, alpha, FPS), rtol=1e-9, atol=1e-9)  # as laid out
                 compared += 1
     assert compared >= 12
 
