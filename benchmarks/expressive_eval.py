@@ -7,7 +7,8 @@ expression as a user's tags would place it (:mod:`talkinghead.evaluate.expressed
 all inside ``<prosody expression="smile">``, a smile-after take neutral with a ``<smilepattern/>``
 after its last word), through ``evaluate`` (the unit selection shape-corrected and re-measured as
 ``say`` renders it). Acceptance: closure match ≥ 0.95, R_TP ≥ 0.8, and ≥ 95 % of the frames with the
-right expression, on the smiling and smile-after takes.
+right expression, on the smiling and smile-after takes. Settings are chosen on other sentences (``--skip
+12 --sentences 12``: the twelve before the last twelve), never on these.
 
 Prints one JSON object: per take kind and over the smile takes, the unit selection's closure match,
 R_TP, F_TP, r_h, and the share of frames with the right expression.
@@ -36,6 +37,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--work", type=Path, required=True, help="folder for the held-out takes")
     ap.add_argument("--sentences", type=int, default=6)
+    ap.add_argument("--skip", type=int, default=0, help="take the sentences before the last SKIP ones (the dev "
+                    "takes settings are chosen on: --sentences 12 --skip 12)")  # fmt: skip
     ap.add_argument("--smile", type=int, help="a default-like session with this many smiling takes (and as many "
                     "smiling after), built in WORK/cache, instead of the built-in speaker")  # fmt: skip
     args = ap.parse_args()
@@ -46,7 +49,8 @@ def main() -> None:
         session = replace(session, smile=args.smile, smile_after=args.smile)
         speaker = default_speaker(args.work / "cache", session=session)
     recorded = set(session_sentences(session))
-    sentences = [s for s in corpus.SENTENCES if s not in recorded][-args.sentences :]
+    unrecorded = [s for s in corpus.SENTENCES if s not in recorded]
+    sentences = unrecorded[len(unrecorded) - args.skip - args.sentences : len(unrecorded) - args.skip]
     folder = args.work / "takes"
     args.work.mkdir(parents=True, exist_ok=True)
     manifest = folder / TIMED_MANIFEST

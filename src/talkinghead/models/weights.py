@@ -29,8 +29,13 @@ class Weights:
     Pareto optimisation, sec. 2.3.2) nor for the number of candidates. The defaults here suit the
     scale of our costs: ``M`` and ``f`` stay below 1 while ``g_s`` reaches ``e^(β3·p) ≈ 20``, so the
     skip cost gets a small weight ``wccg`` (without it, segments get much shorter), and
-    ``wtc = wcc = wccf = 1``. Fewer candidates than ``K = 40`` lose sync; more are slower and no
-    better. Chosen with ``benchmarks/unit_selection.py``; figures in benchmarks/RESULTS.md.
+    ``wtc = wccf = 1``. ``wcc = 0.25`` is the point of the Pareto front (Eq. 2.12–2.14) that follows
+    the lips closest: against 1, segments are shorter and the joins jump further (``SL_avg`` and
+    ``VC_avg`` of the thesis), while closures, turning points and the lip-height correlation of held-out
+    recordings rise, from the phones alone as well as with recorded speech, and the rendered mouth
+    still changes less from frame to frame than a recorded one. Fewer candidates than ``K = 40`` lose
+    sync; more are slower and no better. Chosen with ``benchmarks/unit_selection.py`` and
+    ``benchmarks/evaluate_grid.py``; figures in benchmarks/RESULTS.md.
 
     ``candidates`` (``K``) is how many candidates with the smallest target cost are kept per frame
     before the Viterbi search;
@@ -45,7 +50,7 @@ class Weights:
     """
 
     wtc: float = 1.0
-    wcc: float = 1.0
+    wcc: float = 0.25
     wccf: float = 1.0
     wccg: float = 0.02
     beta1: float = -0.3
@@ -67,11 +72,10 @@ class Weights:
     heard_concatenation: float = 0.7
     """Factor of ``wcc`` in the path cost (Eq. 2.7) when the audio target of transcribed speech is in
     the target cost (not in the thesis): following the heard lips needs shorter segments than the
-    phones alone. Text, which has no audio target, keeps the full ``wcc`` (a weaker one loses
-    closures when selecting from the phones alone), and so does speech whose phones were recognised
-    (:meth:`concatenation_factor`), where a weaker one loses p/b/m closures too. Chosen with
-    ``benchmarks/optimize_grid.py`` and ``benchmarks/evaluate_grid.py`` (``--no-transcripts``);
-    figures in benchmarks/RESULTS.md."""
+    phones alone (on GRID s1 dev, 0.7 against 1 at ``wcc`` 0.25: R_TP 0.858 against 0.851, closures
+    the same). Text, which has no audio target, keeps the full ``wcc``, and so does speech whose
+    phones were recognised (:meth:`concatenation_factor`). Chosen with ``benchmarks/optimize_grid.py``
+    and ``benchmarks/evaluate_grid.py`` (``--no-transcripts``); figures in benchmarks/RESULTS.md."""
     wat_recognised: float = 0.5
     """``wat`` for speech whose phones were recognised (no transcript), with the sound-only lip model:
     the phones are less reliable, the sound counts more; too large a weight loses closures again.

@@ -65,9 +65,11 @@ moves as a whole, so its thickness stays."""
 class ShapeBounds:
     """How far a selected mouth may be reshaped (see the module docstring for the rules and why).
 
-    ``heard_gap`` is kept tight (0.05 of the width) because a wider one closes more heard /f/ and /v/
-    frames but flattens other speakers' turning points next to them (``benchmarks/shape_correction.py``,
-    ``benchmarks/expressive_eval.py``)."""
+    ``heard_gap`` (0.07 of the width) closes the heard /f/ and /v/ frames whose mouth is a few pixels
+    apart: on the default speaker's dev takes it closes more of them than 0.05 and as many as 0.08; on
+    GRID s1 dev 0.05–0.1 give the same figures. A larger ``heard_close`` (0.05) closes mouths the
+    recordings do not close (GRID: more closures than real, one at p/b/m lost). Measured with
+    ``benchmarks/shape_correction.py`` and ``benchmarks/expressive_eval.py --skip 12 --sentences 12``."""
 
     close_gap: float = 0.1
     follow: float = 0.5
@@ -76,7 +78,7 @@ class ShapeBounds:
     open_from: float = 0.025
     upper_share: float = 0.3
     heard_close: float = 0.04
-    heard_gap: float = 0.05
+    heard_gap: float = 0.07
 
     def __post_init__(self) -> None:
         for name in (f.name for f in fields(self)):
