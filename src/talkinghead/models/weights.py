@@ -29,11 +29,11 @@ class Weights:
     Pareto optimisation, sec. 2.3.2) nor for the number of candidates. The defaults here suit the
     scale of our costs: ``M`` and ``f`` stay below 1 while ``g_s`` reaches ``e^(β3·p) ≈ 20``, so the
     skip cost gets a small weight ``wccg`` (without it, segments get much shorter), and
-    ``wtc = wccf = 1``. ``wcc = 0.25`` is the point of the Pareto front (Eq. 2.12–2.14) that follows
-    the lips closest: against 1, segments are shorter and the joins jump further (``SL_avg`` and
-    ``VC_avg`` of the thesis), while closures, turning points and the lip-height correlation of held-out
-    recordings rise, from the phones alone as well as with recorded speech, and the rendered mouth
-    still changes less from frame to frame than a recorded one. Fewer candidates than ``K = 40`` lose
+    ``wtc = wccf = 1``. ``wcc = 0.25`` moves along the Pareto front (Eq. 2.12–2.14) toward the lips:
+    against 1, segments are shorter and the joins jump further (``SL_avg`` and ``VC_avg`` of the
+    thesis), while closures, turning points and the lip-height correlation of held-out recordings
+    rise, from the phones alone as well as with recorded speech, and the rendered mouth still changes
+    less from frame to frame than a recorded one (``benchmarks/mouth_motion.py``). Fewer candidates than ``K = 40`` lose
     sync; more are slower and no better. Chosen with ``benchmarks/unit_selection.py`` and
     ``benchmarks/evaluate_grid.py``; figures in benchmarks/RESULTS.md.
 
