@@ -50,7 +50,8 @@ def main() -> None:
         speaker = default_speaker(args.work / "cache", session=session)
     recorded = set(session_sentences(session))
     unrecorded = [s for s in corpus.SENTENCES if s not in recorded]
-    sentences = unrecorded[len(unrecorded) - args.skip - args.sentences : len(unrecorded) - args.skip]
+    end = len(unrecorded) - args.skip
+    sentences = unrecorded[max(0, end - args.sentences) : max(0, end)]
     folder = args.work / "takes"
     args.work.mkdir(parents=True, exist_ok=True)
     manifest = folder / TIMED_MANIFEST

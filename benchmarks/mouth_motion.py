@@ -45,18 +45,13 @@ def mouth_changes(speaker: Speaker, renderer: Renderer, detector: LandmarkDetect
     track = detector.track(iter(frames))
     poses = estimate_poses(track, speaker.mask(), (frames[0].shape[1], frames[0].shape[0]))
     inside = np.asarray(renderer.paste_alpha) > 0.5
-    grey = [
-        cv2.cvtColor(renderer.normalizer.view(f, poses[i])[0], cv2.COLOR_RGB2GRAY).astype(np.float64)
-        if poses.valid[i] and track.valid[i] else None
-        for i, f in enumerate(frames)
-    ]  # fmt: skip
-    speed, accel = [], []
-    for a, b, c in zip(grey, grey[1:], grey[2:], strict=False):
-        if a is None or b is None or c is None:
-            continue
-        speed.append(np.abs(c - b)[inside].mean())
-        accel.append(np.abs(c - 2 * b + a)[inside].mean())
-    s, a = np.array(speed), np.array(accel)
+    seen = poses.valid & track.valid
+    grey = np.full((len(frames), int(inside.sum())), np.nan)
+    for i in np.flatnonzero(seen):
+        grey[i] = cv2.cvtColor(renderer.normalizer.view(frames[i], poses[i])[0], cv2.COLOR_RGB2GRAY)[inside]
+    speed = np.abs(grey[2:] - grey[1:-1]).mean(axis=1)
+    accel = np.abs(grey[2:] - 2 * grey[1:-1] + grey[:-2]).mean(axis=1)
+    s, a = speed[np.isfinite(accel)], accel[np.isfinite(accel)]  # three seen frames in a row
     return {"speed_mean": round(float(s.mean()), 3), "speed_p95": round(float(np.percentile(s, 95)), 3),
             "acceleration_mean": round(float(a.mean()), 3), "acceleration_p95": round(float(np.percentile(a, 95)), 3)}  # fmt: skip
 

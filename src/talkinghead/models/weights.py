@@ -33,9 +33,10 @@ class Weights:
     against 1, segments are shorter and the joins jump further (``SL_avg`` and ``VC_avg`` of the
     thesis), while closures, turning points and the lip-height correlation of held-out recordings
     rise, from the phones alone as well as with recorded speech, and the rendered mouth still changes
-    less from frame to frame than a recorded one (``benchmarks/mouth_motion.py``). Fewer candidates than ``K = 40`` lose
-    sync; more are slower and no better. Chosen with ``benchmarks/unit_selection.py`` and
-    ``benchmarks/evaluate_grid.py``; figures in benchmarks/RESULTS.md.
+    less from frame to frame than a recorded one (``benchmarks/mouth_motion.py``). Fewer candidates
+    than ``K = 40`` lose sync; more are slower and no better. Chosen with
+    ``benchmarks/unit_selection.py`` and ``benchmarks/evaluate_grid.py``; figures in
+    benchmarks/RESULTS.md.
 
     ``candidates`` (``K``) is how many candidates with the smallest target cost are kept per frame
     before the Viterbi search;

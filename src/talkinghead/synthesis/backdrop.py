@@ -194,9 +194,9 @@ def _smoothest(ends: Sequence[Still], window: Sequence[Still], fps: float, bound
     its last; at least two) over ``lead + n`` frames, 1 to
     :data:`~talkinghead.synthesis.transition.TRANSITION_MOST`, as the head's speed changes least
     with Hermite α (:func:`jerk`, rotation and translation each against its ``bound``, the recorded
-    patterns' :data:`~talkinghead.synthesis.join_speed.JOLT_PERCENTILE`): both ends move with their recordings, and the morph moves the
-    head along one line, so where it starts and ends decides how much of the head's speed is lost
-    across that line. The shortest of those within :data:`JERK_SLACK` of the least (the head's
+    patterns' :data:`~talkinghead.synthesis.join_speed.JOLT_PERCENTILE`): both ends move with
+    their recordings, and the morph moves the head along one line, so where it starts and ends
+    decides how much of the head's speed is lost across that line. The shortest of those within :data:`JERK_SLACK` of the least (the head's
     small movements stop while it morphs). Only frames with open eyes
     (:data:`~talkinghead.synthesis.eyes.EYES_OPEN`) where there are such pairs. Every schedule gets
     this join, so schedules differ in α alone."""

@@ -69,8 +69,8 @@ poses much nearer than this the line has no direction, and all of the speed coun
 W_JERK = 4.0
 """Weight of the change of speed a join's morph would show beyond what the recorded patterns show
 (:class:`_Jolts`; per deg/s, or hundredth of the distance per second, per frame over their
-:data:`~talkinghead.synthesis.join_speed.JOLT_PERCENTILE`): a join into or out of a fast movement cannot keep the head's speed in the
-frames a morph has, and is seen as a jolt."""
+:data:`~talkinghead.synthesis.join_speed.JOLT_PERCENTILE`): a join into or out of a fast movement
+cannot keep the head's speed in the frames a morph has, and is seen as a jolt."""
 EXPRESSION_MISMATCH = 50.0
 """What a window recorded with another expression than the mouths show costs more (Eq. 4.14 units:
 fifty degrees of pose): it is chosen only where no pattern of the right expression can show the span."""
@@ -215,9 +215,9 @@ thousands of windows is joined in a fraction of a second."""
 @dataclass(frozen=True)
 class _Jolts:
     """The change of speed joins between candidate windows would show beyond ``bound`` (rotation,
-    translation; the recorded patterns' :data:`~talkinghead.synthesis.join_speed.JOLT_PERCENTILE`), weighted by :data:`W_JERK`, from
-    the frames' ``states`` (all patterns' :attr:`Pattern.states`, concatenated) and whether their
-    eyes are ``shut``."""
+    translation; the recorded patterns' :data:`~talkinghead.synthesis.join_speed.JOLT_PERCENTILE`),
+    weighted by :data:`W_JERK`, from the frames' ``states`` (all patterns' :attr:`Pattern.states`,
+    concatenated) and whether their eyes are ``shut``."""
 
     states: np.ndarray
     shut: np.ndarray
